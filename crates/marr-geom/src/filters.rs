@@ -1,0 +1,1 @@
+//! Cloud filters: voxel-grid downsampling and statistical outlier removal.

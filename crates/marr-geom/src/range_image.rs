@@ -1,0 +1,367 @@
+//! Organised range images: an H x W grid of 3D points with validity and a sensor model.
+
+use crate::{Aabb, GeomError, PointCloud, Rgba, ScalarField};
+use nalgebra::{Isometry3, Point2, Point3};
+use serde::{Deserialize, Serialize};
+
+/// Pinhole camera intrinsics in pixels (OpenCV convention: pixel centres at integer
+/// coordinates, `u = fx * x / z + cx`, `v = fy * y / z + cy`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PinholeIntrinsics {
+    /// Focal length along x (pixels).
+    pub fx: f64,
+    /// Focal length along y (pixels).
+    pub fy: f64,
+    /// Principal point column (pixels).
+    pub cx: f64,
+    /// Principal point row (pixels).
+    pub cy: f64,
+}
+
+impl PinholeIntrinsics {
+    /// PrimeSense / Kinect v1 default (Open3D's `PrimeSenseDefault`): 525, 525, 319.5, 239.5.
+    pub const PRIMESENSE: PinholeIntrinsics =
+        PinholeIntrinsics { fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5 };
+}
+
+/// How the pixels of a [`RangeImage`] relate to rays in the sensor frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum SensorModel {
+    /// Perspective camera; each pixel stores a point on its ray.
+    Pinhole(PinholeIntrinsics),
+    /// Parallel projection along +z: pixel (row, col) looks along the ray through
+    /// `(x0 + col * dx, y0 + row * dy, *)` (metres).
+    Orthographic {
+        /// x of column 0 (metres).
+        x0: f64,
+        /// y of row 0 (metres).
+        y0: f64,
+        /// Column spacing (metres, non-zero).
+        dx: f64,
+        /// Row spacing (metres, non-zero).
+        dy: f64,
+    },
+    /// A scanner with its own calibration that marr does not model in closed form (the
+    /// Cyberware scans of the Stanford repository, for example). Points are stored per pixel;
+    /// pixel -> point works by look-up, point -> pixel is unavailable.
+    Scanner {
+        /// Free-form description (scanner name, `obj_info` lines).
+        description: String,
+    },
+}
+
+impl SensorModel {
+    /// The pixel coordinates `(u = column, v = row)` of a sensor-frame point, if the model is
+    /// invertible and the point is in front of the sensor.
+    pub fn project(&self, p_in_sensor: &Point3<f64>) -> Option<Point2<f64>> {
+        match self {
+            SensorModel::Pinhole(k) => (p_in_sensor.z > 0.0).then(|| {
+                Point2::new(
+                    k.fx * p_in_sensor.x / p_in_sensor.z + k.cx,
+                    k.fy * p_in_sensor.y / p_in_sensor.z + k.cy,
+                )
+            }),
+            SensorModel::Orthographic { x0, y0, dx, dy } => Some(Point2::new(
+                (p_in_sensor.x - x0) / dx,
+                (p_in_sensor.y - y0) / dy,
+            )),
+            SensorModel::Scanner { .. } => None,
+        }
+    }
+
+    /// The sensor-frame point at pixel `(u, v)` with depth `z` (metres along the optical axis),
+    /// if the model has closed-form rays.
+    pub fn unproject(&self, u: f64, v: f64, z: f64) -> Option<Point3<f64>> {
+        match self {
+            SensorModel::Pinhole(k) => {
+                Some(Point3::new((u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z))
+            }
+            SensorModel::Orthographic { x0, y0, dx, dy } => {
+                Some(Point3::new(x0 + u * dx, y0 + v * dy, z))
+            }
+            SensorModel::Scanner { .. } => None,
+        }
+    }
+
+    /// A short name: `pinhole`, `orthographic` or `scanner`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            SensorModel::Pinhole(_) => "pinhole",
+            SensorModel::Orthographic { .. } => "orthographic",
+            SensorModel::Scanner { .. } => "scanner",
+        }
+    }
+}
+
+/// An organised grid of 3D points in the sensor frame (the 2.5-D sketch).
+///
+/// Pixel `(row, col)` is stored at index `row * width + col`. Invalid pixels (no return) have
+/// `valid[i] == false` and a NaN point. Points are metres in the sensor frame;
+/// `world_from_sensor` places the sensor in the world.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangeImage {
+    /// Number of columns.
+    pub width: usize,
+    /// Number of rows.
+    pub height: usize,
+    /// Row-major sensor-frame points (metres); NaN where invalid.
+    pub points: Vec<Point3<f64>>,
+    /// Row-major validity mask.
+    pub valid: Vec<bool>,
+    /// How pixels map to rays.
+    pub sensor: SensorModel,
+    /// Pose of the sensor in the world.
+    pub world_from_sensor: Isometry3<f64>,
+    /// Optional per-pixel colours.
+    pub colors: Option<Vec<Rgba>>,
+    /// Optional per-pixel labels (ground-truth surface or segment ids; 0 = none).
+    pub labels: Option<Vec<u32>>,
+    /// Further per-pixel scalars (intensity, confidence, ...).
+    pub scalars: Vec<ScalarField>,
+}
+
+fn nan_point() -> Point3<f64> {
+    Point3::new(f64::NAN, f64::NAN, f64::NAN)
+}
+
+fn finite(p: &Point3<f64>) -> bool {
+    p.x.is_finite() && p.y.is_finite() && p.z.is_finite()
+}
+
+impl RangeImage {
+    /// An image of `width x height` invalid pixels.
+    pub fn new(width: usize, height: usize, sensor: SensorModel) -> Self {
+        let n = width * height;
+        Self {
+            width,
+            height,
+            points: vec![nan_point(); n],
+            valid: vec![false; n],
+            sensor,
+            world_from_sensor: Isometry3::identity(),
+            colors: None,
+            labels: None,
+            scalars: Vec::new(),
+        }
+    }
+
+    /// An image from row-major points; a pixel is valid when its point is finite.
+    ///
+    /// # Errors
+    /// [`GeomError::LengthMismatch`] unless `points.len() == width * height`.
+    pub fn from_points(
+        width: usize,
+        height: usize,
+        points: Vec<Point3<f64>>,
+        sensor: SensorModel,
+    ) -> Result<Self, GeomError> {
+        if points.len() != width * height {
+            return Err(GeomError::LengthMismatch {
+                what: "range image points".into(),
+                expected: width * height,
+                got: points.len(),
+            });
+        }
+        let valid: Vec<bool> = points.iter().map(finite).collect();
+        let points = points
+            .into_iter()
+            .zip(&valid)
+            .map(|(p, &v)| if v { p } else { nan_point() })
+            .collect();
+        Ok(Self { points, valid, ..Self::new(width, height, sensor) })
+    }
+
+    /// Back-projects a row-major depth map (metres along the optical axis; `<= 0` or
+    /// non-finite = no return) through `sensor`.
+    ///
+    /// # Errors
+    /// [`GeomError::LengthMismatch`] on a wrong length, [`GeomError::InvalidParameter`] for a
+    /// sensor model without closed-form rays.
+    ///
+    /// # Example
+    /// ```
+    /// use marr_geom::{PinholeIntrinsics, RangeImage, SensorModel};
+    /// let k = PinholeIntrinsics { fx: 2.0, fy: 2.0, cx: 0.5, cy: 0.5 };
+    /// let img = RangeImage::from_depth(2, 2, &[1.0, 1.0, 0.0, 1.0], SensorModel::Pinhole(k)).unwrap();
+    /// assert_eq!(img.valid_count(), 3);
+    /// ```
+    pub fn from_depth(
+        width: usize,
+        height: usize,
+        depth: &[f64],
+        sensor: SensorModel,
+    ) -> Result<Self, GeomError> {
+        if depth.len() != width * height {
+            return Err(GeomError::LengthMismatch {
+                what: "depth map".into(),
+                expected: width * height,
+                got: depth.len(),
+            });
+        }
+        if sensor.unproject(0.0, 0.0, 1.0).is_none() {
+            return Err(GeomError::InvalidParameter {
+                name: "sensor",
+                reason: "depth maps need a pinhole or orthographic model".into(),
+            });
+        }
+        let mut img = Self::new(width, height, sensor);
+        for (i, &z) in depth.iter().enumerate() {
+            if z.is_finite() && z > 0.0 {
+                let (r, c) = (i / width, i % width);
+                if let Some(p) = img.sensor.unproject(c as f64, r as f64, z) {
+                    img.points[i] = p;
+                    img.valid[i] = true;
+                }
+            }
+        }
+        Ok(img)
+    }
+
+    /// Number of pixels (`width * height`).
+    pub fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    /// Whether the grid has no pixel.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Row-major index of `(row, col)`.
+    #[inline]
+    pub fn index(&self, row: usize, col: usize) -> usize {
+        row * self.width + col
+    }
+
+    /// The point at `(row, col)` if that pixel is inside the grid and valid.
+    #[inline]
+    pub fn get(&self, row: usize, col: usize) -> Option<Point3<f64>> {
+        if row < self.height && col < self.width {
+            let i = self.index(row, col);
+            self.valid[i].then(|| self.points[i])
+        } else {
+            None
+        }
+    }
+
+    /// Sets pixel `(row, col)` to `p` (valid if finite).
+    ///
+    /// # Errors
+    /// [`GeomError::InvalidParameter`] if the pixel is outside the grid.
+    pub fn set(&mut self, row: usize, col: usize, p: Point3<f64>) -> Result<(), GeomError> {
+        if row >= self.height || col >= self.width {
+            return Err(GeomError::InvalidParameter {
+                name: "pixel",
+                reason: format!("({row}, {col}) outside {}x{}", self.height, self.width),
+            });
+        }
+        let i = self.index(row, col);
+        self.valid[i] = finite(&p);
+        self.points[i] = if self.valid[i] { p } else { nan_point() };
+        Ok(())
+    }
+
+    /// Number of valid pixels.
+    pub fn valid_count(&self) -> usize {
+        self.valid.iter().filter(|&&v| v).count()
+    }
+
+    /// Depth (sensor-frame z, metres) of each pixel, NaN where invalid.
+    pub fn depth_map(&self) -> Vec<f64> {
+        self.points
+            .iter()
+            .zip(&self.valid)
+            .map(|(p, &v)| if v { p.z } else { f64::NAN })
+            .collect()
+    }
+
+    /// The pixel `(u = col, v = row)` a sensor-frame point projects to, through the sensor
+    /// model; `None` for a [`SensorModel::Scanner`] or a point behind a pinhole camera.
+    pub fn pixel_of(&self, p_in_sensor: &Point3<f64>) -> Option<Point2<f64>> {
+        self.sensor.project(p_in_sensor)
+    }
+
+    /// Bounding box of the valid points (sensor frame).
+    pub fn bounding_box(&self) -> Option<Aabb> {
+        Aabb::from_points(self.points.iter().zip(&self.valid).filter(|(_, &v)| v).map(|(p, _)| p))
+    }
+
+    /// Flattens the valid pixels into a cloud in the sensor frame, keeping colours, labels,
+    /// scalars and each point's pixel index (`pixel_of_point`); `viewpoint` is set to
+    /// `world_from_sensor`.
+    pub fn to_cloud(&self) -> PointCloud {
+        let idx: Vec<usize> = (0..self.len()).filter(|&i| self.valid[i]).collect();
+        PointCloud {
+            points: idx.iter().map(|&i| self.points[i]).collect(),
+            normals: None,
+            colors: self.colors.as_ref().map(|c| idx.iter().map(|&i| c[i]).collect()),
+            labels: self.labels.as_ref().map(|l| idx.iter().map(|&i| l[i]).collect()),
+            scalars: self
+                .scalars
+                .iter()
+                .map(|s| ScalarField {
+                    name: s.name.clone(),
+                    kind: s.kind,
+                    values: idx.iter().map(|&i| s.values[i]).collect(),
+                })
+                .collect(),
+            viewpoint: Some(self.world_from_sensor),
+            pixel_of_point: Some(idx.iter().map(|&i| i as u32).collect()),
+        }
+    }
+
+    /// Checks array lengths and that invalid pixels hold NaN and valid ones finite points.
+    ///
+    /// # Errors
+    /// [`GeomError::LengthMismatch`] or [`GeomError::NonFinite`].
+    pub fn validate(&self) -> Result<(), GeomError> {
+        let n = self.len();
+        let check = |what: &str, got: usize| {
+            if got != n {
+                Err(GeomError::LengthMismatch { what: what.into(), expected: n, got })
+            } else {
+                Ok(())
+            }
+        };
+        check("points", self.points.len())?;
+        check("valid", self.valid.len())?;
+        if let Some(c) = &self.colors {
+            check("colors", c.len())?;
+        }
+        if let Some(l) = &self.labels {
+            check("labels", l.len())?;
+        }
+        for s in &self.scalars {
+            check(&s.name, s.values.len())?;
+        }
+        for (i, (p, &v)) in self.points.iter().zip(&self.valid).enumerate() {
+            if v && !finite(p) {
+                return Err(GeomError::NonFinite { index: i });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pinhole_round_trip() {
+        let s = SensorModel::Pinhole(PinholeIntrinsics::PRIMESENSE);
+        let p = s.unproject(100.0, 50.0, 2.0).unwrap();
+        let uv = s.project(&p).unwrap();
+        assert!((uv.x - 100.0).abs() < 1e-12 && (uv.y - 50.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn to_cloud_keeps_pixel_index() {
+        let s = SensorModel::Orthographic { x0: 0.0, y0: 0.0, dx: 0.1, dy: 0.1 };
+        let img = RangeImage::from_depth(3, 2, &[1.0, f64::NAN, 1.0, 0.0, 2.0, 1.0], s).unwrap();
+        let c = img.to_cloud();
+        assert_eq!(c.pixel_of_point.unwrap(), vec![0, 2, 4, 5]);
+        assert_eq!(c.points[2], Point3::new(0.1, 0.1, 2.0));
+    }
+}

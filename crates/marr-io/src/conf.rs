@@ -1,0 +1,1 @@
+//! Stanford `.conf` view-pose files (in progress).

@@ -1,0 +1,45 @@
+//! # marr-io — reading and writing range data, clouds and meshes
+//!
+//! **In:** files (or byte slices). **Out:** [`Document`]s holding a [`Geometry`] — a
+//! `PointCloud`, a `RangeImage` or a `TriangleMesh` from `marr-geom` — plus what the file
+//! said about itself ([`Meta`]: comments, `obj_info`, encoding, unit). **Next:**
+//! `marr-features` and the rest of the pipeline work on the geometry.
+//!
+//! The format is detected from the content ([`detect_format`]), never trusted from the file
+//! extension alone. Every reader checks counts in headers against the bytes actually present
+//! before allocating, and reports errors as [`IoError`] with the file and the line or byte
+//! offset.
+//!
+//! | format | read | write | notes |
+//! |---|---|---|---|
+//! | PLY | ascii, binary LE/BE, any scalar type | same | Stanford `range_grid` -> range image |
+//! | PCD v0.5/v0.7 | ascii, binary, binary_compressed (LZF) | same | organised -> range image, VIEWPOINT |
+//! | OBJ | v, vn, f (polygons fan-triangulated) | yes | |
+//! | STL | ascii, binary (even starting with `solid`) | both | |
+//! | OFF | OFF, COFF, NOFF | yes | |
+//! | XYZ / PTS | whitespace columns | yes | |
+//! | VTK legacy | ASCII POLYDATA | no | |
+//! | depth PNG / TIFF | 16-bit, with pinhole intrinsics | yes | depth scale per dataset |
+//! | Stanford `.conf` | view poses | yes | |
+//!
+//! Units: PLY, PCD, OBJ, STL, OFF and XYZ carry no unit; values are taken as metres unless
+//! the caller sets [`ReadOptions::unit`]. Depth images are converted to metres by
+//! [`ReadOptions::depth_units_per_m`].
+
+pub mod conf;
+pub mod depth;
+pub mod error;
+pub mod format;
+pub mod obj;
+pub mod off;
+pub mod pcd;
+pub mod ply;
+pub mod stl;
+pub mod vtk;
+pub mod xyz;
+
+pub use error::{IoError, Location};
+pub use format::{
+    detect_format, read_bytes, read_path, write_path, Document, Encoding, Format, Geometry,
+    LengthUnit, Meta, ReadOptions, WriteOptions,
+};
