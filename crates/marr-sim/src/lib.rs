@@ -1,1 +1,7 @@
-//! placeholder
+//! # marr-sim — synthetic range data with ground truth
+//!
+//! **In:** analytic or CAD surfaces and a sensor. **Out:** `RangeImage`s and clouds with
+//! per-pixel ground truth (normals, curvatures, labels), from fixed seeds. **Next:** tests,
+//! the demo and benchmarks feed these to `marr-features` and later stages.
+
+pub mod analytic;
