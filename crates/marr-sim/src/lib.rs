@@ -5,3 +5,4 @@
 //! the demo and benchmarks feed these to `marr-features` and later stages.
 
 pub mod analytic;
+pub mod clouds;

@@ -1,1 +1,21 @@
-//! placeholder
+//! # marr — 3D vision on range data
+//!
+//! The facade crate: re-exports the library crates under short names and holds
+//! [`pipelines`], the end-to-end workflows the `marr` command (and later the Python package)
+//! call. Every pipeline works on in-memory types; reading and writing files stays in the
+//! shells.
+//!
+//! | module | crate | holds |
+//! |---|---|---|
+//! | [`geom`] | `marr-geom` | clouds, range images, meshes, poses, neighbourhoods, filters |
+//! | [`io`] | `marr-io` | PLY, PCD, OBJ, STL, OFF, XYZ, VTK, depth images, Stanford `.conf` |
+//! | [`sim`] | `marr-sim` | analytic scenes with ground truth |
+//! | [`features`] | `marr-features` | normals, curvature, shape index, HK maps |
+
+pub use marr_features as features;
+pub use marr_geom as geom;
+pub use marr_io as io;
+pub use marr_sim as sim;
+
+pub mod pipelines;
+pub mod render;
