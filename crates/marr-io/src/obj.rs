@@ -1,21 +1,291 @@
-//! OBJ reader and writer (in progress).
+//! Wavefront OBJ reader and writer (geometry only).
+//!
+//! **Read:** `v x y z [w]` and `v x y z r g b` (colours as floats 0..=1, kept only if every
+//! vertex has them), `vn`, and `f` with corners `v`, `v/vt`, `v//vn` or `v/vt/vn`; indices
+//! are 1-based, negative ones count back from the last element defined so far. Polygons are
+//! fan-triangulated from their first corner. `vt`, `o`, `g`, `s`, `usemtl`, `mtllib` and other
+//! statements are ignored; `l` (lines) and `p` (points) only mark the file as holding no
+//! surface. `#` lines are kept in [`crate::Meta::comments`]; a trailing `\` continues a line.
+//!
+//! A file with at least one `f` is a [`Geometry::Mesh`]; otherwise (vertices only, lines or
+//! points) a [`Geometry::Cloud`] of all `v`, with normals when there are exactly as many
+//! `vn` as `v` (the order of a point export).
+//!
+//! **Vertex normals** come from `vn` only when the faces map them one per vertex: every face
+//! corner names a `vn`, and every corner of the same vertex names the same normal (same index,
+//! or an identical vector). Otherwise (faceted `vn` per face corner, missing ones) the mesh
+//! has no vertex normals; recompute them. Vertices no face uses get a NaN normal.
+//!
+//! **Write:** `v` (with `r g b` when the mesh has colours), `vn` when it has normals, and
+//! `f a//a b//b c//c` (or `f a b c`); numbers in shortest round-trip form. A cloud (or a
+//! range image's valid pixels) is written as `v` / `vn` lines.
+//!
+//! Written by hand: the geometry subset of OBJ is small; crates such as `tobj` do not report
+//! errors with line numbers or keep the per-vertex normal rule above.
 
-use crate::{Document, IoError, ReadOptions, WriteOptions};
+use crate::xyz::{empty_file, fmt_f64, line_str, lines, parse_f64};
+use crate::{Document, Encoding, Geometry, IoError, Location, Meta, ReadOptions, WriteOptions};
+use marr_geom::{Point3, PointCloud, Rgba, TriangleMesh, Vector3};
 use std::io::Write;
 use std::path::Path;
 
-/// Reads a OBJ file from memory.
-///
-/// # Errors
-/// [`IoError`] naming the file and position.
-pub fn read(_bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, IoError> {
-    Err(IoError::Unsupported { format: "OBJ", path: path.to_path_buf(), what: "reading (in progress)".into() })
+const FORMAT: &str = "OBJ";
+
+const NO_NORMAL: u32 = u32::MAX;
+
+/// Resolves an OBJ index (1-based, or negative = relative) against `count` elements.
+fn resolve(tok: &str, count: usize, what: &str, path: &Path, no: usize) -> Result<u32, IoError> {
+    let err = |m: String| IoError::parse(FORMAT, path, Location::Line(no), m);
+    let i: i64 = tok
+        .parse()
+        .map_err(|_| err(format!("expected a {what} index, got {tok:?}")))?;
+    let r = if i > 0 {
+        i - 1
+    } else if i < 0 {
+        count as i64 + i
+    } else {
+        return Err(err(format!(
+            "{what} index 0 is invalid (OBJ indices start at 1)"
+        )));
+    };
+    if r < 0 || r as usize >= count || r >= i64::from(u32::MAX) {
+        return Err(err(format!(
+            "{what} index {i} out of range ({count} defined so far)"
+        )));
+    }
+    Ok(r as u32)
 }
 
-/// Writes a document as OBJ.
+/// Reads an OBJ file from memory.
 ///
 /// # Errors
-/// [`IoError::CannotWrite`] when the geometry does not fit.
-pub fn write(_doc: &Document, _opts: &WriteOptions, _out: &mut dyn Write, path: &Path) -> Result<(), IoError> {
-    Err(IoError::Unsupported { format: "OBJ", path: path.to_path_buf(), what: "writing (in progress)".into() })
+/// [`IoError::Parse`] with the line for a malformed number, a face with fewer than 3
+/// corners, or an index that is 0 or refers past the elements defined so far; an empty file.
+///
+/// # Example
+/// ```
+/// let obj = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n";
+/// let doc = marr_io::obj::read(obj, "q.obj".as_ref(), &Default::default()).unwrap();
+/// let marr_io::Geometry::Mesh(m) = doc.geometry else { panic!() };
+/// assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
+/// ```
+pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, IoError> {
+    let mut meta = Meta {
+        encoding: Some(Encoding::Ascii),
+        ..Default::default()
+    };
+    let mut vertices: Vec<Point3<f64>> = Vec::new();
+    let mut colors: Vec<Rgba> = Vec::new();
+    let mut all_colored = true;
+    let mut normals: Vec<Vector3<f64>> = Vec::new();
+    let mut faces: Vec<[u32; 3]> = Vec::new();
+    // Per vertex: the vn index its corners name (NO_NORMAL = none yet).
+    let mut vn_of: Vec<u32> = Vec::new();
+    let mut normals_ok = true;
+    let mut any_statement = false;
+    let mut poly: Vec<(u32, u32)> = Vec::with_capacity(8);
+    let mut pending = String::new();
+    let mut pending_no = 0usize;
+    for (no, raw) in lines(bytes) {
+        let s = line_str(FORMAT, path, no, raw)?;
+        if let Some(head) = s.trim_end().strip_suffix('\\') {
+            if pending.is_empty() {
+                pending_no = no;
+            }
+            pending.push_str(head);
+            pending.push(' ');
+            continue;
+        }
+        let joined;
+        let (no, s) = if pending.is_empty() {
+            (no, s)
+        } else {
+            pending.push_str(s);
+            joined = std::mem::take(&mut pending);
+            (pending_no, joined.as_str())
+        };
+        let s = s.trim();
+        if s.is_empty() {
+            continue;
+        }
+        if let Some(c) = s.strip_prefix('#') {
+            meta.comments.push(c.trim().to_string());
+            continue;
+        }
+        any_statement = true;
+        let mut toks = s.split_ascii_whitespace();
+        let kw = toks.next().unwrap_or("");
+        let err = |m: String| IoError::parse(FORMAT, path, Location::Line(no), m);
+        match kw {
+            "v" => {
+                let vals: Vec<&str> = toks.collect();
+                if vals.len() < 3 {
+                    return Err(err(format!("`v` needs 3 coordinates, got {}", vals.len())));
+                }
+                let f = |k: usize| parse_f64(FORMAT, path, no, vals[k], "a vertex coordinate");
+                vertices.push(Point3::new(f(0)?, f(1)?, f(2)?));
+                if vals.len() >= 6 {
+                    let q = |x: f64| (x * 255.0).round().clamp(0.0, 255.0) as u8;
+                    colors.push([q(f(3)?), q(f(4)?), q(f(5)?), 255]);
+                } else {
+                    all_colored = false;
+                }
+                vn_of.push(NO_NORMAL);
+            }
+            "vn" => {
+                let vals: Vec<&str> = toks.collect();
+                if vals.len() < 3 {
+                    return Err(err(format!("`vn` needs 3 components, got {}", vals.len())));
+                }
+                let f = |k: usize| parse_f64(FORMAT, path, no, vals[k], "a normal component");
+                normals.push(Vector3::new(f(0)?, f(1)?, f(2)?));
+            }
+            "f" | "fo" => {
+                poly.clear();
+                for t in toks {
+                    let mut parts = t.split('/');
+                    let v = resolve(
+                        parts.next().unwrap_or(""),
+                        vertices.len(),
+                        "vertex",
+                        path,
+                        no,
+                    )?;
+                    let _vt = parts.next();
+                    let n = match parts.next() {
+                        Some(n) if !n.is_empty() => resolve(n, normals.len(), "normal", path, no)?,
+                        _ => NO_NORMAL,
+                    };
+                    poly.push((v, n));
+                }
+                if poly.len() < 3 {
+                    return Err(err(format!(
+                        "a face needs at least 3 corners, got {}",
+                        poly.len()
+                    )));
+                }
+                for &(v, n) in &poly {
+                    if n == NO_NORMAL {
+                        normals_ok = false;
+                        continue;
+                    }
+                    let slot = &mut vn_of[v as usize];
+                    if *slot == NO_NORMAL {
+                        *slot = n;
+                    } else if *slot != n && normals[*slot as usize] != normals[n as usize] {
+                        normals_ok = false;
+                    }
+                }
+                for j in 1..poly.len() - 1 {
+                    faces.push([poly[0].0, poly[j].0, poly[j + 1].0]);
+                }
+            }
+            _ => {} // vt, l, p, o, g, s, usemtl, mtllib, ...: no geometry marr keeps.
+        }
+    }
+    if !any_statement {
+        return Err(empty_file(FORMAT, path));
+    }
+    let colors = (all_colored && !vertices.is_empty()).then_some(colors);
+    if faces.is_empty() {
+        let normals = (!normals.is_empty() && normals.len() == vertices.len()).then_some(normals);
+        let cloud = PointCloud {
+            points: vertices,
+            normals,
+            colors,
+            ..Default::default()
+        };
+        return Ok(Document {
+            geometry: Geometry::Cloud(cloud),
+            meta,
+        });
+    }
+    let vertex_normals = (normals_ok && !normals.is_empty()).then(|| {
+        let nan = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
+        vn_of
+            .iter()
+            .map(|&n| {
+                if n == NO_NORMAL {
+                    nan
+                } else {
+                    normals[n as usize]
+                }
+            })
+            .collect()
+    });
+    let mesh = TriangleMesh {
+        vertices,
+        faces,
+        vertex_normals,
+        vertex_colors: colors,
+        ..Default::default()
+    };
+    Ok(Document {
+        geometry: Geometry::Mesh(mesh),
+        meta,
+    })
+}
+
+/// Writes a document as OBJ (`v`, `vn`, `f`).
+///
+/// # Errors
+/// [`IoError::Io`] when the output fails.
+pub fn write(
+    doc: &Document,
+    _opts: &WriteOptions,
+    out: &mut dyn Write,
+    path: &Path,
+) -> Result<(), IoError> {
+    let (points, normals, colors, faces): (_, _, _, &[[u32; 3]]) = match &doc.geometry {
+        Geometry::Mesh(m) => (
+            m.vertices.clone(),
+            m.vertex_normals.clone(),
+            m.vertex_colors.clone(),
+            &m.faces,
+        ),
+        g => {
+            let c = g.to_cloud();
+            (c.points, c.normals, c.colors, &[])
+        }
+    };
+    let mut s = String::with_capacity(points.len() * 80 + faces.len() * 32 + 64);
+    s.push_str("# written by marr\n");
+    for c in &doc.meta.comments {
+        for l in c.lines() {
+            s.push_str(&format!("# {l}\n"));
+        }
+    }
+    for (i, p) in points.iter().enumerate() {
+        s.push_str(&format!(
+            "v {} {} {}",
+            fmt_f64(p.x),
+            fmt_f64(p.y),
+            fmt_f64(p.z)
+        ));
+        if let Some(c) = colors.as_ref().and_then(|c| c.get(i)) {
+            let f = |x: u8| fmt_f64(f64::from(x) / 255.0);
+            s.push_str(&format!(" {} {} {}", f(c[0]), f(c[1]), f(c[2])));
+        }
+        s.push('\n');
+    }
+    if let Some(ns) = &normals {
+        for n in ns {
+            s.push_str(&format!(
+                "vn {} {} {}\n",
+                fmt_f64(n.x),
+                fmt_f64(n.y),
+                fmt_f64(n.z)
+            ));
+        }
+    }
+    for f in faces {
+        let (a, b, c) = (f[0] + 1, f[1] + 1, f[2] + 1);
+        if normals.is_some() {
+            s.push_str(&format!("f {a}//{a} {b}//{b} {c}//{c}\n"));
+        } else {
+            s.push_str(&format!("f {a} {b} {c}\n"));
+        }
+    }
+    out.write_all(s.as_bytes())
+        .map_err(crate::format::write_err(path))
 }
