@@ -37,6 +37,7 @@ pub(crate) fn read_document(bytes: &[u8], path: &Path) -> Result<Document, IoErr
                 data: body,
                 pos: 0,
                 line: header.body_line,
+                last_line: header.body_line,
                 path,
             };
             read_elements(&header, &mut src)?
@@ -93,27 +94,8 @@ fn read_elements<S: Source>(h: &Header, src: &mut S) -> Result<Parts, IoError> {
     let mut faces: Option<Faces> = None;
     let mut grid: Option<Grid> = None;
     for el in &h.elements {
-        if el.props.is_empty() || el.count == 0 {
-            // nothing to read (and nothing to allocate)
-            if el.name == "vertex" && vertex.is_none() {
-                vertex = Some(VertexTable {
-                    el: el.clone(),
-                    cols: vec![Vec::new(); el.props.len()],
-                });
-            }
-            if el.name == "face" && faces.is_none() && el.count == 0 {
-                faces = Some(Faces {
-                    tris: Vec::new(),
-                    labels: None,
-                    max_index: None,
-                });
-            }
-            if el.name == "range_grid" && grid.is_none() && el.count == 0 {
-                grid = Some(Grid {
-                    pixels: Vec::new(),
-                    line: el.line,
-                });
-            }
+        if el.props.is_empty() {
+            // records without properties occupy no bytes: nothing to read or allocate
             continue;
         }
         src.check_fits(el)?;

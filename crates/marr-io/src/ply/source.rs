@@ -176,6 +176,8 @@ pub(crate) struct Ascii<'a> {
     pub data: &'a [u8],
     pub pos: usize,
     pub line: usize,
+    /// Line of the last token read (where a file that ends early ends).
+    pub last_line: usize,
     pub path: &'a Path,
 }
 
@@ -194,6 +196,9 @@ impl<'a> Ascii<'a> {
             i += 1;
         }
         let start = i;
+        if start < data.len() {
+            self.last_line = self.line;
+        }
         while let Some(&b) = data.get(i) {
             if b.is_ascii_whitespace() {
                 break;
@@ -205,7 +210,7 @@ impl<'a> Ascii<'a> {
             return Err(IoError::parse(
                 FORMAT,
                 self.path,
-                Location::Line(self.line),
+                Location::Line(self.last_line),
                 format!("file ends early: {}", what()),
             ));
         }
