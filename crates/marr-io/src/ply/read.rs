@@ -13,6 +13,10 @@ use std::path::Path;
 struct VertexTable {
     el: Element,
     cols: Vec<Vec<f64>>,
+    /// Binary fast path: x y z decoded straight into points (their columns are then empty).
+    xyz: Option<Vec<Point3<f64>>>,
+    /// Binary fast path: nx ny nz decoded straight into vectors (not yet normalised).
+    nxyz: Option<Vec<Vector3<f64>>>,
 }
 
 struct Faces {
@@ -138,16 +142,47 @@ fn read_vertex<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<VertexT
         let len = n.saturating_mul(rec);
         let what = || format!("{n} vertex records of {rec} bytes");
         let body = src.block(len, &what)?;
+        let mut offsets = Vec::with_capacity(el.props.len());
         let mut off = 0usize;
-        for (pi, p) in el.props.iter().enumerate() {
+        for p in &el.props {
+            offsets.push(off);
             if let Property::Scalar { kind, .. } = p {
-                cols[pi] = column(body, rec, off, *kind, big);
                 off += kind.size();
+            }
+        }
+        let mut done = vec![false; el.props.len()];
+        let xyz = triple(
+            el,
+            &offsets,
+            &mut done,
+            [&["x"], &["y"], &["z"]],
+            body,
+            rec,
+            big,
+        );
+        let nxyz = triple(
+            el,
+            &offsets,
+            &mut done,
+            [
+                &NORMAL_NAMES[0][..],
+                &NORMAL_NAMES[1][..],
+                &NORMAL_NAMES[2][..],
+            ],
+            body,
+            rec,
+            big,
+        );
+        for (pi, p) in el.props.iter().enumerate() {
+            if let (Property::Scalar { kind, .. }, false) = (p, done[pi]) {
+                cols[pi] = column(body, rec, offsets[pi], *kind, big);
             }
         }
         return Ok(VertexTable {
             el: el.clone(),
             cols,
+            xyz: xyz.map(|v| v.into_iter().map(Point3::from).collect()),
+            nxyz: nxyz.map(|v| v.into_iter().map(Vector3::from).collect()),
         });
     }
     for (pi, p) in el.props.iter().enumerate() {
@@ -172,7 +207,64 @@ fn read_vertex<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<VertexT
     Ok(VertexTable {
         el: el.clone(),
         cols,
+        xyz: None,
+        nxyz: None,
     })
+}
+
+/// Decodes three same-typed float properties (x y z, or nx ny nz) of fixed-size records in
+/// one pass, marking them `done`; `None` when they are absent or of mixed / integer types.
+fn triple(
+    el: &Element,
+    offsets: &[usize],
+    done: &mut [bool],
+    names: [&[&str]; 3],
+    body: &[u8],
+    rec: usize,
+    big: bool,
+) -> Option<Vec<[f64; 3]>> {
+    let mut idx = [0usize; 3];
+    let mut kinds = [ScalarKind::F32; 3];
+    for k in 0..3 {
+        idx[k] = el.props.iter().position(|p| names[k].contains(&p.name()))?;
+        match el.props.get(idx[k]) {
+            Some(Property::Scalar { kind, .. }) => kinds[k] = *kind,
+            _ => return None,
+        }
+    }
+    if kinds[0] != kinds[1] || kinds[1] != kinds[2] {
+        return None;
+    }
+    let o = idx.map(|i| offsets.get(i).copied().unwrap_or(0));
+    macro_rules! tri {
+        ($t:ty, $n:expr) => {
+            body.chunks_exact(rec)
+                .map(|r| {
+                    let g = |off: usize| match r.get(off..off + $n) {
+                        Some(b) => {
+                            let a: [u8; $n] = b.try_into().unwrap_or([0u8; $n]);
+                            if big {
+                                <$t>::from_be_bytes(a) as f64
+                            } else {
+                                <$t>::from_le_bytes(a) as f64
+                            }
+                        }
+                        None => f64::NAN,
+                    };
+                    [g(o[0]), g(o[1]), g(o[2])]
+                })
+                .collect()
+        };
+    }
+    let out = match kinds[0] {
+        ScalarKind::F32 => tri!(f32, 4),
+        ScalarKind::F64 => tri!(f64, 8),
+        _ => return None,
+    };
+    for i in idx {
+        done[i] = true;
+    }
+    Some(out)
 }
 
 /// Decodes one property of every fixed-size record in `body`.
@@ -351,8 +443,17 @@ const COLOR_NAMES: [[&str; 2]; 4] = [
     ["alpha", "diffuse_alpha"],
 ];
 
-fn attributes(v: VertexTable, path: &Path) -> Result<Attributes, IoError> {
-    let VertexTable { el, mut cols } = v;
+fn attributes(
+    v: VertexTable,
+    path: &Path,
+    want_normal_fields: bool,
+) -> Result<Attributes, IoError> {
+    let VertexTable {
+        el,
+        mut cols,
+        xyz,
+        nxyz,
+    } = v;
     let find = |names: &[&str]| {
         el.props.iter().position(
             |p| matches!(p, Property::Scalar { name, .. } if names.contains(&name.as_str())),
@@ -375,18 +476,26 @@ fn attributes(v: VertexTable, path: &Path) -> Result<Attributes, IoError> {
         used[i] = true;
         std::mem::take(&mut cols[i])
     };
-    let (xs, ys, zs) = (
-        take(ix, &mut cols, &mut used),
-        take(iy, &mut cols, &mut used),
-        take(iz, &mut cols, &mut used),
-    );
-    let points: Vec<Point3<f64>> = xs
-        .iter()
-        .zip(&ys)
-        .zip(&zs)
-        .map(|((&x, &y), &z)| Point3::new(x, y, z))
-        .collect();
-    drop((xs, ys, zs));
+    let points: Vec<Point3<f64>> = match xyz {
+        Some(p) => {
+            for i in [ix, iy, iz] {
+                used[i] = true;
+            }
+            p
+        }
+        None => {
+            let (xs, ys, zs) = (
+                take(ix, &mut cols, &mut used),
+                take(iy, &mut cols, &mut used),
+                take(iz, &mut cols, &mut used),
+            );
+            xs.iter()
+                .zip(&ys)
+                .zip(&zs)
+                .map(|((&x, &y), &z)| Point3::new(x, y, z))
+                .collect()
+        }
+    };
 
     let normal_idx = [
         find(&NORMAL_NAMES[0]),
@@ -395,7 +504,19 @@ fn attributes(v: VertexTable, path: &Path) -> Result<Attributes, IoError> {
     ];
     let mut normals = None;
     let mut normal_fields = Vec::new();
-    if let [Some(a), Some(b), Some(c)] = normal_idx {
+    if let ([Some(a), Some(b), Some(c)], Some(raw)) = (normal_idx, nxyz) {
+        for (k, i) in [a, b, c].into_iter().enumerate() {
+            used[i] = true;
+            if want_normal_fields {
+                normal_fields.push(ScalarField {
+                    name: el.props[i].name().to_string(),
+                    kind: kind_of(i),
+                    values: raw.iter().map(|v| v[k]).collect(),
+                });
+            }
+        }
+        normals = Some(raw.into_iter().map(unit_normal).collect());
+    } else if let [Some(a), Some(b), Some(c)] = normal_idx {
         for i in [a, b, c] {
             let name = el.props[i].name().to_string();
             normal_fields.push(ScalarField {
@@ -515,7 +636,7 @@ fn assemble(
             "faces or range_grid without element vertex",
         ));
     };
-    let a = attributes(vertex, path)?;
+    let a = attributes(vertex, path, grid.is_some())?;
     let nv = a.points.len();
     if let Some(g) = grid {
         return range_image(h, a, g, path).map(Geometry::Range);
