@@ -1,21 +1,427 @@
-//! Depth images (16-bit PNG / TIFF) with pinhole intrinsics (in progress).
+//! Depth images: 16-bit grey PNG and TIFF with pinhole intrinsics, and Open3D's camera JSON.
+//!
+//! **Reading.** A 16-bit single-channel image (PNG through the `png` crate, TIFF through the
+//! `tiff` crate) becomes a [`Geometry::Range`] built by [`RangeImage::from_depth`] with
+//! [`SensorModel::Pinhole`]: depth in metres is `value / ReadOptions::depth_units_per_m`
+//! (1000 for Redwood / PrimeSense / Kinect millimetres, 5000 for TUM), 0 means no return, and
+//! depths at or beyond `ReadOptions::max_depth_m` are treated as no return too. The
+//! intrinsics are `ReadOptions::intrinsics`, or the PrimeSense default (525, 525, 319.5,
+//! 239.5) when none is given — pass the real ones ([`read_intrinsics_json`]) for any other
+//! camera. Anything but 16-bit grey (8-bit PNG, RGB, float TIFF) is an error that says what
+//! the file holds; the decoders' own memory limits (64 MiB for PNG, 256 MiB for TIFF) bound
+//! what a lying header can make them allocate.
+//!
+//! **Writing.** A range image whose sensor is pinhole or orthographic is written as 16-bit
+//! grey PNG ([`Format::DepthPng`]) or uncompressed TIFF ([`Format::DepthTiff`]) holding
+//! `round(z * depth_units_per_m)` (`WriteOptions::depth_units_per_m`, default 1000 =
+//! millimetres). Quantisation: the stored depth is within `0.5 / depth_units_per_m` metres of
+//! the point's z (0.5 mm at the default); depths beyond `65535 / depth_units_per_m` saturate
+//! at 65535; invalid pixels, and depths that round to 0, are written as 0 (no return). Only
+//! z is stored: x and y are recovered from the pixel and the intrinsics on reading, and the
+//! intrinsics themselves are not in the image (write them with [`write_intrinsics_json`]).
+//!
+//! Written by hand: only the mapping between pixels and metres; decoding and encoding are
+//! the `png` and `tiff` crates', JSON is `serde_json`'s.
 
-use crate::{Document, Format, IoError, ReadOptions, WriteOptions};
-use std::io::Write;
+use crate::{Document, Format, Geometry, IoError, Location, Meta, ReadOptions, WriteOptions};
+use marr_geom::{GeomError, PinholeIntrinsics, RangeImage, SensorModel};
+use std::io::{Cursor, Write};
 use std::path::Path;
 
-/// Reads a 16-bit depth image into a range image.
-///
-/// # Errors
-/// [`IoError`] naming the file.
-pub fn read(_bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, IoError> {
-    Err(IoError::Unsupported { format: "depth", path: path.to_path_buf(), what: "reading (in progress)".into() })
+/// A pinhole camera as Open3D's `PinholeCameraIntrinsic` JSON holds it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraIntrinsics {
+    /// Focal lengths and principal point (pixels).
+    pub intrinsics: PinholeIntrinsics,
+    /// Image width (pixels).
+    pub width: usize,
+    /// Image height (pixels).
+    pub height: usize,
 }
 
-/// Writes a range image as a 16-bit depth image.
+/// 16-bit depth samples as stored in the file, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthPixels {
+    /// Number of columns.
+    pub width: usize,
+    /// Number of rows.
+    pub height: usize,
+    /// Stored values (`depth_units_per_m` per metre; 0 = no return).
+    pub values: Vec<u16>,
+}
+
+fn invalid_option(name: &'static str, reason: String, path: &Path) -> IoError {
+    IoError::Geometry {
+        path: path.to_path_buf(),
+        source: GeomError::InvalidParameter { name, reason },
+    }
+}
+
+fn decode_png(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
+    let err = |m: String| IoError::parse("depth PNG", path, Location::File, m);
+    let mut dec = png::Decoder::new(Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let info = reader.info();
+    let (w, h, color, depth) = (info.width, info.height, info.color_type, info.bit_depth);
+    if color != png::ColorType::Grayscale || depth != png::BitDepth::Sixteen {
+        return Err(IoError::Unsupported {
+            format: "depth PNG",
+            path: path.to_path_buf(),
+            what: format!(
+                "depth PNG must be 16-bit grey, got {}-bit {color:?}",
+                depth as u8
+            ),
+        });
+    }
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| err(format!("{w} x {h} pixels is too large")))?;
+    let mut buf = vec![0u8; size];
+    reader
+        .next_frame(&mut buf)
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let (w, h) = (w as usize, h as usize);
+    let n = w * h;
+    if buf.len() < 2 * n {
+        return Err(err(format!(
+            "decoded {} bytes for {w} x {h} 16-bit pixels",
+            buf.len()
+        )));
+    }
+    let values = buf[..2 * n]
+        .chunks_exact(2)
+        .map(|c| u16::from_be_bytes([c[0], c[1]]))
+        .collect();
+    Ok(DepthPixels {
+        width: w,
+        height: h,
+        values,
+    })
+}
+
+fn decode_tiff(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
+    use tiff::decoder::{Decoder, DecodingResult};
+    let err = |m: String| IoError::parse("depth TIFF", path, Location::File, m);
+    let mut dec =
+        Decoder::new(Cursor::new(bytes)).map_err(|e| err(format!("cannot decode: {e}")))?;
+    let (w, h) = dec
+        .dimensions()
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let color = dec
+        .colortype()
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    if color != tiff::ColorType::Gray(16) {
+        return Err(IoError::Unsupported {
+            format: "depth TIFF",
+            path: path.to_path_buf(),
+            what: format!("depth TIFF must be 16-bit grey, got {color:?}"),
+        });
+    }
+    let img = dec
+        .read_image()
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let DecodingResult::U16(values) = img else {
+        return Err(err(
+            "16-bit grey TIFF did not decode to 16-bit samples".into()
+        ));
+    };
+    let (w, h) = (w as usize, h as usize);
+    if values.len() != w * h {
+        return Err(err(format!(
+            "decoded {} samples for {w} x {h} pixels",
+            values.len()
+        )));
+    }
+    Ok(DepthPixels {
+        width: w,
+        height: h,
+        values,
+    })
+}
+
+/// Decodes a 16-bit grey PNG or TIFF (detected from the magic bytes) without converting units.
 ///
 /// # Errors
-/// [`IoError::CannotWrite`] for anything but a range image.
-pub fn write(_doc: &Document, _format: Format, _opts: &WriteOptions, _out: &mut dyn Write, path: &Path) -> Result<(), IoError> {
-    Err(IoError::Unsupported { format: "depth", path: path.to_path_buf(), what: "writing (in progress)".into() })
+/// [`IoError::Unsupported`] for anything but 16-bit grey; [`IoError::Parse`] when decoding fails.
+pub fn decode_depth_pixels(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
+    if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        decode_png(bytes, path)
+    } else if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
+        decode_tiff(bytes, path)
+    } else {
+        Err(IoError::UnknownFormat {
+            path: path.to_path_buf(),
+            hint: "a depth image must be PNG or TIFF".into(),
+        })
+    }
+}
+
+/// Reads a 16-bit depth image into a [`Geometry::Range`] with a pinhole sensor.
+///
+/// # Errors
+/// [`IoError::Unsupported`] for anything but 16-bit grey ("depth PNG must be 16-bit grey, got
+/// 8-bit Grayscale"); [`IoError::Parse`] when decoding fails; [`IoError::Geometry`] for
+/// `depth_units_per_m <= 0` or non-positive focal lengths.
+pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
+    let units = opts.depth_units_per_m;
+    if !(units.is_finite() && units > 0.0) {
+        return Err(invalid_option(
+            "depth_units_per_m",
+            format!("must be > 0, got {units}"),
+            path,
+        ));
+    }
+    let k = opts.intrinsics.unwrap_or(PinholeIntrinsics::PRIMESENSE);
+    if !(k.fx.is_finite() && k.fy.is_finite() && k.fx > 0.0 && k.fy > 0.0) {
+        return Err(invalid_option(
+            "intrinsics",
+            format!("focal lengths must be > 0, got {k:?}"),
+            path,
+        ));
+    }
+    let px = decode_depth_pixels(bytes, path)?;
+    let max = opts.max_depth_m;
+    let depth: Vec<f64> = px
+        .values
+        .iter()
+        .map(|&v| {
+            let z = f64::from(v) / units;
+            if v == 0 || z >= max {
+                0.0
+            } else {
+                z
+            }
+        })
+        .collect();
+    let img = RangeImage::from_depth(px.width, px.height, &depth, SensorModel::Pinhole(k))
+        .map_err(|source| IoError::Geometry {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    let meta = Meta {
+        comments: vec![format!("depth_units_per_m {units}")],
+        ..Default::default()
+    };
+    Ok(Document {
+        geometry: Geometry::Range(img),
+        meta,
+    })
+}
+
+/// The 16-bit values a range image is written as (see the module doc for the quantisation).
+///
+/// # Errors
+/// [`IoError::CannotWrite`] for anything but a range image with a pinhole or orthographic
+/// sensor, or a non-positive `depth_units_per_m`.
+pub fn encode_depth_pixels(
+    doc: &Document,
+    opts: &WriteOptions,
+    path: &Path,
+) -> Result<DepthPixels, IoError> {
+    let cannot = |what: String| IoError::CannotWrite {
+        format: "depth image",
+        path: path.to_path_buf(),
+        what,
+    };
+    let Geometry::Range(r) = &doc.geometry else {
+        return Err(cannot(format!(
+            "a {} (depth images hold range images)",
+            doc.geometry.kind()
+        )));
+    };
+    if !matches!(
+        r.sensor,
+        SensorModel::Pinhole(_) | SensorModel::Orthographic { .. }
+    ) {
+        return Err(cannot(format!(
+            "a range image with a {} sensor (needs pinhole or orthographic)",
+            r.sensor.kind()
+        )));
+    }
+    let units = opts.depth_units_per_m.unwrap_or(1000.0);
+    if !(units.is_finite() && units > 0.0) {
+        return Err(cannot(format!(
+            "with depth_units_per_m = {units} (must be > 0)"
+        )));
+    }
+    r.validate().map_err(|source| IoError::Geometry {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let values = r
+        .points
+        .iter()
+        .zip(&r.valid)
+        .map(|(p, &v)| {
+            if v && p.z > 0.0 {
+                (p.z * units).round().min(65535.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    Ok(DepthPixels {
+        width: r.width,
+        height: r.height,
+        values,
+    })
+}
+
+/// Writes a range image as a 16-bit grey PNG or TIFF (`format`).
+///
+/// # Errors
+/// [`IoError::CannotWrite`] (see [`encode_depth_pixels`]), or [`IoError::Io`].
+pub fn write(
+    doc: &Document,
+    format: Format,
+    opts: &WriteOptions,
+    out: &mut dyn Write,
+    path: &Path,
+) -> Result<(), IoError> {
+    let px = encode_depth_pixels(doc, opts, path)?;
+    let cannot = |what: String| IoError::CannotWrite {
+        format: "depth image",
+        path: path.to_path_buf(),
+        what,
+    };
+    let (w, h) = match (u32::try_from(px.width), u32::try_from(px.height)) {
+        (Ok(w), Ok(h)) if w > 0 && h > 0 => (w, h),
+        _ => return Err(cannot(format!("a {} x {} image", px.width, px.height))),
+    };
+    let mut buf: Vec<u8> = Vec::new();
+    match format {
+        Format::DepthTiff => {
+            let mut cur = Cursor::new(&mut buf);
+            let mut enc = tiff::encoder::TiffEncoder::new(&mut cur)
+                .map_err(|e| cannot(format!("TIFF: {e}")))?;
+            enc.write_image::<tiff::encoder::colortype::Gray16>(w, h, &px.values)
+                .map_err(|e| cannot(format!("TIFF: {e}")))?;
+        }
+        _ => {
+            let mut enc = png::Encoder::new(&mut buf, w, h);
+            enc.set_color(png::ColorType::Grayscale);
+            enc.set_depth(png::BitDepth::Sixteen);
+            let mut wr = enc
+                .write_header()
+                .map_err(|e| cannot(format!("PNG: {e}")))?;
+            let data: Vec<u8> = px.values.iter().flat_map(|v| v.to_be_bytes()).collect();
+            wr.write_image_data(&data)
+                .map_err(|e| cannot(format!("PNG: {e}")))?;
+            wr.finish().map_err(|e| cannot(format!("PNG: {e}")))?;
+        }
+    }
+    out.write_all(&buf).map_err(crate::format::write_err(path))
+}
+
+#[derive(serde::Deserialize, serde::Serialize)]
+struct CameraJson {
+    width: i64,
+    height: i64,
+    intrinsic_matrix: Vec<f64>,
+}
+
+/// Parses Open3D's camera JSON (`width`, `height`, column-major 3x3 `intrinsic_matrix`).
+///
+/// # Errors
+/// [`IoError::Parse`] for malformed JSON, a matrix that is not 9 numbers, a skewed or
+/// non-pinhole matrix (row-major input is caught this way), non-positive focal lengths or
+/// image size.
+pub fn parse_intrinsics_json(text: &str, path: &Path) -> Result<CameraIntrinsics, IoError> {
+    let err = |loc: Location, m: String| IoError::parse("camera JSON", path, loc, m);
+    let j: CameraJson = serde_json::from_str(text)
+        .map_err(|e| err(Location::Line(e.line().max(1)), format!("{e}")))?;
+    let m = &j.intrinsic_matrix;
+    if m.len() != 9 {
+        return Err(err(
+            Location::File,
+            format!("intrinsic_matrix needs 9 numbers, got {}", m.len()),
+        ));
+    }
+    // Column-major: [fx, 0, 0, s, fy, 0, cx, cy, 1].
+    if m[1] != 0.0 || m[2] != 0.0 || m[3] != 0.0 || m[5] != 0.0 || m[8] != 1.0 {
+        return Err(err(
+            Location::File,
+            format!("intrinsic_matrix {m:?} is not a column-major pinhole matrix [fx,0,0, 0,fy,0, cx,cy,1]"),
+        ));
+    }
+    let k = PinholeIntrinsics {
+        fx: m[0],
+        fy: m[4],
+        cx: m[6],
+        cy: m[7],
+    };
+    if !(k.fx > 0.0
+        && k.fy > 0.0
+        && k.cx.is_finite()
+        && k.cy.is_finite()
+        && k.fx.is_finite()
+        && k.fy.is_finite())
+    {
+        return Err(err(
+            Location::File,
+            format!("focal lengths must be positive and finite, got {k:?}"),
+        ));
+    }
+    if j.width <= 0 || j.height <= 0 {
+        return Err(err(
+            Location::File,
+            format!(
+                "image size must be positive, got {} x {}",
+                j.width, j.height
+            ),
+        ));
+    }
+    Ok(CameraIntrinsics {
+        intrinsics: k,
+        width: j.width as usize,
+        height: j.height as usize,
+    })
+}
+
+/// Reads Open3D's camera JSON (e.g. `camera_primesense.json`: fx = fy = 525, cx = 319.5,
+/// cy = 239.5, 640 x 480).
+///
+/// # Errors
+/// [`IoError::Io`] when the file cannot be read, else as [`parse_intrinsics_json`].
+pub fn read_intrinsics_json(path: &Path) -> Result<CameraIntrinsics, IoError> {
+    let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_intrinsics_json(&text, path)
+}
+
+/// Open3D's camera JSON for `cam` (column-major `intrinsic_matrix`).
+pub fn intrinsics_json(cam: &CameraIntrinsics) -> String {
+    let k = cam.intrinsics;
+    let j = CameraJson {
+        width: cam.width as i64,
+        height: cam.height as i64,
+        intrinsic_matrix: vec![k.fx, 0.0, 0.0, 0.0, k.fy, 0.0, k.cx, k.cy, 1.0],
+    };
+    serde_json::to_string_pretty(&j).unwrap_or_default()
+}
+
+/// Writes Open3D's camera JSON to `path` (replacing an existing file only with
+/// `opts.overwrite`).
+///
+/// # Errors
+/// [`IoError::WouldOverwrite`] or [`IoError::Io`].
+pub fn write_intrinsics_json(
+    cam: &CameraIntrinsics,
+    path: &Path,
+    opts: &WriteOptions,
+) -> Result<(), IoError> {
+    if path.exists() && !opts.overwrite {
+        return Err(IoError::WouldOverwrite {
+            path: path.to_path_buf(),
+        });
+    }
+    std::fs::write(path, intrinsics_json(cam)).map_err(|source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }
