@@ -1,1 +1,286 @@
-//! (in progress: normals engineer)
+//! Normal orientation: toward a known viewpoint, or consistent propagation over a minimum
+//! spanning tree when no viewpoint is known.
+//!
+//! A PCA normal is only defined up to sign. With a viewpoint (the sensor of a range view) the
+//! sign is chosen so that the normal faces it: `n · (viewpoint - p) >= 0`.
+//!
+//! Without one, [`orient_by_propagation`] follows H. Hoppe, T. DeRose, T. Duchamp,
+//! J. McDonald, W. Stuetzle, *Surface reconstruction from unorganized points*, SIGGRAPH 1992,
+//! §3.3: build the (symmetrised) k-nearest-neighbour graph, weight the edge `(i, j)` by
+//! `1 - |n_i · n_j|` (low cost between nearly parallel normals), grow a minimum spanning tree
+//! with Prim's algorithm (binary heap) and flip each newly reached normal to agree with its
+//! tree parent. Each connected component gets its own seed.
+//!
+//! **Seed rule (differs from Hoppe's "largest z gets n_z > 0"):** the seed of a component is
+//! its point farthest from the component's centroid, and its normal is flipped to point away
+//! from the centroid (`n · (p - c) > 0`). The farthest point lies on the convex hull, where
+//! the outward normal of a closed surface is parallel to `p - c`, so closed models end up with
+//! outward normals independently of the coordinate frame. For an open surface the global sign
+//! is deterministic but arbitrary; give a viewpoint when there is one.
+//!
+//! Written by hand (Prim over a CSR graph, ~100 lines): no maintained crate offers MST normal
+//! propagation over a kiddo graph without copying the graph into its own types.
+
+use crate::FeatureError;
+use marr_geom::neighbors::{KdIndex, Neighbor};
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+/// Parameters of [`orient_by_propagation`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PropagationParams {
+    /// Neighbours per point in the Riemannian graph (Hoppe et al. use k ≈ 8-12; default 10).
+    pub k: usize,
+}
+
+impl Default for PropagationParams {
+    fn default() -> Self {
+        Self { k: 10 }
+    }
+}
+
+impl PropagationParams {
+    /// Checks the parameters.
+    ///
+    /// # Errors
+    /// [`FeatureError::InvalidParameter`] if `k == 0`.
+    pub fn validate(&self) -> Result<(), FeatureError> {
+        if self.k == 0 {
+            return Err(FeatureError::InvalidParameter {
+                name: "k",
+                reason: "propagation needs at least one neighbour".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What [`orient_by_propagation`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PropagationReport {
+    /// Number of connected components of the neighbour graph (each seeded separately).
+    pub components: usize,
+    /// The seed point of each component (index into the cloud).
+    pub seeds: Vec<usize>,
+    /// How many normals changed sign.
+    pub flipped: usize,
+    /// Points skipped because their position or normal is not finite.
+    pub skipped: usize,
+}
+
+fn finite_point(p: &Point3<f64>) -> bool {
+    p.x.is_finite() && p.y.is_finite() && p.z.is_finite()
+}
+
+fn finite_vector(v: &Vector3<f64>) -> bool {
+    v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
+}
+
+/// Flips every normal that faces away from `viewpoint` (so `n · (viewpoint - p) >= 0`);
+/// returns the number flipped. NaN normals are left as they are.
+///
+/// # Example
+/// ```
+/// use marr_features::orient::orient_toward_viewpoint;
+/// use nalgebra::{Point3, Vector3};
+/// let pts = [Point3::new(0.0, 0.0, 1.0)];
+/// let mut n = [Vector3::new(0.0, 0.0, 1.0)];
+/// assert_eq!(orient_toward_viewpoint(&pts, &mut n, &Point3::origin()), 1);
+/// assert_eq!(n[0].z, -1.0);
+/// ```
+pub fn orient_toward_viewpoint(
+    points: &[Point3<f64>],
+    normals: &mut [Vector3<f64>],
+    viewpoint: &Point3<f64>,
+) -> usize {
+    normals
+        .par_iter_mut()
+        .zip(points.par_iter())
+        .map(|(n, p)| {
+            if n.dot(&(viewpoint - p)) < 0.0 {
+                *n = -*n;
+                1
+            } else {
+                0
+            }
+        })
+        .sum()
+}
+
+/// Orients `normals` consistently by minimum-spanning-tree propagation (Hoppe et al. 1992;
+/// see the module docs for the seed rule). Points with a non-finite position or normal take
+/// no part and keep their normal.
+///
+/// # Errors
+/// [`FeatureError::InvalidParameter`] for bad parameters or `normals.len() != points.len()`.
+///
+/// # Example
+/// ```
+/// use marr_features::orient::{orient_by_propagation, PropagationParams};
+/// use nalgebra::{Point3, Vector3};
+/// // A small sphere with random signs ends up with outward normals.
+/// let pts: Vec<Point3<f64>> = (0..400).map(|i| {
+///     let z = 1.0 - 2.0 * (i as f64 + 0.5) / 400.0;
+///     let a = i as f64 * 2.399963;
+///     let r = (1.0 - z * z).sqrt();
+///     Point3::new(r * a.cos(), r * a.sin(), z)
+/// }).collect();
+/// let mut n: Vec<Vector3<f64>> = pts.iter().enumerate()
+///     .map(|(i, p)| if i % 3 == 0 { -p.coords } else { p.coords }).collect();
+/// orient_by_propagation(&pts, &mut n, &PropagationParams::default()).unwrap();
+/// assert!(n.iter().zip(&pts).all(|(n, p)| n.dot(&p.coords) > 0.0));
+/// ```
+pub fn orient_by_propagation(
+    points: &[Point3<f64>],
+    normals: &mut [Vector3<f64>],
+    params: &PropagationParams,
+) -> Result<PropagationReport, FeatureError> {
+    params.validate()?;
+    if normals.len() != points.len() {
+        return Err(FeatureError::InvalidParameter {
+            name: "normals",
+            reason: format!("{} normals for {} points", normals.len(), points.len()),
+        });
+    }
+    // Vertices: points with finite position and normal.
+    let vertex_of: Vec<usize> = (0..points.len())
+        .filter(|&i| finite_point(&points[i]) && finite_vector(&normals[i]))
+        .collect();
+    let skipped = points.len() - vertex_of.len();
+    let mut report = PropagationReport {
+        components: 0,
+        seeds: Vec::new(),
+        flipped: 0,
+        skipped,
+    };
+    if vertex_of.is_empty() {
+        return Ok(report);
+    }
+    let n = vertex_of.len();
+    let pts: Vec<Point3<f64>> = vertex_of.iter().map(|&i| points[i]).collect();
+    let nrm: Vec<Vector3<f64>> = vertex_of.iter().map(|&i| normals[i]).collect();
+    let index = KdIndex::build(&pts)?;
+    let k = params.k.min(n.saturating_sub(1));
+
+    // k-NN lists (self excluded), flat, u32::MAX for missing slots.
+    let mut knn = vec![u32::MAX; n * k];
+    if k > 0 {
+        knn.par_chunks_mut(k).enumerate().for_each_init(
+            || Vec::<Neighbor>::with_capacity(k + 1),
+            |buf, (i, row)| {
+                index.knn_into(&pts[i], k + 1, buf);
+                let mut w = 0;
+                for nb in buf.iter() {
+                    if nb.index != i && w < k {
+                        row[w] = nb.index as u32;
+                        w += 1;
+                    }
+                }
+            },
+        );
+    }
+    // Symmetrised adjacency in CSR form.
+    let mut start = vec![0usize; n + 1];
+    for (i, row) in knn.chunks(k.max(1)).enumerate() {
+        for &j in row.iter().filter(|&&j| j != u32::MAX) {
+            start[i + 1] += 1;
+            start[j as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut adj = vec![0u32; start[n]];
+    for (i, row) in knn.chunks(k.max(1)).enumerate() {
+        for &j in row.iter().filter(|&&j| j != u32::MAX) {
+            adj[fill[i]] = j;
+            fill[i] += 1;
+            adj[fill[j as usize]] = i as u32;
+            fill[j as usize] += 1;
+        }
+    }
+    drop(knn);
+
+    // Connected components (iterative DFS), in order of their lowest vertex.
+    let mut comp = vec![u32::MAX; n];
+    let mut stack = Vec::new();
+    let mut members: Vec<Vec<u32>> = Vec::new();
+    for s in 0..n {
+        if comp[s] != u32::MAX {
+            continue;
+        }
+        let c = members.len() as u32;
+        let mut list = Vec::new();
+        comp[s] = c;
+        stack.push(s as u32);
+        while let Some(u) = stack.pop() {
+            list.push(u);
+            for &v in &adj[start[u as usize]..start[u as usize + 1]] {
+                if comp[v as usize] == u32::MAX {
+                    comp[v as usize] = c;
+                    stack.push(v);
+                }
+            }
+        }
+        members.push(list);
+    }
+
+    let mut oriented = nrm.clone();
+    let mut visited = vec![false; n];
+    let mut heap: BinaryHeap<Reverse<(u64, u32, u32)>> = BinaryHeap::new();
+    for list in &members {
+        // Seed: farthest point from the component centroid, normal pointing away from it.
+        let centroid = list
+            .iter()
+            .fold(Vector3::zeros(), |acc, &u| acc + pts[u as usize].coords)
+            / list.len() as f64;
+        let mut seed = list[0] as usize;
+        let mut best = -1.0;
+        for &u in list {
+            let d = (pts[u as usize].coords - centroid).norm_squared();
+            if d > best || (d == best && (u as usize) < seed) {
+                best = d;
+                seed = u as usize;
+            }
+        }
+        if oriented[seed].dot(&(pts[seed].coords - centroid)) < 0.0 {
+            oriented[seed] = -oriented[seed];
+        }
+        report.seeds.push(vertex_of[seed]);
+        // Prim from the seed; edge keys are (weight bits, target, source): non-negative f64
+        // bit patterns sort like the values, and the index tie-break keeps it deterministic.
+        visited[seed] = true;
+        let push_edges =
+            |u: usize, heap: &mut BinaryHeap<_>, visited: &[bool], o: &[Vector3<f64>]| {
+                for &v in &adj[start[u]..start[u + 1]] {
+                    if !visited[v as usize] {
+                        let w = (1.0 - o[u].dot(&nrm[v as usize]).abs()).max(0.0);
+                        heap.push(Reverse((w.to_bits(), v, u as u32)));
+                    }
+                }
+            };
+        push_edges(seed, &mut heap, &visited, &oriented);
+        while let Some(Reverse((_, v, u))) = heap.pop() {
+            let (v, u) = (v as usize, u as usize);
+            if visited[v] {
+                continue;
+            }
+            visited[v] = true;
+            if oriented[u].dot(&oriented[v]) < 0.0 {
+                oriented[v] = -oriented[v];
+            }
+            push_edges(v, &mut heap, &visited, &oriented);
+        }
+    }
+    report.components = members.len();
+    for (vi, &i) in vertex_of.iter().enumerate() {
+        if oriented[vi].dot(&normals[i]) < 0.0 {
+            report.flipped += 1;
+        }
+        normals[i] = oriented[vi];
+    }
+    Ok(report)
+}
