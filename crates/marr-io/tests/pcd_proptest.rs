@@ -130,7 +130,7 @@ fn image() -> impl Strategy<Value = RangeImage> {
                         "organised PCD (WIDTH {w} x HEIGHT {h}); intrinsics unknown"
                     ),
                 };
-                let mut img = RangeImage::from_points(w, h, pts, sensor).unwrap();
+                let mut img = RangeImage::from_points(w, h, pts, sensor).expect("grid");
                 img.colors = colors;
                 img.labels = labels;
                 img.scalars = scalars;
@@ -146,8 +146,8 @@ fn round_trip(g: Geometry, enc: Encoding) -> Geometry {
         ..Default::default()
     };
     let mut buf = Vec::new();
-    pcd::write(&Document::new(g), &opts, &mut buf, Path::new("p.pcd")).unwrap();
-    let doc = pcd::read(&buf, Path::new("p.pcd"), &ReadOptions::default()).unwrap();
+    pcd::write(&Document::new(g), &opts, &mut buf, Path::new("p.pcd")).expect("write");
+    let doc = pcd::read(&buf, Path::new("p.pcd"), &ReadOptions::default()).expect("read back");
     assert_eq!(doc.meta.encoding, Some(enc));
     doc.geometry
 }
@@ -158,7 +158,7 @@ fn write_bytes(g: Geometry, enc: Encoding) -> Vec<u8> {
         ..Default::default()
     };
     let mut buf = Vec::new();
-    pcd::write(&Document::new(g), &opts, &mut buf, Path::new("p.pcd")).unwrap();
+    pcd::write(&Document::new(g), &opts, &mut buf, Path::new("p.pcd")).expect("write");
     buf
 }
 

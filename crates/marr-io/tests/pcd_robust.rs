@@ -27,7 +27,7 @@ fn sample_file(enc: Encoding) -> Vec<u8> {
         encoding: enc,
         ..Default::default()
     };
-    pcd::write(&Document::new(Geometry::Cloud(c)), &opts, &mut out, p()).unwrap();
+    pcd::write(&Document::new(Geometry::Cloud(c)), &opts, &mut out, p()).expect("write sample");
     out
 }
 
@@ -39,8 +39,8 @@ fn location(e: &IoError) -> Location {
 }
 
 fn data_start(b: &[u8]) -> usize {
-    let i = b.windows(5).position(|w| w == b"DATA ").unwrap();
-    i + b[i..].iter().position(|&c| c == b'\n').unwrap() + 1
+    let i = b.windows(5).position(|w| w == b"DATA ").expect("DATA line");
+    i + b[i..].iter().position(|&c| c == b'\n').expect("newline") + 1
 }
 
 #[test]
