@@ -797,7 +797,7 @@ pub struct DemoScene {
 /// Four analytic patches side by side, about 1.5 m in front of a pinhole camera (PrimeSense
 /// focal length scaled to `width`): a tilted plane (top left), a sphere of radius 0.28 m (top
 /// right), a slightly tilted cylinder of radius 0.25 m (bottom left) and a saddle with
-/// `k1 = 2, k2 = -2` 1/m (bottom right), on an empty background. Range noise `noise_sigma_m`
+/// `k1 = 5, k2 = -2` 1/m clipped to 0.3 m x 0.3 m (bottom right), on an empty background. Range noise `noise_sigma_m`
 /// along the rays, seeded by `seed`.
 ///
 /// # Errors
@@ -850,10 +850,10 @@ pub fn demo_scene(
         ScenePatch {
             surface: AnalyticSurface::Saddle {
                 center: Point3::new(0.45, 0.34, 1.4),
-                k1: 2.0,
+                k1: 5.0,
                 k2: -2.0,
             },
-            clip: bx(0.1, 0.8, 0.06, 0.62),
+            clip: bx(0.3, 0.6, 0.19, 0.49),
             label: DEMO_LABEL_SADDLE,
         },
     ];
