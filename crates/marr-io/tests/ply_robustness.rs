@@ -264,3 +264,23 @@ fn unknown_elements_and_lists_are_skipped_in_every_encoding() {
         );
     }
 }
+
+#[test]
+fn writer_refuses_inconsistent_or_unnamable_geometry() {
+    use marr_geom::ScalarField;
+    let mut c = PointCloud::from_points(vec![Point3::origin(); 3]);
+    c.colors = Some(vec![[0, 0, 0, 255]; 2]);
+    let doc = Document::new(Geometry::Cloud(c.clone()));
+    let mut out = Vec::new();
+    let e = ply::write(&doc, &WriteOptions::default(), &mut out, Path::new("t.ply")).unwrap_err();
+    assert!(matches!(e, IoError::Geometry { .. }), "{e}");
+    c.colors = None;
+    for bad in ["has space", "x", "red", "label"] {
+        let mut c = c.clone();
+        c.scalars.push(ScalarField::new(bad, vec![1.0; 3]));
+        let doc = Document::new(Geometry::Cloud(c));
+        let e =
+            ply::write(&doc, &WriteOptions::default(), &mut out, Path::new("t.ply")).unwrap_err();
+        assert!(matches!(e, IoError::CannotWrite { .. }), "{bad}: {e}");
+    }
+}

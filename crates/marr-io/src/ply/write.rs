@@ -268,6 +268,16 @@ pub(crate) fn write_document(
         Encoding::BinaryCompressed => Encoding::BinaryLittleEndian,
         e => e,
     };
+    // attribute arrays are indexed per point below: refuse inconsistent geometry up front
+    let valid = match &doc.geometry {
+        Geometry::Cloud(c) => c.validate(),
+        Geometry::Mesh(m) => m.validate(),
+        Geometry::Range(r) => r.validate(),
+    };
+    valid.map_err(|source| IoError::Geometry {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut obj_info = doc.meta.obj_info.clone();
     let elements = match &doc.geometry {
         Geometry::Cloud(c) => {
