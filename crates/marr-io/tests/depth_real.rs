@@ -1,5 +1,7 @@
 //! Depth images on real RGB-D data: Redwood (mm), TUM (x5000), PCL grabber TIFF vs its PCD.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_geom::{PinholeIntrinsics, RangeImage, SensorModel};
 use marr_io::depth::read_intrinsics_json;
 use marr_io::{read_path, Geometry, IoError, ReadOptions};

@@ -1,5 +1,7 @@
 //! Depth images: 16-bit PNG / TIFF round trips, quantisation, errors, camera JSON.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_geom::{PinholeIntrinsics, Point3, RangeImage, SensorModel};
 use marr_io::depth::{self, CameraIntrinsics};
 use marr_io::{Document, Format, Geometry, IoError, ReadOptions, WriteOptions};

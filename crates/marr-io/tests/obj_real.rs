@@ -1,5 +1,7 @@
 //! OBJ on trimesh's `fandisk.obj` (Meshlab export: 2,877 `v`, 5,750 faces with `v//vn`).
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_io::{read_path, Format, Geometry, ReadOptions};
 
 #[test]

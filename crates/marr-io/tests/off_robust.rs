@@ -1,5 +1,7 @@
 //! OFF: variants, comments, counts on the keyword line, errors with lines, round trips.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_geom::{Point3, PointCloud, TriangleMesh, Vector3};
 use marr_io::{off, Document, Geometry, IoError, Location, ReadOptions, WriteOptions};
 use proptest::prelude::*;

@@ -1,5 +1,7 @@
 //! STL on real CAD parts (trimesh test models, ABC sample): counts, welding, watertightness.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_geom::TriangleMesh;
 use marr_io::{read_path, Encoding, Geometry, ReadOptions};
 

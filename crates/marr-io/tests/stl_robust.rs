@@ -1,5 +1,7 @@
 //! STL: malformed input gives typed errors, never a panic; write -> read round trips.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_geom::{Point3, TriangleMesh};
 use marr_io::{stl, Document, Encoding, Geometry, IoError, Location, ReadOptions, WriteOptions};
 use proptest::prelude::*;

@@ -1,5 +1,7 @@
 //! Legacy VTK on PCL's `tum_rabbit.vtk` (10,429 points, 20,715 polygons per PROVENANCE.md).
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_io::{read_path, Format, Geometry, ReadOptions};
 
 #[test]

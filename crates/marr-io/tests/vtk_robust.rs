@@ -1,5 +1,7 @@
 //! Legacy VTK: malformed input gives typed errors with lines, never a panic.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_io::{vtk, Geometry, IoError, Location, ReadOptions};
 use proptest::prelude::*;
 use std::path::Path;

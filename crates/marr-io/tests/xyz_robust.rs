@@ -1,5 +1,7 @@
 //! XYZ / PTS: column layouts, count lines, separators, errors with lines, exact round trip.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
+
 use marr_geom::{Point3, PointCloud, Vector3};
 use marr_io::{
     read_bytes, xyz, Document, Format, Geometry, IoError, Location, ReadOptions, WriteOptions,
