@@ -154,7 +154,7 @@ fn measure_all_methods() {
     for c in cases() {
         let s = scan(&c, 3);
         let idx = interior(&s, 3);
-        let mut table = Vec::new();
+        let mut table: Vec<(&str, f64)> = Vec::new();
         for (mname, method, half, smooth) in [
             ("bicubic5 raw", GridMethod::Bicubic5x5, 2, false),
             ("quadric5 raw", GridMethod::Quadric5x5, 2, false),
@@ -207,7 +207,6 @@ fn principal_curvatures_within_5_percent_with_default_pipeline() {
 #[test]
 fn noise_free_estimators_are_accurate() {
     for c in cases() {
-        let mut s = scan(&c, 0);
         let params = AnalyticScanParams {
             width: 100,
             height: 100,
@@ -219,7 +218,7 @@ fn noise_free_estimators_are_accurate() {
             }),
             ..Default::default()
         };
-        s = scan_scene(
+        let s = scan_scene(
             &[ScenePatch {
                 surface: c.surface,
                 clip: c.clip,

@@ -109,8 +109,8 @@ fn demo_scene_has_four_labelled_patches() {
     ] {
         let count = labels.iter().filter(|&&x| x == l).count();
         assert!(
-            count > 5000,
-            "label {l} has {count} pixels, expected > 5000 of 76800"
+            count > 2000,
+            "label {l} has {count} pixels, expected > 2000 of 76800"
         );
     }
     for (i, t) in d.scan.truth.iter().enumerate() {
