@@ -45,7 +45,13 @@
 //! kind, widened to `F 8` when a value does not fit an integer kind. A range image is
 //! written organised (`WIDTH` x `HEIGHT`, NaN x/y/z for invalid pixels) with `VIEWPOINT`
 //! from `world_from_sensor`; a cloud as `HEIGHT 1` with its viewpoint (identity if none).
-//! `pixel_of_point` is not written. Meshes cannot be written as PCD.
+//! `pixel_of_point` is not written. Meshes cannot be written as PCD. A scalar named like a
+//! PCD role (`normal_x`, `label`, `rgb`) is read back in that role.
+//!
+//! Checked with Open3D 0.20 (`read_point_cloud`) on bun0, office1, milk_color and
+//! cloud_bin_0 re-written in all three encodings: same NaN masks, colours and normals;
+//! binary positions bit-identical, ascii positions within half an `f32` ulp (Open3D parses
+//! text as `f64`, our text is the shortest `f32` representation).
 //!
 //! ## Example
 //! ```
@@ -295,18 +301,18 @@ fn parse_int_token(t: &str, lo: f64, hi: f64) -> Option<f64> {
 
 fn parse_ascii_value(t: &str, ty: PcdValueType, colour: bool) -> Option<f64> {
     if colour {
-        let plain = t.bytes().all(|b| b.is_ascii_digit()) && !t.is_empty();
-        if plain || (ty != PcdValueType::F32 && t.starts_with('-')) {
-            let v = t.parse::<i64>().ok()?;
-            return if (0..=u32::MAX as i64).contains(&v) {
-                Some(v as f64)
-            } else if (i32::MIN as i64..0).contains(&v) {
-                Some((v as i32) as u32 as f64)
-            } else {
-                None
-            };
+        // Packed 0xAARRGGBB: integer text is the packed value (negative for `I 4`); a float
+        // token of an `rgb F` field carries the packed bits.
+        let plain = !t.is_empty() && t.bytes().all(|b| b.is_ascii_digit());
+        if ty == PcdValueType::F32 && !plain {
+            return Some(f64::from(t.parse::<f32>().ok()?.to_bits()));
         }
-        return Some(t.parse::<f32>().ok()?.to_bits() as f64);
+        let v = parse_int_token(t, f64::from(i32::MIN), f64::from(u32::MAX))?;
+        return Some(if v < 0.0 {
+            f64::from(v as i32 as u32)
+        } else {
+            v
+        });
     }
     match ty {
         PcdValueType::F32 => t.parse::<f32>().ok().map(f64::from),
