@@ -1,5 +1,7 @@
 //! Mesh (Meyer et al.) and cloud (tangent-frame quadric) curvature against analytic truth.
 
+#![allow(clippy::unwrap_used)]
+
 use marr_features::curvature::cloud::{curvature_cloud, CloudCurvatureParams};
 use marr_features::curvature::mesh::curvature_mesh;
 use marr_geom::{Isometry3, Point3, TriangleMesh, Vector3};

@@ -3,6 +3,8 @@
 //! Each surface is scanned by a pinhole camera with Gaussian range noise of 0.1% of the
 //! object's size (radius, 1/max|k|, or patch size for the plane).
 
+#![allow(clippy::unwrap_used)]
+
 use marr_features::curvature::{
     curvature_range_image, CurvatureField, GridCurvatureParams, GridMethod,
 };
@@ -178,7 +180,15 @@ fn measure_all_methods() {
                 c.name,
                 idx.len()
             );
+            table.push((mname, e1.max(e2)));
         }
+        let get = |n: &str| table.iter().find(|t| t.0 == n).map(|t| t.1).unwrap();
+        let (raw, sm) = (get("bicubic5 raw"), get("bicubic5 smooth15"));
+        assert!(
+            sm * 3.0 < raw,
+            "{}: smoothing {sm:.4} vs raw {raw:.4}, expected 3x better",
+            c.name
+        );
     }
 }
 

@@ -1,5 +1,7 @@
 //! Ground truth of the analytic simulators against independent computations.
 
+#![allow(clippy::unwrap_used)]
+
 use marr_geom::{Point3, SensorModel, Vector3};
 use marr_sim::analytic::*;
 
