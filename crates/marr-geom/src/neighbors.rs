@@ -112,7 +112,7 @@ impl KdIndex {
     /// As [`KdIndex::radius`], writing into `out` (cleared first).
     pub fn radius_into(&self, q: &Point3<f64>, radius: f64, out: &mut Vec<Neighbor>) {
         out.clear();
-        if !(radius >= 0.0) {
+        if radius.is_nan() || radius < 0.0 {
             return;
         }
         let radius_sq = radius * radius;

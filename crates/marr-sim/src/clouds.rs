@@ -30,7 +30,10 @@ pub fn wavy_sheet(n: usize, noise_sigma_m: f64, seed: u64) -> PointCloud {
         .collect();
     PointCloud {
         points,
-        viewpoint: Some(Isometry3::from_parts(Translation3::identity(), UnitQuaternion::identity())),
+        viewpoint: Some(Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::identity(),
+        )),
         ..Default::default()
     }
 }

@@ -19,3 +19,4 @@ pub use marr_sim as sim;
 
 pub mod pipelines;
 pub mod render;
+pub mod report;

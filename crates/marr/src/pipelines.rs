@@ -1,3 +1,6 @@
 //! End-to-end workflows over in-memory types, shared by the CLI and tests.
 
+pub mod curvature;
+pub mod demo;
 pub mod info;
+pub mod normals;

@@ -22,9 +22,15 @@ pub const INVALID: Rgb<u8> = Rgb([0, 0, 0]);
 fn turbo(t: f64) -> Rgb<u8> {
     let t = t.clamp(0.0, 1.0);
     // Polynomial fit of the Turbo colour map (Mikhailov, 2019), evaluated per channel.
-    let r = 0.13572138 + t * (4.61539260 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
-    let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
-    let b = 0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
+    let r = 0.13572138
+        + t * (4.61539260
+            + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
+    let g = 0.09140261
+        + t * (2.19418839
+            + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
+    let b = 0.10667330
+        + t * (12.64194608
+            + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
     let c = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
     Rgb([c(r), c(g), c(b)])
 }
@@ -107,7 +113,10 @@ pub fn label_color(l: u32) -> Rgb<u8> {
         return INVALID;
     }
     let h = (l as f64 * 0.618_033_988_75).fract() * 6.0;
-    let (s, v) = (0.65 + 0.35 * ((l / 7) % 2) as f64, 0.95 - 0.25 * ((l / 3) % 2) as f64);
+    let (s, v) = (
+        0.65 + 0.35 * ((l / 7) % 2) as f64,
+        0.95 - 0.25 * ((l / 3) % 2) as f64,
+    );
     let c = v * s;
     let x = c * (1.0 - ((h % 2.0) - 1.0).abs());
     let (r, g, b) = match h as u32 {
@@ -147,7 +156,10 @@ pub fn palette_image(colors: &[Option<[u8; 3]>], width: usize, height: usize) ->
 /// A message naming the file when it exists (and `overwrite` is false) or cannot be written.
 pub fn save_png(img: &RgbImage, path: &Path, overwrite: bool) -> Result<(), String> {
     if path.exists() && !overwrite {
-        return Err(format!("{}: exists; refusing to overwrite (pass --force)", path.display()));
+        return Err(format!(
+            "{}: exists; refusing to overwrite (pass --force)",
+            path.display()
+        ));
     }
     img.save_with_format(path, image::ImageFormat::Png)
         .map_err(|e| format!("{}: {e}", path.display()))

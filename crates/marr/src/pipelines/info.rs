@@ -69,16 +69,15 @@ pub struct BoxReport {
 impl From<Aabb> for BoxReport {
     fn from(b: Aabb) -> Self {
         let e = b.extent();
-        Self { min: b.min.coords.into(), max: b.max.coords.into(), extent: e.into() }
+        Self {
+            min: b.min.coords.into(),
+            max: b.max.coords.into(),
+            extent: e.into(),
+        }
     }
 }
 
-fn field_names(
-    normals: bool,
-    colors: bool,
-    labels: bool,
-    scalars: &[ScalarField],
-) -> Vec<String> {
+fn field_names(normals: bool, colors: bool, labels: bool, scalars: &[ScalarField]) -> Vec<String> {
     let mut f = vec!["x".to_string(), "y".into(), "z".into()];
     if normals {
         f.push("normals".into());
@@ -94,7 +93,10 @@ fn field_names(
 }
 
 fn non_finite(points: &[marr_geom::Point3<f64>]) -> usize {
-    points.iter().filter(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())).count()
+    points
+        .iter()
+        .filter(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()))
+        .count()
 }
 
 /// Summarises a document.
@@ -110,7 +112,10 @@ fn non_finite(points: &[marr_geom::Point3<f64>]) -> usize {
 pub fn describe(doc: &Document) -> InfoReport {
     let meta = &doc.meta;
     let mut r = InfoReport {
-        format: meta.format.map(|f| f.name().to_string()).unwrap_or_else(|| "unknown".into()),
+        format: meta
+            .format
+            .map(|f| f.name().to_string())
+            .unwrap_or_else(|| "unknown".into()),
         encoding: meta.encoding.map(|e| {
             match e {
                 marr_io::Encoding::Ascii => "ascii",
@@ -155,8 +160,12 @@ pub fn describe(doc: &Document) -> InfoReport {
             r.organised = true;
             r.invalid_fraction =
                 (!img.is_empty()).then(|| 1.0 - img.valid_count() as f64 / img.len() as f64);
-            r.fields =
-                field_names(false, img.colors.is_some(), img.labels.is_some(), &img.scalars);
+            r.fields = field_names(
+                false,
+                img.colors.is_some(),
+                img.labels.is_some(),
+                &img.scalars,
+            );
             r.bounding_box = img.bounding_box().map(Into::into);
             r.sensor = Some(match &img.sensor {
                 SensorModel::Pinhole(k) => SensorReport {

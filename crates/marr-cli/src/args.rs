@@ -1,0 +1,263 @@
+//! Command-line arguments (clap derive). Lengths on the command line are metres unless a
+//! flag says otherwise; angles are degrees.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// marr: 3D vision on range data — range images, depth maps, point clouds and meshes.
+#[derive(Debug, Parser)]
+#[command(name = "marr", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Show what a file holds: counts, fields, bounding box (m), unit, organised or not, sensor.
+    Info {
+        /// Input file (format detected from content).
+        file: PathBuf,
+        /// Print a JSON report instead of text.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+    },
+    /// Convert between formats (output format from the extension of OUT).
+    Convert {
+        /// Input file.
+        input_file: PathBuf,
+        /// Output file (.ply .pcd .obj .stl .off .xyz .png .tiff).
+        output: PathBuf,
+        /// Unit to write the output in (the input is read in --unit, default metres).
+        #[arg(long = "out-unit", value_enum, default_value_t = UnitArg::M)]
+        out_unit: UnitArg,
+        #[command(flatten)]
+        input: InputArgs,
+        #[command(flatten)]
+        output_args: OutputArgs,
+    },
+    /// Estimate normals (PCA or robust MCD tangent planes) and write them with the points.
+    Normals {
+        /// Input file (cloud, range image or mesh vertices).
+        input_file: PathBuf,
+        /// Output file (.ply or .pcd keep normals).
+        output: PathBuf,
+        /// Number of nearest neighbours (default 20 when --radius is not given).
+        #[arg(long, conflicts_with = "radius")]
+        k: Option<usize>,
+        /// Neighbourhood radius in metres (instead of --k).
+        #[arg(long)]
+        radius: Option<f64>,
+        /// Robust tangent planes by the minimum covariance determinant (seed 002, §3.3).
+        #[arg(long)]
+        robust: bool,
+        /// Orient normals towards this viewpoint, "X,Y,Z" in metres in the cloud's frame
+        /// (default: the file's sensor pose, else consistent propagation over the k-NN graph).
+        #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+        viewpoint: Option<[f64; 3]>,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+        #[command(flatten)]
+        output_args: OutputArgs,
+    },
+    /// Estimate principal curvatures, H, K, shape index and curvedness.
+    ///
+    /// Writes a PLY with per-point k1 k2 H K shape_index curvedness (1/m); for range images
+    /// also false-colour PNGs of H, K, shape index and the HK class map next to OUT.
+    Curvature {
+        /// Input file.
+        input_file: PathBuf,
+        /// Output PLY.
+        output: PathBuf,
+        /// Estimator (default: bicubic for range images, quadric for clouds, mesh for meshes).
+        #[arg(long, value_enum)]
+        estimator: Option<EstimatorArg>,
+        /// Curvature-consistency smoothing iterations (seed 001 §4.1.2 uses 15; 0 = off).
+        #[arg(long, default_value_t = 0)]
+        smooth: usize,
+        /// Neighbours for the cloud estimator.
+        #[arg(long, default_value_t = 20)]
+        k: usize,
+        /// Do not write the PNG pictures.
+        #[arg(long)]
+        no_pictures: bool,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+        #[command(flatten)]
+        output_args: OutputArgs,
+    },
+    /// Voxel-grid downsampling (centroid of each occupied voxel).
+    Downsample {
+        /// Input file.
+        input_file: PathBuf,
+        /// Output file.
+        output: PathBuf,
+        /// Voxel edge length in metres.
+        #[arg(long)]
+        voxel: f64,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+        #[command(flatten)]
+        output_args: OutputArgs,
+    },
+    /// Benchmarks against peer tools (Open3D from PyPI when importable), same run, same data.
+    Bench {
+        /// What to benchmark.
+        #[arg(value_enum)]
+        what: BenchWhat,
+        /// Number of points.
+        #[arg(long, default_value_t = 1_000_000)]
+        points: usize,
+        /// Neighbours (normals).
+        #[arg(long, default_value_t = 20)]
+        k: usize,
+        /// Repetitions (best time reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Skip the peer measurement.
+        #[arg(long)]
+        no_peer: bool,
+        /// Python interpreter used for the peer (needs `open3d` importable).
+        #[arg(long, default_value = "python3")]
+        python: String,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The main job on built-in data: an analytic scene through normals and curvature,
+    /// with a summary, pictures and an HTML report.
+    Demo {
+        /// Output directory (created; existing files are replaced only with --force).
+        #[arg(long, default_value = "marr-demo")]
+        out: PathBuf,
+        /// Replace existing output files.
+        #[arg(long)]
+        force: bool,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// What `marr bench` measures.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum BenchWhat {
+    /// Normal estimation, k-NN PCA (vs Open3D `estimate_normals` with KDTreeSearchParamKNN).
+    Normals,
+    /// Binary PLY read throughput (vs Open3D `read_point_cloud`).
+    PlyRead,
+}
+
+/// Curvature estimators.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum EstimatorArg {
+    /// Range images: least-squares bicubic on a 5x5 window (seed 001 §4.1.2).
+    Bicubic,
+    /// Range images: least-squares quadric on a 5x5 window.
+    Quadric,
+    /// Range images: finite differences of depth (seed 000).
+    FiniteDifference,
+    /// Clouds: local quadric in each point's tangent frame.
+    CloudQuadric,
+    /// Meshes: discrete operators (cotangent Laplacian, angle deficit).
+    Mesh,
+}
+
+/// A length unit.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum UnitArg {
+    /// Metres.
+    M,
+    /// Millimetres.
+    Mm,
+    /// Centimetres.
+    Cm,
+    /// Inches.
+    In,
+}
+
+impl UnitArg {
+    /// The library unit.
+    pub fn unit(self) -> marr::io::LengthUnit {
+        match self {
+            UnitArg::M => marr::io::LengthUnit::Metre,
+            UnitArg::Mm => marr::io::LengthUnit::Millimetre,
+            UnitArg::Cm => marr::io::LengthUnit::Centimetre,
+            UnitArg::In => marr::io::LengthUnit::Inch,
+        }
+    }
+}
+
+/// Depth encodings of the common RGB-D datasets.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum DepthPreset {
+    /// Redwood / PrimeSense / Kinect: millimetres (1000 per metre).
+    Redwood,
+    /// TUM RGB-D: 5000 per metre.
+    Tum,
+}
+
+/// Options for reading inputs.
+#[derive(Debug, Clone, Args)]
+pub struct InputArgs {
+    /// Unit of the input's coordinates (formats without a unit are read as metres).
+    #[arg(long, value_enum)]
+    pub unit: Option<UnitArg>,
+    /// Depth images: dataset convention for the stored depth unit.
+    #[arg(long, value_enum, conflicts_with = "depth_scale")]
+    pub depth_preset: Option<DepthPreset>,
+    /// Depth images: stored units per metre (default 1000).
+    #[arg(long)]
+    pub depth_scale: Option<f64>,
+    /// Depth images: Open3D camera intrinsics JSON (default PrimeSense 525/525/319.5/239.5).
+    #[arg(long)]
+    pub intrinsics: Option<PathBuf>,
+}
+
+/// Options for writing outputs.
+#[derive(Debug, Clone, Args)]
+pub struct OutputArgs {
+    /// Output encoding (where the format has a choice).
+    #[arg(long, value_enum, default_value_t = EncodingArg::Binary)]
+    pub encoding: EncodingArg,
+    /// Replace existing output files.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Output encodings.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum EncodingArg {
+    /// Text.
+    Ascii,
+    /// Little-endian binary.
+    Binary,
+    /// Big-endian binary (PLY).
+    BinaryBe,
+    /// PCD binary_compressed (LZF).
+    Compressed,
+}
+
+fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|e| format!("{t:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("expected three finite numbers X,Y,Z, got {s:?}")),
+    }
+}

@@ -1,0 +1,248 @@
+//! Subcommand implementations: read, call a `marr` pipeline, write, report.
+
+use crate::args::{Cli, Command, EncodingArg, InputArgs, OutputArgs};
+use crate::progress::Stage;
+use anyhow::{bail, Context, Result};
+use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
+use std::path::Path;
+
+mod bench;
+mod demo;
+mod features;
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Info { file, json, input } => info(&file, json, &input),
+        Command::Convert {
+            input_file,
+            output,
+            out_unit,
+            input,
+            output_args,
+        } => convert(&input_file, &output, out_unit.unit(), &input, &output_args),
+        Command::Normals {
+            input_file,
+            output,
+            k,
+            radius,
+            robust,
+            viewpoint,
+            json,
+            input,
+            output_args,
+        } => features::normals(
+            &input_file,
+            &output,
+            k,
+            radius,
+            robust,
+            viewpoint,
+            json,
+            &input,
+            &output_args,
+        ),
+        Command::Curvature {
+            input_file,
+            output,
+            estimator,
+            smooth,
+            k,
+            no_pictures,
+            json,
+            input,
+            output_args,
+        } => features::curvature(
+            &input_file,
+            &output,
+            estimator,
+            smooth,
+            k,
+            !no_pictures,
+            json,
+            &input,
+            &output_args,
+        ),
+        Command::Downsample {
+            input_file,
+            output,
+            voxel,
+            json,
+            input,
+            output_args,
+        } => features::downsample(&input_file, &output, voxel, json, &input, &output_args),
+        Command::Bench {
+            what,
+            points,
+            k,
+            repeat,
+            no_peer,
+            python,
+            json,
+        } => bench::run(what, points, k, repeat, !no_peer, &python, json),
+        Command::Demo { out, force, json } => demo::run(&out, force, json),
+    }
+}
+
+/// Read options from the shared input flags.
+pub fn read_options(input: &InputArgs) -> Result<ReadOptions> {
+    let mut o = ReadOptions {
+        unit: input.unit.map(|u| u.unit()),
+        ..Default::default()
+    };
+    if let Some(p) = input.depth_preset {
+        o.depth_units_per_m = match p {
+            crate::args::DepthPreset::Redwood => 1000.0,
+            crate::args::DepthPreset::Tum => 5000.0,
+        };
+    }
+    if let Some(s) = input.depth_scale {
+        if !(s.is_finite() && s > 0.0) {
+            bail!("--depth-scale must be a positive number of stored units per metre, got {s}");
+        }
+        o.depth_units_per_m = s;
+    }
+    if let Some(path) = &input.intrinsics {
+        let cam = io::depth::read_intrinsics_json(path)?;
+        o.intrinsics = Some(cam.intrinsics);
+    }
+    Ok(o)
+}
+
+/// Write options from the shared output flags.
+pub fn write_options(out: &OutputArgs) -> WriteOptions {
+    WriteOptions {
+        encoding: match out.encoding {
+            EncodingArg::Ascii => Encoding::Ascii,
+            EncodingArg::Binary => Encoding::BinaryLittleEndian,
+            EncodingArg::BinaryBe => Encoding::BinaryBigEndian,
+            EncodingArg::Compressed => Encoding::BinaryCompressed,
+        },
+        overwrite: out.force,
+        ..Default::default()
+    }
+}
+
+/// Reads an input with a spinner.
+pub fn read_input(path: &Path, input: &InputArgs, quiet: bool) -> Result<Document> {
+    let opts = read_options(input)?;
+    let stage = Stage::start(&format!("reading {}", path.display()), quiet);
+    let doc = io::read_path(path, &opts)?;
+    stage.finish();
+    Ok(doc)
+}
+
+/// Refuses to replace `path` unless `force`.
+pub fn check_output(path: &Path, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        bail!(
+            "{}: exists; refusing to overwrite (pass --force)",
+            path.display()
+        );
+    }
+    if path.is_dir() {
+        bail!(
+            "{}: is a directory, expected an output file",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn info(file: &Path, json: bool, input: &InputArgs) -> Result<()> {
+    let doc = read_input(file, input, json)?;
+    let r = marr::pipelines::info::describe(&doc);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!("file:       {}", file.display());
+    println!(
+        "format:     {}{}",
+        r.format,
+        r.encoding
+            .as_ref()
+            .map(|e| format!(" ({e})"))
+            .unwrap_or_default()
+    );
+    println!("holds:      {}", r.kind.replace('_', " "));
+    match (r.width, r.height) {
+        (Some(w), Some(h)) => println!(
+            "grid:       {w} x {h} (organised), {} valid pixels, {:.1}% without return",
+            r.points,
+            100.0 * r.invalid_fraction.unwrap_or(0.0)
+        ),
+        _ => println!("points:     {} (unorganised)", r.points),
+    }
+    if let Some(f) = r.faces {
+        println!("faces:      {f}");
+    }
+    if let Some(w) = &r.watertight {
+        println!(
+            "watertight: {} ({} boundary, {} non-manifold, {} flipped edges; {} degenerate faces)",
+            if w.watertight { "yes" } else { "no" },
+            w.boundary_edges,
+            w.non_manifold_edges,
+            w.inconsistent_edges,
+            w.degenerate_faces
+        );
+    }
+    println!("fields:     {}", r.fields.join(" "));
+    if let Some(s) = &r.sensor {
+        let p: Vec<String> = s.parameters.iter().map(|v| format!("{v}")).collect();
+        println!(
+            "sensor:     {} {}{}",
+            s.model,
+            p.join(" "),
+            s.description
+                .as_ref()
+                .map(|d| format!(" [{}]", d.lines().next().unwrap_or("")))
+                .unwrap_or_default()
+        );
+    }
+    match &r.bounding_box {
+        Some(b) => println!(
+            "bbox (m):   min ({:.6}, {:.6}, {:.6}) max ({:.6}, {:.6}, {:.6}) extent ({:.6}, {:.6}, {:.6})",
+            b.min[0], b.min[1], b.min[2], b.max[0], b.max[1], b.max[2], b.extent[0], b.extent[1], b.extent[2]
+        ),
+        None => println!("bbox (m):   none (no finite point)"),
+    }
+    println!("unit:       {} (as read; marr works in metres)", r.unit);
+    if r.non_finite_points > 0 {
+        println!(
+            "non-finite: {} points with NaN/inf coordinates",
+            r.non_finite_points
+        );
+    }
+    for c in r.comments.iter().take(5) {
+        println!("comment:    {c}");
+    }
+    if !r.obj_info.is_empty() {
+        println!("obj_info:   {} lines", r.obj_info.len());
+    }
+    Ok(())
+}
+
+fn convert(
+    input_path: &Path,
+    output: &Path,
+    out_unit: io::LengthUnit,
+    input: &InputArgs,
+    out: &OutputArgs,
+) -> Result<()> {
+    check_output(output, out.force)?;
+    let mut doc = read_input(input_path, input, false)?;
+    doc.geometry.scale(1.0 / out_unit.metres());
+    doc.meta.unit = Some(out_unit);
+    let stage = Stage::start(&format!("writing {}", output.display()), false);
+    io::write_path(&doc, output, &write_options(out))
+        .with_context(|| format!("converting {}", input_path.display()))?;
+    let secs = stage.finish();
+    eprintln!(
+        "wrote {} ({} {}) in {secs:.2} s",
+        output.display(),
+        marr::pipelines::info::describe(&doc).points,
+        doc.geometry.kind().replace('_', " ")
+    );
+    Ok(())
+}

@@ -1,0 +1,222 @@
+//! `marr bench`: marr against its peer (Open3D from PyPI), measured in the same run on the
+//! same file. The peer runs in a Python subprocess; when `open3d` is not importable the
+//! peer column says so and no ratio is printed.
+
+use crate::args::BenchWhat;
+use anyhow::{Context, Result};
+use marr::features::normals::{estimate_normals, NormalParams};
+use marr::io::{self, Document, Geometry, WriteOptions};
+use serde::Serialize;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+/// One benchmark's outcome (the JSON of `marr bench --json`).
+#[derive(Debug, Serialize)]
+struct BenchReport {
+    benchmark: String,
+    points: usize,
+    k: Option<usize>,
+    file_bytes: Option<u64>,
+    threads: usize,
+    marr_seconds: f64,
+    peer: String,
+    peer_seconds: Option<f64>,
+    /// peer_seconds / marr_seconds: above 1 means marr is faster.
+    speedup: Option<f64>,
+    note: Option<String>,
+}
+
+const PEER_NORMALS: &str = r#"
+import sys, time, json
+import open3d as o3d
+path, k, repeat = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+pcd = o3d.io.read_point_cloud(path)
+best = float("inf")
+for _ in range(repeat):
+    pcd.normals = o3d.utility.Vector3dVector()
+    t = time.perf_counter()
+    pcd.estimate_normals(search_param=o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    best = min(best, time.perf_counter() - t)
+print(json.dumps({"seconds": best, "points": len(pcd.points), "version": o3d.__version__}))
+"#;
+
+const PEER_PLY_READ: &str = r#"
+import sys, time, json
+import open3d as o3d
+path, repeat = sys.argv[1], int(sys.argv[3])
+best = float("inf")
+n = 0
+for _ in range(repeat):
+    t = time.perf_counter()
+    pcd = o3d.io.read_point_cloud(path)
+    best = min(best, time.perf_counter() - t)
+    n = len(pcd.points)
+print(json.dumps({"seconds": best, "points": n, "version": o3d.__version__}))
+"#;
+
+fn run_peer(
+    python: &str,
+    script: &str,
+    file: &Path,
+    k: usize,
+    repeat: usize,
+) -> Result<(f64, String), String> {
+    let out = Command::new(python)
+        .arg("-c")
+        .arg(script)
+        .arg(file)
+        .arg(k.to_string())
+        .arg(repeat.to_string())
+        .output()
+        .map_err(|e| format!("could not start {python}: {e}"))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let last = err.lines().last().unwrap_or("").to_string();
+        return Err(format!("Open3D not available ({last})"));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| format!("peer printed something unexpected: {e}"))?;
+    let secs = v["seconds"].as_f64().ok_or("peer gave no time")?;
+    Ok((
+        secs,
+        format!("open3d {}", v["version"].as_str().unwrap_or("?")),
+    ))
+}
+
+fn best_of<T>(repeat: usize, mut f: impl FnMut() -> Result<T>) -> Result<(f64, T)> {
+    let mut best = f64::INFINITY;
+    let mut last = None;
+    for _ in 0..repeat.max(1) {
+        let t = Instant::now();
+        let v = f()?;
+        best = best.min(t.elapsed().as_secs_f64());
+        last = Some(v);
+    }
+    Ok((best, last.context("no repetition ran")?))
+}
+
+/// Runs one benchmark and prints its report.
+pub fn run(
+    what: BenchWhat,
+    points: usize,
+    k: usize,
+    repeat: usize,
+    peer: bool,
+    python: &str,
+    json: bool,
+) -> Result<()> {
+    if points == 0 {
+        anyhow::bail!("--points must be positive");
+    }
+    let dir = std::env::temp_dir().join(format!("marr-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let file = dir.join("bench.ply");
+    if !json {
+        eprintln!(
+            "generating a {points}-point wavy sheet (seed 7) -> {}",
+            file.display()
+        );
+    }
+    let cloud = marr::sim::clouds::wavy_sheet(points, 1e-4, 7);
+    let doc = Document::new(Geometry::Cloud(cloud.clone()));
+    io::write_path(
+        &doc,
+        &file,
+        &WriteOptions {
+            overwrite: true,
+            ..Default::default()
+        },
+    )?;
+    let file_bytes = std::fs::metadata(&file).ok().map(|m| m.len());
+    let threads = rayon::current_num_threads();
+    let (name, marr_seconds, script, kk) = match what {
+        BenchWhat::Normals => {
+            let params = NormalParams {
+                neighborhood: marr::features::normals::Neighborhood::Knn(k),
+                ..Default::default()
+            };
+            let (secs, _) = best_of(repeat, || Ok(estimate_normals(&cloud, &params)?))?;
+            ("normals", secs, PEER_NORMALS, Some(k))
+        }
+        BenchWhat::PlyRead => {
+            let opts = io::ReadOptions::default();
+            let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
+            ("ply-read", secs, PEER_PLY_READ, None)
+        }
+    };
+    let (peer_name, peer_seconds, note) = if peer {
+        match run_peer(python, script, &file, k, repeat) {
+            Ok((s, n)) => (n, Some(s), None),
+            Err(e) => ("open3d".to_string(), None, Some(e)),
+        }
+    } else {
+        (
+            "open3d".to_string(),
+            None,
+            Some("peer skipped (--no-peer)".into()),
+        )
+    };
+    let report = BenchReport {
+        benchmark: name.into(),
+        points,
+        k: kk,
+        file_bytes,
+        threads,
+        marr_seconds,
+        peer: peer_name,
+        speedup: peer_seconds.map(|p| p / marr_seconds),
+        peer_seconds,
+        note,
+    };
+    let _ = std::fs::remove_dir_all(&dir);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "benchmark: {} on {} points{} ({} threads, best of {})",
+        report.benchmark,
+        points,
+        kk.map(|k| format!(", k = {k}")).unwrap_or_default(),
+        threads,
+        repeat.max(1)
+    );
+    let mbs = |s: f64| {
+        file_bytes
+            .map(|b| format!(" ({:.0} MB/s)", b as f64 / 1e6 / s))
+            .unwrap_or_default()
+    };
+    let tput = |s: f64| {
+        if matches!(what, BenchWhat::PlyRead) {
+            mbs(s)
+        } else {
+            format!(" ({:.2} M points/s)", points as f64 / 1e6 / s)
+        }
+    };
+    println!("  marr:    {:.3} s{}", marr_seconds, tput(marr_seconds));
+    match report.peer_seconds {
+        Some(p) => {
+            println!("  {}: {:.3} s{}", report.peer, p, tput(p));
+            println!(
+                "  ratio:   marr is {:.2}x {} than {}",
+                if p >= marr_seconds {
+                    p / marr_seconds
+                } else {
+                    marr_seconds / p
+                },
+                if p >= marr_seconds {
+                    "faster"
+                } else {
+                    "slower"
+                },
+                report.peer
+            );
+        }
+        None => println!(
+            "  peer:    {}",
+            report.note.as_deref().unwrap_or("not measured")
+        ),
+    }
+    Ok(())
+}

@@ -1,0 +1,213 @@
+//! `marr normals`, `marr curvature`, `marr downsample`.
+
+use super::{check_output, read_input, write_options};
+use crate::args::{EstimatorArg, InputArgs, OutputArgs};
+use crate::progress::Stage;
+use anyhow::{Context, Result};
+use marr::geom::filters::{voxel_downsample, VoxelParams};
+use marr::geom::Point3;
+use marr::io::{self, Document, Geometry};
+use marr::pipelines::curvature::{curvature_for, CurvatureRequest, Estimator};
+use marr::pipelines::normals::{normals_for, NormalsRequest};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+fn write_cloud(cloud: marr::geom::PointCloud, output: &Path, out: &OutputArgs) -> Result<()> {
+    let doc = Document::new(Geometry::Cloud(cloud));
+    let stage = Stage::start(&format!("writing {}", output.display()), false);
+    io::write_path(&doc, output, &write_options(out))?;
+    stage.finish();
+    Ok(())
+}
+
+/// `marr normals`.
+pub fn normals(
+    input_path: &Path,
+    output: &Path,
+    k: Option<usize>,
+    radius: Option<f64>,
+    robust: bool,
+    viewpoint: Option<[f64; 3]>,
+    json: bool,
+    input: &InputArgs,
+    out: &OutputArgs,
+) -> Result<()> {
+    check_output(output, out.force)?;
+    let doc = read_input(input_path, input, json)?;
+    let req = NormalsRequest {
+        k,
+        radius_m: radius,
+        robust,
+        viewpoint: viewpoint.map(|[x, y, z]| Point3::new(x, y, z)),
+    };
+    let stage = Stage::start("estimating normals", json);
+    let (cloud, summary) = normals_for(&doc.geometry, &req)
+        .with_context(|| format!("normals of {}", input_path.display()))?;
+    stage.finish();
+    write_cloud(cloud, output, out)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "{} normals for {} points ({}, {}, oriented: {}) in {:.2} s -> {}",
+            summary.estimated,
+            summary.points,
+            summary.neighborhood,
+            summary.estimator,
+            summary.orientation,
+            summary.seconds,
+            output.display()
+        );
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct CurvatureJson<'a> {
+    #[serde(flatten)]
+    summary: &'a marr::pipelines::curvature::CurvatureSummary,
+    output: String,
+    pictures: Vec<String>,
+}
+
+/// `marr curvature`.
+pub fn curvature(
+    input_path: &Path,
+    output: &Path,
+    estimator: Option<EstimatorArg>,
+    smooth: usize,
+    k: usize,
+    pictures: bool,
+    json: bool,
+    input: &InputArgs,
+    out: &OutputArgs,
+) -> Result<()> {
+    check_output(output, out.force)?;
+    let doc = read_input(input_path, input, json)?;
+    let req = CurvatureRequest {
+        estimator: estimator.map(|e| match e {
+            EstimatorArg::Bicubic => Estimator::Bicubic,
+            EstimatorArg::Quadric => Estimator::Quadric,
+            EstimatorArg::FiniteDifference => Estimator::FiniteDifference,
+            EstimatorArg::CloudQuadric => Estimator::CloudQuadric,
+            EstimatorArg::Mesh => Estimator::Mesh,
+        }),
+        smooth_iterations: smooth,
+        k,
+        ..Default::default()
+    };
+    let stage = Stage::start("estimating curvature", json);
+    let result = curvature_for(&doc.geometry, &req)
+        .with_context(|| format!("curvature of {}", input_path.display()))?;
+    stage.finish();
+    let mut written = Vec::new();
+    if let (true, Some(p)) = (pictures, &result.pictures) {
+        let stem = output
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let dir = output.parent().map(Path::to_path_buf).unwrap_or_default();
+        let files: Vec<(PathBuf, &image::RgbImage)> = vec![
+            (dir.join(format!("{stem}_H.png")), &p.mean),
+            (dir.join(format!("{stem}_K.png")), &p.gaussian),
+            (dir.join(format!("{stem}_shape_index.png")), &p.shape_index),
+            (dir.join(format!("{stem}_hk.png")), &p.hk),
+        ];
+        for (path, _) in &files {
+            check_output(path, out.force)?;
+        }
+        for (path, img) in files {
+            marr::render::save_png(img, &path, out.force).map_err(anyhow::Error::msg)?;
+            written.push(path.display().to_string());
+        }
+    }
+    write_cloud(result.cloud, output, out)?;
+    let s = &result.summary;
+    if json {
+        let j = CurvatureJson {
+            summary: s,
+            output: output.display().to_string(),
+            pictures: written,
+        };
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        println!(
+            "{}: curvature at {} of {} samples in {:.2} s; median |H| {:.4} 1/m, median |K| {:.4} 1/m^2, {:.1}% planar",
+            s.estimator,
+            s.estimated,
+            s.samples,
+            s.seconds,
+            s.median_abs_mean,
+            s.median_abs_gaussian,
+            100.0 * s.planar_fraction
+        );
+        if !s.hk_counts.is_empty() {
+            let parts: Vec<String> = s
+                .hk_counts
+                .iter()
+                .filter(|(_, n)| *n > 0)
+                .map(|(c, n)| format!("{c} {n}"))
+                .collect();
+            println!("HK classes (pixels): {}", parts.join(", "));
+        }
+        println!(
+            "wrote {} (k1 k2 H K shape_index shape_index_cosmos curvedness)",
+            output.display()
+        );
+        for w in written {
+            println!("wrote {w}");
+        }
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct DownsampleJson {
+    input_points: usize,
+    output_points: usize,
+    voxel_m: f64,
+    seconds: f64,
+}
+
+/// `marr downsample`.
+pub fn downsample(
+    input_path: &Path,
+    output: &Path,
+    voxel: f64,
+    json: bool,
+    input: &InputArgs,
+    out: &OutputArgs,
+) -> Result<()> {
+    check_output(output, out.force)?;
+    let doc = read_input(input_path, input, json)?;
+    let cloud = doc.geometry.to_cloud();
+    let t = std::time::Instant::now();
+    let stage = Stage::start("voxel-grid downsampling", json);
+    let down = voxel_downsample(
+        &cloud,
+        &VoxelParams {
+            voxel_size_m: voxel,
+            ..Default::default()
+        },
+    )
+    .with_context(|| format!("downsampling {}", input_path.display()))?;
+    stage.finish();
+    let seconds = t.elapsed().as_secs_f64();
+    let (n_in, n_out) = (cloud.len(), down.len());
+    write_cloud(down, output, out)?;
+    if json {
+        let j = DownsampleJson {
+            input_points: n_in,
+            output_points: n_out,
+            voxel_m: voxel,
+            seconds,
+        };
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        println!(
+            "{n_in} -> {n_out} points ({voxel} m voxels) in {seconds:.3} s -> {}",
+            output.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,382 @@
+//! `marr curvature`: principal curvatures, H, K, shape index and curvedness for whatever a
+//! file holds, plus the pictures a person would rather look at.
+
+use crate::render::{palette_image, scalar_image, ColorMap};
+use marr_features::curvature::cloud::{curvature_cloud, CloudCurvatureParams, CloudNeighborhood};
+use marr_features::curvature::mesh::curvature_mesh;
+use marr_features::curvature::smooth::SmoothingParams;
+use marr_features::curvature::{
+    curvature_range_image, CurvatureField, GridCurvatureParams, GridMethod,
+};
+use marr_features::hk::{classify_hk, HkClass, HkMap, HkParams};
+use marr_features::normals::{estimate_normals, NormalParams};
+use marr_features::shape::{curvedness, ShapeIndex};
+use marr_features::FeatureError;
+use marr_geom::{PointCloud, ScalarField};
+use marr_io::Geometry;
+use serde::Serialize;
+
+/// Which curvature estimator to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Estimator {
+    /// Range images: least-squares bicubic on 5 x 5 windows (seed 001 §4.1.2).
+    Bicubic,
+    /// Range images: least-squares quadric on 5 x 5 windows.
+    Quadric,
+    /// Range images: central finite differences (seed 000).
+    FiniteDifference,
+    /// Clouds: local quadric in each point's tangent frame.
+    CloudQuadric,
+    /// Meshes: Meyer et al. discrete operators.
+    Mesh,
+}
+
+impl Estimator {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Estimator::Bicubic => "bicubic",
+            Estimator::Quadric => "quadric",
+            Estimator::FiniteDifference => "finite-difference",
+            Estimator::CloudQuadric => "cloud-quadric",
+            Estimator::Mesh => "mesh",
+        }
+    }
+}
+
+/// Parameters of [`curvature_for`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurvatureRequest {
+    /// Estimator (`None`: bicubic for range images, cloud quadric for clouds, mesh for meshes).
+    pub estimator: Option<Estimator>,
+    /// Curvature-consistency smoothing iterations (range images; 0 = off, paper 15).
+    pub smooth_iterations: usize,
+    /// Neighbours of the cloud estimator.
+    pub k: usize,
+    /// Planarity threshold of the shape index (1/m): both |k| below it = planar.
+    pub planar_threshold: f64,
+    /// HK thresholds (range images).
+    pub hk: HkParams,
+}
+
+impl Default for CurvatureRequest {
+    fn default() -> Self {
+        Self {
+            estimator: None,
+            smooth_iterations: 0,
+            k: 20,
+            planar_threshold: marr_features::shape::ShapeClassParams::default().planar_threshold,
+            hk: HkParams::default(),
+        }
+    }
+}
+
+/// Pictures of a range image's curvature (row-major, image size).
+#[derive(Debug, Clone)]
+pub struct CurvaturePictures {
+    /// Mean curvature, diverging colours.
+    pub mean: image::RgbImage,
+    /// Gaussian curvature, diverging colours.
+    pub gaussian: image::RgbImage,
+    /// Koenderink shape index on [-1, 1] (turbo); planar pixels grey.
+    pub shape_index: image::RgbImage,
+    /// HK class map.
+    pub hk: image::RgbImage,
+}
+
+/// Summary of a curvature run (the JSON of `marr curvature --json`).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CurvatureSummary {
+    /// Estimator used.
+    pub estimator: String,
+    /// Samples (points, valid pixels or vertices).
+    pub samples: usize,
+    /// Samples with a finite curvature.
+    pub estimated: usize,
+    /// Median |H| (1/m) over estimated samples.
+    pub median_abs_mean: f64,
+    /// Median |K| (1/m^2).
+    pub median_abs_gaussian: f64,
+    /// Fraction of estimated samples labelled planar by the shape-index threshold.
+    pub planar_fraction: f64,
+    /// HK class counts (range images), as (class name, pixels).
+    pub hk_counts: Vec<(String, usize)>,
+    /// Seconds spent.
+    pub seconds: f64,
+}
+
+/// The outcome of [`curvature_for`].
+#[derive(Debug, Clone)]
+pub struct CurvatureOutput {
+    /// Points with normals and scalars `k1 k2 H K shape_index shape_index_cosmos curvedness`.
+    pub cloud: PointCloud,
+    /// The full field (per sample of the input: pixel for range images).
+    pub field: CurvatureField,
+    /// HK map (range images).
+    pub hk: Option<HkMap>,
+    /// Pictures (range images).
+    pub pictures: Option<CurvaturePictures>,
+    /// Summary.
+    pub summary: CurvatureSummary,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Per-sample scalar fields of a curvature field, in the order of `indices`.
+fn scalars(field: &CurvatureField, indices: &[usize], planar: f64) -> Vec<ScalarField> {
+    let pick = |v: &[f64]| indices.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    let si: Vec<ShapeIndex> = indices
+        .iter()
+        .map(|&i| ShapeIndex::koenderink(field.k1[i], field.k2[i], planar))
+        .collect();
+    let si_k = si
+        .iter()
+        .map(|s| {
+            if let ShapeIndex::Value(v) = s {
+                *v
+            } else {
+                f64::NAN
+            }
+        })
+        .collect();
+    let si_c = si
+        .iter()
+        .map(|s| match s {
+            ShapeIndex::Undefined => f64::NAN,
+            other => other.cosmos_value(),
+        })
+        .collect();
+    let curv = indices
+        .iter()
+        .map(|&i| curvedness(field.k1[i], field.k2[i]))
+        .collect();
+    vec![
+        ScalarField::new("k1", pick(&field.k1)),
+        ScalarField::new("k2", pick(&field.k2)),
+        ScalarField::new("H", pick(&field.mean)),
+        ScalarField::new("K", pick(&field.gaussian)),
+        ScalarField::new("shape_index", si_k),
+        ScalarField::new("shape_index_cosmos", si_c),
+        ScalarField::new("curvedness", curv),
+    ]
+}
+
+/// Name of an HK class, for reports.
+pub fn hk_name(c: HkClass) -> &'static str {
+    match c {
+        HkClass::Peak => "peak",
+        HkClass::Pit => "pit",
+        HkClass::Ridge => "ridge",
+        HkClass::Valley => "valley",
+        HkClass::Flat => "flat",
+        HkClass::SaddleRidge => "saddle ridge",
+        HkClass::SaddleValley => "saddle valley",
+        HkClass::Minimal => "minimal",
+        HkClass::Unknown => "unknown",
+    }
+}
+
+/// Pictures of a curvature field and HK map over a `width x height` grid.
+pub fn curvature_pictures(
+    field: &CurvatureField,
+    hk: &HkMap,
+    width: usize,
+    height: usize,
+    planar: f64,
+) -> CurvaturePictures {
+    let si: Vec<Option<[u8; 3]>> = (0..field.len())
+        .map(
+            |i| match ShapeIndex::koenderink(field.k1[i], field.k2[i], planar) {
+                ShapeIndex::Value(v) => {
+                    let p = scalar_image(&[v], 1, 1, ColorMap::Turbo, Some((-1.0, 1.0)));
+                    Some(p.get_pixel(0, 0).0)
+                }
+                ShapeIndex::Planar => Some([128, 128, 128]),
+                ShapeIndex::Undefined => None,
+            },
+        )
+        .collect();
+    let hk_colors: Vec<Option<[u8; 3]>> = hk
+        .classes
+        .iter()
+        .map(|c| (*c != HkClass::Unknown).then(|| c.color()))
+        .collect();
+    CurvaturePictures {
+        mean: scalar_image(&field.mean, width, height, ColorMap::Diverging, None),
+        gaussian: scalar_image(&field.gaussian, width, height, ColorMap::Diverging, None),
+        shape_index: palette_image(&si, width, height),
+        hk: palette_image(&hk_colors, width, height),
+    }
+}
+
+/// Estimates curvature for a geometry.
+///
+/// # Errors
+/// [`FeatureError`] for an estimator that does not fit the input (a grid estimator on an
+/// unorganised cloud), invalid parameters or an input with too few points.
+pub fn curvature_for(
+    geometry: &Geometry,
+    req: &CurvatureRequest,
+) -> Result<CurvatureOutput, FeatureError> {
+    let t = std::time::Instant::now();
+    let default = match geometry {
+        Geometry::Range(_) => Estimator::Bicubic,
+        Geometry::Cloud(_) => Estimator::CloudQuadric,
+        Geometry::Mesh(_) => Estimator::Mesh,
+    };
+    let est = req.estimator.unwrap_or(default);
+    let planar = req.planar_threshold;
+    let (cloud, field, hk) = match (geometry, est) {
+        (
+            Geometry::Range(img),
+            Estimator::Bicubic | Estimator::Quadric | Estimator::FiniteDifference,
+        ) => {
+            let method = match est {
+                Estimator::Bicubic => GridMethod::Bicubic5x5,
+                Estimator::Quadric => GridMethod::Quadric5x5,
+                _ => GridMethod::FiniteDifference,
+            };
+            let params = GridCurvatureParams {
+                method,
+                smoothing: (req.smooth_iterations > 0).then(|| SmoothingParams {
+                    iterations: req.smooth_iterations,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let field = curvature_range_image(img, &params)?;
+            let hk = classify_hk(
+                &field.mean,
+                &field.gaussian,
+                &img.valid,
+                img.width,
+                img.height,
+                &req.hk,
+            )?;
+            let mut cloud = img.to_cloud();
+            let idx: Vec<usize> = cloud
+                .pixel_of_point
+                .iter()
+                .flatten()
+                .map(|&i| i as usize)
+                .collect();
+            cloud.normals = Some(idx.iter().map(|&i| field.normals[i]).collect());
+            cloud.scalars.extend(scalars(&field, &idx, planar));
+            (cloud, field, Some(hk))
+        }
+        (Geometry::Range(_), _) | (Geometry::Cloud(_), Estimator::CloudQuadric) => {
+            let mut cloud = geometry.to_cloud();
+            let normals = match &cloud.normals {
+                Some(n) => n.clone(),
+                None => estimate_normals(&cloud, &NormalParams::default())?.normals,
+            };
+            let params = CloudCurvatureParams {
+                neighborhood: CloudNeighborhood::Knn(req.k),
+            };
+            let field = curvature_cloud(&cloud, Some(&normals), &params)?;
+            let idx: Vec<usize> = (0..cloud.len()).collect();
+            cloud.normals = Some(field.normals.clone());
+            cloud.scalars.extend(scalars(&field, &idx, planar));
+            (cloud, field, None)
+        }
+        (Geometry::Mesh(m), Estimator::Mesh) => {
+            let mc = curvature_mesh(m);
+            let mut cloud = m.to_cloud();
+            let idx: Vec<usize> = (0..cloud.len()).collect();
+            cloud.normals = Some(mc.field.normals.clone());
+            cloud.scalars.extend(scalars(&mc.field, &idx, planar));
+            (cloud, mc.field, None)
+        }
+        (Geometry::Mesh(m), Estimator::CloudQuadric) => {
+            let mut cloud = m.to_cloud();
+            let normals = m.compute_vertex_normals();
+            let params = CloudCurvatureParams {
+                neighborhood: CloudNeighborhood::Knn(req.k),
+            };
+            let field = curvature_cloud(&cloud, Some(&normals), &params)?;
+            let idx: Vec<usize> = (0..cloud.len()).collect();
+            cloud.normals = Some(field.normals.clone());
+            cloud.scalars.extend(scalars(&field, &idx, planar));
+            (cloud, field, None)
+        }
+        (g, e) => {
+            return Err(FeatureError::InvalidParameter {
+                name: "estimator",
+                reason: format!(
+                    "{} does not apply to a {}",
+                    e.name(),
+                    g.kind().replace('_', " ")
+                ),
+            })
+        }
+    };
+    let est_idx: Vec<usize> = (0..field.len())
+        .filter(|&i| field.k1[i].is_finite())
+        .collect();
+    let planar_n = est_idx
+        .iter()
+        .filter(|&&i| {
+            matches!(
+                ShapeIndex::koenderink(field.k1[i], field.k2[i], planar),
+                ShapeIndex::Planar
+            )
+        })
+        .count();
+    let hk_counts = hk
+        .as_ref()
+        .map(|m| {
+            let mut counts: Vec<(String, usize)> = Vec::new();
+            for c in [
+                HkClass::Peak,
+                HkClass::Pit,
+                HkClass::Ridge,
+                HkClass::Valley,
+                HkClass::Flat,
+                HkClass::SaddleRidge,
+                HkClass::SaddleValley,
+                HkClass::Minimal,
+                HkClass::Unknown,
+            ] {
+                counts.push((
+                    hk_name(c).into(),
+                    m.classes.iter().filter(|&&x| x == c).count(),
+                ));
+            }
+            counts
+        })
+        .unwrap_or_default();
+    let pictures = match (geometry, &hk) {
+        (Geometry::Range(img), Some(hk)) => Some(curvature_pictures(
+            &field, hk, img.width, img.height, planar,
+        )),
+        _ => None,
+    };
+    let summary = CurvatureSummary {
+        estimator: est.name().into(),
+        samples: cloud.len(),
+        estimated: est_idx.len(),
+        median_abs_mean: median(est_idx.iter().map(|&i| field.mean[i].abs()).collect()),
+        median_abs_gaussian: median(est_idx.iter().map(|&i| field.gaussian[i].abs()).collect()),
+        planar_fraction: if est_idx.is_empty() {
+            0.0
+        } else {
+            planar_n as f64 / est_idx.len() as f64
+        },
+        hk_counts,
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    Ok(CurvatureOutput {
+        cloud,
+        field,
+        hk,
+        pictures,
+        summary,
+    })
+}

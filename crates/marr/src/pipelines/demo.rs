@@ -1,0 +1,400 @@
+//! `marr demo`: the main job on built-in data.
+//!
+//! A generated analytic scene (a plane, a sphere, a cylinder and a saddle seen by a
+//! simulated 640 x 480 pinhole range camera with Gaussian range noise; exact per-pixel
+//! normals and curvatures from `marr_sim::analytic::demo_scene`) is pushed through normal
+//! estimation, bicubic curvature with curvature-consistency smoothing and the HK
+//! classification; every stage is timed and scored against the ground truth per patch.
+
+use crate::pipelines::curvature::{curvature_for, hk_name, CurvatureRequest, Estimator};
+use crate::render::{label_image, palette_image, scalar_image, ColorMap};
+use crate::report::HtmlReport;
+use marr_features::hk::{classify_hk, HkClass};
+use marr_features::normals::{estimate_normals_range_image, RangeNormalParams};
+use marr_features::FeatureError;
+use marr_geom::{PointCloud, RangeImage, Vector3};
+use marr_sim::analytic::{
+    demo_scene, DEMO_LABEL_CYLINDER, DEMO_LABEL_PLANE, DEMO_LABEL_SADDLE, DEMO_LABEL_SPHERE,
+};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Parameters of [`run_demo`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoParams {
+    /// Image columns (default 640).
+    pub width: usize,
+    /// Image rows (default 480).
+    pub height: usize,
+    /// Gaussian range noise (metres; default 0.5 mm, about 0.1% of the 0.56 m sphere).
+    pub noise_sigma_m: f64,
+    /// Noise seed.
+    pub seed: u64,
+    /// Curvature-consistency smoothing iterations (seed 001 §4.1.2: 15).
+    pub smooth_iterations: usize,
+    /// Pixels eroded from each patch before scoring (edges mix surfaces).
+    pub interior_margin_px: usize,
+}
+
+impl Default for DemoParams {
+    fn default() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+            noise_sigma_m: 0.0005,
+            seed: 1,
+            smooth_iterations: 15,
+            interior_margin_px: 3,
+        }
+    }
+}
+
+/// Accuracy on one analytic patch (interior pixels only).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PatchScore {
+    /// `plane`, `sphere`, `cylinder`, `saddle`.
+    pub patch: String,
+    /// Interior pixels scored.
+    pub pixels: usize,
+    /// Median angle between estimated and true normals (degrees).
+    pub normal_error_median_deg: f64,
+    /// Median |k1 - k1_true| (1/m).
+    pub k1_error_median: f64,
+    /// Median |k2 - k2_true| (1/m).
+    pub k2_error_median: f64,
+    /// Median true k1 and k2 over the patch (1/m), for scale.
+    pub k_true_median: [f64; 2],
+    /// The HK class the ground truth gives most often on this patch.
+    pub hk_expected: String,
+    /// Fraction of interior pixels whose HK class matches the ground-truth class.
+    pub hk_accuracy: f64,
+}
+
+/// Everything `marr demo` reports (the `summary.json` schema).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DemoReport {
+    /// Image size.
+    pub width: usize,
+    /// Image rows.
+    pub height: usize,
+    /// Valid pixels.
+    pub valid_pixels: usize,
+    /// Range noise (metres).
+    pub noise_sigma_m: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Per-stage wall-clock seconds, in order.
+    pub timings: Vec<(String, f64)>,
+    /// Per-patch scores.
+    pub patches: Vec<PatchScore>,
+}
+
+/// A named picture.
+#[derive(Debug, Clone)]
+pub struct Picture {
+    /// File name (`depth.png`, ...).
+    pub file: String,
+    /// Caption.
+    pub caption: String,
+    /// The picture.
+    pub image: image::RgbImage,
+}
+
+/// The outcome of [`run_demo`]: what the CLI writes.
+#[derive(Debug, Clone)]
+pub struct DemoOutput {
+    /// The simulated range image (with ground-truth labels).
+    pub scan: RangeImage,
+    /// Valid pixels with normals and curvature scalars.
+    pub cloud: PointCloud,
+    /// Scores and timings.
+    pub report: DemoReport,
+    /// Pictures.
+    pub pictures: Vec<Picture>,
+    /// The HTML page (pictures referenced by file name).
+    pub html: String,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Pixels of `label` at least `margin` pixels (Chebyshev) from any pixel of another label.
+fn interior(labels: &[u32], w: usize, h: usize, label: u32, margin: usize) -> Vec<usize> {
+    let m = margin as isize;
+    (0..w * h)
+        .filter(|&i| {
+            if labels[i] != label {
+                return false;
+            }
+            let (r, c) = ((i / w) as isize, (i % w) as isize);
+            (-m..=m).all(|dr| {
+                (-m..=m).all(|dc| {
+                    let (rr, cc) = (r + dr, c + dc);
+                    rr >= 0
+                        && cc >= 0
+                        && (rr as usize) < h
+                        && (cc as usize) < w
+                        && labels[rr as usize * w + cc as usize] == label
+                })
+            })
+        })
+        .collect()
+}
+
+fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.dot(b).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Runs the demo pipeline in memory.
+///
+/// # Errors
+/// [`FeatureError`] if a stage rejects its input (it does not on the built-in scene).
+pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
+    let mut timings = Vec::new();
+    let t = Instant::now();
+    let scene = demo_scene(
+        params.width,
+        params.height,
+        params.noise_sigma_m,
+        params.seed,
+    )
+    .map_err(|e| FeatureError::InvalidParameter {
+        name: "scene",
+        reason: e.to_string(),
+    })?;
+    timings.push((
+        "simulate range image".to_string(),
+        t.elapsed().as_secs_f64(),
+    ));
+    let img = &scene.scan.image;
+    let truth = &scene.scan.truth;
+    let (w, h) = (img.width, img.height);
+    let labels = img.labels.clone().unwrap_or_else(|| vec![0; w * h]);
+
+    let t = Instant::now();
+    let normals = estimate_normals_range_image(img, &RangeNormalParams::default())?;
+    timings.push((
+        "normals (5x5 window PCA)".to_string(),
+        t.elapsed().as_secs_f64(),
+    ));
+
+    let t = Instant::now();
+    let req = CurvatureRequest {
+        estimator: Some(Estimator::Bicubic),
+        smooth_iterations: params.smooth_iterations,
+        ..Default::default()
+    };
+    let curv = curvature_for(&marr_io::Geometry::Range(img.clone()), &req)?;
+    timings.push((
+        format!(
+            "curvature (bicubic 5x5 + {} smoothing iterations) + HK",
+            params.smooth_iterations
+        ),
+        t.elapsed().as_secs_f64(),
+    ));
+
+    // Ground-truth HK map from the exact H and K with the same thresholds.
+    let nan = f64::NAN;
+    let h_true: Vec<f64> = truth.iter().map(|t| t.map_or(nan, |t| t.mean)).collect();
+    let k_true: Vec<f64> = truth
+        .iter()
+        .map(|t| t.map_or(nan, |t| t.gaussian))
+        .collect();
+    let hk_true = classify_hk(&h_true, &k_true, &img.valid, w, h, &req.hk)?;
+    let hk_est = curv
+        .hk
+        .as_ref()
+        .map(|m| m.classes.clone())
+        .unwrap_or_default();
+
+    let mut patches = Vec::new();
+    for (label, name) in [
+        (DEMO_LABEL_PLANE, "plane"),
+        (DEMO_LABEL_SPHERE, "sphere"),
+        (DEMO_LABEL_CYLINDER, "cylinder"),
+        (DEMO_LABEL_SADDLE, "saddle"),
+    ] {
+        let idx = interior(&labels, w, h, label, params.interior_margin_px);
+        let tr = |i: usize| truth[i];
+        let nerr = idx
+            .iter()
+            .filter_map(|&i| tr(i).map(|t| angle_deg(&normals.normals[i], &t.normal)))
+            .collect();
+        let k1e = idx
+            .iter()
+            .filter_map(|&i| tr(i).map(|t| (curv.field.k1[i] - t.k1).abs()))
+            .collect();
+        let k2e = idx
+            .iter()
+            .filter_map(|&i| tr(i).map(|t| (curv.field.k2[i] - t.k2).abs()))
+            .collect();
+        let k1t = idx.iter().filter_map(|&i| tr(i).map(|t| t.k1)).collect();
+        let k2t = idx.iter().filter_map(|&i| tr(i).map(|t| t.k2)).collect();
+        let mut counts = std::collections::BTreeMap::<&str, usize>::new();
+        for &i in &idx {
+            *counts.entry(hk_name(hk_true.classes[i])).or_default() += 1;
+        }
+        let expected = counts
+            .iter()
+            .max_by_key(|(_, &c)| c)
+            .map(|(n, _)| n.to_string())
+            .unwrap_or_default();
+        let correct = idx
+            .iter()
+            .filter(|&&i| {
+                hk_est.get(i) == Some(&hk_true.classes[i]) && hk_true.classes[i] != HkClass::Unknown
+            })
+            .count();
+        patches.push(PatchScore {
+            patch: name.into(),
+            pixels: idx.len(),
+            normal_error_median_deg: median(nerr),
+            k1_error_median: median(k1e),
+            k2_error_median: median(k2e),
+            k_true_median: [median(k1t), median(k2t)],
+            hk_expected: expected,
+            hk_accuracy: if idx.is_empty() {
+                0.0
+            } else {
+                correct as f64 / idx.len() as f64
+            },
+        });
+    }
+
+    let depth = img.depth_map();
+    let normal_rgb: Vec<Option<[u8; 3]>> = normals
+        .normals
+        .iter()
+        .map(|n| {
+            n.x.is_finite().then(|| {
+                let c = |v: f64| ((0.5 - 0.5 * v) * 255.0).round() as u8;
+                [c(n.x), c(n.y), c(n.z)]
+            })
+        })
+        .collect();
+    let hk_true_rgb: Vec<Option<[u8; 3]>> = hk_true
+        .classes
+        .iter()
+        .map(|c| (*c != HkClass::Unknown).then(|| c.color()))
+        .collect();
+    let mut pictures = vec![
+        Picture {
+            file: "depth.png".into(),
+            caption: "depth (m), turbo".into(),
+            image: scalar_image(&depth, w, h, ColorMap::Turbo, None),
+        },
+        Picture {
+            file: "labels_truth.png".into(),
+            caption: "ground-truth patches".into(),
+            image: label_image(&labels, w, h),
+        },
+        Picture {
+            file: "normals.png".into(),
+            caption: "estimated normals (RGB = -n)".into(),
+            image: palette_image(&normal_rgb, w, h),
+        },
+        Picture {
+            file: "hk_truth.png".into(),
+            caption: "HK classes from exact H, K".into(),
+            image: palette_image(&hk_true_rgb, w, h),
+        },
+    ];
+    if let Some(p) = &curv.pictures {
+        pictures.push(Picture {
+            file: "mean_curvature.png".into(),
+            caption: "H (1/m), blue < 0 < red".into(),
+            image: p.mean.clone(),
+        });
+        pictures.push(Picture {
+            file: "gaussian_curvature.png".into(),
+            caption: "K (1/m^2), blue < 0 < red".into(),
+            image: p.gaussian.clone(),
+        });
+        pictures.push(Picture {
+            file: "shape_index.png".into(),
+            caption: "shape index [-1, 1] (grey: planar)".into(),
+            image: p.shape_index.clone(),
+        });
+        pictures.push(Picture {
+            file: "hk_classes.png".into(),
+            caption: "estimated HK classes".into(),
+            image: p.hk.clone(),
+        });
+    }
+
+    let report = DemoReport {
+        width: w,
+        height: h,
+        valid_pixels: img.valid_count(),
+        noise_sigma_m: params.noise_sigma_m,
+        seed: params.seed,
+        timings,
+        patches,
+    };
+    let html = render_html(&report, &pictures);
+    Ok(DemoOutput {
+        scan: img.clone(),
+        cloud: curv.cloud,
+        report,
+        pictures,
+        html,
+    })
+}
+
+fn render_html(r: &DemoReport, pictures: &[Picture]) -> String {
+    let mut page = HtmlReport::new("marr demo: analytic scene through normals, curvature and HK");
+    page.paragraph(&format!(
+        "A simulated {} x {} pinhole range image ({} valid pixels, Gaussian range noise {:.2} mm, seed {}) of a plane, a sphere (r = 0.28 m), a cylinder (r = 0.25 m) and a saddle (k1 = 5, k2 = -2 1/m). Scores are over patch interiors against the exact analytic values.",
+        r.width, r.height, r.valid_pixels, r.noise_sigma_m * 1e3, r.seed
+    ));
+    page.heading("Pictures");
+    let figs: Vec<(&str, &str)> = pictures
+        .iter()
+        .map(|p| (p.file.as_str(), p.caption.as_str()))
+        .collect();
+    page.figures(&figs);
+    page.heading("Accuracy against ground truth");
+    let rows: Vec<Vec<String>> = r
+        .patches
+        .iter()
+        .map(|p| {
+            vec![
+                p.patch.clone(),
+                p.pixels.to_string(),
+                format!("{:.3}", p.normal_error_median_deg),
+                format!("{:.3} / {:.3}", p.k_true_median[0], p.k_true_median[1]),
+                format!("{:.4}", p.k1_error_median),
+                format!("{:.4}", p.k2_error_median),
+                p.hk_expected.clone(),
+                format!("{:.1}%", 100.0 * p.hk_accuracy),
+            ]
+        })
+        .collect();
+    page.table(
+        &[
+            "patch",
+            "pixels",
+            "normal error median (deg)",
+            "true k1 / k2 (1/m)",
+            "|k1 err| median",
+            "|k2 err| median",
+            "HK truth",
+            "HK correct",
+        ],
+        &rows,
+    );
+    page.heading("Timings");
+    let rows: Vec<Vec<String>> = r
+        .timings
+        .iter()
+        .map(|(n, s)| vec![n.clone(), format!("{:.3}", s)])
+        .collect();
+    page.table(&["stage", "seconds"], &rows);
+    page.render()
+}
