@@ -85,6 +85,9 @@ pub enum Command {
         /// Neighbours for the cloud estimator.
         #[arg(long, default_value_t = 20)]
         k: usize,
+        /// Shape index: points with both |k1|, |k2| below this (1/m) are labelled planar.
+        #[arg(long, default_value_t = 0.1)]
+        planar_threshold: f64,
         /// Do not write the PNG pictures.
         #[arg(long)]
         no_pictures: bool,

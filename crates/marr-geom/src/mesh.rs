@@ -65,7 +65,11 @@ impl TriangleMesh {
     /// assert!((m.area() - 0.5).abs() < 1e-12);
     /// ```
     pub fn try_new(vertices: Vec<Point3<f64>>, faces: Vec<[u32; 3]>) -> Result<Self, GeomError> {
-        let m = Self { vertices, faces, ..Default::default() };
+        let m = Self {
+            vertices,
+            faces,
+            ..Default::default()
+        };
         m.validate()?;
         Ok(m)
     }
@@ -79,19 +83,37 @@ impl TriangleMesh {
         for (fi, f) in self.faces.iter().enumerate() {
             for &v in f {
                 if v as usize >= n {
-                    return Err(GeomError::BadVertexIndex { face: fi, vertex: v, vertex_count: n });
+                    return Err(GeomError::BadVertexIndex {
+                        face: fi,
+                        vertex: v,
+                        vertex_count: n,
+                    });
                 }
             }
         }
         let check = |what: &str, expected: usize, got: Option<usize>| match got {
-            Some(got) if got != expected => {
-                Err(GeomError::LengthMismatch { what: what.into(), expected, got })
-            }
+            Some(got) if got != expected => Err(GeomError::LengthMismatch {
+                what: what.into(),
+                expected,
+                got,
+            }),
             _ => Ok(()),
         };
-        check("vertex_normals", n, self.vertex_normals.as_ref().map(Vec::len))?;
-        check("vertex_colors", n, self.vertex_colors.as_ref().map(Vec::len))?;
-        check("face_labels", self.faces.len(), self.face_labels.as_ref().map(Vec::len))?;
+        check(
+            "vertex_normals",
+            n,
+            self.vertex_normals.as_ref().map(Vec::len),
+        )?;
+        check(
+            "vertex_colors",
+            n,
+            self.vertex_colors.as_ref().map(Vec::len),
+        )?;
+        check(
+            "face_labels",
+            self.faces.len(),
+            self.face_labels.as_ref().map(Vec::len),
+        )?;
         for s in &self.vertex_scalars {
             check(&s.name, n, Some(s.values.len()))?;
         }
@@ -102,7 +124,11 @@ impl TriangleMesh {
     #[inline]
     pub fn triangle(&self, f: usize) -> [Point3<f64>; 3] {
         let [a, b, c] = self.faces[f];
-        [self.vertices[a as usize], self.vertices[b as usize], self.vertices[c as usize]]
+        [
+            self.vertices[a as usize],
+            self.vertices[b as usize],
+            self.vertices[c as usize],
+        ]
     }
 
     /// Unnormalised face normal `(b - a) x (c - a)`; its length is twice the face area.
@@ -147,7 +173,9 @@ impl TriangleMesh {
 
     /// Total surface area (square metres).
     pub fn area(&self) -> f64 {
-        (0..self.faces.len()).map(|f| 0.5 * self.face_cross(f).norm()).sum()
+        (0..self.faces.len())
+            .map(|f| 0.5 * self.face_cross(f).norm())
+            .sum()
     }
 
     /// Bounding box of the vertices.
@@ -160,7 +188,9 @@ impl TriangleMesh {
         let mut map: HashMap<(u32, u32), Vec<u32>> = HashMap::with_capacity(self.faces.len() * 2);
         for (fi, f) in self.faces.iter().enumerate() {
             for k in 0..3 {
-                map.entry(edge_key(f[k], f[(k + 1) % 3])).or_default().push(fi as u32);
+                map.entry(edge_key(f[k], f[(k + 1) % 3]))
+                    .or_default()
+                    .push(fi as u32);
             }
         }
         map
@@ -239,7 +269,13 @@ impl TriangleMesh {
     /// Merges vertices closer than `tolerance` (metres), as needed for STL triangle soups;
     /// drops faces that collapse. Attributes of the first vertex of each cluster are kept.
     pub fn weld(&mut self, tolerance: f64) {
-        let cell = tolerance.max(f64::MIN_POSITIVE);
+        // A non-positive or non-finite tolerance merges exact duplicates only; the cell size
+        // then just needs to be finite.
+        let cell = if tolerance.is_finite() && tolerance > 0.0 {
+            tolerance
+        } else {
+            1.0
+        };
         let key = |p: &Point3<f64>| {
             (
                 (p.x / cell).round() as i64,
@@ -256,7 +292,12 @@ impl TriangleMesh {
             'search: for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
-                        if let Some(list) = grid.get(&(kx + dx, ky + dy, kz + dz)) {
+                        let key = (
+                            kx.saturating_add(dx),
+                            ky.saturating_add(dy),
+                            kz.saturating_add(dz),
+                        );
+                        if let Some(list) = grid.get(&key) {
                             for &j in list {
                                 if (self.vertices[kept[j as usize]] - p).norm() <= tolerance {
                                     found = Some(j);
@@ -278,7 +319,10 @@ impl TriangleMesh {
             };
         }
         let pick = |v: &Vec<_>| kept.iter().map(|&i| v[i]).collect::<Vec<_>>();
-        self.vertex_normals = self.vertex_normals.as_ref().map(|v| kept.iter().map(|&i| v[i]).collect());
+        self.vertex_normals = self
+            .vertex_normals
+            .as_ref()
+            .map(|v| kept.iter().map(|&i| v[i]).collect());
         self.vertex_colors = self.vertex_colors.as_ref().map(pick);
         for s in &mut self.vertex_scalars {
             s.values = kept.iter().map(|&i| s.values[i]).collect();
@@ -287,7 +331,11 @@ impl TriangleMesh {
         let mut labels = Vec::new();
         let mut faces = Vec::with_capacity(self.faces.len());
         for (fi, f) in self.faces.iter().enumerate() {
-            let g = [remap[f[0] as usize], remap[f[1] as usize], remap[f[2] as usize]];
+            let g = [
+                remap[f[0] as usize],
+                remap[f[1] as usize],
+                remap[f[2] as usize],
+            ];
             if g[0] != g[1] && g[1] != g[2] && g[0] != g[2] {
                 faces.push(g);
                 if let Some(l) = &self.face_labels {
@@ -363,6 +411,20 @@ mod tests {
         soup.weld(1e-9);
         assert_eq!(soup.vertices.len(), 4);
         assert!(soup.is_watertight());
+    }
+
+    #[test]
+    fn weld_with_zero_or_huge_tolerance_does_not_panic() {
+        let mut m = tetra();
+        m.vertices.push(Point3::new(1e300, -1e300, 0.0));
+        m.weld(0.0);
+        assert_eq!(m.vertices.len(), 5);
+        let mut m = tetra();
+        m.weld(f64::NAN);
+        assert_eq!(m.vertices.len(), 4);
+        let mut m = tetra();
+        m.weld(1e-300);
+        assert!(m.is_watertight());
     }
 
     #[test]

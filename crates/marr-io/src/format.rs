@@ -208,7 +208,10 @@ pub struct Document {
 impl Document {
     /// A document with empty metadata.
     pub fn new(geometry: Geometry) -> Self {
-        Self { geometry, meta: Meta::default() }
+        Self {
+            geometry,
+            meta: Meta::default(),
+        }
     }
 }
 
@@ -228,7 +231,12 @@ pub struct ReadOptions {
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        Self { unit: None, depth_units_per_m: 1000.0, intrinsics: None, max_depth_m: f64::INFINITY }
+        Self {
+            unit: None,
+            depth_units_per_m: 1000.0,
+            intrinsics: None,
+            max_depth_m: f64::INFINITY,
+        }
     }
 }
 
@@ -285,12 +293,17 @@ pub fn detect_format(bytes: &[u8], path: &Path) -> Result<Format, IoError> {
     {
         return Ok(Format::Pcd);
     }
+    // ModelNet writes the counts glued to the keyword: `OFF490 518 0`.
     if ["OFF", "COFF", "NOFF", "CNOFF", "STOFF"].iter().any(|k| {
-        first_keyword == *k || first_keyword.starts_with(&format!("{k} "))
+        first_keyword.strip_prefix(k).is_some_and(|rest| {
+            rest.is_empty() || rest.starts_with(|c: char| c.is_whitespace() || c.is_ascii_digit())
+        })
     }) {
         return Ok(Format::Off);
     }
-    let obj_kw = ["v ", "vn ", "vt ", "f ", "o ", "g ", "mtllib ", "usemtl ", "s "];
+    let obj_kw = [
+        "v ", "vn ", "vt ", "f ", "o ", "g ", "mtllib ", "usemtl ", "s ",
+    ];
     if obj_kw.iter().any(|k| first_keyword.starts_with(k)) {
         return Ok(Format::Obj);
     }
@@ -305,7 +318,10 @@ pub fn detect_format(bytes: &[u8], path: &Path) -> Result<Format, IoError> {
         return Ok(f);
     }
     let hint: String = text.chars().take(40).filter(|c| !c.is_control()).collect();
-    Err(IoError::UnknownFormat { path: path.to_path_buf(), hint: format!("starts with {hint:?}") })
+    Err(IoError::UnknownFormat {
+        path: path.to_path_buf(),
+        hint: format!("starts with {hint:?}"),
+    })
 }
 
 use crate::{obj, off, pcd, ply, stl, vtk, xyz};
@@ -342,7 +358,10 @@ fn validate(doc: &Document, path: &Path) -> Result<(), IoError> {
         Geometry::Range(r) => r.validate(),
         Geometry::Mesh(m) => m.validate(),
     };
-    r.map_err(|source| IoError::Geometry { path: path.to_path_buf(), source })
+    r.map_err(|source| IoError::Geometry {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Reads a file, detecting its format from the content.
@@ -358,10 +377,14 @@ fn validate(doc: &Document, path: &Path) -> Result<(), IoError> {
 /// ```
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
     if path.is_dir() {
-        return Err(IoError::IsDirectory { path: path.to_path_buf() });
+        return Err(IoError::IsDirectory {
+            path: path.to_path_buf(),
+        });
     }
-    let bytes =
-        std::fs::read(path).map_err(|source| IoError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     read_bytes(&bytes, path, opts)
 }
 
@@ -375,18 +398,24 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
 /// [`IoError::Io`].
 pub fn write_path(doc: &Document, path: &Path, opts: &WriteOptions) -> Result<(), IoError> {
     if path.exists() && !opts.overwrite {
-        return Err(IoError::WouldOverwrite { path: path.to_path_buf() });
+        return Err(IoError::WouldOverwrite {
+            path: path.to_path_buf(),
+        });
     }
-    let format = opts.format.or_else(|| Format::from_extension(path)).ok_or_else(|| {
-        IoError::UnknownFormat {
+    let format = opts
+        .format
+        .or_else(|| Format::from_extension(path))
+        .ok_or_else(|| IoError::UnknownFormat {
             path: path.to_path_buf(),
             hint: "cannot tell the output format from the extension".into(),
-        }
-    })?;
+        })?;
     let mut buf: Vec<u8> = Vec::new();
     write_to(doc, format, opts, &mut buf, path)?;
     let tmp = tmp_sibling(path);
-    let io = |source| IoError::Io { path: path.to_path_buf(), source };
+    let io = |source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     std::fs::write(&tmp, &buf).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
@@ -422,16 +451,105 @@ pub fn write_to(
 }
 
 fn tmp_sibling(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!(".{name}.marr-tmp-{}", std::process::id()))
 }
 
 /// Maps a `std::io::Error` raised while writing to `path`.
 pub(crate) fn write_err(path: &Path) -> impl Fn(std::io::Error) -> IoError + '_ {
-    move |source| IoError::Io { path: path.to_path_buf(), source }
+    move |source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Error for a premature end of data.
 pub(crate) fn truncated(format: &'static str, path: &Path, offset: usize, what: &str) -> IoError {
-    IoError::parse(format, path, Location::Byte(offset as u64), format!("file ends early: {what}"))
+    IoError::parse(
+        format,
+        path,
+        Location::Byte(offset as u64),
+        format!("file ends early: {what}"),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn detect(bytes: &[u8]) -> Option<Format> {
+        detect_format(bytes, Path::new("x")).ok()
+    }
+
+    #[test]
+    fn detects_by_content() {
+        assert_eq!(detect(b"ply\r\nformat ascii 1.0\r\n"), Some(Format::Ply));
+        assert_eq!(
+            detect(b"# .PCD v0.7 - Point Cloud Data\nVERSION 0.7\n"),
+            Some(Format::Pcd)
+        );
+        assert_eq!(detect(b"VERSION .5\nFIELDS x y z\n"), Some(Format::Pcd));
+        assert_eq!(detect(b"OFF\n3 1 0\n"), Some(Format::Off));
+        assert_eq!(detect(b"OFF490 518 0\n"), Some(Format::Off));
+        assert_eq!(detect(b"COFF\n"), Some(Format::Off));
+        assert_eq!(detect(b"# comment\nv 1 2 3\n"), Some(Format::Obj));
+        assert_eq!(
+            detect(b"solid cube\nfacet normal 0 0 1\n"),
+            Some(Format::Stl)
+        );
+        assert_eq!(detect(b"1.0 2.0 3.0\n4 5 6\n"), Some(Format::Xyz));
+        assert_eq!(detect(b"# vtk DataFile Version 3.0\n"), Some(Format::Vtk));
+        assert_eq!(detect(b"\x89PNG\r\n\x1a\n...."), Some(Format::DepthPng));
+        assert_eq!(detect(b"II*\0...."), Some(Format::DepthTiff));
+        assert_eq!(detect(b"OFFICE memo"), None);
+        assert_eq!(detect(b"\x00\x01\x02garbage"), None);
+    }
+
+    #[test]
+    fn binary_stl_starting_with_solid_is_binary() {
+        let mut b = b"solid but binary".to_vec();
+        b.resize(80, b' ');
+        b.extend_from_slice(&1u32.to_le_bytes());
+        b.extend_from_slice(&[0u8; 50]);
+        assert!(stl::is_binary_stl(&b));
+        assert_eq!(detect(&b), Some(Format::Stl));
+    }
+
+    #[test]
+    fn refuses_to_overwrite_and_names_directories() {
+        let dir = std::env::temp_dir().join(format!("marr-format-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = read_path(&dir, &ReadOptions::default()).unwrap_err();
+        assert!(matches!(e, IoError::IsDirectory { .. }), "{e}");
+        let e = read_path(&dir.join("missing.ply"), &ReadOptions::default()).unwrap_err();
+        assert!(
+            matches!(e, IoError::Io { .. }) && e.to_string().contains("missing.ply"),
+            "{e}"
+        );
+        let out = dir.join("a.xyz");
+        std::fs::write(&out, "1 2 3\n").unwrap();
+        let doc = Document::new(Geometry::Cloud(PointCloud::from_points(vec![
+            marr_geom::Point3::new(1.0, 2.0, 3.0),
+        ])));
+        let e = write_path(&doc, &out, &WriteOptions::default()).unwrap_err();
+        assert!(matches!(e, IoError::WouldOverwrite { .. }), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(&out).unwrap(),
+            "1 2 3\n",
+            "input untouched"
+        );
+        write_path(
+            &doc,
+            &out,
+            &WriteOptions {
+                overwrite: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -77,6 +77,7 @@ pub fn curvature(
     estimator: Option<EstimatorArg>,
     smooth: usize,
     k: usize,
+    planar_threshold: f64,
     pictures: bool,
     json: bool,
     input: &InputArgs,
@@ -94,6 +95,7 @@ pub fn curvature(
         }),
         smooth_iterations: smooth,
         k,
+        planar_threshold,
         ..Default::default()
     };
     let stage = Stage::start("estimating curvature", json);

@@ -26,7 +26,7 @@ pub struct DemoParams {
     pub width: usize,
     /// Image rows (default 480).
     pub height: usize,
-    /// Gaussian range noise (metres; default 0.5 mm, about 0.1% of the 0.56 m sphere).
+    /// Gaussian range noise (metres; default 0.3 mm, a good structured-light scanner at 1.5 m).
     pub noise_sigma_m: f64,
     /// Noise seed.
     pub seed: u64,
@@ -34,6 +34,9 @@ pub struct DemoParams {
     pub smooth_iterations: usize,
     /// Pixels eroded from each patch before scoring (edges mix surfaces).
     pub interior_margin_px: usize,
+    /// Shape-index planarity threshold (1/m): above the measured noise floor of the
+    /// estimate on the plane (median |k| about 0.19 1/m at 0.3 mm noise).
+    pub planar_threshold: f64,
 }
 
 impl Default for DemoParams {
@@ -41,10 +44,11 @@ impl Default for DemoParams {
         Self {
             width: 640,
             height: 480,
-            noise_sigma_m: 0.0005,
+            noise_sigma_m: 0.0003,
             seed: 1,
             smooth_iterations: 15,
             interior_margin_px: 3,
+            planar_threshold: 0.5,
         }
     }
 }
@@ -188,6 +192,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
     let req = CurvatureRequest {
         estimator: Some(Estimator::Bicubic),
         smooth_iterations: params.smooth_iterations,
+        planar_threshold: params.planar_threshold,
         ..Default::default()
     };
     let curv = curvature_for(&marr_io::Geometry::Range(img.clone()), &req)?;
