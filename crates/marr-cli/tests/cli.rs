@@ -1,0 +1,269 @@
+//! End-to-end tests of the `marr` binary, run as a user would run it.
+
+use marr_testkit::{data_path, temp_dir};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn marr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_marr"))
+        .args(args)
+        .output()
+        .expect("run marr")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = marr(args);
+    assert!(
+        out.status.success(),
+        "marr {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8 stdout")
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = marr(args);
+    assert!(!out.status.success(), "marr {args:?} should fail");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!err.contains("panicked"), "marr {args:?} panicked: {err}");
+    err
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    serde_json::from_str(&ok(args)).expect("valid JSON")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+#[test]
+fn info_reports_counts_of_real_files() {
+    let Some(bun0) = data_path("pcl-test/bun0.pcd") else {
+        return;
+    };
+    let v = json(&["info", s(&bun0), "--json"]);
+    assert_eq!(v["points"], 397);
+    assert_eq!(v["kind"], "cloud");
+    assert!(v["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f == "normals"));
+    let Some(office) = data_path("pcl-test/office1.pcd") else {
+        return;
+    };
+    let v = json(&["info", s(&office), "--json"]);
+    assert_eq!(
+        (v["width"].as_u64(), v["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    assert_eq!(v["organised"], true);
+    let f = v["invalid_fraction"].as_f64().unwrap();
+    assert!(
+        (f - 0.17).abs() < 0.01,
+        "office1 has 17% NaN pixels (PROVENANCE), got {f}"
+    );
+    let Some(scan) = data_path("stanford-bunny/data/bun000.ply") else {
+        return;
+    };
+    let v = json(&["info", s(&scan), "--json"]);
+    assert_eq!(v["points"], 40256, "bun000 vertex count (PROVENANCE)");
+    assert_eq!(v["sensor"]["model"], "scanner");
+    let Some(stl) = data_path("trimesh-cad-parts/featuretype.STL") else {
+        return;
+    };
+    let v = json(&["info", s(&stl), "--json", "--unit", "in"]);
+    assert_eq!(v["faces"], 3476);
+    let ext = v["bounding_box"]["extent"][0].as_f64().unwrap();
+    assert!(
+        (ext - 5.0 * 0.0254).abs() < 1e-6,
+        "5 in = 0.127 m, got {ext}"
+    );
+    let text = ok(&["info", s(&stl)]);
+    assert!(text.contains("faces:      3476"), "{text}");
+}
+
+#[test]
+fn bad_inputs_give_clear_errors_and_nonzero_exit() {
+    let dir = temp_dir("cli-bad");
+    let err = fails(&["info", s(&dir)]);
+    assert!(err.contains("is a directory"), "{err}");
+    let err = fails(&["info", s(&dir.join("nope.ply"))]);
+    assert!(err.contains("nope.ply"), "{err}");
+    let junk = dir.join("junk.bin");
+    std::fs::write(&junk, [0u8, 159, 146, 150, 1, 2, 3]).unwrap();
+    let err = fails(&["info", s(&junk)]);
+    assert!(err.contains("unknown format"), "{err}");
+    let trunc = dir.join("trunc.ply");
+    std::fs::write(
+        &trunc,
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nproperty float y\nproperty float z\nend_header\n\x00\x00\x80\x3f",
+    )
+    .unwrap();
+    let err = fails(&["info", s(&trunc)]);
+    assert!(err.contains("trunc.ply") && err.contains("byte"), "{err}");
+    let huge = dir.join("huge.ply");
+    std::fs::write(&huge, b"ply\nformat ascii 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n").unwrap();
+    let err = fails(&["info", s(&huge)]);
+    assert!(err.contains("huge.ply"), "{err}");
+    let err = fails(&["normals", s(&huge), s(&dir.join("o.ply")), "--k", "2"]);
+    assert!(err.contains("error"), "{err}");
+    let empty = dir.join("empty.xyz");
+    std::fs::write(&empty, b"").unwrap();
+    let err = fails(&["normals", s(&empty), s(&dir.join("o.ply"))]);
+    assert!(err.contains("error"), "{err}");
+}
+
+#[test]
+fn convert_round_trips_and_never_overwrites_without_force() {
+    let Some(bun0) = data_path("pcl-test/bun0.pcd") else {
+        return;
+    };
+    let dir = temp_dir("cli-convert");
+    let ply = dir.join("bun0.ply");
+    ok(&["convert", s(&bun0), s(&ply)]);
+    let err = fails(&["convert", s(&bun0), s(&ply)]);
+    assert!(err.contains("refusing to overwrite"), "{err}");
+    ok(&[
+        "convert",
+        s(&bun0),
+        s(&ply),
+        "--force",
+        "--encoding",
+        "ascii",
+    ]);
+    let back = dir.join("back.pcd");
+    ok(&["convert", s(&ply), s(&back), "--encoding", "compressed"]);
+    let a = json(&["info", s(&bun0), "--json"]);
+    let b = json(&["info", s(&back), "--json"]);
+    assert_eq!(a["points"], b["points"]);
+    assert_eq!(
+        a["bounding_box"], b["bounding_box"],
+        "positions survive PCD -> PLY -> PCD"
+    );
+    let mm = dir.join("bun0_mm.xyz");
+    ok(&["convert", s(&bun0), s(&mm), "--out-unit", "mm"]);
+    let c = json(&["info", s(&mm), "--json", "--unit", "mm"]);
+    let (e1, e2) = (
+        a["bounding_box"]["extent"][0].as_f64().unwrap(),
+        c["bounding_box"]["extent"][0].as_f64().unwrap(),
+    );
+    assert!(
+        (e1 - e2).abs() < 1e-9,
+        "writing mm and reading as mm is the identity: {e1} vs {e2}"
+    );
+}
+
+#[test]
+fn normals_curvature_downsample_on_real_data() {
+    let Some(bun0) = data_path("pcl-test/bun0.pcd") else {
+        return;
+    };
+    let dir = temp_dir("cli-features");
+    let out = dir.join("n.ply");
+    let v = json(&[
+        "normals",
+        s(&bun0),
+        s(&out),
+        "--k",
+        "10",
+        "--viewpoint",
+        "0,0,1",
+        "--json",
+    ]);
+    assert_eq!(v["points"], 397);
+    assert_eq!(v["estimated"], 397);
+    let info = json(&["info", s(&out), "--json"]);
+    assert!(info["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f == "normals"));
+    let robust = dir.join("r.ply");
+    let v = json(&["normals", s(&bun0), s(&robust), "--robust", "--json"]);
+    assert_eq!(v["estimator"], "mcd");
+    let c = dir.join("c.ply");
+    let v = json(&["curvature", s(&bun0), s(&c), "--json"]);
+    assert_eq!(v["estimator"], "cloud-quadric");
+    let info = json(&["info", s(&c), "--json"]);
+    for f in ["k1", "k2", "H", "K", "shape_index", "curvedness"] {
+        assert!(
+            info["fields"].as_array().unwrap().iter().any(|x| x == f),
+            "missing {f}"
+        );
+    }
+    let d = dir.join("d.pcd");
+    let v = json(&["downsample", s(&bun0), s(&d), "--voxel", "0.01", "--json"]);
+    let n = v["output_points"].as_u64().unwrap();
+    assert!(
+        n > 10 && n < 397,
+        "1 cm voxels thin the 397-point bunny: {n}"
+    );
+    let err = fails(&[
+        "downsample",
+        s(&bun0),
+        s(&dir.join("e.pcd")),
+        "--voxel",
+        "-1",
+    ]);
+    assert!(err.contains("voxel"), "{err}");
+}
+
+#[test]
+fn curvature_of_a_range_image_writes_pictures() {
+    let dir = temp_dir("cli-range");
+    let demo = dir.join("demo");
+    ok(&["demo", "--out", s(&demo)]);
+    let err = fails(&["demo", "--out", s(&demo)]);
+    assert!(err.contains("refusing to overwrite"), "{err}");
+    let scene = demo.join("scene.pcd");
+    let info = json(&["info", s(&scene), "--json"]);
+    assert_eq!(info["kind"], "range_image");
+    let out = dir.join("curv.ply");
+    let v = json(&["curvature", s(&scene), s(&out), "--smooth", "15", "--json"]);
+    assert_eq!(v["estimator"], "bicubic");
+    for p in [
+        "curv_H.png",
+        "curv_K.png",
+        "curv_shape_index.png",
+        "curv_hk.png",
+    ] {
+        assert!(dir.join(p).exists(), "{p} written");
+    }
+    let counts = v["hk_counts"].as_array().unwrap();
+    let peak = counts.iter().find(|c| c[0] == "peak").unwrap()[1]
+        .as_u64()
+        .unwrap();
+    assert!(
+        peak > 20_000,
+        "the sphere patch reads as peak: {peak} pixels"
+    );
+}
+
+#[test]
+fn demo_meets_its_accuracy_on_the_analytic_scene() {
+    let dir = temp_dir("cli-demo");
+    let v = json(&["demo", "--out", s(&dir), "--force", "--json"]);
+    for f in [
+        "index.html",
+        "summary.json",
+        "scene.pcd",
+        "curvature.ply",
+        "hk_classes.png",
+        "depth.png",
+    ] {
+        assert!(dir.join(f).exists(), "{f} written");
+    }
+    for p in v["patches"].as_array().unwrap() {
+        let name = p["patch"].as_str().unwrap();
+        let hk = p["hk_accuracy"].as_f64().unwrap();
+        let n = p["normal_error_median_deg"].as_f64().unwrap();
+        // Measured 2026-12-13 at 0.3 mm noise, seed 1: HK 94.3-100%, normals 0.67-0.98 deg.
+        assert!(hk >= 0.93, "{name}: HK accuracy {hk} (measured >= 0.943)");
+        assert!(
+            n < 1.2,
+            "{name}: median normal error {n} deg (measured < 1.0)"
+        );
+    }
+}
