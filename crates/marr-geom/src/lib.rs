@@ -24,6 +24,7 @@ pub mod error;
 pub mod filters;
 pub mod mesh;
 pub mod neighbors;
+pub mod nurbs;
 pub mod range_image;
 pub mod scalar;
 pub mod transform;
@@ -35,4 +36,6 @@ pub use mesh::{TriangleMesh, WatertightReport};
 pub use range_image::{PinholeIntrinsics, RangeImage, SensorModel};
 pub use scalar::{Rgba, ScalarField, ScalarKind};
 
-pub use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, UnitVector3, Vector3};
+pub use nalgebra::{
+    Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, UnitVector3, Vector3,
+};

@@ -26,6 +26,7 @@
 //! the caller sets [`ReadOptions::unit`]. Depth images are converted to metres by
 //! [`ReadOptions::depth_units_per_m`].
 
+pub mod abc;
 pub mod conf;
 pub mod depth;
 pub mod error;
@@ -34,6 +35,7 @@ pub mod obj;
 pub mod off;
 pub mod pcd;
 pub mod ply;
+pub mod step;
 pub mod stl;
 pub mod vtk;
 pub mod xyz;

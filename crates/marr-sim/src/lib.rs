@@ -5,4 +5,10 @@
 //! the demo and benchmarks feed these to `marr-features` and later stages.
 
 pub mod analytic;
+pub mod bspline_parts;
 pub mod clouds;
+pub mod parts;
+pub mod raycast;
+pub mod scene;
+pub mod sensor;
+pub mod tessellate;
