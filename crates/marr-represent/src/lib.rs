@@ -9,6 +9,9 @@
 pub mod decompose;
 pub mod edges;
 pub mod egi;
+pub mod error;
 pub mod gauss_map;
 pub mod gcyl;
 pub mod sampling;
+
+pub use error::RepresentError;
