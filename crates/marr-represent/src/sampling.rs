@@ -1,1 +1,230 @@
-//! (in progress: EGI engineer)
+//! Surface points and normals at a chosen resolution (seed 000, "Surface points and normals
+//! representation", Fig. 6): polygon interior sampling along scan lines, with normals
+//! interpolated from the vertex normals.
+//!
+//! Each triangle is filled along scan lines in its own plane: a frame with `u` along the
+//! edge from corner 0 to corner 1 and `v = n x u`, rows at `v = (j + o_v) h`, and points on a
+//! row at `u = (i + o_u) h` inside the row's span (`h` = [`SamplingParams::resolution_m`]).
+//! The lattice offsets `(o_u, o_v)` in `[0, 1)` are drawn per face from a hash of
+//! `(seed, face index)`: a lattice shifted by a uniform random offset puts, in expectation,
+//! exactly `area / h^2` points in any region, so the count is unbiased whatever the
+//! triangle size (a fixed offset would give tiny triangles no points at all, or one each).
+//!
+//! **No duplicates across shared edges:** a point is kept only when it lies strictly inside
+//! its triangle (all three barycentric coordinates > 0); open triangle interiors of a valid
+//! mesh are disjoint, so no point is produced twice. Lattice points exactly on an edge (a
+//! measure-zero event under the random offsets) are dropped by both faces.
+//!
+//! The normal at a point is the barycentric interpolation of the mesh's vertex normals,
+//! renormalised (the seed interpolates "normals of the adjacent vertices"); without vertex
+//! normals, or where the interpolation vanishes, the face normal. Each point carries the
+//! face label (or the face index when the mesh has no labels).
+//!
+//! Written by hand: scan-line filling of a triangle is a few lines; no crate does it on
+//! marr's types.
+
+use marr_geom::{GeomError, Point3, PointCloud, TriangleMesh, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Errors of [`sample_surface`].
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SamplingError {
+    /// The mesh is invalid.
+    #[error("invalid mesh: {0}")]
+    Geom(#[from] GeomError),
+    /// A parameter is out of range.
+    #[error("invalid parameter {name}: {reason}")]
+    InvalidParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The requested resolution would produce more points than allowed.
+    #[error("sampling area {area_m2} m^2 at {resolution_m} m would give about {expected} points, above max_points {max_points}")]
+    TooManyPoints {
+        /// Mesh area (m^2).
+        area_m2: f64,
+        /// Requested spacing (m).
+        resolution_m: f64,
+        /// Expected point count.
+        expected: f64,
+        /// The limit.
+        max_points: usize,
+    },
+}
+
+/// Parameters of [`sample_surface`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SamplingParams {
+    /// Spacing of the scan lines and of the points along them (metres). Default 2.54 mm,
+    /// the 0.1-inch resolution of seed 000 Fig. 6a.
+    pub resolution_m: f64,
+    /// Seed of the per-face lattice offsets.
+    pub seed: u64,
+    /// Refuse to produce more than this many points (expected count `area / h^2`).
+    /// Default 50,000,000.
+    pub max_points: usize,
+}
+
+impl Default for SamplingParams {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.1 * 0.0254,
+            seed: 0,
+            max_points: 50_000_000,
+        }
+    }
+}
+
+impl SamplingParams {
+    /// Checks the resolution is finite and positive.
+    ///
+    /// # Errors
+    /// [`SamplingError::InvalidParameter`].
+    pub fn validate(&self) -> Result<(), SamplingError> {
+        if !(self.resolution_m.is_finite() && self.resolution_m > 0.0) {
+            return Err(SamplingError::InvalidParameter {
+                name: "resolution_m",
+                reason: format!("{} is not finite and positive", self.resolution_m),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Result of [`sample_surface`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurfaceSamples {
+    /// The points with unit normals and labels (face label, or face index without labels).
+    pub cloud: PointCloud,
+    /// The face each point was sampled on.
+    pub face_of_point: Vec<u32>,
+    /// Surface area each point stands for (m^2): `resolution_m^2`.
+    pub area_per_point: f64,
+}
+
+/// SplitMix64: a well-mixed 64-bit hash of `x`.
+fn splitmix64(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+fn unit_from_bits(x: u64) -> f64 {
+    (x >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Samples the mesh surface along scan lines (see the module doc).
+///
+/// # Errors
+/// [`SamplingError::Geom`], [`SamplingError::InvalidParameter`],
+/// [`SamplingError::TooManyPoints`].
+///
+/// # Example
+/// ```
+/// use marr_geom::{Point3, TriangleMesh};
+/// use marr_represent::sampling::{sample_surface, SamplingParams};
+/// let square = TriangleMesh::try_new(
+///     vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0),
+///          Point3::new(1.0, 1.0, 0.0), Point3::new(0.0, 1.0, 0.0)],
+///     vec![[0, 1, 2], [0, 2, 3]],
+/// ).unwrap();
+/// let s = sample_surface(&square, &SamplingParams { resolution_m: 0.01, ..Default::default() }).unwrap();
+/// assert!((s.cloud.len() as f64 - 10_000.0).abs() < 300.0);
+/// ```
+pub fn sample_surface(
+    mesh: &TriangleMesh,
+    params: &SamplingParams,
+) -> Result<SurfaceSamples, SamplingError> {
+    params.validate()?;
+    mesh.validate()?;
+    let h = params.resolution_m;
+    let area = mesh.area();
+    let expected = area / (h * h);
+    if !expected.is_finite() || expected > params.max_points as f64 {
+        return Err(SamplingError::TooManyPoints {
+            area_m2: area,
+            resolution_m: h,
+            expected,
+            max_points: params.max_points,
+        });
+    }
+    let cap = (expected * 1.1) as usize + 16;
+    let mut points = Vec::with_capacity(cap);
+    let mut normals = Vec::with_capacity(cap);
+    let mut labels = Vec::with_capacity(cap);
+    let mut face_of_point = Vec::with_capacity(cap);
+    for (f, face) in mesh.faces.iter().enumerate() {
+        let [p0, p1, p2] = mesh.triangle(f);
+        let cross = (p1 - p0).cross(&(p2 - p0));
+        let twice = cross.norm();
+        let e01 = (p1 - p0).norm();
+        if !(twice.is_finite() && twice > 0.0 && e01 > 0.0) {
+            continue;
+        }
+        let n = cross / twice;
+        let u = (p1 - p0) / e01;
+        let v = n.cross(&u);
+        // Local 2D corners: (0, 0), (l, 0), (x2, y2) with y2 > 0.
+        let l = e01;
+        let (x2, y2) = ((p2 - p0).dot(&u), (p2 - p0).dot(&v));
+        if !(y2 > 0.0) {
+            continue;
+        }
+        let bits = splitmix64(params.seed ^ splitmix64(f as u64));
+        let (ou, ov) = (unit_from_bits(bits), unit_from_bits(splitmix64(bits)));
+        let vn = mesh
+            .vertex_normals
+            .as_ref()
+            .map(|vn| face.map(|i| vn[i as usize]));
+        let label = mesh.face_labels.as_ref().map_or(f as u32, |ls| ls[f]);
+        let area2 = l * y2; // twice the area in local coordinates
+        let mut j = 0i64;
+        loop {
+            let y = (j as f64 + ov) * h;
+            if y >= y2 {
+                break;
+            }
+            j += 1;
+            if y <= 0.0 {
+                continue;
+            }
+            let t = y / y2;
+            let (xl, xr) = (x2 * t, l + (x2 - l) * t);
+            let i0 = (xl / h - ou).floor() as i64;
+            let i1 = (xr / h - ou).ceil() as i64;
+            for i in i0..=i1 {
+                let x = (i as f64 + ou) * h;
+                // Barycentric coordinates in the local frame.
+                let b2 = y / y2;
+                let b1 = (x * y2 - y * x2) / area2;
+                let b0 = 1.0 - b1 - b2;
+                if !(b0 > 0.0 && b1 > 0.0 && b2 > 0.0) {
+                    continue;
+                }
+                let p: Point3<f64> = p0 + u * x + v * y;
+                let normal = vn
+                    .map(|[na, nb, nc]| na * b0 + nb * b1 + nc * b2)
+                    .filter(|m: &Vector3<f64>| m.norm() > 1e-12 && m.iter().all(|c| c.is_finite()))
+                    .map_or(n, |m| m.normalize());
+                points.push(p);
+                normals.push(normal);
+                labels.push(label);
+                face_of_point.push(f as u32);
+            }
+        }
+    }
+    Ok(SurfaceSamples {
+        cloud: PointCloud {
+            points,
+            normals: Some(normals),
+            labels: Some(labels),
+            ..Default::default()
+        },
+        face_of_point,
+        area_per_point: h * h,
+    })
+}
