@@ -20,6 +20,7 @@
 //! `rayon` over points, one reusable neighbour buffer per worker (`for_each_init`), no heap
 //! allocation per point in the PCA path. See `benches/normals.rs`.
 
+mod grid;
 mod mcd;
 
 use crate::eigen::Eigen3;
@@ -27,6 +28,7 @@ use crate::orient::{
     orient_by_propagation, orient_toward_viewpoint, PropagationParams, PropagationReport,
 };
 use crate::FeatureError;
+use grid::{knn_grid, spread, CellGrid, GridIndex, GridScratch};
 use marr_geom::neighbors::{window_into, KdIndex, Neighbor};
 use marr_geom::{PointCloud, RangeImage, SensorModel};
 use mcd::{mcd_fit, McdConfig, McdScratch, Moments, SplitMix64};
@@ -284,6 +286,36 @@ pub fn fit_plane_pca(points: &[Point3<f64>]) -> Option<PlaneFit> {
     })
 }
 
+/// Indices of the finite points of `points` sorted along a Morton (z-order) curve over
+/// the cube over their bounding box (21 bits per axis), ties by index; with the box corner
+/// and the quantisation scale (cells per metre) used.
+fn morton_order(points: &[Point3<f64>]) -> (Vec<u32>, Vector3<f64>, f64) {
+    let (mut lo, mut hi) = (
+        Vector3::repeat(f64::INFINITY),
+        Vector3::repeat(f64::NEG_INFINITY),
+    );
+    for p in points.iter().filter(|p| finite(p)) {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    // One scale for all axes (a cube over the box): per-axis scaling would blow up the thin
+    // axis of a sheet-like cloud and destroy the locality the order is for.
+    let ext = (hi - lo).max();
+    let scale = if ext > 0.0 { 2_097_151.0 / ext } else { 0.0 };
+    let mut keyed: Vec<(u64, u32)> = points
+        .par_iter()
+        .enumerate()
+        .filter(|(_, p)| finite(p))
+        .map(|(i, p)| {
+            let d = (p.coords - lo) * scale;
+            let key = spread(d.x as u64) | spread(d.y as u64) << 1 | spread(d.z as u64) << 2;
+            (key, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    (keyed.into_iter().map(|(_, i)| i).collect(), lo, scale)
+}
+
 #[inline]
 fn finite(p: &Point3<f64>) -> bool {
     p.x.is_finite() && p.y.is_finite() && p.z.is_finite()
@@ -316,6 +348,41 @@ struct Scratch {
     pix: Vec<usize>,
     offsets: Vec<Vector3<f64>>,
     mcd: McdScratch,
+    grid: GridScratch,
+}
+
+/// Whether k-NN queries may use the cell grid (tests switch it off with
+/// `MARR_NORMALS_KDTREE_ONLY=1` to compare both paths).
+fn use_grid() -> bool {
+    std::env::var_os("MARR_NORMALS_KDTREE_ONLY").is_none()
+}
+
+/// The cell grid for exact k-NN: cell edge = median k-th neighbour distance of up to 256
+/// evenly spaced points (k-d tree), rounded up to the Morton quantisation.
+fn knn_cell_grid(
+    tree: &KdIndex,
+    sorted: &[Point3<f64>],
+    lo: Vector3<f64>,
+    scale: f64,
+    k: usize,
+) -> Option<GridIndex> {
+    if sorted.len() < 1000 {
+        return None; // the k-d tree alone is as fast
+    }
+    let step = (sorted.len() / 256).max(1);
+    let mut buf = Vec::with_capacity(k);
+    let mut kth: Vec<f64> = sorted
+        .iter()
+        .step_by(step)
+        .map(|q| {
+            tree.knn_into(q, k, &mut buf);
+            buf.last().map_or(0.0, |n| n.dist_sq.sqrt())
+        })
+        .collect();
+    kth.sort_by(f64::total_cmp);
+    let r = kth[kth.len() / 2];
+    let grid = CellGrid::new(lo, scale, r)?;
+    Some(GridIndex::build(grid, sorted))
 }
 
 /// Tangent plane of the offsets `s.offsets` (from the query point): normal, surface
@@ -399,42 +466,59 @@ pub fn estimate_normals(
             .map(|vp| Point3::from(vp.translation.vector)),
         Orientation::Propagate { .. } => None,
     };
-    let index = KdIndex::build(&cloud.points)?;
-    let n = cloud.len();
-    let mut normals = vec![NAN3; n];
-    let mut sv = vec![f64::NAN; n];
-    let mut counts = vec![0u32; n];
-    let points = &cloud.points;
+    // Work in Morton (z-curve) order: consecutive queries then share tree nodes and
+    // neighbour points in cache (about 3x faster on million-point clouds than input order).
+    // The order only changes which thread computes what, never a result.
+    let (order, lo, scale) = morton_order(&cloud.points);
+    let sorted: Vec<Point3<f64>> = order.iter().map(|&i| cloud.points[i as usize]).collect();
+    let index = KdIndex::build(&sorted)?;
+    let m = sorted.len();
+    let mut out = vec![(NAN3, f64::NAN, 0u32); m];
     let nbh = params.neighborhood;
     let estimator = params.estimator;
-    normals
-        .par_iter_mut()
-        .zip(sv.par_iter_mut())
-        .zip(counts.par_iter_mut())
+    let order_ref = &order;
+    let sorted_ref = &sorted;
+    let grid = match nbh {
+        Neighborhood::Knn(k) if use_grid() => knn_cell_grid(&index, &sorted, lo, scale, k),
+        _ => None,
+    };
+    let grid_ref = grid.as_ref();
+    out.par_iter_mut()
         .enumerate()
         .with_min_len(256)
-        .for_each_init(Scratch::default, |s, (i, ((n_out, sv_out), c_out))| {
-            let q = points[i];
-            if !finite(&q) {
-                return;
-            }
-            match nbh {
-                Neighborhood::Knn(k) => index.knn_into(&q, k, &mut s.nb),
-                Neighborhood::Radius(r) => index.radius_into(&q, r, &mut s.nb),
-                Neighborhood::KnnRadius { k, radius } => {
+        .for_each_init(Scratch::default, |s, (si, o)| {
+            let q = sorted_ref[si];
+            match (nbh, grid_ref) {
+                (Neighborhood::Knn(k), Some(g)) => {
+                    knn_grid(g, &index, sorted_ref, si, k, &mut s.grid, &mut s.nb)
+                }
+                (Neighborhood::Knn(k), None) => index.knn_into(&q, k, &mut s.nb),
+                (Neighborhood::Radius(r), _) => index.radius_into(&q, r, &mut s.nb),
+                (Neighborhood::KnnRadius { k, radius }, _) => {
                     index.knn_into(&q, k, &mut s.nb);
                     let r_sq = radius * radius;
                     s.nb.retain(|nb| nb.dist_sq <= r_sq);
                 }
             }
             s.offsets.clear();
-            s.offsets.extend(s.nb.iter().map(|nb| points[nb.index] - q));
-            if let Some((nv, v, c)) = tangent(s, &estimator, i) {
-                *n_out = nv;
-                *sv_out = v;
-                *c_out = c;
+            s.offsets
+                .extend(s.nb.iter().map(|nb| sorted_ref[nb.index] - q));
+            // The MCD stream is keyed by the original index: results do not depend on the order.
+            if let Some(t) = tangent(s, &estimator, order_ref[si] as usize) {
+                *o = t;
             }
         });
+    let n = cloud.len();
+    let points = &cloud.points;
+    let mut normals = vec![NAN3; n];
+    let mut sv = vec![f64::NAN; n];
+    let mut counts = vec![0u32; n];
+    for (&i, &(nv, v, c)) in order.iter().zip(&out) {
+        normals[i as usize] = nv;
+        sv[i as usize] = v;
+        counts[i as usize] = c;
+    }
+    drop(out);
     let estimated = sv.iter().filter(|v| !v.is_nan()).count();
     let orientation_used =
         match (viewpoint, params.orientation) {
