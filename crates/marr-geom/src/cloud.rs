@@ -37,7 +37,10 @@ impl PointCloud {
     /// assert_eq!(c.len(), 3);
     /// ```
     pub fn from_points(points: Vec<Point3<f64>>) -> Self {
-        Self { points, ..Default::default() }
+        Self {
+            points,
+            ..Default::default()
+        }
     }
 
     /// Number of points.
@@ -109,13 +112,23 @@ impl PointCloud {
     /// # Panics
     /// Never on a valid cloud; out-of-range indices are skipped.
     pub fn select(&self, indices: &[usize]) -> PointCloud {
-        let idx: Vec<usize> = indices.iter().copied().filter(|&i| i < self.len()).collect();
+        let idx: Vec<usize> = indices
+            .iter()
+            .copied()
+            .filter(|&i| i < self.len())
+            .collect();
         let pick = |v: &Vec<_>| idx.iter().map(|&i| v[i]).collect::<Vec<_>>();
         PointCloud {
             points: idx.iter().map(|&i| self.points[i]).collect(),
-            normals: self.normals.as_ref().map(|v| idx.iter().map(|&i| v[i]).collect()),
+            normals: self
+                .normals
+                .as_ref()
+                .map(|v| idx.iter().map(|&i| v[i]).collect()),
             colors: self.colors.as_ref().map(pick),
-            labels: self.labels.as_ref().map(|v| idx.iter().map(|&i| v[i]).collect()),
+            labels: self
+                .labels
+                .as_ref()
+                .map(|v| idx.iter().map(|&i| v[i]).collect()),
             scalars: self
                 .scalars
                 .iter()

@@ -31,7 +31,9 @@ pub struct KdIndex {
 
 impl std::fmt::Debug for KdIndex {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("KdIndex").field("points", &self.original.len()).finish()
+        f.debug_struct("KdIndex")
+            .field("points", &self.original.len())
+            .finish()
     }
 }
 
@@ -67,7 +69,10 @@ impl KdIndex {
         } else {
             ImmutableKdTree::new_from_slice(&coords)
         }
-        .map_err(|e| GeomError::InvalidParameter { name: "points", reason: format!("{e:?}") })?;
+        .map_err(|e| GeomError::InvalidParameter {
+            name: "points",
+            reason: format!("{e:?}"),
+        })?;
         Ok(Self { tree, original })
     }
 
@@ -95,11 +100,15 @@ impl KdIndex {
         let Some(k) = NonZeroUsize::new(k.min(self.len())) else {
             return;
         };
-        let res = self.tree.query(&[q.x, q.y, q.z]).nearest_n::<SquaredEuclidean<f64>>(k).execute();
-        out.extend(
-            res.into_iter()
-                .map(|r| Neighbor { index: self.original[r.item as usize], dist_sq: r.distance }),
-        );
+        let res = self
+            .tree
+            .query(&[q.x, q.y, q.z])
+            .nearest_n::<SquaredEuclidean<f64>>(k)
+            .execute();
+        out.extend(res.into_iter().map(|r| Neighbor {
+            index: self.original[r.item as usize],
+            dist_sq: r.distance,
+        }));
     }
 
     /// All points within `radius` metres of `q` (inclusive), in no particular order.
@@ -122,16 +131,23 @@ impl KdIndex {
             .within::<SquaredEuclidean<f64>>(radius_sq)
             .unsorted()
             .execute();
-        out.extend(
-            res.into_iter()
-                .map(|r| Neighbor { index: self.original[r.item as usize], dist_sq: r.distance }),
-        );
+        out.extend(res.into_iter().map(|r| Neighbor {
+            index: self.original[r.item as usize],
+            dist_sq: r.distance,
+        }));
     }
 
     /// The nearest indexed point to `q`.
     pub fn nearest(&self, q: &Point3<f64>) -> Neighbor {
-        let r = self.tree.query(&[q.x, q.y, q.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
-        Neighbor { index: self.original[r.item as usize], dist_sq: r.distance }
+        let r = self
+            .tree
+            .query(&[q.x, q.y, q.z])
+            .nearest_one::<SquaredEuclidean<f64>>()
+            .execute();
+        Neighbor {
+            index: self.original[r.item as usize],
+            dist_sq: r.distance,
+        }
     }
 }
 
@@ -180,10 +196,14 @@ mod tests {
     fn lcg_points(n: usize, seed: u64) -> Vec<Point3<f64>> {
         let mut s = seed;
         let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
-        (0..n).map(|_| Point3::new(next(), next(), next())).collect()
+        (0..n)
+            .map(|_| Point3::new(next(), next(), next()))
+            .collect()
     }
 
     #[test]
@@ -192,11 +212,17 @@ mod tests {
         let idx = KdIndex::build(&pts).unwrap();
         for q in lcg_points(50, 99) {
             let got = idx.knn(&q, 10);
-            let mut brute: Vec<(usize, f64)> =
-                pts.iter().enumerate().map(|(i, p)| (i, (p - q).norm_squared())).collect();
+            let mut brute: Vec<(usize, f64)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, (p - q).norm_squared()))
+                .collect();
             brute.sort_by(|a, b| a.1.total_cmp(&b.1));
             for (g, b) in got.iter().zip(&brute) {
-                assert!((g.dist_sq - b.1).abs() < 1e-15, "kd-tree vs brute force, seed 7");
+                assert!(
+                    (g.dist_sq - b.1).abs() < 1e-15,
+                    "kd-tree vs brute force, seed 7"
+                );
             }
         }
     }

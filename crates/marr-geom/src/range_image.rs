@@ -20,8 +20,12 @@ pub struct PinholeIntrinsics {
 
 impl PinholeIntrinsics {
     /// PrimeSense / Kinect v1 default (Open3D's `PrimeSenseDefault`): 525, 525, 319.5, 239.5.
-    pub const PRIMESENSE: PinholeIntrinsics =
-        PinholeIntrinsics { fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5 };
+    pub const PRIMESENSE: PinholeIntrinsics = PinholeIntrinsics {
+        fx: 525.0,
+        fy: 525.0,
+        cx: 319.5,
+        cy: 239.5,
+    };
 }
 
 /// How the pixels of a [`RangeImage`] relate to rays in the sensor frame.
@@ -169,7 +173,11 @@ impl RangeImage {
             .zip(&valid)
             .map(|(p, &v)| if v { p } else { nan_point() })
             .collect();
-        Ok(Self { points, valid, ..Self::new(width, height, sensor) })
+        Ok(Self {
+            points,
+            valid,
+            ..Self::new(width, height, sensor)
+        })
     }
 
     /// Back-projects a row-major depth map (metres along the optical axis; `<= 0` or
@@ -284,7 +292,13 @@ impl RangeImage {
 
     /// Bounding box of the valid points (sensor frame).
     pub fn bounding_box(&self) -> Option<Aabb> {
-        Aabb::from_points(self.points.iter().zip(&self.valid).filter(|(_, &v)| v).map(|(p, _)| p))
+        Aabb::from_points(
+            self.points
+                .iter()
+                .zip(&self.valid)
+                .filter(|(_, &v)| v)
+                .map(|(p, _)| p),
+        )
     }
 
     /// Flattens the valid pixels into a cloud in the sensor frame, keeping colours, labels,
@@ -295,8 +309,14 @@ impl RangeImage {
         PointCloud {
             points: idx.iter().map(|&i| self.points[i]).collect(),
             normals: None,
-            colors: self.colors.as_ref().map(|c| idx.iter().map(|&i| c[i]).collect()),
-            labels: self.labels.as_ref().map(|l| idx.iter().map(|&i| l[i]).collect()),
+            colors: self
+                .colors
+                .as_ref()
+                .map(|c| idx.iter().map(|&i| c[i]).collect()),
+            labels: self
+                .labels
+                .as_ref()
+                .map(|l| idx.iter().map(|&i| l[i]).collect()),
             scalars: self
                 .scalars
                 .iter()
@@ -319,7 +339,11 @@ impl RangeImage {
         let n = self.len();
         let check = |what: &str, got: usize| {
             if got != n {
-                Err(GeomError::LengthMismatch { what: what.into(), expected: n, got })
+                Err(GeomError::LengthMismatch {
+                    what: what.into(),
+                    expected: n,
+                    got,
+                })
             } else {
                 Ok(())
             }
@@ -358,7 +382,12 @@ mod tests {
 
     #[test]
     fn to_cloud_keeps_pixel_index() {
-        let s = SensorModel::Orthographic { x0: 0.0, y0: 0.0, dx: 0.1, dy: 0.1 };
+        let s = SensorModel::Orthographic {
+            x0: 0.0,
+            y0: 0.0,
+            dx: 0.1,
+            dy: 0.1,
+        };
         let img = RangeImage::from_depth(3, 2, &[1.0, f64::NAN, 1.0, 0.0, 2.0, 1.0], s).unwrap();
         let c = img.to_cloud();
         assert_eq!(c.pixel_of_point.unwrap(), vec![0, 2, 4, 5]);

@@ -54,6 +54,10 @@ pub struct ScalarField {
 impl ScalarField {
     /// A new `f32`-typed field.
     pub fn new(name: impl Into<String>, values: Vec<f64>) -> Self {
-        Self { name: name.into(), kind: ScalarKind::F32, values }
+        Self {
+            name: name.into(),
+            kind: ScalarKind::F32,
+            values,
+        }
     }
 }
