@@ -41,4 +41,20 @@ pub enum GeomError {
         /// Index of the offending point.
         index: usize,
     },
+    /// A knot vector breaks a B-spline rule (length, order, multiplicity, finiteness).
+    #[error("invalid knot vector in {direction}: {reason}")]
+    InvalidKnotVector {
+        /// Which knot vector (`"u"`, `"v"` or `"curve"`).
+        direction: &'static str,
+        /// The rule it breaks, with the offending values.
+        reason: String,
+    },
+    /// A rational weight is not finite and positive.
+    #[error("weight {index} is {value}; NURBS weights must be finite and > 0")]
+    InvalidWeight {
+        /// Index of the offending weight (row-major for surfaces).
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
 }

@@ -1,0 +1,203 @@
+//! B-spline basis functions by the Cox-de Boor recursion (The NURBS Book, A2.1-A2.3) and
+//! knot-vector validation.
+
+use crate::GeomError;
+
+/// Checks a knot vector for `count` control points of degree `degree`.
+///
+/// Rules: length `count + degree + 1`, every knot finite, non-decreasing, interior knot
+/// multiplicity `<= degree`, end-knot multiplicity `<= degree + 1`, non-empty domain
+/// `knots[degree] < knots[count]`.
+///
+/// # Errors
+/// [`GeomError::InvalidKnotVector`] naming `direction` and the first broken rule, or
+/// [`GeomError::InvalidParameter`] for a degree of 0 or too few control points.
+pub fn validate_knots(
+    direction: &'static str,
+    degree: usize,
+    count: usize,
+    knots: &[f64],
+) -> Result<(), GeomError> {
+    let bad = |reason: String| GeomError::InvalidKnotVector { direction, reason };
+    if degree == 0 || degree > MAX_DEGREE {
+        return Err(GeomError::InvalidParameter {
+            name: "degree",
+            reason: format!("degree {degree} in {direction} must be in 1..={MAX_DEGREE}"),
+        });
+    }
+    if count < degree + 1 {
+        return Err(GeomError::InvalidParameter {
+            name: "control",
+            reason: format!(
+                "{count} control points in {direction} cannot carry degree {degree} (need {})",
+                degree + 1
+            ),
+        });
+    }
+    let expected = count + degree + 1;
+    if knots.len() != expected {
+        return Err(bad(format!(
+            "has {} knots, but {count} control points of degree {degree} need {expected}",
+            knots.len()
+        )));
+    }
+    if let Some(i) = knots.iter().position(|k| !k.is_finite()) {
+        return Err(bad(format!("knot {i} is not finite")));
+    }
+    if let Some(i) = knots.windows(2).position(|w| w[1] < w[0]) {
+        return Err(bad(format!(
+            "knots decrease at index {}: {} > {}",
+            i + 1,
+            knots[i],
+            knots[i + 1]
+        )));
+    }
+    let first = knots[0];
+    let last = knots[knots.len() - 1];
+    let mut i = 0;
+    while i < knots.len() {
+        let mut j = i;
+        while j + 1 < knots.len() && knots[j + 1] == knots[i] {
+            j += 1;
+        }
+        let mult = j - i + 1;
+        let at_end = knots[i] == first || knots[i] == last;
+        let limit = if at_end { degree + 1 } else { degree };
+        if mult > limit {
+            return Err(bad(format!(
+                "knot {} has multiplicity {mult} > {limit}{}",
+                knots[i],
+                if at_end { " (end knot)" } else { "" }
+            )));
+        }
+        i = j + 1;
+    }
+    if knots[degree] >= knots[count] {
+        return Err(bad(format!(
+            "empty domain [{}, {}]",
+            knots[degree], knots[count]
+        )));
+    }
+    Ok(())
+}
+
+/// Highest degree accepted (keeps the fixed-size work arrays small).
+pub const MAX_DEGREE: usize = 15;
+
+/// The knot span index `i` with `knots[i] <= u < knots[i+1]` (A2.1), clamped to the
+/// domain `[knots[degree], knots[count]]`; `u = knots[count]` maps to the last non-empty
+/// span. A NaN `u` maps to the first span (results are then NaN through the caller).
+pub fn find_span(degree: usize, count: usize, knots: &[f64], u: f64) -> usize {
+    let n = count - 1;
+    if u.is_nan() || u <= knots[degree] {
+        // The first non-empty span at or after `degree`.
+        let mut s = degree;
+        while s < n && knots[s + 1] <= knots[degree] {
+            s += 1;
+        }
+        return s;
+    }
+    if u >= knots[n + 1] {
+        let mut s = n;
+        while s > degree && knots[s] >= knots[n + 1] {
+            s -= 1;
+        }
+        return s;
+    }
+    let (mut lo, mut hi) = (degree, n + 1);
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if u < knots[mid] {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    lo
+}
+
+/// Basis functions and their derivatives up to order `nd` at `u` in span `span` (A2.3):
+/// `out[k][j]` is the k-th derivative of `N_{span-degree+j, degree}(u)`.
+pub fn ders_basis(span: usize, u: f64, degree: usize, nd: usize, knots: &[f64]) -> Vec<Vec<f64>> {
+    let p = degree;
+    let mut ndu = vec![vec![0.0; p + 1]; p + 1];
+    let mut left = vec![0.0; p + 1];
+    let mut right = vec![0.0; p + 1];
+    ndu[0][0] = 1.0;
+    for j in 1..=p {
+        left[j] = u - knots[span + 1 - j];
+        right[j] = knots[span + j] - u;
+        let mut saved = 0.0;
+        for r in 0..j {
+            ndu[j][r] = right[r + 1] + left[j - r];
+            let temp = ndu[r][j - 1] / ndu[j][r];
+            ndu[r][j] = saved + right[r + 1] * temp;
+            saved = left[j - r] * temp;
+        }
+        ndu[j][j] = saved;
+    }
+    let nd_eff = nd.min(p);
+    let mut ders = vec![vec![0.0; p + 1]; nd + 1];
+    for j in 0..=p {
+        ders[0][j] = ndu[j][p];
+    }
+    let mut a = vec![vec![0.0; p + 1]; 2];
+    for r in 0..=p {
+        let (mut s1, mut s2) = (0usize, 1usize);
+        a[0][0] = 1.0;
+        for k in 1..=nd_eff {
+            let mut d = 0.0;
+            let rk = r as isize - k as isize;
+            let pk = p - k;
+            if r >= k {
+                a[s2][0] = a[s1][0] / ndu[pk + 1][rk as usize];
+                d = a[s2][0] * ndu[rk as usize][pk];
+            }
+            let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
+            let j2 = if (r as isize - 1) <= pk as isize {
+                k - 1
+            } else {
+                p - r
+            };
+            for j in j1..=j2 {
+                let idx = (rk + j as isize) as usize;
+                a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
+                d += a[s2][j] * ndu[idx][pk];
+            }
+            if r <= pk {
+                a[s2][k] = -a[s1][k - 1] / ndu[pk + 1][r];
+                d += a[s2][k] * ndu[r][pk];
+            }
+            ders[k][r] = d;
+            std::mem::swap(&mut s1, &mut s2);
+        }
+    }
+    let mut fac = p as f64;
+    for k in 1..=nd_eff {
+        for v in ders[k].iter_mut() {
+            *v *= fac;
+        }
+        fac *= (p - k) as f64;
+    }
+    ders
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partition_of_unity_and_derivative_sum_zero() {
+        let knots = [0.0, 0.0, 0.0, 0.0, 0.3, 0.5, 0.5, 1.0, 1.0, 1.0, 1.0];
+        let (p, n) = (3, 7);
+        for k in 0..=100 {
+            let u = k as f64 / 100.0;
+            let s = find_span(p, n, &knots, u);
+            let d = ders_basis(s, u, p, 2, &knots);
+            let s0: f64 = d[0].iter().sum();
+            let s1: f64 = d[1].iter().sum();
+            assert!((s0 - 1.0).abs() < 1e-14, "sum N = {s0} at u={u}");
+            assert!(s1.abs() < 1e-11, "sum N' = {s1} at u={u}");
+        }
+    }
+}
