@@ -17,8 +17,13 @@
 //! see [`crate::orient`]).
 //!
 //! # Performance
-//! `rayon` over points, one reusable neighbour buffer per worker (`for_each_init`), no heap
-//! allocation per point in the PCA path. See `benches/normals.rs`.
+//! Points are processed in Morton (z-curve) order with `rayon`, one reusable scratch per
+//! worker (`for_each_init`), no heap allocation per point in the PCA path. k-NN queries use
+//! an exact cell-grid search (`normals/grid.rs`: queries of one cell share their 3x3x3
+//! candidate list; a result is used only when provably exact, else the k-d tree of
+//! `marr_geom::neighbors::KdIndex` answers). Radius neighbourhoods use the k-d tree.
+//! Measured (`benches/normals.rs`, 1M-point wavy sheet, k = 20, PCA + viewpoint, 2 cores):
+//! 0.76 s on a lightly loaded machine (1.7 s with the k-d tree alone).
 
 mod grid;
 mod mcd;

@@ -4,6 +4,12 @@
 //! (`AnalyticSurface::size()`: the radius, `1/max|k|` for the saddle, 1 m for the plane), the
 //! median angle between estimated and true normal (signed: the estimate must face the sensor)
 //! is under 1 degree.
+//!
+//! Measured medians (seeded, so reproducible): range images (200 x 150, f = 160 px, 5x5
+//! PCA) sphere 0.43, cylinder 0.38, plane 0.63, saddle 0.45 degrees; clouds (5000 points,
+//! k = 20) sphere 0.64, cylinder 0.62, plane 0.93, saddle 0.95 degrees. The cloud error
+//! scales like noise / (neighbourhood radius * sqrt(k)): with 20000 points on the same
+//! patches the neighbourhoods shrink and the sphere reaches 1.08 degrees.
 
 use marr_features::normals::{
     estimate_normals, estimate_normals_range_image, NormalParams, OrientationUsed,
@@ -121,4 +127,47 @@ fn cloud_normals_median_error_under_one_degree() {
         eprintln!("cloud {name}: sigma {sigma} m, k = 20 PCA, median error {m:.3} deg");
         assert!(m < 1.0, "{name} cloud (5k points, noise {sigma} m, k = 20): median normal error {m} deg >= 1 deg");
     }
+}
+
+#[test]
+fn range_image_windows_do_not_mix_across_depth_steps() {
+    // Orthographic 40 x 40 grid, 1 cm pixels: two fronto-parallel planes, z = 1.0 m on the
+    // left half and z = 1.3 m on the right. Truth: n = (0, 0, -1) everywhere (facing the
+    // sensor, which looks along +z).
+    let s = SensorModel::Orthographic {
+        x0: 0.0,
+        y0: 0.0,
+        dx: 0.01,
+        dy: 0.01,
+    };
+    let depth: Vec<f64> = (0..1600)
+        .map(|i| if i % 40 < 20 { 1.0 } else { 1.3 })
+        .collect();
+    let img = marr_geom::RangeImage::from_depth(40, 40, &depth, s).expect("image");
+    let r = estimate_normals_range_image(&img, &RangeNormalParams::default()).expect("normals");
+    let worst = r
+        .normals
+        .iter()
+        .map(|n| angle_deg(n, &Vector3::new(0.0, 0.0, -1.0)))
+        .fold(0.0f64, f64::max);
+    assert_eq!(r.estimated, 1600);
+    assert!(
+        worst < 1e-6,
+        "with the depth-jump test no window mixes the planes: worst {worst} deg"
+    );
+    // Without it (threshold 1 m) the pixels next to the step tilt: the test can fail.
+    let loose = RangeNormalParams {
+        max_depth_jump_m: 1.0,
+        ..Default::default()
+    };
+    let r = estimate_normals_range_image(&img, &loose).expect("normals");
+    let worst = r
+        .normals
+        .iter()
+        .map(|n| angle_deg(n, &Vector3::new(0.0, 0.0, -1.0)))
+        .fold(0.0f64, f64::max);
+    assert!(
+        worst > 45.0,
+        "mixing both planes tilts the normals at the step: worst {worst} deg"
+    );
 }

@@ -43,6 +43,7 @@ fn bun0_plane_matches_pcl() {
 fn bun0_per_point_normals_match_file_normals() {
     // bun0.pcd stores PCL's own normals; with the same k our unsigned normals should agree
     // closely for most points (PCL's file was made with an unknown k: compare the median).
+    // Measured with k = 20: median 7.7 degrees, 90th percentile 17.9 degrees.
     let Some(cloud) = load_bun0() else { return };
     let Some(file_normals) = cloud.normals.clone() else {
         panic!("bun0.pcd has normal_x/y/z fields");
