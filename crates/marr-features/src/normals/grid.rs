@@ -227,8 +227,8 @@ pub(crate) fn knn_grid(
                         x.0.total_cmp(&y.0).then(x.1.cmp(&y.1))
                     });
                 }
-                // Canonical order too: the moment sums are then bit-identical.
-                s.dist[..k].sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                // Canonical order too (by index): the moment sums are then bit-identical.
+                s.dist[..k].sort_unstable_by_key(|x| x.1);
                 let picked = &s.dist[..k];
                 s.last_kth_sq = picked.iter().fold(0.0f64, |m, d| m.max(d.0));
                 out.extend(picked.iter().map(|&(d, j)| Neighbor {
