@@ -171,7 +171,7 @@ pub fn sample_surface(
         // Local 2D corners: (0, 0), (l, 0), (x2, y2) with y2 > 0.
         let l = e01;
         let (x2, y2) = ((p2 - p0).dot(&u), (p2 - p0).dot(&v));
-        if !(y2 > 0.0) {
+        if y2.is_nan() || y2 <= 0.0 {
             continue;
         }
         let bits = splitmix64(params.seed ^ splitmix64(f as u64));

@@ -258,7 +258,7 @@ pub fn estimate_rotation(
         }
         if cands
             .iter()
-            .all(|(r, _)| r.angle_to(&samples[i]) > 0.5 * coarse_cell)
+            .all(|(r, _)| r.angle_to(&samples[i]) > coarse_cell)
         {
             cands.push((samples[i], scores[i]));
         }
@@ -284,8 +284,16 @@ pub fn estimate_rotation(
             })
             .collect();
         evaluations += refined.iter().map(|x| x.2).sum::<usize>();
-        cands = refined.into_iter().map(|(r, s, _)| (r, s)).collect();
-        cands.sort_by(|x, y| y.1.total_cmp(&x.1));
+        let mut sorted: Vec<(UnitQuaternion<f64>, f64)> =
+            refined.into_iter().map(|(r, s, _)| (r, s)).collect();
+        sorted.sort_by(|x, y| y.1.total_cmp(&x.1));
+        // Candidates that converged onto the same maximum count once.
+        cands.clear();
+        for (r, s) in sorted {
+            if cands.iter().all(|(q, _)| q.angle_to(&r) > 0.5 * cell) {
+                cands.push((r, s));
+            }
+        }
         if level == fine {
             break;
         }
