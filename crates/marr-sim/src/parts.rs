@@ -66,6 +66,7 @@ pub use surface::{PartSurface, SurfaceKind};
 
 use crate::analytic::SimError;
 use marr_geom::{Isometry3, TriangleMesh};
+use serde::{Deserialize, Serialize};
 
 /// The smallest number of segments a full circle is divided into.
 pub const MIN_SEGMENTS: usize = 16;
@@ -73,7 +74,8 @@ pub const MIN_SEGMENTS: usize = 16;
 pub const MAX_SEGMENTS: usize = 1 << 14;
 
 /// How finely curved surfaces are tessellated.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Resolution {
     /// Largest distance (metres) between a chord and its arc; the segment count of a circle
     /// of radius `r` is `ceil(pi / acos(1 - tol / r))`, clamped to
@@ -180,7 +182,11 @@ impl Part {
 }
 
 /// The parameters of one built-in part.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Serialised (serde) as one object tagged by `kind` (`{"kind": "torus", "major": 0.05,
+/// ...}`), so the model database can store the parameters a part was built from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum PartSpec {
     /// `block`.
     Block(BlockParams),

@@ -108,3 +108,44 @@ fn stl_round_trip_keeps_the_welded_mesh() {
         assert!(r.watertight, "{}: binary STL {r:?}", e.name);
     }
 }
+
+/// Equal JSON values, numbers to 1e-15 relative.
+fn close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            (x - y).abs() <= 1e-15 * x.abs().max(y.abs())
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(p, q)| close(p, q))
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| close(v, w)))
+        }
+        _ => a == b,
+    }
+}
+
+#[test]
+fn part_specs_and_surfaces_round_trip_through_json() {
+    for e in library() {
+        let json = serde_json::to_string(&e.spec).unwrap();
+        let back: marr_sim::parts::PartSpec = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, e.spec, "{}: {json}", e.name);
+        assert_eq!(back.name(), e.name);
+        let part = back.build().unwrap();
+        let json = serde_json::to_string(&part.surfaces).unwrap();
+        let surfaces: Vec<marr_sim::parts::PartSurface> = serde_json::from_str(&json).unwrap();
+        // serde_json's default float parser may miss the last bit (no float_roundtrip).
+        let (a, b) = (
+            serde_json::to_value(&surfaces).unwrap(),
+            serde_json::to_value(&part.surfaces).unwrap(),
+        );
+        assert!(close(&a, &b), "{}: surfaces {a} vs {b}", e.name);
+    }
+    let torus = serde_json::to_value(marr_sim::parts::by_name("torus").unwrap()).unwrap();
+    assert_eq!(torus["kind"], "torus");
+    assert_eq!(torus["major"], 0.05);
+    assert_eq!(torus["resolution"]["chordal_tolerance"], 5e-5);
+}

@@ -5,6 +5,7 @@ use super::surface::SurfaceKind;
 use super::{Part, Resolution};
 use crate::analytic::SimError;
 use marr_geom::{Point3, UnitVector3, Vector3};
+use serde::{Deserialize, Serialize};
 
 fn invalid(name: &'static str, reason: impl Into<String>) -> SimError {
     SimError::InvalidParameter {
@@ -42,7 +43,7 @@ type PlateFace<'a> = (&'a str, Point3<f64>, Vector3<f64>, usize, &'a [&'a [u32]]
 
 /// A circular hole (or a circle) in a face: centre in the face's 2D coordinates and radius
 /// (metres). Which coordinates depends on the part (see its parameter struct).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Hole {
     /// Centre in the face's coordinates (metres).
     pub center: [f64; 2],
@@ -136,7 +137,7 @@ fn box_sides(b: &mut Builder, v: &[u32; 8], hx: f64, hy: f64) -> Result<(), SimE
 
 /// A rectangular block `length x width x height` (x, y, z), centred on the z axis, resting
 /// on z = 0. Six planar surfaces.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BlockParams {
     /// Extent along x (metres). Default 0.10.
     pub length: f64,
@@ -193,7 +194,7 @@ impl BlockParams {
 
 /// A block (as [`BlockParams`]) with cylindrical through-holes drilled along z from the top
 /// face to the bottom face; hole centres are `(x, y)` offsets from the block's centre.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BlockHolesParams {
     /// Extent along x (metres). Default 0.10.
     pub length: f64,
@@ -286,7 +287,8 @@ impl BlockHolesParams {
 }
 
 /// The shape of a pocket milled into the top face of a block.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "shape", rename_all = "snake_case")]
 pub enum PocketShape {
     /// A rectangular pocket with vertical planar walls.
     Rectangular {
@@ -303,7 +305,7 @@ pub enum PocketShape {
 }
 
 /// A block (as [`BlockParams`]) with a pocket of flat floor milled into its top face.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BlockPocketParams {
     /// Extent along x (metres). Default 0.10.
     pub length: f64,
@@ -500,7 +502,7 @@ impl BlockPocketParams {
 }
 
 /// One step of a [`SteppedShaftParams`]: a coaxial cylinder.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ShaftStep {
     /// Radius (metres).
     pub radius: f64,
@@ -510,7 +512,7 @@ pub struct ShaftStep {
 
 /// A stepped shaft along z from z = 0: coaxial cylinders joined by planar annular
 /// shoulders, planar end faces, and optional 45-degree chamfers (cones) at both ends.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SteppedShaftParams {
     /// The steps from z = 0 upward; adjacent radii must differ. Default radii 20, 15, 10 mm,
     /// lengths 40, 50, 30 mm.
@@ -676,7 +678,7 @@ impl SteppedShaftParams {
 }
 
 /// A solid circular cylinder about the z axis from z = 0 to `height`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CylinderParams {
     /// Radius (metres). Default 0.03.
     pub radius: f64,
@@ -730,7 +732,7 @@ impl CylinderParams {
 }
 
 /// A solid circular cone (or frustum when `top_radius > 0`) about the z axis, base at z = 0.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConeParams {
     /// Radius at z = 0 (metres). Default 0.04.
     pub base_radius: f64,
@@ -814,7 +816,7 @@ impl ConeParams {
 }
 
 /// A solid ball resting on z = 0 (centre at z = radius).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SphereParams {
     /// Radius (metres). Default 0.04.
     pub radius: f64,
@@ -880,7 +882,7 @@ impl SphereParams {
 }
 
 /// A solid ring torus about the z axis lying flat on z = 0 (centre at z = minor).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TorusParams {
     /// Radius of the tube's centre circle (metres). Default 0.05.
     pub major: f64,
@@ -965,7 +967,7 @@ impl TorusParams {
 /// An L-bracket: a base plate `[0, length] x [-width/2, width/2] x [0, thickness]` and an
 /// upright plate `[0, thickness] x [-width/2, width/2] x [0, height]` joined at 90 degrees,
 /// with holes drilled through each plate.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LBracketParams {
     /// Extent of the base plate along x (metres). Default 0.10.
     pub length: f64,

@@ -1,9 +1,11 @@
 //! Ground-truth descriptions of the labelled surfaces of a part.
 
 use marr_geom::{Isometry3, Point3, UnitVector3, Vector3};
+use serde::{Deserialize, Serialize};
 
 /// The exact geometry of one labelled surface (part frame, metres, radians).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
 pub enum SurfaceKind {
     /// A plane through `point` with the solid's unit outward `normal`.
     Plane {
@@ -56,7 +58,7 @@ pub enum SurfaceKind {
 
 /// One labelled surface of a part: its `label` is the mesh `face_labels` value of its
 /// triangles (1-based; 0 is never used).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PartSurface {
     /// Face label of the surface's triangles (1-based).
     pub label: u32,
