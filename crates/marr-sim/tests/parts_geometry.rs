@@ -482,3 +482,24 @@ fn transformed_parts_keep_their_truth() {
     let p: Point3<f64> = iso * part.mesh.vertices[0];
     assert!((moved.mesh.vertices[0] - p).norm() < 1e-15);
 }
+
+#[test]
+#[ignore = "timing; run with --ignored --nocapture"]
+fn build_throughput() {
+    for n in [64u32, 1024] {
+        let t = std::time::Instant::now();
+        let mut faces = 0;
+        for e in library() {
+            let spec = e.spec.with_resolution(Resolution::SegmentsPerCircle(n));
+            faces += spec.build().unwrap().mesh.faces.len();
+        }
+        let s = t.elapsed().as_secs_f64();
+        eprintln!(
+            "n = {n}: all {} parts, {faces} triangles in {:.1} ms ({:.2} M triangles/s)",
+            names().len(),
+            s * 1e3,
+            faces as f64 / s / 1e6
+        );
+        assert!(faces > 0);
+    }
+}
