@@ -191,14 +191,10 @@ pub fn saddle_mesh(n: usize, half: f64, a: f64) -> TriangleMesh {
     let mut faces = Vec::new();
     for j in 0..n - 1 {
         for i in 0..n - 1 {
-            // Alternate the diagonal so the triangulation has no preferred direction.
-            if (i + j) % 2 == 0 {
-                faces.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-                faces.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-            } else {
-                faces.push([id(i, j), id(i + 1, j), id(i, j + 1)]);
-                faces.push([id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)]);
-            }
+            // One diagonal direction: every interior vertex has valence 6 (an alternating
+            // pattern mixes valence 4 and 8, which the 1/3 vertex-area rule handles badly).
+            faces.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            faces.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
         }
     }
     TriangleMesh::try_new(v, faces).unwrap()
