@@ -60,6 +60,22 @@ pub enum SimError {
         /// What is wrong.
         reason: String,
     },
+    /// A mesh has no triangle a ray could hit (no faces, or every face degenerate).
+    #[error("mesh has no non-degenerate triangle ({faces} faces, {degenerate} degenerate)")]
+    EmptyMesh {
+        /// Faces in the mesh.
+        faces: usize,
+        /// Faces skipped as degenerate (zero area or non-finite corners).
+        degenerate: usize,
+    },
+    /// A ray with a non-finite origin or direction, or a zero direction.
+    #[error("invalid ray: origin {origin:?}, direction {dir:?}")]
+    InvalidRay {
+        /// Ray origin.
+        origin: [f64; 3],
+        /// Ray direction.
+        dir: [f64; 3],
+    },
 }
 
 /// Finite and strictly positive.
