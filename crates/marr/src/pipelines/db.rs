@@ -1,0 +1,636 @@
+//! `marr db add | list | show | remove`: the model database of CAD objects (seed 000: vision
+//! models generated automatically from the CAD database, several representations per object).
+//!
+//! [`add_part_or_file`] loads a mesh (a CAD file through `marr_io::read_path`, or a built-in
+//! part from `marr_sim::parts`), computes every available representation — a curvature
+//! summary (Meyer et al. mesh operators), the multi-resolution EGI, polyhedral edges, the
+//! generalized cylinder, the part decomposition and one EGI per part — and stores the object
+//! with all of them in ONE transaction of the SQLite model database
+//! ([`marr_recognize::db::ModelDb`]). A representation that does not apply to the model (a
+//! generalized cylinder of a torus, say) is skipped with its reason in the report, not an
+//! error.
+
+use marr_geom::TriangleMesh;
+use marr_io::{Geometry, LengthUnit, ReadOptions};
+use marr_recognize::db::{
+    sha256_hex, DbError, ModelDb, ModelStore, NewObject, NewRepresentation, ObjectId, ObjectRecord,
+    ObjectSource, ObjectSummary, RepresentationData,
+};
+use marr_represent::decompose::{decompose_mesh, DecomposeParams};
+use marr_represent::edges::{detect_edges, EdgeParams};
+use marr_represent::egi::{egi_per_label, EgiParams, ExtendedGaussianImage};
+use marr_represent::gcyl::{generalized_cylinder, GcParams};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The database file used when `--db` is not given (in the current directory).
+pub const DEFAULT_DB_PATH: &str = "marr-models.sqlite";
+
+/// [`DEFAULT_DB_PATH`] as a path.
+pub fn default_db_path() -> PathBuf {
+    PathBuf::from(DEFAULT_DB_PATH)
+}
+
+/// Errors of the `db` pipelines.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DbPipelineError {
+    /// A database error (name taken, not found, not a database, schema too new, ...).
+    #[error(transparent)]
+    Db(#[from] DbError),
+    /// The CAD file could not be read.
+    #[error(transparent)]
+    Io(#[from] marr_io::IoError),
+    /// The file holds a point cloud or range image, not a mesh.
+    #[error("{path}: holds a {kind}, not a mesh; the model database stores CAD meshes")]
+    NotAMesh {
+        /// The file.
+        path: PathBuf,
+        /// `cloud` or `range_image`.
+        kind: String,
+    },
+    /// Neither an existing file nor a built-in part.
+    #[error("{name:?} is neither an existing file nor a built-in part (parts: {})", known.join(", "))]
+    UnknownPart {
+        /// What was given.
+        name: String,
+        /// The built-in part names.
+        known: Vec<String>,
+    },
+    /// The built-in part failed to build.
+    #[error("part {name}: {source}")]
+    Part {
+        /// The part name.
+        name: String,
+        /// The simulator's error.
+        #[source]
+        source: marr_sim::analytic::SimError,
+    },
+    /// The mesh has no triangle.
+    #[error("{what}: the mesh has no triangle")]
+    EmptyMesh {
+        /// The file or part.
+        what: String,
+    },
+}
+
+/// A representation [`add_part_or_file`] can compute.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RepresentationKind {
+    /// `curvature`: summary of the per-vertex Meyer et al. curvature.
+    Curvature,
+    /// `egi`: the multi-resolution extended Gaussian image.
+    Egi,
+    /// `edges`: polyhedral edges by dihedral angle.
+    Edges,
+    /// `gcyl`: the generalized cylinder by iterative splitting.
+    Gcyl,
+    /// `parts`: the part decomposition graph.
+    Parts,
+    /// `egi-parts`: one EGI per decomposed part (needs `parts`).
+    EgiParts,
+}
+
+impl RepresentationKind {
+    /// Every kind, in the order they are computed and stored.
+    pub const ALL: [RepresentationKind; 6] = [
+        RepresentationKind::Curvature,
+        RepresentationKind::Egi,
+        RepresentationKind::Edges,
+        RepresentationKind::Gcyl,
+        RepresentationKind::Parts,
+        RepresentationKind::EgiParts,
+    ];
+
+    /// The stored kind string.
+    pub fn name(self) -> &'static str {
+        match self {
+            RepresentationKind::Curvature => "curvature",
+            RepresentationKind::Egi => "egi",
+            RepresentationKind::Edges => "edges",
+            RepresentationKind::Gcyl => "gcyl",
+            RepresentationKind::Parts => "parts",
+            RepresentationKind::EgiParts => "egi-parts",
+        }
+    }
+}
+
+/// Parameters of [`add_part_or_file`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DbAddParams {
+    /// Object name; default: the part name, or the file name without its extension.
+    pub name: Option<String>,
+    /// Unit of a CAD file's coordinates for formats without one (default metres).
+    pub unit: Option<LengthUnit>,
+    /// Representations to compute (default: all).
+    pub representations: Vec<RepresentationKind>,
+    /// EGI parameters (default level 3, 1280 cells).
+    pub egi: EgiParams,
+    /// Edge parameters (default 30 degrees).
+    pub edges: EdgeParams,
+    /// Generalized-cylinder parameters.
+    pub gcyl: GcParams,
+    /// Decomposition parameters.
+    pub decompose: DecomposeParams,
+}
+
+impl Default for DbAddParams {
+    fn default() -> Self {
+        Self {
+            name: None,
+            unit: None,
+            representations: RepresentationKind::ALL.to_vec(),
+            egi: EgiParams::default(),
+            edges: EdgeParams::default(),
+            gcyl: GcParams::default(),
+            decompose: DecomposeParams::default(),
+        }
+    }
+}
+
+/// One stored representation in a [`DbAddReport`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StoredRepresentation {
+    /// Kind.
+    pub kind: String,
+    /// Stored payload (bytes).
+    pub bytes: usize,
+    /// Time to compute it (seconds).
+    pub seconds: f64,
+}
+
+/// A representation that did not apply, with the reason.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SkippedRepresentation {
+    /// Kind.
+    pub kind: String,
+    /// The representation's error message.
+    pub reason: String,
+}
+
+/// What [`add_part_or_file`] stored (JSON of `marr db add --json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DbAddReport {
+    /// The database file.
+    pub db_path: PathBuf,
+    /// Row id of the new object.
+    pub object_id: ObjectId,
+    /// Its name.
+    pub name: String,
+    /// `part` or `cad-file`.
+    pub kind: String,
+    /// Vertices of the mesh.
+    pub vertex_count: usize,
+    /// Triangles of the mesh.
+    pub triangle_count: usize,
+    /// Stored representations, in order.
+    pub representations: Vec<StoredRepresentation>,
+    /// Representations that did not apply.
+    pub skipped: Vec<SkippedRepresentation>,
+    /// Other objects with the same file content (SHA-256), if any.
+    pub same_content_as: Vec<String>,
+    /// Wall time of the whole add (seconds).
+    pub seconds: f64,
+}
+
+/// What [`remove`] did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DbRemoveReport {
+    /// The name removed.
+    pub name: String,
+    /// Representations removed with it.
+    pub representations: usize,
+    /// Views removed with it.
+    pub views: usize,
+}
+
+/// A loaded model: its mesh, source and default name.
+struct Model {
+    mesh: TriangleMesh,
+    source: ObjectSource,
+    unit: String,
+    default_name: String,
+}
+
+fn load_model(name_or_path: &str, params: &DbAddParams) -> Result<Model, DbPipelineError> {
+    let path = Path::new(name_or_path);
+    if path.is_file() {
+        let bytes = std::fs::read(path).map_err(|source| marr_io::IoError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let opts = ReadOptions {
+            unit: params.unit,
+            ..Default::default()
+        };
+        let doc = marr_io::read_bytes(&bytes, path, &opts)?;
+        let format = doc
+            .meta
+            .format
+            .map_or_else(|| "unknown".to_string(), |f| f.name().to_string());
+        let unit = doc
+            .meta
+            .unit
+            .or(params.unit)
+            .unwrap_or(LengthUnit::Metre)
+            .name()
+            .to_string();
+        let mesh = match doc.geometry {
+            Geometry::Mesh(m) => m,
+            other => {
+                return Err(DbPipelineError::NotAMesh {
+                    path: path.to_path_buf(),
+                    kind: other.kind().to_string(),
+                })
+            }
+        };
+        let shown = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+        return Ok(Model {
+            mesh,
+            source: ObjectSource::CadFile {
+                path: shown.display().to_string(),
+                sha256: sha256_hex(&bytes),
+                size_bytes: bytes.len() as u64,
+                format,
+            },
+            unit,
+            default_name: path
+                .file_stem()
+                .map_or_else(|| name_or_path.to_string(), |s| s.to_string_lossy().into()),
+        });
+    }
+    match marr_sim::parts::by_name(name_or_path) {
+        Some(spec) => {
+            let part = spec.build().map_err(|source| DbPipelineError::Part {
+                name: name_or_path.to_string(),
+                source,
+            })?;
+            Ok(Model {
+                mesh: part.mesh,
+                source: ObjectSource::Part {
+                    part: name_or_path.to_string(),
+                    // `PartSpec` has no serde form yet; its Debug text names every field.
+                    params: serde_json::json!({
+                        "library_defaults": true,
+                        "spec": format!("{spec:?}"),
+                        "genus": part.genus,
+                        "surfaces": part.surfaces.len(),
+                    }),
+                },
+                unit: "m".into(),
+                default_name: name_or_path.to_string(),
+            })
+        }
+        None if path.extension().is_some() || name_or_path.contains(std::path::MAIN_SEPARATOR) => {
+            Err(marr_io::IoError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+            }
+            .into())
+        }
+        None => Err(DbPipelineError::UnknownPart {
+            name: name_or_path.to_string(),
+            known: marr_sim::parts::names()
+                .into_iter()
+                .map(String::from)
+                .collect(),
+        }),
+    }
+}
+
+/// Summary statistics of finite values.
+fn stats(values: impl Iterator<Item = f64>) -> serde_json::Value {
+    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return serde_json::json!({"count": 0});
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let mean = v.iter().sum::<f64>() / n as f64;
+    serde_json::json!({
+        "count": n,
+        "min": v[0],
+        "p05": v[n / 20],
+        "median": v[n / 2],
+        "p95": v[(n * 19) / 20],
+        "max": v[n - 1],
+        "mean": mean,
+    })
+}
+
+/// The `curvature` representation: Meyer et al. per-vertex curvature summarised (1/m, 1/m^2).
+fn curvature_summary(mesh: &TriangleMesh) -> serde_json::Value {
+    let c = marr_features::curvature::mesh::curvature_mesh(mesh);
+    let f = &c.field;
+    // Gauss-Bonnet: the angle deficits of a closed mesh sum to 2 pi chi.
+    let total_deficit: f64 = c.angle_deficit.iter().filter(|x| x.is_finite()).sum();
+    let boundary = c.angle_deficit.iter().filter(|x| !x.is_finite()).count();
+    serde_json::json!({
+        "method": "meyer-2003 cotangent H, angle-deficit K",
+        "vertices": mesh.vertices.len(),
+        "boundary_or_undefined_vertices": boundary,
+        "mean_curvature_per_m": stats(f.mean.iter().copied()),
+        "gaussian_curvature_per_m2": stats(f.gaussian.iter().copied()),
+        "k1_per_m": stats(f.k1.iter().copied()),
+        "k2_per_m": stats(f.k2.iter().copied()),
+        "total_angle_deficit_rad": total_deficit,
+        "euler_characteristic_estimate": total_deficit / std::f64::consts::TAU,
+    })
+}
+
+fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, String> {
+    serde_json::to_value(v).map_err(|e| format!("serialising: {e}"))
+}
+
+/// Computes the requested representations; returns (stored, skipped, timings).
+fn compute_representations(
+    mesh: &TriangleMesh,
+    params: &DbAddParams,
+) -> (Vec<(NewRepresentation, f64)>, Vec<SkippedRepresentation>) {
+    let mut out = Vec::new();
+    let mut skipped = Vec::new();
+    let mut part_labels: Option<Vec<u32>> = None;
+    for kind in RepresentationKind::ALL {
+        if !params.representations.contains(&kind) {
+            continue;
+        }
+        let t = Instant::now();
+        let result: Result<(serde_json::Value, serde_json::Value), String> = match kind {
+            RepresentationKind::Curvature => Ok((
+                serde_json::json!({"estimator": "meyer-2003"}),
+                curvature_summary(mesh),
+            )),
+            RepresentationKind::Egi => ExtendedGaussianImage::from_mesh(mesh, &params.egi)
+                .map_err(|e| e.to_string())
+                .and_then(|egi| Ok((to_json(&params.egi)?, to_json(&egi)?))),
+            RepresentationKind::Edges => detect_edges(mesh, &params.edges)
+                .map_err(|e| e.to_string())
+                .and_then(|e| Ok((to_json(&params.edges)?, to_json(&e)?))),
+            RepresentationKind::Gcyl => generalized_cylinder(mesh, &params.gcyl)
+                .map_err(|e| e.to_string())
+                .and_then(|g| Ok((to_json(&params.gcyl)?, to_json(&g)?))),
+            RepresentationKind::Parts => decompose_mesh(mesh, &params.decompose)
+                .map_err(|e| e.to_string())
+                .and_then(|g| {
+                    part_labels = Some(g.labels.clone());
+                    Ok((to_json(&params.decompose)?, to_json(&g)?))
+                }),
+            RepresentationKind::EgiParts => match &part_labels {
+                None => Err("needs the `parts` decomposition, which was not computed".into()),
+                Some(labels) => {
+                    let mut labelled = mesh.clone();
+                    labelled.face_labels = Some(labels.clone());
+                    egi_per_label(&labelled, &params.egi)
+                        .map_err(|e| e.to_string())
+                        .and_then(|p| {
+                            Ok((
+                                serde_json::json!({"egi": to_json(&params.egi)?, "labels": "parts"}),
+                                to_json(&p)?,
+                            ))
+                        })
+                }
+            },
+        };
+        match result {
+            Ok((p, data)) => out.push((
+                NewRepresentation {
+                    kind: kind.name().into(),
+                    params: p,
+                    data: RepresentationData::Json(data),
+                },
+                t.elapsed().as_secs_f64(),
+            )),
+            Err(reason) => skipped.push(SkippedRepresentation {
+                kind: kind.name().into(),
+                reason,
+            }),
+        }
+    }
+    (out, skipped)
+}
+
+/// Adds a CAD file (any mesh format `marr_io` reads) or a built-in part (by name, see
+/// `marr_sim::parts::names`) with its representations to the database at `db_path`
+/// (created if missing), in one transaction.
+///
+/// # Errors
+/// [`DbPipelineError::UnknownPart`], [`DbPipelineError::Io`], [`DbPipelineError::NotAMesh`],
+/// [`DbPipelineError::EmptyMesh`], and [`DbPipelineError::Db`] (`NameExists` when the name
+/// is taken; the database is unchanged on every error).
+pub fn add_part_or_file(
+    db_path: &Path,
+    name_or_path: &str,
+    params: &DbAddParams,
+) -> Result<DbAddReport, DbPipelineError> {
+    let start = Instant::now();
+    let model = load_model(name_or_path, params)?;
+    if model.mesh.faces.is_empty() {
+        return Err(DbPipelineError::EmptyMesh {
+            what: name_or_path.to_string(),
+        });
+    }
+    let name = params
+        .name
+        .clone()
+        .unwrap_or_else(|| model.default_name.clone());
+    // Open before the (slow) representations so a bad --db or a taken name fails fast.
+    let mut db = ModelDb::open(db_path)?;
+    if db.get(&name)?.is_some() {
+        return Err(DbError::NameExists { name }.into());
+    }
+    let same_content_as = match model.source.sha256() {
+        Some(sha) => db
+            .find_by_sha256(sha)?
+            .into_iter()
+            .map(|s| s.name)
+            .collect(),
+        None => Vec::new(),
+    };
+    let (reps, skipped) = compute_representations(&model.mesh, params);
+    let stored: Vec<StoredRepresentation> = reps
+        .iter()
+        .map(|(r, s)| StoredRepresentation {
+            kind: r.kind.clone(),
+            bytes: r.data.stored_bytes(),
+            seconds: *s,
+        })
+        .collect();
+    let reps: Vec<NewRepresentation> = reps.into_iter().map(|(r, _)| r).collect();
+    let object_id = db.add_object_with_representations(
+        &NewObject {
+            name: name.clone(),
+            source: model.source.clone(),
+            source_unit: model.unit.clone(),
+            mesh: &model.mesh,
+        },
+        &reps,
+    )?;
+    Ok(DbAddReport {
+        db_path: db_path.to_path_buf(),
+        object_id,
+        name,
+        kind: model.source.kind().as_str().into(),
+        vertex_count: model.mesh.vertices.len(),
+        triangle_count: model.mesh.faces.len(),
+        representations: stored,
+        skipped,
+        same_content_as,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Every object in the database at `db_path`, by name.
+///
+/// # Errors
+/// [`DbError::NoSuchFile`] when there is no database there, and the open errors.
+pub fn list(db_path: &Path) -> Result<Vec<ObjectSummary>, DbPipelineError> {
+    Ok(ModelDb::open_existing(db_path)?.list()?)
+}
+
+/// One object's record (source, counts, bounding box, representations, view count); the
+/// JSON of `marr db show --json`.
+///
+/// # Errors
+/// [`DbError::NoSuchObject`] when there is no such object, and the open errors.
+pub fn show(db_path: &Path, name: &str) -> Result<ObjectRecord, DbPipelineError> {
+    ModelDb::open_existing(db_path)?.get(name)?.ok_or_else(|| {
+        DbError::NoSuchObject {
+            what: format!("named {name:?}"),
+        }
+        .into()
+    })
+}
+
+/// Removes an object with its representations and views.
+///
+/// # Errors
+/// [`DbError::NoSuchObject`] when there is no such object, and the open errors.
+pub fn remove(db_path: &Path, name: &str) -> Result<DbRemoveReport, DbPipelineError> {
+    let mut db = ModelDb::open_existing(db_path)?;
+    let rec = db.get(name)?.ok_or_else(|| DbError::NoSuchObject {
+        what: format!("named {name:?}"),
+    })?;
+    db.remove(name)?;
+    Ok(DbRemoveReport {
+        name: name.to_string(),
+        representations: rec.representations.len(),
+        views: rec.view_count,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn add_show_list_remove_a_built_in_part_and_a_file() {
+        let dir = std::env::temp_dir().join(format!("marr-db-pipeline-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let db = dir.join("models.sqlite");
+        let part = "cylinder";
+        let rep = add_part_or_file(&db, part, &DbAddParams::default()).unwrap();
+        eprintln!(
+            "{part}: {} triangles, stored {:?}, skipped {:?}",
+            rep.triangle_count,
+            rep.representations
+                .iter()
+                .map(|r| (r.kind.as_str(), r.bytes))
+                .collect::<Vec<_>>(),
+            rep.skipped
+        );
+        assert_eq!(rep.kind, "part");
+        assert!(rep.triangle_count > 0);
+        let kinds: Vec<&str> = rep
+            .representations
+            .iter()
+            .map(|r| r.kind.as_str())
+            .collect();
+        assert!(
+            kinds.contains(&"curvature") && kinds.contains(&"egi") && kinds.contains(&"edges"),
+            "stored {kinds:?}, skipped {:?}",
+            rep.skipped
+        );
+        assert_eq!(
+            kinds.len() + rep.skipped.len(),
+            RepresentationKind::ALL.len(),
+            "every kind is stored or skipped with a reason"
+        );
+        let rec = show(&db, part).unwrap();
+        assert_eq!(rec.triangle_count, rep.triangle_count);
+        assert_eq!(rec.representations.len(), kinds.len());
+        // The stored EGI's total mass is the surface area of the mesh.
+        let mdb = ModelDb::open_existing(&db).unwrap();
+        let egi = &mdb.representations(rec.id, Some("egi")).unwrap()[0];
+        let RepresentationData::Json(j) = &egi.data else {
+            panic!("egi stored as JSON")
+        };
+        let egi: ExtendedGaussianImage = serde_json::from_value(j.clone()).unwrap();
+        assert!(
+            (egi.total_mass() - rec.surface_area_m2).abs() < 1e-12 * rec.surface_area_m2.max(1.0),
+            "EGI mass {} vs area {}",
+            egi.total_mass(),
+            rec.surface_area_m2
+        );
+        drop(mdb);
+        // Same name again: typed error, database unchanged.
+        let err = add_part_or_file(&db, part, &DbAddParams::default()).unwrap_err();
+        assert!(
+            matches!(err, DbPipelineError::Db(DbError::NameExists { .. })),
+            "{err}"
+        );
+        // A CAD file (STL written here), added twice under two names: found by content.
+        let stl = dir.join("tri.stl");
+        std::fs::write(
+            &stl,
+            "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n",
+        )
+        .unwrap();
+        let only_curv = DbAddParams {
+            unit: Some(LengthUnit::Millimetre),
+            representations: vec![RepresentationKind::Curvature],
+            ..Default::default()
+        };
+        let a = add_part_or_file(&db, stl.to_str().unwrap(), &only_curv).unwrap();
+        assert_eq!((a.name.as_str(), a.kind.as_str()), ("tri", "cad-file"));
+        let b = add_part_or_file(
+            &db,
+            stl.to_str().unwrap(),
+            &DbAddParams {
+                name: Some("tri-again".into()),
+                ..only_curv.clone()
+            },
+        )
+        .unwrap();
+        assert_eq!(b.same_content_as, ["tri"]);
+        let rec = show(&db, "tri").unwrap();
+        assert_eq!(rec.source_unit, "mm");
+        let bb = rec.bounding_box.unwrap();
+        assert!((bb.max.x - 1e-3).abs() < 1e-15, "1 mm -> 0.001 m: {bb:?}");
+        assert_eq!(
+            list(&db)
+                .unwrap()
+                .iter()
+                .map(|s| s.name.as_str())
+                .collect::<Vec<_>>(),
+            [part, "tri", "tri-again"]
+        );
+        let r = remove(&db, part).unwrap();
+        assert_eq!(r.representations, kinds.len());
+        assert!(matches!(
+            remove(&db, part).unwrap_err(),
+            DbPipelineError::Db(DbError::NoSuchObject { .. })
+        ));
+        assert!(matches!(
+            add_part_or_file(&db, "no-such-part", &DbAddParams::default()).unwrap_err(),
+            DbPipelineError::UnknownPart { .. }
+        ));
+        assert!(matches!(
+            list(&dir.join("absent.sqlite")).unwrap_err(),
+            DbPipelineError::Db(DbError::NoSuchFile { .. })
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
