@@ -633,4 +633,61 @@ mod tests {
         ));
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn real_cad_file_featuretype_stl_in_inches() {
+        let Some(stl) = marr_testkit::data_path("trimesh-cad-parts/featuretype.STL") else {
+            return; // loud skip printed by data_path
+        };
+        let dir = std::env::temp_dir().join(format!("marr-db-featuretype-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let db = dir.join("models.sqlite");
+        let params = DbAddParams {
+            unit: Some(LengthUnit::Inch),
+            ..Default::default()
+        };
+        let rep = add_part_or_file(&db, stl.to_str().unwrap(), &params).unwrap();
+        eprintln!(
+            "featuretype: {} triangles in {:.2} s, stored {:?}, skipped {:?}",
+            rep.triangle_count,
+            rep.seconds,
+            rep.representations
+                .iter()
+                .map(|r| (r.kind.as_str(), r.bytes, r.seconds))
+                .collect::<Vec<_>>(),
+            rep.skipped
+        );
+        // PROVENANCE.md: 3,476 triangles, extent 5 x 2.5 x 1.375 (inches).
+        assert_eq!(rep.triangle_count, 3476);
+        let rec = show(&db, "featuretype").unwrap();
+        let ObjectSource::CadFile {
+            sha256,
+            format,
+            size_bytes,
+            ..
+        } = &rec.source
+        else {
+            panic!("cad-file source expected: {:?}", rec.source)
+        };
+        // SHA256SUMS of the data folder.
+        assert_eq!(
+            sha256,
+            "c9946c4bb8034cd43522526a2f325200e2d2322a0c7258f848a81f00e418dab3"
+        );
+        assert_eq!((format.as_str(), *size_bytes), ("stl", 173_884));
+        assert_eq!(rec.source_unit, "in");
+        let e = rec.bounding_box.unwrap().extent();
+        let mut ext = [e.x, e.y, e.z];
+        ext.sort_by(f64::total_cmp);
+        for (got, inches) in ext.iter().zip([1.375, 2.5, 5.0]) {
+            assert!(
+                (got - inches * 0.0254).abs() < 1e-6,
+                "extent {got} m vs {inches} in (PROVENANCE.md), 1 um"
+            );
+        }
+        assert!(rec.representations.iter().any(|r| r.kind == "egi"));
+        assert!(rec.representations.iter().any(|r| r.kind == "edges"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
