@@ -6,6 +6,7 @@
 //! curvedness, HK sign maps. **Next:** segmentation and representations.
 
 pub mod curvature;
+pub mod descriptors;
 pub mod eigen;
 pub mod error;
 pub mod hk;
