@@ -39,7 +39,11 @@ fn ring_mesh(
     for j in 0..seg {
         f.push([id(rings - 1, j), id(rings - 1, j + 1), last]);
     }
-    TriangleMesh::try_new(v, f).unwrap()
+    TriangleMesh {
+        vertices: v,
+        faces: f,
+        ..Default::default()
+    }
 }
 
 /// Ellipsoid with semi-axes (a, b, c) along x, y, z, tapered (ring scale `1 + taper x/a`)
@@ -191,7 +195,11 @@ fn extrude(poly: &[(f64, f64)], tris: &[[u32; 3]], h: f64) -> TriangleMesh {
         f.push([i, j, j + n]);
         f.push([i, j + n, i + n]);
     }
-    TriangleMesh::try_new(v, f).unwrap()
+    TriangleMesh {
+        vertices: v,
+        faces: f,
+        ..Default::default()
+    }
 }
 
 #[test]
