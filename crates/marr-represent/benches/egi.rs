@@ -1,6 +1,8 @@
 //! EGI construction time on a 1,310,720-triangle geodesic sphere (level 8) at EGI level 4
 //! (5120 cells), and on a 20,480-triangle one for scale.
 
+#![allow(clippy::unwrap_used)]
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use marr_represent::egi::{geodesic_sphere_mesh, EgiParams, ExtendedGaussianImage, Icosphere};
 use std::hint::black_box;

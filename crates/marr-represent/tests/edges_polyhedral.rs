@@ -1,4 +1,5 @@
 //! Polyhedral edge detection (seed 000 Fig. 13): dihedral thresholds on known solids.
+#![allow(clippy::unwrap_used)]
 
 mod egi_common;
 

@@ -1,4 +1,5 @@
 //! EGI acceptance tests (issue 3, seed 000 "Extended Gaussian image representation").
+#![allow(clippy::unwrap_used)]
 
 mod egi_common;
 

@@ -1,4 +1,5 @@
 //! Gauss-map curvature on polygons (seed 000 "Surface curvature representation").
+#![allow(clippy::unwrap_used)]
 
 mod egi_common;
 

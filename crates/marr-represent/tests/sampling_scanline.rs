@@ -1,4 +1,5 @@
 //! Scan-line surface sampling (seed 000 Fig. 6): counts, positions, normals, labels.
+#![allow(clippy::unwrap_used)]
 
 mod egi_common;
 

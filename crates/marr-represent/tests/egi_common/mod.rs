@@ -1,6 +1,6 @@
 //! Hand-built test meshes shared by the EGI, edge, sampling and Gauss-map tests (the
 //! `marr_sim::parts` library was not available when these tests were written).
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used)]
 
 use marr_geom::{Point3, TriangleMesh, UnitQuaternion, Vector3};
 use marr_represent::egi::geodesic_sphere_mesh;
