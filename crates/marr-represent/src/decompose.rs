@@ -405,6 +405,8 @@ pub fn decompose_mesh(
         x
     }
     let min_area = params.min_part_area_rel * total;
+    // Small regions with no neighbour at all (a separate small component) stay as they are.
+    let mut stuck = std::collections::BTreeSet::new();
     loop {
         let mut area: BTreeMap<u32, f64> = BTreeMap::new();
         for f in 0..nf {
@@ -415,7 +417,7 @@ pub fn decompose_mesh(
         }
         let Some((&small, _)) = area
             .iter()
-            .filter(|(_, &a)| a < min_area)
+            .filter(|(r, &a)| a < min_area && !stuck.contains(*r))
             .min_by(|a, b| a.1.total_cmp(b.1).then(a.0.cmp(b.0)))
         else {
             break;
@@ -448,7 +450,9 @@ pub fn decompose_mesh(
             .or_else(|| nearest_region_through_band(&adj, &region, &mut parent, small, find));
         match target {
             Some(t) => parent[small as usize] = t,
-            None => break,
+            None => {
+                stuck.insert(small);
+            }
         }
     }
     for r in region.iter_mut() {
