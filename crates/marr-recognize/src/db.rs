@@ -515,6 +515,20 @@ pub trait ModelStore {
     /// [`DbError::BadBlob`], [`DbError::Corrupt`], [`DbError::Sqlite`].
     fn views(&self, object: ObjectId) -> Result<Vec<ViewRecord>, DbError>;
 
+    /// The views of an object without their images (cheap: the blobs are not read), in
+    /// insertion order. With thousands of views, list them this way and decode one at a time
+    /// with [`ModelStore::view`] (a decoded 640x480 image holds 7.4 MB of `f64` points).
+    ///
+    /// # Errors
+    /// [`DbError::Corrupt`], [`DbError::Sqlite`].
+    fn view_infos(&self, object: ObjectId) -> Result<Vec<ViewInfo>, DbError>;
+
+    /// One view with its image, if it exists.
+    ///
+    /// # Errors
+    /// [`DbError::BadBlob`], [`DbError::Corrupt`], [`DbError::Sqlite`].
+    fn view(&self, id: ViewId) -> Result<Option<ViewRecord>, DbError>;
+
     /// Removes an object with its representations and views; `false` if there was none.
     ///
     /// # Errors

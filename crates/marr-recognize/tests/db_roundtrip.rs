@@ -389,3 +389,76 @@ fn depth_encoding_refuses_points_off_their_rays_and_auto_falls_back() {
         "header + 1 mask byte + one f32 xyz"
     );
 }
+
+#[test]
+fn thirty_views_are_stored_compactly_and_fast() {
+    let dir = marr_testkit::temp_dir("db-views");
+    let path = dir.join("views.sqlite");
+    let mut db = ModelDb::open(&path).unwrap();
+    let mesh = torus(12, 8);
+    let id = db.add_object(&new_object("t", &mesh)).unwrap();
+    let images: Vec<_> = (0..30)
+        .map(|k| {
+            let a = k as f64 * 0.2;
+            view(k, Point3::new(0.6 * a.cos(), 0.6 * a.sin(), 0.4), 0.0005)
+        })
+        .collect();
+    let views: Vec<NewView> = images
+        .iter()
+        .enumerate()
+        .map(|(k, image)| NewView {
+            image,
+            noise: json!({"gaussian_sigma_m": 0.0005}),
+            seed: k as u64,
+            encoding: ViewEncoding::Auto,
+        })
+        .collect();
+    let t = std::time::Instant::now();
+    db.add_views(id, &views).unwrap();
+    let write_s = t.elapsed().as_secs_f64();
+    let t = std::time::Instant::now();
+    let back = db.views(id).unwrap();
+    let read_all_s = t.elapsed().as_secs_f64();
+    assert_eq!(back.len(), 30);
+    for (b, img) in back.iter().zip(&images) {
+        assert_eq!(b.image.valid, img.valid);
+        assert_eq!(b.image.labels, img.labels);
+    }
+    drop(back);
+    // Listing without images, then decoding one at a time (memory reused).
+    let t = std::time::Instant::now();
+    let infos = db.view_infos(id).unwrap();
+    let list_s = t.elapsed().as_secs_f64();
+    assert_eq!(infos.len(), 30);
+    let t = std::time::Instant::now();
+    let mut back = Vec::new();
+    for (info, img) in infos.iter().zip(&images) {
+        let v = db.view(info.id).unwrap().expect("listed view exists");
+        assert_eq!(&v.info, info);
+        assert_eq!(v.image.valid_count(), img.valid_count());
+        back.push(v.info);
+    }
+    let read_one_s = t.elapsed().as_secs_f64();
+    assert!(db.view(marr_recognize::db::ViewId(9999)).unwrap().is_none());
+    eprintln!(
+        "list 30 view infos in {:.2} ms; all images at once {:.0} views/s, one at a time {:.0} views/s",
+        list_s * 1e3,
+        30.0 / read_all_s,
+        30.0 / read_one_s
+    );
+    let blob_total: usize = back.iter().map(|v| v.blob_bytes).sum();
+    let stats = db.stats().unwrap();
+    eprintln!(
+        "30 views of 640x480: {:.1} KB/view, write {:.0} views/s (one transaction), database {:.2} MB",
+        blob_total as f64 / 30.0 / 1e3,
+        30.0 / write_s,
+        stats.database_bytes as f64 / 1e6
+    );
+    assert!(
+        (stats.database_bytes as f64) < 1.15 * blob_total as f64 + 200_000.0,
+        "SQLite overhead: database {} bytes for {} bytes of blobs",
+        stats.database_bytes,
+        blob_total
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -574,6 +574,78 @@ impl ModelDb {
             })
             .collect()
     }
+    /// Views matching `filter` (an SQL condition on one `?1` parameter), decoding the image
+    /// only when `with_image`.
+    fn view_rows(
+        &self,
+        filter: &str,
+        arg: i64,
+        with_image: bool,
+    ) -> Result<Vec<(ViewInfo, Option<marr_geom::RangeImage>)>, DbError> {
+        let e = |e| sql_err(&self.path, e);
+        let image_col = if with_image { "image" } else { "NULL" };
+        let sql = format!(
+            "SELECT id, object_id, world_from_sensor, sensor, noise, seed, width, height,
+                    valid_count, image_format, length(image), created, {image_col}
+             FROM views WHERE {filter} ORDER BY id"
+        );
+        let mut stmt = self.conn.prepare(&sql).map_err(e)?;
+        let mut rows = stmt.query([arg]).map_err(e)?;
+        let mut out = Vec::new();
+        while let Some(r) = rows.next().map_err(e)? {
+            let id: i64 = r.get(0).map_err(e)?;
+            let bad = |what: &str, err: String| self.corrupt(format!("view {id} {what}: {err}"));
+            let text = |i: usize| r.get::<_, String>(i).map_err(e);
+            let int = |i: usize| r.get::<_, i64>(i).map_err(e);
+            let pose_json: serde_json::Value =
+                serde_json::from_str(&text(2)?).map_err(|err| bad("pose", err.to_string()))?;
+            let world_from_sensor = pose_from_json(&pose_json).map_err(|err| bad("pose", err))?;
+            let sensor: SensorModel =
+                serde_json::from_str(&text(3)?).map_err(|err| bad("sensor", err.to_string()))?;
+            let noise =
+                serde_json::from_str(&text(4)?).map_err(|err| bad("noise", err.to_string()))?;
+            let (w, h) = (int(6)?, int(7)?);
+            let format = int(9)?;
+            if format != i64::from(VIEW_FORMAT_VERSION) {
+                return Err(bad("image_format", format!("{format} unknown")));
+            }
+            let image = if with_image {
+                // Borrow the blob from SQLite's buffer: no copy before decoding.
+                let bytes = r
+                    .get_ref(12)
+                    .map_err(e)?
+                    .as_blob()
+                    .map_err(|err| bad("image", err.to_string()))?;
+                let img = blob::decode_range_image(bytes, sensor.clone(), world_from_sensor)?;
+                if to_i64(img.width) != w || to_i64(img.height) != h {
+                    return Err(bad(
+                        "size",
+                        format!("columns say {w}x{h}, blob {}x{}", img.width, img.height),
+                    ));
+                }
+                Some(img)
+            } else {
+                None
+            };
+            out.push((
+                ViewInfo {
+                    id: ViewId(id),
+                    object: ObjectId(int(1)?),
+                    world_from_sensor,
+                    sensor,
+                    noise,
+                    seed: seed_from_sql(int(5)?),
+                    width: to_usize(w),
+                    height: to_usize(h),
+                    valid_count: to_usize(int(8)?),
+                    blob_bytes: to_usize(int(10)?),
+                    created: text(11)?,
+                },
+                image,
+            ));
+        }
+        Ok(out)
+    }
 }
 
 impl ModelStore for ModelDb {
@@ -846,72 +918,30 @@ impl ModelStore for ModelDb {
     }
 
     fn views(&self, object: ObjectId) -> Result<Vec<ViewRecord>, DbError> {
-        let e = |e| sql_err(&self.path, e);
-        let mut stmt = self
-            .conn
-            .prepare(
-                "SELECT id, world_from_sensor, sensor, noise, seed, width, height, valid_count,
-                        image_format, image, created
-                 FROM views WHERE object_id = ?1 ORDER BY id",
-            )
-            .map_err(e)?;
-        let rows: Vec<_> = stmt
-            .query_map([object.0], |r| {
-                Ok((
-                    r.get::<_, i64>(0)?,
-                    r.get::<_, String>(1)?,
-                    r.get::<_, String>(2)?,
-                    r.get::<_, String>(3)?,
-                    r.get::<_, i64>(4)?,
-                    r.get::<_, i64>(5)?,
-                    r.get::<_, i64>(6)?,
-                    r.get::<_, i64>(7)?,
-                    r.get::<_, i64>(8)?,
-                    r.get::<_, Vec<u8>>(9)?,
-                    r.get::<_, String>(10)?,
-                ))
+        self.view_rows("object_id = ?1", object.0, true)?
+            .into_iter()
+            .map(|(info, image)| {
+                image
+                    .map(|image| ViewRecord { info, image })
+                    .ok_or_else(|| self.corrupt("view image missing"))
             })
-            .map_err(e)?
-            .collect::<Result<_, _>>()
-            .map_err(e)?;
-        let mut out = Vec::with_capacity(rows.len());
-        for (id, pose, sensor, noise, seed, w, h, nvalid, format, image, created) in rows {
-            let bad = |what: &str, err: String| self.corrupt(format!("view {id} {what}: {err}"));
-            let pose_json: serde_json::Value =
-                serde_json::from_str(&pose).map_err(|err| bad("pose", err.to_string()))?;
-            let world_from_sensor = pose_from_json(&pose_json).map_err(|err| bad("pose", err))?;
-            let sensor: SensorModel =
-                serde_json::from_str(&sensor).map_err(|err| bad("sensor", err.to_string()))?;
-            let noise =
-                serde_json::from_str(&noise).map_err(|err| bad("noise", err.to_string()))?;
-            if format != i64::from(VIEW_FORMAT_VERSION) {
-                return Err(bad("image_format", format!("{format} unknown")));
-            }
-            let img = blob::decode_range_image(&image, sensor.clone(), world_from_sensor)?;
-            if to_i64(img.width) != w || to_i64(img.height) != h {
-                return Err(bad(
-                    "size",
-                    format!("columns say {w}x{h}, blob {}x{}", img.width, img.height),
-                ));
-            }
-            out.push(ViewRecord {
-                info: ViewInfo {
-                    id: ViewId(id),
-                    object,
-                    world_from_sensor,
-                    sensor,
-                    noise,
-                    seed: seed_from_sql(seed),
-                    width: img.width,
-                    height: img.height,
-                    valid_count: to_usize(nvalid),
-                    blob_bytes: image.len(),
-                    created,
-                },
-                image: img,
-            });
-        }
-        Ok(out)
+            .collect()
+    }
+
+    fn view_infos(&self, object: ObjectId) -> Result<Vec<ViewInfo>, DbError> {
+        Ok(self
+            .view_rows("object_id = ?1", object.0, false)?
+            .into_iter()
+            .map(|(info, _)| info)
+            .collect())
+    }
+
+    fn view(&self, id: ViewId) -> Result<Option<ViewRecord>, DbError> {
+        Ok(self
+            .view_rows("id = ?1", id.0, true)?
+            .into_iter()
+            .next()
+            .and_then(|(info, image)| image.map(|image| ViewRecord { info, image })))
     }
 
     fn remove(&mut self, name: &str) -> Result<bool, DbError> {
