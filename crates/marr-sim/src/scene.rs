@@ -289,7 +289,8 @@ pub struct SimScan {
     /// Unit surface normal at the noise-free hit, in the sensor frame, turned toward the
     /// sensor (NaN where nothing is hit).
     pub normal: Vec<Vector3<f64>>,
-    /// Noise-free range along the pixel's ray (metres; NaN where nothing is hit).
+    /// Noise-free range along the pixel's ray to the surface it hits (metres; NaN where
+    /// nothing is hit; kept where the return was dropped or shadowed).
     pub true_range: Vec<f64>,
     /// What happened at each pixel.
     pub status: Vec<PixelStatus>,

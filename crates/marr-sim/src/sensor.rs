@@ -484,10 +484,7 @@ pub fn scan_scene(
     image.world_from_sensor = *world_from_sensor;
     let true_range: Vec<f64> = clean
         .iter()
-        .map(|c| match c.hit {
-            Some(hit) if !c.shadow => hit.t,
-            _ => f64::NAN,
-        })
+        .map(|c| c.hit.map_or(f64::NAN, |hit| hit.t))
         .collect();
     let noisy = noise.is_noisy();
     // Pass 2: per-pixel noise, each pixel on its own random stream.
@@ -531,7 +528,9 @@ pub fn scan_scene(
                 ];
                 for j in nbs.into_iter().flatten() {
                     let rn = true_range[j];
-                    if rn.is_finite()
+                    // A camera-shadowed neighbour returns nothing to blend with.
+                    if !clean[j].shadow
+                        && rn.is_finite()
                         && (rn - r).abs() > m.edge_threshold_m
                         && best.is_none_or(|b: f64| (rn - r).abs() > (b - r).abs())
                     {
