@@ -181,6 +181,28 @@ pub struct BSplineSurfaceData {
     pub form: String,
 }
 
+impl BSplineSurfaceData {
+    /// The surface as a validated [`marr_geom::nurbs::NurbsSurface`] (weights 1 when the
+    /// file gives none; same row-major control-point order).
+    ///
+    /// # Errors
+    /// [`marr_geom::GeomError`] when the knot vectors, counts or weights are invalid.
+    pub fn to_nurbs(&self) -> Result<marr_geom::nurbs::NurbsSurface, marr_geom::GeomError> {
+        let weights = self
+            .weights
+            .clone()
+            .unwrap_or_else(|| vec![1.0; self.control_points.len()]);
+        marr_geom::nurbs::NurbsSurface::try_new(
+            self.u_degree,
+            self.v_degree,
+            self.u_knots.clone(),
+            self.v_knots.clone(),
+            self.control_points.clone(),
+            weights,
+        )
+    }
+}
+
 /// The geometry of a face.
 #[derive(Debug, Clone, PartialEq)]
 pub enum StepSurface {
@@ -268,7 +290,9 @@ pub enum StepCurve {
         /// Semi axis along y (metres).
         semi_axis_2: f64,
     },
-    /// Anything else (B-spline curves, surface curves, ...), by entity name; sampled as the
+    /// `B_SPLINE_CURVE_WITH_KNOTS`, rational or not (metres).
+    BSpline(Box<marr_geom::nurbs::NurbsCurve>),
+    /// Anything else (surface curves, polylines, ...), by entity name; sampled as the
     /// chord between the vertices.
     Other {
         /// The entity type name.
@@ -344,6 +368,9 @@ impl StepEdge {
             } => Some((placement, *semi_axis_1, *semi_axis_2)),
             _ => None,
         };
+        if let StepCurve::BSpline(c) = &self.curve {
+            return sample_bspline_edge(c, &self.start, &self.end);
+        }
         let Some((pl, a, b)) = conic else {
             return vec![self.start, self.end];
         };
@@ -375,6 +402,32 @@ impl StepEdge {
         out.push(self.end);
         out
     }
+}
+
+/// Points of a B-spline edge from `start` to `end`: the curve parameters of the two
+/// vertices are found on a 400-sample grid, and 64 samples are taken between them.
+fn sample_bspline_edge(
+    c: &marr_geom::nurbs::NurbsCurve,
+    start: &Point3<f64>,
+    end: &Point3<f64>,
+) -> Vec<Point3<f64>> {
+    const GRID: usize = 400;
+    const OUT: usize = 64;
+    let [t0, t1] = c.domain();
+    let nearest = |p: &Point3<f64>| {
+        (0..=GRID)
+            .map(|k| t0 + (t1 - t0) * k as f64 / GRID as f64)
+            .min_by(|a, b| (c.eval(*a) - p).norm().total_cmp(&(c.eval(*b) - p).norm()))
+            .unwrap_or(t0)
+    };
+    let (a, b) = (nearest(start), nearest(end));
+    let mut out = Vec::with_capacity(OUT + 1);
+    out.push(*start);
+    for k in 1..OUT {
+        out.push(c.eval(a + (b - a) * k as f64 / OUT as f64));
+    }
+    out.push(*end);
+    out
 }
 
 /// One `ADVANCED_FACE`.

@@ -276,48 +276,8 @@ impl<'a> Ctx<'a> {
                 control_points.push(self.point(id, pid)?);
             }
         }
-        let expand = |mult_i: usize,
-                      knot_i: usize,
-                      n: usize,
-                      deg: usize|
-         -> Result<Vec<f64>, StepError> {
-            let mults = self.list(id, knots, knot_off + mult_i)?;
-            let vals = self.list(id, knots, knot_off + knot_i)?;
-            if mults.len() != vals.len() {
-                return Err(self.bad(
-                    id,
-                    format!("{} multiplicities for {} knots", mults.len(), vals.len()),
-                ));
-            }
-            let want = n + deg + 1;
-            let mut total: u64 = 0;
-            for m in mults {
-                let m = m
-                    .as_i64()
-                    .filter(|m| *m >= 1)
-                    .ok_or_else(|| self.bad(id, "knot multiplicity is not a positive integer"))?;
-                total = total.saturating_add(m as u64);
-            }
-            if total != want as u64 {
-                return Err(self.bad(
-                    id,
-                    format!("multiplicities sum to {total}, need {want} for {n} control points of degree {deg}"),
-                ));
-            }
-            let mut out = Vec::with_capacity(want);
-            let mut prev = f64::NEG_INFINITY;
-            for (m, k) in mults.iter().zip(vals) {
-                let k = k
-                    .as_f64()
-                    .filter(|k| k.is_finite())
-                    .ok_or_else(|| self.bad(id, "knot is not a finite number"))?;
-                if k < prev {
-                    return Err(self.bad(id, "knots decrease"));
-                }
-                prev = k;
-                out.extend(std::iter::repeat_n(k, m.as_i64().unwrap_or(1) as usize));
-            }
-            Ok(out)
+        let expand = |mult_i: usize, knot_i: usize, n: usize, deg: usize| {
+            self.expand_knots(id, knots, knot_off + mult_i, knot_off + knot_i, n, deg)
         };
         let u_knots = expand(0, 2, u_count, u_degree)?;
         let v_knots = expand(1, 3, v_count, v_degree)?;
@@ -362,6 +322,11 @@ impl<'a> Ctx<'a> {
 
     fn curve(&self, from: u64, id: u64) -> Result<StepCurve, StepError> {
         let e = self.get(from, id)?;
+        if e.complex {
+            if let Some(r) = e.record("B_SPLINE_CURVE_WITH_KNOTS") {
+                return self.bspline_curve(id, e, r);
+            }
+        }
         let Some(r) = e.records.first().filter(|_| !e.complex) else {
             return Ok(StepCurve::Other {
                 name: e.type_name(),
@@ -369,6 +334,7 @@ impl<'a> Ctx<'a> {
         };
         Ok(match r.name.as_str() {
             "LINE" => StepCurve::Line,
+            "B_SPLINE_CURVE_WITH_KNOTS" => self.bspline_curve(id, e, r)?,
             "CIRCLE" => StepCurve::Circle {
                 placement: self.placement(id, self.reference(id, r, 1)?)?,
                 radius: self.length_param(id, r, 2)?,
@@ -382,6 +348,111 @@ impl<'a> Ctx<'a> {
                 name: other.to_string(),
             },
         })
+    }
+
+    /// Simple `B_SPLINE_CURVE_WITH_KNOTS(name, degree, cps, form, closed, si, mults, knots,
+    /// spec)` or the complex form with `B_SPLINE_CURVE(degree, cps, form, closed, si)`,
+    /// `B_SPLINE_CURVE_WITH_KNOTS(mults, knots, spec)` and `RATIONAL_B_SPLINE_CURVE(w)`.
+    fn bspline_curve(&self, id: u64, e: &Entity, knots: &Record) -> Result<StepCurve, StepError> {
+        let (base, b0, k0) = if e.complex {
+            let b = e
+                .record("B_SPLINE_CURVE")
+                .ok_or_else(|| self.bad(id, "complex instance lacks B_SPLINE_CURVE"))?;
+            (b, 0, 0)
+        } else {
+            (knots, 1, 6)
+        };
+        let degree = self
+            .param(id, base, b0)?
+            .as_i64()
+            .filter(|d| (1..=64).contains(d))
+            .ok_or_else(|| self.bad(id, "curve degree is not an integer in 1..=64"))?
+            as usize;
+        let cps = self.list(id, base, b0 + 1)?;
+        if cps.len() <= degree || cps.len() > MAX_GRID {
+            return Err(self.bad(
+                id,
+                format!("{} control points for degree {degree}", cps.len()),
+            ));
+        }
+        let mut control = Vec::with_capacity(cps.len());
+        for p in cps {
+            let pid = p
+                .as_ref_id()
+                .ok_or_else(|| self.bad(id, "control point is not a reference"))?;
+            control.push(self.point(id, pid)?);
+        }
+        let knots = self.expand_knots(id, knots, k0, k0 + 1, control.len(), degree)?;
+        let weights = match e.record("RATIONAL_B_SPLINE_CURVE") {
+            None => vec![1.0; control.len()],
+            Some(w) => {
+                let ws = self.list(id, w, 0)?;
+                if ws.len() != control.len() {
+                    return Err(self.bad(id, "weights do not match control points"));
+                }
+                ws.iter()
+                    .map(|x| {
+                        x.as_f64()
+                            .filter(|x| x.is_finite() && *x > 0.0)
+                            .ok_or_else(|| self.bad(id, "weight is not a positive number"))
+                    })
+                    .collect::<Result<Vec<f64>, StepError>>()?
+            }
+        };
+        let c = marr_geom::nurbs::NurbsCurve::try_new(degree, knots, control, weights)
+            .map_err(|g| self.bad(id, g.to_string()))?;
+        Ok(StepCurve::BSpline(Box::new(c)))
+    }
+
+    /// Expands `(multiplicities, knots)` after checking the total against `n + deg + 1`.
+    fn expand_knots(
+        &self,
+        id: u64,
+        r: &Record,
+        mult_i: usize,
+        knot_i: usize,
+        n: usize,
+        deg: usize,
+    ) -> Result<Vec<f64>, StepError> {
+        let mults = self.list(id, r, mult_i)?;
+        let vals = self.list(id, r, knot_i)?;
+        if mults.len() != vals.len() {
+            return Err(self.bad(
+                id,
+                format!("{} multiplicities for {} knots", mults.len(), vals.len()),
+            ));
+        }
+        let want = n + deg + 1;
+        let mut total: u64 = 0;
+        for m in mults {
+            let m = m
+                .as_i64()
+                .filter(|m| *m >= 1)
+                .ok_or_else(|| self.bad(id, "knot multiplicity is not a positive integer"))?;
+            total = total.saturating_add(m as u64);
+        }
+        if total != want as u64 {
+            return Err(self.bad(
+                id,
+                format!(
+                    "multiplicities sum to {total}, need {want} for {n} control points of degree {deg}"
+                ),
+            ));
+        }
+        let mut out = Vec::with_capacity(want);
+        let mut prev = f64::NEG_INFINITY;
+        for (m, k) in mults.iter().zip(vals) {
+            let k = k
+                .as_f64()
+                .filter(|k| k.is_finite())
+                .ok_or_else(|| self.bad(id, "knot is not a finite number"))?;
+            if k < prev {
+                return Err(self.bad(id, "knots decrease"));
+            }
+            prev = k;
+            out.extend(std::iter::repeat_n(k, m.as_i64().unwrap_or(1) as usize));
+        }
+        Ok(out)
     }
 
     fn vertex(&self, from: u64, id: u64) -> Result<Point3<f64>, StepError> {
