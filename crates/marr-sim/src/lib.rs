@@ -6,6 +6,7 @@
 
 pub mod analytic;
 pub mod bspline_parts;
+pub mod cad_labels;
 pub mod clouds;
 pub mod parts;
 pub mod raycast;
