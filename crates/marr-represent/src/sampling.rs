@@ -2,8 +2,8 @@
 //! representation", Fig. 6): polygon interior sampling along scan lines, with normals
 //! interpolated from the vertex normals.
 //!
-//! Each triangle is filled along scan lines in its own plane: a frame with `u` along the
-//! edge from corner 0 to corner 1 and `v = n x u`, rows at `v = (j + o_v) h`, and points on a
+//! Each triangle is filled along scan lines in its own plane: a frame with `u` along its
+//! shortest edge and `v = n x u`, rows at `v = (j + o_v) h`, and points on a
 //! row at `u = (i + o_u) h` inside the row's span (`h` = [`SamplingParams::resolution_m`]).
 //! The lattice offsets `(o_u, o_v)` in `[0, 1)` are drawn per face from a hash of
 //! `(seed, face index)`: a lattice shifted by a uniform random offset puts, in expectation,
@@ -158,7 +158,14 @@ pub fn sample_surface(
     let mut labels = Vec::with_capacity(cap);
     let mut face_of_point = Vec::with_capacity(cap);
     for (f, face) in mesh.faces.iter().enumerate() {
-        let [p0, p1, p2] = mesh.triangle(f);
+        // Rotate the corners (keeping their orientation) so that the scan lines run along
+        // the shortest edge: a sliver is then crossed by many short rows instead of being
+        // hit or missed whole by one long row, which keeps the count's variance low.
+        let tri = mesh.triangle(f);
+        let len = |k: usize| (tri[(k + 1) % 3] - tri[k]).norm_squared();
+        let r = (0..3).fold(0, |best, k| if len(k) < len(best) { k } else { best });
+        let corner = [r, (r + 1) % 3, (r + 2) % 3];
+        let [p0, p1, p2] = corner.map(|k| tri[k]);
         let cross = (p1 - p0).cross(&(p2 - p0));
         let twice = cross.norm();
         let e01 = (p1 - p0).norm();
@@ -179,7 +186,7 @@ pub fn sample_surface(
         let vn = mesh
             .vertex_normals
             .as_ref()
-            .map(|vn| face.map(|i| vn[i as usize]));
+            .map(|vn| corner.map(|k| vn[face[k] as usize]));
         let label = mesh.face_labels.as_ref().map_or(f as u32, |ls| ls[f]);
         let area2 = l * y2; // twice the area in local coordinates
         let mut j = 0i64;

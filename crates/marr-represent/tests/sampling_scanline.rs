@@ -24,8 +24,8 @@ fn count_matches_area_over_resolution_squared() {
     // (mesh, h, tolerance): large faces give a perimeter error of about +-perimeter / (2 h)
     // points per face; triangles smaller than h get 0 or 1 point each, a Bernoulli count
     // with relative spread 1/sqrt(N) (1.1% for the 7,850 expected here, 3% is 2.7 sigma).
-    // Measured deviations are printed: box +0.10%, small-triangle sphere -0.45%, coarse
-    // sphere -0.19%, cylinder -0.22%.
+    // Measured deviations are printed: box +0.09%, small-triangle sphere -0.46%, coarse
+    // sphere -0.14%, cylinder +0.23%.
     let cases: Vec<(&str, TriangleMesh, f64, f64)> = vec![
         ("box", box_mesh([0.3, 0.2, 0.1]), 0.002, 0.01),
         (
