@@ -5,3 +5,4 @@ pub mod db;
 pub mod demo;
 pub mod info;
 pub mod normals;
+pub mod scan;
