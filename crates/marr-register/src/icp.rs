@@ -1,1 +1,907 @@
-//! (in progress: ICP engineer)
+//! Iterative closest point (seed 002 §2.1; Besl & McKay 1992) with the seed's
+//! normal-compatibility test, distance gating, trimming, robust weighting, relative-error
+//! stopping, divergence detection and coarse-to-fine levels.
+//!
+//! One entry point, [`register_icp`], over a prepared [`IcpTarget`] (a cloud indexed by a
+//! k-d tree, or a mesh indexed by a triangle BVH, built once and reusable across many
+//! sources). Each iteration:
+//!
+//! 1. every finite source point, moved by the current estimate, is matched to its closest
+//!    target point (cloud) or closest point on the closest triangle (mesh), in parallel;
+//!    pairs farther than the level's gate (`max_correspondence_distance_m`) are dropped;
+//! 2. with [`IcpParams::normal_compatibility_rad`] = θ and normals on both sides, pairs with
+//!    `n_target · (R n_source) <= cos θ` are rejected (seed §2.1);
+//! 3. the worst pairs beyond [`IcpParams::trim_fraction`] are dropped, the rest weighted by
+//!    the [`RobustKernel`] (its scale can follow the residuals: `factor * 1.4826 * MAD`);
+//! 4. the increment is estimated ([`IcpMethod`]); the normal test is re-applied with the
+//!    new rotation and the increment recomputed "until no point violates" it (seed §2.1; at
+//!    most [`MAX_NORMAL_PASSES`] passes);
+//! 5. stop when the relative change of the error between two iterations falls below
+//!    [`IcpParams::relative_error_stop`] (seed: 0.01 - 0.001), on the iteration cap, or when
+//!    the error grows for [`IcpParams::divergence_window`] iterations in a row above its
+//!    starting value, or half of the initial correspondences are lost (the seed's
+//!    poor-start symptom: "the mean square error e tends to increase or even diverge").
+//!
+//! Failing to converge is a [`StopReason`], never an error, and never reported as
+//! `Converged`. Errors ([`RegisterError`]) are for inputs the loop cannot start on.
+//!
+//! The reported [`IcpResult::rmse_m`] is the root mean square Euclidean distance of the
+//! gated pairs at the returned pose (Open3D's `inlier_rmse`), and
+//! [`IcpResult::inlier_fraction`] their share of the finite source points (Open3D's
+//! `fitness`), both re-measured after the last update.
+
+mod estimate;
+
+pub use estimate::{Pair, MIN_CONDITION};
+
+use crate::mesh_distance::MeshDistance;
+use crate::RegisterError;
+use marr_geom::neighbors::KdIndex;
+use marr_geom::{PointCloud, TriangleMesh};
+use nalgebra::{Isometry3, Point3, Vector3};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Maximum re-estimations per iteration for the normal-compatibility test (the seed reports
+/// "only two or three ICP passes are necessary at each iteration").
+pub const MAX_NORMAL_PASSES: usize = 5;
+
+/// The error metric minimised at each iteration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IcpMethod {
+    /// Point-to-point distance, solved in closed form by Horn's quaternion (seed eq. 1).
+    PointToPoint,
+    /// Distance to the target's tangent plane, linearised least squares; needs target normals
+    /// (a cloud's `normals`, or a mesh's face normals).
+    PointToPlane,
+    /// The seed's choice for triangulated models: the closest point on the closest triangle
+    /// of a mesh target (BVH), minimising the distance to that triangle's plane (face normal;
+    /// the point-to-plane step, whose residual then equals the point-triangle distance for
+    /// points projecting inside their triangle). Needs an [`IcpTarget::from_mesh`] target.
+    PointToTriangle,
+}
+
+impl IcpMethod {
+    /// The method's name as the CLI spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PointToPoint => "point-to-point",
+            Self::PointToPlane => "point-to-plane",
+            Self::PointToTriangle => "point-to-triangle",
+        }
+    }
+}
+
+/// Scale of a robust kernel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum KernelScale {
+    /// A fixed scale (metres).
+    Fixed(f64),
+    /// `max(factor * 1.4826 * median|r|, min_m)`, re-estimated every iteration from the
+    /// gated residuals (the MAD estimate of their standard deviation, Zhang 1994's adaptive
+    /// threshold in robust form). Tukey's 95%-efficiency constant is `factor = 4.685`.
+    Adaptive {
+        /// Multiple of the robust standard deviation.
+        factor: f64,
+        /// Floor of the scale (metres), e.g. the sensor noise.
+        min_m: f64,
+    },
+}
+
+/// Robust weighting of the residuals `r` (metres) of the gated pairs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RobustKernel {
+    /// Plain least squares (weight 1).
+    None,
+    /// Huber: weight 1 for `|r| <= k`, `k / |r|` beyond.
+    Huber(KernelScale),
+    /// Tukey's biweight: `(1 - (r/c)^2)^2` for `|r| < c`, 0 beyond (a soft gate).
+    Tukey(KernelScale),
+}
+
+impl RobustKernel {
+    fn validate(&self) -> Result<(), RegisterError> {
+        let bad = |reason: String| RegisterError::InvalidParameter {
+            name: "robust_kernel",
+            reason,
+        };
+        match self {
+            Self::None => Ok(()),
+            Self::Huber(s) | Self::Tukey(s) => match *s {
+                KernelScale::Fixed(v) if !(v.is_finite() && v > 0.0) => {
+                    Err(bad(format!("fixed scale {v} m is not positive and finite")))
+                }
+                KernelScale::Adaptive { factor, min_m }
+                    if !(factor.is_finite()
+                        && factor > 0.0
+                        && min_m.is_finite()
+                        && min_m >= 0.0) =>
+                {
+                    Err(bad(format!(
+                        "adaptive scale needs factor > 0 and min_m >= 0 (got {factor}, {min_m} m)"
+                    )))
+                }
+                _ => Ok(()),
+            },
+        }
+    }
+}
+
+/// One coarse-to-fine level.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScaleLevel {
+    /// Voxel size (metres) of the source subsample at this level (one point kept per voxel);
+    /// 0 keeps every point.
+    pub voxel_m: f64,
+    /// Correspondence gate at this level (metres).
+    pub max_correspondence_distance_m: f64,
+    /// Iteration cap at this level.
+    pub max_iterations: usize,
+}
+
+/// Coarse-to-fine schedule.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Multiscale {
+    /// One level: all source points, [`IcpParams::max_correspondence_distance_m`] and
+    /// [`IcpParams::max_iterations`].
+    Off,
+    /// For unorganised sources (no `pixel_of_point`): with `s` the median nearest-neighbour
+    /// spacing of the source, levels at voxels `4 s` (gate `2 d`) and `2 s` (gate `1.5 d`),
+    /// then the full cloud at gate `d` = [`IcpParams::max_correspondence_distance_m`], each
+    /// capped at [`IcpParams::max_iterations`]. Organised sources (range images) run one level,
+    /// as [`Multiscale::Off`].
+    Auto,
+    /// Explicit levels, run in order (coarse first); the last one gives the final gate.
+    Levels(Vec<ScaleLevel>),
+}
+
+/// Parameters of [`register_icp`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct IcpParams {
+    /// Error metric (default point-to-plane).
+    pub method: IcpMethod,
+    /// Correspondence gate (metres, default 0.01): pairs farther apart are ignored. Set it to
+    /// about 2-3 times the expected initial misalignment.
+    pub max_correspondence_distance_m: f64,
+    /// Iteration cap per level (default 50; the seed reports "typically 100 iterations" for
+    /// point-to-point, point-to-plane needs far fewer; Open3D's default is 30).
+    pub max_iterations: usize,
+    /// Stop when `|e_{k-1} - e_k| / e_{k-1}` falls below this (dimensionless; seed §2.1:
+    /// "typical values ranging between 0.01 and 0.001"; default 1e-3).
+    pub relative_error_stop: f64,
+    /// Normal-compatibility angle θ (radians; seed §2.1: 5° < θ < 10°, default 10°). `None`
+    /// disables the test. Applied only when source and target both carry normals
+    /// ([`IcpResult::normal_test_applied`] says whether it was).
+    pub normal_compatibility_rad: Option<f64>,
+    /// Fraction of the gated pairs kept, best first (1.0 = no trimming; trimmed ICP,
+    /// Chetverikov 2002).
+    pub trim_fraction: f64,
+    /// Robust weighting (default Tukey with adaptive scale `4.685 * 1.4826 * MAD`).
+    pub robust_kernel: RobustKernel,
+    /// Coarse-to-fine schedule (default [`Multiscale::Auto`]).
+    pub multiscale: Multiscale,
+    /// Fewest usable pairs to estimate an increment (default 10; at least 3).
+    pub min_correspondences: usize,
+    /// Consecutive error increases (each above the level's starting error) reported as
+    /// divergence (default 3).
+    pub divergence_window: usize,
+    /// Use at most this many source points per level (a seeded random subset); `None` uses all.
+    pub max_source_points: Option<usize>,
+    /// Seed of the random subset.
+    pub seed: u64,
+}
+
+impl Default for IcpParams {
+    fn default() -> Self {
+        Self {
+            method: IcpMethod::PointToPlane,
+            max_correspondence_distance_m: 0.01,
+            max_iterations: 50,
+            relative_error_stop: 1e-3,
+            normal_compatibility_rad: Some(10f64.to_radians()),
+            trim_fraction: 1.0,
+            robust_kernel: RobustKernel::Tukey(KernelScale::Adaptive {
+                factor: 4.685,
+                min_m: 0.0,
+            }),
+            multiscale: Multiscale::Auto,
+            min_correspondences: 10,
+            divergence_window: 3,
+            max_source_points: None,
+            seed: 0,
+        }
+    }
+}
+
+impl IcpParams {
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`RegisterError::InvalidParameter`] naming the field.
+    pub fn validate(&self) -> Result<(), RegisterError> {
+        let bad =
+            |name: &'static str, reason: String| RegisterError::InvalidParameter { name, reason };
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(self.max_correspondence_distance_m) {
+            return Err(bad(
+                "max_correspondence_distance_m",
+                format!(
+                    "{} m is not a positive finite length",
+                    self.max_correspondence_distance_m
+                ),
+            ));
+        }
+        if self.max_iterations == 0 {
+            return Err(bad("max_iterations", "must be at least 1".into()));
+        }
+        if !(self.relative_error_stop.is_finite() && self.relative_error_stop >= 0.0) {
+            return Err(bad(
+                "relative_error_stop",
+                format!("{} is not a non-negative number", self.relative_error_stop),
+            ));
+        }
+        if let Some(t) = self.normal_compatibility_rad {
+            if !(t.is_finite() && t > 0.0 && t <= std::f64::consts::PI) {
+                return Err(bad(
+                    "normal_compatibility_rad",
+                    format!("{t} rad is outside (0, pi]"),
+                ));
+            }
+        }
+        if !(self.trim_fraction > 0.0 && self.trim_fraction <= 1.0) {
+            return Err(bad(
+                "trim_fraction",
+                format!("{} is outside (0, 1]", self.trim_fraction),
+            ));
+        }
+        self.robust_kernel.validate()?;
+        if self.min_correspondences < 3 {
+            return Err(bad(
+                "min_correspondences",
+                format!(
+                    "a rigid motion needs at least 3 pairs, got {}",
+                    self.min_correspondences
+                ),
+            ));
+        }
+        if self.divergence_window == 0 {
+            return Err(bad("divergence_window", "must be at least 1".into()));
+        }
+        if self.max_source_points == Some(0) {
+            return Err(bad("max_source_points", "must be positive".into()));
+        }
+        if let Multiscale::Levels(levels) = &self.multiscale {
+            if levels.is_empty() {
+                return Err(bad("multiscale", "no level given".into()));
+            }
+            for l in levels {
+                if !(l.voxel_m.is_finite()
+                    && l.voxel_m >= 0.0
+                    && pos(l.max_correspondence_distance_m))
+                    || l.max_iterations == 0
+                {
+                    return Err(bad(
+                        "multiscale",
+                        format!(
+                            "level {l:?} needs voxel_m >= 0, a positive gate and iterations >= 1"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why the iteration stopped.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum StopReason {
+    /// The relative error change fell below [`IcpParams::relative_error_stop`] (or the error
+    /// reached zero) at the last level.
+    Converged,
+    /// The iteration cap of the last level was reached first.
+    MaxIterations,
+    /// The error grew for [`IcpParams::divergence_window`] iterations above its start, or
+    /// half of the correspondences were lost: a poor start (seed §2.1).
+    Diverged,
+    /// Fewer than [`IcpParams::min_correspondences`] usable pairs (no overlap within the gate,
+    /// too few points, every pair rejected).
+    TooFewCorrespondences,
+    /// The increment was not determined by the geometry; the reason says why.
+    Degenerate(String),
+}
+
+/// Diagnostics of one iteration.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct IterationStats {
+    /// Coarse-to-fine level (0 = first).
+    pub level: usize,
+    /// RMS Euclidean distance of the gated pairs before this iteration's update (metres).
+    pub rmse_m: f64,
+    /// Pairs used in the estimate (after gating, normal test, trimming and zero weights).
+    pub inliers: usize,
+    /// Pairs removed by the normal-compatibility test over all passes.
+    pub normal_rejections: usize,
+    /// Robust-kernel scale used (metres; NaN without a kernel).
+    pub kernel_scale_m: f64,
+    /// Rotation angle of this iteration's increment (radians).
+    pub delta_rotation_rad: f64,
+    /// Translation length of this iteration's increment (metres).
+    pub delta_translation_m: f64,
+}
+
+/// Output of [`register_icp`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct IcpResult {
+    /// The estimate: `p_in_target = target_from_source * p_in_source`.
+    pub target_from_source: Isometry3<f64>,
+    /// RMS Euclidean distance (metres) of the pairs within the final gate at the returned
+    /// pose (NaN when there are none).
+    pub rmse_m: f64,
+    /// Pairs within the final gate at the returned pose over finite source points.
+    pub inlier_fraction: f64,
+    /// Total iterations over all levels.
+    pub iterations: usize,
+    /// Why it stopped.
+    pub stop_reason: StopReason,
+    /// Whether the normal-compatibility test ran (both sides had normals and θ was set).
+    pub normal_test_applied: bool,
+    /// Per-iteration diagnostics, in order.
+    pub history: Vec<IterationStats>,
+}
+
+impl IcpResult {
+    /// Whether the stop reason is [`StopReason::Converged`].
+    pub fn converged(&self) -> bool {
+        self.stop_reason == StopReason::Converged
+    }
+}
+
+enum Index {
+    Cloud(KdIndex),
+    Mesh(MeshDistance),
+}
+
+/// A registration target, indexed once for closest-point queries and reusable across calls
+/// (and threads).
+pub struct IcpTarget {
+    index: Index,
+    points: Vec<Point3<f64>>,
+    normals: Option<Vec<Vector3<f64>>>,
+}
+
+impl std::fmt::Debug for IcpTarget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IcpTarget")
+            .field(
+                "kind",
+                &match self.index {
+                    Index::Cloud(_) => "cloud",
+                    Index::Mesh(_) => "mesh",
+                },
+            )
+            .field("points", &self.points.len())
+            .field("normals", &self.normals.is_some())
+            .finish()
+    }
+}
+
+impl IcpTarget {
+    /// Indexes a cloud (k-d tree over its finite points). Its `normals`, if present, are
+    /// used by point-to-plane and the normal test (NaN normals exclude their point from
+    /// point-to-plane pairs).
+    ///
+    /// # Errors
+    /// [`RegisterError::Geom`] for inconsistent attribute arrays or no finite point.
+    pub fn from_cloud(cloud: &PointCloud) -> Result<Self, RegisterError> {
+        cloud.validate()?;
+        let index = KdIndex::build(&cloud.points)?;
+        Ok(Self {
+            index: Index::Cloud(index),
+            points: cloud.points.clone(),
+            normals: cloud.normals.clone(),
+        })
+    }
+
+    /// Indexes a mesh (BVH over its triangles); face normals serve point-to-plane,
+    /// point-to-triangle and the normal test.
+    ///
+    /// # Errors
+    /// [`RegisterError::Geom`] for bad face indices, [`RegisterError::NotEnoughPoints`] when
+    /// no triangle has positive area.
+    pub fn from_mesh(mesh: &TriangleMesh) -> Result<Self, RegisterError> {
+        let bvh = MeshDistance::build(mesh)?;
+        Ok(Self {
+            index: Index::Mesh(bvh),
+            points: Vec::new(),
+            normals: None,
+        })
+    }
+
+    /// Whether the target is a mesh.
+    pub fn is_mesh(&self) -> bool {
+        matches!(self.index, Index::Mesh(_))
+    }
+
+    /// Whether normals are available (always for a mesh).
+    pub fn has_normals(&self) -> bool {
+        self.is_mesh() || self.normals.is_some()
+    }
+
+    /// Closest target point to `q` within `max_distance_m`, with the target normal there
+    /// (NaN when unknown) and the squared distance.
+    pub fn closest(
+        &self,
+        q: &Point3<f64>,
+        max_distance_m: f64,
+    ) -> Option<(Point3<f64>, Vector3<f64>, f64)> {
+        match &self.index {
+            Index::Cloud(kd) => {
+                let nb = kd.nearest(q);
+                if nb.dist_sq.is_nan() || nb.dist_sq > max_distance_m * max_distance_m {
+                    return None;
+                }
+                let p = *self.points.get(nb.index)?;
+                let n = match &self.normals {
+                    Some(ns) => ns.get(nb.index).copied().unwrap_or(NAN3),
+                    None => NAN3,
+                };
+                Some((p, n, nb.dist_sq))
+            }
+            Index::Mesh(bvh) => bvh
+                .closest(q, max_distance_m)
+                .map(|c| (c.point, c.normal, c.dist_sq)),
+        }
+    }
+}
+
+const NAN3: Vector3<f64> = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
+
+fn finite_point(p: &Point3<f64>) -> bool {
+    p.x.is_finite() && p.y.is_finite() && p.z.is_finite()
+}
+
+/// One point per voxel of size `voxel` (the lowest index in each voxel), in index order.
+fn voxel_select(points: &[Point3<f64>], idx: &[usize], voxel: f64) -> Vec<usize> {
+    if voxel <= 0.0 {
+        return idx.to_vec();
+    }
+    let key = |p: &Point3<f64>| {
+        (
+            (p.x / voxel).floor() as i64,
+            (p.y / voxel).floor() as i64,
+            (p.z / voxel).floor() as i64,
+        )
+    };
+    let mut keyed: Vec<((i64, i64, i64), usize)> =
+        idx.iter().map(|&i| (key(&points[i]), i)).collect();
+    keyed.sort_unstable();
+    let mut out: Vec<usize> = Vec::with_capacity(keyed.len() / 4 + 1);
+    let mut last = None;
+    for (k, i) in keyed {
+        if last != Some(k) {
+            out.push(i);
+            last = Some(k);
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
+/// Median nearest-neighbour spacing over up to 2000 evenly strided finite points.
+fn median_spacing(points: &[Point3<f64>], idx: &[usize]) -> Option<f64> {
+    let sub: Vec<Point3<f64>> = idx.iter().map(|&i| points[i]).collect();
+    let kd = KdIndex::build(&sub).ok()?;
+    let stride = (sub.len() / 2000).max(1);
+    let mut d: Vec<f64> = sub
+        .iter()
+        .step_by(stride)
+        .filter_map(|p| kd.knn(p, 2).get(1).map(|nb| nb.dist_sq.sqrt()))
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    let m = d.len() / 2;
+    d.select_nth_unstable_by(m, f64::total_cmp);
+    Some(d[m]).filter(|v| *v > 0.0)
+}
+
+fn levels_for(source: &PointCloud, idx: &[usize], params: &IcpParams) -> Vec<ScaleLevel> {
+    let d = params.max_correspondence_distance_m;
+    let fine = ScaleLevel {
+        voxel_m: 0.0,
+        max_correspondence_distance_m: d,
+        max_iterations: params.max_iterations,
+    };
+    match &params.multiscale {
+        Multiscale::Off => vec![fine],
+        Multiscale::Levels(l) => l.clone(),
+        Multiscale::Auto => {
+            if source.pixel_of_point.is_some() || idx.len() < 2000 {
+                return vec![fine];
+            }
+            match median_spacing(&source.points, idx) {
+                Some(s) => vec![
+                    ScaleLevel {
+                        voxel_m: 4.0 * s,
+                        max_correspondence_distance_m: 2.0 * d,
+                        max_iterations: params.max_iterations,
+                    },
+                    ScaleLevel {
+                        voxel_m: 2.0 * s,
+                        max_correspondence_distance_m: 1.5 * d,
+                        max_iterations: params.max_iterations,
+                    },
+                    fine,
+                ],
+                None => vec![fine],
+            }
+        }
+    }
+}
+
+fn median_of(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let m = v.len() / 2;
+    v.select_nth_unstable_by(m, f64::total_cmp);
+    v[m]
+}
+
+/// A gated correspondence before weighting.
+#[derive(Clone, Copy)]
+struct Match {
+    src: u32,
+    p: Point3<f64>,
+    q: Point3<f64>,
+    n: Vector3<f64>,
+    dist_sq: f64,
+}
+
+fn correspond(
+    source: &[Point3<f64>],
+    idx: &[usize],
+    pose: &Isometry3<f64>,
+    target: &IcpTarget,
+    gate: f64,
+) -> Vec<Match> {
+    idx.par_iter()
+        .with_min_len(512)
+        .filter_map(|&i| {
+            let p = pose * source[i];
+            target.closest(&p, gate).map(|(q, n, dist_sq)| Match {
+                src: i as u32,
+                p,
+                q,
+                n,
+                dist_sq,
+            })
+        })
+        .collect()
+}
+
+/// Registers `source` onto `target` by ICP, starting from `init` (`target_from_source`).
+///
+/// Non-finite source points are skipped (the result's `inlier_fraction` counts finite points
+/// only). See the module docs for the loop; the result says why it stopped.
+///
+/// # Errors
+/// [`RegisterError::InvalidParameter`] for bad parameters or a non-finite `init`,
+/// [`RegisterError::NotEnoughPoints`] if the source has no finite point,
+/// [`RegisterError::MissingNormals`] for point-to-plane on a cloud target without normals,
+/// [`RegisterError::WrongTarget`] for point-to-triangle on a cloud target,
+/// [`RegisterError::Geom`] for a source with inconsistent attribute arrays.
+///
+/// # Example
+/// ```
+/// use marr_geom::{PointCloud, Point3};
+/// use marr_register::icp::{register_icp, IcpMethod, IcpParams, IcpTarget, StopReason};
+/// use nalgebra::{Isometry3, Vector3};
+/// // A curved, non-symmetric patch and a copy moved by 0.7 mm and 0.3 degrees.
+/// let pts: Vec<Point3<f64>> = (0..900)
+///     .map(|i| {
+///         let (x, y) = ((i % 30) as f64 * 0.002, (i / 30) as f64 * 0.002);
+///         Point3::new(x, y, 3.0 * x * x + 5.0 * x * y * y + 2.0 * y * y * y)
+///     })
+///     .collect();
+/// let target = PointCloud::from_points(pts.clone());
+/// let moved = Isometry3::new(Vector3::new(0.0005, -0.0003, 0.0004), Vector3::new(0.0, 0.0, 0.005));
+/// let source = PointCloud::from_points(pts.iter().map(|p| moved.inverse() * p).collect());
+/// let params = IcpParams { method: IcpMethod::PointToPoint, relative_error_stop: 1e-9, ..Default::default() };
+/// let r = register_icp(&source, &IcpTarget::from_cloud(&target).unwrap(), &Isometry3::identity(), &params).unwrap();
+/// let (angle, dist) = marr_geom::transform::pose_difference(&r.target_from_source, &moved);
+/// assert!(angle < 1e-6 && dist < 1e-7, "{angle} rad {dist} m, {:?}", r.stop_reason);
+/// assert_eq!(r.stop_reason, StopReason::Converged);
+/// ```
+pub fn register_icp(
+    source: &PointCloud,
+    target: &IcpTarget,
+    init: &Isometry3<f64>,
+    params: &IcpParams,
+) -> Result<IcpResult, RegisterError> {
+    params.validate()?;
+    source.validate()?;
+    let init_ok = init.translation.vector.iter().all(|v| v.is_finite())
+        && init.rotation.coords.iter().all(|v| v.is_finite());
+    if !init_ok {
+        return Err(RegisterError::InvalidParameter {
+            name: "init",
+            reason: "initial pose is not finite".into(),
+        });
+    }
+    match params.method {
+        IcpMethod::PointToPlane if !target.has_normals() => {
+            return Err(RegisterError::MissingNormals {
+                what: "target cloud",
+                method: "point-to-plane ICP",
+            })
+        }
+        IcpMethod::PointToTriangle if !target.is_mesh() => {
+            return Err(RegisterError::WrongTarget {
+                method: "point-to-triangle ICP",
+                need: "mesh (IcpTarget::from_mesh)",
+            })
+        }
+        _ => {}
+    }
+    let mut finite: Vec<usize> = (0..source.len())
+        .filter(|&i| finite_point(&source.points[i]))
+        .collect();
+    if finite.is_empty() {
+        return Err(RegisterError::NotEnoughPoints {
+            what: "ICP source (finite points)",
+            need: 1,
+            got: 0,
+        });
+    }
+    let n_finite = finite.len();
+    let levels = levels_for(source, &finite, params);
+    let src_normals = source.normals.as_deref();
+    let normal_cos = match (
+        params.normal_compatibility_rad,
+        src_normals,
+        target.has_normals(),
+    ) {
+        (Some(t), Some(_), true) => Some(t.cos()),
+        _ => None,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    let mut pose = *init;
+    let mut history = Vec::new();
+    let mut stop = StopReason::MaxIterations;
+    let use_plane = !matches!(params.method, IcpMethod::PointToPoint);
+    'levels: for (li, level) in levels.iter().enumerate() {
+        let mut idx = voxel_select(&source.points, &finite, level.voxel_m);
+        if let Some(m) = params.max_source_points {
+            if idx.len() > m {
+                idx.shuffle(&mut rng);
+                idx.truncate(m);
+                idx.sort_unstable();
+            }
+        }
+        let gate = level.max_correspondence_distance_m;
+        let mut prev_rmse: Option<f64> = None;
+        let mut first: Option<(f64, usize)> = None;
+        let mut growing = 0usize;
+        stop = StopReason::MaxIterations;
+        for _ in 0..level.max_iterations {
+            let mut matches = correspond(&source.points, &idx, &pose, target, gate);
+            if use_plane {
+                matches.retain(|m| m.n.iter().all(|v| v.is_finite()));
+            }
+            let gated = matches.len();
+            if gated < params.min_correspondences {
+                stop = StopReason::TooFewCorrespondences;
+                break 'levels;
+            }
+            let rmse = (matches.iter().map(|m| m.dist_sq).sum::<f64>() / gated as f64).sqrt();
+            // Divergence: the error grows above its start, or correspondences are lost.
+            let (e0, c0) = *first.get_or_insert((rmse, gated));
+            if let Some(prev) = prev_rmse {
+                if rmse > prev && rmse > e0 {
+                    growing += 1;
+                } else {
+                    growing = 0;
+                }
+            }
+            if growing >= params.divergence_window || 2 * gated < c0 {
+                stop = StopReason::Diverged;
+                history.push(IterationStats {
+                    level: li,
+                    rmse_m: rmse,
+                    inliers: 0,
+                    normal_rejections: 0,
+                    kernel_scale_m: f64::NAN,
+                    delta_rotation_rad: 0.0,
+                    delta_translation_m: 0.0,
+                });
+                break 'levels;
+            }
+            // Relative error change (seed §2.1).
+            let converged_now = match prev_rmse {
+                _ if rmse == 0.0 => true,
+                Some(prev) if prev > 0.0 => {
+                    ((prev - rmse).abs() / prev) < params.relative_error_stop
+                }
+                _ => false,
+            };
+            if converged_now {
+                stop = StopReason::Converged;
+                break;
+            }
+            prev_rmse = Some(rmse);
+            // Normal-compatibility test with the current pose.
+            let mut rejected = 0usize;
+            if let (Some(c), Some(ns)) = (normal_cos, src_normals) {
+                let before = matches.len();
+                matches.retain(|m| compatible(&pose, ns, m, c));
+                rejected += before - matches.len();
+            }
+            let (mut pairs, kernel_scale) = weigh(&matches, params, use_plane);
+            let mut delta;
+            let mut passes = 0;
+            loop {
+                let used = pairs.iter().filter(|p| p.w > 0.0).count();
+                if used < params.min_correspondences {
+                    stop = StopReason::TooFewCorrespondences;
+                    break 'levels;
+                }
+                let est = if use_plane {
+                    estimate::point_to_plane(&pairs)
+                } else {
+                    estimate::point_to_point(&pairs)
+                };
+                delta = match est {
+                    Ok(d) => d,
+                    Err(reason) => {
+                        stop = StopReason::Degenerate(reason);
+                        break 'levels;
+                    }
+                };
+                passes += 1;
+                let (Some(c), Some(ns)) = (normal_cos, src_normals) else {
+                    break;
+                };
+                if passes >= MAX_NORMAL_PASSES {
+                    break;
+                }
+                let next = delta * pose;
+                let before = matches.len();
+                matches.retain(|m| compatible(&next, ns, m, c));
+                if matches.len() == before {
+                    break;
+                }
+                rejected += before - matches.len();
+                pairs = weigh(&matches, params, use_plane).0;
+            }
+            pose = delta * pose;
+            history.push(IterationStats {
+                level: li,
+                rmse_m: rmse,
+                inliers: pairs.iter().filter(|p| p.w > 0.0).count(),
+                normal_rejections: rejected,
+                kernel_scale_m: kernel_scale,
+                delta_rotation_rad: delta.rotation.angle(),
+                delta_translation_m: delta.translation.vector.norm(),
+            });
+        }
+    }
+    // Re-measure at the returned pose with the final gate.
+    let final_gate = levels
+        .last()
+        .map_or(params.max_correspondence_distance_m, |l| {
+            l.max_correspondence_distance_m
+        });
+    finite.shrink_to_fit();
+    let last = correspond(&source.points, &finite, &pose, target, final_gate);
+    let rmse_m = if last.is_empty() {
+        f64::NAN
+    } else {
+        (last.iter().map(|m| m.dist_sq).sum::<f64>() / last.len() as f64).sqrt()
+    };
+    if stop == StopReason::Converged && last.len() < params.min_correspondences {
+        stop = StopReason::TooFewCorrespondences;
+    }
+    Ok(IcpResult {
+        target_from_source: pose,
+        rmse_m,
+        inlier_fraction: last.len() as f64 / n_finite as f64,
+        iterations: history.len(),
+        stop_reason: stop,
+        normal_test_applied: normal_cos.is_some(),
+        history,
+    })
+}
+
+fn compatible(
+    pose: &Isometry3<f64>,
+    src_normals: &[Vector3<f64>],
+    m: &Match,
+    cos_max: f64,
+) -> bool {
+    let Some(ns) = src_normals.get(m.src as usize) else {
+        return true;
+    };
+    if !(ns.iter().all(|v| v.is_finite()) && m.n.iter().all(|v| v.is_finite())) {
+        // Unknown normals cannot be tested; keep the pair.
+        return true;
+    }
+    m.n.dot(&(pose.rotation * ns)) > cos_max
+}
+
+/// Trims, weights and converts matches into estimator pairs; returns the kernel scale.
+fn weigh(matches: &[Match], params: &IcpParams, use_plane: bool) -> (Vec<Pair>, f64) {
+    let resid = |m: &Match| {
+        if use_plane {
+            m.n.dot(&(m.p - m.q)).abs()
+        } else {
+            m.dist_sq.sqrt()
+        }
+    };
+    let mut r: Vec<f64> = matches.iter().map(resid).collect();
+    // Trimming: keep the best `trim_fraction` by residual.
+    let cut = if params.trim_fraction < 1.0 && !r.is_empty() {
+        let keep = ((r.len() as f64 * params.trim_fraction).ceil() as usize).clamp(1, r.len());
+        let mut s = r.clone();
+        s.select_nth_unstable_by(keep - 1, f64::total_cmp);
+        s[keep - 1]
+    } else {
+        f64::INFINITY
+    };
+    let scale = |ks: &KernelScale, r: &[f64]| match *ks {
+        KernelScale::Fixed(v) => v,
+        KernelScale::Adaptive { factor, min_m } => {
+            let mut kept: Vec<f64> = r.iter().copied().filter(|v| *v <= cut).collect();
+            (factor * 1.4826 * median_of(&mut kept)).max(min_m)
+        }
+    };
+    let (kernel, k) = match &params.robust_kernel {
+        RobustKernel::None => (0u8, f64::NAN),
+        RobustKernel::Huber(s) => (1, scale(s, &r)),
+        RobustKernel::Tukey(s) => (2, scale(s, &r)),
+    };
+    let pairs = matches
+        .iter()
+        .zip(r.iter_mut())
+        .map(|(m, ri)| {
+            let ri = *ri;
+            let w = if ri > cut {
+                0.0
+            } else {
+                match kernel {
+                    1 => {
+                        if ri <= k {
+                            1.0
+                        } else {
+                            k / ri
+                        }
+                    }
+                    2 => {
+                        if k > 0.0 && ri < k {
+                            let u = ri / k;
+                            (1.0 - u * u) * (1.0 - u * u)
+                        } else if ri == 0.0 {
+                            1.0
+                        } else {
+                            0.0
+                        }
+                    }
+                    _ => 1.0,
+                }
+            };
+            Pair {
+                p: m.p,
+                q: m.q,
+                n: m.n,
+                w,
+            }
+        })
+        .collect();
+    (pairs, k)
+}

@@ -5,7 +5,10 @@
 //! variants, global alignment from local descriptors), and merged multi-view models with
 //! per-view poses. **Next:** surface fitting (`marr-surface`) and recognition.
 
+pub mod error;
 pub mod global;
 pub mod icp;
 pub mod mesh_distance;
 pub mod multiview;
+
+pub use error::RegisterError;
