@@ -1,12 +1,27 @@
 //! # marr-segment — range images to planes and quadrics to B-reps (seed 003)
 //!
-//! **In:** a `RangeImage` (with H and K from `marr-features`). **Out:** a `Partition` of the
+//! **In:** a `RangeImage` (with H and K from `marr-features`). **Out:** a [`Partition`] of the
 //! pixels into surfaces (planes and quadrics, specialised to cylinders, cones and spheres),
 //! their boundaries and a Region-Sheet-Curve-Vertex B-rep, and the Hoover et al. (1996)
 //! segmentation metrics. **Next:** `marr-io` writes the B-rep as STEP; recognition uses
 //! the surfaces.
+//!
+//! Stages (seed 003, Fig. 1): [`preprocess`] (spike removal, anisotropic diffusion),
+//! [`seeds`] (HK classes, morphological hysteresis, connected components), [`fit`] (plane
+//! or Taubin quadric, exact distance), [`grow`] (expand / refit / contract, boundary
+//! consistency, merging; entry point [`grow::segment_range_image`]).
 
+// `!(x > 0.0)` is used on purpose: it is also true for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod error;
 pub mod fit;
 pub mod grow;
+pub mod partition;
 pub mod preprocess;
 pub mod seeds;
+
+pub use error::SegmentError;
+pub use fit::SurfaceModel;
+// grow re-exports added below when grow lands
+pub use partition::{Partition, Region};
