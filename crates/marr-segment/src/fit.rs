@@ -415,7 +415,14 @@ pub fn fit_model_robust(
 ) -> Result<SurfaceModel, SegmentError> {
     let fit = |w: Option<&[f64]>| {
         if quadric {
-            fit_quadric_taubin_weighted(points, w)
+            let q = fit_quadric_taubin_weighted(points, w)?;
+            if is_plane_pair(&q, points) {
+                return Err(SegmentError::Degenerate {
+                    model: "quadric",
+                    reason: "the fit is a pair of planes (rank-2 quadric)".into(),
+                });
+            }
+            Ok(q)
         } else {
             fit_plane_weighted(points, w)
         }
@@ -430,6 +437,37 @@ pub fn fit_model_robust(
         }
     }
     Ok(model)
+}
+
+/// Whether a quadric is (nearly) a pair of planes over the extent of `points`: the 4 x 4
+/// matrix `[[A, b], [b^T, c]]`, expressed in the points' centred frame scaled to unit RMS
+/// radius, has rank 2 (third singular value below 2 % of the first). Cylinders, cones and
+/// every proper quadric have rank 3 or 4. A Taubin fit across a crease between two planes
+/// returns such a plane pair; the segmentation rejects it.
+pub fn is_plane_pair(model: &SurfaceModel, points: &[Point3<f64>]) -> bool {
+    let SurfaceModel::Quadric { coeffs } = model else {
+        return false;
+    };
+    if points.is_empty() {
+        return false;
+    }
+    let (c0, cov) = covariance(points, None);
+    let s = cov.trace().sqrt();
+    if !(s > 0.0) {
+        return false;
+    }
+    let (a, b, _) = quadric_parts(coeffs);
+    let a2 = a * (s * s);
+    let b2 = (a * c0.coords + b) * s;
+    let c2 = model.value(&c0);
+    let mut q = nalgebra::Matrix4::zeros();
+    q.fixed_view_mut::<3, 3>(0, 0).copy_from(&a2);
+    q.fixed_view_mut::<3, 1>(0, 3).copy_from(&b2);
+    q.fixed_view_mut::<1, 3>(3, 0).copy_from(&b2.transpose());
+    q[(3, 3)] = c2;
+    let mut sv: Vec<f64> = q.singular_values().iter().copied().collect();
+    sv.sort_by(|x, y| y.total_cmp(x));
+    sv[2] < 0.02 * sv[0]
 }
 
 /// Fits a plane or a quadric to `points` (seed 003 "Surface fitting"; choice rule in

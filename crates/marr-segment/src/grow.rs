@@ -1,1 +1,714 @@
-//! (in progress: segmentation engineer)
+//! Region growing (seed 003, "Region growing", "Expansion", "Contraction", "Intersection
+//! boundary consistency") and the entry point [`segment_range_image`].
+//!
+//! 1. [`crate::preprocess`]: spikes out, diffusion (for curvature only).
+//! 2. [`crate::seeds`]: HK seeds, largest first.
+//! 3. For each seed (skipped when more than half of it already belongs to a grown region):
+//!    fit ([`crate::fit::fit_surface`]: plane or robust Taubin quadric), then iterate
+//!    **expand** (flood fill over 4-neighbours of pixels that satisfy the five conditions:
+//!    4-adjacent; exact perpendicular distance <= `tau_m`; closer to this surface than to the
+//!    surface of the region the pixel currently belongs to; 5 x 5 plane-fit pixel normal
+//!    within `theta_rad` of the surface normal; normal angle smaller than to that other
+//!    surface), **refit** on the expanded set, **contract** (pixels that fail the
+//!    conditions against the new surface go back to their previous owner; the largest
+//!    4-connected piece is kept), until the pixel set is stable or `max_iterations`.
+//!    The exact distance ([`crate::fit::distance`]) is evaluated only where the Sampson
+//!    distance is below `10 tau` (near a surface both agree to first order; far from it the
+//!    Sampson distance overestimates only inside a tenth of the radius of the centre, where
+//!    the exact distance exceeds `tau` anyway for radii above `11 tau`).
+//! 4. **Merging**: adjacent regions whose union one surface explains (at least
+//!    `merge_min_inlier_fraction` of each of the two regions within `tau` and `theta`; two planes merge
+//!    only into a plane, and a quadric that is a plane pair is never accepted) are merged.
+//! 5. **Boundary consistency** ([`boundary`]): `boundary_passes` passes over all pixels next
+//!    to a region; a pixel compatible with one surface takes it, a pixel compatible with two
+//!    (ambiguous) is labelled by the decision surface between their local tangent planes.
+//! 6. Regions below `min_region_px` are dropped and the rest refitted.
+
+pub mod boundary;
+pub mod tau;
+
+pub use tau::{estimate_tau, KnownShape, TauEstimate};
+
+use crate::fit::{fit_surface, FitParams, SurfaceModel};
+use crate::partition::{Partition, Region};
+use crate::preprocess::{pixel_normals, preprocess, PreprocessParams};
+use crate::seeds::{components4, find_seeds, SeedParams};
+use crate::SegmentError;
+use marr_geom::{RangeImage, SensorModel};
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Parameters of [`segment_range_image`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SegmentParams {
+    /// Inlier distance `tau` (metres): about 95 % of the sensor's points lie within it of
+    /// their true surface ([`estimate_tau`]). Seed 003: 0.6 mm on its laser striper (1 mm on
+    /// ABW, 4 mm on Perceptron images).
+    pub tau_m: f64,
+    /// Largest angle between pixel normal and surface normal (radians). Seed 003: 80 degrees.
+    pub theta_rad: f64,
+    /// Expand / refit / contract cycles per region.
+    pub max_iterations: usize,
+    /// Regions smaller than this are dropped at the end (pixels).
+    pub min_region_px: usize,
+    /// Boundary-consistency passes after the first pass.
+    pub boundary_passes: usize,
+    /// Smallest fraction of a union of two adjacent regions that one surface must explain
+    /// for them to merge (set above 1 to disable merging).
+    pub merge_min_inlier_fraction: f64,
+    /// Half-size of the pixel-normal window (2 = the seed's 5 x 5).
+    pub normal_half_window: usize,
+    /// Pre-processing.
+    pub preprocess: PreprocessParams,
+    /// Seeds (includes `min_seed_px`).
+    pub seeds: SeedParams,
+    /// Surface fitting (its `inlier_distance_m` is replaced by `tau_m`).
+    pub fit: FitParams,
+}
+
+impl Default for SegmentParams {
+    /// Seed 003's `tau = 0.6 mm`, `theta = 80 degrees`; 10 cycles; regions of 50 pixels.
+    fn default() -> Self {
+        Self {
+            tau_m: 0.6e-3,
+            theta_rad: 80f64.to_radians(),
+            max_iterations: 10,
+            min_region_px: 50,
+            boundary_passes: 2,
+            merge_min_inlier_fraction: 0.95,
+            normal_half_window: 2,
+            preprocess: PreprocessParams::default(),
+            seeds: SeedParams::default(),
+            fit: FitParams::default(),
+        }
+    }
+}
+
+impl SegmentParams {
+    /// Parameters for a sensor whose `tau` is known (everything else default).
+    pub fn with_tau(tau_m: f64) -> Self {
+        Self {
+            tau_m,
+            ..Default::default()
+        }
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`SegmentError::InvalidParameter`] naming the field.
+    pub fn validate(&self) -> Result<(), SegmentError> {
+        let bad = |name, reason: String| Err(SegmentError::InvalidParameter { name, reason });
+        if !(self.tau_m > 0.0 && self.tau_m.is_finite()) {
+            return bad("tau_m", format!("must be positive, got {}", self.tau_m));
+        }
+        if !(self.theta_rad > 0.0 && self.theta_rad <= std::f64::consts::FRAC_PI_2) {
+            return bad(
+                "theta_rad",
+                format!("must be in (0, pi/2], got {}", self.theta_rad),
+            );
+        }
+        if self.normal_half_window == 0 {
+            return bad("normal_half_window", "must be at least 1".into());
+        }
+        if !self.merge_min_inlier_fraction.is_finite() {
+            return bad("merge_min_inlier_fraction", "must be finite".into());
+        }
+        self.preprocess.validate()?;
+        self.seeds.validate()
+    }
+}
+
+/// Wall-clock seconds per stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StageTimings {
+    /// Spike removal and diffusion.
+    pub preprocess_s: f64,
+    /// Pixel normals.
+    pub normals_s: f64,
+    /// Curvature, HK classes, seeds.
+    pub seeds_s: f64,
+    /// Expand / refit / contract over all seeds.
+    pub grow_s: f64,
+    /// Merging of adjacent regions.
+    pub merge_s: f64,
+    /// Boundary-consistency passes and the final refit.
+    pub boundary_s: f64,
+    /// Everything.
+    pub total_s: f64,
+}
+
+/// What happened during segmentation.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SegmentDiagnostics {
+    /// Valid input pixels.
+    pub valid_pixels: usize,
+    /// Spikes removed.
+    pub spikes_removed: usize,
+    /// HK components before erosion / size filtering.
+    pub hk_components: usize,
+    /// Seeds kept.
+    pub seeds: usize,
+    /// Seeds actually grown (others were absorbed first).
+    pub seeds_grown: usize,
+    /// Expand / refit / contract cycles, summed over regions.
+    pub iterations: usize,
+    /// Merges performed.
+    pub merges: usize,
+    /// Ambiguous pixels decided by a decision surface.
+    pub ambiguous_pixels: usize,
+    /// Labelled pixels at the end.
+    pub labelled_pixels: usize,
+}
+
+/// Result of [`segment_range_image`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Segmentation {
+    /// The labelled regions and their surfaces.
+    pub partition: Partition,
+    /// Stage timings.
+    pub timings: StageTimings,
+    /// Counts.
+    pub diagnostics: SegmentDiagnostics,
+}
+
+/// Shared per-image data of the growing stages.
+pub(crate) struct Ctx<'a> {
+    pub w: usize,
+    pub h: usize,
+    pub points: &'a [Point3<f64>],
+    pub valid: &'a [bool],
+    pub normals: &'a [Vector3<f64>],
+    pub tau: f64,
+    pub cos_theta: f64,
+    pub sensor: &'a SensorModel,
+}
+
+/// Distance and normal agreement (`|cos|`) of pixel `i` with a surface, if within `tau`
+/// and `theta` (pixels without a normal pass the angle test with the worst agreement).
+pub(crate) fn evaluate(ctx: &Ctx, i: usize, s: &SurfaceModel) -> Option<(f64, f64)> {
+    let p = &ctx.points[i];
+    let ds = s.sampson_distance(p);
+    if !(ds <= 10.0 * ctx.tau) {
+        return None;
+    }
+    let (d, n) = match s {
+        SurfaceModel::Plane { normal, .. } => (ds, *normal),
+        SurfaceModel::Quadric { .. } => {
+            let cp = crate::fit::closest_point(s, p)?;
+            (cp.distance, cp.normal)
+        }
+    };
+    if d > ctx.tau {
+        return None;
+    }
+    let np = ctx.normals[i];
+    let cos = if np.x.is_finite() {
+        np.dot(&n).abs()
+    } else {
+        ctx.cos_theta
+    };
+    (cos >= ctx.cos_theta).then_some((d, cos))
+}
+
+/// Whether `i` may move from `owner` (model `other`) to the surface `s` with
+/// evaluation `(d, cos)`: conditions 3 and 5.
+fn beats(ctx: &Ctx, i: usize, d: f64, cos: f64, other: Option<&SurfaceModel>) -> bool {
+    match other {
+        None => true,
+        Some(o) => match evaluate(ctx, i, o) {
+            None => true,
+            Some((d_o, cos_o)) => d < d_o && cos >= cos_o,
+        },
+    }
+}
+
+fn neighbours4(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
+    let (r, c) = (i / w, i % w);
+    [
+        (r > 0).then(|| i - w),
+        (r + 1 < h).then(|| i + w),
+        (c > 0).then(|| i - 1),
+        (c + 1 < w).then(|| i + 1),
+    ]
+    .into_iter()
+    .flatten()
+}
+
+/// Largest 4-connected subset of `set` (given as a membership mask over `members`).
+fn largest_component(w: usize, h: usize, members: &[usize], mask: &mut [bool]) -> Vec<usize> {
+    let mut seen = std::collections::HashSet::new();
+    let mut best: Vec<usize> = Vec::new();
+    for &s in members {
+        if !mask[s] || seen.contains(&s) {
+            continue;
+        }
+        let mut comp = vec![s];
+        seen.insert(s);
+        let mut k = 0;
+        while k < comp.len() {
+            let i = comp[k];
+            k += 1;
+            for j in neighbours4(i, w, h) {
+                if mask[j] && seen.insert(j) {
+                    comp.push(j);
+                }
+            }
+        }
+        if comp.len() > best.len() {
+            best = comp;
+        }
+    }
+    for &i in members {
+        mask[i] = false;
+    }
+    best
+}
+
+fn fit_pixels(ctx: &Ctx, pix: &[usize], fp: &FitParams) -> Option<SurfaceModel> {
+    let pts: Vec<Point3<f64>> = pix.iter().map(|&i| ctx.points[i]).collect();
+    fit_surface(&pts, fp).ok().map(|f| f.model)
+}
+
+/// Expand / refit / contract of one region (module docs). Returns the final pixels, model
+/// and the number of cycles.
+fn grow_region(
+    ctx: &Ctx,
+    start: Vec<usize>,
+    model: SurfaceModel,
+    labels: &[u32],
+    models: &[SurfaceModel],
+    params: &SegmentParams,
+    fp: &FitParams,
+    mask: &mut [bool],
+) -> (Vec<usize>, SurfaceModel, usize) {
+    let other = |i: usize| -> Option<&SurfaceModel> {
+        let l = labels[i];
+        (l != 0).then(|| &models[l as usize - 1])
+    };
+    let mut pix = start;
+    let mut model = model;
+    let mut iters = 0;
+    for _ in 0..params.max_iterations {
+        iters += 1;
+        // Expand.
+        for &i in &pix {
+            mask[i] = true;
+        }
+        let mut grown = pix.clone();
+        let mut k = 0;
+        while k < grown.len() {
+            let i = grown[k];
+            k += 1;
+            for j in neighbours4(i, ctx.w, ctx.h) {
+                if mask[j] || !ctx.valid[j] {
+                    continue;
+                }
+                if let Some((d, cos)) = evaluate(ctx, j, &model) {
+                    if beats(ctx, j, d, cos, other(j)) {
+                        mask[j] = true;
+                        grown.push(j);
+                    }
+                }
+            }
+        }
+        for &i in &grown {
+            mask[i] = false;
+        }
+        // Refit.
+        let Some(new_model) = fit_pixels(ctx, &grown, fp) else {
+            break;
+        };
+        // Contract.
+        let mut kept = Vec::with_capacity(grown.len());
+        for &i in &grown {
+            if let Some((d, cos)) = evaluate(ctx, i, &new_model) {
+                if beats(ctx, i, d, cos, other(i)) {
+                    mask[i] = true;
+                    kept.push(i);
+                }
+            }
+        }
+        let mut next = largest_component(ctx.w, ctx.h, &kept, mask);
+        next.sort_unstable();
+        model = new_model;
+        if next.len() < 3 {
+            pix = next;
+            break;
+        }
+        let stable = next == pix;
+        pix = next;
+        if stable {
+            break;
+        }
+    }
+    (pix, model, iters)
+}
+
+/// Pixels of each label (index = label - 1).
+fn pixels_by_label(labels: &[u32], n: usize) -> Vec<Vec<usize>> {
+    let mut out = vec![Vec::new(); n];
+    for (i, &l) in labels.iter().enumerate() {
+        if l != 0 && (l as usize) <= n {
+            out[l as usize - 1].push(i);
+        }
+    }
+    out
+}
+
+/// Fraction of `pix` explained by `s` within tau and theta.
+fn inlier_fraction(ctx: &Ctx, pix: &[usize], s: &SurfaceModel) -> f64 {
+    if pix.is_empty() {
+        return 0.0;
+    }
+    let n = pix
+        .par_iter()
+        .filter(|&&i| evaluate(ctx, i, s).is_some())
+        .count();
+    n as f64 / pix.len() as f64
+}
+
+/// Greedy merging of adjacent regions (module docs); returns the number of merges.
+fn merge_regions(
+    ctx: &Ctx,
+    labels: &mut [u32],
+    models: &mut [SurfaceModel],
+    alive: &mut [bool],
+    params: &SegmentParams,
+    fp: &FitParams,
+) -> usize {
+    let mut merges = 0;
+    loop {
+        let part = Partition {
+            width: ctx.w,
+            height: ctx.h,
+            labels: labels.to_vec(),
+            regions: Vec::new(),
+        };
+        let mut adj = part.adjacency();
+        adj.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        let by = pixels_by_label(labels, models.len());
+        let mut merged_any = false;
+        let mut touched = vec![false; models.len()];
+        for ((a, b), _) in adj {
+            let (ia, ib) = (a as usize - 1, b as usize - 1);
+            if touched[ia] || touched[ib] || !alive[ia] || !alive[ib] {
+                continue;
+            }
+            let union: Vec<usize> = by[ia].iter().chain(&by[ib]).copied().collect();
+            let choice = if models[ia].is_plane() && models[ib].is_plane() {
+                crate::fit::ModelChoice::Plane
+            } else {
+                fp.choice
+            };
+            let Some(m) = fit_pixels(ctx, &union, &FitParams { choice, ..*fp }) else {
+                continue;
+            };
+            let f = params.merge_min_inlier_fraction;
+            if inlier_fraction(ctx, &by[ia], &m) >= f && inlier_fraction(ctx, &by[ib], &m) >= f {
+                for &i in &by[ib] {
+                    labels[i] = a;
+                }
+                models[ia] = m;
+                alive[ib] = false;
+                touched[ia] = true;
+                touched[ib] = true;
+                merges += 1;
+                merged_any = true;
+            }
+        }
+        if !merged_any {
+            return merges;
+        }
+    }
+}
+
+/// Keeps the largest 4-connected piece of every label and drops labels below
+/// `min_px` pixels; refits the surviving models.
+fn clean_labels(
+    ctx: &Ctx,
+    labels: &mut [u32],
+    models: &mut [SurfaceModel],
+    alive: &mut [bool],
+    min_px: usize,
+    fp: &FitParams,
+) {
+    let (comp, n) = components4(ctx.w, ctx.h, |i| (labels[i] != 0).then_some(labels[i]));
+    let mut size = vec![0usize; n];
+    for &c in &comp {
+        if c != u32::MAX {
+            size[c as usize] += 1;
+        }
+    }
+    let mut best = vec![(0usize, u32::MAX); models.len()];
+    for (i, &c) in comp.iter().enumerate() {
+        if c == u32::MAX {
+            continue;
+        }
+        let l = labels[i] as usize - 1;
+        if size[c as usize] > best[l].0 || (size[c as usize] == best[l].0 && c < best[l].1) {
+            best[l] = (size[c as usize], c);
+        }
+    }
+    for (i, &c) in comp.iter().enumerate() {
+        if c == u32::MAX {
+            continue;
+        }
+        let l = labels[i] as usize - 1;
+        if best[l].1 != c || best[l].0 < min_px {
+            labels[i] = 0;
+        }
+    }
+    let by = pixels_by_label(labels, models.len());
+    let refits: Vec<Option<SurfaceModel>> = by
+        .par_iter()
+        .map(|pix| {
+            if pix.is_empty() {
+                None
+            } else {
+                fit_pixels(ctx, pix, fp)
+            }
+        })
+        .collect();
+    for (l, m) in refits.into_iter().enumerate() {
+        match m {
+            Some(m) => models[l] = m,
+            None => {
+                alive[l] = false;
+                for &i in &by[l] {
+                    labels[i] = 0;
+                }
+            }
+        }
+        if by[l].is_empty() {
+            alive[l] = false;
+        }
+    }
+}
+
+/// Segments a range image into planes and quadrics (seed 003; module docs).
+///
+/// An image without valid pixels, or too small for any seed, yields an empty partition
+/// (not an error).
+///
+/// # Errors
+/// [`SegmentError::InvalidParameter`] for invalid parameters, [`SegmentError::Geom`] for an
+/// image whose buffers do not match its size, [`SegmentError::Feature`] from curvature.
+pub fn segment_range_image(
+    img: &RangeImage,
+    params: &SegmentParams,
+) -> Result<Segmentation, SegmentError> {
+    params.validate()?;
+    let t0 = Instant::now();
+    let mut timings = StageTimings::default();
+    let mut diag = SegmentDiagnostics::default();
+    let (w, h) = (img.width, img.height);
+    let pre = preprocess(img, &params.preprocess)?;
+    diag.valid_pixels = img.valid.iter().filter(|&&v| v).count();
+    diag.spikes_removed = pre.spikes_removed;
+    timings.preprocess_s = t0.elapsed().as_secs_f64();
+    let empty = |timings: StageTimings, diag: SegmentDiagnostics| Segmentation {
+        partition: Partition {
+            width: w,
+            height: h,
+            labels: vec![0; w * h],
+            regions: Vec::new(),
+        },
+        timings,
+        diagnostics: diag,
+    };
+    if pre.cleaned.valid.iter().all(|&v| !v) {
+        timings.total_s = t0.elapsed().as_secs_f64();
+        return Ok(empty(timings, diag));
+    }
+    let t = Instant::now();
+    let normals = pixel_normals(
+        &pre.cleaned,
+        params.normal_half_window,
+        params.preprocess.depth_jump_rel,
+    );
+    timings.normals_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let seeds = find_seeds(&pre.smoothed, &params.seeds)?;
+    diag.hk_components = seeds.components;
+    diag.seeds = seeds.seeds.len();
+    timings.seeds_s = t.elapsed().as_secs_f64();
+
+    let ctx = Ctx {
+        w,
+        h,
+        points: &pre.cleaned.points,
+        valid: &pre.cleaned.valid,
+        normals: &normals,
+        tau: params.tau_m,
+        cos_theta: params.theta_rad.cos(),
+        sensor: &img.sensor,
+    };
+    let fp = FitParams {
+        inlier_distance_m: params.tau_m,
+        ..params.fit
+    };
+    let t = Instant::now();
+    let mut labels = vec![0u32; w * h];
+    let mut models: Vec<SurfaceModel> = Vec::new();
+    let mut alive: Vec<bool> = Vec::new();
+    let mut mask = vec![false; w * h];
+    // Round 0: the HK seeds; round 1: components of the same HK classes among the pixels
+    // still unlabelled (seeds absorbed by a neighbour's surface, or split by a step).
+    let mut seed_list: Vec<Vec<usize>> = seeds
+        .seeds
+        .iter()
+        .map(|s| s.pixels.iter().map(|&i| i as usize).collect())
+        .collect();
+    // Round 2: connected unlabelled pixels whatever their class (curvature undefined, e.g.
+    // around holes in the data), started from the inliers of a robust fit.
+    for round in 0..3 {
+        if round >= 1 {
+            let classes: Vec<marr_features::hk::HkClass> = if round == 1 {
+                seeds.hk.classes.clone()
+            } else {
+                vec![marr_features::hk::HkClass::Flat; w * h]
+            };
+            let (comp, n) = crate::seeds::hk_components(
+                &pre.smoothed,
+                &classes,
+                params.seeds.depth_jump_rel,
+                |i| labels[i] == 0,
+            );
+            let mut pix = vec![Vec::new(); n];
+            for (i, &c) in comp.iter().enumerate() {
+                if c != u32::MAX {
+                    pix[c as usize].push(i);
+                }
+            }
+            pix.retain(|p| p.len() >= params.seeds.min_seed_px);
+            pix.sort_by(|a, b| b.len().cmp(&a.len()).then(a[0].cmp(&b[0])));
+            seed_list = pix;
+        }
+        for seed in &seed_list {
+            let free: Vec<usize> = seed
+                .iter()
+                .copied()
+                .filter(|&i| labels[i] == 0 && ctx.valid[i])
+                .collect();
+            if 2 * free.len() < seed.len() || free.len() < params.seeds.min_seed_px {
+                continue;
+            }
+            let Some(model) = fit_pixels(&ctx, &free, &fp) else {
+                continue;
+            };
+            // Start from the seed's inliers (largest connected piece).
+            let inl: Vec<usize> = free
+                .iter()
+                .copied()
+                .filter(|&i| evaluate(&ctx, i, &model).is_some())
+                .collect();
+            for &i in &inl {
+                mask[i] = true;
+            }
+            let mut start = largest_component(w, h, &inl, &mut mask);
+            start.sort_unstable();
+            if start.len() < params.seeds.min_seed_px {
+                continue;
+            }
+            let (pix, model, iters) =
+                grow_region(&ctx, start, model, &labels, &models, params, &fp, &mut mask);
+            diag.iterations += iters;
+            if pix.len() < params.seeds.min_seed_px {
+                continue;
+            }
+            diag.seeds_grown += 1;
+            models.push(model);
+            alive.push(true);
+            let l = models.len() as u32;
+            for i in pix {
+                labels[i] = l;
+            }
+        }
+    }
+    timings.grow_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    clean_labels(
+        &ctx,
+        &mut labels,
+        &mut models,
+        &mut alive,
+        params.seeds.min_seed_px,
+        &fp,
+    );
+    if params.merge_min_inlier_fraction <= 1.0 {
+        diag.merges = merge_regions(&ctx, &mut labels, &mut models, &mut alive, params, &fp);
+    }
+    timings.merge_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    for _ in 0..params.boundary_passes {
+        diag.ambiguous_pixels += boundary::consistency_pass(&ctx, &mut labels, &models, &alive);
+        clean_labels(
+            &ctx,
+            &mut labels,
+            &mut models,
+            &mut alive,
+            params.seeds.min_seed_px,
+            &fp,
+        );
+    }
+    clean_labels(
+        &ctx,
+        &mut labels,
+        &mut models,
+        &mut alive,
+        params.min_region_px,
+        &fp,
+    );
+    // Renumber 1..=n and build regions.
+    let mut remap = vec![0u32; models.len()];
+    let mut kept = Vec::new();
+    let by = pixels_by_label(&labels, models.len());
+    for (l, pix) in by.iter().enumerate() {
+        if alive[l] && !pix.is_empty() {
+            kept.push(l);
+            remap[l] = kept.len() as u32;
+        }
+    }
+    for l in labels.iter_mut() {
+        if *l != 0 {
+            *l = remap[*l as usize - 1];
+        }
+    }
+    let regions: Vec<Region> = kept
+        .par_iter()
+        .map(|&l| {
+            let pix = &by[l];
+            let s = models[l];
+            let d: Vec<f64> = pix.iter().map(|&i| s.distance(&ctx.points[i])).collect();
+            let rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt();
+            let c = pix
+                .iter()
+                .fold(Vector3::zeros(), |a, &i| a + ctx.points[i].coords)
+                / pix.len() as f64;
+            Region {
+                label: remap[l],
+                surface: s,
+                pixels: pix.iter().map(|&i| i as u32).collect(),
+                rms_residual_m: rms,
+                max_residual_m: d.iter().copied().fold(0.0, f64::max),
+                centroid: [c.x, c.y, c.z],
+            }
+        })
+        .collect();
+    timings.boundary_s = t.elapsed().as_secs_f64();
+    diag.labelled_pixels = labels.iter().filter(|&&l| l != 0).count();
+    timings.total_s = t0.elapsed().as_secs_f64();
+    Ok(Segmentation {
+        partition: Partition {
+            width: w,
+            height: h,
+            labels,
+            regions,
+        },
+        timings,
+        diagnostics: diag,
+    })
+}

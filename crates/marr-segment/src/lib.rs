@@ -23,5 +23,5 @@ pub mod seeds;
 
 pub use error::SegmentError;
 pub use fit::SurfaceModel;
-// grow re-exports added below when grow lands
+pub use grow::{estimate_tau, segment_range_image, SegmentParams, Segmentation, TauEstimate};
 pub use partition::{Partition, Region};

@@ -1,4 +1,5 @@
 //! Surface fitting: Taubin exactness on noise-free quadrics, exact distance vs brute force,
+#![allow(clippy::unwrap_used)]
 //! degenerate inputs, the plane / quadric choice.
 
 use marr_segment::fit::{
@@ -155,7 +156,12 @@ fn brute(f: &dyn Fn(f64, f64) -> Vector3<f64>, p: &Point3<f64>, n: usize) -> f64
     best
 }
 
-type Case<'a> = (&'a str, SurfaceModel, &'a dyn Fn(f64, f64) -> Vector3<f64>, f64);
+type Case<'a> = (
+    &'a str,
+    SurfaceModel,
+    &'a dyn Fn(f64, f64) -> Vector3<f64>,
+    f64,
+);
 
 #[test]
 fn exact_distance_matches_brute_force() {
