@@ -87,14 +87,17 @@ fn fit_sphere(pts: &[Point3<f64>], w: Option<&[f64]>) -> Result<(Point3<f64>, f6
 ///
 /// # Example
 /// ```
+/// use marr_geom::SensorModel;
 /// use marr_segment::grow::{estimate_tau, KnownShape};
 /// use marr_sim::analytic::{scan_range_image, AnalyticScanParams, AnalyticSurface};
 /// use nalgebra::{Point3, Vector3};
 /// let plane = AnalyticSurface::Plane { point: Point3::new(0.0, 0.0, 1.0), normal: -Vector3::z() };
-/// let p = AnalyticScanParams { width: 64, height: 64, noise_sigma_m: 1e-3, ..Default::default() };
+/// let sensor = SensorModel::Orthographic { x0: 0.0, y0: 0.0, dx: 1e-3, dy: 1e-3 };
+/// let p = AnalyticScanParams { width: 64, height: 64, sensor, noise_sigma_m: 1e-3, ..Default::default() };
 /// let scan = scan_range_image(&plane, &p).unwrap();
 /// let est = estimate_tau(&scan.image, KnownShape::Plane).unwrap();
-/// assert!((est.tau_m - 1.96e-3).abs() < 0.2e-3);
+/// // 95% of |N(0, 1 mm)| lie within 1.96 mm.
+/// assert!((est.tau_m - 1.96e-3).abs() < 0.2e-3, "tau {}", est.tau_m);
 /// ```
 pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, SegmentError> {
     crate::preprocess::check_image(img)?;
