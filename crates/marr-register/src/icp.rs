@@ -17,9 +17,10 @@
 //!    new rotation and the increment recomputed "until no point violates" it (seed §2.1; at
 //!    most [`MAX_NORMAL_PASSES`] passes);
 //! 5. stop when the relative change of the error between two iterations falls below
-//!    [`IcpParams::relative_error_stop`] (seed: 0.01 - 0.001), on the iteration cap, or when
-//!    the error grows for [`IcpParams::divergence_window`] iterations in a row above its
-//!    starting value, or half of the initial correspondences are lost (the seed's
+//!    [`IcpParams::relative_error_stop`] (seed: 0.01 - 0.001) or the increment becomes
+//!    negligible, on the iteration cap, or when the error grows (by more than
+//!    [`DIVERGENCE_GROWTH`]) for [`IcpParams::divergence_window`] iterations in a row above
+//!    its starting value, or half of the initial correspondences are lost (the seed's
 //!    poor-start symptom: "the mean square error e tends to increase or even diverge").
 //!
 //! Failing to converge is a [`StopReason`], never an error, and never reported as
@@ -47,6 +48,10 @@ use rayon::prelude::*;
 /// Maximum re-estimations per iteration for the normal-compatibility test (the seed reports
 /// "only two or three ICP passes are necessary at each iteration").
 pub const MAX_NORMAL_PASSES: usize = 5;
+
+/// Relative growth of the error per iteration counted towards divergence (1%): smaller
+/// creeps happen at a fixed point as the robust kernel re-weights.
+pub const DIVERGENCE_GROWTH: f64 = 0.01;
 
 /// The error metric minimised at each iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -172,6 +177,13 @@ pub struct IcpParams {
     /// Stop when `|e_{k-1} - e_k| / e_{k-1}` falls below this (dimensionless; seed §2.1:
     /// "typical values ranging between 0.01 and 0.001"; default 1e-3).
     pub relative_error_stop: f64,
+    /// Also stop when an increment rotates less than this (radians; default 1e-5, 0.0006°)
+    /// and moves less than [`IcpParams::min_increment_translation_m`]: the Euclidean error
+    /// of gated pairs can creep by 1e-4 per iteration at a fixed point while the pose no
+    /// longer moves (PCL's `transformation_epsilon`).
+    pub min_increment_rotation_rad: f64,
+    /// Translation part of the increment stop (metres; default 1e-6).
+    pub min_increment_translation_m: f64,
     /// Normal-compatibility angle θ (radians; seed §2.1: 5° < θ < 10°, default 10°). `None`
     /// disables the test. Applied only when source and target both carry normals
     /// ([`IcpResult::normal_test_applied`] says whether it was).
@@ -201,6 +213,8 @@ impl Default for IcpParams {
             max_correspondence_distance_m: 0.01,
             max_iterations: 50,
             relative_error_stop: 1e-3,
+            min_increment_rotation_rad: 1e-5,
+            min_increment_translation_m: 1e-6,
             normal_compatibility_rad: Some(10f64.to_radians()),
             trim_fraction: 1.0,
             robust_kernel: RobustKernel::Tukey(KernelScale::Adaptive {
@@ -242,6 +256,14 @@ impl IcpParams {
                 "relative_error_stop",
                 format!("{} is not a non-negative number", self.relative_error_stop),
             ));
+        }
+        for (name, v) in [
+            ("min_increment_rotation_rad", self.min_increment_rotation_rad),
+            ("min_increment_translation_m", self.min_increment_translation_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(name, format!("{v} is not a non-negative number")));
+            }
         }
         if let Some(t) = self.normal_compatibility_rad {
             if !(t.is_finite() && t > 0.0 && t <= std::f64::consts::PI) {
@@ -301,8 +323,9 @@ impl IcpParams {
 #[serde(rename_all = "kebab-case")]
 #[non_exhaustive]
 pub enum StopReason {
-    /// The relative error change fell below [`IcpParams::relative_error_stop`] (or the error
-    /// reached zero) at the last level.
+    /// The relative error change fell below [`IcpParams::relative_error_stop`], the
+    /// increment below the `min_increment_*` bounds, or the error reached zero, at the last
+    /// level.
     Converged,
     /// The iteration cap of the last level was reached first.
     MaxIterations,
@@ -704,7 +727,7 @@ pub fn register_icp(
             // Divergence: the error grows above its start, or correspondences are lost.
             let (e0, c0) = *first.get_or_insert((rmse, gated));
             if let Some(prev) = prev_rmse {
-                if rmse > prev && rmse > e0 {
+                if rmse > prev * (1.0 + DIVERGENCE_GROWTH) && rmse > e0 {
                     growing += 1;
                 } else {
                     growing = 0;
@@ -781,6 +804,8 @@ pub fn register_icp(
                 pairs = weigh(&matches, params, use_plane).0;
             }
             pose = delta * pose;
+            let small = delta.rotation.angle() < params.min_increment_rotation_rad
+                && delta.translation.vector.norm() < params.min_increment_translation_m;
             history.push(IterationStats {
                 level: li,
                 rmse_m: rmse,
@@ -790,6 +815,10 @@ pub fn register_icp(
                 delta_rotation_rad: delta.rotation.angle(),
                 delta_translation_m: delta.translation.vector.norm(),
             });
+            if small {
+                stop = StopReason::Converged;
+                break;
+            }
         }
     }
     // Re-measure at the returned pose with the final gate.

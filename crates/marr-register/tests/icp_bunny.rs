@@ -1,0 +1,156 @@
+//! ICP accuracy on the Stanford bunny scans against bun.conf (issue 5 acceptance), and the
+//! Open3D `cloud_bin` fragment pair.
+mod icp_common;
+
+use icp_common::*;
+use marr_geom::transform::pose_difference;
+use marr_register::icp::{
+    register_icp, IcpMethod, IcpParams, IcpTarget, Multiscale, ScaleLevel, StopReason,
+};
+use nalgebra::Isometry3;
+
+/// Coarse-to-fine point-to-plane: 2 mm voxels / 15 mm gate (the start is up to ~14 mm off
+/// at the bunny's extremities), 1 mm / 5 mm, then every point with a 1.5 mm gate, adaptive
+/// Tukey weights and the seed's 10-degree normal test. Final gate measured: 2.0 / 1.5 /
+/// 1.0 mm give 0.252 / 0.248 / 0.244 degrees on the worst pair (180->090); 5 or 7 degree
+/// normal tests are worse there (0.287 / 0.275) as too many pairs are rejected.
+fn accurate_params() -> IcpParams {
+    IcpParams {
+        method: IcpMethod::PointToPlane,
+        max_correspondence_distance_m: 0.0015,
+        relative_error_stop: 1e-4,
+        multiscale: Multiscale::Levels(vec![
+            ScaleLevel {
+                voxel_m: 0.002,
+                max_correspondence_distance_m: 0.015,
+                max_iterations: 30,
+            },
+            ScaleLevel {
+                voxel_m: 0.001,
+                max_correspondence_distance_m: 0.005,
+                max_iterations: 30,
+            },
+            ScaleLevel {
+                voxel_m: 0.0,
+                max_correspondence_distance_m: 0.0015,
+                max_iterations: 50,
+            },
+        ]),
+        ..Default::default()
+    }
+}
+
+/// Measured (seeds 100-106; degrees / mm from bun.conf, from the perturbed start and from
+/// the truth itself):
+/// ```text
+/// bun045->bun000  0.081 0.115 | 0.081 0.115     bun090->bun045  0.069 0.066 | 0.069 0.066
+/// bun180->bun090  0.248 0.309 | 0.248 0.309     bun315->bun000  0.070 0.091 | 0.070 0.091
+/// chin->bun315    0.104 0.260 | 0.104 0.260     ear_back->180   0.134 0.126 | 0.133 0.125
+/// top2->bun180    0.069 0.124 | 0.069 0.124
+/// ```
+/// Worst pair 180->090 (31 % overlap): started at the truth it settles at the same pairwise
+/// optimum, so its 0.25 degrees are the pairwise-vs-joint offset the issue describes, not a
+/// convergence failure.
+#[test]
+fn bunny_pairs_point_to_plane_from_5deg_5mm() {
+    let Some(dir) = bunny_dir() else { return };
+    let params = accurate_params();
+    println!("pair                      start(deg, mm)  icp(deg, mm)    from truth(deg, mm)  rmse mm  fitness  it  stop");
+    let mut failures = Vec::new();
+    for (k, (s, t)) in PAIRS.iter().enumerate() {
+        let src = load_scan(&dir, s);
+        let tgt = load_scan(&dir, t);
+        let gt = truth(&dir, s, t);
+        let init = perturb(&gt, &src, 5f64.to_radians(), 0.005, 100 + k as u64);
+        let target = IcpTarget::from_cloud(&tgt).unwrap();
+        let r = register_icp(&src, &target, &init, &params).unwrap();
+        let r_truth = register_icp(&src, &target, &gt, &params).unwrap();
+        let (a0, t0) = pose_difference(&init, &gt);
+        let (a, d) = pose_difference(&r.target_from_source, &gt);
+        let (at, dt) = pose_difference(&r_truth.target_from_source, &gt);
+        println!(
+            "{:>12}->{:<12} {:5.2} {:5.2}     {:6.3} {:6.3}   {:6.3} {:6.3}        {:6.3}   {:.2}  {:3}  {:?}",
+            s,
+            t,
+            a0.to_degrees(),
+            t0 * 1e3,
+            a.to_degrees(),
+            d * 1e3,
+            at.to_degrees(),
+            dt * 1e3,
+            r.rmse_m * 1e3,
+            r.inlier_fraction,
+            r.iterations,
+            r.stop_reason
+        );
+        if r.stop_reason != StopReason::Converged || a.to_degrees() > 0.25 || d > 0.5e-3 {
+            failures.push(format!(
+                "{s}->{t}: {:.3} deg {:.3} mm {:?}",
+                a.to_degrees(),
+                d * 1e3,
+                r.stop_reason
+            ));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "pairs not Converged within 0.25 deg / 0.5 mm of bun.conf from a 5 deg / 5 mm start: {failures:?}"
+    );
+}
+
+/// The Open3D fragments are already in a common frame (identity is about right; median
+/// nearest-neighbour distance 2.5 cm per PROVENANCE). ICP from the identity with a 5 cm
+/// gate (the fragments are 5 mm-voxel indoor scans) must not diverge and must not move far
+/// from the identity.
+#[test]
+fn open3d_cloud_bin_pair_from_identity() {
+    let (Some(p0), Some(p1)) = (
+        marr_testkit::data_path("open3d-testdata/Feature/cloud_bin_0.pcd"),
+        marr_testkit::data_path("open3d-testdata/Feature/cloud_bin_1.pcd"),
+    ) else {
+        return;
+    };
+    let read =
+        |p: &std::path::Path| match marr_io::read_path(p, &Default::default()).unwrap().geometry {
+            marr_io::Geometry::Cloud(c) => c,
+            marr_io::Geometry::Range(r) => r.to_cloud(),
+            marr_io::Geometry::Mesh(_) => panic!("unexpected mesh"),
+        };
+    let (src, tgt) = (read(&p0), read(&p1));
+    assert!(tgt.normals.is_some(), "cloud_bin files carry normals");
+    let params = IcpParams {
+        max_correspondence_distance_m: 0.05,
+        multiscale: Multiscale::Off,
+        ..Default::default()
+    };
+    let target = IcpTarget::from_cloud(&tgt).unwrap();
+    let r = register_icp(&src, &target, &Isometry3::identity(), &params).unwrap();
+    let (a, d) = pose_difference(&r.target_from_source, &Isometry3::identity());
+    let first = r.history.first().map_or(f64::NAN, |h| h.rmse_m);
+    println!(
+        "cloud_bin_0 -> cloud_bin_1: {:?} after {} iterations, rmse {:.2} mm (start {:.2} mm), fitness {:.3}, moved {:.3} deg / {:.2} mm",
+        r.stop_reason,
+        r.iterations,
+        r.rmse_m * 1e3,
+        first * 1e3,
+        r.inlier_fraction,
+        a.to_degrees(),
+        d * 1e3
+    );
+    assert_eq!(
+        r.stop_reason,
+        StopReason::Converged,
+        "ICP from identity must converge"
+    );
+    assert!(
+        r.rmse_m <= first,
+        "rmse must not grow: {} > {first} m",
+        r.rmse_m
+    );
+    assert!(
+        a.to_degrees() < 5.0 && d < 0.05,
+        "the fragments share a frame: ICP must stay within 5 deg / 5 cm of identity, moved {:.2} deg / {:.1} mm",
+        a.to_degrees(),
+        d * 1e3
+    );
+}
