@@ -140,6 +140,93 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Seed-000 vision models of a CAD model (file or built-in part): EGI, edges,
+    /// generalized cylinders, part decomposition; pictures and JSON into a directory.
+    Represent {
+        /// A mesh file (OBJ, STL, PLY, OFF) or a built-in part name (`marr db parts`).
+        model: String,
+        /// EGI finest level: 20 * 4^LEVEL cells (0-7).
+        #[arg(long)]
+        egi: Option<usize>,
+        /// Also one EGI per labelled part of the mesh.
+        #[arg(long)]
+        egi_per_part: bool,
+        /// Generalized cylinders by iterative splitting.
+        #[arg(long)]
+        gc: bool,
+        /// Polyhedral edges (dihedral angle above 30 degrees).
+        #[arg(long)]
+        edges: bool,
+        /// Part decomposition at zero crossings of K and concave creases.
+        #[arg(long)]
+        decompose: bool,
+        /// Output directory (pictures and JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace existing output files.
+        #[arg(long)]
+        force: bool,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Unit of the model file's coordinates.
+        #[arg(long, value_enum)]
+        unit: Option<UnitArg>,
+    },
+    /// Simulate a range sensor over a CAD model (file or built-in part): writes the range
+    /// image as an organised binary PCD (NaN = no return) and the ground-truth surface labels
+    /// as a 16-bit PNG beside it (`<OUT stem>_labels.png`).
+    Scan {
+        /// A mesh file or a built-in part name.
+        model: String,
+        /// Sensor model.
+        #[arg(long, value_enum, default_value_t = SensorArg::Pinhole)]
+        sensor: SensorArg,
+        /// Sensor pose: a JSON file with a 4x4 world_from_sensor matrix (rows, metres), or
+        /// "AZIMUTH,ELEVATION,DISTANCE" (degrees, degrees, metres) looking at the model centre.
+        /// Default: from +z, far enough to see the whole model.
+        #[arg(long, allow_hyphen_values = true)]
+        pose: Option<String>,
+        /// Image size "WIDTHxHEIGHT" (default 640x480; 256x256 for triangulation).
+        #[arg(long)]
+        size: Option<String>,
+        /// Orthographic pixel spacing (metres; default: fit the model).
+        #[arg(long)]
+        spacing: Option<f64>,
+        /// Noise: none, abw (structured light, 0.5 mm), perceptron (time of flight, 2 mm).
+        #[arg(long, value_enum, default_value_t = NoiseArg::None)]
+        noise: NoiseArg,
+        /// Override the Gaussian range noise (metres).
+        #[arg(long)]
+        sigma: Option<f64>,
+        /// Noise seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output PCD.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace existing outputs.
+        #[arg(long)]
+        force: bool,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+        /// Unit of the model file's coordinates.
+        #[arg(long, value_enum)]
+        unit: Option<UnitArg>,
+    },
+    /// The model database (SQLite): add, list, show, remove objects.
+    Db {
+        /// What to do.
+        #[command(subcommand)]
+        action: DbAction,
+        /// Database file.
+        #[arg(long, global = true, default_value = "marr-models.sqlite")]
+        db: PathBuf,
+        /// Print JSON.
+        #[arg(long, global = true)]
+        json: bool,
+    },
     /// The main job on built-in data: an analytic scene through normals and curvature,
     /// with a summary, pictures and an HTML report.
     Demo {
@@ -153,6 +240,58 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Simulated sensors.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum SensorArg {
+    /// Perspective camera (PrimeSense intrinsics scaled to the image size).
+    Pinhole,
+    /// Parallel rays along the viewing direction.
+    Ortho,
+    /// Scanning laser-stripe triangulation (laser and camera must both see a point).
+    Triangulation,
+}
+
+/// Noise presets.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum NoiseArg {
+    /// Exact ranges.
+    None,
+    /// ABW-like structured light (0.5 mm, grazing dropouts).
+    Abw,
+    /// Perceptron-like time of flight (2 mm, mixed pixels).
+    Perceptron,
+}
+
+/// `marr db` actions.
+#[derive(Debug, Subcommand)]
+pub enum DbAction {
+    /// Add a CAD file or built-in part with all its representations (one transaction).
+    Add {
+        /// A mesh file or a built-in part name.
+        model: String,
+        /// Object name (default: part name or file stem).
+        #[arg(long)]
+        name: Option<String>,
+        /// Unit of the file's coordinates.
+        #[arg(long, value_enum)]
+        unit: Option<UnitArg>,
+    },
+    /// List the objects.
+    List,
+    /// Show one object.
+    Show {
+        /// Object name.
+        name: String,
+    },
+    /// Remove an object with its representations and views.
+    Remove {
+        /// Object name.
+        name: String,
+    },
+    /// List the built-in parts.
+    Parts,
 }
 
 /// What `marr bench` measures.

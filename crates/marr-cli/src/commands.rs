@@ -7,6 +7,7 @@ use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
 use std::path::Path;
 
 mod bench;
+mod cad;
 mod demo;
 mod features;
 
@@ -83,6 +84,57 @@ pub fn run(cli: Cli) -> Result<()> {
             json,
         } => bench::run(what, points, k, repeat, !no_peer, &python, json),
         Command::Demo { out, force, json } => demo::run(&out, force, json),
+        Command::Represent {
+            model,
+            egi,
+            egi_per_part,
+            gc,
+            edges,
+            decompose,
+            out,
+            force,
+            json,
+            unit,
+        } => cad::represent(
+            &model,
+            egi,
+            egi_per_part,
+            gc,
+            edges,
+            decompose,
+            &out,
+            force,
+            json,
+            unit,
+        ),
+        Command::Db { action, db, json } => cad::db(action, &db, json),
+        Command::Scan {
+            model,
+            sensor,
+            pose,
+            size,
+            spacing,
+            noise,
+            sigma,
+            seed,
+            out,
+            force,
+            json,
+            unit,
+        } => cad::scan(&cad::ScanArgs {
+            model,
+            sensor,
+            pose,
+            size,
+            spacing,
+            noise,
+            sigma,
+            seed,
+            out,
+            force,
+            json,
+            unit,
+        }),
     }
 }
 

@@ -31,3 +31,13 @@ pub fn pose_difference(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
     let d = a.inverse() * b;
     (d.rotation.angle(), d.translation.vector.norm())
 }
+
+/// A 4 x 4 matrix from row-major nested vectors (missing entries are zero).
+pub fn matrix4_from_rows(rows: &[Vec<f64>]) -> Matrix4<f64> {
+    Matrix4::from_fn(|r, c| {
+        rows.get(r)
+            .and_then(|row| row.get(c))
+            .copied()
+            .unwrap_or(0.0)
+    })
+}

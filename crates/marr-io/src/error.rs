@@ -107,6 +107,11 @@ impl IoError {
         location: Location,
         message: impl Into<String>,
     ) -> Self {
-        IoError::Parse { format, path: path.to_path_buf(), location, message: message.into() }
+        IoError::Parse {
+            format,
+            path: path.to_path_buf(),
+            location,
+            message: message.into(),
+        }
     }
 }

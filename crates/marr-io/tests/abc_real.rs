@@ -99,9 +99,7 @@ fn quadric_coefficients_describe_the_same_cylinder() {
     assert!((c.radius.unwrap() - 0.8819722e-3).abs() < 1e-12);
     assert!(c.z_axis.unwrap().cross(&Vector3::y()).norm() < 1e-12);
     let l = c.location.unwrap();
-    assert!(
-        (l.x - 0.0231470415124478).abs() < 1e-12 && (l.z + 0.00119672231111725).abs() < 1e-12
-    );
+    assert!((l.x - 0.0231470415124478).abs() < 1e-12 && (l.z + 0.00119672231111725).abs() < 1e-12);
 }
 
 #[test]

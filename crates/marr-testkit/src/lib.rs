@@ -27,9 +27,15 @@ pub fn data_path(rel: &str) -> Option<PathBuf> {
         return Some(p);
     }
     if std::env::var("MARR_REQUIRE_DATA").as_deref() == Ok("1") {
-        panic!("required test data missing: {} (MARR_REQUIRE_DATA=1)", p.display());
+        panic!(
+            "required test data missing: {} (MARR_REQUIRE_DATA=1)",
+            p.display()
+        );
     }
-    eprintln!("SKIP: test data not found: {} (set MARR_DATA_DIR or check ../shared/data)", p.display());
+    eprintln!(
+        "SKIP: test data not found: {} (set MARR_DATA_DIR or check ../shared/data)",
+        p.display()
+    );
     None
 }
 

@@ -4,5 +4,7 @@ pub mod curvature;
 pub mod db;
 pub mod demo;
 pub mod info;
+pub mod model;
 pub mod normals;
+pub mod represent;
 pub mod scan;

@@ -172,9 +172,10 @@ mod tests {
     #[test]
     fn maps_hit_their_ends() {
         assert_eq!(diverging(0.0), Rgb([255, 255, 255]));
-        let lo = turbo(0.0);
+        // The polynomial Turbo is dark at 0 (35, 23, 27) and blue soon after.
+        let lo = turbo(0.15);
         let hi = turbo(1.0);
-        assert!(lo[2] > lo[0], "turbo starts blue-ish: {lo:?}");
+        assert!(lo[2] > lo[0], "turbo is blue-ish near its start: {lo:?}");
         assert!(hi[0] > hi[2], "turbo ends red-ish: {hi:?}");
         assert_eq!(label_color(0), INVALID);
         assert_ne!(label_color(1), label_color(2));
@@ -185,4 +186,233 @@ mod tests {
         let (lo, hi) = robust_range(&[-1.0, 0.5, 2.0, f64::NAN], ColorMap::Diverging);
         assert_eq!(lo, -hi);
     }
+}
+
+/// An orthographic camera for drawing a mesh and 3D overlays into the same picture.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeshView {
+    /// Rotation taking model coordinates into the view frame (x right, y down, z away).
+    pub view_from_model: nalgebra::Rotation3<f64>,
+    /// Model-frame point at the picture centre.
+    pub center: nalgebra::Point3<f64>,
+    /// Pixels per metre.
+    pub scale: f64,
+    /// Picture width and height (pixels).
+    pub size: (u32, u32),
+}
+
+impl MeshView {
+    /// A view looking along the direction of least extent of `points` (so the picture shows
+    /// the largest silhouette), tilted a little so that depth reads, fitting the points into
+    /// `size` with a margin.
+    pub fn fit(points: &[nalgebra::Point3<f64>], size: (u32, u32)) -> Self {
+        let finite: Vec<_> = points
+            .iter()
+            .filter(|p| p.coords.iter().all(|c| c.is_finite()))
+            .collect();
+        let n = finite.len().max(1) as f64;
+        let c = finite
+            .iter()
+            .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+            / n;
+        let mut cov = nalgebra::Matrix3::zeros();
+        for p in &finite {
+            let d = p.coords - c;
+            cov += d * d.transpose();
+        }
+        let eig = nalgebra::SymmetricEigen::new(cov);
+        let mut idx = [0usize, 1, 2];
+        idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let x = eig.eigenvectors.column(idx[0]).into_owned();
+        let z = eig.eigenvectors.column(idx[2]).into_owned();
+        let y = z.cross(&x);
+        let base = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_rows(&[
+            x.transpose(),
+            y.transpose(),
+            z.transpose(),
+        ]));
+        let tilt = nalgebra::Rotation3::from_euler_angles(0.45, -0.35, 0.0);
+        let view_from_model = tilt * base;
+        let mut lo = nalgebra::Vector2::new(f64::INFINITY, f64::INFINITY);
+        let mut hi = -lo;
+        for p in &finite {
+            let q = view_from_model * (p.coords - c);
+            lo = lo.inf(&q.xy());
+            hi = hi.sup(&q.xy());
+        }
+        let ext = (hi - lo).map(|e| e.max(1e-12));
+        let scale = 0.9 * (size.0 as f64 / ext.x).min(size.1 as f64 / ext.y);
+        let mid = (lo + hi) / 2.0;
+        let center = nalgebra::Point3::from(
+            c + view_from_model.inverse() * nalgebra::Vector3::new(mid.x, mid.y, 0.0),
+        );
+        Self {
+            view_from_model,
+            center,
+            scale,
+            size,
+        }
+    }
+
+    /// Pixel coordinates and view depth of a model-frame point.
+    pub fn project(&self, p: &nalgebra::Point3<f64>) -> (f64, f64, f64) {
+        let q = self.view_from_model * (p - self.center);
+        (
+            self.size.0 as f64 / 2.0 + q.x * self.scale,
+            self.size.1 as f64 / 2.0 + q.y * self.scale,
+            q.z,
+        )
+    }
+}
+
+/// Renders a mesh with a depth buffer and Lambert shading (light from the viewer), faces
+/// tinted by `face_color` (e.g. by label); background white.
+pub fn render_mesh(
+    mesh: &marr_geom::TriangleMesh,
+    view: &MeshView,
+    face_color: impl Fn(usize) -> [u8; 3],
+) -> RgbImage {
+    let (w, h) = view.size;
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let mut depth = vec![f64::INFINITY; (w * h) as usize];
+    let eye = view.view_from_model.inverse() * nalgebra::Vector3::new(0.0, 0.0, -1.0);
+    for f in 0..mesh.faces.len() {
+        let tri = mesh.triangle(f);
+        let p: Vec<(f64, f64, f64)> = tri.iter().map(|v| view.project(v)).collect();
+        let n = mesh.face_cross(f);
+        let len = n.norm();
+        if len.is_nan() || len <= 0.0 {
+            continue;
+        }
+        let shade = 0.35 + 0.65 * (n / len).dot(&eye).abs();
+        let base = face_color(f);
+        let col = Rgb(base.map(|c| (c as f64 * shade).round().clamp(0.0, 255.0) as u8));
+        let (x0, x1) = (
+            p.iter().map(|q| q.0).fold(f64::INFINITY, f64::min),
+            p.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max),
+        );
+        let (y0, y1) = (
+            p.iter().map(|q| q.1).fold(f64::INFINITY, f64::min),
+            p.iter().map(|q| q.1).fold(f64::NEG_INFINITY, f64::max),
+        );
+        if !(x0.is_finite() && x1.is_finite() && y0.is_finite() && y1.is_finite()) {
+            continue;
+        }
+        let area = (p[1].0 - p[0].0) * (p[2].1 - p[0].1) - (p[2].0 - p[0].0) * (p[1].1 - p[0].1);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let (xs, xe) = (
+            x0.floor().max(0.0) as u32,
+            (x1.ceil() as i64).min(w as i64 - 1).max(-1),
+        );
+        let (ys, ye) = (
+            y0.floor().max(0.0) as u32,
+            (y1.ceil() as i64).min(h as i64 - 1).max(-1),
+        );
+        for y in ys as i64..=ye {
+            for x in xs as i64..=xe {
+                let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
+                let e = |a: (f64, f64, f64), b: (f64, f64, f64)| {
+                    (b.0 - a.0) * (py - a.1) - (px - a.0) * (b.1 - a.1)
+                };
+                let (w0, w1, w2) = (
+                    e(p[1], p[2]) / area,
+                    e(p[2], p[0]) / area,
+                    e(p[0], p[1]) / area,
+                );
+                if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                    continue;
+                }
+                let z = w0 * p[0].2 + w1 * p[1].2 + w2 * p[2].2;
+                let i = (y as u32 * w + x as u32) as usize;
+                if z < depth[i] {
+                    depth[i] = z;
+                    img.put_pixel(x as u32, y as u32, col);
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Draws a 3D polyline (model frame) over a picture made with the same view (2 px wide).
+pub fn draw_polyline(
+    img: &mut RgbImage,
+    view: &MeshView,
+    points: &[nalgebra::Point3<f64>],
+    color: [u8; 3],
+) {
+    let (w, h) = img.dimensions();
+    for pair in points.windows(2) {
+        let (a, b) = (view.project(&pair[0]), view.project(&pair[1]));
+        let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 100_000);
+        for s in 0..=steps {
+            let t = s as f64 / steps as f64;
+            let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+            for (dx, dy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+                let (px, py) = ((x + dx - 0.5).floor(), (y + dy - 0.5).floor());
+                if px >= 0.0 && py >= 0.0 && (px as u32) < w && (py as u32) < h {
+                    img.put_pixel(px as u32, py as u32, Rgb(color));
+                }
+            }
+        }
+    }
+}
+
+/// The two hemispheres of an extended Gaussian image side by side, seen from the oblique
+/// direction (1, 1, 1) (left) and from (-1, -1, -1) (right) so that the six axis directions
+/// all show; each cell is coloured by the square root of its weight (turbo), empty cells
+/// light grey, cell borders drawn thin. `cell_of` maps a unit direction to a cell index.
+pub fn egi_image(
+    weights: &[f64],
+    cell_of: impl Fn(&nalgebra::Vector3<f64>) -> Option<usize>,
+    radius_px: u32,
+) -> RgbImage {
+    let r = radius_px as f64;
+    let (w, h) = (4 * radius_px + 12, 2 * radius_px + 8);
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let max = weights
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    let mut cells = vec![None; (w * h) as usize];
+    for (side, cx) in [(1.0, r + 4.0), (-1.0, 3.0 * r + 8.0)] {
+        // View frame: z toward the viewer along side * (1, 1, 1), x to the right, y up.
+        let z = nalgebra::Vector3::new(1.0, 1.0, 1.0).normalize() * side;
+        let x = nalgebra::Vector3::z().cross(&z).normalize();
+        let y = z.cross(&x);
+        let cy = r + 4.0;
+        for py in 0..h {
+            for px in 0..w {
+                let (u, v) = ((px as f64 + 0.5 - cx) / r, (cy - py as f64 - 0.5) / r);
+                let d2 = u * u + v * v;
+                if d2 > 1.0 {
+                    continue;
+                }
+                let dir = x * u + y * v + z * (1.0 - d2).sqrt();
+                cells[(py * w + px) as usize] = cell_of(&dir);
+            }
+        }
+    }
+    for py in 0..h {
+        for px in 0..w {
+            let Some(c) = cells[(py * w + px) as usize] else {
+                continue;
+            };
+            let border = (px + 1 < w && cells[(py * w + px + 1) as usize].is_some_and(|d| d != c))
+                || (py + 1 < h && cells[((py + 1) * w + px) as usize].is_some_and(|d| d != c));
+            let v = weights.get(c).copied().unwrap_or(0.0);
+            let col = if border {
+                Rgb([120, 120, 120])
+            } else if v > 0.0 && max > 0.0 {
+                turbo(0.15 + 0.85 * (v / max).sqrt())
+            } else {
+                Rgb([225, 225, 225])
+            };
+            img.put_pixel(px, py, col);
+        }
+    }
+    img
 }

@@ -340,8 +340,7 @@ pub fn coons(
         && meet(&b[nu - 1], &r[0])
         && meet(&t[0], &l[nv - 1])
         && meet(&t[nu - 1], &r[nv - 1]);
-    if !corners_meet
-    {
+    if !corners_meet {
         return Err(bad("boundary corners do not meet"));
     }
     let greville = |c: &NurbsCurve| -> Vec<f64> {

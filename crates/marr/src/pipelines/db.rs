@@ -11,9 +11,9 @@
 //! error.
 
 use marr_geom::TriangleMesh;
-use marr_io::{Geometry, LengthUnit, ReadOptions};
+use marr_io::LengthUnit;
 use marr_recognize::db::{
-    sha256_hex, DbError, ModelDb, ModelStore, NewObject, NewRepresentation, ObjectId, ObjectRecord,
+    DbError, ModelDb, ModelStore, NewObject, NewRepresentation, ObjectId, ObjectRecord,
     ObjectSource, ObjectSummary, RepresentationData,
 };
 use marr_represent::decompose::{decompose_mesh, DecomposeParams};
@@ -215,89 +215,46 @@ struct Model {
 }
 
 fn load_model(name_or_path: &str, params: &DbAddParams) -> Result<Model, DbPipelineError> {
-    let path = Path::new(name_or_path);
-    if path.is_file() {
-        let bytes = std::fs::read(path).map_err(|source| marr_io::IoError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let opts = ReadOptions {
-            unit: params.unit,
-            ..Default::default()
-        };
-        let doc = marr_io::read_bytes(&bytes, path, &opts)?;
-        let format = doc
-            .meta
-            .format
-            .map_or_else(|| "unknown".to_string(), |f| f.name().to_string());
-        let unit = doc
-            .meta
-            .unit
-            .or(params.unit)
-            .unwrap_or(LengthUnit::Metre)
-            .name()
-            .to_string();
-        let mesh = match doc.geometry {
-            Geometry::Mesh(m) => m,
-            other => {
-                return Err(DbPipelineError::NotAMesh {
-                    path: path.to_path_buf(),
-                    kind: other.kind().to_string(),
-                })
+    use crate::pipelines::model::{self, ModelError, ModelSource};
+    let loaded = model::load_model(name_or_path, params.unit).map_err(|e| match e {
+        ModelError::Io(e) => DbPipelineError::Io(e),
+        ModelError::NotAMesh { path, kind } => DbPipelineError::NotAMesh { path, kind },
+        ModelError::UnknownPart { name, known } => DbPipelineError::UnknownPart { name, known },
+        ModelError::Part { name, source } => DbPipelineError::Part { name, source },
+    })?;
+    let source = match &loaded.source {
+        ModelSource::File {
+            path,
+            format,
+            sha256,
+            size_bytes,
+        } => ObjectSource::CadFile {
+            path: std::fs::canonicalize(path)
+                .unwrap_or_else(|_| path.clone())
+                .display()
+                .to_string(),
+            sha256: sha256.clone(),
+            size_bytes: *size_bytes,
+            format: format.clone(),
+        },
+        ModelSource::Part { name } => {
+            let spec = marr_sim::parts::by_name(name);
+            ObjectSource::Part {
+                part: name.clone(),
+                params: serde_json::json!({
+                    "library_defaults": true,
+                    "spec": spec.as_ref().and_then(|s| serde_json::to_value(s).ok()),
+                    "surfaces": loaded.part_surfaces.len(),
+                }),
             }
-        };
-        let shown = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
-        return Ok(Model {
-            mesh,
-            source: ObjectSource::CadFile {
-                path: shown.display().to_string(),
-                sha256: sha256_hex(&bytes),
-                size_bytes: bytes.len() as u64,
-                format,
-            },
-            unit,
-            default_name: path
-                .file_stem()
-                .map_or_else(|| name_or_path.to_string(), |s| s.to_string_lossy().into()),
-        });
-    }
-    match marr_sim::parts::by_name(name_or_path) {
-        Some(spec) => {
-            let part = spec.build().map_err(|source| DbPipelineError::Part {
-                name: name_or_path.to_string(),
-                source,
-            })?;
-            Ok(Model {
-                mesh: part.mesh,
-                source: ObjectSource::Part {
-                    part: name_or_path.to_string(),
-                    // `PartSpec` has no serde form yet; its Debug text names every field.
-                    params: serde_json::json!({
-                        "library_defaults": true,
-                        "spec": format!("{spec:?}"),
-                        "genus": part.genus,
-                        "surfaces": part.surfaces.len(),
-                    }),
-                },
-                unit: "m".into(),
-                default_name: name_or_path.to_string(),
-            })
         }
-        None if path.extension().is_some() || name_or_path.contains(std::path::MAIN_SEPARATOR) => {
-            Err(marr_io::IoError::Io {
-                path: path.to_path_buf(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-            }
-            .into())
-        }
-        None => Err(DbPipelineError::UnknownPart {
-            name: name_or_path.to_string(),
-            known: marr_sim::parts::names()
-                .into_iter()
-                .map(String::from)
-                .collect(),
-        }),
-    }
+    };
+    Ok(Model {
+        unit: loaded.unit.name().to_string(),
+        default_name: loaded.name.clone(),
+        mesh: loaded.mesh,
+        source,
+    })
 }
 
 /// Summary statistics of finite values.

@@ -1,0 +1,396 @@
+//! `marr represent` and `marr db`: CAD models, their representations and the model database.
+
+use crate::args::{DbAction, UnitArg};
+use crate::progress::Stage;
+use anyhow::{bail, Context, Result};
+use marr::pipelines::db::{add_part_or_file, list, remove, show, DbAddParams};
+use marr::pipelines::model::load_model;
+use marr::pipelines::represent::{represent as build, RepresentRequest};
+use std::path::Path;
+
+/// `marr represent`.
+pub fn represent(
+    model: &str,
+    egi: Option<usize>,
+    egi_per_part: bool,
+    gc: bool,
+    edges: bool,
+    decompose: bool,
+    out: &Path,
+    force: bool,
+    json: bool,
+    unit: Option<UnitArg>,
+) -> Result<()> {
+    let any = egi.is_some() || gc || edges || decompose;
+    let req = if any {
+        RepresentRequest {
+            egi_level: egi,
+            egi_per_part,
+            gc,
+            edges,
+            decompose,
+            ..Default::default()
+        }
+    } else {
+        RepresentRequest {
+            egi_per_part,
+            decompose: true,
+            ..Default::default()
+        }
+    };
+    if out.exists() && !out.is_dir() {
+        bail!("{}: exists and is not a directory", out.display());
+    }
+    let loaded = load_model(model, unit.map(|u| u.unit()))?;
+    let stage = Stage::start(&format!("representing {}", loaded.name), json);
+    let r = build(&loaded.name, &loaded.mesh, &req);
+    stage.finish();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut files: Vec<(String, String)> = vec![(
+        "summary.json".into(),
+        serde_json::to_string_pretty(&r.summary)?,
+    )];
+    if let Some(e) = &r.egi {
+        files.push(("egi.json".into(), serde_json::to_string(e)?));
+    }
+    if !r.part_egis.is_empty() {
+        files.push((
+            "egi_parts.json".into(),
+            serde_json::to_string(&r.part_egis)?,
+        ));
+    }
+    if let Some(e) = &r.edges {
+        files.push(("edges.json".into(), serde_json::to_string(e)?));
+    }
+    if let Some(g) = &r.gc {
+        files.push(("gc.json".into(), serde_json::to_string(g)?));
+    }
+    if let Some(p) = &r.parts {
+        files.push(("parts.json".into(), serde_json::to_string(p)?));
+    }
+    let all: Vec<std::path::PathBuf> = files
+        .iter()
+        .map(|(f, _)| out.join(f))
+        .chain(r.pictures.iter().map(|p| out.join(&p.file)))
+        .collect();
+    if !force {
+        if let Some(p) = all.iter().find(|p| p.exists()) {
+            bail!(
+                "{}: exists; refusing to overwrite (pass --force)",
+                p.display()
+            );
+        }
+    }
+    for (f, text) in &files {
+        std::fs::write(out.join(f), text).with_context(|| format!("writing {f}"))?;
+    }
+    for p in &r.pictures {
+        marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
+    }
+    let s = &r.summary;
+    if json {
+        println!("{}", serde_json::to_string_pretty(s)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} vertices, {} faces, area {:.6} m^2, {}",
+        s.model,
+        s.vertices,
+        s.faces,
+        s.area_m2,
+        if s.watertight {
+            "watertight"
+        } else {
+            "not watertight"
+        }
+    );
+    if let Some(e) = &s.egi {
+        println!(
+            "  EGI level {} ({} cells): mass {:.6} m^2, |centroid|/mass {:.2e}, 90% of the area in {} cells{}",
+            e.level,
+            e.cells,
+            e.total_mass_m2,
+            e.centroid_rel,
+            e.cells_for_90_percent,
+            if e.per_part > 0 { format!(", {} part EGIs", e.per_part) } else { String::new() }
+        );
+    }
+    if let Some(e) = &s.edges {
+        println!(
+            "  edges: {} ({} convex, {} concave), {:.4} m in {} chains",
+            e.edges, e.convex, e.concave, e.length_m, e.chains
+        );
+    }
+    if let Some(g) = &s.gc {
+        let segs: Vec<String> = g
+            .lengths_m
+            .iter()
+            .zip(&g.mean_radius_m)
+            .map(|(l, r)| format!("{:.4} m long, r {:.4} m", l, r))
+            .collect();
+        println!(
+            "  generalized cylinders: {} segments ({}), {} splits",
+            g.segments,
+            segs.join("; "),
+            g.splits
+        );
+    }
+    if let Some(p) = &s.parts {
+        println!("  parts: {} with {} adjacencies", p.parts, p.adjacencies);
+    }
+    for (what, why) in &s.failures {
+        println!("  {what}: not built ({why})");
+    }
+    println!(
+        "wrote {} files and {} pictures to {}",
+        files.len(),
+        r.pictures.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// `marr db ...`.
+pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
+    match action {
+        DbAction::Add { model, name, unit } => {
+            let params = DbAddParams {
+                name,
+                unit: unit.map(|u| u.unit()),
+                ..Default::default()
+            };
+            let stage = Stage::start(&format!("adding {model}"), json);
+            let r = add_part_or_file(db, &model, &params)?;
+            stage.finish();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                let kinds: Vec<&str> = r.representations.iter().map(|s| s.kind.as_str()).collect();
+                println!(
+                    "added {} ({}, {} vertices, {} triangles) to {} in {:.2} s: {}",
+                    r.name,
+                    r.kind,
+                    r.vertex_count,
+                    r.triangle_count,
+                    db.display(),
+                    r.seconds,
+                    kinds.join(", ")
+                );
+                for s in &r.skipped {
+                    println!("  skipped {}: {}", s.kind, s.reason);
+                }
+            }
+        }
+        DbAction::List => {
+            let objects = list(db)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&objects)?);
+            } else if objects.is_empty() {
+                println!("{}: no objects", db.display());
+            } else {
+                for o in &objects {
+                    println!("{}", serde_json::to_string(o)?);
+                }
+            }
+        }
+        DbAction::Show { name } => {
+            let rec = show(db, &name)?;
+            println!("{}", serde_json::to_string_pretty(&rec)?);
+        }
+        DbAction::Remove { name } => {
+            let r = remove(db, &name)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "removed {} with {} representations and {} views",
+                    r.name, r.representations, r.views
+                );
+            }
+        }
+        DbAction::Parts => {
+            let names = marr::sim::parts::names();
+            if json {
+                println!("{}", serde_json::to_string(&names)?);
+            } else {
+                println!("{}", names.join("\n"));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The flags of `marr scan`.
+pub struct ScanArgs {
+    pub model: String,
+    pub sensor: crate::args::SensorArg,
+    pub pose: Option<String>,
+    pub size: Option<String>,
+    pub spacing: Option<f64>,
+    pub noise: crate::args::NoiseArg,
+    pub sigma: Option<f64>,
+    pub seed: u64,
+    pub out: std::path::PathBuf,
+    pub force: bool,
+    pub json: bool,
+    pub unit: Option<UnitArg>,
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .context("--size must look like 640x480")?;
+    let (w, h): (usize, usize) = (w.trim().parse()?, h.trim().parse()?);
+    if w == 0 || h == 0 || w * h > 64_000_000 {
+        bail!("--size {w}x{h}: each side must be positive and the image at most 64 Mpixel");
+    }
+    Ok((w, h))
+}
+
+fn parse_pose(s: &str, bounds: &marr::geom::Aabb) -> Result<marr::geom::Isometry3<f64>> {
+    use marr::geom::{Point3, Vector3};
+    let p = Path::new(s);
+    if p.exists() {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+        let rows = v.get("world_from_sensor").unwrap_or(&v);
+        let m: Vec<Vec<f64>> = serde_json::from_value(rows.clone())
+            .with_context(|| format!("{}: expected a 4x4 matrix (list of 4 rows)", p.display()))?;
+        if m.len() != 4 || m.iter().any(|r| r.len() != 4) {
+            bail!("{}: expected a 4x4 matrix", p.display());
+        }
+        let mat = marr::geom::transform::matrix4_from_rows(&m);
+        return marr::geom::transform::isometry_from_matrix(&mat).with_context(|| {
+            format!(
+                "{}: not a rigid transform (last row 0 0 0 1, proper rotation)",
+                p.display()
+            )
+        });
+    }
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--pose {s:?}: neither a file nor AZIMUTH,ELEVATION,DISTANCE"))?;
+    let [az, el, d] = v[..] else {
+        bail!("--pose needs three numbers AZIMUTH,ELEVATION,DISTANCE")
+    };
+    if !(d.is_finite() && d > 0.0) {
+        bail!("--pose distance must be positive metres, got {d}");
+    }
+    let (az, el) = (az.to_radians(), el.to_radians());
+    let c = bounds.center();
+    let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+    let eye = Point3::from(c.coords + dir * d);
+    let up = if el.cos().abs() < 1e-6 {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    Ok(marr::sim::analytic::look_at(&eye, &c, &up))
+}
+
+/// `marr scan`.
+pub fn scan(a: &ScanArgs) -> Result<()> {
+    use crate::args::{NoiseArg, SensorArg};
+    use marr::pipelines::scan::{scan_mesh, write_scan, ScanRequest};
+    use marr::sim::sensor::{NoiseModel, SimSensor, TriangulationSensor};
+    let labels = {
+        let stem = a
+            .out
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scan".into());
+        a.out.with_file_name(format!("{stem}_labels.png"))
+    };
+    for p in [&a.out, &labels] {
+        super::check_output(p, a.force)?;
+    }
+    let loaded = load_model(&a.model, a.unit.map(|u| u.unit()))?;
+    let bounds = loaded
+        .mesh
+        .bounding_box()
+        .context("the model has no finite vertex")?;
+    let (w, h) = match &a.size {
+        Some(s) => parse_size(s)?,
+        None if a.sensor == SensorArg::Triangulation => (256, 256),
+        None => (640, 480),
+    };
+    let sensor = match a.sensor {
+        SensorArg::Pinhole => {
+            let s = w as f64 / 640.0;
+            let k = marr::geom::PinholeIntrinsics {
+                fx: 525.0 * s,
+                fy: 525.0 * s,
+                cx: (w as f64 - 1.0) / 2.0,
+                cy: (h as f64 - 1.0) / 2.0,
+            };
+            SimSensor::Pinhole {
+                intrinsics: k,
+                width: w,
+                height: h,
+            }
+        }
+        SensorArg::Ortho => {
+            let ext = bounds.extent();
+            let sp = a
+                .spacing
+                .unwrap_or(1.1 * ext.x.max(ext.y).max(ext.z) / (w.min(h) as f64));
+            if !(sp.is_finite() && sp > 0.0) {
+                bail!("--spacing must be positive metres");
+            }
+            SimSensor::Orthographic {
+                x0: 0.0,
+                y0: 0.0,
+                dx: sp,
+                dy: sp,
+                width: w,
+                height: h,
+            }
+        }
+        SensorArg::Triangulation => SimSensor::Triangulation(TriangulationSensor {
+            width: w,
+            height: h,
+            ..Default::default()
+        }),
+    };
+    let mut noise = match a.noise {
+        NoiseArg::None => NoiseModel::default(),
+        NoiseArg::Abw => NoiseModel::abw_like(a.seed),
+        NoiseArg::Perceptron => NoiseModel::perceptron_like(a.seed),
+    };
+    noise.seed = a.seed;
+    if let Some(s) = a.sigma {
+        if !(s.is_finite() && s >= 0.0) {
+            bail!("--sigma must be non-negative metres");
+        }
+        noise.gaussian_sigma_m = s;
+    }
+    let world_from_sensor = a
+        .pose
+        .as_deref()
+        .map(|p| parse_pose(p, &bounds))
+        .transpose()?;
+    let req = ScanRequest {
+        sensor,
+        world_from_sensor,
+        noise,
+    };
+    let stage = Stage::start(&format!("scanning {}", loaded.name), a.json);
+    let out = scan_mesh(&loaded.mesh, &req)?;
+    stage.finish();
+    write_scan(&out, &a.out, &labels, a.force)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&out.summary)?);
+    } else {
+        let s = &out.summary;
+        println!(
+            "{}: {} x {} {} scan, {} valid pixels ({} dropouts, {} mixed, {} shadowed) in {:.3} s -> {} and {}",
+            loaded.name, s.width, s.height, s.sensor, s.valid, s.grazing_dropouts, s.mixed, s.camera_shadows,
+            s.build_seconds + s.scan_seconds, a.out.display(), labels.display()
+        );
+    }
+    Ok(())
+}
