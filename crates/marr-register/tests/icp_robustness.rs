@@ -50,7 +50,7 @@ fn patch_mesh(n: usize) -> TriangleMesh {
             faces.push([a, d, b]);
         }
     }
-    TriangleMesh::try_new(c.points, faces).unwrap()
+    TriangleMesh::try_new(c.points, faces).expect("grid mesh is valid")
 }
 
 fn moved(c: &PointCloud, m: &Isometry3<f64>) -> PointCloud {
