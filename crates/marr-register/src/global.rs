@@ -9,7 +9,7 @@
 //!    has them, else [`GlobalParams::normal_orientation`]) and FPFH descriptors computed
 //!    ([`GlobalParams::fpfh`]; [`marr_features::descriptors`]);
 //! 2. each source descriptor is matched to its nearest target descriptor in the 33-D feature
-//!    space (k-d tree, `kiddo`), optionally kept only when the match is mutual
+//!    space (exhaustive `f32` search), optionally kept only when the match is mutual
 //!    ([`CorrespondenceRule`]);
 //! 3. RANSAC ([`ransac_on_correspondences`]): samples of [`RansacParams::sample_size`]
 //!    correspondences are rejected unless every pair of edges agrees in length to
@@ -34,7 +34,6 @@
 
 use crate::icp::{register_icp, IcpParams, IcpResult, IcpTarget};
 use crate::RegisterError;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use marr_features::descriptors::{compute_fpfh, FpfhParams, FPFH_BINS};
 use marr_features::normals::{estimate_normals, Neighborhood, NormalParams, Orientation};
 use marr_geom::filters::{voxel_downsample, VoxelParams};
@@ -348,34 +347,47 @@ pub fn prepare_features(
     Ok(out)
 }
 
-fn feature_tree(
-    desc: &[[f64; FPFH_BINS]],
-) -> Result<ImmutableKdTree<f32, FPFH_BINS>, RegisterError> {
-    let data: Vec<[f32; FPFH_BINS]> = desc
-        .iter()
-        .map(|d| std::array::from_fn(|b| d[b] as f32))
-        .collect();
-    ImmutableKdTree::new_from_slice(&data).map_err(|e| RegisterError::InvalidParameter {
-        name: "descriptors",
-        reason: format!("cannot index the descriptors: {e:?}"),
-    })
+/// Descriptors as `f32` rows padded to a multiple of 8 lanes (vectorises well).
+const PADDED: usize = 40;
+
+fn to_f32(desc: &[[f64; FPFH_BINS]]) -> Vec<[f32; PADDED]> {
+    desc.iter()
+        .map(|d| std::array::from_fn(|b| if b < FPFH_BINS { d[b] as f32 } else { 0.0 }))
+        .collect()
 }
 
-fn nearest_all(tree: &ImmutableKdTree<f32, FPFH_BINS>, queries: &[[f64; FPFH_BINS]]) -> Vec<u32> {
+/// Index of the nearest row of `data` to every query, by exhaustive search: in 33
+/// dimensions a k-d tree prunes little (measured on the bunny pair, 3,333 x 3,477
+/// descriptors both ways, on a loaded 2-core machine: kiddo 172 ms, this loop 114-214 ms;
+/// no clear winner, and this one has no build step and deterministic ties). Ties go to the
+/// lower index.
+fn nearest_all(data: &[[f32; PADDED]], queries: &[[f32; PADDED]]) -> Vec<u32> {
     queries
         .par_iter()
-        .map(|d| {
-            let q: [f32; FPFH_BINS] = std::array::from_fn(|b| d[b] as f32);
-            tree.query(&q)
-                .nearest_one::<SquaredEuclidean<f32>>()
-                .execute()
-                .item as u32
+        .map(|q| {
+            let mut best = f32::INFINITY;
+            let mut arg = 0u32;
+            for (k, row) in data.iter().enumerate() {
+                let mut acc = [0.0f32; 8];
+                for c in 0..PADDED / 8 {
+                    for l in 0..8 {
+                        let d = q[c * 8 + l] - row[c * 8 + l];
+                        acc[l] += d * d;
+                    }
+                }
+                let dist = acc.iter().sum::<f32>();
+                if dist < best {
+                    best = dist;
+                    arg = k as u32;
+                }
+            }
+            arg
         })
         .collect()
 }
 
 /// Feature correspondences `(source index, target index)` between two descriptor sets, by
-/// nearest neighbour in descriptor space (k-d tree over `f32` copies of the descriptors),
+/// nearest neighbour in descriptor space (exhaustive search over `f32` copies of the descriptors),
 /// in source order.
 ///
 /// # Errors
@@ -392,8 +404,8 @@ pub fn match_features(
             got: source.len().min(target.len()),
         });
     }
-    let t_tree = feature_tree(target)?;
-    let s_to_t = nearest_all(&t_tree, source);
+    let (src32, tgt32) = (to_f32(source), to_f32(target));
+    let s_to_t = nearest_all(&tgt32, &src32);
     let pairs = match rule {
         CorrespondenceRule::Nearest => s_to_t
             .iter()
@@ -401,8 +413,7 @@ pub fn match_features(
             .map(|(s, &t)| (s as u32, t))
             .collect(),
         CorrespondenceRule::Mutual => {
-            let s_tree = feature_tree(source)?;
-            let t_to_s = nearest_all(&s_tree, target);
+            let t_to_s = nearest_all(&src32, &tgt32);
             s_to_t
                 .iter()
                 .enumerate()
