@@ -31,6 +31,7 @@
 //! [`IcpResult::inlier_fraction`] their share of the finite source points (Open3D's
 //! `fitness`), both re-measured after the last update.
 
+pub mod bench;
 mod estimate;
 
 pub use estimate::{Pair, MIN_CONDITION};
@@ -258,8 +259,14 @@ impl IcpParams {
             ));
         }
         for (name, v) in [
-            ("min_increment_rotation_rad", self.min_increment_rotation_rad),
-            ("min_increment_translation_m", self.min_increment_translation_m),
+            (
+                "min_increment_rotation_rad",
+                self.min_increment_rotation_rad,
+            ),
+            (
+                "min_increment_translation_m",
+                self.min_increment_translation_m,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(name, format!("{v} is not a non-negative number")));

@@ -6,5 +6,6 @@ pub mod demo;
 pub mod info;
 pub mod model;
 pub mod normals;
+pub mod register;
 pub mod represent;
 pub mod scan;
