@@ -392,8 +392,16 @@ impl IcpResult {
     }
 }
 
+/// A k-d tree over `f32` copies of the finite target points (half the memory traffic of
+/// `f64`; ~1e-8 m resolution at bunny scale), with the original index of each item. The
+/// match's distance is recomputed in `f64`.
+struct CloudIndex {
+    tree: kiddo::ImmutableKdTree<f32, 3>,
+    original: Vec<u32>,
+}
+
 enum Index {
-    Cloud(KdIndex),
+    Cloud(CloudIndex),
     Mesh(MeshDistance),
 }
 
@@ -430,7 +438,28 @@ impl IcpTarget {
     /// [`RegisterError::Geom`] for inconsistent attribute arrays or no finite point.
     pub fn from_cloud(cloud: &PointCloud) -> Result<Self, RegisterError> {
         cloud.validate()?;
-        let index = KdIndex::build(&cloud.points)?;
+        let mut coords = Vec::with_capacity(cloud.len());
+        let mut original = Vec::with_capacity(cloud.len());
+        for (i, p) in cloud.points.iter().enumerate() {
+            if finite_point(p) && p.coords.iter().all(|v| v.abs() < 1e30) {
+                coords.push([p.x as f32, p.y as f32, p.z as f32]);
+                original.push(i as u32);
+            }
+        }
+        if coords.is_empty() {
+            return Err(RegisterError::NotEnoughPoints {
+                what: "ICP target (finite points)",
+                need: 1,
+                got: 0,
+            });
+        }
+        let tree = kiddo::ImmutableKdTree::new_from_slice(&coords).map_err(|e| {
+            RegisterError::InvalidParameter {
+                name: "target",
+                reason: format!("k-d tree build failed: {e:?}"),
+            }
+        })?;
+        let index = CloudIndex { tree, original };
         Ok(Self {
             index: Index::Cloud(index),
             points: cloud.points.clone(),
@@ -472,16 +501,22 @@ impl IcpTarget {
     ) -> Option<(Point3<f64>, Vector3<f64>, f64)> {
         match &self.index {
             Index::Cloud(kd) => {
-                let nb = kd.nearest(q);
-                if nb.dist_sq.is_nan() || nb.dist_sq > max_distance_m * max_distance_m {
+                let r = kd
+                    .tree
+                    .query(&[q.x as f32, q.y as f32, q.z as f32])
+                    .nearest_one::<kiddo::SquaredEuclidean<f32>>()
+                    .execute();
+                let i = *kd.original.get(r.item as usize)? as usize;
+                let p = *self.points.get(i)?;
+                let dist_sq = (p - q).norm_squared();
+                if dist_sq.is_nan() || dist_sq > max_distance_m * max_distance_m {
                     return None;
                 }
-                let p = *self.points.get(nb.index)?;
                 let n = match &self.normals {
-                    Some(ns) => ns.get(nb.index).copied().unwrap_or(NAN3),
+                    Some(ns) => ns.get(i).copied().unwrap_or(NAN3),
                     None => NAN3,
                 };
-                Some((p, n, nb.dist_sq))
+                Some((p, n, dist_sq))
             }
             Index::Mesh(bvh) => bvh
                 .closest(q, max_distance_m)
