@@ -252,9 +252,30 @@ fn demo_meets_its_accuracy_on_the_analytic_scene() {
         "curvature.ply",
         "hk_classes.png",
         "depth.png",
+        "models.sqlite",
+        "clutter.pcd",
+        "clutter_segments.png",
+        "stepped-shaft_egi.png",
+        "stepped-shaft_gc.png",
     ] {
         assert!(dir.join(f).exists(), "{f} written");
     }
+    let cad = &v["cad"];
+    assert_eq!(
+        cad["database"].as_array().unwrap().len(),
+        8,
+        "8 parts in the database"
+    );
+    let (c, g) = (
+        cad["correctly_detected"].as_u64().unwrap(),
+        cad["gt_regions"].as_u64().unwrap(),
+    );
+    // Measured 2026-12-13, seed 3: 9 of 10 surfaces correctly detected at T = 0.8.
+    assert!(
+        g >= 8 && c * 10 >= g * 7,
+        "segmentation of the cluttered scan: {c}/{g}"
+    );
+    let v = &v["analytic"];
     for p in v["patches"].as_array().unwrap() {
         let name = p["patch"].as_str().unwrap();
         let hk = p["hk_accuracy"].as_f64().unwrap();
@@ -266,4 +287,124 @@ fn demo_meets_its_accuracy_on_the_analytic_scene() {
             "{name}: median normal error {n} deg (measured < 1.0)"
         );
     }
+}
+
+#[test]
+fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
+    let dir = temp_dir("cli-cad");
+    let pcd = dir.join("bh.pcd");
+    let v = json(&[
+        "scan",
+        "block-holes",
+        "--out",
+        s(&pcd),
+        "--noise",
+        "abw",
+        "--json",
+    ]);
+    assert!(
+        v["valid"].as_u64().unwrap() > 10_000,
+        "the part fills part of the view: {v}"
+    );
+    assert!(dir.join("bh_labels.png").exists());
+    let err = fails(&["scan", "block-holes", "--out", s(&pcd)]);
+    assert!(err.contains("refusing to overwrite"), "{err}");
+    let info = json(&["info", s(&pcd), "--json"]);
+    assert_eq!(
+        (info["width"].as_u64(), info["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    let v = json(&[
+        "scan",
+        "torus",
+        "--sensor",
+        "triangulation",
+        "--pose",
+        "30,60,0.5",
+        "--out",
+        s(&dir.join("t.pcd")),
+        "--json",
+    ]);
+    assert_eq!(v["sensor"], "scanner");
+    let err = fails(&["scan", "no-such-part", "--out", s(&dir.join("x.pcd"))]);
+    assert!(err.contains("block-holes"), "lists the known parts: {err}");
+
+    let rep = dir.join("rep");
+    let v = json(&[
+        "represent",
+        "stepped-shaft",
+        "--egi",
+        "2",
+        "--gc",
+        "--edges",
+        "--out",
+        s(&rep),
+        "--json",
+    ]);
+    assert_eq!(v["egi"]["cells"], 320, "level 2 has 20 * 4^2 cells");
+    let area = v["area_m2"].as_f64().unwrap();
+    assert!(
+        (v["egi"]["total_mass_m2"].as_f64().unwrap() - area).abs() < 1e-9 * area,
+        "EGI mass = area"
+    );
+    assert!(v["gc"]["segments"].as_u64().unwrap() >= 1);
+    for f in [
+        "egi.png",
+        "gc.png",
+        "edges.png",
+        "model.png",
+        "egi.json",
+        "gc.json",
+        "summary.json",
+    ] {
+        assert!(rep.join(f).exists(), "{f} written");
+    }
+    let Some(stl) = data_path("trimesh-cad-parts/featuretype.STL") else {
+        return;
+    };
+    let v = json(&[
+        "represent",
+        s(&stl),
+        "--unit",
+        "in",
+        "--edges",
+        "--out",
+        s(&dir.join("ft")),
+        "--json",
+    ]);
+    assert_eq!(
+        v["watertight"], true,
+        "featuretype closes after the tolerance weld"
+    );
+
+    let db = dir.join("m.sqlite");
+    ok(&["db", "add", "block-holes", "--db", s(&db)]);
+    let v = json(&[
+        "db",
+        "add",
+        s(&stl),
+        "--unit",
+        "in",
+        "--db",
+        s(&db),
+        "--json",
+    ]);
+    assert_eq!(v["triangle_count"], 3476);
+    let err = fails(&["db", "add", "block-holes", "--db", s(&db)]);
+    assert!(
+        err.contains("block-holes"),
+        "duplicate names are refused: {err}"
+    );
+    let list = json(&["db", "list", "--db", s(&db), "--json"]);
+    assert_eq!(list.as_array().unwrap().len(), 2);
+    let shown = json(&["db", "show", "featuretype", "--db", s(&db)]);
+    assert!(shown.to_string().contains("egi"), "{shown}");
+    ok(&["db", "remove", "featuretype", "--db", s(&db)]);
+    let list = json(&["db", "list", "--db", s(&db), "--json"]);
+    assert_eq!(list.as_array().unwrap().len(), 1);
+    let err = fails(&["db", "list", "--db", s(&stl)]);
+    assert!(
+        err.contains("featuretype.STL"),
+        "a non-database file is refused by name: {err}"
+    );
 }

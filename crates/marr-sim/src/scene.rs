@@ -488,7 +488,9 @@ pub fn random_cluttered_scene_with(
                 .map(|&(x, y, r)| x.abs().max(y.abs()) + r)
                 .fold(params.region_half_extent_m, f64::max)
                 + m;
-            let table = primitives::rectangle(-half, half, -half, half, 0.0);
+            let mut table = primitives::rectangle(-half, half, -half, half, 0.0);
+            // The table top is one planar surface (label 1), not one surface per triangle.
+            table.face_labels = Some(vec![1; table.faces.len()]);
             let id = n as u32 + 1;
             scene.add_part(&table, Isometry3::identity(), id)?;
             Some(id)

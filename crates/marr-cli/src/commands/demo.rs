@@ -11,7 +11,14 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         bail!("{}: exists and is not a directory", out.display());
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let files = ["index.html", "summary.json", "scene.pcd", "curvature.ply"];
+    let files = [
+        "index.html",
+        "summary.json",
+        "scene.pcd",
+        "curvature.ply",
+        "models.sqlite",
+        "clutter.pcd",
+    ];
     if !force {
         for f in files {
             if out.join(f).exists() {
@@ -25,6 +32,29 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     let stage = crate::progress::Stage::start("simulating and analysing the demo scene", json);
     let result = run_demo(&DemoParams::default())?;
     stage.finish();
+    let db = out.join("models.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let p = out.join(format!("models.sqlite{suffix}"));
+        if p.exists() {
+            std::fs::remove_file(&p).with_context(|| format!("replacing {}", p.display()))?;
+        }
+    }
+    let stage =
+        crate::progress::Stage::start("building the model database and the cluttered scan", json);
+    let cad = marr::pipelines::cad_demo::run_cad_demo(&db, &Default::default())?;
+    stage.finish();
+    for p in &cad.pictures {
+        marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
+    }
+    io::write_path(
+        &Document::new(Geometry::Range(cad.scan.clone())),
+        &out.join("clutter.pcd"),
+        &WriteOptions {
+            overwrite: force,
+            ..Default::default()
+        },
+    )?;
+    let html = marr::pipelines::demo::demo_html(&result.report, &result.pictures, Some(&cad));
     for p in &result.pictures {
         marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
     }
@@ -46,9 +76,12 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         &out.join("curvature.ply"),
         &wo,
     )?;
-    let summary = serde_json::to_string_pretty(&result.report)?;
+    let summary = serde_json::to_string_pretty(&serde_json::json!({
+        "analytic": &result.report,
+        "cad": &cad.report,
+    }))?;
     std::fs::write(out.join("summary.json"), &summary)?;
-    std::fs::write(out.join("index.html"), &result.html)?;
+    std::fs::write(out.join("index.html"), &html)?;
     if json {
         println!("{summary}");
         return Ok(());
@@ -90,6 +123,19 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     for (stage, s) in &r.timings {
         println!("  {stage}: {s:.3} s");
     }
-    println!("wrote {}/index.html (open it in a browser), summary.json, scene.pcd, curvature.ply and {} pictures", out.display(), result.pictures.len());
+    let c = &cad.report;
+    println!(
+        "CAD: {} parts in {}; cluttered scan of {} copies, {} valid pixels; normals {:.2} deg median; segmentation {} regions, {}/{} ground-truth surfaces correctly detected at T = 0.8",
+        c.database.len(), db.display(), c.placed.len(), c.valid_pixels, c.normal_error_median_deg,
+        c.segmented_regions, c.correctly_detected, c.gt_regions
+    );
+    for (stage, s) in &c.timings {
+        println!("  {stage}: {s:.3} s");
+    }
+    println!(
+        "wrote {}/index.html (open it in a browser), summary.json, scene.pcd, clutter.pcd, curvature.ply, models.sqlite and {} pictures",
+        out.display(),
+        result.pictures.len() + cad.pictures.len()
+    );
     Ok(())
 }

@@ -342,7 +342,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
         timings,
         patches,
     };
-    let html = render_html(&report, &pictures);
+    let html = demo_html(&report, &pictures, None);
     Ok(DemoOutput {
         scan: img.clone(),
         cloud: curv.cloud,
@@ -352,7 +352,12 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
     })
 }
 
-fn render_html(r: &DemoReport, pictures: &[Picture]) -> String {
+/// The demo's HTML page: the analytic scene and, when given, the CAD section.
+pub fn demo_html(
+    r: &DemoReport,
+    pictures: &[Picture],
+    cad: Option<&crate::pipelines::cad_demo::CadDemoOutput>,
+) -> String {
     let mut page = HtmlReport::new("marr demo: analytic scene through normals, curvature and HK");
     page.paragraph(&format!(
         "A simulated {} x {} pinhole range image ({} valid pixels, Gaussian range noise {:.2} mm, seed {}) of a plane, a sphere (r = 0.28 m), a cylinder (r = 0.25 m) and a saddle (k1 = 5, k2 = -2 1/m). Scores are over patch interiors against the exact analytic values.",
@@ -401,5 +406,8 @@ fn render_html(r: &DemoReport, pictures: &[Picture]) -> String {
         .map(|(n, s)| vec![n.clone(), format!("{:.3}", s)])
         .collect();
     page.table(&["stage", "seconds"], &rows);
+    if let Some(cad) = cad {
+        crate::pipelines::cad_demo::append_html(&mut page, cad);
+    }
     page.render()
 }
