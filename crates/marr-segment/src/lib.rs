@@ -14,12 +14,15 @@
 // `!(x > 0.0)` is used on purpose: it is also true for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod brep;
 pub mod error;
 pub mod fit;
 pub mod grow;
+pub mod hoover;
 pub mod partition;
 pub mod preprocess;
 pub mod seeds;
+pub mod specialize;
 
 pub use error::SegmentError;
 pub use fit::SurfaceModel;
