@@ -7,5 +7,8 @@
 //! STEP for CAD systems.
 
 pub mod bezier;
+pub mod error;
 pub mod nurbs_fit;
 pub mod triangulate;
+
+pub use error::SurfaceError;
