@@ -136,9 +136,59 @@ pub enum Command {
         /// Python interpreter used for the peer (needs `open3d` importable).
         #[arg(long, default_value = "python3")]
         python: String,
+        /// Data folder holding stanford-bunny/data (icp).
+        #[arg(long, default_value = "../shared/data")]
+        data: PathBuf,
         /// Print a JSON summary.
         #[arg(long)]
         json: bool,
+    },
+    /// Rigid registration of SOURCE onto TARGET by ICP (seed 002 §2.1); prints
+    /// target_from_source, RMSE, inlier fraction, iterations and why it stopped.
+    Register {
+        /// The cloud, range image or mesh to move.
+        source: PathBuf,
+        /// The fixed cloud, range image or mesh.
+        target: PathBuf,
+        /// Error metric.
+        #[arg(long, value_enum, default_value_t = MethodArg::PointToPlane)]
+        method: MethodArg,
+        /// Starting target_from_source: a 4x4 JSON matrix or a Stanford .conf file.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Largest correspondence distance at the finest level (metres).
+        #[arg(long)]
+        max_distance: Option<f64>,
+        /// Iteration limit.
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Write the moved source here (PLY/PCD/...).
+        #[arg(long)]
+        aligned: Option<PathBuf>,
+        /// Write the pose here as JSON (4x4) and, beside it, Stanford .conf.
+        #[arg(long)]
+        pose_out: Option<PathBuf>,
+        /// Print the JSON summary.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+        #[command(flatten)]
+        output_args: OutputArgs,
+    },
+    /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
+    /// sensor, seed 003) from a range image of a known plane or sphere.
+    EstimateTau {
+        /// Range image of a plane or a sphere filling most of the view.
+        image: PathBuf,
+        /// What the image shows.
+        #[arg(long, value_enum, default_value_t = ShapeArg::Plane)]
+        shape: ShapeArg,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
     },
     /// Seed-000 vision models of a CAD model (file or built-in part): EGI, edges,
     /// generalized cylinders, part decomposition; pictures and JSON into a directory.
@@ -242,6 +292,26 @@ pub enum Command {
     },
 }
 
+/// ICP metrics.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum MethodArg {
+    /// Closed-form quaternion (Horn) on point pairs.
+    PointToPoint,
+    /// Linearised point-to-plane least squares.
+    PointToPlane,
+    /// Closest point on the target mesh's triangles (needs a mesh target).
+    PointToTriangle,
+}
+
+/// Known shapes for tau estimation.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum ShapeArg {
+    /// A plane.
+    Plane,
+    /// A sphere.
+    Sphere,
+}
+
 /// Simulated sensors.
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum SensorArg {
@@ -301,6 +371,9 @@ pub enum BenchWhat {
     Normals,
     /// Binary PLY read throughput (vs Open3D `read_point_cloud`).
     PlyRead,
+    /// Point-to-plane ICP on the Stanford bunny pair bun000 -> bun045 from 5 deg / 5 mm off
+    /// (vs Open3D `registration_icp`; needs ../shared/data or --data).
+    Icp,
 }
 
 /// Curvature estimators.

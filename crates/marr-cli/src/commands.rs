@@ -10,6 +10,7 @@ mod bench;
 mod cad;
 mod demo;
 mod features;
+mod register;
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -75,6 +76,15 @@ pub fn run(cli: Cli) -> Result<()> {
             output_args,
         } => features::downsample(&input_file, &output, voxel, json, &input, &output_args),
         Command::Bench {
+            what: crate::args::BenchWhat::Icp,
+            repeat,
+            no_peer,
+            python,
+            json,
+            data,
+            ..
+        } => bench::icp(&data, repeat, !no_peer, &python, json),
+        Command::Bench {
             what,
             points,
             k,
@@ -82,7 +92,39 @@ pub fn run(cli: Cli) -> Result<()> {
             no_peer,
             python,
             json,
+            ..
         } => bench::run(what, points, k, repeat, !no_peer, &python, json),
+        Command::Register {
+            source,
+            target,
+            method,
+            init,
+            max_distance,
+            iterations,
+            aligned,
+            pose_out,
+            json,
+            input,
+            output_args,
+        } => register::run(&register::RegisterArgs {
+            source,
+            target,
+            method,
+            init,
+            max_distance,
+            iterations,
+            aligned,
+            pose_out,
+            json,
+            input,
+            output_args,
+        }),
+        Command::EstimateTau {
+            image,
+            shape,
+            json,
+            input,
+        } => register::estimate_tau(&image, shape, json, &input),
         Command::Demo { out, force, json } => demo::run(&out, force, json),
         Command::Represent {
             model,

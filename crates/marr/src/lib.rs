@@ -11,10 +11,18 @@
 //! | [`io`] | `marr-io` | PLY, PCD, OBJ, STL, OFF, XYZ, VTK, depth images, Stanford `.conf` |
 //! | [`sim`] | `marr-sim` | analytic scenes with ground truth |
 //! | [`features`] | `marr-features` | normals, curvature, shape index, HK maps |
+//! | [`segment`] | `marr-segment` | range segmentation into planes and quadrics (seed 003) |
+//! | [`represent`] | `marr-represent` | EGI, edges, generalized cylinders, part decomposition |
+//! | [`register`] | `marr-register` | ICP family, global alignment, multi-view merging |
+//! | [`recognize`] | `marr-recognize` | the SQLite model database |
 
 pub use marr_features as features;
 pub use marr_geom as geom;
 pub use marr_io as io;
+pub use marr_recognize as recognize;
+pub use marr_register as register;
+pub use marr_represent as represent;
+pub use marr_segment as segment;
 pub use marr_sim as sim;
 
 pub mod pipelines;

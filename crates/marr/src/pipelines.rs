@@ -1,10 +1,12 @@
 //! End-to-end workflows over in-memory types, shared by the CLI and tests.
 
+pub mod bench_icp;
 pub mod cad_demo;
 pub mod curvature;
 pub mod db;
 pub mod demo;
 pub mod info;
+pub mod merge;
 pub mod model;
 pub mod normals;
 pub mod register;

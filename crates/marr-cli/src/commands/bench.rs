@@ -144,6 +144,7 @@ pub fn run(
             let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
             ("ply-read", secs, PEER_PLY_READ, None)
         }
+        BenchWhat::Icp => anyhow::bail!("icp is benchmarked by `icp()`"),
     };
     let (peer_name, peer_seconds, note) = if peer {
         match run_peer(python, script, &file, k, repeat) {
@@ -217,6 +218,30 @@ pub fn run(
             "  peer:    {}",
             report.note.as_deref().unwrap_or("not measured")
         ),
+    }
+    Ok(())
+}
+
+/// `marr bench icp`.
+pub fn icp(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> Result<()> {
+    let dir = data.join("stanford-bunny/data");
+    if !dir.join("bun.conf").exists() {
+        anyhow::bail!(
+            "{}: no bun.conf; pass --data with the folder holding stanford-bunny/data",
+            dir.display()
+        );
+    }
+    let py = if peer {
+        python
+    } else {
+        "/nonexistent-python-peer-skipped"
+    };
+    let r = marr::pipelines::bench_icp::bench_icp(&dir, "bun000.ply", "bun045.ply", repeat, py)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!("benchmark: icp point-to-plane bun000 -> bun045 from 5 deg / 5 mm off bun.conf (best of {})", repeat.max(1));
+        print!("{}", r.table());
     }
     Ok(())
 }

@@ -1,0 +1,135 @@
+//! `marr register` and `marr estimate-tau`.
+
+use super::{check_output, read_input, write_options};
+use crate::args::{InputArgs, MethodArg, OutputArgs, ShapeArg};
+use crate::progress::Stage;
+use anyhow::{Context, Result};
+use marr::io::{self, Document, Geometry};
+use marr::pipelines::register::{
+    pose_conf, pose_json, read_pose, register_geometries, RegisterRequest,
+};
+use marr::register::icp::{IcpMethod, IcpParams};
+use std::path::{Path, PathBuf};
+
+/// The flags of `marr register`.
+pub struct RegisterArgs {
+    pub source: PathBuf,
+    pub target: PathBuf,
+    pub method: MethodArg,
+    pub init: Option<PathBuf>,
+    pub max_distance: Option<f64>,
+    pub iterations: Option<usize>,
+    pub aligned: Option<PathBuf>,
+    pub pose_out: Option<PathBuf>,
+    pub json: bool,
+    pub input: InputArgs,
+    pub output_args: OutputArgs,
+}
+
+/// `marr register`.
+pub fn run(a: &RegisterArgs) -> Result<()> {
+    for p in a.aligned.iter().chain(a.pose_out.iter()) {
+        check_output(p, a.output_args.force)?;
+    }
+    let source = read_input(&a.source, &a.input, a.json)?;
+    let target = read_input(&a.target, &a.input, a.json)?;
+    let mut params = IcpParams {
+        method: match a.method {
+            MethodArg::PointToPoint => IcpMethod::PointToPoint,
+            MethodArg::PointToPlane => IcpMethod::PointToPlane,
+            MethodArg::PointToTriangle => IcpMethod::PointToTriangle,
+        },
+        ..Default::default()
+    };
+    if let Some(d) = a.max_distance {
+        params.max_correspondence_distance_m = d;
+    }
+    if let Some(n) = a.iterations {
+        params.max_iterations = n;
+    }
+    let init = a.init.as_deref().map(read_pose).transpose()?;
+    let stage = Stage::start("registering", a.json);
+    let out = register_geometries(
+        &source.geometry,
+        &target.geometry,
+        &RegisterRequest { params, init },
+    )
+    .with_context(|| {
+        format!(
+            "registering {} onto {}",
+            a.source.display(),
+            a.target.display()
+        )
+    })?;
+    stage.finish();
+    if let Some(p) = &a.aligned {
+        io::write_path(
+            &Document::new(Geometry::Cloud(out.aligned.clone())),
+            p,
+            &write_options(&a.output_args),
+        )?;
+    }
+    if let Some(p) = &a.pose_out {
+        std::fs::write(p, pose_json(&out.result.target_from_source))?;
+        let name = a
+            .source
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let conf = p.with_extension("conf");
+        check_output(&conf, a.output_args.force)?;
+        std::fs::write(&conf, pose_conf(&out.result.target_from_source, &name))?;
+    }
+    let s = &out.summary;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(s)?);
+    } else {
+        println!(
+            "{}: {} after {} iterations, RMSE {:.3} mm, inliers {:.1}%{} in {:.2} s",
+            s.method,
+            s.stop_reason,
+            s.iterations,
+            s.rmse_m * 1e3,
+            100.0 * s.inlier_fraction,
+            if s.normal_test_applied {
+                ", normal-compatibility test applied"
+            } else {
+                ""
+            },
+            s.seconds
+        );
+        println!("target_from_source =");
+        for r in &s.target_from_source {
+            println!(
+                "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
+                r[0], r[1], r[2], r[3]
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `marr estimate-tau`.
+pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs) -> Result<()> {
+    use marr::segment::{estimate_tau, grow::KnownShape};
+    let doc = read_input(image, input, json)?;
+    let Geometry::Range(img) = &doc.geometry else {
+        anyhow::bail!(
+            "{}: holds a {}, expected a range image",
+            image.display(),
+            doc.geometry.kind()
+        );
+    };
+    let shape = match shape {
+        ShapeArg::Plane => KnownShape::Plane,
+        ShapeArg::Sphere => KnownShape::Sphere,
+    };
+    let t = estimate_tau(img, shape)
+        .with_context(|| format!("estimating tau from {}", image.display()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&t)?);
+    } else {
+        println!("{t:#?}");
+    }
+    Ok(())
+}
