@@ -42,12 +42,15 @@ fn bench(c: &mut Criterion) {
         Ok(r) => println!("{}", r.table()),
         Err(e) => eprintln!("comparison failed: {e}"),
     }
-    c.bench_function("icp point-to-plane bun000->bun045 (5 mm gate, 30 it)", |b| {
-        b.iter(|| {
-            let target = IcpTarget::from_cloud(&tgt).expect("target");
-            register_icp(&src, &target, &init, &p).expect("icp")
-        })
-    });
+    c.bench_function(
+        "icp point-to-plane bun000->bun045 (5 mm gate, 30 it)",
+        |b| {
+            b.iter(|| {
+                let target = IcpTarget::from_cloud(&tgt).expect("target");
+                register_icp(&src, &target, &init, &p).expect("icp")
+            })
+        },
+    );
 }
 
 criterion_group! {
