@@ -6,6 +6,7 @@ pub mod curvature;
 pub mod db;
 pub mod demo;
 pub mod info;
+pub mod merge;
 pub mod model;
 pub mod normals;
 pub mod register;

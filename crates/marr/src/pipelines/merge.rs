@@ -1,0 +1,935 @@
+//! `marr merge VIEW... [--poses FILE] --out MODEL`, `marr register SOURCE TARGET --global`,
+//! and the FPFH + RANSAC benchmark against Open3D for `marr bench`.
+//!
+//! **Views.** Every view file becomes a cloud in its own frame (range images flatten to their
+//! valid pixels, meshes to their vertices) with PCA normals facing its sensor. The sensor
+//! position follows [`ViewpointRule`]: by default the file's own viewpoint, except for
+//! Cyberware range scans (PLY `obj_info is_cyberware_data 1`, the Stanford repository's
+//! scans), whose scanner looks down the scan's `-z` axis and whose files carry no pose: the
+//! sensor is put 1 m up `+z`.
+//!
+//! **Pose files** (`--poses FILE`, written back next to the model): a Stanford `.conf`
+//! (`bmesh <file> tx ty tz qx qy qz qw`, matched to the views by file name), or JSON, either
+//! what [`poses_json`] writes — `{"views": [{"file": "bun000.ply", "world_from_view":
+//! [[...], ...]}, ...]}` — an object `{"bun000.ply": [[...], ...], ...}`, or a bare array of
+//! row-major 4 x 4 matrices in view order. Views a file does not name get no starting pose
+//! and are placed by global alignment ([`marr_register::global`]).
+//!
+//! **Global registration** ([`register_global_files`]): FPFH + RANSAC from no initial
+//! guess, then point-to-plane ICP on the full clouds; the voxel size defaults to 1/70 of the
+//! target's bounding-box diagonal (3 mm on the 0.2 m bunny, 5 cm on Open3D's `cloud_bin`
+//! fragments), the scale Open3D's tutorial uses.
+
+use crate::pipelines::register::{parse_pose_json, pose_matrix};
+use marr_features::normals::{estimate_normals, NormalParams, Orientation};
+use marr_features::FeatureError;
+use marr_geom::transform::pose_difference;
+use marr_geom::{PointCloud, SensorModel};
+use marr_io::conf::{format_conf, read_conf, ConfView, StanfordConf};
+use marr_io::{Document, Geometry, IoError, WriteOptions};
+use marr_register::global::{
+    match_features, prepare_features, ransac_on_correspondences, register_global, GlobalParams,
+    GlobalResult, GlobalStopReason,
+};
+use marr_register::icp::StopReason;
+use marr_register::multiview::{build_model, MultiviewParams, MultiviewResult, StartSource};
+use marr_register::RegisterError;
+use nalgebra::{Isometry3, Matrix4, Point3};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+/// Errors of the merge and global-registration pipelines.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MergeError {
+    /// Reading or writing a file failed.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// Registration could not run.
+    #[error(transparent)]
+    Register(#[from] RegisterError),
+    /// Normal estimation failed.
+    #[error(transparent)]
+    Features(#[from] FeatureError),
+    /// A pose file is malformed or does not fit the views.
+    #[error("pose file {path}: {reason}")]
+    Pose {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A pose matrix failed to parse (the register pipeline's checks).
+    #[error(transparent)]
+    Matrix(#[from] crate::pipelines::register::RegisterPipelineError),
+    /// The request itself is unusable (no views, bad voxel size).
+    #[error("{0}")]
+    Request(String),
+}
+
+/// Where a view's sensor is, for normal signs and the visibility test.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub enum ViewpointRule {
+    /// The file's viewpoint, except Cyberware scans (sensor 1 m up the scan's `+z`; see the
+    /// module docs). The default.
+    #[default]
+    Auto,
+    /// Always the file's viewpoint (the origin of its sensor frame when it has none).
+    FromFile,
+    /// This sensor position, in every view's own frame (metres).
+    InView(Point3<f64>),
+}
+
+/// The sensor pose of a Cyberware scan: 1 m up its `+z` axis, looking down `-z`.
+const CYBERWARE_VIEWPOINT_M: f64 = 1.0;
+
+fn is_cyberware(g: &Geometry) -> bool {
+    match g {
+        Geometry::Range(r) => matches!(&r.sensor, SensorModel::Scanner { description }
+        if description.lines().any(|l| {
+            let t: Vec<&str> = l.split_whitespace().collect();
+            t.ends_with(&["is_cyberware_data", "1"])
+        })),
+        _ => false,
+    }
+}
+
+/// Reads one view as a cloud in its own frame with normals facing its sensor (see the
+/// module docs); `viewpoint` is set to the sensor pose the rule picked.
+///
+/// # Errors
+/// [`MergeError::Io`] for unreadable files, [`MergeError::Features`] when normals cannot be
+/// estimated (too few points).
+pub fn read_view(
+    path: &Path,
+    rule: ViewpointRule,
+    normals: &NormalParams,
+) -> Result<PointCloud, MergeError> {
+    let doc = marr_io::read_path(path, &Default::default())?;
+    let cyberware = is_cyberware(&doc.geometry);
+    let mut c = match doc.geometry {
+        Geometry::Cloud(c) => c,
+        Geometry::Range(r) => r.to_cloud(),
+        Geometry::Mesh(m) => m.to_cloud(),
+    };
+    let sensor = match rule {
+        ViewpointRule::InView(p) => Isometry3::translation(p.x, p.y, p.z),
+        ViewpointRule::Auto if cyberware => Isometry3::translation(0.0, 0.0, CYBERWARE_VIEWPOINT_M),
+        _ => c.viewpoint.unwrap_or_else(Isometry3::identity),
+    };
+    c.viewpoint = Some(sensor);
+    if c.normals.is_none() {
+        let est = estimate_normals(
+            &c,
+            &NormalParams {
+                orientation: Orientation::Viewpoint(Point3::from(sensor.translation.vector)),
+                ..*normals
+            },
+        )?;
+        c.normals = Some(est.normals);
+    }
+    Ok(c)
+}
+
+/// The name a view is matched by in pose files: its file name.
+pub fn view_name(path: &Path) -> String {
+    path.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
+}
+
+fn pose_err(path: &Path, reason: impl Into<String>) -> MergeError {
+    MergeError::Pose {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+fn matrix_value(v: &serde_json::Value, path: &Path) -> Result<Isometry3<f64>, MergeError> {
+    Ok(parse_pose_json(&v.to_string(), path)?)
+}
+
+/// Parses a poses JSON (the three forms of the module docs) for the views named `files`;
+/// `path` names it in errors.
+///
+/// # Errors
+/// [`MergeError::Pose`] for malformed JSON or matrices, an array whose length differs from
+/// the view count, or entries naming no view.
+pub fn parse_poses_json(
+    text: &str,
+    path: &Path,
+    files: &[String],
+) -> Result<Vec<Option<Isometry3<f64>>>, MergeError> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| pose_err(path, format!("not JSON: {e}")))?;
+    let mut out = vec![None; files.len()];
+    let mut place = |name: &str, m: &serde_json::Value| -> Result<(), MergeError> {
+        let k = files
+            .iter()
+            .position(|f| f == name)
+            .ok_or_else(|| pose_err(path, format!("{name:?} is not one of the views")))?;
+        out[k] = Some(matrix_value(m, path)?);
+        Ok(())
+    };
+    match &v {
+        serde_json::Value::Array(rows) => {
+            if rows.len() != files.len() {
+                return Err(pose_err(
+                    path,
+                    format!("{} matrices for {} views", rows.len(), files.len()),
+                ));
+            }
+            for (k, m) in rows.iter().enumerate() {
+                out[k] = Some(matrix_value(m, path)?);
+            }
+        }
+        serde_json::Value::Object(map) => match map.get("views") {
+            Some(serde_json::Value::Array(views)) => {
+                for (i, e) in views.iter().enumerate() {
+                    let name = e.get("file").and_then(|f| f.as_str()).ok_or_else(|| {
+                        pose_err(path, format!("views[{i}] has no \"file\" string"))
+                    })?;
+                    let m = e.get("world_from_view").ok_or_else(|| {
+                        pose_err(path, format!("views[{i}] has no \"world_from_view\""))
+                    })?;
+                    place(name, m)?;
+                }
+            }
+            Some(_) => return Err(pose_err(path, "\"views\" is not an array")),
+            None => {
+                for (name, m) in map {
+                    place(name, m)?;
+                }
+            }
+        },
+        _ => {
+            return Err(pose_err(
+                path,
+                "expected an array of 4 x 4 matrices or an object",
+            ))
+        }
+    }
+    Ok(out)
+}
+
+/// Reads `--poses FILE` for the views named `files` (`.conf` by extension, else JSON).
+///
+/// # Errors
+/// [`MergeError::Io`] for unreadable or malformed `.conf` files, [`MergeError::Pose`] for
+/// bad JSON or a file that names none of the views.
+pub fn read_view_poses(
+    path: &Path,
+    files: &[String],
+) -> Result<Vec<Option<Isometry3<f64>>>, MergeError> {
+    let is_conf = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
+    let poses = if is_conf {
+        let conf = read_conf(path)?;
+        files
+            .iter()
+            .map(|f| conf.view(f).map(|v| v.world_from_scan))
+            .collect()
+    } else {
+        let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        parse_poses_json(&text, path, files)?
+    };
+    if poses.iter().all(Option::is_none) {
+        return Err(pose_err(
+            path,
+            format!("names none of the views ({})", files.join(", ")),
+        ));
+    }
+    Ok(poses)
+}
+
+/// A Stanford `.conf` with one `bmesh` line per view.
+pub fn poses_conf(files: &[String], world_from_view: &[Isometry3<f64>]) -> String {
+    format_conf(&StanfordConf {
+        camera: None,
+        views: files
+            .iter()
+            .zip(world_from_view)
+            .map(|(f, p)| ConfView {
+                file: f.clone(),
+                world_from_scan: *p,
+            })
+            .collect(),
+    })
+}
+
+/// The poses JSON [`parse_poses_json`] reads back (`{"views": [{"file", "world_from_view"}]}`).
+pub fn poses_json(files: &[String], world_from_view: &[Isometry3<f64>]) -> String {
+    let views: Vec<serde_json::Value> = files
+        .iter()
+        .zip(world_from_view)
+        .map(|(f, p)| serde_json::json!({ "file": f, "world_from_view": pose_matrix(p) }))
+        .collect();
+    serde_json::to_string_pretty(&serde_json::json!({ "views": views })).unwrap_or_default()
+}
+
+/// Parameters of [`merge_views`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MergeParams {
+    /// Sequential registration, joint refinement and merge voxel (defaults tuned on the
+    /// Stanford bunny scans: see [`MultiviewParams`]).
+    pub multiview: MultiviewParams,
+    /// Normals of views that carry none (default 20 nearest, PCA; the sign faces the sensor).
+    pub normals: NormalParams,
+    /// Where each view's sensor is.
+    pub viewpoint: ViewpointRule,
+}
+
+/// One view in [`MergeSummary`].
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MergeViewSummary {
+    /// File name (as matched in pose files).
+    pub file: String,
+    /// Points of the view.
+    pub points: usize,
+    /// `anchor` (defines the world frame), `given` (pose file) or `global` (FPFH + RANSAC).
+    pub start: String,
+    /// Model points facing this view's sensor, its sequential ICP target.
+    pub visible_model_points: usize,
+    /// Sequential ICP: iterations, RMSE (metres), stop reason (absent for the anchor).
+    pub icp_iterations: Option<usize>,
+    /// RMSE of the sequential ICP (metres).
+    pub icp_rmse_m: Option<f64>,
+    /// Why the sequential ICP stopped.
+    pub icp_stop_reason: Option<String>,
+    /// Final pose, row-major 4 x 4 (`p_in_world = M * p_in_view`).
+    pub world_from_view: [[f64; 4]; 4],
+    /// How far the joint refinement moved the view from its sequential pose (degrees, mm).
+    pub joint_change_deg_mm: (f64, f64),
+}
+
+/// The JSON report of `marr merge`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MergeSummary {
+    /// Per-view results in input order.
+    pub views: Vec<MergeViewSummary>,
+    /// Points of the merged model.
+    pub model_points: usize,
+    /// Joint refinement: iterations run.
+    pub joint_iterations: Option<usize>,
+    /// Joint refinement: RMS point-to-plane residual before / after (metres).
+    pub joint_rmse_m: Option<(f64, f64)>,
+    /// Joint refinement: overlapping ordered view pairs used.
+    pub joint_overlapping_pairs: Option<usize>,
+    /// Joint refinement: whether the updates fell below the stop threshold.
+    pub joint_converged: Option<bool>,
+    /// Seconds spent (reading, normals, registration, merging).
+    pub seconds: f64,
+}
+
+/// Output of [`merge_views`].
+#[derive(Debug, Clone)]
+pub struct MergeOutput {
+    /// The merged model in the world frame (labels = input view index).
+    pub model: PointCloud,
+    /// The view names, in input order.
+    pub files: Vec<String>,
+    /// Final `world_from_view` per view, in input order.
+    pub world_from_view: Vec<Isometry3<f64>>,
+    /// The full multi-view result (views in processing order: see [`MergeOutput::order`]).
+    pub result: MultiviewResult,
+    /// `order[k]` = input index of the `k`-th processed view (the first view with a given
+    /// pose anchors the world frame, so it goes first).
+    pub order: Vec<usize>,
+    /// The report.
+    pub summary: MergeSummary,
+}
+
+/// Merges views into one model (see the module docs and
+/// [`marr_register::multiview::build_model`]). With a pose file, the first view it names
+/// anchors the world frame (its pose is kept up to the joint refinement); without one,
+/// the first view does and the others are placed by global alignment.
+///
+/// # Errors
+/// [`MergeError::Request`] for fewer than two views, and the errors of reading, normals,
+/// pose files and registration.
+pub fn merge_views(
+    paths: &[PathBuf],
+    poses: Option<&Path>,
+    params: &MergeParams,
+) -> Result<MergeOutput, MergeError> {
+    let t = Instant::now();
+    if paths.len() < 2 {
+        return Err(MergeError::Request(format!(
+            "merging needs at least two views, got {}",
+            paths.len()
+        )));
+    }
+    let files: Vec<String> = paths.iter().map(|p| view_name(p)).collect();
+    let given = match poses {
+        Some(p) => read_view_poses(p, &files)?,
+        None => vec![None; paths.len()],
+    };
+    let views: Vec<PointCloud> = paths
+        .iter()
+        .map(|p| read_view(p, params.viewpoint, &params.normals))
+        .collect::<Result<_, _>>()?;
+    let first = given.iter().position(Option::is_some).unwrap_or(0);
+    let order: Vec<usize> = std::iter::once(first)
+        .chain((0..paths.len()).filter(|&k| k != first))
+        .collect();
+    let ordered: Vec<PointCloud> = order.iter().map(|&k| views[k].clone()).collect();
+    let init: Vec<Option<Isometry3<f64>>> = order.iter().map(|&k| given[k]).collect();
+    let result = build_model(&ordered, &init, &params.multiview)?;
+    let mut world_from_view = vec![Isometry3::identity(); paths.len()];
+    for (pos, &k) in order.iter().enumerate() {
+        world_from_view[k] = result.world_from_view[pos];
+    }
+    let mut model = result.model.clone();
+    if let Some(labels) = &mut model.labels {
+        for l in labels.iter_mut() {
+            if let Some(&k) = order.get(*l as usize) {
+                *l = k as u32;
+            }
+        }
+    }
+    let mut summary_views: Vec<Option<MergeViewSummary>> = vec![None; paths.len()];
+    for (pos, &k) in order.iter().enumerate() {
+        let rep = &result.views[pos];
+        let icp = rep.icp.as_ref();
+        let (da, dd) = pose_difference(
+            &result.sequential_world_from_view[pos],
+            &result.world_from_view[pos],
+        );
+        summary_views[k] = Some(MergeViewSummary {
+            file: files[k].clone(),
+            points: views[k].len(),
+            start: match rep.start {
+                StartSource::Anchor => "anchor",
+                StartSource::Given => "given",
+                StartSource::Global => "global",
+                _ => "other",
+            }
+            .into(),
+            visible_model_points: rep.visible_model_points,
+            icp_iterations: icp.map(|r| r.iterations),
+            icp_rmse_m: icp.map(|r| r.rmse_m),
+            icp_stop_reason: icp.map(|r| stop_name(&r.stop_reason)),
+            world_from_view: pose_matrix(&world_from_view[k]),
+            joint_change_deg_mm: (da.to_degrees(), dd * 1e3),
+        });
+    }
+    let j = result.joint.as_ref();
+    let summary = MergeSummary {
+        views: summary_views.into_iter().flatten().collect(),
+        model_points: model.len(),
+        joint_iterations: j.map(|j| j.iterations),
+        joint_rmse_m: j.map(|j| (j.rmse_before_m, j.rmse_after_m)),
+        joint_overlapping_pairs: j.map(|j| j.overlaps.len()),
+        joint_converged: j.map(|j| j.converged),
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    Ok(MergeOutput {
+        model,
+        files,
+        world_from_view,
+        result,
+        order,
+        summary,
+    })
+}
+
+fn stop_name(s: &StopReason) -> String {
+    match s {
+        StopReason::Converged => "converged".into(),
+        StopReason::MaxIterations => "max-iterations".into(),
+        StopReason::Diverged => "diverged".into(),
+        StopReason::TooFewCorrespondences => "too-few-correspondences".into(),
+        StopReason::Degenerate(r) => format!("degenerate: {r}"),
+        other => format!("{other:?}"),
+    }
+}
+
+/// The files [`write_merge`] wrote.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct MergeFiles {
+    /// The merged model.
+    pub model: PathBuf,
+    /// The poses as a Stanford `.conf` (`MODEL` with extension `.conf`).
+    pub conf: PathBuf,
+    /// The poses as JSON (`MODEL` with extension `.poses.json`).
+    pub json: PathBuf,
+}
+
+/// Writes the merged model to `model_path` (format from its extension) and the poses next to
+/// it as `.conf` and `.poses.json`.
+///
+/// # Errors
+/// [`MergeError::Io`] when a file exists and `overwrite` is off, or writing fails.
+pub fn write_merge(
+    out: &MergeOutput,
+    model_path: &Path,
+    overwrite: bool,
+) -> Result<MergeFiles, MergeError> {
+    let files = MergeFiles {
+        model: model_path.to_path_buf(),
+        conf: model_path.with_extension("conf"),
+        json: model_path.with_extension("poses.json"),
+    };
+    for p in [&files.conf, &files.json] {
+        if p.exists() && !overwrite {
+            return Err(IoError::WouldOverwrite { path: p.clone() }.into());
+        }
+    }
+    marr_io::write_path(
+        &Document::new(Geometry::Cloud(out.model.clone())),
+        model_path,
+        &WriteOptions {
+            overwrite,
+            ..Default::default()
+        },
+    )?;
+    for (p, text) in [
+        (&files.conf, poses_conf(&out.files, &out.world_from_view)),
+        (&files.json, poses_json(&out.files, &out.world_from_view)),
+    ] {
+        std::fs::write(p, text).map_err(|source| IoError::Io {
+            path: p.clone(),
+            source,
+        })?;
+    }
+    Ok(files)
+}
+
+/// Parameters of [`register_global_files`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct GlobalRegisterParams {
+    /// Voxel size of the descriptors (metres); `None` = 1/70 of the target's bounding-box
+    /// diagonal.
+    pub voxel_size_m: Option<f64>,
+    /// Full parameters; when set they win over `voxel_size_m` (default
+    /// [`GlobalParams::for_voxel`] with ICP refinement).
+    pub global: Option<GlobalParams>,
+    /// Where each file's sensor is (normal signs).
+    pub viewpoint: ViewpointRule,
+    /// Normals of clouds that carry none.
+    pub normals: NormalParams,
+}
+
+/// The JSON of `marr register --global`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct GlobalRegisterSummary {
+    /// Whether a pose was found (RANSAC found a consistent hypothesis).
+    pub found: bool,
+    /// Final pose, row-major 4 x 4 (`p_in_target = M * p_in_source`).
+    pub target_from_source: [[f64; 4]; 4],
+    /// The RANSAC pose before ICP.
+    pub coarse_target_from_source: [[f64; 4]; 4],
+    /// Voxel size used (metres).
+    pub voxel_size_m: f64,
+    /// Points after downsampling (source, target).
+    pub downsampled: (usize, usize),
+    /// Feature correspondences.
+    pub correspondences: usize,
+    /// Correspondences within the inlier distance at the RANSAC pose.
+    pub correspondence_inliers: usize,
+    /// RANSAC hypotheses drawn.
+    pub ransac_iterations: usize,
+    /// Why RANSAC stopped.
+    pub ransac_stop_reason: GlobalStopReason,
+    /// Open3D-style fitness of the RANSAC pose on the downsampled clouds.
+    pub fitness: f64,
+    /// Open3D-style inlier RMSE of the RANSAC pose (metres).
+    pub inlier_rmse_m: f64,
+    /// ICP refinement: why it stopped (absent when it did not run).
+    pub icp_stop_reason: Option<String>,
+    /// ICP refinement RMSE (metres).
+    pub icp_rmse_m: Option<f64>,
+    /// ICP refinement inlier fraction.
+    pub icp_inlier_fraction: Option<f64>,
+    /// ICP refinement iterations.
+    pub icp_iterations: Option<usize>,
+    /// Seconds spent (normals, features, RANSAC, ICP).
+    pub seconds: f64,
+}
+
+/// Output of [`register_global_files`].
+#[derive(Debug, Clone)]
+pub struct GlobalRegisterOutcome {
+    /// The full result.
+    pub result: GlobalResult,
+    /// The report.
+    pub summary: GlobalRegisterSummary,
+    /// The source moved into the target frame.
+    pub aligned: PointCloud,
+}
+
+/// Default voxel of global alignment for a cloud: 1/70 of its bounding-box diagonal.
+pub fn auto_voxel(c: &PointCloud) -> Option<f64> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in &c.points {
+        if p.coords.iter().all(|v| v.is_finite()) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+    }
+    let d = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+    (d.is_finite() && d > 0.0).then_some(d / 70.0)
+}
+
+/// Aligns `source` onto `target` with no initial guess (FPFH + RANSAC, then ICP; see the
+/// module docs). A failed search is `found = false` in the summary, not an error.
+///
+/// # Errors
+/// [`MergeError::Request`] when no voxel size can be derived (empty target), and the errors
+/// of reading, normals and registration (e.g. clouds too small for descriptors).
+pub fn register_global_files(
+    source: &Path,
+    target: &Path,
+    params: &GlobalRegisterParams,
+) -> Result<GlobalRegisterOutcome, MergeError> {
+    let t = Instant::now();
+    let src = read_view(source, params.viewpoint, &params.normals)?;
+    let tgt = read_view(target, params.viewpoint, &params.normals)?;
+    let gp = match (&params.global, params.voxel_size_m) {
+        (Some(g), _) => g.clone(),
+        (None, Some(v)) => GlobalParams::for_voxel(v),
+        (None, None) => GlobalParams::for_voxel(auto_voxel(&tgt).ok_or_else(|| {
+            MergeError::Request(format!("{}: no finite point", target.display()))
+        })?),
+    };
+    let r = register_global(&src, &tgt, &gp)?;
+    let found = matches!(
+        r.stop_reason,
+        GlobalStopReason::Confidence | GlobalStopReason::MaxIterations
+    );
+    let mut aligned = src;
+    aligned.transform(&r.target_from_source);
+    let icp = r.refinement.as_ref();
+    let summary = GlobalRegisterSummary {
+        found,
+        target_from_source: pose_matrix(&r.target_from_source),
+        coarse_target_from_source: pose_matrix(&r.coarse_target_from_source),
+        voxel_size_m: gp.voxel_size_m,
+        downsampled: r.downsampled,
+        correspondences: r.correspondences,
+        correspondence_inliers: r.correspondence_inliers,
+        ransac_iterations: r.iterations,
+        ransac_stop_reason: r.stop_reason,
+        fitness: r.fitness,
+        inlier_rmse_m: r.inlier_rmse_m,
+        icp_stop_reason: icp.map(|i| stop_name(&i.stop_reason)),
+        icp_rmse_m: icp.map(|i| i.rmse_m),
+        icp_inlier_fraction: icp.map(|i| i.inlier_fraction),
+        icp_iterations: icp.map(|i| i.iterations),
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    Ok(GlobalRegisterOutcome {
+        result: r,
+        summary,
+        aligned,
+    })
+}
+
+/// Open3D's FPFH + RANSAC with the parameters of [`GlobalParams::for_voxel`] (mutual
+/// filter, edge-length 0.9 and distance checkers, 100,000 iterations, confidence 0.999);
+/// normals face the given viewpoint.
+const PEER_GLOBAL: &str = r#"
+import sys, time, json
+import numpy as np
+import open3d as o3d
+reg = o3d.pipelines.registration
+src_path, tgt_path, voxel, repeat = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
+vps = [np.array([float(v) for v in sys.argv[5].split(",")]), np.array([float(v) for v in sys.argv[6].split(",")])]
+s0 = o3d.io.read_point_cloud(src_path); t0 = o3d.io.read_point_cloud(tgt_path)
+best = float("inf"); T = None; r = None
+for _ in range(repeat):
+    t = time.perf_counter()
+    feats = []
+    for c, vp in zip((s0, t0), vps):
+        d = c.voxel_down_sample(voxel)
+        d.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2*voxel, max_nn=30))
+        d.orient_normals_towards_camera_location(vp)
+        f = reg.compute_fpfh_feature(d, o3d.geometry.KDTreeSearchParamHybrid(radius=5*voxel, max_nn=100))
+        feats.append((d, f))
+    dist = 1.5 * voxel
+    r = reg.registration_ransac_based_on_feature_matching(
+        feats[0][0], feats[1][0], feats[0][1], feats[1][1], True, dist,
+        reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+        reg.RANSACConvergenceCriteria(100000, 0.999))
+    best = min(best, time.perf_counter() - t)
+    T = r.transformation
+print(json.dumps({"seconds": best, "T": np.asarray(T).tolist(), "fitness": r.fitness, "version": o3d.__version__}))
+"#;
+
+/// What [`bench_global`] runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlobalBenchRequest {
+    /// Source file (e.g. `stanford-bunny/data/bun045.ply`).
+    pub source: PathBuf,
+    /// Target file (e.g. `bun000.ply`).
+    pub target: PathBuf,
+    /// A Stanford `.conf` naming both files: the ground truth for the errors.
+    pub conf: Option<PathBuf>,
+    /// Voxel size (metres; 0.003 for the bunny).
+    pub voxel_size_m: f64,
+    /// Repetitions; the best time counts.
+    pub repeat: usize,
+    /// Python interpreter for the Open3D peer; `None` skips the peer.
+    pub python: Option<String>,
+}
+
+/// Outcome of [`bench_global`] (times are best-of-`repeat`, covering downsampling, normals,
+/// FPFH, matching and RANSAC; no ICP).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct GlobalBench {
+    /// Points of the two files.
+    pub points: (usize, usize),
+    /// Threads marr used.
+    pub threads: usize,
+    /// marr's time (seconds).
+    pub marr_seconds: f64,
+    /// marr's breakdown (seconds): features of both clouds, matching, RANSAC.
+    pub marr_breakdown_s: (f64, f64, f64),
+    /// marr's rotation / translation error vs the `.conf` (degrees, mm).
+    pub marr_error_deg_mm: Option<(f64, f64)>,
+    /// marr's fitness.
+    pub marr_fitness: f64,
+    /// The peer's name and version, or why it did not run.
+    pub peer: String,
+    /// The peer's time (seconds).
+    pub peer_seconds: Option<f64>,
+    /// The peer's errors (degrees, mm).
+    pub peer_error_deg_mm: Option<(f64, f64)>,
+    /// The peer's fitness.
+    pub peer_fitness: Option<f64>,
+    /// `peer_seconds / marr_seconds` (above 1: marr is faster).
+    pub speedup: Option<f64>,
+}
+
+/// `target_from_source` from a `.conf` naming both files.
+///
+/// # Errors
+/// [`MergeError::Io`] for an unreadable `.conf`, [`MergeError::Pose`] when a file is not in
+/// it.
+pub fn truth_from_conf(
+    conf: &Path,
+    source: &Path,
+    target: &Path,
+) -> Result<Isometry3<f64>, MergeError> {
+    let c = read_conf(conf)?;
+    let get = |p: &Path| {
+        let name = view_name(p);
+        c.view(&name)
+            .map(|v| v.world_from_scan)
+            .ok_or_else(|| pose_err(conf, format!("{name} is not listed")))
+    };
+    Ok(get(target)?.inverse() * get(source)?)
+}
+
+/// FPFH + RANSAC of marr and of Open3D on the same pair in the same run (see
+/// [`GlobalBenchRequest`]); the peer runs in a `python3 -c` subprocess and, when it cannot
+/// import `open3d`, [`GlobalBench::peer`] says why.
+///
+/// # Errors
+/// The errors of reading and registration; a failing peer is not an error.
+pub fn bench_global(req: &GlobalBenchRequest) -> Result<GlobalBench, MergeError> {
+    if !(req.voxel_size_m.is_finite() && req.voxel_size_m > 0.0) {
+        return Err(MergeError::Request(format!(
+            "voxel size {} m is not positive",
+            req.voxel_size_m
+        )));
+    }
+    let load = |p: &Path| -> Result<PointCloud, MergeError> {
+        let doc = marr_io::read_path(p, &Default::default())?;
+        let cyber = is_cyberware(&doc.geometry);
+        let mut c = match doc.geometry {
+            Geometry::Cloud(c) => c,
+            Geometry::Range(r) => r.to_cloud(),
+            Geometry::Mesh(m) => m.to_cloud(),
+        };
+        if cyber {
+            c.viewpoint = Some(Isometry3::translation(0.0, 0.0, CYBERWARE_VIEWPOINT_M));
+        }
+        // Normals are part of the timed work on both sides.
+        c.normals = None;
+        Ok(c)
+    };
+    let (src, tgt) = (load(&req.source)?, load(&req.target)?);
+    let truth = match &req.conf {
+        Some(c) => Some(truth_from_conf(c, &req.source, &req.target)?),
+        None => None,
+    };
+    let params = GlobalParams {
+        refine: None,
+        ..GlobalParams::for_voxel(req.voxel_size_m)
+    };
+    let repeat = req.repeat.max(1);
+    let mut best = f64::INFINITY;
+    let mut result = None;
+    for _ in 0..repeat {
+        let t0 = Instant::now();
+        let r = register_global(&src, &tgt, &params)?;
+        best = best.min(t0.elapsed().as_secs_f64());
+        result = Some(r);
+    }
+    let r = result.ok_or_else(|| MergeError::Request("no repetition ran".into()))?;
+    let t0 = Instant::now();
+    let (fs, ft) = rayon::join(
+        || prepare_features(&src, &params),
+        || prepare_features(&tgt, &params),
+    );
+    let (fs, ft) = (fs?, ft?);
+    let t1 = Instant::now();
+    let corr = match_features(&fs.descriptors, &ft.descriptors, params.correspondence)?;
+    let t2 = Instant::now();
+    ransac_on_correspondences(
+        &fs.points,
+        &ft.points,
+        &corr,
+        params.max_correspondence_distance_m,
+        &params.ransac,
+        params.seed,
+    )?;
+    let t3 = Instant::now();
+    let err = |pose: &Isometry3<f64>| {
+        truth.map(|gt| {
+            let (a, d) = pose_difference(pose, &gt);
+            (a.to_degrees(), d * 1e3)
+        })
+    };
+    let mut out = GlobalBench {
+        points: (src.len(), tgt.len()),
+        threads: rayon::current_num_threads(),
+        marr_seconds: best,
+        marr_breakdown_s: (
+            (t1 - t0).as_secs_f64(),
+            (t2 - t1).as_secs_f64(),
+            (t3 - t2).as_secs_f64(),
+        ),
+        marr_error_deg_mm: err(&r.coarse_target_from_source),
+        marr_fitness: r.fitness,
+        peer: "not run".into(),
+        peer_seconds: None,
+        peer_error_deg_mm: None,
+        peer_fitness: None,
+        speedup: None,
+    };
+    let Some(python) = &req.python else {
+        return Ok(out);
+    };
+    let vp = |c: &PointCloud| {
+        let v = c
+            .viewpoint
+            .unwrap_or_else(Isometry3::identity)
+            .translation
+            .vector;
+        format!("{},{},{}", v.x, v.y, v.z)
+    };
+    let run = Command::new(python)
+        .arg("-c")
+        .arg(PEER_GLOBAL)
+        .arg(&req.source)
+        .arg(&req.target)
+        .arg(req.voxel_size_m.to_string())
+        .arg(repeat.to_string())
+        .arg(vp(&src))
+        .arg(vp(&tgt))
+        .output();
+    let o = match run {
+        Ok(o) if o.status.success() => o,
+        Ok(o) => {
+            let e = String::from_utf8_lossy(&o.stderr);
+            out.peer = format!(
+                "Open3D not available ({})",
+                e.lines().last().unwrap_or("no message")
+            );
+            return Ok(out);
+        }
+        Err(e) => {
+            out.peer = format!("could not start {python}: {e}");
+            return Ok(out);
+        }
+    };
+    let parsed: Option<(f64, Matrix4<f64>, f64, String)> = (|| {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+        let secs = v["seconds"].as_f64()?;
+        let rows = v["T"].as_array()?;
+        let mut m = Matrix4::zeros();
+        for i in 0..4 {
+            for j in 0..4 {
+                m[(i, j)] = rows.get(i)?.get(j)?.as_f64()?;
+            }
+        }
+        Some((
+            secs,
+            m,
+            v["fitness"].as_f64().unwrap_or(f64::NAN),
+            v["version"].as_str().unwrap_or("?").to_string(),
+        ))
+    })();
+    match parsed {
+        Some((secs, m, fit, version)) => {
+            out.peer = format!("open3d {version}");
+            out.peer_seconds = Some(secs);
+            out.peer_fitness = Some(fit);
+            out.peer_error_deg_mm =
+                marr_geom::transform::isometry_from_matrix(&m).and_then(|pose| err(&pose));
+            out.speedup = Some(secs / best);
+        }
+        None => out.peer = "the peer printed something unexpected".into(),
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names() -> Vec<String> {
+        vec!["a.ply".into(), "b.ply".into(), "c.ply".into()]
+    }
+
+    #[test]
+    fn poses_round_trip_json_and_conf() {
+        let files = names();
+        let poses: Vec<Isometry3<f64>> = (0..3)
+            .map(|i| {
+                Isometry3::new(
+                    nalgebra::Vector3::new(0.01 * i as f64, -0.02, 0.3),
+                    nalgebra::Vector3::new(0.1, 0.2 * i as f64, -0.3),
+                )
+            })
+            .collect();
+        let p = Path::new("x.json");
+        let back = parse_poses_json(&poses_json(&files, &poses), p, &files).unwrap();
+        let conf =
+            marr_io::conf::parse_conf(&poses_conf(&files, &poses), Path::new("x.conf")).unwrap();
+        for k in 0..3 {
+            let (a, d) = pose_difference(&poses[k], &back[k].expect("pose"));
+            assert!(a < 1e-9 && d < 1e-12, "JSON view {k}: {a} rad {d} m");
+            let (a, d) = pose_difference(&poses[k], &conf.views[k].world_from_scan);
+            assert!(a < 1e-9 && d < 1e-12, ".conf view {k}: {a} rad {d} m");
+        }
+        // Bare array and name map forms; partial maps leave other views unposed.
+        let id = "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]";
+        let arr = parse_poses_json(&format!("[{id},{id},{id}]"), p, &files).unwrap();
+        assert!(arr.iter().all(Option::is_some));
+        let map = parse_poses_json(&format!("{{\"b.ply\": {id}}}"), p, &files).unwrap();
+        assert!(map[0].is_none() && map[1].is_some() && map[2].is_none());
+        assert!(parse_poses_json(&format!("[{id},{id}]"), p, &files).is_err());
+        assert!(parse_poses_json(&format!("{{\"z.ply\": {id}}}"), p, &files).is_err());
+        assert!(parse_poses_json("[[1,0],[0,1]]", p, &files).is_err());
+    }
+
+    #[test]
+    fn merge_needs_two_views() {
+        let r = merge_views(&[PathBuf::from("a.ply")], None, &MergeParams::default());
+        assert!(matches!(r, Err(MergeError::Request(_))), "{r:?}");
+    }
+}
