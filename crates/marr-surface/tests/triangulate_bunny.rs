@@ -110,6 +110,11 @@ fn bunny_scan_to_half_a_millimetre() {
         }
     }
     assert!(
+        outside <= s.uncovered_points,
+        "{outside} sampled pixels outside every triangle, {} uncovered in total",
+        s.uncovered_points
+    );
+    assert!(
         worst <= tol * (1.0 + 1e-9),
         "independent check: worst sampled distance {worst}"
     );
