@@ -1,1 +1,902 @@
-//! (in progress: NURBS-fitting engineer)
+//! Tensor-product NURBS fitting to a tolerance (seed 002 §3.4).
+//!
+//! # Procedure (the seed's six steps)
+//! 1. **Control-mesh size from surface types.** Mean and Gaussian curvature of the data
+//!    (`marr_features::curvature`, bicubic 5x5 windows) are classified into the Besl-Jain
+//!    HK types (`marr_features::hk`, the sign of `LN - M^2` and of `H`); the number of
+//!    homogeneous patches met along the lines of the grid (90th percentile over lines, runs
+//!    shorter than a twentieth of the line ignored) is the initial number of knot spans in
+//!    each direction. The HK zero thresholds follow from the tolerance: a patch of extent `L`
+//!    is flat when its sag `k L^2 / 8` stays below the tolerance, so `|H| <= 8 tol / L^2`.
+//! 2. **Least-squares control points (eq. 6)**, `B = (C^T C)^-1 C^T S`, with all weights 1,
+//!    plus a small second-difference (thin-plate-like) penalty on the control net weighted
+//!    by [`NurbsFitParams::smoothing`] so spans without data stay well posed. The normal
+//!    equations are banded and solved by a band Cholesky.
+//! 3. **Parameter refinement (eq. 7)**: every sample is projected onto the current surface
+//!    (`ParametricSurface::closest_point`, Newton from its current `(u, v)`), which makes the
+//!    residual orthogonal to the surface; the seed's step `delta = (P - S) . S_u / |S_u|` is
+//!    the first Newton step of that projection.
+//! 4. Control points re-estimated with the new parameters.
+//! 5. **Knot insertion** (Boehm, The NURBS Book A5.4 — the Oslo algorithm's refinement) at
+//!    the middle of every knot span holding a sample farther than the tolerance, in u and v,
+//!    then steps 2-4 again.
+//! 6. **Control-point modification (eq. 8)**, Piegl 1989: for a sample still off by `D` in
+//!    direction `V`, the control point `F_ij` with the largest basis value `R_ij(u, v)` moves
+//!    by `D / R_ij * V / |V|`; a pass is kept only when it lowers the maximum error.
+//!
+//! The loop ends when every sample is within the tolerance (`converged`), at
+//! [`NurbsFitParams::max_iterations`], or when no span can be split any more.
+//!
+//! # Parameterisation
+//! Range images: the pixel grid, `u = (col - c0) / (c1 - c0)`, `v = (row - r0) / (r1 - r0)`
+//! over the bounding box of the valid (and masked) pixels. Clouds: the coordinates along
+//! the two larger principal axes of the cloud's best-fit (PCA) plane, normalised to
+//! `[0, 1]`. The surface lives in the frame of the input points (the sensor frame of a range
+//! image).
+//!
+//! # Trimming
+//! The valid region (pixel mask, or the occupied cells of a rasterised cloud closed by one
+//! 3x3 dilation and erosion) is traced by marching squares into closed loops in `(u, v)`:
+//! the largest is the outer boundary, loops inside it are holes ([`Trim`]). These become the
+//! IGES 142/144 trimmed surface in `marr_io::iges`.
+//!
+//! # Written by hand
+//! The fitting loop, the band Cholesky (nalgebra has only dense factorisations) and the
+//! contour tracing; B-spline evaluation, knot insertion and projection are
+//! `marr_geom::nurbs`, curvature and HK maps `marr_features`, parallel loops `rayon`.
+
+mod banded;
+pub mod trim;
+
+pub use trim::Trim;
+
+use crate::SurfaceError;
+use banded::BandMatrix;
+use marr_features::curvature::{curvature_range_image, GridCurvatureParams, GridMethod};
+use marr_features::hk::{classify_hk, HkClass, HkParams};
+use marr_geom::nurbs::basis::{ders_basis, find_span};
+use marr_geom::nurbs::{NurbsSurface, ParametricSurface};
+use marr_geom::{Matrix3, Point3, RangeImage, SensorModel, Vector3};
+use rayon::prelude::*;
+
+/// The samples to fit.
+#[derive(Debug, Clone, Copy)]
+pub enum FitInput<'a> {
+    /// An organised range image; only valid pixels with finite points are used, and of those
+    /// only the ones where `mask` (row-major, `width * height`) is true when given.
+    RangeImage {
+        /// The image (points in the sensor frame).
+        image: &'a RangeImage,
+        /// Optional region of interest.
+        mask: Option<&'a [bool]>,
+    },
+    /// An unorganised cloud that is a height field over its best-fit plane (non-finite points
+    /// are skipped).
+    Cloud(&'a [Point3<f64>]),
+}
+
+/// Parameters of [`fit_nurbs`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct NurbsFitParams {
+    /// Maximum allowed distance from every sample to the surface (metres).
+    pub tolerance_m: f64,
+    /// Degree in u (3 = bicubic).
+    pub degree_u: usize,
+    /// Degree in v.
+    pub degree_v: usize,
+    /// Initial numbers of knot spans `[u, v]`; `None` estimates them from the HK surface
+    /// types (seed step 1).
+    pub initial_spans: Option<[usize; 2]>,
+    /// Refinement iterations (knot insertion rounds) at most.
+    pub max_iterations: usize,
+    /// Parameter-refinement passes (eq. 7 followed by eq. 6) per iteration.
+    pub parameter_refinements: usize,
+    /// Weight of the second-difference penalty on the control net relative to the data
+    /// term (scaled by samples per control point internally). Small: it only keeps empty
+    /// spans well posed.
+    pub smoothing: f64,
+    /// Cap on control points per direction.
+    pub max_controls: usize,
+    /// Minimum samples across a knot span (a span narrower than this many sample spacings is
+    /// not split).
+    pub min_samples_per_span: f64,
+    /// Trace trimming loops of the valid region.
+    pub trim: bool,
+    /// Douglas-Peucker tolerance of the trimming loops, in grid cells (pixels).
+    pub trim_simplify_cells: f64,
+}
+
+impl Default for NurbsFitParams {
+    /// 1 mm tolerance, bicubic, spans from the HK map, 12 iterations, 2 parameter
+    /// refinements, smoothing 1e-6, up to 64 controls per direction, spans of at least 2
+    /// samples, trimmed with 0.5-pixel loops.
+    fn default() -> Self {
+        Self {
+            tolerance_m: 1e-3,
+            degree_u: 3,
+            degree_v: 3,
+            initial_spans: None,
+            max_iterations: 12,
+            parameter_refinements: 2,
+            smoothing: 1e-6,
+            max_controls: 64,
+            min_samples_per_span: 2.0,
+            trim: true,
+            trim_simplify_cells: 0.5,
+        }
+    }
+}
+
+/// One iteration of the fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitIteration {
+    /// Control points `[u, v]` of the surface measured.
+    pub controls: [usize; 2],
+    /// Largest sample-to-surface distance (metres).
+    pub max_error_m: f64,
+    /// Root-mean-square sample-to-surface distance (metres).
+    pub rms_error_m: f64,
+    /// Control points moved by the eq. 8 modification in this iteration.
+    pub modified_controls: usize,
+}
+
+/// Result of [`fit_nurbs`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct NurbsFitResult {
+    /// The fitted surface over `[0, 1]^2`, in the frame of the input points.
+    pub surface: NurbsSurface,
+    /// Largest sample-to-surface distance (metres).
+    pub max_error_m: f64,
+    /// RMS sample-to-surface distance (metres).
+    pub rms_error_m: f64,
+    /// Whether every sample is within the tolerance.
+    pub converged: bool,
+    /// Iterations run.
+    pub iterations: usize,
+    /// HK patches counted `[u, v]` (0 when the spans were given).
+    pub hk_patches: [usize; 2],
+    /// Control points of the initial mesh `[u, v]`.
+    pub initial_controls: [usize; 2],
+    /// Knots inserted `[u, v]`.
+    pub knots_inserted: [usize; 2],
+    /// Control points moved by eq. 8 in total.
+    pub modified_controls: usize,
+    /// The samples fitted (input frame).
+    pub points: Vec<Point3<f64>>,
+    /// Index of each sample in the input (pixel index `row * width + col`, or cloud index).
+    pub source_index: Vec<usize>,
+    /// Final parameters `(u, v)` of each sample (its foot point on the surface).
+    pub params: Vec<[f64; 2]>,
+    /// Distance of each sample to the surface (metres).
+    pub errors: Vec<f64>,
+    /// Trimming loops of the valid region (when requested and found).
+    pub trim: Option<Trim>,
+    /// Per-iteration errors.
+    pub history: Vec<FitIteration>,
+}
+
+/// Samples with initial parameters and the grid used for HK spans and trimming.
+struct Prepared {
+    points: Vec<Point3<f64>>,
+    source_index: Vec<usize>,
+    uv: Vec<[f64; 2]>,
+    /// Grid for the HK estimate (points, validity, dims): a range image.
+    hk_image: RangeImage,
+    /// Occupancy over the grid, bbox-sized, `(width, height)`.
+    occ: Vec<bool>,
+    occ_w: usize,
+    occ_h: usize,
+    /// Grid `(x, y)` to `(u, v)`: `u = (x - ox) * sx`.
+    to_uv: [f64; 4],
+    /// Sample spacing in parameter units `[u, v]`.
+    spacing: [f64; 2],
+    /// Diagonal of the samples' bounding box (metres).
+    extent: f64,
+}
+
+fn invalid(name: &'static str, reason: impl Into<String>) -> SurfaceError {
+    SurfaceError::InvalidParameter {
+        name,
+        reason: reason.into(),
+    }
+}
+
+fn validate(p: &NurbsFitParams) -> Result<(), SurfaceError> {
+    if !(p.tolerance_m.is_finite() && p.tolerance_m > 0.0) {
+        return Err(invalid(
+            "tolerance_m",
+            format!("must be positive, got {}", p.tolerance_m),
+        ));
+    }
+    for (name, d) in [("degree_u", p.degree_u), ("degree_v", p.degree_v)] {
+        if !(1..=7).contains(&d) {
+            return Err(invalid(name, format!("must be in 1..=7, got {d}")));
+        }
+    }
+    if !(p.smoothing.is_finite() && p.smoothing >= 0.0) {
+        return Err(invalid(
+            "smoothing",
+            format!("must be >= 0, got {}", p.smoothing),
+        ));
+    }
+    if p.max_controls < p.degree_u.max(p.degree_v) + 1 || p.max_controls > 1024 {
+        return Err(invalid(
+            "max_controls",
+            format!("must be in degree+1..=1024, got {}", p.max_controls),
+        ));
+    }
+    if !(p.min_samples_per_span.is_finite() && p.min_samples_per_span > 0.0) {
+        return Err(invalid("min_samples_per_span", "must be positive"));
+    }
+    if let Some([a, b]) = p.initial_spans {
+        if a == 0 || b == 0 {
+            return Err(invalid("initial_spans", "spans must be at least 1"));
+        }
+    }
+    Ok(())
+}
+
+fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, SurfaceError> {
+    let (w, h) = (image.width, image.height);
+    let n = w * h;
+    if image.points.len() != n || image.valid.len() != n {
+        return Err(invalid(
+            "image",
+            "points/valid length differs from width * height",
+        ));
+    }
+    if let Some(m) = mask {
+        if m.len() != n {
+            return Err(invalid(
+                "mask",
+                format!("need {n} entries, got {}", m.len()),
+            ));
+        }
+    }
+    let finite = |p: &Point3<f64>| p.x.is_finite() && p.y.is_finite() && p.z.is_finite();
+    let use_px: Vec<bool> = (0..n)
+        .map(|i| image.valid[i] && finite(&image.points[i]) && mask.is_none_or(|m| m[i]))
+        .collect();
+    let (mut c0, mut c1, mut r0, mut r1) = (usize::MAX, 0, usize::MAX, 0);
+    let mut count = 0;
+    for (i, _) in use_px.iter().enumerate().filter(|(_, &u)| u) {
+        let (r, c) = (i / w, i % w);
+        c0 = c0.min(c);
+        c1 = c1.max(c);
+        r0 = r0.min(r);
+        r1 = r1.max(r);
+        count += 1;
+    }
+    if count < 16 || c1 <= c0 || r1 <= r0 {
+        return Err(SurfaceError::NotEnoughPoints {
+            what: "NURBS fit (a 2-D region of valid pixels)",
+            need: 16,
+            got: count,
+        });
+    }
+    let (su, sv) = (1.0 / (c1 - c0) as f64, 1.0 / (r1 - r0) as f64);
+    let mut points = Vec::with_capacity(count);
+    let mut source_index = Vec::with_capacity(count);
+    let mut uv = Vec::with_capacity(count);
+    for (i, _) in use_px.iter().enumerate().filter(|(_, &u)| u) {
+        let (r, c) = (i / w, i % w);
+        points.push(image.points[i]);
+        source_index.push(i);
+        uv.push([(c - c0) as f64 * su, (r - r0) as f64 * sv]);
+    }
+    let (ow, oh) = (c1 - c0 + 1, r1 - r0 + 1);
+    let mut occ = vec![false; ow * oh];
+    for r in r0..=r1 {
+        for c in c0..=c1 {
+            occ[(r - r0) * ow + (c - c0)] = use_px[r * w + c];
+        }
+    }
+    let mut hk_image = image.clone();
+    hk_image.valid = use_px;
+    Ok(Prepared {
+        extent: diagonal(&points),
+        points,
+        source_index,
+        uv,
+        hk_image,
+        occ,
+        occ_w: ow,
+        occ_h: oh,
+        to_uv: [0.0, su, 0.0, sv],
+        spacing: [su, sv],
+    })
+}
+
+fn diagonal(points: &[Point3<f64>]) -> f64 {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in points {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    (hi - lo).norm()
+}
+
+fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
+    let (points, source_index): (Vec<Point3<f64>>, Vec<usize>) = cloud
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+        .map(|(i, p)| (*p, i))
+        .unzip();
+    let n = points.len();
+    if n < 16 {
+        return Err(SurfaceError::NotEnoughPoints {
+            what: "NURBS fit of a cloud",
+            need: 16,
+            got: n,
+        });
+    }
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n as f64;
+    let mut cov = Matrix3::zeros();
+    for p in &points {
+        let d = p.coords - mean;
+        cov += d * d.transpose();
+    }
+    let eig = marr_features::eigen::symmetric_eigen3(&cov);
+    let normal = eig.vectors[0];
+    let e1 = eig.vectors[2];
+    let e2 = normal.cross(&e1);
+    let local: Vec<[f64; 3]> = points
+        .iter()
+        .map(|p| {
+            let d = p.coords - mean;
+            [d.dot(&e1), d.dot(&e2), d.dot(&normal)]
+        })
+        .collect();
+    let (mut a0, mut a1, mut b0, mut b1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for q in &local {
+        a0 = a0.min(q[0]);
+        a1 = a1.max(q[0]);
+        b0 = b0.min(q[1]);
+        b1 = b1.max(q[1]);
+    }
+    let (la, lb) = (a1 - a0, b1 - b0);
+    if !(la > 0.0 && lb > 0.0 && la.is_finite() && lb.is_finite()) {
+        return Err(SurfaceError::NotEnoughPoints {
+            what: "NURBS fit of a cloud spanning two dimensions",
+            need: 16,
+            got: 0,
+        });
+    }
+    // Grid cell: about 1.5 mean sample spacings, at most 512 cells per side.
+    let cell = (1.5 * (la * lb / n as f64).sqrt())
+        .max(la / 512.0)
+        .max(lb / 512.0);
+    let gw = ((la / cell).floor() as usize + 1).max(2);
+    let gh = ((lb / cell).floor() as usize + 1).max(2);
+    let mut sum = vec![[0.0f64; 3]; gw * gh];
+    let mut cnt = vec![0usize; gw * gh];
+    let uv: Vec<[f64; 2]> = local
+        .iter()
+        .map(|q| {
+            let (u, v) = ((q[0] - a0) / la, (q[1] - b0) / lb);
+            let x = (((q[0] - a0) / cell).floor() as usize).min(gw - 1);
+            let y = (((q[1] - b0) / cell).floor() as usize).min(gh - 1);
+            let k = y * gw + x;
+            for d in 0..3 {
+                sum[k][d] += q[d];
+            }
+            cnt[k] += 1;
+            [u, v]
+        })
+        .collect();
+    let occ0: Vec<bool> = cnt.iter().map(|&c| c > 0).collect();
+    let occ = close3x3(&occ0, gw, gh);
+    // Cell means, lifted far from the sensor plane so the relative depth-step test of the
+    // curvature estimator does not reject them (curvature is translation invariant).
+    let lift = 10.0 * (la + lb);
+    let mut hk_image = RangeImage::new(
+        gw,
+        gh,
+        SensorModel::Orthographic {
+            x0: a0 + 0.5 * cell,
+            y0: b0 + 0.5 * cell,
+            dx: cell,
+            dy: cell,
+        },
+    );
+    for k in 0..gw * gh {
+        if cnt[k] > 0 {
+            let c = cnt[k] as f64;
+            hk_image.points[k] = Point3::new(sum[k][0] / c, sum[k][1] / c, sum[k][2] / c + lift);
+            hk_image.valid[k] = true;
+        }
+    }
+    let sample = (la * lb / n as f64).sqrt();
+    Ok(Prepared {
+        extent: diagonal(&points),
+        points,
+        source_index,
+        uv,
+        hk_image,
+        occ,
+        occ_w: gw,
+        occ_h: gh,
+        // Cell (x, y) has centre a0 + (x + 0.5) cell.
+        to_uv: [0.5, cell / la, 0.5, cell / lb],
+        spacing: [sample / la, sample / lb],
+    })
+}
+
+fn close3x3(occ: &[bool], w: usize, h: usize) -> Vec<bool> {
+    let morph = |src: &[bool], dilate: bool| -> Vec<bool> {
+        (0..w * h)
+            .map(|i| {
+                let (r, c) = (i / w, i % w);
+                let mut any = false;
+                let mut all = true;
+                for rr in r.saturating_sub(1)..=(r + 1).min(h - 1) {
+                    for cc in c.saturating_sub(1)..=(c + 1).min(w - 1) {
+                        let x = src[rr * w + cc];
+                        any |= x;
+                        all &= x;
+                    }
+                }
+                if dilate {
+                    any
+                } else {
+                    all
+                }
+            })
+            .collect()
+    };
+    let d = morph(occ, true);
+    let e = morph(&d, false);
+    // Erosion at the grid border must not eat original cells.
+    e.iter().zip(occ).map(|(&a, &b)| a || b).collect()
+}
+
+/// HK patches along the grid's rows (u) and columns (v).
+fn hk_patches(prep: &Prepared, tol: f64) -> Result<[usize; 2], SurfaceError> {
+    let img = &prep.hk_image;
+    let field = curvature_range_image(
+        img,
+        &GridCurvatureParams {
+            method: GridMethod::Bicubic5x5,
+            half_window: 2,
+            max_depth_step_rel: 0.02,
+            smoothing: None,
+        },
+    )?;
+    let l = prep.extent.max(f64::MIN_POSITIVE);
+    let h_inner = 8.0 * tol / (l * l);
+    let params = HkParams {
+        h_inner,
+        h_outer: 2.0 * h_inner,
+        k_inner: h_inner * h_inner,
+        k_outer: 4.0 * h_inner * h_inner,
+        dilation_iterations: 10,
+    };
+    let map = classify_hk(
+        &field.mean,
+        &field.gaussian,
+        &img.valid,
+        img.width,
+        img.height,
+        &params,
+    )?;
+    let (w, h) = (img.width, img.height);
+    let count_line = |classes: &mut dyn Iterator<Item = HkClass>, len: usize| -> Option<usize> {
+        let min_run = (len / 20).max(3);
+        let mut runs: Vec<(HkClass, usize)> = Vec::new();
+        let mut known = 0;
+        for c in classes.filter(|c| *c != HkClass::Unknown) {
+            known += 1;
+            match runs.last_mut() {
+                Some((k, n)) if *k == c => *n += 1,
+                _ => runs.push((c, 1)),
+            }
+        }
+        if known < min_run {
+            return None;
+        }
+        let mut merged: Vec<HkClass> = Vec::new();
+        for (c, n) in runs {
+            if n >= min_run && merged.last() != Some(&c) {
+                merged.push(c);
+            }
+        }
+        Some(merged.len().max(1))
+    };
+    let percentile = |mut v: Vec<usize>| -> usize {
+        if v.is_empty() {
+            return 1;
+        }
+        v.sort_unstable();
+        v[((v.len() - 1) as f64 * 0.9).round() as usize]
+    };
+    let rows: Vec<usize> = (0..h)
+        .filter_map(|r| count_line(&mut (0..w).map(|c| map.classes[r * w + c]), w))
+        .collect();
+    let cols: Vec<usize> = (0..w)
+        .filter_map(|c| count_line(&mut (0..h).map(|r| map.classes[r * w + c]), h))
+        .collect();
+    Ok([percentile(rows), percentile(cols)])
+}
+
+fn uniform_knots(p: usize, spans: usize) -> Vec<f64> {
+    let mut k = vec![0.0; p + 1];
+    k.extend((1..spans).map(|i| i as f64 / spans as f64));
+    k.extend(std::iter::repeat_n(1.0, p + 1));
+    k
+}
+
+/// Eq. 6 with the second-difference penalty: control points of a polynomial B-spline
+/// surface on knots `ku`, `kv` fitted to `points` at `uv`.
+fn least_squares(
+    pu: usize,
+    pv: usize,
+    ku: &[f64],
+    kv: &[f64],
+    points: &[Point3<f64>],
+    uv: &[[f64; 2]],
+    smoothing: f64,
+) -> Result<NurbsSurface, SurfaceError> {
+    let nu = ku.len() - pu - 1;
+    let nv = kv.len() - pv - 1;
+    let nc = nu * nv;
+    let band = pu.max(2) * nv + pv.max(2);
+    let centre =
+        points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / points.len().max(1) as f64;
+    let mut a = BandMatrix::zeros(nc, band);
+    let mut rhs = [vec![0.0; nc], vec![0.0; nc], vec![0.0; nc]];
+    let mut idx = Vec::with_capacity((pu + 1) * (pv + 1));
+    let mut wts = Vec::with_capacity((pu + 1) * (pv + 1));
+    for (p, &[u, v]) in points.iter().zip(uv) {
+        let su = find_span(pu, nu, ku, u);
+        let sv = find_span(pv, nv, kv, v);
+        let bu = ders_basis(su, u, pu, 0, ku);
+        let bv = ders_basis(sv, v, pv, 0, kv);
+        idx.clear();
+        wts.clear();
+        for (a_, nu_) in bu[0].iter().enumerate() {
+            for (b_, nv_) in bv[0].iter().enumerate() {
+                idx.push((su - pu + a_) * nv + (sv - pv + b_));
+                wts.push(nu_ * nv_);
+            }
+        }
+        let d = p.coords - centre;
+        for x in 0..idx.len() {
+            for y in 0..=x {
+                a.add(idx[x], idx[y], wts[x] * wts[y]);
+            }
+            for (c, r) in rhs.iter_mut().enumerate() {
+                r[idx[x]] += wts[x] * d[c];
+            }
+        }
+    }
+    let lambda = smoothing * points.len() as f64 / nc as f64;
+    if lambda > 0.0 {
+        let mut second = |k0: usize, k1: usize, k2: usize| {
+            let ks = [k0, k1, k2];
+            let cs = [1.0, -2.0, 1.0];
+            for x in 0..3 {
+                for y in 0..3 {
+                    if ks[x] >= ks[y] {
+                        a.add(ks[x], ks[y], lambda * cs[x] * cs[y]);
+                    }
+                }
+            }
+        };
+        for i in 0..nu {
+            for j in 0..nv {
+                if i + 2 < nu {
+                    second(i * nv + j, (i + 1) * nv + j, (i + 2) * nv + j);
+                }
+                if j + 2 < nv {
+                    second(i * nv + j, i * nv + j + 1, i * nv + j + 2);
+                }
+            }
+        }
+    }
+    // A tiny ridge relative to the mean diagonal guards against exactly singular systems
+    // when smoothing is 0 and a control point has no data.
+    let mean_diag = (0..a.order()).map(|i| a.diag(i)).sum::<f64>() / nc as f64;
+    for i in 0..nc {
+        a.add(i, i, 1e-12 * mean_diag);
+    }
+    let chol = a.cholesky().ok_or(SurfaceError::NotEnoughPoints {
+        what: "least-squares control points (the normal equations are singular)",
+        need: nc,
+        got: points.len(),
+    })?;
+    for r in rhs.iter_mut() {
+        chol.solve_in_place(r);
+    }
+    let control: Vec<Point3<f64>> = (0..nc)
+        .map(|k| Point3::from(centre + Vector3::new(rhs[0][k], rhs[1][k], rhs[2][k])))
+        .collect();
+    Ok(NurbsSurface::try_new(
+        pu,
+        pv,
+        ku.to_vec(),
+        kv.to_vec(),
+        control,
+        vec![1.0; nc],
+    )?)
+}
+
+/// Eq. 7: projects every sample onto `s` from its current parameters; returns distances.
+fn project(s: &NurbsSurface, points: &[Point3<f64>], uv: &mut [[f64; 2]]) -> Vec<f64> {
+    points
+        .par_iter()
+        .zip(uv.par_iter_mut())
+        .with_min_len(256)
+        .map(|(p, t)| {
+            let cp = s.closest_point(p, *t);
+            if cp.u.is_finite() && cp.v.is_finite() {
+                *t = [cp.u, cp.v];
+            }
+            cp.distance
+        })
+        .collect()
+}
+
+fn stats(errors: &[f64]) -> (f64, f64) {
+    let max = errors.iter().copied().fold(0.0, f64::max);
+    let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
+    (max, rms)
+}
+
+/// Midpoints of the spans of `knots` (degree `p`) holding a parameter from `bad`, wider than
+/// `min_width`; at most `room` of them (the spans with the most bad samples first).
+fn spans_to_split(p: usize, knots: &[f64], bad: &[f64], min_width: f64, room: usize) -> Vec<f64> {
+    let n = knots.len() - p - 1;
+    let mut hits = vec![0usize; knots.len()];
+    for &t in bad {
+        hits[find_span(p, n, knots, t)] += 1;
+    }
+    let mut cand: Vec<(usize, usize)> = hits
+        .iter()
+        .enumerate()
+        .filter(|&(s, &h)| h > 0 && s + 1 < knots.len() && knots[s + 1] - knots[s] > min_width)
+        .map(|(s, &h)| (h, s))
+        .collect();
+    cand.sort_unstable_by(|a, b| b.cmp(a));
+    let mut out: Vec<f64> = cand
+        .into_iter()
+        .take(room)
+        .map(|(_, s)| 0.5 * (knots[s] + knots[s + 1]))
+        .collect();
+    out.sort_by(f64::total_cmp);
+    out
+}
+
+/// Eq. 8 (Piegl 1989): moves, for each sample off by more than the tolerance (largest
+/// first), the control point of largest basis value so that the foot point reaches the
+/// sample; each control point moves at most once per pass. Returns the modified surface and
+/// the number of control points moved.
+fn modify_controls(
+    s: &NurbsSurface,
+    points: &[Point3<f64>],
+    uv: &[[f64; 2]],
+    errors: &[f64],
+    tol: f64,
+) -> Result<(NurbsSurface, usize), SurfaceError> {
+    let (pu, pv) = (s.degree_u(), s.degree_v());
+    let (nu, nv) = (s.count_u(), s.count_v());
+    let (ku, kv) = (s.knots_u(), s.knots_v());
+    let mut order: Vec<usize> = (0..points.len()).filter(|&i| errors[i] > tol).collect();
+    order.sort_by(|&a, &b| errors[b].total_cmp(&errors[a]));
+    let mut control = s.control().to_vec();
+    let mut moved = vec![false; nu * nv];
+    let mut count = 0;
+    for i in order {
+        let [u, v] = uv[i];
+        let su = find_span(pu, nu, ku, u);
+        let sv = find_span(pv, nv, kv, v);
+        let bu = ders_basis(su, u, pu, 0, ku);
+        let bv = ders_basis(sv, v, pv, 0, kv);
+        let mut best = (0.0, 0usize);
+        for (a, x) in bu[0].iter().enumerate() {
+            for (b, y) in bv[0].iter().enumerate() {
+                if x * y > best.0 {
+                    best = (x * y, (su - pu + a) * nv + (sv - pv + b));
+                }
+            }
+        }
+        if best.0 <= 0.05 || moved[best.1] {
+            continue;
+        }
+        let foot = s.eval(u, v);
+        let vdir = points[i] - foot;
+        let d = vdir.norm();
+        if !(d.is_finite() && d > 0.0) {
+            continue;
+        }
+        // F_new = F + alpha V, alpha = D / (|V| R_ij): the foot point moves by D along V.
+        control[best.1] += vdir * (d / (d * best.0));
+        moved[best.1] = true;
+        count += 1;
+    }
+    let out = NurbsSurface::try_new(
+        pu,
+        pv,
+        ku.to_vec(),
+        kv.to_vec(),
+        control,
+        s.weights().to_vec(),
+    )?;
+    Ok((out, count))
+}
+
+/// Fits a tensor-product NURBS surface to `input` until every sample is within
+/// `params.tolerance_m` (see the module documentation for the procedure).
+///
+/// Convergence is reported, not forced: `converged == false` with the achieved errors when
+/// the iteration or control-point cap is reached first (for example when the tolerance is
+/// below the noise).
+///
+/// # Errors
+/// [`SurfaceError::InvalidParameter`] for bad parameters or a mask of the wrong length,
+/// [`SurfaceError::NotEnoughPoints`] for fewer than 16 usable samples, samples without 2-D
+/// extent, or singular normal equations (`smoothing == 0` with empty spans), and
+/// [`SurfaceError::Feature`] from the curvature estimate.
+///
+/// # Example
+/// ```
+/// use marr_geom::Point3;
+/// use marr_surface::nurbs_fit::{fit_nurbs, FitInput, NurbsFitParams};
+/// // A 20 x 20 grid on z = 0.1 x^2 (metres).
+/// let pts: Vec<Point3<f64>> = (0..400)
+///     .map(|i| {
+///         let (x, y) = ((i % 20) as f64 * 0.01, (i / 20) as f64 * 0.01);
+///         Point3::new(x, y, 0.1 * x * x)
+///     })
+///     .collect();
+/// let fit = fit_nurbs(&FitInput::Cloud(&pts), &NurbsFitParams {
+///     tolerance_m: 1e-5, trim: false, ..Default::default()
+/// }).unwrap();
+/// assert!(fit.converged && fit.max_error_m <= 1e-5);
+/// ```
+pub fn fit_nurbs(
+    input: &FitInput,
+    params: &NurbsFitParams,
+) -> Result<NurbsFitResult, SurfaceError> {
+    validate(params)?;
+    let prep = match input {
+        FitInput::RangeImage { image, mask } => prepare_image(image, *mask)?,
+        FitInput::Cloud(c) => prepare_cloud(c)?,
+    };
+    let tol = params.tolerance_m;
+    let (pu, pv) = (params.degree_u, params.degree_v);
+    let max_spans_u = params.max_controls - pu;
+    let max_spans_v = params.max_controls - pv;
+    let (hk, spans) = match params.initial_spans {
+        Some(s) => ([0, 0], s),
+        None => {
+            let hk = hk_patches(&prep, tol)?;
+            (hk, hk)
+        }
+    };
+    let spans = [
+        spans[0].clamp(1, max_spans_u),
+        spans[1].clamp(1, max_spans_v),
+    ];
+    let mut ku = uniform_knots(pu, spans[0]);
+    let mut kv = uniform_knots(pv, spans[1]);
+    let points = prep.points;
+    let mut uv = prep.uv;
+    let mut surface = least_squares(pu, pv, &ku, &kv, &points, &uv, params.smoothing)?;
+    let initial_controls = [surface.count_u(), surface.count_v()];
+    let mut history = Vec::new();
+    let mut inserted = [0usize; 2];
+    let mut modified_total = 0;
+    let mut errors = Vec::new();
+    let mut converged = false;
+    let mut iterations = 0;
+    let min_w = [
+        params.min_samples_per_span * prep.spacing[0],
+        params.min_samples_per_span * prep.spacing[1],
+    ];
+    for it in 0..=params.max_iterations {
+        iterations = it;
+        // Steps 3-4: parameter refinement (eq. 7), then control points again (eq. 6).
+        for _ in 0..params.parameter_refinements {
+            project(&surface, &points, &mut uv);
+            surface = least_squares(pu, pv, &ku, &kv, &points, &uv, params.smoothing)?;
+        }
+        errors = project(&surface, &points, &mut uv);
+        let (mut max, mut rms) = stats(&errors);
+        // Step 6: control-point modification (eq. 8) where samples are still off.
+        let mut modified = 0;
+        if max > tol {
+            let (cand, n_mod) = modify_controls(&surface, &points, &uv, &errors, tol)?;
+            if n_mod > 0 {
+                let mut uv2 = uv.clone();
+                let e2 = project(&cand, &points, &mut uv2);
+                let (m2, r2) = stats(&e2);
+                if m2 < max {
+                    surface = cand;
+                    uv = uv2;
+                    errors = e2;
+                    (max, rms) = (m2, r2);
+                    modified = n_mod;
+                    modified_total += n_mod;
+                }
+            }
+        }
+        history.push(FitIteration {
+            controls: [surface.count_u(), surface.count_v()],
+            max_error_m: max,
+            rms_error_m: rms,
+            modified_controls: modified,
+        });
+        if max <= tol {
+            converged = true;
+            break;
+        }
+        if it == params.max_iterations {
+            break;
+        }
+        // Step 5: knots (and control points) where the error exceeds the tolerance.
+        let bad_u: Vec<f64> = (0..points.len())
+            .filter(|&i| errors[i] > tol)
+            .map(|i| uv[i][0])
+            .collect();
+        let bad_v: Vec<f64> = (0..points.len())
+            .filter(|&i| errors[i] > tol)
+            .map(|i| uv[i][1])
+            .collect();
+        let room_u = params.max_controls.saturating_sub(surface.count_u());
+        let room_v = params.max_controls.saturating_sub(surface.count_v());
+        let new_u = spans_to_split(pu, &ku, &bad_u, min_w[0], room_u);
+        let new_v = spans_to_split(pv, &kv, &bad_v, min_w[1], room_v);
+        if new_u.is_empty() && new_v.is_empty() {
+            break;
+        }
+        if !new_u.is_empty() {
+            surface = surface.refine_u(&new_u)?;
+        }
+        if !new_v.is_empty() {
+            surface = surface.refine_v(&new_v)?;
+        }
+        inserted[0] += new_u.len();
+        inserted[1] += new_v.len();
+        ku = surface.knots_u().to_vec();
+        kv = surface.knots_v().to_vec();
+        // The refined surface equals the old one; eq. 6 then places the new control points.
+        surface = least_squares(pu, pv, &ku, &kv, &points, &uv, params.smoothing)?;
+    }
+    let (max_error_m, rms_error_m) = stats(&errors);
+    let trim = if params.trim {
+        let [ox, sx, oy, sy] = prep.to_uv;
+        trim::trim_from_occupancy(
+            &prep.occ,
+            prep.occ_w,
+            prep.occ_h,
+            params.trim_simplify_cells,
+            |p| [(p[0] + ox) * sx, (p[1] + oy) * sy],
+        )
+    } else {
+        None
+    };
+    Ok(NurbsFitResult {
+        surface,
+        max_error_m,
+        rms_error_m,
+        converged,
+        iterations,
+        hk_patches: hk,
+        initial_controls,
+        knots_inserted: inserted,
+        modified_controls: modified_total,
+        points,
+        source_index: prep.source_index,
+        params: uv,
+        errors,
+        trim,
+        history,
+    })
+}
