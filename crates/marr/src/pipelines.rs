@@ -12,3 +12,4 @@ pub mod normals;
 pub mod register;
 pub mod represent;
 pub mod scan;
+pub mod triangulate;
