@@ -386,6 +386,71 @@ fn nearest_all(data: &[[f32; PADDED]], queries: &[[f32; PADDED]]) -> Vec<u32> {
         .collect()
 }
 
+/// Source rows per parallel task of [`nearest_both`].
+const ROW_CHUNK: usize = 64;
+/// Target rows per cache tile of [`nearest_both`] (256 x 160 B = 40 KB).
+const COL_TILE: usize = 256;
+
+#[inline]
+fn dist_sq(a: &[f32; PADDED], b: &[f32; PADDED]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    for c in 0..PADDED / 8 {
+        for l in 0..8 {
+            let d = a[c * 8 + l] - b[c * 8 + l];
+            acc[l] += d * d;
+        }
+    }
+    acc.iter().sum::<f32>()
+}
+
+/// Nearest target of every source row AND nearest source of every target row in one pass
+/// over the distance matrix (each distance computed once, not twice as two
+/// [`nearest_all`] calls would): source rows are split into parallel chunks, target rows
+/// tiled for the cache; each chunk keeps the best source per target, and chunks are
+/// reduced in order. The distances and ties (lower index wins) are those of
+/// [`nearest_all`], so the result is identical to the two calls.
+fn nearest_both(src: &[[f32; PADDED]], tgt: &[[f32; PADDED]]) -> (Vec<u32>, Vec<u32>) {
+    type ColBest = Vec<(f32, u32)>;
+    let chunks: Vec<(Vec<u32>, ColBest)> = src
+        .par_chunks(ROW_CHUNK)
+        .enumerate()
+        .map(|(ci, rows)| {
+            let base = (ci * ROW_CHUNK) as u32;
+            let mut row_best = vec![(f32::INFINITY, 0u32); rows.len()];
+            let mut col_best: ColBest = vec![(f32::INFINITY, 0u32); tgt.len()];
+            for (ti, tile) in tgt.chunks(COL_TILE).enumerate() {
+                let t0 = ti * COL_TILE;
+                for (r, a) in rows.iter().enumerate() {
+                    let rb = &mut row_best[r];
+                    for (c, b) in tile.iter().enumerate() {
+                        let d = dist_sq(a, b);
+                        if d < rb.0 {
+                            *rb = (d, (t0 + c) as u32);
+                        }
+                        let cb = &mut col_best[t0 + c];
+                        if d < cb.0 {
+                            *cb = (d, base + r as u32);
+                        }
+                    }
+                }
+            }
+            (row_best.into_iter().map(|x| x.1).collect(), col_best)
+        })
+        .collect();
+    let mut s_to_t = Vec::with_capacity(src.len());
+    let mut col = vec![(f32::INFINITY, 0u32); tgt.len()];
+    for (rows, cb) in chunks {
+        s_to_t.extend(rows);
+        for (best, c) in col.iter_mut().zip(cb) {
+            // Chunks come in source order: a strict improvement keeps the lower index on ties.
+            if c.0 < best.0 {
+                *best = c;
+            }
+        }
+    }
+    (s_to_t, col.into_iter().map(|x| x.1).collect())
+}
+
 /// Feature correspondences `(source index, target index)` between two descriptor sets, by
 /// nearest neighbour in descriptor space (exhaustive search over `f32` copies of the descriptors),
 /// in source order.
@@ -405,15 +470,14 @@ pub fn match_features(
         });
     }
     let (src32, tgt32) = (to_f32(source), to_f32(target));
-    let s_to_t = nearest_all(&tgt32, &src32);
     let pairs = match rule {
-        CorrespondenceRule::Nearest => s_to_t
+        CorrespondenceRule::Nearest => nearest_all(&tgt32, &src32)
             .iter()
             .enumerate()
             .map(|(s, &t)| (s as u32, t))
             .collect(),
         CorrespondenceRule::Mutual => {
-            let t_to_s = nearest_all(&src32, &tgt32);
+            let (s_to_t, t_to_s) = nearest_both(&src32, &tgt32);
             s_to_t
                 .iter()
                 .enumerate()
@@ -890,6 +954,30 @@ mod tests {
             .install(|| ransac_on_correspondences(&src, &dst, &corr, 0.002, &p, 3))
             .expect("ransac");
         assert_eq!(r, r1, "thread-count independent");
+    }
+
+    #[test]
+    fn fused_matching_equals_two_exhaustive_passes() {
+        // Small integer-valued descriptors make many exact ties; sizes straddle the chunk
+        // and tile lengths.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut rows = |n: usize| -> Vec<[f32; PADDED]> {
+            (0..n)
+                .map(|_| {
+                    std::array::from_fn(|b| {
+                        if b < FPFH_BINS {
+                            rng.random_range(0..3) as f32
+                        } else {
+                            0.0
+                        }
+                    })
+                })
+                .collect()
+        };
+        let (src, tgt) = (rows(3 * ROW_CHUNK + 5), rows(2 * COL_TILE + 17));
+        let (st, ts) = nearest_both(&src, &tgt);
+        assert_eq!(st, nearest_all(&tgt, &src), "source -> target");
+        assert_eq!(ts, nearest_all(&src, &tgt), "target -> source");
     }
 
     #[test]

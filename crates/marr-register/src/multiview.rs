@@ -53,7 +53,18 @@ pub struct JointParams {
     /// Stop when no pose moves by more than this (metres at the model's radius, combining
     /// rotation and translation; default 1e-6).
     pub min_update_m: f64,
+    /// Drop pairs whose matched point lies on the boundary of its view (Turk & Levoy 1994:
+    /// points beyond a scan's edge otherwise all match its rim; default on). A point is on
+    /// the boundary when the centroid of its [`BOUNDARY_K`] nearest neighbours is offset
+    /// from it, in its tangent plane, by more than [`BOUNDARY_OFFSET`] times their mean
+    /// distance (0 inside a uniform disk, about 0.64 on the edge of a half disk).
+    pub reject_boundary: bool,
 }
+
+/// Neighbours of the boundary test of [`JointParams::reject_boundary`].
+pub const BOUNDARY_K: usize = 16;
+/// Threshold of the boundary test of [`JointParams::reject_boundary`].
+pub const BOUNDARY_OFFSET: f64 = 0.3;
 
 impl Default for JointParams {
     fn default() -> Self {
@@ -64,6 +75,7 @@ impl Default for JointParams {
             sample_voxel_m: 0.0015,
             min_pairs: 200,
             min_update_m: 1e-6,
+            reject_boundary: true,
         }
     }
 }
@@ -379,7 +391,34 @@ struct JointView {
     /// Full-resolution points and normals, matched against.
     points: Vec<Point3<f64>>,
     normals: Vec<Vector3<f64>>,
+    /// Whether each full-resolution point is on the view's boundary.
+    boundary: Vec<bool>,
     index: KdIndex,
+}
+
+/// Boundary flags of [`JointParams::reject_boundary`].
+fn boundary_flags(points: &[Point3<f64>], normals: &[Vector3<f64>], index: &KdIndex) -> Vec<bool> {
+    points
+        .par_iter()
+        .zip(normals.par_iter())
+        .map_init(Vec::new, |nb, (p, n)| {
+            index.knn_into(p, BOUNDARY_K, nb);
+            if nb.len() < 4 {
+                return true;
+            }
+            let mut c = Vector3::zeros();
+            let mut mean = 0.0;
+            for x in nb.iter() {
+                let d = points[x.index] - p;
+                c += d;
+                mean += d.norm();
+            }
+            let k = (nb.len() - 1) as f64;
+            let (c, mean) = (c / k, mean / k);
+            let tangential = c - n * n.dot(&c);
+            tangential.norm() > BOUNDARY_OFFSET * mean
+        })
+        .collect()
 }
 
 /// One gated pair between views `i` (point `p`, normal `np`) and `j` (point `q`, normal
@@ -432,10 +471,16 @@ pub fn joint_refine(
             let points: Vec<Point3<f64>> = full.iter().map(|x| x.0).collect();
             let normals: Vec<Vector3<f64>> = full.iter().map(|x| x.1).collect();
             let index = KdIndex::build(&points)?;
+            let boundary = if params.reject_boundary {
+                boundary_flags(&points, &normals, &index)
+            } else {
+                vec![false; points.len()]
+            };
             Ok(JointView {
                 sample,
                 points,
                 normals,
+                boundary,
                 index,
             })
         })
@@ -484,7 +529,7 @@ pub fn joint_refine(
                 for (p, np) in &jv[i].sample {
                     let pj = j_from_i * p;
                     let nb = jv[j].index.nearest(&pj);
-                    if nb.dist_sq > gate_sq {
+                    if nb.dist_sq > gate_sq || jv[j].boundary[nb.index] {
                         continue;
                     }
                     let nq = jv[j].normals[nb.index];

@@ -112,22 +112,73 @@ fn bunny_eight_views_from_perturbed_poses() {
         worst = (worst.0.max(a.to_degrees()), worst.1.max(d * 1e3));
         assert_eq!(r.views[k].start, StartSource::Given);
     }
+    // Gauge-free view: the best rigid motion G taking the result's world frame to
+    // bun.conf's (fitted on every 50th point of every view), then each view's error.
+    let (mut ps, mut qs) = (Vec::new(), Vec::new());
+    for (k, v) in views.iter().enumerate() {
+        for p in v.points.iter().step_by(50) {
+            ps.push(r.world_from_view[k] * p);
+            qs.push(truth[k] * p);
+        }
+    }
+    let g = marr_register::global::fit_rigid(&ps, &qs).expect("gauge fit");
+    let mut worst_fit = (0.0f64, 0.0f64);
+    let mut fitted = String::from("best-fit gauge (deg,mm):");
+    for k in 0..SCANS.len() {
+        let (a, d) = pose_difference(&(g * r.world_from_view[k]), &truth[k]);
+        fitted += &format!(" {}:{:.3}/{:.3}", SCANS[k], a.to_degrees(), d * 1e3);
+        worst_fit = (worst_fit.0.max(a.to_degrees()), worst_fit.1.max(d * 1e3));
+    }
+    // Relative poses of the neighbouring pairs (the same as the ICP tests).
+    let pairs = [(1, 0), (2, 1), (3, 2), (4, 0), (5, 4), (6, 3), (7, 3)];
+    let mut worst_pair = 0.0f64;
+    let mut pair_line = String::from("neighbouring pairs (deg,mm):");
+    for (s, t) in pairs {
+        let got = r.world_from_view[t].inverse() * r.world_from_view[s];
+        let (a, d) = pose_difference(&got, &(truth[t].inverse() * truth[s]));
+        pair_line += &format!(
+            " {}-{}:{:.3}/{:.3}",
+            SCANS[s],
+            SCANS[t],
+            a.to_degrees(),
+            d * 1e3
+        );
+        worst_pair = worst_pair.max(a.to_degrees());
+    }
     let j = r.joint.as_ref().expect("joint ran");
     eprintln!(
-        "{table}joint: {} iterations, rmse {:.4} -> {:.4} mm, {} overlapping ordered pairs, converged {}\nmodel {} points",
+        "{table}{fitted}\n{pair_line}\njoint: {} iterations, rmse {:.4} -> {:.4} mm, {} overlapping ordered pairs, converged {}\nmodel {} points",
         j.iterations, j.rmse_before_m * 1e3, j.rmse_after_m * 1e3, j.overlaps.len(), j.converged, r.model.len()
     );
-    // Issue 5 asks for 0.2 deg / 0.5 mm. Measured (this seed): the joint point-to-plane
-    // optimum of the 8 shared scans lies 0.04-0.38 deg / 0.04-0.58 mm from bun.conf, worst
-    // for bun180 / ear_back / top2, whose only ring link is the 31 % overlap with bun090
-    // (bun.conf was computed with all 10 scans, bun270 included). The figures do not move
-    // with the joint gate (2, 1, 0.6 mm) or normal test (30, 15 deg). Bound at the measured
-    // worst plus margin until that gap is understood.
+    // Issue 5 asks for 0.2 deg / 0.5 mm. Measured (this seed, boundary rejection on): the
+    // joint optimum of the 8 shared scans lies 0.04-0.39 deg / 0.04-0.59 mm from bun.conf
+    // relative to bun000, worst for bun180 / ear_back / top2, and it is the same when the
+    // refinement STARTS AT bun.conf (0.384 deg / 0.585 mm; 0.385 / 0.58 without boundary
+    // rejection, 0.389 / 0.583 with a 1 mm gate, 0.380 / 0.582 with 0.8 mm samples): the
+    // gap is in the objective, not in convergence, and the pair weighting, gate, density and
+    // rim pairs (which boundary rejection removes, RMS 0.25 -> 0.19 mm) do not move it.
+    // bun180, ear_back and top2 hang off bun000 through the chain bun045-bun090 (bun270,
+    // which closes the back in bun.conf's 10-scan alignment, is not shared), so pairwise
+    // offsets from bun.conf accumulate along it. The per-pair table locates the gap: every
+    // neighbouring pair is within 0.05-0.10 deg of bun.conf except bun180-bun090 (0.298 deg /
+    // 0.368 mm), the one link bun.conf also constrains through bun270. With the gauge fitted
+    // to all views instead of pinned to bun000, the worst view is 0.234 deg / 0.377 mm
+    // (chin). Bounds: measured plus margin.
     assert!(
         worst.0 < 0.45 && worst.1 < 0.7,
         "worst view pose error {:.3} deg / {:.3} mm relative to bun000, bound 0.45 deg / 0.7 mm (target 0.2 / 0.5):\n{table}",
         worst.0,
         worst.1
+    );
+    assert!(
+        worst_fit.0 < 0.3 && worst_fit.1 < 0.5,
+        "worst view after the best-fit gauge {:.3} deg / {:.3} mm, bound 0.3 deg / 0.5 mm:\n{fitted}",
+        worst_fit.0,
+        worst_fit.1
+    );
+    assert!(
+        worst_pair < 0.35,
+        "worst neighbouring pair {worst_pair:.3} deg, bound 0.35:\n{pair_line}"
     );
     let labels = r.model.labels.as_ref().expect("labels");
     for k in 0..SCANS.len() as u32 {
