@@ -186,6 +186,8 @@ struct Prepared {
     occ: Vec<bool>,
     occ_w: usize,
     occ_h: usize,
+    /// Occupancy cell of each sample.
+    cell_of: Vec<usize>,
     /// Grid `(x, y)` to `(u, v)`: `u = (x - ox) * sx`.
     to_uv: [f64; 4],
     /// Sample spacing in parameter units `[u, v]`.
@@ -278,11 +280,13 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
     let mut points = Vec::with_capacity(count);
     let mut source_index = Vec::with_capacity(count);
     let mut uv = Vec::with_capacity(count);
+    let mut cell_of = Vec::with_capacity(count);
     for (i, _) in use_px.iter().enumerate().filter(|(_, &u)| u) {
         let (r, c) = (i / w, i % w);
         points.push(image.points[i]);
         source_index.push(i);
         uv.push([(c - c0) as f64 * su, (r - r0) as f64 * sv]);
+        cell_of.push((r - r0) * (c1 - c0 + 1) + (c - c0));
     }
     let (ow, oh) = (c1 - c0 + 1, r1 - r0 + 1);
     let mut occ = vec![false; ow * oh];
@@ -293,6 +297,12 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
     }
     let mut hk_image = image.clone();
     hk_image.valid = use_px;
+    if !matches!(image.sensor, SensorModel::Pinhole(_)) {
+        // Parallel rays along z: lift the depths far from z = 0 so the estimator's relative
+        // depth-step test does not reject every window (curvature is translation invariant).
+        let lift = 10.0 * diagonal(&points).max(f64::MIN_POSITIVE);
+        hk_image.points.iter_mut().for_each(|p| p.z += lift);
+    }
     Ok(Prepared {
         extent: diagonal(&points),
         points,
@@ -302,6 +312,7 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
         occ,
         occ_w: ow,
         occ_h: oh,
+        cell_of,
         to_uv: [0.0, su, 0.0, sv],
         spacing: [su, sv],
     })
@@ -340,7 +351,43 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
     }
     let eig = marr_features::eigen::symmetric_eigen3(&cov);
     let normal = eig.vectors[0];
-    let e1 = eig.vectors[2];
+    let (f1, f2) = (eig.vectors[2], normal.cross(&eig.vectors[2]));
+    // In-plane axes of the smallest bounding rectangle (0.5 then 0.01 degree steps): a square patch
+    // then fills its parameter domain instead of leaving empty corners to extrapolate.
+    let planar: Vec<(f64, f64)> = points
+        .iter()
+        .map(|p| {
+            let d = p.coords - mean;
+            (d.dot(&f1), d.dot(&f2))
+        })
+        .collect();
+    let area_at = |t: f64| {
+        let (c, s) = (t.cos(), t.sin());
+        let (mut a0, mut a1, mut b0, mut b1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for &(x, y) in &planar {
+            let (a, b) = (c * x + s * y, -s * x + c * y);
+            a0 = a0.min(a);
+            a1 = a1.max(a);
+            b0 = b0.min(b);
+            b1 = b1.max(b);
+        }
+        (a1 - a0) * (b1 - b0)
+    };
+    let coarse = (0..180)
+        .map(|k| k as f64 * std::f64::consts::PI / 360.0)
+        .min_by(|&a, &b| area_at(a).total_cmp(&area_at(b)))
+        .unwrap_or(0.0);
+    // Refine to 0.01 degree around the coarse optimum.
+    let best = (-50..=50)
+        .map(|k| coarse + k as f64 * std::f64::consts::PI / 18000.0)
+        .min_by(|&a, &b| area_at(a).total_cmp(&area_at(b)))
+        .unwrap_or(coarse);
+    let e1 = f1 * best.cos() + f2 * best.sin();
     let e2 = normal.cross(&e1);
     let local: Vec<[f64; 3]> = points
         .iter()
@@ -377,6 +424,7 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
     let gh = ((lb / cell).floor() as usize + 1).max(2);
     let mut sum = vec![[0.0f64; 3]; gw * gh];
     let mut cnt = vec![0usize; gw * gh];
+    let mut cell_of = Vec::with_capacity(n);
     let uv: Vec<[f64; 2]> = local
         .iter()
         .map(|q| {
@@ -388,6 +436,7 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
                 sum[k][d] += q[d];
             }
             cnt[k] += 1;
+            cell_of.push(k);
             [u, v]
         })
         .collect();
@@ -423,6 +472,7 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
         occ,
         occ_w: gw,
         occ_h: gh,
+        cell_of,
         // Cell (x, y) has centre a0 + (x + 0.5) cell.
         to_uv: [0.5, cell / la, 0.5, cell / lb],
         spacing: [sample / la, sample / lb],
@@ -788,6 +838,7 @@ pub fn fit_nurbs(
     let mut kv = uniform_knots(pv, spans[1]);
     let points = prep.points;
     let mut uv = prep.uv;
+    let initial_uv = uv.clone();
     let mut surface = least_squares(pu, pv, &ku, &kv, &points, &uv, params.smoothing)?;
     let initial_controls = [surface.count_u(), surface.count_v()];
     let mut history = Vec::new();
@@ -871,14 +922,41 @@ pub fn fit_nurbs(
     }
     let (max_error_m, rms_error_m) = stats(&errors);
     let trim = if params.trim {
+        // Loops follow the samples' parameter drift (eq. 7): each vertex moves by the mean
+        // drift of the samples in the cells around it.
+        let (ow, oh) = (prep.occ_w, prep.occ_h);
+        let mut drift = vec![[0.0f64; 3]; ow * oh];
+        for (k, &c) in prep.cell_of.iter().enumerate() {
+            if let Some(d) = drift.get_mut(c) {
+                d[0] += uv[k][0] - initial_uv[k][0];
+                d[1] += uv[k][1] - initial_uv[k][1];
+                d[2] += 1.0;
+            }
+        }
         let [ox, sx, oy, sy] = prep.to_uv;
-        trim::trim_from_occupancy(
-            &prep.occ,
-            prep.occ_w,
-            prep.occ_h,
-            params.trim_simplify_cells,
-            |p| [(p[0] + ox) * sx, (p[1] + oy) * sy],
-        )
+        trim::trim_from_occupancy(&prep.occ, ow, oh, params.trim_simplify_cells, |p| {
+            let mut acc = [0.0, 0.0, 0.0];
+            let (x0, y0) = ((p[0] - 1.0).ceil().max(0.0), (p[1] - 1.0).ceil().max(0.0));
+            let (x1, y1) = ((p[0] + 1.0).floor(), (p[1] + 1.0).floor());
+            let mut y = y0;
+            while y <= y1 && (y as usize) < oh {
+                let mut x = x0;
+                while x <= x1 && (x as usize) < ow {
+                    let d = drift[y as usize * ow + x as usize];
+                    for i in 0..3 {
+                        acc[i] += d[i];
+                    }
+                    x += 1.0;
+                }
+                y += 1.0;
+            }
+            let (du, dv) = if acc[2] > 0.0 {
+                (acc[0] / acc[2], acc[1] / acc[2])
+            } else {
+                (0.0, 0.0)
+            };
+            [(p[0] + ox) * sx + du, (p[1] + oy) * sy + dv]
+        })
     } else {
         None
     };
