@@ -38,8 +38,12 @@
 //! least [`HooverParams::min_gt_region_px`] pixels. `P_n`, `P_m` and `O_mn` are all counted
 //! over these pixels: machine labels on pixels without ground truth (shadows, background,
 //! too-small ground-truth regions) are not held against the segmenter, and a machine region
-//! with no counted pixel is not a region of the comparison. Ground-truth pixels the
-//! segmenter left unlabelled (machine label 0) count in `P_n` only.
+//! with no counted pixel is not a region of the comparison. A machine region with more of
+//! its pixels on excluded (too small) ground-truth regions than on the compared ones is the
+//! segmenter's version of an excluded region and is excluded too (listed in
+//! [`HooverScores::excluded_seg`]); without it, a machine region that segments a small
+//! ground-truth region well but spills a few pixels into a neighbour would count as noise.
+//! Ground-truth pixels the segmenter left unlabelled (machine label 0) count in `P_n` only.
 //!
 //! # Angle error
 //! For every pair of ground-truth regions that are 4-adjacent in the ground-truth image,
@@ -220,6 +224,8 @@ pub struct HooverScores {
     pub angle_pairs: Vec<AnglePair>,
     /// Ground-truth regions below the minimum size, left out (ascending).
     pub excluded_gt: Vec<u32>,
+    /// Machine regions lying mostly on excluded ground-truth regions, left out (ascending).
+    pub excluded_seg: Vec<u32>,
     /// Every ground-truth region in the comparison (ascending label).
     pub gt: Vec<GtRegionClass>,
     /// Every machine region in the comparison (ascending label).
@@ -292,6 +298,9 @@ pub struct OverlapTable {
     pub gt_adjacency: BTreeSet<(u32, u32)>,
     /// Ground-truth regions below the minimum size.
     pub excluded_gt: Vec<u32>,
+    /// Machine regions with more pixels on excluded ground-truth regions than on compared
+    /// ones.
+    pub excluded_seg: Vec<u32>,
 }
 
 impl OverlapTable {
@@ -344,14 +353,28 @@ impl OverlapTable {
             }
         }
         let mut seg_sizes: BTreeMap<u32, usize> = BTreeMap::new();
+        let mut seg_on_excluded: BTreeMap<u32, usize> = BTreeMap::new();
         let mut overlaps: BTreeMap<(u32, u32), usize> = BTreeMap::new();
         for (&g, &s) in gt.iter().zip(seg) {
-            if g == 0 || s == 0 || !gt_sizes.contains_key(&g) {
+            if g == 0 || s == 0 {
+                continue;
+            }
+            if !gt_sizes.contains_key(&g) {
+                *seg_on_excluded.entry(s).or_default() += 1;
                 continue;
             }
             *seg_sizes.entry(s).or_default() += 1;
             *overlaps.entry((g, s)).or_default() += 1;
         }
+        let excluded_seg: Vec<u32> = seg_sizes
+            .iter()
+            .filter(|(s, &n)| seg_on_excluded.get(s).is_some_and(|&e| e > n))
+            .map(|(&s, _)| s)
+            .collect();
+        for s in &excluded_seg {
+            seg_sizes.remove(s);
+        }
+        overlaps.retain(|(_, s), _| seg_sizes.contains_key(s));
         let mut gt_adjacency = BTreeSet::new();
         for r in 0..height {
             for c in 0..width {
@@ -378,6 +401,7 @@ impl OverlapTable {
             overlaps,
             gt_adjacency,
             excluded_gt,
+            excluded_seg,
         })
     }
 
@@ -503,6 +527,7 @@ impl OverlapTable {
             angle_error_std_deg: std,
             angle_pairs,
             excluded_gt: self.excluded_gt.clone(),
+            excluded_seg: self.excluded_seg.clone(),
             gt,
             seg,
         })

@@ -180,6 +180,15 @@ fn small_ground_truth_regions_are_excluded_with_their_pixels() {
     assert_eq!(sc.excluded_gt, vec![3]);
     assert_eq!(five(&sc), [2, 0, 0, 0, 0], "{sc:?}");
     assert_eq!(sc.seg[0].pixels, 12, "C counted over a's 12 pixels only");
+    assert!(sc.excluded_seg.is_empty());
+    // A machine region mostly on the excluded region (2 of 3 pixels) is excluded with it
+    // instead of counting as noise.
+    let seg2 = ["AAAACC", "AAAACB", "AAAABB"];
+    let (s2, _, _) = img(&seg2);
+    let sc = hoover_scores(&g, &s2, w, h, &p, None).unwrap();
+    assert_eq!(sc.excluded_seg, vec![103]);
+    // b (4 px) keeps B on 3 of its pixels: 3 < 0.95 * 4, so b is missed and B is noise.
+    assert_eq!(five(&sc), [1, 0, 0, 1, 1], "{sc:?}");
     // Kept (min 1): A covers a (12 of 12) and c (2 of 2), 14 >= 0.95 * 14 but only
     // 12 < 0.95 * 14 of it lies in a -> under-segmentation of a and c.
     let sc = hoover_scores(
