@@ -5,6 +5,7 @@ pub mod cad_demo;
 pub mod curvature;
 pub mod db;
 pub mod demo;
+pub mod eval_seg;
 pub mod info;
 pub mod merge;
 pub mod model;

@@ -1,0 +1,570 @@
+//! `marr eval-seg --gt GT --seg LABELS [--range RANGE] [--tolerance 0.8] [--sweep PNG]
+//! [--json]`: the Hoover et al. (1996) segmentation metrics between two label images.
+//!
+//! [`evaluate_label_images`] reads two 16-bit (or 8-bit) grey PNG label images (0 = no
+//! label; `marr scan` writes the ground truth, `marr segment` the machine labels), optionally
+//! the range image they label (any organised format `marr_io` reads) for the angle error,
+//! and scores them with [`marr_segment::hoover`]: correct detections, over- and
+//! under-segmentations, missed and noise regions at the compare tolerance, the mean angle
+//! error between adjacent correctly detected planes, and optionally the sweep
+//! `T = 0.51 .. 0.95`. [`sweep_plot`] draws the five curves against `T`;
+//! [`format_report`] prints the human-readable table.
+//!
+//! **Planes for the angle error.** Without surface ground truth, the planes are found from
+//! the range image: a region (ground truth or machine) is a plane when the RMS residual of
+//! its total-least-squares plane is at most [`EvalSegRequest::plane_max_rms_m`], and its
+//! normal is that plane's, turned toward the sensor.
+//!
+//! **The plot** is drawn by hand with `image` and the public-domain 8 x 8 bitmap font of
+//! `font8x8` (the `plotters` bitmap backend cannot draw text without a TrueType font from the
+//! system, which CI machines need not have).
+
+use image::{Rgb, RgbImage};
+use marr_io::{Geometry, IoError, ReadOptions};
+use marr_segment::hoover::{
+    plane_normals_from_range, sweep_tolerances, HooverCounts, HooverParams, HooverScores,
+    OverlapTable, PlaneNormals,
+};
+use marr_segment::SegmentError;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Errors of the evaluation pipeline.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvalSegError {
+    /// A label PNG cannot be read or is not grey.
+    #[error("cannot read label image {path}: {reason}")]
+    LabelPng {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The two images (or the range image) differ in size.
+    #[error("size mismatch: {what}")]
+    SizeMismatch {
+        /// Which sizes.
+        what: String,
+    },
+    /// The range image cannot be read.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// The range file holds no organised range image.
+    #[error("{path}: expected an organised range image, got {kind}")]
+    NotRange {
+        /// The file.
+        path: PathBuf,
+        /// What it holds.
+        kind: String,
+    },
+    /// Bad parameters for the metrics.
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
+    /// Writing the plot failed.
+    #[error("cannot write plot {path}: {reason}")]
+    Plot {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// A label image read from a PNG.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelImage {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Row-major labels (0 = none).
+    pub labels: Vec<u32>,
+}
+
+/// Reads a 16-bit or 8-bit grey PNG as labels.
+///
+/// # Errors
+/// [`EvalSegError::LabelPng`] when the file cannot be read or decoded or is not grey.
+pub fn read_label_png(path: &Path) -> Result<LabelImage, EvalSegError> {
+    let err = |reason: String| EvalSegError::LabelPng {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    let mut dec = png::Decoder::new(std::io::Cursor::new(&bytes));
+    dec.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let info = reader.info();
+    let (w, h, color, depth) = (info.width, info.height, info.color_type, info.bit_depth);
+    if color != png::ColorType::Grayscale {
+        return Err(err(format!("label PNG must be grey, got {color:?}")));
+    }
+    let bytes_per = match depth {
+        png::BitDepth::Sixteen => 2,
+        png::BitDepth::Eight => 1,
+        other => {
+            return Err(err(format!(
+                "label PNG must be 8- or 16-bit, got {other:?}"
+            )))
+        }
+    };
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| err(format!("{w} x {h} pixels is too large")))?;
+    let mut buf = vec![0u8; size];
+    let frame = reader
+        .next_frame(&mut buf)
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let (w, h) = (w as usize, h as usize);
+    let line = frame.line_size;
+    if line < w * bytes_per || buf.len() < line * h {
+        return Err(err(format!(
+            "decoded {} bytes for {w} x {h} pixels",
+            buf.len()
+        )));
+    }
+    let mut labels = Vec::with_capacity(w * h);
+    for r in 0..h {
+        let row = &buf[r * line..r * line + w * bytes_per];
+        if bytes_per == 2 {
+            labels.extend(
+                row.chunks_exact(2)
+                    .map(|c| u16::from_be_bytes([c[0], c[1]]) as u32),
+            );
+        } else {
+            labels.extend(row.iter().map(|&v| v as u32));
+        }
+    }
+    Ok(LabelImage {
+        width: w,
+        height: h,
+        labels,
+    })
+}
+
+/// What to compute.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalSegRequest {
+    /// Compare tolerance `T` (`0.5 < T <= 1`; the paper's tables use 0.8).
+    pub tolerance: f64,
+    /// Ground-truth regions below this many pixels are left out (1 = none).
+    pub min_gt_region_px: usize,
+    /// Also classify at `T = 0.51, 0.52, ..., 0.95`.
+    pub sweep: SweepMode,
+    /// Largest RMS plane residual of a region that counts as a plane for the angle error
+    /// (metres; module docs). Default 1.5 mm (3 sigma of ABW-like noise).
+    pub plane_max_rms_m: f64,
+}
+
+/// Whether to sweep the tolerance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SweepMode {
+    /// Only the requested tolerance.
+    Off,
+    /// Also the sweep 0.51 .. 0.95.
+    Sweep,
+}
+
+impl Default for EvalSegRequest {
+    fn default() -> Self {
+        Self {
+            tolerance: 0.8,
+            min_gt_region_px: 1,
+            sweep: SweepMode::Off,
+            plane_max_rms_m: 1.5e-3,
+        }
+    }
+}
+
+/// The result of [`evaluate_label_images`] (the JSON of `marr eval-seg --json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// Ground-truth file.
+    pub gt_path: PathBuf,
+    /// Machine-segmentation file.
+    pub seg_path: PathBuf,
+    /// Range image used for the angle error, if any.
+    pub range_path: Option<PathBuf>,
+    /// Image size.
+    pub width: usize,
+    /// Image size.
+    pub height: usize,
+    /// Scores at the requested tolerance.
+    pub scores: HooverScores,
+    /// The five counts at `T = 0.51 .. 0.95` (empty without a sweep).
+    pub sweep: Vec<HooverCounts>,
+}
+
+/// Scores two label images in memory (see [`evaluate_label_images`]).
+///
+/// # Errors
+/// [`EvalSegError::SizeMismatch`], [`EvalSegError::Segment`] for a bad tolerance.
+pub fn evaluate_labels(
+    gt: &LabelImage,
+    seg: &LabelImage,
+    range: Option<&marr_geom::RangeImage>,
+    req: &EvalSegRequest,
+) -> Result<(HooverScores, Vec<HooverCounts>), EvalSegError> {
+    if (gt.width, gt.height) != (seg.width, seg.height) {
+        return Err(EvalSegError::SizeMismatch {
+            what: format!(
+                "ground truth {} x {}, segmentation {} x {}",
+                gt.width, gt.height, seg.width, seg.height
+            ),
+        });
+    }
+    let params = HooverParams {
+        tolerance: req.tolerance,
+        min_gt_region_px: req.min_gt_region_px,
+    };
+    params.validate()?;
+    let normals = match range {
+        Some(img) => {
+            if (img.width, img.height) != (gt.width, gt.height) {
+                return Err(EvalSegError::SizeMismatch {
+                    what: format!(
+                        "range image {} x {}, labels {} x {}",
+                        img.width, img.height, gt.width, gt.height
+                    ),
+                });
+            }
+            Some(PlaneNormals {
+                gt: plane_normals_from_range(&gt.labels, img, req.plane_max_rms_m)?,
+                seg: plane_normals_from_range(&seg.labels, img, req.plane_max_rms_m)?,
+            })
+        }
+        None => None,
+    };
+    let table = OverlapTable::new(
+        &gt.labels,
+        &seg.labels,
+        gt.width,
+        gt.height,
+        params.min_gt_region_px,
+    )?;
+    let scores = table.classify(params.tolerance, normals.as_ref())?;
+    let sweep = match req.sweep {
+        SweepMode::Sweep => table.sweep(&sweep_tolerances())?,
+        SweepMode::Off => Vec::new(),
+    };
+    Ok((scores, sweep))
+}
+
+/// Reads the ground-truth and machine label PNGs (and the range image, if given) and
+/// scores them.
+///
+/// # Errors
+/// [`EvalSegError::LabelPng`], [`EvalSegError::Io`] / [`EvalSegError::NotRange`] for the
+/// range file, [`EvalSegError::SizeMismatch`], [`EvalSegError::Segment`] for a bad
+/// tolerance.
+pub fn evaluate_label_images(
+    gt_png: &Path,
+    seg_png: &Path,
+    range_image: Option<&Path>,
+    req: &EvalSegRequest,
+) -> Result<EvalReport, EvalSegError> {
+    let gt = read_label_png(gt_png)?;
+    let seg = read_label_png(seg_png)?;
+    let range = match range_image {
+        Some(p) => {
+            let doc = marr_io::read_path(p, &ReadOptions::default())?;
+            match doc.geometry {
+                Geometry::Range(img) => Some(img),
+                other => {
+                    return Err(EvalSegError::NotRange {
+                        path: p.to_path_buf(),
+                        kind: other.kind().to_string(),
+                    })
+                }
+            }
+        }
+        None => None,
+    };
+    let (scores, sweep) = evaluate_labels(&gt, &seg, range.as_ref(), req)?;
+    Ok(EvalReport {
+        gt_path: gt_png.to_path_buf(),
+        seg_path: seg_png.to_path_buf(),
+        range_path: range_image.map(Path::to_path_buf),
+        width: gt.width,
+        height: gt.height,
+        scores,
+        sweep,
+    })
+}
+
+/// The human-readable summary of a report.
+pub fn format_report(r: &EvalReport) -> String {
+    let s = &r.scores;
+    let mut out = format!(
+        "Hoover et al. 1996 at T = {:.2}: {} ground-truth regions ({} excluded), {} machine regions\n\
+         correct {}  over {}  under {}  missed {}  noise {}  ({:.1} % correct)\n",
+        s.tolerance,
+        s.gt_regions,
+        s.excluded_gt.len(),
+        s.seg_regions,
+        s.correct,
+        s.over,
+        s.under,
+        s.missed,
+        s.noise,
+        100.0 * s.correct_fraction()
+    );
+    match (s.angle_error_mean_deg, s.angle_error_std_deg) {
+        (Some(m), Some(sd)) => out.push_str(&format!(
+            "angle error {m:.3} deg (std {sd:.3}) over {} adjacent plane pairs\n",
+            s.angle_pairs.len()
+        )),
+        _ => out.push_str("angle error: no adjacent correctly detected planes\n"),
+    }
+    if !r.sweep.is_empty() {
+        out.push_str("    T  correct  over  under  missed  noise\n");
+        for c in &r.sweep {
+            out.push_str(&format!(
+                "{:.2} {:>8} {:>5} {:>6} {:>7} {:>6}\n",
+                c.tolerance, c.correct, c.over, c.under, c.missed, c.noise
+            ));
+        }
+    }
+    out
+}
+
+/// Colours of the five curves: correct, over, under, missed, noise.
+pub const CURVE_COLORS: [[u8; 3]; 5] = [
+    [20, 140, 40],
+    [30, 90, 220],
+    [150, 60, 200],
+    [220, 40, 30],
+    [230, 150, 0],
+];
+
+fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, color: [u8; 3]) {
+    for (k, ch) in text.chars().enumerate() {
+        let glyph = font8x8::legacy::BASIC_LEGACY
+            .get(ch as usize)
+            .copied()
+            .unwrap_or([0; 8]);
+        for (row, bits) in glyph.iter().enumerate() {
+            for bit in 0..8 {
+                if bits & (1 << bit) != 0 {
+                    put(img, x + 8 * k as i64 + bit, y + row as i64, color);
+                }
+            }
+        }
+    }
+}
+
+fn put(img: &mut RgbImage, x: i64, y: i64, color: [u8; 3]) {
+    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+        img.put_pixel(x as u32, y as u32, Rgb(color));
+    }
+}
+
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3], thick: i64) {
+    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 10_000);
+    for s in 0..=steps {
+        let t = s as f64 / steps as f64;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        for dx in 0..thick {
+            for dy in 0..thick {
+                put(img, x.round() as i64 + dx, y.round() as i64 + dy, color);
+            }
+        }
+    }
+}
+
+/// Draws the five counts against the tolerance (x from 0.5 to 1, y from 0 to the largest
+/// count), with axes, tick labels and a legend. `width x height` pixels (at least 200 x 150).
+pub fn sweep_plot(points: &[HooverCounts], width: u32, height: u32) -> RgbImage {
+    let (w, h) = (width.max(200), height.max(150));
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let (left, right, top, bottom) = (48.0, w as f64 - 110.0, 20.0, h as f64 - 36.0);
+    let ymax = points
+        .iter()
+        .flat_map(|c| [c.correct, c.over, c.under, c.missed, c.noise])
+        .max()
+        .unwrap_or(0)
+        .max(1) as f64;
+    let px = |t: f64| left + (t - 0.5) / 0.5 * (right - left);
+    let py = |v: f64| bottom - v / ymax * (bottom - top);
+    let grey = [200, 200, 200];
+    let black = [0, 0, 0];
+    // Grid and ticks.
+    for k in 0..=5 {
+        let t = 0.5 + 0.1 * k as f64;
+        line(&mut img, (px(t), top), (px(t), bottom), grey, 1);
+        draw_text(
+            &mut img,
+            px(t) as i64 - 12,
+            bottom as i64 + 6,
+            &format!("{t:.1}"),
+            black,
+        );
+    }
+    let ystep = (ymax / 5.0).ceil().max(1.0);
+    let mut v = 0.0;
+    while v <= ymax + 1e-9 {
+        line(&mut img, (left, py(v)), (right, py(v)), grey, 1);
+        draw_text(&mut img, 4, py(v) as i64 - 4, &format!("{v:>4.0}"), black);
+        v += ystep;
+    }
+    line(&mut img, (left, bottom), (right, bottom), black, 1);
+    line(&mut img, (left, top), (left, bottom), black, 1);
+    draw_text(
+        &mut img,
+        ((left + right) / 2.0) as i64 - 60,
+        h as i64 - 14,
+        "compare tolerance T",
+        black,
+    );
+    // Curves.
+    for (k, color) in CURVE_COLORS.iter().enumerate() {
+        let value = |c: &HooverCounts| [c.correct, c.over, c.under, c.missed, c.noise][k] as f64;
+        for pair in points.windows(2) {
+            line(
+                &mut img,
+                (px(pair[0].tolerance), py(value(&pair[0]))),
+                (px(pair[1].tolerance), py(value(&pair[1]))),
+                *color,
+                2,
+            );
+        }
+        if let [only] = points {
+            line(
+                &mut img,
+                (px(only.tolerance) - 2.0, py(value(only))),
+                (px(only.tolerance) + 2.0, py(value(only))),
+                *color,
+                2,
+            );
+        }
+        let ly = top as i64 + 14 * k as i64;
+        for dx in 0..14 {
+            for dy in 0..3 {
+                put(&mut img, right as i64 + 10 + dx, ly + 3 + dy, *color);
+            }
+        }
+        let name = ["correct", "over", "under", "missed", "noise"][k];
+        draw_text(&mut img, right as i64 + 28, ly, name, black);
+    }
+    img
+}
+
+/// Writes [`sweep_plot`] as a PNG (refusing to replace a file unless `overwrite`).
+///
+/// # Errors
+/// [`EvalSegError::Plot`] when the file exists or cannot be written.
+pub fn write_sweep_plot(
+    points: &[HooverCounts],
+    path: &Path,
+    overwrite: bool,
+) -> Result<(), EvalSegError> {
+    let img = sweep_plot(points, 640, 400);
+    crate::render::save_png(&img, path, overwrite).map_err(|reason| EvalSegError::Plot {
+        path: path.to_path_buf(),
+        reason,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn temp(tag: &str) -> PathBuf {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos();
+        std::env::temp_dir().join(format!("marr-evalseg-{tag}-{}-{nanos}", std::process::id()))
+    }
+
+    fn write_png16(path: &Path, w: u32, h: u32, v: &[u16]) {
+        let mut buf = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut buf, w, h);
+            enc.set_color(png::ColorType::Grayscale);
+            enc.set_depth(png::BitDepth::Sixteen);
+            let mut wr = enc.write_header().unwrap();
+            let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_be_bytes()).collect();
+            wr.write_image_data(&bytes).unwrap();
+        }
+        std::fs::write(path, buf).unwrap();
+    }
+
+    #[test]
+    fn label_pngs_scored_and_swept() {
+        let dir = temp("rt");
+        std::fs::create_dir_all(&dir).unwrap();
+        // 20 x 10: GT halves 1 | 2; machine: left half split in two (over), right correct.
+        let (w, h) = (20u32, 10u32);
+        let mut gt = vec![0u16; 200];
+        let mut seg = vec![0u16; 200];
+        for r in 0..10 {
+            for c in 0..20 {
+                let i = r * 20 + c;
+                gt[i] = if c < 10 { 1 } else { 2 };
+                seg[i] = if c >= 10 {
+                    700
+                } else if r < 5 {
+                    300
+                } else {
+                    301
+                };
+            }
+        }
+        let (gp, sp) = (dir.join("gt.png"), dir.join("seg.png"));
+        write_png16(&gp, w, h, &gt);
+        write_png16(&sp, w, h, &seg);
+        let req = EvalSegRequest {
+            sweep: SweepMode::Sweep,
+            ..Default::default()
+        };
+        let rep = evaluate_label_images(&gp, &sp, None, &req).unwrap();
+        let s = &rep.scores;
+        assert_eq!(
+            [s.correct, s.over, s.under, s.missed, s.noise],
+            [1, 1, 0, 0, 0]
+        );
+        assert_eq!(rep.sweep.len(), 45);
+        assert!(rep.sweep.iter().all(|c| c.correct == 1 && c.over == 1));
+        let text = format_report(&rep);
+        assert!(text.contains("correct 1  over 1"), "{text}");
+        let json = serde_json::to_string(&rep).unwrap();
+        assert!(json.contains("\"class\":\"over\""), "{json}");
+        let plot = dir.join("sweep.png");
+        write_sweep_plot(&rep.sweep, &plot, false).unwrap();
+        assert!(write_sweep_plot(&rep.sweep, &plot, false).is_err());
+        let back = image::open(&plot).unwrap().to_rgb8();
+        assert_eq!(back.dimensions(), (640, 400));
+        // Every colour is in the legend; 'over' (drawn after 'correct' on the same y = 1)
+        // and 'noise' (drawn last on y = 0) are curves across the plot.
+        let count = |c: [u8; 3]| back.pixels().filter(|p| p.0 == c).count();
+        for c in CURVE_COLORS {
+            assert!(count(c) >= 40, "legend swatch {c:?}: {} px", count(c));
+        }
+        assert!(count(CURVE_COLORS[1]) > 500 && count(CURVE_COLORS[4]) > 500);
+        // Size mismatch and bad tolerance are typed errors.
+        write_png16(&sp, 10, 20, &seg);
+        assert!(matches!(
+            evaluate_label_images(&gp, &sp, None, &req),
+            Err(EvalSegError::SizeMismatch { .. })
+        ));
+        let bad = EvalSegRequest {
+            tolerance: 0.4,
+            ..Default::default()
+        };
+        assert!(matches!(
+            evaluate_label_images(&gp, &gp, None, &bad),
+            Err(EvalSegError::Segment(_))
+        ));
+        std::fs::write(&sp, b"not a png").unwrap();
+        assert!(matches!(
+            evaluate_label_images(&gp, &sp, None, &req),
+            Err(EvalSegError::LabelPng { .. })
+        ));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
