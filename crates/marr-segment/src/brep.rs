@@ -4,7 +4,14 @@
 //! [`build_brep`] takes a range image and its [`Partition`] and
 //!
 //! 1. specialises every region's surface ([`crate::specialize`]);
-//! 2. tracks every region boundary on the **dual lattice** (crack following): an *edgel* is
+//! 2. fills gaps of the label map for the topology (the partition itself is unchanged):
+//!    in `fill_passes` passes, a valid unlabelled pixel takes the label of the 8-neighbour
+//!    region whose surface is nearest, when within `adjacency_factor * tau_m`, and an
+//!    invalid pixel (a dropout) the most frequent label of its 8-neighbours when at least
+//!    6 of them are labelled (never the case just outside a silhouette) (segmenters and
+//!    sensors leave single pixels and thin unlabelled strips along creases, which would otherwise
+//!    cut intersection chains and make spurious inner loops);
+//!    then tracks every region boundary on the **dual lattice** (crack following): an *edgel* is
 //!    the crack between an inside pixel and a 4-neighbour outside the region (another
 //!    region, an unlabelled or invalid pixel, or the image border). Cracks are directed with
 //!    the region on the same side and chained into closed loops; at a lattice corner where
@@ -112,8 +119,14 @@ pub struct BrepParams {
     pub hole_max_radius_m: f64,
     /// Holes: smallest runs-test z score.
     pub hole_min_runs_z: f64,
-    /// Holes: fewest boundary points.
+    /// Holes: fewest boundary points (a digital disc of radius `r` pixels has about `8 r`
+    /// boundary cracks, so 24 asks for about 3 pixels; smaller inner loops are noise).
     pub hole_min_points: usize,
+    /// A chain shorter than this between two chains with the same outside label is merged
+    /// into them (a few unlabelled pixels along a crease do not cut the curve).
+    pub min_chain_edgels: usize,
+    /// Gap-filling passes before tracking (module docs, step 2; 0 = none).
+    pub fill_passes: usize,
     /// Quadric specialisation.
     pub specialise: SpecialiseParams,
 }
@@ -128,10 +141,12 @@ impl Default for BrepParams {
             intersection_step: 2,
             polyline_tolerance_m: 0.0,
             hole_max_radial_rms_m: 0.0,
-            hole_min_radius_m: 1e-3,
+            hole_min_radius_m: 2e-3,
             hole_max_radius_m: 0.1,
             hole_min_runs_z: -4.0,
-            hole_min_points: 12,
+            hole_min_points: 24,
+            min_chain_edgels: 4,
+            fill_passes: 3,
             specialise: SpecialiseParams::default(),
         }
     }
@@ -506,7 +521,6 @@ pub fn build_brep(
     let t = Instant::now();
     let mut b = Builder {
         image,
-        part: partition,
         params,
         surfaces: &surfaces,
         sid_of_label: &sid_of_label,
@@ -518,7 +532,9 @@ pub fn build_brep(
         loops: Vec::new(),
         holes: Vec::new(),
         crack_curve: HashMap::new(),
+        labels: Vec::new(),
     };
+    b.labels = fill_gaps(image, partition, &surfaces, &sid_of_label, params);
     // 2-3. Tracking and 3-D adjacency.
     let loops = b.track_loops();
     let mut adj: BTreeMap<(usize, usize), (usize, usize)> = BTreeMap::new();
@@ -584,7 +600,6 @@ pub fn build_brep(
 
 struct Builder<'a> {
     image: &'a RangeImage,
-    part: &'a Partition,
     params: &'a BrepParams,
     surfaces: &'a [BrepSurface],
     sid_of_label: &'a HashMap<u32, usize>,
@@ -598,11 +613,13 @@ struct Builder<'a> {
     /// Unordered pixel pair of a crack -> (curve id, start corner, end corner) of the
     /// intersection chain that created it.
     crack_curve: HashMap<(usize, usize), (usize, usize, usize)>,
+    /// The gap-filled labels used for the topology.
+    labels: Vec<u32>,
 }
 
 impl Builder<'_> {
     fn label(&self, i: usize) -> u32 {
-        self.part.labels.get(i).copied().unwrap_or(0)
+        self.labels.get(i).copied().unwrap_or(0)
     }
 
     fn point(&self, i: usize) -> Option<Point3<f64>> {
@@ -871,12 +888,19 @@ impl Builder<'_> {
         &mut self,
         corner: usize,
         label: u32,
+        chain_labels: &[u32],
         adjacent: &HashMap<(usize, usize), bool>,
     ) -> usize {
         if let Some(&v) = self.vertex_of_corner.get(&corner) {
             return v;
         }
-        let labels = self.corner_labels(corner);
+        let mut labels = self.corner_labels(corner);
+        for &l in chain_labels {
+            if l != 0 && !labels.contains(&l) {
+                labels.push(l);
+            }
+        }
+        labels.sort_unstable();
         let sids: Vec<usize> = labels
             .iter()
             .filter_map(|l| self.sid_of_label.get(l).copied())
@@ -905,9 +929,21 @@ impl Builder<'_> {
                         ];
                         if let Some(x) = intersect_surfaces(&ss, &g) {
                             if (x - g).norm() < 10.0 * self.params.tau_m + 0.005 {
+                                let mut key = [o, p, q];
+                                key.sort_unstable();
+                                // The same three surfaces meet once near here: reuse it.
+                                if let Some(v) = self.vertices.iter().find(|v| {
+                                    v.kind == VertexKind::Triple
+                                        && v.surfaces == key
+                                        && (v.position - x).norm() < 0.005
+                                }) {
+                                    let id = v.id;
+                                    self.vertex_of_corner.insert(corner, id);
+                                    return id;
+                                }
                                 position = Some(x);
                                 kind = VertexKind::Triple;
-                                vs = vec![o, p, q];
+                                vs = key.to_vec();
                                 done = true;
                                 break 'outer;
                             }
@@ -991,6 +1027,7 @@ impl Builder<'_> {
                 }),
             }
         }
+        merge_short_chains(&mut chains, self.params.min_chain_edgels);
         for ch in &mut chains {
             let k = ch.edgels.iter().filter(|e| e.adjacent).count();
             let other = self.sid_of_label.get(&ch.out_label).copied();
@@ -1001,9 +1038,12 @@ impl Builder<'_> {
                 pair_ok && k as f64 >= self.params.min_adjacent_fraction * ch.edgels.len() as f64;
         }
         let mut segments = Vec::with_capacity(chains.len());
-        for ch in &chains {
-            let v0 = self.vertex_at(ch.start_corner, label, adjacent);
-            let v1 = self.vertex_at(ch.end_corner, label, adjacent);
+        let nc = chains.len();
+        for (k, ch) in chains.iter().enumerate() {
+            let prev = chains[(k + nc - 1) % nc].out_label;
+            let next = chains[(k + 1) % nc].out_label;
+            let v0 = self.vertex_at(ch.start_corner, label, &[prev, ch.out_label], adjacent);
+            let v1 = self.vertex_at(ch.end_corner, label, &[ch.out_label, next], adjacent);
             let other = self.sid_of_label.get(&ch.out_label).copied();
             // Shared intersection curve created by the other region?
             if ch.adjacent {
@@ -1248,6 +1288,122 @@ impl Builder<'_> {
             forward: true,
         })
     }
+}
+
+/// Merges a chain shorter than `min` whose neighbours (cyclically) have the same outside
+/// label into one chain with them.
+fn merge_short_chains(chains: &mut Vec<Chain>, min: usize) {
+    let mut k = 0;
+    while chains.len() >= 3 && k < chains.len() {
+        let n = chains.len();
+        let (p, q) = ((k + n - 1) % n, (k + 1) % n);
+        if chains[k].edgels.len() < min && chains[p].out_label == chains[q].out_label && p != q {
+            // Append k and q to p (p precedes k precedes q in loop order).
+            let mid = chains[k].clone();
+            let nxt = chains[q].clone();
+            let prev = &mut chains[p];
+            prev.edgels.extend(mid.edgels);
+            prev.edgels.extend(nxt.edgels);
+            prev.end_corner = nxt.end_corner;
+            // Remove k and q (higher index first).
+            let (a, b) = if k > q { (k, q) } else { (q, k) };
+            chains.remove(a);
+            chains.remove(b);
+            k = 0;
+            continue;
+        }
+        k += 1;
+    }
+    // A loop that became one chain with its own start: fine (closed chain).
+}
+
+/// Gap filling (module docs, step 2).
+fn fill_gaps(
+    image: &RangeImage,
+    part: &Partition,
+    surfaces: &[BrepSurface],
+    sid_of_label: &HashMap<u32, usize>,
+    params: &BrepParams,
+) -> Vec<u32> {
+    let (w, h) = (part.width, part.height);
+    let mut labels = part.labels.clone();
+    let tol = params.adjacency_factor * params.tau_m;
+    for _ in 0..params.fill_passes {
+        let mut changes = Vec::new();
+        for r in 0..h {
+            for c in 0..w {
+                let i = r * w + c;
+                if labels[i] != 0 {
+                    continue;
+                }
+                if !image.valid[i] {
+                    // A dropout: the most frequent label when at least 6 of the 8
+                    // neighbours are labelled (never true just outside a silhouette).
+                    let mut count: Vec<(u32, usize)> = Vec::new();
+                    let mut labelled = 0;
+                    for dr in -1isize..=1 {
+                        for dc in -1isize..=1 {
+                            let (rr, cc) = (r as isize + dr, c as isize + dc);
+                            if (dr, dc) == (0, 0)
+                                || rr < 0
+                                || cc < 0
+                                || rr as usize >= h
+                                || cc as usize >= w
+                            {
+                                continue;
+                            }
+                            let l = labels[rr as usize * w + cc as usize];
+                            if l != 0 {
+                                labelled += 1;
+                                match count.iter_mut().find(|(x, _)| *x == l) {
+                                    Some(e) => e.1 += 1,
+                                    None => count.push((l, 1)),
+                                }
+                            }
+                        }
+                    }
+                    if labelled >= 6 {
+                        if let Some(&(l, _)) = count.iter().max_by_key(|(l, n)| (*n, u32::MAX - l))
+                        {
+                            changes.push((i, l));
+                        }
+                    }
+                    continue;
+                }
+                let p = image.points[i];
+                let mut best: Option<(f64, u32)> = None;
+                for dr in -1isize..=1 {
+                    for dc in -1isize..=1 {
+                        let (rr, cc) = (r as isize + dr, c as isize + dc);
+                        if rr < 0 || cc < 0 || rr as usize >= h || cc as usize >= w {
+                            continue;
+                        }
+                        let l = labels[rr as usize * w + cc as usize];
+                        if l == 0 {
+                            continue;
+                        }
+                        let Some(&sid) = sid_of_label.get(&l) else {
+                            continue;
+                        };
+                        let d = surfaces[sid].surface.distance(&p);
+                        if d <= tol && best.is_none_or(|(bd, _)| d < bd) {
+                            best = Some((d, l));
+                        }
+                    }
+                }
+                if let Some((_, l)) = best {
+                    changes.push((i, l));
+                }
+            }
+        }
+        if changes.is_empty() {
+            break;
+        }
+        for (i, l) in changes {
+            labels[i] = l;
+        }
+    }
+    labels
 }
 
 fn finite(p: &Point3<f64>) -> bool {
