@@ -3,7 +3,7 @@
 //! Perceptron-like noise, several views each; prints a table per image, the averages and
 //! the failure modes. Protocol: `tests/evaluation_support/mod.rs`.
 //!
-//! `cargo run --release -p marr-segment --example evaluate -- [--views N] [--max-px N] [--noise abw|perceptron|both]`
+//! `cargo run --release -p marr-segment --example evaluate -- [--views N] [--max-px N] [--noise abw|perceptron|both] [--elevation DEG]`
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 #[path = "../tests/evaluation_support/mod.rs"]
@@ -26,8 +26,12 @@ fn main() {
         Some("perceptron") => vec![Noise::PerceptronLike],
         _ => vec![Noise::AbwLike, Noise::PerceptronLike],
     };
+    let elevation_deg: f64 = get("--elevation")
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50.0);
     let view = ViewParams {
         max_px,
+        elevation_deg,
         ..Default::default()
     };
     let mut parts = Vec::new();
