@@ -1,0 +1,379 @@
+//! `marr fit-surface IN --tolerance T --out FILE.igs|FILE.step`: a trimmed tensor-product
+//! NURBS surface fitted to range data within a tolerance (seed 002 §3.4), exported for CAD.
+//!
+//! Range images (organised PCD, Stanford scans, depth images) are fitted over their pixel
+//! grid; clouds (and the vertices of a mesh) over their best-fit plane. The surface is
+//! written in the input's frame (a range image's sensor frame), in metres:
+//! * `.igs` / `.iges`: IGES 5.3, entity 144 (trimmed surface) over 128 with the trimming
+//!   loops as 142/126 (`marr_io::iges`), unit flag 6 (metres);
+//! * `.step` / `.stp`: AP214 `ADVANCED_FACE` on a `B_SPLINE_SURFACE_WITH_KNOTS`
+//!   (`marr_io::step_write`, millimetres), bounded by the trimming loops as closed polyline
+//!   edges on the surface (or the four sides of the parameter rectangle when untrimmed).
+
+use marr_geom::nurbs::{NurbsCurve, NurbsSurface, ParametricSurface};
+use marr_geom::Point3;
+use marr_io::iges::{write_iges, IgesFace, IgesTrim, IgesWriteOptions};
+use marr_io::step_write::{
+    write_step_shell, StepBoundOut, StepCurveOut, StepEdgeOut, StepFaceOut, StepOrientedEdge,
+    StepShell, StepSurfaceOut, StepWriteOptions,
+};
+use marr_io::{read_path, Geometry, IoError, ReadOptions};
+use marr_surface::nurbs_fit::{fit_nurbs, FitInput, NurbsFitParams, NurbsFitResult, Trim};
+use marr_surface::SurfaceError;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Errors of the fit-surface pipeline.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FitSurfaceError {
+    /// Reading or writing a file failed.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// The fit could not run.
+    #[error(transparent)]
+    Surface(#[from] SurfaceError),
+    /// The output extension is neither IGES nor STEP.
+    #[error("{}: output must end in .igs, .iges, .step or .stp", path.display())]
+    UnknownOutput {
+        /// The output path.
+        path: PathBuf,
+    },
+}
+
+/// What the caller asked for (the CLI flags).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitSurfaceRequest {
+    /// Fit parameters; `tolerance_m` is the `--tolerance` (metres).
+    pub params: NurbsFitParams,
+    /// Replace an existing output file.
+    pub overwrite: bool,
+}
+
+impl Default for FitSurfaceRequest {
+    fn default() -> Self {
+        Self {
+            params: NurbsFitParams::default(),
+            overwrite: false,
+        }
+    }
+}
+
+/// The summary `marr fit-surface` prints (JSON).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FitSurfaceSummary {
+    /// Input file.
+    pub input: String,
+    /// Output file.
+    pub output: String,
+    /// `iges` or `step`.
+    pub format: &'static str,
+    /// `range_image`, `cloud` or `mesh`.
+    pub input_kind: &'static str,
+    /// Samples fitted.
+    pub samples: usize,
+    /// Tolerance asked for (metres).
+    pub tolerance_m: f64,
+    /// Whether every sample is within the tolerance.
+    pub converged: bool,
+    /// Largest sample-to-surface distance (metres).
+    pub max_error_m: f64,
+    /// RMS sample-to-surface distance (metres).
+    pub rms_error_m: f64,
+    /// Control mesh `[u, v]` of the result.
+    pub control_mesh: [usize; 2],
+    /// Control mesh `[u, v]` estimated from the HK surface types.
+    pub initial_control_mesh: [usize; 2],
+    /// HK patches counted `[u, v]`.
+    pub hk_patches: [usize; 2],
+    /// Knots inserted `[u, v]`.
+    pub knots_inserted: [usize; 2],
+    /// Refinement iterations.
+    pub iterations: usize,
+    /// Trimming loops written (outer + holes; 0 when untrimmed).
+    pub trim_loops: usize,
+    /// Wall time of reading, fitting and writing (seconds).
+    pub seconds: f64,
+}
+
+/// Fits the geometry of a document (see the module documentation for the frames).
+///
+/// # Errors
+/// [`FitSurfaceError::Surface`] from [`fit_nurbs`].
+pub fn fit_geometry(
+    geometry: &Geometry,
+    params: &NurbsFitParams,
+) -> Result<NurbsFitResult, FitSurfaceError> {
+    Ok(match geometry {
+        Geometry::Range(img) => fit_nurbs(
+            &FitInput::RangeImage {
+                image: img,
+                mask: None,
+            },
+            params,
+        )?,
+        Geometry::Cloud(c) => fit_nurbs(&FitInput::Cloud(&c.points), params)?,
+        Geometry::Mesh(m) => fit_nurbs(&FitInput::Cloud(&m.vertices), params)?,
+    })
+}
+
+fn loop_curve(lp: &[[f64; 2]], path: &Path) -> Result<NurbsCurve, IoError> {
+    let mut pts: Vec<Point3<f64>> = lp.iter().map(|q| Point3::new(q[0], q[1], 0.0)).collect();
+    pts.dedup_by(|a, b| (*a - *b).norm() <= 0.0);
+    if let Some(&first) = pts.first() {
+        if pts.last().is_some_and(|l| (*l - first).norm() <= 0.0) {
+            pts.pop();
+        }
+        pts.push(first);
+    }
+    NurbsCurve::polyline(&pts).map_err(|e| IoError::Geometry {
+        path: path.to_path_buf(),
+        source: e,
+    })
+}
+
+/// The IGES face of a fit: the surface, trimmed by its loops when it has any.
+///
+/// # Errors
+/// [`IoError::Geometry`] for a degenerate loop.
+pub fn iges_face(fit: &NurbsFitResult, path: &Path) -> Result<IgesFace, IoError> {
+    let trim = match &fit.trim {
+        Some(t) => Some(IgesTrim {
+            outer: loop_curve(&t.outer, path)?,
+            holes: t
+                .holes
+                .iter()
+                .map(|h| loop_curve(h, path))
+                .collect::<Result<_, _>>()?,
+        }),
+        None => None,
+    };
+    Ok(IgesFace {
+        surface: fit.surface.clone(),
+        trim,
+    })
+}
+
+/// Model-space points of a parameter loop on `s`, `per_segment` samples per segment, the
+/// first point repeated at the end.
+fn loop_on_surface(s: &NurbsSurface, lp: &[[f64; 2]], per_segment: usize) -> Vec<Point3<f64>> {
+    let n = lp.len();
+    let mut pts = Vec::with_capacity(n * per_segment + 1);
+    for i in 0..n {
+        let (a, b) = (lp[i], lp[(i + 1) % n]);
+        for k in 0..per_segment {
+            let t = k as f64 / per_segment as f64;
+            pts.push(s.eval(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t));
+        }
+    }
+    pts.dedup_by(|a, b| (*a - *b).norm() <= 0.0);
+    if let Some(&f) = pts.first() {
+        pts.push(f);
+    }
+    pts
+}
+
+/// The STEP shell of a fit: one B-spline face bounded by its trimming loops (closed
+/// polyline edges on the surface, 8 samples per loop segment), or by the parameter
+/// rectangle when untrimmed.
+pub fn step_shell(fit: &NurbsFitResult, name: &str) -> StepShell {
+    let s = &fit.surface;
+    let rect = Trim {
+        outer: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+        holes: Vec::new(),
+    };
+    let trim = fit.trim.as_ref().unwrap_or(&rect);
+    let mut shell = StepShell {
+        name: name.into(),
+        ..Default::default()
+    };
+    let mut bounds = Vec::new();
+    let per = if fit.trim.is_some() { 8 } else { 32 };
+    for (k, lp) in std::iter::once(&trim.outer).chain(&trim.holes).enumerate() {
+        let pts = loop_on_surface(s, lp, per);
+        let v = shell.vertices.len();
+        shell.vertices.push(pts[0]);
+        let e = shell.edges.len();
+        shell.edges.push(StepEdgeOut {
+            start: v,
+            end: v,
+            curve: StepCurveOut::Polyline(pts),
+        });
+        bounds.push(StepBoundOut {
+            outer: k == 0,
+            edges: vec![StepOrientedEdge {
+                edge: e,
+                forward: true,
+            }],
+        });
+    }
+    shell.faces.push(StepFaceOut {
+        surface: StepSurfaceOut::BSpline(s.clone()),
+        bounds,
+        same_sense: true,
+    });
+    shell
+}
+
+fn output_format(path: &Path) -> Option<&'static str> {
+    let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+    match ext.as_str() {
+        "igs" | "iges" => Some("iges"),
+        "step" | "stp" => Some("step"),
+        _ => None,
+    }
+}
+
+/// Reads `input`, fits a NURBS surface to `req.params.tolerance_m`, writes `output` as IGES
+/// or STEP (by extension) and returns the summary. A fit that does not reach the tolerance
+/// is still written; `converged` says so.
+///
+/// # Errors
+/// [`FitSurfaceError::UnknownOutput`] for another extension, [`IoError::WouldOverwrite`]
+/// when `output` exists and `overwrite` is false, read, fit and write errors.
+pub fn fit_surface_file(
+    input: &Path,
+    output: &Path,
+    req: &FitSurfaceRequest,
+) -> Result<FitSurfaceSummary, FitSurfaceError> {
+    let start = std::time::Instant::now();
+    let format = output_format(output).ok_or_else(|| FitSurfaceError::UnknownOutput {
+        path: output.to_path_buf(),
+    })?;
+    if output.exists() && !req.overwrite {
+        return Err(IoError::WouldOverwrite {
+            path: output.to_path_buf(),
+        }
+        .into());
+    }
+    let doc = read_path(input, &ReadOptions::default())?;
+    let fit = fit_geometry(&doc.geometry, &req.params)?;
+    let mut buf: Vec<u8> = Vec::new();
+    match format {
+        "iges" => {
+            let face = iges_face(&fit, output)?;
+            let opts = IgesWriteOptions {
+                file_name: output
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                ..Default::default()
+            };
+            write_iges(&[face], &opts, &mut buf, output)?;
+        }
+        _ => {
+            let name = input
+                .file_stem()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "surface".into());
+            write_step_shell(
+                &step_shell(&fit, &name),
+                &StepWriteOptions::default(),
+                &mut buf,
+                output,
+            )?;
+        }
+    }
+    std::fs::write(output, &buf).map_err(|e| IoError::Io {
+        path: output.to_path_buf(),
+        source: e,
+    })?;
+    Ok(FitSurfaceSummary {
+        input: input.display().to_string(),
+        output: output.display().to_string(),
+        format,
+        input_kind: doc.geometry.kind(),
+        samples: fit.points.len(),
+        tolerance_m: req.params.tolerance_m,
+        converged: fit.converged,
+        max_error_m: fit.max_error_m,
+        rms_error_m: fit.rms_error_m,
+        control_mesh: [fit.surface.count_u(), fit.surface.count_v()],
+        initial_control_mesh: fit.initial_controls,
+        hk_patches: fit.hk_patches,
+        knots_inserted: fit.knots_inserted,
+        iterations: fit.iterations,
+        trim_loops: fit.trim.as_ref().map_or(0, |t| 1 + t.holes.len()),
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marr_geom::{PinholeIntrinsics, RangeImage, SensorModel};
+
+    /// A pinhole range image of the paraboloid `z = 1 + 0.75 x^2 + 0.4 y^2` with a hole.
+    fn image() -> RangeImage {
+        let k = PinholeIntrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 39.5,
+            cy: 29.5,
+        };
+        let (w, h) = (80, 60);
+        let mut img = RangeImage::new(w, h, SensorModel::Pinhole(k));
+        for r in 0..h {
+            for c in 0..w {
+                if (r as f64 - 30.0).powi(2) + (c as f64 - 40.0).powi(2) < 25.0 {
+                    continue;
+                }
+                let (dx, dy) = ((c as f64 - k.cx) / k.fx, (r as f64 - k.cy) / k.fy);
+                // Ray (dx, dy, 1) t meets z = 1 + a x^2 + b y^2.
+                let (a, b) = (0.75, 0.4);
+                let qa = a * dx * dx + b * dy * dy;
+                let t = if qa > 0.0 {
+                    (1.0 - (1.0 - 4.0 * qa).sqrt()) / (2.0 * qa)
+                } else {
+                    1.0
+                };
+                img.set(r, c, Point3::new(dx * t, dy * t, t))
+                    .expect("pixel");
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn writes_iges_and_step_and_refuses_overwrite() {
+        let dir = std::env::temp_dir().join(format!("marr_fit_surface_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let input = dir.join("para.pcd");
+        let doc = marr_io::Document::new(Geometry::Range(image()));
+        marr_io::write_path(&doc, &input, &marr_io::WriteOptions::default()).expect("pcd");
+        let req = FitSurfaceRequest {
+            params: NurbsFitParams {
+                tolerance_m: 2e-4,
+                ..Default::default()
+            },
+            overwrite: false,
+        };
+        let igs = dir.join("para.igs");
+        let s = fit_surface_file(&input, &igs, &req).expect("fit iges");
+        assert!(s.converged && s.max_error_m <= 2e-4, "{s:?}");
+        assert_eq!(s.trim_loops, 2, "outer boundary and the hole");
+        let back =
+            marr_io::iges::read_iges(&std::fs::read(&igs).expect("read"), &igs).expect("parse");
+        assert_eq!(back.faces.len(), 1);
+        assert_eq!(back.faces[0].trim.as_ref().map(|t| t.holes.len()), Some(1));
+        let again = fit_surface_file(&input, &igs, &req);
+        assert!(
+            matches!(
+                again,
+                Err(FitSurfaceError::Io(IoError::WouldOverwrite { .. }))
+            ),
+            "refuses to overwrite"
+        );
+        let step = dir.join("para.step");
+        let s2 = fit_surface_file(&input, &step, &req).expect("fit step");
+        assert_eq!(s2.format, "step");
+        let m =
+            marr_io::step::read_step(&std::fs::read(&step).expect("read"), &step).expect("step");
+        assert_eq!(m.faces.len(), 1, "one STEP face");
+        assert!(matches!(
+            fit_surface_file(&input, &dir.join("x.ply"), &req),
+            Err(FitSurfaceError::UnknownOutput { .. })
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
