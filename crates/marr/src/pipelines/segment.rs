@@ -1,0 +1,662 @@
+//! `marr segment RANGE_IMAGE --out DIR [--params FILE]`: range image -> planes and quadrics
+//! -> specialised surfaces -> B-rep -> STEP (seed 003, issue 4 item 8).
+//!
+//! [`run_segment`] reads any range image `marr_io::read_path` returns as
+//! `Geometry::Range` (organised PCD, Stanford PLY scans, depth PNG + intrinsics), runs
+//! [`marr_segment::segment_range_image`], the B-rep ([`marr_segment::brep::build_brep`],
+//! which specialises the quadrics) and writes into `DIR`:
+//!
+//! - `labels.png`: 16-bit grey label image (0 = no surface);
+//! - `overlay.png`: the label colours ([`crate::render::label_color`]) blended 60/40 over
+//!   the range image shaded by its normals (Lambert, light along the viewing ray);
+//! - `segments.ply`: the labelled points coloured by label (binary PLY with a `label`);
+//! - `brep.json`: the [`Brep`] (schema in `marr_segment::brep`);
+//! - `model.step`: AP214 open shell ([`brep_to_step_shell`]) of the planes, cylinders, cones
+//!   and spheres bounded by the B-rep's loops (general quadrics and ellipsoids have no
+//!   AP214 elementary surface and are left out; `report.json` counts them);
+//! - `report.json`: [`SegmentReport`] (timings per stage, per-surface residuals, counts).
+//!
+//! **Parameters** (`--params FILE`): a JSON object `{"segment": {...}, "brep": {...}}`
+//! whose members are any subset of the fields of [`SegmentParams`] and [`BrepParams`]
+//! (missing fields keep their defaults; nested structs merge field by field); a flat object
+//! without those two keys is taken as the `segment` part. The B-rep's `tau_m` follows the
+//! segmentation's unless given.
+
+use crate::render::label_color;
+use marr_geom::{PointCloud, RangeImage};
+use marr_io::step_write::{
+    step_shell_to_string, StepBoundOut, StepCurveOut, StepEdgeOut, StepFaceOut, StepOrientedEdge,
+    StepShell, StepSurfaceOut, StepWriteOptions,
+};
+use marr_io::{Document, Geometry, IoError, ReadOptions, WriteOptions};
+use marr_segment::brep::{build_brep, Brep, BrepParams, CurveKind};
+use marr_segment::specialize::Specialised;
+use marr_segment::{segment_range_image, SegmentError, SegmentParams};
+use nalgebra::{Point3, Vector3};
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Errors of the segment pipeline.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SegmentPipelineError {
+    /// Reading the range image or writing an output.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// Segmentation or B-rep.
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
+    /// The input is not an organised range image.
+    #[error("{}: expected a range image (organised PCD, PLY scan or depth image), got {kind}", path.display())]
+    NotRange {
+        /// The input.
+        path: PathBuf,
+        /// What was read.
+        kind: &'static str,
+    },
+    /// The parameter file is unreadable or does not match the parameter structs.
+    #[error("{}: bad parameters: {reason}", path.display())]
+    Params {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// An output file could not be written.
+    #[error("{}: {reason}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// What to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentJob {
+    /// The range image.
+    pub input: PathBuf,
+    /// Output directory (created if missing).
+    pub out_dir: PathBuf,
+    /// Optional JSON parameter file (module docs).
+    pub params_file: Option<PathBuf>,
+    /// Replace existing outputs.
+    pub overwrite: bool,
+}
+
+/// Wall-clock seconds per stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct SegmentTimings {
+    /// Reading the input.
+    pub read_s: f64,
+    /// Segmentation (all its stages).
+    pub segment_s: f64,
+    /// Segmentation stages.
+    pub segment_stages: marr_segment::grow::StageTimings,
+    /// B-rep (specialisation, tracking, curves).
+    pub brep_s: f64,
+    /// B-rep stages.
+    pub brep_stages: marr_segment::brep::BrepTimings,
+    /// Image to B-rep (segmentation + B-rep).
+    pub image_to_brep_s: f64,
+    /// Writing the outputs.
+    pub write_s: f64,
+}
+
+/// One surface in the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SurfaceReport {
+    /// Surface id in `brep.json`.
+    pub id: usize,
+    /// Label in `labels.png`.
+    pub label: u32,
+    /// Type.
+    pub kind: &'static str,
+    /// Pixels.
+    pub area_px: usize,
+    /// RMS residual (metres).
+    pub rms_m: f64,
+    /// Largest residual (metres).
+    pub max_m: f64,
+}
+
+/// `report.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SegmentReport {
+    /// Input file.
+    pub input: String,
+    /// Image size.
+    pub width: usize,
+    /// Image size.
+    pub height: usize,
+    /// Valid pixels.
+    pub valid_pixels: usize,
+    /// Labelled pixels.
+    pub labelled_pixels: usize,
+    /// Timings.
+    pub timings: SegmentTimings,
+    /// Surfaces with residuals.
+    pub surfaces: Vec<SurfaceReport>,
+    /// Curves.
+    pub curves: usize,
+    /// Vertices.
+    pub vertices: usize,
+    /// Holes.
+    pub holes: usize,
+    /// Faces written to `model.step`.
+    pub step_faces: usize,
+    /// Surfaces left out of `model.step` (general quadrics, ellipsoids, broken loops).
+    pub step_skipped_surfaces: usize,
+    /// The parameters used.
+    pub params: Value,
+    /// Files written.
+    pub outputs: Vec<String>,
+}
+
+/// Merges `patch` into `base` (objects field by field, anything else replaced).
+fn merge(base: &mut Value, patch: &Value) {
+    match (base, patch) {
+        (Value::Object(b), Value::Object(p)) => {
+            for (k, v) in p {
+                match b.get_mut(k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, p) => *b = p.clone(),
+    }
+}
+
+/// Parameters from a JSON text (module docs); `path` names the file in errors.
+///
+/// # Errors
+/// [`SegmentPipelineError::Params`] for invalid JSON, unknown fields or wrong types.
+pub fn parse_params(
+    text: &str,
+    path: &Path,
+) -> Result<(SegmentParams, BrepParams), SegmentPipelineError> {
+    let bad = |reason: String| SegmentPipelineError::Params {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let v: Value = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
+    let Value::Object(obj) = &v else {
+        return Err(bad("expected a JSON object".into()));
+    };
+    let (seg_patch, brep_patch) = if obj.contains_key("segment") || obj.contains_key("brep") {
+        if let Some(k) = obj.keys().find(|k| *k != "segment" && *k != "brep") {
+            return Err(bad(format!("unknown top-level key `{k}`")));
+        }
+        (
+            obj.get("segment").cloned().unwrap_or(Value::Null),
+            obj.get("brep").cloned().unwrap_or(Value::Null),
+        )
+    } else {
+        (v.clone(), Value::Null)
+    };
+    let check_keys =
+        |base: &Value, patch: &Value, what: &str| -> Result<(), SegmentPipelineError> {
+            if let (Value::Object(b), Value::Object(p)) = (base, patch) {
+                if let Some(k) = p.keys().find(|k| !b.contains_key(*k)) {
+                    return Err(bad(format!("unknown {what} parameter `{k}`")));
+                }
+            }
+            Ok(())
+        };
+    let mut seg = serde_json::to_value(SegmentParams::default()).map_err(|e| bad(e.to_string()))?;
+    if !seg_patch.is_null() {
+        check_keys(&seg, &seg_patch, "segment")?;
+        merge(&mut seg, &seg_patch);
+    }
+    let seg: SegmentParams = serde_json::from_value(seg).map_err(|e| bad(e.to_string()))?;
+    let mut brep =
+        serde_json::to_value(BrepParams::with_tau(seg.tau_m)).map_err(|e| bad(e.to_string()))?;
+    if !brep_patch.is_null() {
+        check_keys(&brep, &brep_patch, "brep")?;
+        merge(&mut brep, &brep_patch);
+    }
+    let brep: BrepParams = serde_json::from_value(brep).map_err(|e| bad(e.to_string()))?;
+    seg.validate()?;
+    brep.validate()?;
+    Ok((seg, brep))
+}
+
+/// Segmentation, specialisation and B-rep of an in-memory range image.
+///
+/// # Errors
+/// As [`segment_range_image`] and [`build_brep`].
+pub fn segment_to_brep(
+    image: &RangeImage,
+    seg_params: &SegmentParams,
+    brep_params: &BrepParams,
+) -> Result<(marr_segment::Segmentation, Brep), SegmentPipelineError> {
+    let seg = segment_range_image(image, seg_params)?;
+    let brep = build_brep(image, &seg.partition, brep_params)?;
+    Ok((seg, brep))
+}
+
+/// The STEP open shell of a B-rep: one face per plane, cylinder, cone or sphere with at
+/// least one connected loop; edges from the curves (lines as `LINE`, closed circles as
+/// `CIRCLE`, arcs and polylines as `POLYLINE` through their points). Returns the shell
+/// and the number of surfaces left out.
+pub fn brep_to_step_shell(brep: &Brep, name: &str) -> (StepShell, usize) {
+    let finite = |p: &Point3<f64>| p.x.is_finite() && p.y.is_finite() && p.z.is_finite();
+    let mut shell = StepShell {
+        name: name.to_string(),
+        ..Default::default()
+    };
+    let mut vmap: HashMap<usize, usize> = HashMap::new();
+    let mut vid = |shell: &mut StepShell, v: usize| -> Option<usize> {
+        let p = brep.vertices.get(v)?.position;
+        if !finite(&p) {
+            return None;
+        }
+        Some(*vmap.entry(v).or_insert_with(|| {
+            shell.vertices.push(p);
+            shell.vertices.len() - 1
+        }))
+    };
+    let mut emap: HashMap<usize, Option<usize>> = HashMap::new();
+    let mut edge_of = |shell: &mut StepShell, c: usize| -> Option<usize> {
+        if let Some(e) = emap.get(&c) {
+            return *e;
+        }
+        let curve = brep.curves.get(c)?;
+        let made = (|| {
+            let s = vid(shell, curve.start_vertex)?;
+            let e = vid(shell, curve.end_vertex)?;
+            let ps = shell.vertices[s];
+            let pe = shell.vertices[e];
+            let geom = match (curve.kind, &curve.circle) {
+                (CurveKind::Line, _) if s != e => StepCurveOut::Line,
+                (CurveKind::Circle, Some(ci)) if s == e => StepCurveOut::Circle {
+                    center: ci.center,
+                    normal: ci.normal,
+                    radius: ci.radius,
+                },
+                _ => {
+                    let mut pts: Vec<Point3<f64>> =
+                        curve.points.iter().copied().filter(finite).collect();
+                    if pts.len() < 2 {
+                        pts = vec![ps, pe];
+                    }
+                    let last = pts.len() - 1;
+                    pts[0] = ps;
+                    pts[last] = pe;
+                    pts.dedup_by(|a, b| (*a - *b).norm() < 1e-9);
+                    if pts.len() < 2 || (s == e && pts.len() < 3) {
+                        return None;
+                    }
+                    if pts.len() == 2 && s != e {
+                        StepCurveOut::Line
+                    } else {
+                        StepCurveOut::Polyline(pts)
+                    }
+                }
+            };
+            shell.edges.push(StepEdgeOut {
+                start: s,
+                end: e,
+                curve: geom,
+            });
+            Some(shell.edges.len() - 1)
+        })();
+        emap.insert(c, made);
+        made
+    };
+    let mut skipped = 0;
+    for s in &brep.surfaces {
+        let loops: Vec<_> = brep.loops.iter().filter(|l| l.surface == s.id).collect();
+        let mut bounds = Vec::new();
+        let mut ref_point = None;
+        for l in &loops {
+            let mut edges = Vec::new();
+            let mut ok = !l.segments.is_empty();
+            for seg in &l.segments {
+                match edge_of(&mut shell, seg.curve) {
+                    Some(e) => edges.push(StepOrientedEdge {
+                        edge: e,
+                        forward: seg.forward,
+                    }),
+                    None => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            // Connected head to tail?
+            if ok {
+                let ends = |oe: &StepOrientedEdge| {
+                    let e = &shell.edges[oe.edge];
+                    if oe.forward {
+                        (e.start, e.end)
+                    } else {
+                        (e.end, e.start)
+                    }
+                };
+                ok = (0..edges.len())
+                    .all(|k| ends(&edges[k]).1 == ends(&edges[(k + 1) % edges.len()]).0);
+            }
+            if ok {
+                if ref_point.is_none() {
+                    ref_point = Some(shell.vertices[ends_start(&shell, &edges[0])]);
+                }
+                bounds.push(StepBoundOut {
+                    outer: l.outer,
+                    edges,
+                });
+            }
+        }
+        bounds.sort_by_key(|b| !b.outer);
+        if bounds.is_empty() || !bounds[0].outer {
+            skipped += 1;
+            continue;
+        }
+        let rp = ref_point.unwrap_or_else(Point3::origin);
+        let surface = match &s.surface {
+            Specialised::Plane { normal, d } => StepSurfaceOut::Plane {
+                origin: rp - normal.into_inner() * (normal.dot(&rp.coords) - d),
+                normal: *normal,
+            },
+            Specialised::Cylinder {
+                axis_point,
+                axis,
+                radius,
+            } => StepSurfaceOut::Cylinder {
+                origin: *axis_point,
+                axis: *axis,
+                radius: *radius,
+            },
+            Specialised::Cone {
+                apex,
+                axis,
+                half_angle,
+            } => {
+                let h = (rp - apex).dot(axis).max(1e-6);
+                StepSurfaceOut::Cone {
+                    origin: apex + axis.into_inner() * h,
+                    axis: *axis,
+                    radius: h * half_angle.tan(),
+                    semi_angle: *half_angle,
+                }
+            }
+            Specialised::Sphere { center, radius } => StepSurfaceOut::Sphere {
+                center: *center,
+                radius: *radius,
+            },
+            _ => {
+                skipped += 1;
+                continue;
+            }
+        };
+        shell.faces.push(StepFaceOut {
+            surface,
+            bounds,
+            same_sense: true,
+        });
+    }
+    (shell, skipped)
+}
+
+fn ends_start(shell: &StepShell, oe: &StepOrientedEdge) -> usize {
+    let e = &shell.edges[oe.edge];
+    if oe.forward {
+        e.start
+    } else {
+        e.end
+    }
+}
+
+fn write_err(path: &Path, reason: impl Into<String>) -> SegmentPipelineError {
+    SegmentPipelineError::Write {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+fn write_bytes(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), SegmentPipelineError> {
+    if path.exists() && !overwrite {
+        return Err(IoError::WouldOverwrite {
+            path: path.to_path_buf(),
+        }
+        .into());
+    }
+    std::fs::write(path, bytes).map_err(|e| write_err(path, e.to_string()))
+}
+
+/// 16-bit grey PNG of the labels (labels above 65535 are clamped; the segmentation numbers
+/// regions from 1).
+fn label_png(
+    labels: &[u32],
+    w: usize,
+    h: usize,
+    path: &Path,
+) -> Result<Vec<u8>, SegmentPipelineError> {
+    let (w32, h32) = (
+        u32::try_from(w).map_err(|_| write_err(path, "width exceeds u32"))?,
+        u32::try_from(h).map_err(|_| write_err(path, "height exceeds u32"))?,
+    );
+    let mut buf = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut buf, w32, h32);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        let mut writer = enc
+            .write_header()
+            .map_err(|e| write_err(path, e.to_string()))?;
+        let bytes: Vec<u8> = labels
+            .iter()
+            .flat_map(|v| (u16::try_from(*v).unwrap_or(u16::MAX)).to_be_bytes())
+            .collect();
+        writer
+            .write_image_data(&bytes)
+            .map_err(|e| write_err(path, e.to_string()))?;
+        writer
+            .finish()
+            .map_err(|e| write_err(path, e.to_string()))?;
+    }
+    Ok(buf)
+}
+
+/// Label colours blended over the normal-shaded range image.
+fn overlay(image: &RangeImage, labels: &[u32]) -> image::RgbImage {
+    let (w, h) = (image.width, image.height);
+    let mut img = image::RgbImage::new(w as u32, h as u32);
+    let pt = |r: usize, c: usize| -> Option<Point3<f64>> {
+        let i = r * w + c;
+        (image.valid.get(i) == Some(&true)).then(|| image.points[i])
+    };
+    for r in 0..h {
+        for c in 0..w {
+            let Some(p) = pt(r, c) else {
+                continue;
+            };
+            let dx = match (c + 1 < w).then(|| pt(r, c + 1)).flatten() {
+                Some(q) => q - p,
+                None => match (c > 0).then(|| pt(r, c - 1)).flatten() {
+                    Some(q) => p - q,
+                    None => Vector3::zeros(),
+                },
+            };
+            let dy = match (r + 1 < h).then(|| pt(r + 1, c)).flatten() {
+                Some(q) => q - p,
+                None => match (r > 0).then(|| pt(r - 1, c)).flatten() {
+                    Some(q) => p - q,
+                    None => Vector3::zeros(),
+                },
+            };
+            let n = dx.cross(&dy);
+            let view = p.coords.try_normalize(1e-12).unwrap_or(Vector3::z());
+            let shade = n
+                .try_normalize(1e-15)
+                .map(|n| n.dot(&view).abs())
+                .unwrap_or(0.5);
+            let g = 40.0 + 200.0 * shade;
+            let l = labels.get(r * w + c).copied().unwrap_or(0);
+            let px = if l == 0 {
+                [g as u8; 3]
+            } else {
+                let col = label_color(l).0;
+                std::array::from_fn(|k| (0.6 * col[k] as f64 + 0.4 * g).round() as u8)
+            };
+            img.put_pixel(c as u32, r as u32, image::Rgb(px));
+        }
+    }
+    img
+}
+
+/// Runs the whole pipeline (module docs) and returns the report it also writes.
+///
+/// # Errors
+/// [`SegmentPipelineError`]: unreadable input or a non-range geometry, bad parameters,
+/// segmentation errors, outputs that exist (without `overwrite`) or cannot be written.
+pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineError> {
+    let (seg_params, brep_params) = match &job.params_file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| SegmentPipelineError::Params {
+                path: p.clone(),
+                reason: e.to_string(),
+            })?;
+            parse_params(&text, p)?
+        }
+        None => (
+            SegmentParams::default(),
+            BrepParams::with_tau(SegmentParams::default().tau_m),
+        ),
+    };
+    let t = Instant::now();
+    let doc = marr_io::read_path(&job.input, &ReadOptions::default())?;
+    let image = match doc.geometry {
+        Geometry::Range(r) => r,
+        Geometry::Cloud(_) => {
+            return Err(SegmentPipelineError::NotRange {
+                path: job.input.clone(),
+                kind: "an unorganised point cloud",
+            })
+        }
+        Geometry::Mesh(_) => {
+            return Err(SegmentPipelineError::NotRange {
+                path: job.input.clone(),
+                kind: "a triangle mesh",
+            })
+        }
+    };
+    let mut timings = SegmentTimings {
+        read_s: t.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    let t = Instant::now();
+    let seg = segment_range_image(&image, &seg_params)?;
+    timings.segment_s = t.elapsed().as_secs_f64();
+    timings.segment_stages = seg.timings;
+    let t = Instant::now();
+    let brep = build_brep(&image, &seg.partition, &brep_params)?;
+    timings.brep_s = t.elapsed().as_secs_f64();
+    timings.brep_stages = brep.timings;
+    timings.image_to_brep_s = timings.segment_s + timings.brep_s;
+
+    let t = Instant::now();
+    std::fs::create_dir_all(&job.out_dir).map_err(|e| write_err(&job.out_dir, e.to_string()))?;
+    let (w, h) = (image.width, image.height);
+    let labels = &seg.partition.labels;
+    let mut outputs = Vec::new();
+    let out = |name: &str| job.out_dir.join(name);
+    // labels.png
+    let p = out("labels.png");
+    if w > 0 && h > 0 {
+        write_bytes(&p, &label_png(labels, w, h, &p)?, job.overwrite)?;
+        outputs.push(p.display().to_string());
+        // overlay.png
+        let p = out("overlay.png");
+        crate::render::save_png(&overlay(&image, labels), &p, job.overwrite)
+            .map_err(|e| write_err(&p, e))?;
+        outputs.push(p.display().to_string());
+    }
+    // segments.ply
+    let mut pts = Vec::new();
+    let mut cols = Vec::new();
+    let mut labs = Vec::new();
+    for (i, &l) in labels.iter().enumerate() {
+        if l != 0 && image.valid.get(i) == Some(&true) {
+            pts.push(image.points[i]);
+            let c = label_color(l).0;
+            cols.push([c[0], c[1], c[2], 255]);
+            labs.push(l);
+        }
+    }
+    let mut cloud = PointCloud::from_points(pts);
+    cloud.colors = Some(cols);
+    cloud.labels = Some(labs);
+    let p = out("segments.ply");
+    marr_io::write_path(
+        &Document::new(Geometry::Cloud(cloud)),
+        &p,
+        &WriteOptions {
+            overwrite: job.overwrite,
+            ..Default::default()
+        },
+    )?;
+    outputs.push(p.display().to_string());
+    // brep.json
+    let p = out("brep.json");
+    let json = serde_json::to_vec_pretty(&brep).map_err(|e| write_err(&p, e.to_string()))?;
+    write_bytes(&p, &json, job.overwrite)?;
+    outputs.push(p.display().to_string());
+    // model.step
+    let name = job
+        .input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "marr".into());
+    let (shell, skipped) = brep_to_step_shell(&brep, &name);
+    let p = out("model.step");
+    let step_faces = shell.faces.len();
+    if step_faces > 0 {
+        let text = step_shell_to_string(&shell, &StepWriteOptions::default(), &p)?;
+        write_bytes(&p, text.as_bytes(), job.overwrite)?;
+        outputs.push(p.display().to_string());
+    }
+    let p = out("report.json");
+    outputs.push(p.display().to_string());
+    timings.write_s = t.elapsed().as_secs_f64();
+    let report = SegmentReport {
+        input: job.input.display().to_string(),
+        width: w,
+        height: h,
+        valid_pixels: image.valid.iter().filter(|v| **v).count(),
+        labelled_pixels: seg.partition.labelled_count(),
+        timings,
+        surfaces: brep
+            .surfaces
+            .iter()
+            .map(|s| SurfaceReport {
+                id: s.id,
+                label: s.label,
+                kind: s.surface.kind(),
+                area_px: s.area_px,
+                rms_m: s.rms_m,
+                max_m: s.max_m,
+            })
+            .collect(),
+        curves: brep.curves.len(),
+        vertices: brep.vertices.len(),
+        holes: brep.holes.len(),
+        step_faces,
+        step_skipped_surfaces: skipped,
+        params: serde_json::json!({
+            "segment": serde_json::to_value(seg_params).unwrap_or(Value::Null),
+            "brep": serde_json::to_value(brep_params).unwrap_or(Value::Null),
+        }),
+        outputs,
+    };
+    let json = serde_json::to_vec_pretty(&report).map_err(|e| write_err(&p, e.to_string()))?;
+    write_bytes(&p, &json, job.overwrite)?;
+    Ok(report)
+}
