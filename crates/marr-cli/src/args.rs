@@ -154,8 +154,14 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = MethodArg::PointToPlane)]
         method: MethodArg,
         /// Starting target_from_source: a 4x4 JSON matrix or a Stanford .conf file.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "global")]
         init: Option<PathBuf>,
+        /// No initial guess: FPFH + RANSAC global alignment, then ICP refinement.
+        #[arg(long)]
+        global: bool,
+        /// Global alignment voxel (metres; default 1/70 of the target's bounding-box diagonal).
+        #[arg(long, requires = "global")]
+        voxel: Option<f64>,
         /// Largest correspondence distance at the finest level (metres).
         #[arg(long)]
         max_distance: Option<f64>,
@@ -175,6 +181,78 @@ pub enum Command {
         input: InputArgs,
         #[command(flatten)]
         output_args: OutputArgs,
+    },
+    /// Merge range views into one model (seed 002 §2.1): sequential registration against the
+    /// growing model, then joint refinement over all overlapping pairs. Writes MODEL plus the
+    /// per-view poses as MODEL.conf and MODEL.poses.json.
+    Merge {
+        /// Views (range scans or clouds).
+        #[arg(required = true, num_args = 2..)]
+        views: Vec<PathBuf>,
+        /// Approximate poses: Stanford .conf or JSON of 4x4 world_from_view matrices; views
+        /// without one are placed by global alignment.
+        #[arg(long)]
+        poses: Option<PathBuf>,
+        /// Output model (PLY/PCD/...).
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace existing outputs.
+        #[arg(long)]
+        force: bool,
+        /// Print the JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Triangulate a range image or height-field cloud so that every point lies within
+    /// TOLERANCE of the mesh (seed 002 §3.2), cutting triangles across depth jumps.
+    Triangulate {
+        /// Range image or cloud.
+        input_file: PathBuf,
+        /// Tolerance (metres).
+        #[arg(long, default_value_t = 0.0005)]
+        tolerance: f64,
+        /// Output mesh (.ply .obj .stl .off).
+        #[arg(long)]
+        out: PathBuf,
+        /// Output the smooth Clough-Tocher Bezier surface (G1) tessellated with N steps per
+        /// patch edge instead of the triangulation.
+        #[arg(long)]
+        smooth: Option<usize>,
+        /// Replace an existing output.
+        #[arg(long)]
+        force: bool,
+        /// Print the JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Score a segmentation against ground truth with the Hoover et al. (1996) metrics:
+    /// correct detections, over- and under-segmentation, missed and noise regions at the
+    /// compare tolerance T, and the angle error between adjacent correctly detected planes.
+    EvalSeg {
+        /// Ground-truth label image (8- or 16-bit grey PNG, 0 = unlabelled).
+        #[arg(long)]
+        gt: PathBuf,
+        /// Machine segmentation label image (same size).
+        #[arg(long)]
+        seg: PathBuf,
+        /// Compare tolerance T (0.5 < T <= 1).
+        #[arg(long, default_value_t = 0.8)]
+        tolerance: f64,
+        /// Range image of the scene, for the angle error between adjacent planes.
+        #[arg(long)]
+        range: Option<PathBuf>,
+        /// Ground-truth regions smaller than this many pixels are left out.
+        #[arg(long, default_value_t = 1)]
+        min_region_px: usize,
+        /// Sweep T from 0.51 to 0.95 and plot the five curves into this PNG.
+        #[arg(long)]
+        sweep: Option<PathBuf>,
+        /// Replace an existing plot.
+        #[arg(long)]
+        force: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
     /// sensor, seed 003) from a range image of a known plane or sphere.
@@ -371,6 +449,9 @@ pub enum BenchWhat {
     Normals,
     /// Binary PLY read throughput (vs Open3D `read_point_cloud`).
     PlyRead,
+    /// FPFH + RANSAC global alignment of bun045 onto bun000 (vs Open3D
+    /// `registration_ransac_based_on_feature_matching`; needs ../shared/data or --data).
+    Global,
     /// Point-to-plane ICP on the Stanford bunny pair bun000 -> bun045 from 5 deg / 5 mm off
     /// (vs Open3D `registration_icp`; needs ../shared/data or --data).
     Icp,

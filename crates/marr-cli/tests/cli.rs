@@ -408,3 +408,66 @@ fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
         "a non-database file is refused by name: {err}"
     );
 }
+
+#[test]
+fn register_triangulate_and_merge_bunny_scans() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("cli-register");
+    let (a, b) = (d.join("bun045.ply"), d.join("bun000.ply"));
+    let v = json(&[
+        "register",
+        s(&a),
+        s(&b),
+        "--global",
+        "--aligned",
+        s(&dir.join("al.ply")),
+    ]);
+    assert_eq!(v["found"], true, "{v}");
+    let m = &v["target_from_source"];
+    // bun.conf: bun045 is turned 34.28 degrees (quaternion w = 0.955586) relative to bun000.
+    let cos = (m[0][0].as_f64().unwrap() + m[1][1].as_f64().unwrap() + m[2][2].as_f64().unwrap()
+        - 1.0)
+        / 2.0;
+    let angle = cos.clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(
+        (angle - 34.28).abs() < 0.5,
+        "global alignment + ICP finds the turn: {angle}"
+    );
+    assert!(dir.join("al.ply").exists());
+    let t = json(&[
+        "triangulate",
+        s(&b),
+        "--tolerance",
+        "0.0005",
+        "--out",
+        s(&dir.join("tri.ply")),
+    ]);
+    let st = &t["stats"];
+    assert!(
+        st["max_error_m"].as_f64().unwrap() <= 0.0005 + 1e-12,
+        "{st}"
+    );
+    // Measured: 3,255 triangles for the 79,312 grid triangles over valid pixels (4.1%).
+    assert!(st["triangles"].as_u64().unwrap() < 5000, "{st}");
+    let out = dir.join("merged.ply");
+    let v = json(&[
+        "merge",
+        s(&b),
+        s(&a),
+        "--poses",
+        s(&d.join("bun.conf")),
+        "--out",
+        s(&out),
+        "--json",
+    ]);
+    assert!(
+        out.exists()
+            && out.with_extension("conf").exists()
+            && out.with_extension("poses.json").exists()
+    );
+    assert_eq!(v["views"].as_array().map(|x| x.len()), Some(2), "{v}");
+    let err = fails(&["merge", s(&b), "--out", s(&dir.join("one.ply"))]);
+    assert!(err.contains("error") || err.contains("required"), "{err}");
+}

@@ -144,7 +144,9 @@ pub fn run(
             let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
             ("ply-read", secs, PEER_PLY_READ, None)
         }
-        BenchWhat::Icp => anyhow::bail!("icp is benchmarked by `icp()`"),
+        BenchWhat::Icp | BenchWhat::Global => {
+            anyhow::bail!("benchmarked on real data by `icp()` / `global()`")
+        }
     };
     let (peer_name, peer_seconds, note) = if peer {
         match run_peer(python, script, &file, k, repeat) {
@@ -243,5 +245,29 @@ pub fn icp(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> 
         println!("benchmark: icp point-to-plane bun000 -> bun045 from 5 deg / 5 mm off bun.conf (best of {})", repeat.max(1));
         print!("{}", r.table());
     }
+    Ok(())
+}
+
+/// `marr bench global`.
+pub fn global(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> Result<()> {
+    use marr::pipelines::merge::{bench_global, GlobalBenchRequest};
+    let dir = data.join("stanford-bunny/data");
+    if !dir.join("bun.conf").exists() {
+        anyhow::bail!(
+            "{}: no bun.conf; pass --data with the folder holding stanford-bunny/data",
+            dir.display()
+        );
+    }
+    let req = GlobalBenchRequest {
+        source: dir.join("bun045.ply"),
+        target: dir.join("bun000.ply"),
+        conf: Some(dir.join("bun.conf")),
+        voxel_size_m: 0.003,
+        repeat,
+        python: peer.then(|| python.to_string()),
+    };
+    let r = bench_global(&req)?;
+    println!("{}", serde_json::to_string_pretty(&r)?);
+    let _ = json;
     Ok(())
 }

@@ -213,3 +213,27 @@ pub fn downsample(
     }
     Ok(())
 }
+
+/// `marr triangulate`.
+pub fn triangulate(
+    input: &Path,
+    tolerance: f64,
+    out: &Path,
+    smooth: Option<usize>,
+    force: bool,
+    json: bool,
+) -> Result<()> {
+    use marr::pipelines::triangulate::{triangulate_file, TriangulateRequest};
+    check_output(out, force)?;
+    let req = TriangulateRequest {
+        tolerance_m: tolerance,
+        bezier_subdivisions: smooth,
+        overwrite: force,
+    };
+    let stage = Stage::start("triangulating", json);
+    let s = triangulate_file(input, out, &req)
+        .with_context(|| format!("triangulating {}", input.display()))?;
+    stage.finish();
+    println!("{}", serde_json::to_string_pretty(&s)?);
+    Ok(())
+}

@@ -17,6 +17,8 @@ pub struct RegisterArgs {
     pub target: PathBuf,
     pub method: MethodArg,
     pub init: Option<PathBuf>,
+    pub global: bool,
+    pub voxel: Option<f64>,
     pub max_distance: Option<f64>,
     pub iterations: Option<usize>,
     pub aligned: Option<PathBuf>,
@@ -30,6 +32,9 @@ pub struct RegisterArgs {
 pub fn run(a: &RegisterArgs) -> Result<()> {
     for p in a.aligned.iter().chain(a.pose_out.iter()) {
         check_output(p, a.output_args.force)?;
+    }
+    if a.global {
+        return run_global(a);
     }
     let source = read_input(&a.source, &a.input, a.json)?;
     let target = read_input(&a.target, &a.input, a.json)?;
@@ -130,6 +135,103 @@ pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs
         println!("{}", serde_json::to_string_pretty(&t)?);
     } else {
         println!("{t:#?}");
+    }
+    Ok(())
+}
+
+fn run_global(a: &RegisterArgs) -> Result<()> {
+    use marr::pipelines::merge::{register_global_files, GlobalRegisterParams};
+    let params = GlobalRegisterParams {
+        voxel_size_m: a.voxel,
+        ..Default::default()
+    };
+    let stage = Stage::start("global alignment (FPFH + RANSAC) and ICP", a.json);
+    let out = register_global_files(&a.source, &a.target, &params).with_context(|| {
+        format!(
+            "registering {} onto {}",
+            a.source.display(),
+            a.target.display()
+        )
+    })?;
+    stage.finish();
+    if let Some(p) = &a.aligned {
+        io::write_path(
+            &Document::new(Geometry::Cloud(out.aligned.clone())),
+            p,
+            &write_options(&a.output_args),
+        )?;
+    }
+    if let Some(p) = &a.pose_out {
+        std::fs::write(p, pose_json(&out.result.target_from_source))?;
+    }
+    println!("{}", serde_json::to_string_pretty(&out.summary)?);
+    Ok(())
+}
+
+/// `marr merge`.
+pub fn merge(
+    views: &[PathBuf],
+    poses: Option<&Path>,
+    out: &Path,
+    force: bool,
+    json: bool,
+) -> Result<()> {
+    use marr::pipelines::merge::{merge_views, write_merge, MergeParams};
+    check_output(out, force)?;
+    let stage = Stage::start(&format!("merging {} views", views.len()), json);
+    let m = merge_views(views, poses, &MergeParams::default())?;
+    stage.finish();
+    let files = write_merge(&m, out, force)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&m.summary)?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(&m.summary)?);
+        println!(
+            "wrote {}, {} and {}",
+            files.model.display(),
+            files.conf.display(),
+            files.json.display()
+        );
+    }
+    Ok(())
+}
+
+/// `marr eval-seg`.
+#[allow(clippy::too_many_arguments)]
+pub fn eval_seg(
+    gt: &Path,
+    seg: &Path,
+    tolerance: f64,
+    range: Option<&Path>,
+    min_region_px: usize,
+    sweep: Option<&Path>,
+    force: bool,
+    json: bool,
+) -> Result<()> {
+    use marr::pipelines::eval_seg::{
+        evaluate_label_images, format_report, write_sweep_plot, EvalSegRequest, SweepMode,
+    };
+    if let Some(p) = sweep {
+        check_output(p, force)?;
+    }
+    let req = EvalSegRequest {
+        tolerance,
+        min_gt_region_px: min_region_px.max(1),
+        sweep: if sweep.is_some() {
+            SweepMode::Sweep
+        } else {
+            SweepMode::Off
+        },
+        ..Default::default()
+    };
+    let r = evaluate_label_images(gt, seg, range, &req)?;
+    if let Some(p) = sweep {
+        write_sweep_plot(&r.sweep, p, force)?;
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        print!("{}", format_report(&r));
     }
     Ok(())
 }
