@@ -370,8 +370,9 @@ pub enum Command {
     },
 }
 
-/// ICP metrics.
+/// ICP metrics (the names are the CLI's `--method` values).
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+#[allow(clippy::enum_variant_names)]
 pub enum MethodArg {
     /// Closed-form quaternion (Horn) on point pairs.
     PointToPoint,
