@@ -533,6 +533,7 @@ pub fn build_brep(
         holes: Vec::new(),
         crack_curve: HashMap::new(),
         labels: Vec::new(),
+        fallback: None,
     };
     b.labels = fill_gaps(image, partition, &surfaces, &sid_of_label, params);
     // 2-3. Tracking and 3-D adjacency.
@@ -615,6 +616,8 @@ struct Builder<'a> {
     crack_curve: HashMap<(usize, usize), (usize, usize, usize)>,
     /// The gap-filled labels used for the topology.
     labels: Vec<u32>,
+    /// A valid point of the loop being processed (last-resort vertex estimate).
+    fallback: Option<Point3<f64>>,
 }
 
 impl Builder<'_> {
@@ -855,7 +858,23 @@ impl Builder<'_> {
             }
         }
         if n == 0 {
-            return None;
+            // Dropouts around the corner: any valid pixel within 5 pixels.
+            'ring: for rad in 1..=5usize {
+                for rr in r.saturating_sub(rad + 1)..(r + rad).min(self.h) {
+                    for cc in c.saturating_sub(rad + 1)..(c + rad).min(self.w) {
+                        if let Some(p) = self.point(rr * self.w + cc) {
+                            acc += p.coords;
+                            n += 1;
+                        }
+                    }
+                }
+                if n > 0 {
+                    break 'ring;
+                }
+            }
+        }
+        if n == 0 {
+            return self.fallback.and_then(|p| surface.project(&p).or(Some(p)));
         }
         let guess = Point3::from(acc / n as f64);
         self.ray_on_surface(c as f64 - 0.5, r as f64 - 0.5, surface, &guess)
@@ -993,6 +1012,7 @@ impl Builder<'_> {
             return;
         }
         let outer = self.loop_area(&lp) < 0.0;
+        self.fallback = lp.iter().find_map(|e| self.point(e.crack.inside));
         let surface = self.surfaces[sid].surface.clone();
         // Holes in planes.
         if !outer && matches!(surface, Specialised::Plane { .. }) {

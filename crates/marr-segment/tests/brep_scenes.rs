@@ -283,3 +283,43 @@ fn empty_and_tiny_images_do_not_panic() {
     };
     assert!(build_brep(&img, &part, &BrepParams::default()).is_err());
 }
+
+/// Stage timings on a 512 x 512 image (printed; the budget is 1 s image -> B-rep on
+/// 2 cores, asserted loosely here because tests share the machine).
+#[test]
+fn timing_512_by_512() {
+    let part = by_name("block-holes").unwrap().build().unwrap();
+    let target = Point3::new(0.0, 0.0, 0.015);
+    let world_from_sensor = look_at(
+        &(target + Vector3::new(0.3, 0.3, 0.35)),
+        &target,
+        &Vector3::z(),
+    );
+    let scene = Scene::single(&part.mesh).unwrap();
+    let scan = scene
+        .scan(
+            &ortho(512, 512, 0.25e-3),
+            &world_from_sensor,
+            &NoiseModel::abw_like(1),
+        )
+        .unwrap();
+    let t = std::time::Instant::now();
+    let seg = segment_range_image(&scan.image, &SegmentParams::with_tau(1e-3)).unwrap();
+    let ts = t.elapsed().as_secs_f64();
+    let t = std::time::Instant::now();
+    let brep = build_brep(&scan.image, &seg.partition, &BrepParams::with_tau(1e-3)).unwrap();
+    let tb = t.elapsed().as_secs_f64();
+    eprintln!(
+        "512x512: segmentation {ts:.3} s ({:?}), B-rep {tb:.3} s ({:?}), {} surfaces, {} curves, {} holes",
+        seg.timings,
+        brep.timings,
+        brep.surfaces.len(),
+        brep.curves.len(),
+        brep.holes.len()
+    );
+    assert!(brep.surfaces.len() >= 3, "top, two sides and more");
+    assert!(
+        tb < 2.0,
+        "B-rep stage {tb:.3} s on 512 x 512 (budget 1 s for everything)"
+    );
+}

@@ -660,3 +660,171 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     write_bytes(&p, &json, job.overwrite)?;
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use marr_sim::analytic::look_at;
+    use marr_sim::parts::by_name;
+    use marr_sim::scene::Scene;
+    use marr_sim::sensor::{NoiseModel, SimSensor};
+
+    /// OpenCASCADE face types of a STEP file (`None` = python3 / OCP missing: loud skip,
+    /// a failure under MARR_REQUIRE_DATA=1).
+    fn occ_face_types(path: &Path) -> Option<Vec<String>> {
+        const SCRIPT: &str = "import sys\nfrom OCP.STEPControl import STEPControl_Reader\nfrom OCP.TopExp import TopExp_Explorer\nfrom OCP.TopAbs import TopAbs_FACE\nfrom OCP.TopoDS import TopoDS\nfrom OCP.BRepAdaptor import BRepAdaptor_Surface\nr = STEPControl_Reader()\nassert int(r.ReadFile(sys.argv[1])) == 1\nr.TransferRoots()\nex = TopExp_Explorer(r.OneShape(), TopAbs_FACE)\nout = []\nwhile ex.More():\n    out.append(str(BRepAdaptor_Surface(TopoDS.Face(ex.Current())).GetType()).split('.')[-1])\n    ex.Next()\nprint('TYPES', ' '.join(out))\n";
+        let require = std::env::var("MARR_REQUIRE_DATA").is_ok_and(|v| v == "1");
+        let probe = std::process::Command::new("python3")
+            .args(["-c", "import OCP"])
+            .output();
+        if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+            assert!(
+                !require,
+                "MARR_REQUIRE_DATA=1 but python3 with OCP is missing"
+            );
+            eprintln!("SKIP: python3 with OCP (pip install cadquery-ocp) not available");
+            return None;
+        }
+        let out = std::process::Command::new("python3")
+            .args(["-c", SCRIPT])
+            .arg(path)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "OpenCASCADE failed on {}: {stdout} {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let line = stdout.lines().find(|l| l.starts_with("TYPES"))?.to_string();
+        Some(line.split_whitespace().skip(1).map(String::from).collect())
+    }
+
+    #[test]
+    fn block_with_holes_scan_to_all_outputs_and_cad_kernel() {
+        let part = by_name("block-holes").unwrap().build().unwrap();
+        let scene = Scene::single(&part.mesh).unwrap();
+        // From above and to the side: top face with two holes and two side faces.
+        let target = Point3::new(0.0, 0.0, 0.015);
+        let eye = target + Vector3::new(0.3, 0.3, 0.35);
+        let world_from_sensor = look_at(&eye, &target, &Vector3::z());
+        let sensor = SimSensor::Orthographic {
+            x0: -0.08,
+            y0: -0.08,
+            dx: 1e-3,
+            dy: 1e-3,
+            width: 160,
+            height: 160,
+        };
+        let scan = scene
+            .scan(&sensor, &world_from_sensor, &NoiseModel::abw_like(4))
+            .unwrap();
+        let dir = std::env::temp_dir().join(format!("marr_segment_pipe_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let input = dir.join("scan.pcd");
+        marr_io::write_path(
+            &Document::new(Geometry::Range(scan.image.clone())),
+            &input,
+            &WriteOptions::default(),
+        )
+        .unwrap();
+        let params = dir.join("params.json");
+        std::fs::write(&params, r#"{"segment": {"tau_m": 0.001}}"#).unwrap();
+        let job = SegmentJob {
+            input: input.clone(),
+            out_dir: dir.join("out"),
+            params_file: Some(params),
+            overwrite: false,
+        };
+        let report = run_segment(&job).unwrap();
+        eprintln!("timings {:?}", report.timings);
+        for f in [
+            "labels.png",
+            "overlay.png",
+            "segments.ply",
+            "brep.json",
+            "model.step",
+            "report.json",
+        ] {
+            assert!(job.out_dir.join(f).is_file(), "{f} written");
+        }
+        // Second run refuses to overwrite.
+        assert!(
+            run_segment(&job).is_err(),
+            "outputs exist: refuse to overwrite"
+        );
+        // brep.json parses back.
+        let brep: Brep =
+            serde_json::from_slice(&std::fs::read(job.out_dir.join("brep.json")).unwrap()).unwrap();
+        let planes = brep
+            .surfaces
+            .iter()
+            .filter(|s| s.surface.kind() == "plane" && s.area_px > 300)
+            .count();
+        assert_eq!(planes, 3, "top and two sides");
+        assert_eq!(brep.holes.len(), 2, "two holes in the top face");
+        // Oblique view (about 50 degrees from the top normal): the rim pixels next to the
+        // visible hole wall go to the wall, so the radius is biased up; measured 0.39 and
+        // 0.36 mm here (straight-down views reach 0.05 mm: marr-segment tests/brep_scenes).
+        for h in &brep.holes {
+            eprintln!("hole radius {:.3} mm", h.radius * 1e3);
+            assert!(
+                (h.radius - 0.008).abs() < 0.6e-3,
+                "hole radius {:.3} mm vs 8 mm (tol 0.6 mm, oblique view)",
+                h.radius * 1e3
+            );
+        }
+        // labels.png: 16-bit, same labels.
+        let dec = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(job.out_dir.join("labels.png")).unwrap(),
+        ));
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0u8; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!(
+            (info.width, info.height, info.bit_depth),
+            (160, 160, png::BitDepth::Sixteen)
+        );
+        // model.step: our reader and OpenCASCADE agree on faces and types.
+        let step = job.out_dir.join("model.step");
+        let model = marr_io::step::read_step_path(&step).unwrap();
+        assert_eq!(model.faces.len(), report.step_faces);
+        let plane_faces = model
+            .faces
+            .iter()
+            .filter(|f| f.surface.kind_name() == "plane")
+            .count();
+        assert!(
+            plane_faces >= 3,
+            "at least the 3 visible planes as STEP faces, got {plane_faces}"
+        );
+        let top = model
+            .faces
+            .iter()
+            .find(|f| f.bounds.len() == 3)
+            .expect("top face with an outer loop and two hole loops");
+        assert!(top.bounds[0].outer);
+        if let Some(types) = occ_face_types(&step) {
+            assert_eq!(types.len(), model.faces.len(), "OpenCASCADE face count");
+            let occ_planes = types.iter().filter(|t| *t == "GeomAbs_Plane").count();
+            assert_eq!(occ_planes, plane_faces, "OpenCASCADE plane faces");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn params_files_merge_and_reject_unknown_keys() {
+        let p = Path::new("p.json");
+        let (s, b) = parse_params(r#"{"tau_m": 0.004, "seeds": {"min_seed_px": 30}}"#, p).unwrap();
+        assert_eq!(s.tau_m, 0.004);
+        assert_eq!(s.seeds.min_seed_px, 30);
+        assert_eq!(b.tau_m, 0.004, "B-rep tau follows the segmentation's");
+        let (_, b) = parse_params(r#"{"brep": {"tau_m": 0.002, "fill_passes": 0}}"#, p).unwrap();
+        assert_eq!((b.tau_m, b.fill_passes), (0.002, 0));
+        assert!(parse_params(r#"{"tau": 1}"#, p).is_err());
+        assert!(parse_params(r#"{"segment": {"tau_m": -1}}"#, p).is_err());
+        assert!(parse_params("[1]", p).is_err());
+    }
+}
