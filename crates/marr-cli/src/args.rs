@@ -254,6 +254,41 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fit a trimmed tensor-product NURBS surface to a range image or cloud within TOLERANCE
+    /// (seed 002 §3.4) and write it for CAD systems as IGES (.igs) or STEP (.step).
+    FitSurface {
+        /// Range image or height-field cloud.
+        input_file: PathBuf,
+        /// Largest allowed distance of any point from the surface (metres).
+        #[arg(long, default_value_t = 0.0005)]
+        tolerance: f64,
+        /// Output: FILE.igs / FILE.iges or FILE.step / FILE.stp.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing output.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Segment a range image into planes and quadrics and extract a B-rep (seed 003): writes
+    /// labels.png (16-bit, 0 = no surface), overlay.png, segments.ply, brep.json, model.step
+    /// and report.json into DIR.
+    Segment {
+        /// Range image (organised PCD, Stanford scan PLY, depth PNG with --intrinsics, ...).
+        range_image: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// JSON parameters: {"segment": {...}, "brep": {...}} or a flat partial SegmentParams
+        /// (e.g. {"tau_m": 0.001}; use `marr estimate-tau` on an image of a plane).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Replace existing outputs.
+        #[arg(long)]
+        force: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
     /// sensor, seed 003) from a range image of a known plane or sphere.
     EstimateTau {

@@ -151,6 +151,19 @@ pub fn run(cli: Cli) -> Result<()> {
             force,
             json,
         ),
+        Command::FitSurface {
+            input_file,
+            tolerance,
+            out,
+            force,
+        } => features::fit_surface(&input_file, tolerance, &out, force),
+        Command::Segment {
+            range_image,
+            out,
+            params,
+            force,
+            json,
+        } => register::segment(range_image, out, params, force, json),
         Command::Merge {
             views,
             poses,

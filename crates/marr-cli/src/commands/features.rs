@@ -237,3 +237,20 @@ pub fn triangulate(
     println!("{}", serde_json::to_string_pretty(&s)?);
     Ok(())
 }
+
+/// `marr fit-surface`.
+pub fn fit_surface(input: &Path, tolerance: f64, out: &Path, force: bool) -> Result<()> {
+    use marr::pipelines::fit_surface::{fit_surface_file, FitSurfaceRequest};
+    check_output(out, force)?;
+    let mut req = FitSurfaceRequest {
+        overwrite: force,
+        ..Default::default()
+    };
+    req.params.tolerance_m = tolerance;
+    let stage = Stage::start("fitting a NURBS surface", false);
+    let s = fit_surface_file(input, out, &req)
+        .with_context(|| format!("fitting {}", input.display()))?;
+    stage.finish();
+    println!("{}", serde_json::to_string_pretty(&s)?);
+    Ok(())
+}

@@ -235,3 +235,28 @@ pub fn eval_seg(
     }
     Ok(())
 }
+
+/// `marr segment`.
+pub fn segment(
+    input: PathBuf,
+    out: PathBuf,
+    params: Option<PathBuf>,
+    force: bool,
+    json: bool,
+) -> Result<()> {
+    use marr::pipelines::segment::{run_segment, SegmentJob};
+    let stage = Stage::start("segmenting and extracting the B-rep", json);
+    let job = SegmentJob {
+        input: input.clone(),
+        out_dir: out.clone(),
+        params_file: params,
+        overwrite: force,
+    };
+    let r = run_segment(&job).with_context(|| format!("segmenting {}", input.display()))?;
+    stage.finish();
+    println!("{}", serde_json::to_string_pretty(&r)?);
+    if !json {
+        eprintln!("wrote labels.png, overlay.png, segments.ply, brep.json, model.step and report.json to {}", out.display());
+    }
+    Ok(())
+}
