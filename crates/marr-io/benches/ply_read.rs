@@ -16,7 +16,11 @@ fn cloud(n: usize) -> PointCloud {
         let t = i as f64 * 0.618_033_988_75;
         let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
         let r = (1.0 - z * z).sqrt();
-        let v = Vector3::new(r * (t * std::f64::consts::TAU).cos(), r * (t * std::f64::consts::TAU).sin(), z);
+        let v = Vector3::new(
+            r * (t * std::f64::consts::TAU).cos(),
+            r * (t * std::f64::consts::TAU).sin(),
+            z,
+        );
         let p = v * 0.1;
         points.push(Point3::new(
             f64::from(p.x as f32),
