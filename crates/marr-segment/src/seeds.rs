@@ -8,14 +8,47 @@
 //! (Unknown excluded) are the seeds; each is eroded by `erosion_px` 4-neighbour steps (the
 //! curvature window straddles boundaries, so seed borders are the least reliable pixels)
 //! and kept if at least `min_seed_px` pixels remain.
+//!
+//! # Curvature for seeding: separable 5 x 5 quadric (deviation from the seed, for speed)
+//! The default [`SeedCurvature::Quadric5x5Grid`] fits, per window, a least-squares quadratic
+//! `X(u, v)` to each coordinate of the 3-D points over the pixel grid (`u` = column, `v` =
+//! row offsets in -2..=2) and takes H and K from the fundamental forms of that
+//! parametrisation (exact for any sensor model, as seed 000's finite differences). On a
+//! complete 5 x 5 grid the basis `1, u, v, u^2 - 2, uv, v^2 - 2` is orthogonal, so the
+//! derivatives are fixed separable kernels (`X_u = sum u X / 50`, `X_uu = 2 sum (u^2-2) X /
+//! 70`, `X_uv = sum u v X / 100`); the second derivatives equal those of a bicubic fit on
+//! the same grid (the cubic terms are odd and orthogonal to them). Windows with an invalid
+//! pixel or a depth step (`|dz| > 0.02 z` per pixel of Chebyshev distance, as in
+//! `marr_features`) are undefined. It replaces the per-pixel PCA frame + 10 x 10 bicubic
+//! least squares of [`SeedCurvature::Bicubic5x5`] (`marr_features::curvature`), which took
+//! 0.56 s of the 2.17 s bench (16 % of all cycles in `perf`); the separable path takes
+//! ~0.02 s. Accuracy: every test in `tests/segment.rs` and `tests/kinect.rs` (region
+//! recovery, plane angles within 0.2 degrees, cylinder radius within 0.2 mm, Kinect table
+//! as one region) passes with either path; the fitted surfaces come from the growing stage,
+//! not from the seed curvature.
 
 use crate::SegmentError;
 use marr_features::curvature::{
     curvature_range_image, smooth::SmoothingParams, GridCurvatureParams,
 };
 use marr_features::hk::{classify_hk, HkClass, HkMap, HkParams};
-use marr_geom::RangeImage;
+use marr_geom::{RangeImage, SensorModel};
+use nalgebra::Vector3;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+/// Curvature estimator of the seeding stage (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeedCurvature {
+    /// Separable least-squares quadratic of the 3-D points over the 5 x 5 pixel grid
+    /// (fast; default).
+    #[default]
+    Quadric5x5Grid,
+    /// `marr_features::curvature` bicubic 5 x 5 in each window's PCA tangent frame (with
+    /// `curvature_smoothing_iterations` of curvature-consistency smoothing).
+    Bicubic5x5,
+}
 
 /// Parameters of [`find_seeds`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -30,8 +63,12 @@ pub struct SeedParams {
     pub k_outer: f64,
     /// Passes of 3 x 3 cross dilation into Unknown pixels.
     pub dilation_iterations: usize,
-    /// Curvature-consistency smoothing iterations after the curvature estimate (0 = none).
+    /// Curvature-consistency smoothing iterations after the curvature estimate (0 = none;
+    /// only with [`SeedCurvature::Bicubic5x5`]).
     pub curvature_smoothing_iterations: usize,
+    /// Curvature estimator.
+    #[serde(default)]
+    pub curvature: SeedCurvature,
     /// Erosion of each component (4-neighbour steps).
     pub erosion_px: usize,
     /// Smallest seed kept (pixels, after erosion).
@@ -53,6 +90,7 @@ impl Default for SeedParams {
             k_outer: 200.0,
             dilation_iterations: 10,
             curvature_smoothing_iterations: 0,
+            curvature: SeedCurvature::Quadric5x5Grid,
             erosion_px: 1,
             min_seed_px: 30,
             depth_jump_rel: 0.005,
@@ -179,6 +217,83 @@ pub(crate) fn hk_components(
     )
 }
 
+/// Mean and Gaussian curvature per pixel by the separable 5 x 5 grid quadric (module docs);
+/// NaN where the window is incomplete or crosses a depth step.
+pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
+    const STEP_REL: f64 = 0.02;
+    let (w, h) = (img.width, img.height);
+    let pinhole = matches!(img.sensor, SensorModel::Pinhole(_));
+    let hk: Vec<(f64, f64)> = (0..w * h)
+        .into_par_iter()
+        .with_min_len(w.max(1))
+        .map(|i| {
+            let nan = (f64::NAN, f64::NAN);
+            let (row, col) = (i / w, i % w);
+            if !img.valid[i] || row < 2 || col < 2 || row + 2 >= h || col + 2 >= w {
+                return nan;
+            }
+            let c = img.points[i];
+            let zc = c.z.abs();
+            // Row sums S0 = sum X, S1 = sum u X, S2 = sum (u^2 - 2) X per row v.
+            let mut s0 = [Vector3::zeros(); 5];
+            let mut s1 = [Vector3::zeros(); 5];
+            let mut s2 = [Vector3::zeros(); 5];
+            for (k, r) in (row - 2..=row + 2).enumerate() {
+                let dv = r.abs_diff(row);
+                for (m, cc) in (col - 2..=col + 2).enumerate() {
+                    let j = r * w + cc;
+                    if !img.valid[j] {
+                        return nan;
+                    }
+                    let p = img.points[j];
+                    let dist = dv.max(cc.abs_diff(col)) as f64;
+                    if !((p.z - c.z).abs() <= STEP_REL * zc * dist) && j != i {
+                        return nan;
+                    }
+                    let d = p - c;
+                    let u = m as f64 - 2.0;
+                    s0[k] += d;
+                    s1[k] += d * u;
+                    s2[k] += d * (u * u - 2.0);
+                }
+            }
+            let mut xu = Vector3::zeros();
+            let mut xv = Vector3::zeros();
+            let mut xuu = Vector3::zeros();
+            let mut xvv = Vector3::zeros();
+            let mut xuv = Vector3::zeros();
+            for k in 0..5 {
+                let v = k as f64 - 2.0;
+                xu += s1[k];
+                xuu += s2[k];
+                xv += s0[k] * v;
+                xvv += s0[k] * (v * v - 2.0);
+                xuv += s1[k] * v;
+            }
+            let (xu, xv) = (xu / 50.0, xv / 50.0);
+            let (xuu, xvv, xuv) = (xuu * (2.0 / 70.0), xvv * (2.0 / 70.0), xuv / 100.0);
+            let Some(mut n) = xu.cross(&xv).try_normalize(1e-300) else {
+                return nan;
+            };
+            let toward = if pinhole { -c.coords } else { -Vector3::z() };
+            if n.dot(&toward) < 0.0 {
+                n = -n;
+            }
+            let (e, f, g) = (xu.dot(&xu), xu.dot(&xv), xv.dot(&xv));
+            let (l, m, nn) = (-xuu.dot(&n), -xuv.dot(&n), -xvv.dot(&n));
+            let det = e * g - f * f;
+            if !(det > 0.0 && det.is_finite()) {
+                return nan;
+            }
+            (
+                (e * nn - 2.0 * f * m + g * l) / (2.0 * det),
+                (l * nn - m * m) / det,
+            )
+        })
+        .collect();
+    hk.into_iter().unzip()
+}
+
 /// HK seeds of a (pre-processed) range image (module docs).
 ///
 /// # Errors
@@ -188,17 +303,23 @@ pub fn find_seeds(img: &RangeImage, params: &SeedParams) -> Result<SeedMap, Segm
     params.validate()?;
     crate::preprocess::check_image(img)?;
     let (w, h) = (img.width, img.height);
-    let gp = GridCurvatureParams {
-        smoothing: (params.curvature_smoothing_iterations > 0).then(|| SmoothingParams {
-            iterations: params.curvature_smoothing_iterations,
-            ..Default::default()
-        }),
-        ..Default::default()
+    let (mean, gaussian) = match params.curvature {
+        SeedCurvature::Quadric5x5Grid => grid_quadric_hk(img),
+        SeedCurvature::Bicubic5x5 => {
+            let gp = GridCurvatureParams {
+                smoothing: (params.curvature_smoothing_iterations > 0).then(|| SmoothingParams {
+                    iterations: params.curvature_smoothing_iterations,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let field = curvature_range_image(img, &gp)?;
+            (field.mean, field.gaussian)
+        }
     };
-    let field = curvature_range_image(img, &gp)?;
     let hk = classify_hk(
-        &field.mean,
-        &field.gaussian,
+        &mean,
+        &gaussian,
         &img.valid,
         w,
         h,
