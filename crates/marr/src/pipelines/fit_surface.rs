@@ -42,21 +42,12 @@ pub enum FitSurfaceError {
 }
 
 /// What the caller asked for (the CLI flags).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct FitSurfaceRequest {
     /// Fit parameters; `tolerance_m` is the `--tolerance` (metres).
     pub params: NurbsFitParams,
     /// Replace an existing output file.
     pub overwrite: bool,
-}
-
-impl Default for FitSurfaceRequest {
-    fn default() -> Self {
-        Self {
-            params: NurbsFitParams::default(),
-            overwrite: false,
-        }
-    }
 }
 
 /// The summary `marr fit-surface` prints (JSON).
