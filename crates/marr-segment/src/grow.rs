@@ -237,32 +237,33 @@ fn neighbours4(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
     .flatten()
 }
 
-/// Largest 4-connected subset of `set` (given as a membership mask over `members`).
+/// Largest 4-connected subset of `set` (given as a membership mask over `members`, which
+/// must be false elsewhere); clears the mask. The mask doubles as the visited set (no hash
+/// set: `HashSet` inserts were 10 % of the bench cycles).
 fn largest_component(w: usize, h: usize, members: &[usize], mask: &mut [bool]) -> Vec<usize> {
-    let mut seen = std::collections::HashSet::new();
     let mut best: Vec<usize> = Vec::new();
+    let mut comp: Vec<usize> = Vec::new();
     for &s in members {
-        if !mask[s] || seen.contains(&s) {
+        if !mask[s] {
             continue;
         }
-        let mut comp = vec![s];
-        seen.insert(s);
+        comp.clear();
+        comp.push(s);
+        mask[s] = false;
         let mut k = 0;
         while k < comp.len() {
             let i = comp[k];
             k += 1;
             for j in neighbours4(i, w, h) {
-                if mask[j] && seen.insert(j) {
+                if mask[j] {
+                    mask[j] = false;
                     comp.push(j);
                 }
             }
         }
         if comp.len() > best.len() {
-            best = comp;
+            std::mem::swap(&mut best, &mut comp);
         }
-    }
-    for &i in members {
-        mask[i] = false;
     }
     best
 }

@@ -1,9 +1,13 @@
 //! Checks behind the speed work on the segmentation (issue 4 "Speed"): the fast exact
 //! point-to-quadric distance against the seed's polynomial, and the region count of the
 //! 512 x 512 bench scene.
+#![allow(clippy::unwrap_used)]
 
+use marr_geom::{Aabb, SensorModel};
 use marr_segment::fit::distance::closest_point_polynomial;
 use marr_segment::fit::{closest_point, normalize_quadric, SurfaceModel};
+use marr_segment::{segment_range_image, SegmentParams};
+use marr_sim::analytic::{scan_scene, AnalyticScanParams, AnalyticSurface, ScenePatch};
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -75,5 +79,131 @@ fn fast_distance_matches_polynomial() {
     assert!(
         worst < 1e-9,
         "fast and polynomial distances differ by {worst:e} relative (tolerance 1e-9)"
+    );
+}
+
+/// The 512 x 512 scene of `benches/segment.rs` (floor, two 20-degree roof planes, a lying
+/// cylinder r = 40 mm, a sphere r = 60 mm; orthographic 1 mm pixels, 0.5 mm noise).
+fn bench_scene() -> marr_sim::analytic::AnalyticScan {
+    let n = 512;
+    let z0 = 1.0;
+    let t = 20f64.to_radians();
+    let patches = vec![
+        ScenePatch {
+            surface: AnalyticSurface::Plane {
+                point: Point3::new(0.0, 0.0, z0),
+                normal: -Vector3::z(),
+            },
+            clip: None,
+            label: 1,
+        },
+        ScenePatch {
+            surface: AnalyticSurface::Plane {
+                point: Point3::new(-0.1, -0.1, z0 - 0.06),
+                normal: Vector3::new(-t.sin(), 0.0, -t.cos()),
+            },
+            clip: Some(Aabb {
+                min: Point3::new(-0.22, -0.22, 0.0),
+                max: Point3::new(-0.1, 0.0, 2.0),
+            }),
+            label: 2,
+        },
+        ScenePatch {
+            surface: AnalyticSurface::Plane {
+                point: Point3::new(-0.1, -0.1, z0 - 0.06),
+                normal: Vector3::new(t.sin(), 0.0, -t.cos()),
+            },
+            clip: Some(Aabb {
+                min: Point3::new(-0.1, -0.22, 0.0),
+                max: Point3::new(0.0, 0.0, 2.0),
+            }),
+            label: 3,
+        },
+        ScenePatch {
+            surface: AnalyticSurface::Cylinder {
+                axis_point: Point3::new(0.0, 0.12, z0 - 0.03),
+                axis: Vector3::x(),
+                radius: 0.04,
+            },
+            clip: Some(Aabb {
+                min: Point3::new(-0.2, 0.05, 0.0),
+                max: Point3::new(0.2, 0.2, 2.0),
+            }),
+            label: 4,
+        },
+        ScenePatch {
+            surface: AnalyticSurface::Sphere {
+                center: Point3::new(0.12, -0.1, z0 - 0.02),
+                radius: 0.06,
+            },
+            clip: None,
+            label: 5,
+        },
+    ];
+    let sensor = SensorModel::Orthographic {
+        x0: -0.256,
+        y0: -0.256,
+        dx: 1e-3,
+        dy: 1e-3,
+    };
+    let p = AnalyticScanParams {
+        width: n,
+        height: n,
+        sensor,
+        noise_sigma_m: 0.5e-3,
+        seed: 1,
+        ..Default::default()
+    };
+    scan_scene(&patches, &p).unwrap()
+}
+
+/// The bench scene: no region straddles two surfaces, and the floor, both roof planes and
+/// the sphere each come out as one region holding >= 95 % of their pixels. Known open
+/// issue (measured): the lying r = 40 mm cylinder is split into ~10 planar strips (each
+/// ~18 mm strip fits a plane within tau = 1 mm; its H = 12.5 / m lies in the 8..15 / m
+/// hysteresis band), which is what made 12-14 regions of 5 surfaces; asserted here as at
+/// most 12 cylinder regions so that a regression is caught and a fix can tighten it.
+#[test]
+fn bench_scene_region_count() {
+    let scan = bench_scene();
+    let seg = segment_range_image(&scan.image, &SegmentParams::with_tau(1e-3)).unwrap();
+    let gt = scan.image.labels.clone().unwrap();
+    let mut gt_px = [0usize; 6];
+    for &g in &gt {
+        gt_px[(g as usize).min(5)] += 1;
+    }
+    let mut best = [0usize; 6];
+    let mut cylinder_regions = 0;
+    for r in &seg.partition.regions {
+        let mut hist = [0usize; 6];
+        for &i in &r.pixels {
+            hist[(gt[i as usize] as usize).min(5)] += 1;
+        }
+        let (g, &n) = hist.iter().enumerate().max_by_key(|(_, &n)| n).unwrap();
+        assert!(
+            n as f64 >= 0.99 * r.pixels.len() as f64,
+            "region {} ({} px) straddles surfaces: {hist:?}",
+            r.label,
+            r.pixels.len()
+        );
+        best[g] = best[g].max(n);
+        cylinder_regions += (g == 4) as usize;
+    }
+    for g in [1, 2, 3, 5] {
+        assert!(
+            best[g] as f64 >= 0.95 * gt_px[g] as f64,
+            "surface {g}: largest region holds {} of {} px (need 95 %)",
+            best[g],
+            gt_px[g]
+        );
+    }
+    assert!(
+        cylinder_regions <= 12,
+        "cylinder in {cylinder_regions} regions (measured 10)"
+    );
+    assert!(
+        seg.partition.regions.len() <= 16,
+        "{} regions for 5 surfaces (measured 14)",
+        seg.partition.regions.len()
     );
 }
