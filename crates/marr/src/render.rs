@@ -416,3 +416,16 @@ pub fn egi_image(
     }
     img
 }
+
+/// Pixel colours of unit normals (`RGB = (1 - n) / 2`, so a normal facing the sensor, -z,
+/// is bluish); `None` where the normal is undefined.
+pub fn normal_colors(normals: &[nalgebra::Vector3<f64>]) -> Vec<Option<[u8; 3]>> {
+    normals
+        .iter()
+        .map(|n| {
+            n.iter().all(|c| c.is_finite()).then(|| {
+                [0, 1, 2].map(|k| ((0.5 - 0.5 * n[k]) * 255.0).round().clamp(0.0, 255.0) as u8)
+            })
+        })
+        .collect()
+}

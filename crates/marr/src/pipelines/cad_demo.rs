@@ -112,14 +112,7 @@ pub struct CadDemoOutput {
     pub pictures: Vec<Picture>,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use crate::pipelines::median_finite as median;
 
 /// Hoover et al.'s correct detections at tolerance `t`: pairs (ground-truth region, machine
 /// region) each covering at least `t` of the other.
@@ -320,14 +313,7 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
 
     let depth = img.depth_map();
     let seg_px = seg.partition.labels.clone();
-    let normal_rgb: Vec<Option<[u8; 3]>> = normals
-        .normals
-        .iter()
-        .map(|n| {
-            n.x.is_finite()
-                .then(|| [0, 1, 2].map(|k| ((0.5 - 0.5 * n[k]) * 255.0).round() as u8))
-        })
-        .collect();
+    let normal_rgb = crate::render::normal_colors(&normals.normals);
     let mut pics = vec![
         Picture {
             file: "clutter_depth.png".into(),

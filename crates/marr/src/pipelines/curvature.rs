@@ -120,14 +120,7 @@ pub struct CurvatureOutput {
     pub summary: CurvatureSummary,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use crate::pipelines::median_finite as median;
 
 /// Per-sample scalar fields of a curvature field, in the order of `indices`.
 fn scalars(field: &CurvatureField, indices: &[usize], planar: f64) -> Vec<ScalarField> {

@@ -119,14 +119,7 @@ pub struct DemoOutput {
     pub html: String,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use crate::pipelines::median_finite as median;
 
 /// Pixels of `label` at least `margin` pixels (Chebyshev) from any pixel of another label.
 fn interior(labels: &[u32], w: usize, h: usize, label: u32, margin: usize) -> Vec<usize> {
@@ -273,16 +266,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
     }
 
     let depth = img.depth_map();
-    let normal_rgb: Vec<Option<[u8; 3]>> = normals
-        .normals
-        .iter()
-        .map(|n| {
-            n.x.is_finite().then(|| {
-                let c = |v: f64| ((0.5 - 0.5 * v) * 255.0).round() as u8;
-                [c(n.x), c(n.y), c(n.z)]
-            })
-        })
-        .collect();
+    let normal_rgb = crate::render::normal_colors(&normals.normals);
     let hk_true_rgb: Vec<Option<[u8; 3]>> = hk_true
         .classes
         .iter()
