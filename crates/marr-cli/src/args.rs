@@ -458,6 +458,9 @@ pub enum DbAction {
         /// Object name (default: part name or file stem).
         #[arg(long)]
         name: Option<String>,
+        /// Simulated range views to store with it (320 x 240, ABW-like noise, seeded).
+        #[arg(long, default_value_t = 0)]
+        views: usize,
         /// Unit of the file's coordinates.
         #[arg(long, value_enum)]
         unit: Option<UnitArg>,

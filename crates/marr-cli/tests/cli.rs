@@ -378,7 +378,17 @@ fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
     );
 
     let db = dir.join("m.sqlite");
-    ok(&["db", "add", "block-holes", "--db", s(&db)]);
+    let v = json(&[
+        "db",
+        "add",
+        "block-holes",
+        "--views",
+        "3",
+        "--db",
+        s(&db),
+        "--json",
+    ]);
+    assert_eq!(v["views"], 3, "three simulated views stored: {v}");
     let v = json(&[
         "db",
         "add",
@@ -397,6 +407,13 @@ fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
     );
     let list = json(&["db", "list", "--db", s(&db), "--json"]);
     assert_eq!(list.as_array().unwrap().len(), 2);
+    let bh = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["name"] == "block-holes")
+        .unwrap();
+    assert_eq!(bh["view_count"], 3, "{bh}");
     let shown = json(&["db", "show", "featuretype", "--db", s(&db)]);
     assert!(shown.to_string().contains("egi"), "{shown}");
     ok(&["db", "remove", "featuretype", "--db", s(&db)]);

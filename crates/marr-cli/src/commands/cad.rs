@@ -153,10 +153,16 @@ pub fn represent(
 /// `marr db ...`.
 pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
     match action {
-        DbAction::Add { model, name, unit } => {
+        DbAction::Add {
+            model,
+            name,
+            unit,
+            views,
+        } => {
             let params = DbAddParams {
                 name,
                 unit: unit.map(|u| u.unit()),
+                views,
                 ..Default::default()
             };
             let stage = Stage::start(&format!("adding {model}"), json);
@@ -167,11 +173,12 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
             } else {
                 let kinds: Vec<&str> = r.representations.iter().map(|s| s.kind.as_str()).collect();
                 println!(
-                    "added {} ({}, {} vertices, {} triangles) to {} in {:.2} s: {}",
+                    "added {} ({}, {} vertices, {} triangles, {} views) to {} in {:.2} s: {}",
                     r.name,
                     r.kind,
                     r.vertex_count,
                     r.triangle_count,
+                    r.views,
                     db.display(),
                     r.seconds,
                     kinds.join(", ")

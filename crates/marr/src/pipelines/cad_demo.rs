@@ -151,8 +151,15 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
     let t = Instant::now();
     let mut database = Vec::new();
     for name in &params.parts {
-        let r = add_part_or_file(db_path, name, &DbAddParams::default())
-            .map_err(stage("model database"))?;
+        let r = add_part_or_file(
+            db_path,
+            name,
+            &DbAddParams {
+                views: 2,
+                ..Default::default()
+            },
+        )
+        .map_err(stage("model database"))?;
         database.push((
             r.name.clone(),
             r.representations.iter().map(|s| s.kind.clone()).collect(),

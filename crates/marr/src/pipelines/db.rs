@@ -36,6 +36,9 @@ pub fn default_db_path() -> PathBuf {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum DbPipelineError {
+    /// Simulating a view failed.
+    #[error("simulating views: {0}")]
+    Views(String),
     /// A database error (name taken, not found, not a database, schema too new, ...).
     #[error(transparent)]
     Db(#[from] DbError),
@@ -134,6 +137,9 @@ pub struct DbAddParams {
     pub gcyl: GcParams,
     /// Decomposition parameters.
     pub decompose: DecomposeParams,
+    /// Simulated views to store with the object (320 x 240 pinhole, ABW-like noise, seeded;
+    /// around the object at 45 degrees elevation, evenly spaced in azimuth). Default 0.
+    pub views: usize,
 }
 
 impl Default for DbAddParams {
@@ -146,6 +152,7 @@ impl Default for DbAddParams {
             edges: EdgeParams::default(),
             gcyl: GcParams::default(),
             decompose: DecomposeParams::default(),
+            views: 0,
         }
     }
 }
@@ -191,6 +198,8 @@ pub struct DbAddReport {
     pub skipped: Vec<SkippedRepresentation>,
     /// Other objects with the same file content (SHA-256), if any.
     pub same_content_as: Vec<String>,
+    /// Simulated views stored (one transaction after the object's).
+    pub views: usize,
     /// Wall time of the whole add (seconds).
     pub seconds: f64,
 }
@@ -424,9 +433,23 @@ pub fn add_part_or_file(
         },
         &reps,
     )?;
+    let views = simulate_views(&model.mesh, params.views)?;
+    if !views.is_empty() {
+        let new: Vec<marr_recognize::db::NewView<'_>> = views
+            .iter()
+            .map(|(img, seed)| marr_recognize::db::NewView {
+                image: img,
+                noise: serde_json::json!({"model": "abw_like", "gaussian_sigma_m": 0.5e-3}),
+                seed: *seed,
+                encoding: Default::default(),
+            })
+            .collect();
+        db.add_views(object_id, &new)?;
+    }
     Ok(DbAddReport {
         db_path: db_path.to_path_buf(),
         object_id,
+        views: views.len(),
         name,
         kind: model.source.kind().as_str().into(),
         vertex_count: model.mesh.vertices.len(),
@@ -436,6 +459,48 @@ pub fn add_part_or_file(
         same_content_as,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// `n` simulated range views of `mesh` (world frame = model frame) with their seeds.
+fn simulate_views(
+    mesh: &TriangleMesh,
+    n: usize,
+) -> Result<Vec<(marr_geom::RangeImage, u64)>, DbPipelineError> {
+    use crate::pipelines::scan::{scan_mesh, ScanRequest};
+    use marr_sim::sensor::{NoiseModel, SimSensor};
+    let Some(b) = mesh.bounding_box() else {
+        return Ok(Vec::new());
+    };
+    let (c, r) = (b.center(), (0.5 * b.diagonal()).max(1e-3));
+    let k = marr_geom::PinholeIntrinsics {
+        fx: 262.5,
+        fy: 262.5,
+        cx: 159.5,
+        cy: 119.5,
+    };
+    let sensor = SimSensor::Pinhole {
+        intrinsics: k,
+        width: 320,
+        height: 240,
+    };
+    let d = r / 22.5f64.to_radians().sin() * 1.1;
+    let el = 45f64.to_radians();
+    (0..n)
+        .map(|i| {
+            let az = std::f64::consts::TAU * i as f64 / n as f64;
+            let dir = marr_geom::Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let eye = marr_geom::Point3::from(c.coords + dir * d);
+            let pose = marr_sim::analytic::look_at(&eye, &c, &marr_geom::Vector3::z());
+            let seed = 1000 + i as u64;
+            let req = ScanRequest {
+                sensor,
+                world_from_sensor: Some(pose),
+                noise: NoiseModel::abw_like(seed),
+            };
+            let out = scan_mesh(mesh, &req).map_err(|e| DbPipelineError::Views(e.to_string()))?;
+            Ok((out.scan.image, seed))
+        })
+        .collect()
 }
 
 /// Every object in the database at `db_path`, by name.
