@@ -528,78 +528,7 @@ pub fn point_triangle_distance(
     (p - closest_point_on_triangle(p, a, b, c)).norm()
 }
 
-/// The closest point of the closed triangle `(a, b, c)` to `p` (Ericson §5.1.5).
-pub fn closest_point_on_triangle(
-    p: &Point3<f64>,
-    a: &Point3<f64>,
-    b: &Point3<f64>,
-    c: &Point3<f64>,
-) -> Point3<f64> {
-    let ab = b - a;
-    let ac = c - a;
-    let ap = p - a;
-    let d1 = ab.dot(&ap);
-    let d2 = ac.dot(&ap);
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return *a;
-    }
-    let bp = p - b;
-    let d3 = ab.dot(&bp);
-    let d4 = ac.dot(&bp);
-    if d3 >= 0.0 && d4 <= d3 {
-        return *b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        let den = d1 - d3;
-        let t = if den > 0.0 { d1 / den } else { 0.0 };
-        return a + ab * t;
-    }
-    let cp = p - c;
-    let d5 = ab.dot(&cp);
-    let d6 = ac.dot(&cp);
-    if d6 >= 0.0 && d5 <= d6 {
-        return *c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        let den = d2 - d6;
-        let t = if den > 0.0 { d2 / den } else { 0.0 };
-        return a + ac * t;
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        let den = (d4 - d3) + (d5 - d6);
-        let t = if den > 0.0 { (d4 - d3) / den } else { 0.0 };
-        return b + (c - b) * t;
-    }
-    let sum = va + vb + vc;
-    if sum.abs() < f64::MIN_POSITIVE {
-        // Degenerate (zero-area) triangle: best of the three edges.
-        let seg = |s: &Point3<f64>, e: &Point3<f64>| {
-            let d = e - s;
-            let l = d.norm_squared();
-            let t = if l > 0.0 {
-                ((p - s).dot(&d) / l).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            s + d * t
-        };
-        let cands = [seg(a, b), seg(b, c), seg(c, a)];
-        let mut best = cands[0];
-        for q in &cands[1..] {
-            if (p - q).norm_squared() < (p - best).norm_squared() {
-                best = *q;
-            }
-        }
-        return best;
-    }
-    let denom = 1.0 / sum;
-    let v = vb * denom;
-    let w = vc * denom;
-    a + ab * v + ac * w
-}
+pub use marr_geom::mesh::closest_point_on_triangle;
 
 // ---------------------------------------------------------------------------------------
 // Engine
