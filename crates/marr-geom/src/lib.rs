@@ -22,6 +22,7 @@ pub mod aabb;
 pub mod cloud;
 pub mod error;
 pub mod filters;
+pub mod geodesic;
 pub mod mesh;
 pub mod neighbors;
 pub mod nurbs;

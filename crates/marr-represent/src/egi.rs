@@ -27,7 +27,7 @@
 use marr_geom::{GeomError, PointCloud, TriangleMesh, UnitQuaternion, UnitVector3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 
 /// Finest level an [`Icosphere`] may be built to (`20 * 4^7` = 327,680 cells).
 pub const MAX_LEVEL: usize = 7;
@@ -142,75 +142,10 @@ impl Icosphere {
                 max: MAX_LEVEL,
             });
         }
-        let phi = (1.0 + 5f64.sqrt()) / 2.0;
-        let raw = [
-            (-1.0, phi, 0.0),
-            (1.0, phi, 0.0),
-            (-1.0, -phi, 0.0),
-            (1.0, -phi, 0.0),
-            (0.0, -1.0, phi),
-            (0.0, 1.0, phi),
-            (0.0, -1.0, -phi),
-            (0.0, 1.0, -phi),
-            (phi, 0.0, -1.0),
-            (phi, 0.0, 1.0),
-            (-phi, 0.0, -1.0),
-            (-phi, 0.0, 1.0),
-        ];
-        let mut vertices: Vec<Vector3<f64>> = raw
-            .iter()
-            .map(|&(x, y, z)| Vector3::new(x, y, z).normalize())
-            .collect();
-        let mut top: Vec<[u32; 3]> = vec![
-            [0, 11, 5],
-            [0, 5, 1],
-            [0, 1, 7],
-            [0, 7, 10],
-            [0, 10, 11],
-            [1, 5, 9],
-            [5, 11, 4],
-            [11, 10, 2],
-            [10, 7, 6],
-            [7, 1, 8],
-            [3, 9, 4],
-            [3, 4, 2],
-            [3, 2, 6],
-            [3, 6, 8],
-            [3, 8, 9],
-            [4, 9, 5],
-            [2, 4, 11],
-            [6, 2, 10],
-            [8, 6, 7],
-            [9, 8, 1],
-        ];
-        for c in &mut top {
-            let [a, b, d] = c.map(|i| vertices[i as usize]);
-            if a.cross(&b).dot(&d) < 0.0 {
-                c.swap(1, 2);
-            }
-        }
+        let (mut vertices, top) = marr_geom::geodesic::icosahedron();
         let mut cells = vec![top];
         for level in 0..max_level {
-            let mut mid: HashMap<(u32, u32), u32> = HashMap::new();
-            let parents = &cells[level];
-            let mut next = Vec::with_capacity(parents.len() * 4);
-            let mut midpoint = |a: u32, b: u32, vertices: &mut Vec<Vector3<f64>>| -> u32 {
-                let key = (a.min(b), a.max(b));
-                *mid.entry(key).or_insert_with(|| {
-                    let m = (vertices[a as usize] + vertices[b as usize]).normalize();
-                    vertices.push(m);
-                    (vertices.len() - 1) as u32
-                })
-            };
-            for &[a, b, c] in parents {
-                let ab = midpoint(a, b, &mut vertices);
-                let bc = midpoint(b, c, &mut vertices);
-                let ca = midpoint(c, a, &mut vertices);
-                next.push([a, ab, ca]);
-                next.push([ab, b, bc]);
-                next.push([ca, bc, c]);
-                next.push([ab, bc, ca]);
-            }
+            let next = marr_geom::geodesic::subdivide_sphere(&mut vertices, &cells[level]);
             cells.push(next);
         }
         let edge_planes = cells
@@ -422,30 +357,7 @@ pub fn geodesic_sphere_mesh(level: usize, radius: f64) -> Result<TriangleMesh, E
     if level > 10 {
         return Err(EgiError::LevelTooHigh { level, max: 10 });
     }
-    let ico = Icosphere::new(0)?;
-    let mut vertices = ico.vertices.clone();
-    let mut faces = ico.cells[0].clone();
-    for _ in 0..level {
-        let mut mid: HashMap<(u32, u32), u32> = HashMap::with_capacity(faces.len() * 2);
-        let mut next = Vec::with_capacity(faces.len() * 4);
-        for &[a, b, c] in &faces {
-            let mut m = |p: u32, q: u32| -> u32 {
-                *mid.entry((p.min(q), p.max(q))).or_insert_with(|| {
-                    vertices.push((vertices[p as usize] + vertices[q as usize]).normalize());
-                    (vertices.len() - 1) as u32
-                })
-            };
-            let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
-            next.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
-        }
-        faces = next;
-    }
-    Ok(TriangleMesh {
-        vertices: vertices.iter().map(|v| (v * radius).into()).collect(),
-        faces,
-        vertex_normals: Some(vertices),
-        ..Default::default()
-    })
+    Ok(TriangleMesh::icosphere(radius, level as u32))
 }
 
 fn check_direction(d: &Vector3<f64>) -> Result<(), EgiError> {

@@ -3,80 +3,17 @@
 //! these exist so the simulator's tests and benchmark need nothing else.)
 
 use marr_geom::{Point3, TriangleMesh};
-use std::collections::HashMap;
 
 /// A geodesic icosphere of `radius` (metres) centred at the origin: the icosahedron with
 /// every triangle split into four `level` times (`20 * 4^level` faces), vertices projected
 /// onto the sphere, faces counter-clockwise seen from outside (closed, watertight).
 ///
-/// `level` is clamped to 10 (21M faces).
+/// `level` is clamped to 10 (21M faces). This is [`TriangleMesh::icosphere`] without the
+/// vertex normals (the simulator's meshes carry none unless asked).
 pub fn icosphere(radius: f64, level: u32) -> TriangleMesh {
-    let t = (1.0 + 5f64.sqrt()) / 2.0;
-    let mut v: Vec<Point3<f64>> = [
-        [-1.0, t, 0.0],
-        [1.0, t, 0.0],
-        [-1.0, -t, 0.0],
-        [1.0, -t, 0.0],
-        [0.0, -1.0, t],
-        [0.0, 1.0, t],
-        [0.0, -1.0, -t],
-        [0.0, 1.0, -t],
-        [t, 0.0, -1.0],
-        [t, 0.0, 1.0],
-        [-t, 0.0, -1.0],
-        [-t, 0.0, 1.0],
-    ]
-    .iter()
-    .map(|p| Point3::from(nalgebra::Vector3::from(*p).normalize()))
-    .collect();
-    let mut f: Vec<[u32; 3]> = vec![
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ];
-    for _ in 0..level.min(10) {
-        let mut mid: HashMap<(u32, u32), u32> = HashMap::new();
-        let mut nf = Vec::with_capacity(f.len() * 4);
-        let mut midpoint = |a: u32, b: u32, v: &mut Vec<Point3<f64>>| {
-            let key = (a.min(b), a.max(b));
-            *mid.entry(key).or_insert_with(|| {
-                let m = nalgebra::center(&v[a as usize], &v[b as usize]);
-                v.push(Point3::from(m.coords.normalize()));
-                (v.len() - 1) as u32
-            })
-        };
-        for &[a, b, c] in &f {
-            let ab = midpoint(a, b, &mut v);
-            let bc = midpoint(b, c, &mut v);
-            let ca = midpoint(c, a, &mut v);
-            nf.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        f = nf;
-    }
-    for p in &mut v {
-        p.coords *= radius;
-    }
     TriangleMesh {
-        vertices: v,
-        faces: f,
-        ..Default::default()
+        vertex_normals: None,
+        ..TriangleMesh::icosphere(radius, level)
     }
 }
 
