@@ -282,12 +282,18 @@ pub enum Command {
         /// (e.g. {"tau_m": 0.001}; use `marr estimate-tau` on an image of a plane).
         #[arg(long)]
         params: Option<PathBuf>,
+        /// Distance threshold tau in metres (the sensor's 95th-percentile residual; overrides
+        /// the default and --params; `marr estimate-tau` measures it).
+        #[arg(long)]
+        tau: Option<f64>,
         /// Replace existing outputs.
         #[arg(long)]
         force: bool,
         /// Print the report as JSON.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        input: InputArgs,
     },
     /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
     /// sensor, seed 003) from a range image of a known plane or sphere.

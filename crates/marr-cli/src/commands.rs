@@ -161,9 +161,11 @@ pub fn run(cli: Cli) -> Result<()> {
             range_image,
             out,
             params,
+            tau,
             force,
             json,
-        } => register::segment(range_image, out, params, force, json),
+            input,
+        } => register::segment(range_image, out, params, tau, force, json, &input),
         Command::Merge {
             views,
             poses,
@@ -309,11 +311,11 @@ fn info(file: &Path, json: bool, input: &InputArgs) -> Result<()> {
     let doc = read_input(file, input, json)?;
     let r = marr::pipelines::info::describe(&doc);
     if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    println!("file:       {}", file.display());
-    println!(
+    outln!("file:       {}", file.display());
+    outln!(
         "format:     {}{}",
         r.format,
         r.encoding
@@ -321,20 +323,20 @@ fn info(file: &Path, json: bool, input: &InputArgs) -> Result<()> {
             .map(|e| format!(" ({e})"))
             .unwrap_or_default()
     );
-    println!("holds:      {}", r.kind.replace('_', " "));
+    outln!("holds:      {}", r.kind.replace('_', " "));
     match (r.width, r.height) {
-        (Some(w), Some(h)) => println!(
+        (Some(w), Some(h)) => outln!(
             "grid:       {w} x {h} (organised), {} valid pixels, {:.1}% without return",
             r.points,
             100.0 * r.invalid_fraction.unwrap_or(0.0)
         ),
-        _ => println!("points:     {} (unorganised)", r.points),
+        _ => outln!("points:     {} (unorganised)", r.points),
     }
     if let Some(f) = r.faces {
-        println!("faces:      {f}");
+        outln!("faces:      {f}");
     }
     if let Some(w) = &r.watertight {
-        println!(
+        outln!(
             "watertight: {} ({} boundary, {} non-manifold, {} flipped edges; {} degenerate faces)",
             if w.watertight { "yes" } else { "no" },
             w.boundary_edges,
@@ -343,10 +345,10 @@ fn info(file: &Path, json: bool, input: &InputArgs) -> Result<()> {
             w.degenerate_faces
         );
     }
-    println!("fields:     {}", r.fields.join(" "));
+    outln!("fields:     {}", r.fields.join(" "));
     if let Some(s) = &r.sensor {
         let p: Vec<String> = s.parameters.iter().map(|v| format!("{v}")).collect();
-        println!(
+        outln!(
             "sensor:     {} {}{}",
             s.model,
             p.join(" "),
@@ -357,24 +359,24 @@ fn info(file: &Path, json: bool, input: &InputArgs) -> Result<()> {
         );
     }
     match &r.bounding_box {
-        Some(b) => println!(
+        Some(b) => outln!(
             "bbox (m):   min ({:.6}, {:.6}, {:.6}) max ({:.6}, {:.6}, {:.6}) extent ({:.6}, {:.6}, {:.6})",
             b.min[0], b.min[1], b.min[2], b.max[0], b.max[1], b.max[2], b.extent[0], b.extent[1], b.extent[2]
         ),
-        None => println!("bbox (m):   none (no finite point)"),
+        None => outln!("bbox (m):   none (no finite point)"),
     }
-    println!("unit:       {} (as read; marr works in metres)", r.unit);
+    outln!("unit:       {} (as read; marr works in metres)", r.unit);
     if r.non_finite_points > 0 {
-        println!(
+        outln!(
             "non-finite: {} points with NaN/inf coordinates",
             r.non_finite_points
         );
     }
     for c in r.comments.iter().take(5) {
-        println!("comment:    {c}");
+        outln!("comment:    {c}");
     }
     if !r.obj_info.is_empty() {
-        println!("obj_info:   {} lines", r.obj_info.len());
+        outln!("obj_info:   {} lines", r.obj_info.len());
     }
     Ok(())
 }

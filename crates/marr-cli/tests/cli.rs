@@ -488,3 +488,121 @@ fn register_triangulate_and_merge_bunny_scans() {
     let err = fails(&["merge", s(&b), "--out", s(&dir.join("one.ply"))]);
     assert!(err.contains("error") || err.contains("required"), "{err}");
 }
+
+#[test]
+fn segment_a_simulated_scan_and_score_it_against_ground_truth() {
+    let dir = temp_dir("cli-segment");
+    let pcd = dir.join("lb.pcd");
+    ok(&[
+        "scan",
+        "l-bracket",
+        "--noise",
+        "abw",
+        "--size",
+        "320x240",
+        "--pose",
+        "30,45,0.2",
+        "--out",
+        s(&pcd),
+    ]);
+    let err = fails(&["segment", s(&pcd), "--out", s(&dir.join("bad")), "--tau=-1"]);
+    assert!(err.contains("--tau"), "names the bad flag: {err}");
+    let out = dir.join("seg");
+    let human = ok(&["segment", s(&pcd), "--out", s(&out), "--tau", "0.0015"]);
+    assert!(human.contains("surfaces:"), "human summary: {human}");
+    for f in [
+        "labels.png",
+        "overlay.png",
+        "segments.ply",
+        "brep.json",
+        "model.step",
+        "report.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} written");
+    }
+    let err = fails(&["segment", s(&pcd), "--out", s(&out)]);
+    assert!(err.contains("refusing to overwrite"), "{err}");
+    let report = json(&[
+        "segment",
+        s(&pcd),
+        "--out",
+        s(&out),
+        "--tau",
+        "0.0015",
+        "--force",
+        "--json",
+    ]);
+    assert_eq!(report["params"]["segment"]["tau_m"], 0.0015, "{report}");
+    // Hoover et al. against the simulator's face labels: every face of at least 200 px
+    // (the bracket's two flanges and its end face from this view) is correctly detected.
+    let v = json(&[
+        "eval-seg",
+        "--gt",
+        s(&dir.join("lb_labels.png")),
+        "--seg",
+        s(&out.join("labels.png")),
+        "--range",
+        s(&pcd),
+        "--min-region-px",
+        "200",
+        "--json",
+    ]);
+    let sc = &v["scores"];
+    let gt = sc["gt_regions"].as_u64().unwrap();
+    assert!(gt >= 3, "three faces of >= 200 px in view: {sc}");
+    assert_eq!(
+        sc["correct"].as_u64(),
+        Some(gt),
+        "all correctly detected: {sc}"
+    );
+    let angle = sc["angle_error_mean_deg"].as_f64().unwrap();
+    assert!(
+        angle < 1.0,
+        "angle error between adjacent planes {angle} deg < 1 deg"
+    );
+}
+
+#[test]
+fn segment_reads_a_depth_image_with_intrinsics() {
+    let (Some(depth), Some(cam)) = (
+        data_path("open3d-testdata/RGBD/depth/00000.png"),
+        data_path("open3d-testdata/camera_primesense.json"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("cli-segment-depth");
+    let out = dir.join("seg");
+    let v = json(&[
+        "segment",
+        s(&depth),
+        "--intrinsics",
+        s(&cam),
+        "--depth-preset",
+        "redwood",
+        "--tau",
+        "0.004",
+        "--out",
+        s(&out),
+        "--json",
+    ]);
+    assert_eq!(
+        (v["width"].as_u64(), v["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    // PROVENANCE: 13 % of the 640 x 480 pixels hold no depth.
+    let valid = v["valid_pixels"].as_u64().unwrap();
+    assert!((250_000..275_000).contains(&valid), "valid pixels {valid}");
+    // The floor of the Redwood living room fills the lower part of the frame: the largest
+    // surface is a plane of at least 10 % of the valid pixels.
+    let largest = v["surfaces"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .max_by_key(|s| s["area_px"].as_u64().unwrap())
+        .unwrap();
+    assert_eq!(largest["kind"], "plane", "{largest}");
+    assert!(
+        largest["area_px"].as_u64().unwrap() * 10 >= valid,
+        "{largest}"
+    );
+}

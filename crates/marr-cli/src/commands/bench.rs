@@ -174,10 +174,10 @@ pub fn run(
     };
     let _ = std::fs::remove_dir_all(&dir);
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "benchmark: {} on {} points{} ({} threads, best of {})",
         report.benchmark,
         points,
@@ -197,11 +197,11 @@ pub fn run(
             format!(" ({:.2} M points/s)", points as f64 / 1e6 / s)
         }
     };
-    println!("  marr:    {:.3} s{}", marr_seconds, tput(marr_seconds));
+    outln!("  marr:    {:.3} s{}", marr_seconds, tput(marr_seconds));
     match report.peer_seconds {
         Some(p) => {
-            println!("  {}: {:.3} s{}", report.peer, p, tput(p));
-            println!(
+            outln!("  {}: {:.3} s{}", report.peer, p, tput(p));
+            outln!(
                 "  ratio:   marr is {:.2}x {} than {}",
                 if p >= marr_seconds {
                     p / marr_seconds
@@ -216,7 +216,7 @@ pub fn run(
                 report.peer
             );
         }
-        None => println!(
+        None => outln!(
             "  peer:    {}",
             report.note.as_deref().unwrap_or("not measured")
         ),
@@ -240,10 +240,10 @@ pub fn icp(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> 
     };
     let r = marr::pipelines::bench_icp::bench_icp(&dir, "bun000.ply", "bun045.ply", repeat, py)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        println!("benchmark: icp point-to-plane bun000 -> bun045 from 5 deg / 5 mm off bun.conf (best of {})", repeat.max(1));
-        print!("{}", r.table());
+        outln!("benchmark: icp point-to-plane bun000 -> bun045 from 5 deg / 5 mm off bun.conf (best of {})", repeat.max(1));
+        out!("{}", r.table());
     }
     Ok(())
 }
@@ -267,7 +267,7 @@ pub fn global(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) 
         python: peer.then(|| python.to_string()),
     };
     let r = bench_global(&req)?;
-    println!("{}", serde_json::to_string_pretty(&r)?);
+    outln!("{}", serde_json::to_string_pretty(&r)?);
     let _ = json;
     Ok(())
 }

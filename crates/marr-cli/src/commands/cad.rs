@@ -89,10 +89,10 @@ pub fn represent(
     }
     let s = &r.summary;
     if json {
-        println!("{}", serde_json::to_string_pretty(s)?);
+        outln!("{}", serde_json::to_string_pretty(s)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "{}: {} vertices, {} faces, area {:.6} m^2, {}",
         s.model,
         s.vertices,
@@ -105,7 +105,7 @@ pub fn represent(
         }
     );
     if let Some(e) = &s.egi {
-        println!(
+        outln!(
             "  EGI level {} ({} cells): mass {:.6} m^2, |centroid|/mass {:.2e}, 90% of the area in {} cells{}",
             e.level,
             e.cells,
@@ -116,9 +116,13 @@ pub fn represent(
         );
     }
     if let Some(e) = &s.edges {
-        println!(
+        outln!(
             "  edges: {} ({} convex, {} concave), {:.4} m in {} chains",
-            e.edges, e.convex, e.concave, e.length_m, e.chains
+            e.edges,
+            e.convex,
+            e.concave,
+            e.length_m,
+            e.chains
         );
     }
     if let Some(g) = &s.gc {
@@ -128,7 +132,7 @@ pub fn represent(
             .zip(&g.mean_radius_m)
             .map(|(l, r)| format!("{:.4} m long, r {:.4} m", l, r))
             .collect();
-        println!(
+        outln!(
             "  generalized cylinders: {} segments ({}), {} splits",
             g.segments,
             segs.join("; "),
@@ -136,12 +140,12 @@ pub fn represent(
         );
     }
     if let Some(p) = &s.parts {
-        println!("  parts: {} with {} adjacencies", p.parts, p.adjacencies);
+        outln!("  parts: {} with {} adjacencies", p.parts, p.adjacencies);
     }
     for (what, why) in &s.failures {
-        println!("  {what}: not built ({why})");
+        outln!("  {what}: not built ({why})");
     }
-    println!(
+    outln!(
         "wrote {} files and {} pictures to {}",
         files.len(),
         r.pictures.len(),
@@ -169,10 +173,10 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
             let r = add_part_or_file(db, &model, &params)?;
             stage.finish();
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
                 let kinds: Vec<&str> = r.representations.iter().map(|s| s.kind.as_str()).collect();
-                println!(
+                outln!(
                     "added {} ({}, {} vertices, {} triangles, {} views) to {} in {:.2} s: {}",
                     r.name,
                     r.kind,
@@ -184,43 +188,45 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
                     kinds.join(", ")
                 );
                 for s in &r.skipped {
-                    println!("  skipped {}: {}", s.kind, s.reason);
+                    outln!("  skipped {}: {}", s.kind, s.reason);
                 }
             }
         }
         DbAction::List => {
             let objects = list(db)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&objects)?);
+                outln!("{}", serde_json::to_string_pretty(&objects)?);
             } else if objects.is_empty() {
-                println!("{}: no objects", db.display());
+                outln!("{}: no objects", db.display());
             } else {
                 for o in &objects {
-                    println!("{}", serde_json::to_string(o)?);
+                    outln!("{}", serde_json::to_string(o)?);
                 }
             }
         }
         DbAction::Show { name } => {
             let rec = show(db, &name)?;
-            println!("{}", serde_json::to_string_pretty(&rec)?);
+            outln!("{}", serde_json::to_string_pretty(&rec)?);
         }
         DbAction::Remove { name } => {
             let r = remove(db, &name)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!(
+                outln!(
                     "removed {} with {} representations and {} views",
-                    r.name, r.representations, r.views
+                    r.name,
+                    r.representations,
+                    r.views
                 );
             }
         }
         DbAction::Parts => {
             let names = marr::sim::parts::names();
             if json {
-                println!("{}", serde_json::to_string(&names)?);
+                outln!("{}", serde_json::to_string(&names)?);
             } else {
-                println!("{}", names.join("\n"));
+                outln!("{}", names.join("\n"));
             }
         }
     }
@@ -390,10 +396,10 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
     stage.finish();
     write_scan(&out, &a.out, &labels, a.force)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&out.summary)?);
+        outln!("{}", serde_json::to_string_pretty(&out.summary)?);
     } else {
         let s = &out.summary;
-        println!(
+        outln!(
             "{}: {} x {} {} scan, {} valid pixels ({} dropouts, {} mixed, {} shadowed) in {:.3} s -> {} and {}",
             loaded.name, s.width, s.height, s.sensor, s.valid, s.grazing_dropouts, s.mixed, s.camera_shadows,
             s.build_seconds + s.scan_seconds, a.out.display(), labels.display()

@@ -83,11 +83,11 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     std::fs::write(out.join("summary.json"), &summary)?;
     std::fs::write(out.join("index.html"), &html)?;
     if json {
-        println!("{summary}");
+        outln!("{summary}");
         return Ok(());
     }
     let r = &result.report;
-    println!(
+    outln!(
         "marr demo: {} x {} simulated range image, {} valid pixels, noise {:.2} mm (seed {})",
         r.width,
         r.height,
@@ -95,7 +95,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         r.noise_sigma_m * 1e3,
         r.seed
     );
-    println!(
+    outln!(
         "{:<9} {:>7} {:>12} {:>17} {:>10} {:>10} {:>14} {:>8}",
         "patch",
         "pixels",
@@ -107,7 +107,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         "HK ok"
     );
     for p in &r.patches {
-        println!(
+        outln!(
             "{:<9} {:>7} {:>12.3} {:>8.2}/{:<8.2} {:>10.4} {:>10.4} {:>14} {:>7.1}%",
             p.patch,
             p.pixels,
@@ -121,18 +121,18 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         );
     }
     for (stage, s) in &r.timings {
-        println!("  {stage}: {s:.3} s");
+        outln!("  {stage}: {s:.3} s");
     }
     let c = &cad.report;
-    println!(
+    outln!(
         "CAD: {} parts in {}; cluttered scan of {} copies, {} valid pixels; normals {:.2} deg median; segmentation {} regions, {}/{} ground-truth surfaces correctly detected at T = 0.8",
         c.database.len(), db.display(), c.placed.len(), c.valid_pixels, c.normal_error_median_deg,
         c.segmented_regions, c.correctly_detected, c.gt_regions
     );
     for (stage, s) in &c.timings {
-        println!("  {stage}: {s:.3} s");
+        outln!("  {stage}: {s:.3} s");
     }
-    println!(
+    outln!(
         "wrote {}/index.html (open it in a browser), summary.json, scene.pcd, clutter.pcd, curvature.ply, models.sqlite and {} pictures",
         out.display(),
         result.pictures.len() + cad.pictures.len()

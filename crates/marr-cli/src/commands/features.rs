@@ -46,9 +46,9 @@ pub fn normals(
     stage.finish();
     write_cloud(cloud, output, out)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!(
+        outln!(
             "{} normals for {} points ({}, {}, oriented: {}) in {:.2} s -> {}",
             summary.estimated,
             summary.points,
@@ -131,9 +131,9 @@ pub fn curvature(
             output: output.display().to_string(),
             pictures: written,
         };
-        println!("{}", serde_json::to_string_pretty(&j)?);
+        outln!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        println!(
+        outln!(
             "{}: curvature at {} of {} samples in {:.2} s; median |H| {:.4} 1/m, median |K| {:.4} 1/m^2, {:.1}% planar",
             s.estimator,
             s.estimated,
@@ -150,14 +150,14 @@ pub fn curvature(
                 .filter(|(_, n)| *n > 0)
                 .map(|(c, n)| format!("{c} {n}"))
                 .collect();
-            println!("HK classes (pixels): {}", parts.join(", "));
+            outln!("HK classes (pixels): {}", parts.join(", "));
         }
-        println!(
+        outln!(
             "wrote {} (k1 k2 H K shape_index shape_index_cosmos curvedness)",
             output.display()
         );
         for w in written {
-            println!("wrote {w}");
+            outln!("wrote {w}");
         }
     }
     Ok(())
@@ -204,9 +204,9 @@ pub fn downsample(
             voxel_m: voxel,
             seconds,
         };
-        println!("{}", serde_json::to_string_pretty(&j)?);
+        outln!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        println!(
+        outln!(
             "{n_in} -> {n_out} points ({voxel} m voxels) in {seconds:.3} s -> {}",
             output.display()
         );
@@ -234,7 +234,7 @@ pub fn triangulate(
     let s = triangulate_file(input, out, &req)
         .with_context(|| format!("triangulating {}", input.display()))?;
     stage.finish();
-    println!("{}", serde_json::to_string_pretty(&s)?);
+    outln!("{}", serde_json::to_string_pretty(&s)?);
     Ok(())
 }
 
@@ -251,6 +251,6 @@ pub fn fit_surface(input: &Path, tolerance: f64, out: &Path, force: bool) -> Res
     let s = fit_surface_file(input, out, &req)
         .with_context(|| format!("fitting {}", input.display()))?;
     stage.finish();
-    println!("{}", serde_json::to_string_pretty(&s)?);
+    outln!("{}", serde_json::to_string_pretty(&s)?);
     Ok(())
 }

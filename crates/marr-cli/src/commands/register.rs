@@ -3,7 +3,7 @@
 use super::{check_output, read_input, write_options};
 use crate::args::{InputArgs, MethodArg, OutputArgs, ShapeArg};
 use crate::progress::Stage;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use marr::io::{self, Document, Geometry};
 use marr::pipelines::register::{
     pose_conf, pose_json, read_pose, register_geometries, RegisterRequest,
@@ -87,9 +87,9 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
     }
     let s = &out.summary;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(s)?);
+        outln!("{}", serde_json::to_string_pretty(s)?);
     } else {
-        println!(
+        outln!(
             "{}: {} after {} iterations, RMSE {:.3} mm, inliers {:.1}%{} in {:.2} s",
             s.method,
             s.stop_reason,
@@ -103,11 +103,14 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
             },
             s.seconds
         );
-        println!("target_from_source =");
+        outln!("target_from_source =");
         for r in &s.target_from_source {
-            println!(
+            outln!(
                 "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
-                r[0], r[1], r[2], r[3]
+                r[0],
+                r[1],
+                r[2],
+                r[3]
             );
         }
     }
@@ -132,9 +135,9 @@ pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs
     let t = estimate_tau(img, shape)
         .with_context(|| format!("estimating tau from {}", image.display()))?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&t)?);
+        outln!("{}", serde_json::to_string_pretty(&t)?);
     } else {
-        println!("{t:#?}");
+        outln!("{t:#?}");
     }
     Ok(())
 }
@@ -164,7 +167,7 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
     if let Some(p) = &a.pose_out {
         std::fs::write(p, pose_json(&out.result.target_from_source))?;
     }
-    println!("{}", serde_json::to_string_pretty(&out.summary)?);
+    outln!("{}", serde_json::to_string_pretty(&out.summary)?);
     Ok(())
 }
 
@@ -183,10 +186,10 @@ pub fn merge(
     stage.finish();
     let files = write_merge(&m, out, force)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&m.summary)?);
+        outln!("{}", serde_json::to_string_pretty(&m.summary)?);
     } else {
-        println!("{}", serde_json::to_string_pretty(&m.summary)?);
-        println!(
+        outln!("{}", serde_json::to_string_pretty(&m.summary)?);
+        outln!(
             "wrote {}, {} and {}",
             files.model.display(),
             files.conf.display(),
@@ -229,34 +232,80 @@ pub fn eval_seg(
         write_sweep_plot(&r.sweep, p, force)?;
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        print!("{}", format_report(&r));
+        out!("{}", format_report(&r));
     }
     Ok(())
 }
 
 /// `marr segment`.
 pub fn segment(
-    input: PathBuf,
+    input_path: PathBuf,
     out: PathBuf,
     params: Option<PathBuf>,
+    tau_m: Option<f64>,
     force: bool,
     json: bool,
+    input: &InputArgs,
 ) -> Result<()> {
     use marr::pipelines::segment::{run_segment, SegmentJob};
-    let stage = Stage::start("segmenting and extracting the B-rep", json);
+    if let Some(t) = tau_m {
+        if !(t.is_finite() && t > 0.0) {
+            bail!("--tau must be a positive distance in metres, got {t}");
+        }
+    }
     let job = SegmentJob {
-        input: input.clone(),
+        input: input_path.clone(),
         out_dir: out.clone(),
         params_file: params,
         overwrite: force,
+        read_options: crate::commands::read_options(input)?,
+        tau_m,
     };
-    let r = run_segment(&job).with_context(|| format!("segmenting {}", input.display()))?;
+    let stage = Stage::start("segmenting and extracting the B-rep", json);
+    let r = run_segment(&job).with_context(|| format!("segmenting {}", input_path.display()))?;
     stage.finish();
-    println!("{}", serde_json::to_string_pretty(&r)?);
-    if !json {
-        eprintln!("wrote labels.png, overlay.png, segments.ply, brep.json, model.step and report.json to {}", out.display());
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
     }
+    let mut kinds: std::collections::BTreeMap<&str, usize> = Default::default();
+    for s in &r.surfaces {
+        *kinds.entry(s.kind).or_default() += 1;
+    }
+    let kinds: Vec<String> = kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
+    outln!(
+        "{}: {} x {}, {} valid pixels, {} labelled ({:.1}%)",
+        input_path.display(),
+        r.width,
+        r.height,
+        r.valid_pixels,
+        r.labelled_pixels,
+        100.0 * r.labelled_pixels as f64 / r.valid_pixels.max(1) as f64
+    );
+    outln!(
+        "surfaces: {} ({}); curves {}, vertices {}, holes {}; model.step: {} faces ({} surfaces left out)",
+        r.surfaces.len(),
+        kinds.join(", "),
+        r.curves,
+        r.vertices,
+        r.holes,
+        r.step_faces,
+        r.step_skipped_surfaces
+    );
+    let t = &r.timings;
+    outln!(
+        "time: read {:.2} s, segment {:.2} s, B-rep {:.2} s, image to B-rep {:.2} s, write {:.2} s",
+        t.read_s,
+        t.segment_s,
+        t.brep_s,
+        t.image_to_brep_s,
+        t.write_s
+    );
+    outln!(
+        "wrote labels.png, overlay.png, segments.ply, brep.json, model.step and report.json to {}",
+        out.display()
+    );
     Ok(())
 }

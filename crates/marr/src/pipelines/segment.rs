@@ -86,6 +86,11 @@ pub struct SegmentJob {
     pub params_file: Option<PathBuf>,
     /// Replace existing outputs.
     pub overwrite: bool,
+    /// How to read the input (unit, depth scale, camera intrinsics for depth images).
+    pub read_options: ReadOptions,
+    /// Distance threshold tau (metres) overriding the default and the parameter file, for
+    /// the segmentation and the B-rep alike (`marr estimate-tau` measures it).
+    pub tau_m: Option<f64>,
 }
 
 /// Wall-clock seconds per stage.
@@ -531,8 +536,24 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
             BrepParams::with_tau(SegmentParams::default().tau_m),
         ),
     };
+    let (seg_params, brep_params) = match job.tau_m {
+        Some(tau) => {
+            let seg = SegmentParams {
+                tau_m: tau,
+                ..seg_params
+            };
+            let brep = BrepParams {
+                tau_m: tau,
+                ..brep_params
+            };
+            seg.validate()?;
+            brep.validate()?;
+            (seg, brep)
+        }
+        None => (seg_params, brep_params),
+    };
     let t = Instant::now();
-    let doc = marr_io::read_path(&job.input, &ReadOptions::default())?;
+    let doc = marr_io::read_path(&job.input, &job.read_options)?;
     let image = match doc.geometry {
         Geometry::Range(r) => r,
         Geometry::Cloud(_) => {
@@ -737,6 +758,8 @@ mod tests {
             out_dir: dir.join("out"),
             params_file: Some(params),
             overwrite: false,
+            read_options: ReadOptions::default(),
+            tau_m: None,
         };
         let report = run_segment(&job).unwrap();
         eprintln!("timings {:?}", report.timings);
