@@ -3,7 +3,9 @@
 //!
 //! [`build_brep`] takes a range image and its [`Partition`] and
 //!
-//! 1. specialises every region's surface ([`crate::specialize`]);
+//! 1. specialises every region's surface ([`crate::specialize`]), refitting planes and the
+//!    specific quadrics on residuals along the sensor's rays (the range noise is along them;
+//!    [`crate::specialize::specialise_surface_along_rays`]);
 //! 2. fills gaps of the label map for the topology (the partition itself is unchanged):
 //!    in `fill_passes` passes, a valid unlabelled pixel takes the label of the 8-neighbour
 //!    region whose surface is nearest, when within `adjacency_factor * tau_m`, and an
@@ -90,7 +92,9 @@
 //! ecosystem does boundary tracking on labelled range images.
 
 use crate::partition::Partition;
-use crate::specialize::{specialise_surface, QuadricClass, SpecialiseParams, Specialised};
+use crate::specialize::{
+    specialise_surface_along_rays, QuadricClass, RayGeometry, SpecialiseParams, Specialised,
+};
 use crate::SegmentError;
 use marr_geom::{RangeImage, SensorModel};
 use nalgebra::{Matrix3, Point3, Unit, UnitVector3, Vector2, Vector3};
@@ -466,7 +470,8 @@ pub fn build_brep(
     }
     let t0 = Instant::now();
     let mut timings = BrepTimings::default();
-    // 1. Specialisation.
+    // 1. Specialisation, refitting along the sensor's rays.
+    let rays = ray_geometry(&image.sensor);
     let surfaces: Vec<BrepSurface> = {
         use rayon::prelude::*;
         partition
@@ -482,7 +487,12 @@ pub fn build_brep(
                         (image.valid.get(i) == Some(&true)).then(|| image.points[i])
                     })
                     .collect();
-                let spec = specialise_surface(&r.surface, &pts, &params.specialise);
+                let spec = specialise_surface_along_rays(
+                    &r.surface,
+                    &pts,
+                    rays.as_ref(),
+                    &params.specialise,
+                );
                 match spec {
                     Ok(s) => BrepSurface {
                         id,
@@ -597,6 +607,20 @@ pub fn build_brep(
         adjacency,
         timings,
     })
+}
+
+/// The rays of `sensor` in its own frame (`None` for a scanner, whose rays are not known
+/// here).
+fn ray_geometry(sensor: &SensorModel) -> Option<RayGeometry> {
+    match sensor {
+        SensorModel::Orthographic { .. } => Some(RayGeometry::Parallel {
+            direction: Vector3::z_axis(),
+        }),
+        SensorModel::Pinhole(_) => Some(RayGeometry::Central {
+            origin: Point3::origin(),
+        }),
+        _ => None,
+    }
 }
 
 struct Builder<'a> {

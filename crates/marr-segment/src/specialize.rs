@@ -31,6 +31,17 @@
 //! surface replaces the general quadric when its RMS residual is at most
 //! `accept_ratio` times the general quadric's Sampson RMS (or below `accept_rms_m`).
 //!
+//! # Range noise
+//! A range sensor's noise is along its rays, not isotropic. With rays known
+//! ([`specialise_surface_along_rays`], [`RayGeometry`]), every refit (planes included,
+//! starting from the segmentation's total-least-squares plane) minimises the residuals along
+//! the rays (geometric residual over `|n . d|`): the maximum-likelihood fit under range
+//! noise. Exact for planes (capped at 81 degrees of incidence); first order for curved
+//! surfaces, so there the weights stop growing at 60 degrees. Unweighted geometric fits are biased
+//! toward models seen more obliquely: a narrow plane strip at 60 degrees of incidence by
+//! `sigma^2 sin(i) cos(i) / w_rms^2` radians (about 1.2 degrees for an 8 mm strip at 0.5 mm
+//! noise), a convex cylinder toward a smaller radius.
+//!
 //! # Written by hand
 //! The small LM solver (a few parameters; numerical Jacobians by central differences on a
 //! local, minimal parameterisation re-based after each accepted step: axis directions move
@@ -569,6 +580,22 @@ pub fn specialise_surface(
     points: &[Point3<f64>],
     params: &SpecialiseParams,
 ) -> Result<Specialisation, SegmentError> {
+    specialise_surface_along_rays(model, points, None, params)
+}
+
+/// [`specialise_surface`] for points measured along known sensor rays: the refits minimise
+/// the residuals along the rays (module docs, "Range noise") instead of the geometric
+/// distances, which removes the bias of the unweighted fit under range noise. `None` is
+/// [`specialise_surface`] (planes kept as segmented).
+///
+/// # Errors
+/// As [`specialise_surface`].
+pub fn specialise_surface_along_rays(
+    model: &SurfaceModel,
+    points: &[Point3<f64>],
+    rays: Option<&RayGeometry>,
+    params: &SpecialiseParams,
+) -> Result<Specialisation, SegmentError> {
     params.validate()?;
     if points
         .iter()
@@ -593,10 +620,35 @@ pub fn specialise_surface(
                     reason: "zero or non-finite normal".into(),
                 });
             }
-            let surface = Specialised::Plane {
+            let mut surface = Specialised::Plane {
                 normal: Unit::new_normalize(*normal),
                 d: d / nn,
             };
+            let mut iterations = 0;
+            if let Some(rays) = rays {
+                let stride = n.div_ceil(params.max_fit_points).max(1);
+                let fit_pts: Vec<Point3<f64>> = points.iter().step_by(stride).copied().collect();
+                let start = PlaneM {
+                    n: Unit::new_normalize(*normal),
+                    d: d / nn,
+                };
+                let (m, it) = levenberg_marquardt(
+                    AlongRay {
+                        inner: start,
+                        rays: *rays,
+                        min_cos: MIN_RAY_COS_PLANE,
+                    },
+                    &fit_pts,
+                    params.max_iterations,
+                );
+                if m.inner.n.iter().all(|v| v.is_finite()) && m.inner.d.is_finite() {
+                    surface = Specialised::Plane {
+                        normal: m.inner.n,
+                        d: m.inner.d,
+                    };
+                    iterations = it.iterations;
+                }
+            }
             let (rms, max) = residual_stats(&surface, points);
             return Ok(Specialisation {
                 surface,
@@ -605,7 +657,7 @@ pub fn specialise_surface(
                 rms_m: rms,
                 max_m: max,
                 general_rms_m: rms,
-                iterations: 0,
+                iterations,
                 n_points: n,
             });
         }
@@ -638,12 +690,13 @@ pub fn specialise_surface(
     let fit_pts: Vec<Point3<f64>> = points.iter().step_by(stride).copied().collect();
     let (refit, iterations) = match &red.initial {
         Specialised::Sphere { center, radius } => {
-            let (m, it) = levenberg_marquardt(
+            let (m, it) = lm_along_rays(
                 SphereM {
                     c: *center,
                     r: *radius,
                 },
                 &fit_pts,
+                rays,
                 params.max_iterations,
             );
             (
@@ -659,13 +712,14 @@ pub fn specialise_surface(
             axis,
             radius,
         } => {
-            let (m, it) = levenberg_marquardt(
+            let (m, it) = lm_along_rays(
                 CylM {
                     p: *axis_point,
                     u: *axis,
                     r: *radius,
                 },
                 &fit_pts,
+                rays,
                 params.max_iterations,
             );
             let g = centroid(points).unwrap_or(m.p);
@@ -684,13 +738,14 @@ pub fn specialise_surface(
             axis,
             half_angle,
         } => {
-            let (m, it) = levenberg_marquardt(
+            let (m, it) = lm_along_rays(
                 ConeM {
                     a: *apex,
                     u: *axis,
                     t: *half_angle,
                 },
                 &fit_pts,
+                rays,
                 params.max_iterations,
             );
             let ok = m.t > 0.0 && m.t < std::f64::consts::FRAC_PI_2;
@@ -712,13 +767,14 @@ pub fn specialise_surface(
             let z = axes[0].cross(&axes[1]);
             let m0 = Matrix3::from_columns(&[axes[0].into_inner(), axes[1].into_inner(), z]);
             let r0 = Rotation3::from_matrix_eps(&m0, 1e-12, 100, Rotation3::identity());
-            let (m, it) = levenberg_marquardt(
+            let (m, it) = lm_along_rays(
                 EllM {
                     c: *center,
                     rot: r0,
                     r: Vector3::new(radii[0], radii[1], radii[2]),
                 },
                 &fit_pts,
+                rays,
                 params.max_iterations,
             );
             let axes: [UnitVector3<f64>; 3] =
@@ -796,6 +852,135 @@ pub fn residual_stats(surface: &Specialised, points: &[Point3<f64>]) -> (f64, f6
         mx = mx.max(d);
     }
     ((ss / points.len() as f64).sqrt(), mx)
+}
+
+/// Where the sensor's rays come from, in the points' frame (the range noise is along them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum RayGeometry {
+    /// Parallel rays along `direction` (orthographic sensors).
+    Parallel {
+        /// Unit ray direction.
+        direction: UnitVector3<f64>,
+    },
+    /// Rays through a centre of projection (pinhole sensors).
+    Central {
+        /// The centre (metres).
+        origin: Point3<f64>,
+    },
+}
+
+impl RayGeometry {
+    /// The unit ray direction through `p` (`None` at the centre of projection).
+    pub fn direction(&self, p: &Point3<f64>) -> Option<Vector3<f64>> {
+        match self {
+            RayGeometry::Parallel { direction } => Some(direction.into_inner()),
+            RayGeometry::Central { origin } => {
+                let d = p - origin;
+                let n = d.norm();
+                (n > 0.0 && n.is_finite()).then(|| d / n)
+            }
+        }
+    }
+}
+
+/// Planes: the smallest `|cos|` of the angle between a ray and the normal used to turn a
+/// geometric residual into one along the ray (about 81 degrees of incidence; beyond, the
+/// ABW-like sensor returns nothing anyway). Exact for a plane.
+const MIN_RAY_COS_PLANE: f64 = 0.15;
+/// Curved surfaces: the same floor at 60 degrees of incidence. `r / |n . d|` is the distance
+/// along the ray only to first order; toward a silhouette the ray meets a curved surface far
+/// from the foot point (or not at all) and the weights would amplify the error, so beyond
+/// 60 degrees the residuals are weighted alike (geometric).
+const MIN_RAY_COS_CURVED: f64 = 0.5;
+
+/// A model whose residual is measured along the sensor ray: the geometric residual `r` of
+/// `inner` divided by `|n . d|` (`n` the model's unit normal at the point, by central
+/// differences of `r`; `d` the ray), i.e. to first order the distance along the ray to the
+/// surface. Range noise `e` along the ray moves a point by `e |n . d|` off the surface, so
+/// these residuals have the same variance everywhere and their least-squares minimum is the
+/// maximum-likelihood fit; the geometric residuals' minimum is biased toward models whose
+/// normals are perpendicular to the rays (planes seen more obliquely, convex cylinders of
+/// smaller radius) by `sigma^2 (n . d)^2` in the expected cost.
+#[derive(Clone)]
+struct AlongRay<M> {
+    inner: M,
+    rays: RayGeometry,
+    min_cos: f64,
+}
+
+impl<const N: usize, M: LmModel<N>> LmModel<N> for AlongRay<M> {
+    fn residual(&self, p: &Point3<f64>) -> f64 {
+        let r = self.inner.residual(p);
+        let Some(d) = self.rays.direction(p) else {
+            return r;
+        };
+        let h = 1e-6;
+        let g = Vector3::new(
+            self.inner.residual(&(p + Vector3::x() * h))
+                - self.inner.residual(&(p - Vector3::x() * h)),
+            self.inner.residual(&(p + Vector3::y() * h))
+                - self.inner.residual(&(p - Vector3::y() * h)),
+            self.inner.residual(&(p + Vector3::z() * h))
+                - self.inner.residual(&(p - Vector3::z() * h)),
+        );
+        let gn = g.norm();
+        if !(gn > 0.0 && gn.is_finite()) {
+            return r;
+        }
+        r / (g.dot(&d).abs() / gn).max(self.min_cos)
+    }
+    fn step(&self, delta: &SVector<f64, N>) -> Self {
+        AlongRay {
+            inner: self.inner.step(delta),
+            rays: self.rays,
+            min_cos: self.min_cos,
+        }
+    }
+}
+
+/// [`levenberg_marquardt`] on residuals along `rays` when given, else geometric.
+fn lm_along_rays<const N: usize, M: LmModel<N>>(
+    model: M,
+    points: &[Point3<f64>],
+    rays: Option<&RayGeometry>,
+    max_iterations: usize,
+) -> (M, LmReport) {
+    match rays {
+        Some(r) => {
+            let (m, rep) = levenberg_marquardt(
+                AlongRay {
+                    inner: model,
+                    rays: *r,
+                    min_cos: MIN_RAY_COS_CURVED,
+                },
+                points,
+                max_iterations,
+            );
+            (m.inner, rep)
+        }
+        None => levenberg_marquardt(model, points, max_iterations),
+    }
+}
+
+/// The plane `n . x = d` for [`levenberg_marquardt`]: the normal moves in its tangent plane.
+#[derive(Clone)]
+struct PlaneM {
+    n: UnitVector3<f64>,
+    d: f64,
+}
+
+impl LmModel<3> for PlaneM {
+    fn residual(&self, p: &Point3<f64>) -> f64 {
+        self.n.dot(&p.coords) - self.d
+    }
+    fn step(&self, delta: &SVector<f64, 3>) -> Self {
+        let (e1, e2) = tangent_basis(&self.n);
+        PlaneM {
+            n: Unit::new_normalize(self.n.into_inner() + e1 * delta[0] + e2 * delta[1]),
+            d: self.d + delta[2],
+        }
+    }
 }
 
 /// A model for [`levenberg_marquardt`]: a residual per point and a local update of `N`

@@ -4,7 +4,8 @@
 
 use marr_segment::fit::{fit_quadric_taubin, SurfaceModel};
 use marr_segment::specialize::{
-    classify_quadric, specialise_surface, QuadricClass, SpecialiseParams, Specialised,
+    classify_quadric, specialise_surface, specialise_surface_along_rays, QuadricClass, RayGeometry,
+    SpecialiseParams, Specialised,
 };
 use marr_segment::SegmentError;
 use nalgebra::{Point3, Rotation3, Vector3};
@@ -328,5 +329,67 @@ fn plane_passes_through_with_residuals() {
         (s.rms_m - SIGMA).abs() < 0.15 * SIGMA,
         "plane rms {:.3} mm vs 0.5 mm",
         s.rms_m * 1e3
+    );
+}
+
+/// A narrow plane strip (8 mm wide, like the edge of an 8 mm plate) at 60 degrees of
+/// incidence, sampled on a 0.1 mm orthographic grid with 0.5 mm range noise along the rays
+/// (z): the total-least-squares plane tilts by `sigma^2 sin(i) cos(i) / w_rms^2` (about 1.2
+/// degrees here) toward grazing; the refit along the rays removes it.
+#[test]
+fn narrow_plane_strip_refit_along_rays_removes_the_range_noise_bias() {
+    let inc = 60f64.to_radians();
+    // Plane normal tilted about the y axis; the strip is narrow across x.
+    let n = Vector3::new(inc.sin(), 0.0, -inc.cos());
+    let d = n.dot(&Vector3::new(0.0, 0.0, 1.0));
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let noise = Normal::new(0.0, SIGMA).unwrap();
+    let half_w = 0.5 * 8e-3 * inc.cos(); // 8 mm in the plane = 4 mm across x in the image
+    let mut pts = Vec::new();
+    let step = 1e-4;
+    let nx = (2.0 * half_w / step) as i64;
+    for iy in 0..1500 {
+        for ix in 0..=nx {
+            let (x, y) = (-half_w + ix as f64 * step, -0.075 + iy as f64 * step);
+            // On the plane n . p = d along the ray (x, y, z).
+            let z = (d - n.x * x - n.y * y) / n.z;
+            pts.push(Point3::new(x, y, z + noise.sample(&mut rng)));
+        }
+    }
+    // The total-least-squares plane (what the segmentation hands over).
+    let g = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64;
+    let mut cov = nalgebra::Matrix3::zeros();
+    for p in &pts {
+        let q = p.coords - g;
+        cov += q * q.transpose();
+    }
+    let e = cov.symmetric_eigen();
+    let tn = e.eigenvectors.column(e.eigenvalues.imin()).into_owned();
+    let tls = SurfaceModel::Plane {
+        normal: tn,
+        d: tn.dot(&g),
+    };
+    let params = SpecialiseParams {
+        max_fit_points: pts.len(),
+        ..Default::default()
+    };
+    let plain = specialise_surface(&tls, &pts, &params).unwrap();
+    let rays = RayGeometry::Parallel {
+        direction: Vector3::z_axis(),
+    };
+    let along = specialise_surface_along_rays(&tls, &pts, Some(&rays), &params).unwrap();
+    let err = |s: &Specialised| match s {
+        Specialised::Plane { normal, .. } => angle_deg(normal, &n),
+        other => panic!("not a plane: {other:?}"),
+    };
+    let (e_tls, e_ray) = (err(&plain.surface), err(&along.surface));
+    eprintln!("strip normal error: TLS {e_tls:.3} deg, along rays {e_ray:.3} deg");
+    assert!(
+        e_tls > 0.8,
+        "TLS bias {e_tls:.3} deg (predicted ~1.2 deg; the test must see the bias)"
+    );
+    assert!(
+        e_ray < 0.2,
+        "normal error along rays {e_ray:.3} deg (issue 4 target 0.2 deg)"
     );
 }
