@@ -4,8 +4,12 @@
 //! downsampling, normals, FPFH and RANSAC; errors are against bun.conf. Open3D runs in a
 //! `python3 -c` subprocess; when it does not import, its row says so.
 //!
-//! Run: `cargo bench -p marr-register --bench global`.
+//! Run: `cargo bench -p marr-register --bench global` (`MARR_BENCH_REPEAT=n` repetitions,
+//! default 5; `MARR_BENCH_NO_PEER=1` skips Open3D, e.g. for profiling).
 
+use marr_features::descriptors::compute_fpfh;
+use marr_features::normals::{estimate_normals, NormalParams};
+use marr_geom::filters::{voxel_downsample, VoxelParams};
 use marr_geom::transform::pose_difference;
 use marr_register::global::{
     match_features, prepare_features, ransac_on_correspondences, register_global, GlobalParams,
@@ -66,7 +70,10 @@ fn main() {
         refine: None,
         ..GlobalParams::for_voxel(voxel)
     };
-    let repeat = 5;
+    let repeat: usize = std::env::var("MARR_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5);
     let mut best = f64::INFINITY;
     let mut result = None;
     for _ in 0..repeat {
@@ -76,33 +83,80 @@ fn main() {
         result = Some(r);
     }
     let r = result.expect("ran");
-    // Breakdown of one run.
-    let t0 = Instant::now();
-    let fs = prepare_features(&src, &params).expect("features");
-    let ft = prepare_features(&tgt, &params).expect("features");
-    let t1 = Instant::now();
-    let corr =
-        match_features(&fs.descriptors, &ft.descriptors, params.correspondence).expect("match");
-    let t2 = Instant::now();
-    let _ = ransac_on_correspondences(
-        &fs.points,
-        &ft.points,
-        &corr,
-        params.max_correspondence_distance_m,
-        &params.ransac,
-        0,
-    )
-    .expect("ransac");
-    let t3 = Instant::now();
+    // Stage breakdown (best of `repeat`, both clouds one after the other, so each stage
+    // has both cores to itself).
+    let mut st = [f64::INFINITY; 6];
+    let mut sizes = (0, 0);
+    for _ in 0..repeat {
+        let mut acc = [0.0; 6];
+        let mut feats = Vec::new();
+        for c in [&src, &tgt] {
+            let t0 = Instant::now();
+            let mut down = voxel_downsample(
+                c,
+                &VoxelParams {
+                    voxel_size_m: params.voxel_size_m,
+                    ..Default::default()
+                },
+            )
+            .expect("voxel");
+            let t1 = Instant::now();
+            let est = estimate_normals(
+                &down,
+                &NormalParams {
+                    neighborhood: params.normals,
+                    orientation: params.normal_orientation,
+                    ..Default::default()
+                },
+            )
+            .expect("normals");
+            down.normals = Some(est.normals);
+            let t2 = Instant::now();
+            let f = compute_fpfh(&down, &params.fpfh).expect("fpfh");
+            let t3 = Instant::now();
+            acc[0] += (t1 - t0).as_secs_f64();
+            acc[1] += (t2 - t1).as_secs_f64();
+            acc[2] += (t3 - t2).as_secs_f64();
+            feats.push((down, f));
+        }
+        let t0 = Instant::now();
+        let fs = prepare_features(&src, &params).expect("features");
+        let ft = prepare_features(&tgt, &params).expect("features");
+        let t1 = Instant::now();
+        let corr =
+            match_features(&fs.descriptors, &ft.descriptors, params.correspondence).expect("match");
+        let t2 = Instant::now();
+        let _ = ransac_on_correspondences(
+            &fs.points,
+            &ft.points,
+            &corr,
+            params.max_correspondence_distance_m,
+            &params.ransac,
+            params.seed,
+        )
+        .expect("ransac");
+        let t3 = Instant::now();
+        acc[3] = (t1 - t0).as_secs_f64();
+        acc[4] = (t2 - t1).as_secs_f64();
+        acc[5] = (t3 - t2).as_secs_f64();
+        for (b, a) in st.iter_mut().zip(acc) {
+            *b = b.min(a);
+        }
+        sizes = (fs.points.len(), ft.points.len());
+    }
+    let ms = |s: f64| s * 1e3;
     println!(
-        "marr breakdown: features (voxel, normals, FPFH; both clouds) {:.1} ms, matching {:.1} ms, RANSAC {:.1} ms ({} + {} points)",
-        (t1 - t0).as_secs_f64() * 1e3, (t2 - t1).as_secs_f64() * 1e3, (t3 - t2).as_secs_f64() * 1e3, fs.points.len(), ft.points.len()
+        "marr stages (best of {repeat}, both clouds): voxel {:.1} ms, normals {:.1} ms, FPFH {:.1} ms; prepare_features x2 {:.1} ms, matching {:.1} ms, RANSAC {:.1} ms ({} + {} points)",
+        ms(st[0]), ms(st[1]), ms(st[2]), ms(st[3]), ms(st[4]), ms(st[5]), sizes.0, sizes.1
     );
     let (a, d) = pose_difference(&r.coarse_target_from_source, &truth);
     println!(
         "marr   FPFH+RANSAC {s}->{t}: {:.1} ms (best of {repeat}), error {:.3} deg {:.3} mm, fitness {:.3}, {} iterations, {} threads",
         best * 1e3, a.to_degrees(), d * 1e3, r.fitness, r.iterations, rayon::current_num_threads()
     );
+    if std::env::var_os("MARR_BENCH_NO_PEER").is_some() {
+        return;
+    }
     let out = Command::new("python3")
         .arg("-c")
         .arg(PEER)

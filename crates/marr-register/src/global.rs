@@ -45,6 +45,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+mod matching;
+
 /// Hypotheses evaluated per parallel block (the unit of the adaptive stopping test).
 pub const BLOCK: usize = 512;
 
@@ -469,23 +471,25 @@ pub fn match_features(
             got: source.len().min(target.len()),
         });
     }
-    let (src32, tgt32) = (to_f32(source), to_f32(target));
-    let pairs = match rule {
-        CorrespondenceRule::Nearest => nearest_all(&tgt32, &src32)
-            .iter()
-            .enumerate()
-            .map(|(s, &t)| (s as u32, t))
-            .collect(),
-        CorrespondenceRule::Mutual => {
-            let (s_to_t, t_to_s) = nearest_both(&src32, &tgt32);
-            s_to_t
-                .iter()
-                .enumerate()
-                .filter(|&(s, &t)| t_to_s[t as usize] as usize == s)
-                .map(|(s, &t)| (s as u32, t))
-                .collect()
+    let mutual = matches!(rule, CorrespondenceRule::Mutual);
+    let (s_to_t, t_to_s) = match matching::nearest_gemm(source, target, mutual) {
+        Some(r) => r,
+        None => {
+            // Non-finite values: the plain loop (a NaN distance never wins).
+            let (src32, tgt32) = (to_f32(source), to_f32(target));
+            if mutual {
+                nearest_both(&src32, &tgt32)
+            } else {
+                (nearest_all(&tgt32, &src32), Vec::new())
+            }
         }
     };
+    let pairs = s_to_t
+        .iter()
+        .enumerate()
+        .filter(|&(s, &t)| !mutual || t_to_s[t as usize] as usize == s)
+        .map(|(s, &t)| (s as u32, t))
+        .collect();
     Ok(pairs)
 }
 
@@ -978,6 +982,48 @@ mod tests {
         let (st, ts) = nearest_both(&src, &tgt);
         assert_eq!(st, nearest_all(&tgt, &src), "source -> target");
         assert_eq!(ts, nearest_all(&src, &tgt), "target -> source");
+    }
+
+    #[test]
+    fn gemm_matching_equals_exact_brute_force() {
+        // Integer-valued descriptors make many exact ties (lowest index must win); real-valued
+        // ones with near ties test the f32 nomination + f64 re-scoring. Sizes straddle the
+        // GEMM block and the parallel wave.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for integer in [true, false] {
+            let mut rows = |n: usize| -> Vec<[f64; FPFH_BINS]> {
+                (0..n)
+                    .map(|_| {
+                        std::array::from_fn(|_| {
+                            if integer {
+                                rng.random_range(0..3) as f64
+                            } else {
+                                rng.random_range(0.0..200.0)
+                            }
+                        })
+                    })
+                    .collect()
+            };
+            let (mut src, tgt) = (rows(17 * 128 + 5), rows(611));
+            if !integer {
+                // Near-duplicates of targets, 1e-6 apart: f32 alone cannot order them.
+                src[..50].copy_from_slice(&tgt[..50]);
+                for (i, d) in src[..50].iter_mut().enumerate() {
+                    d[0] += 1e-6 * (i % 3) as f64;
+                }
+            }
+            let (st, ts) = matching::nearest_gemm(&src, &tgt, true).expect("finite");
+            assert_eq!(st, matching::nearest_brute(&tgt, &src), "source -> target");
+            assert_eq!(ts, matching::nearest_brute(&src, &tgt), "target -> source");
+            let (st1, ts1) = matching::nearest_gemm(&src, &tgt, false).expect("finite");
+            assert_eq!(st1, st);
+            assert!(ts1.is_empty());
+        }
+        let mut bad = vec![[1.0; FPFH_BINS]; 3];
+        bad[1][4] = f64::NAN;
+        assert!(matching::nearest_gemm(&bad, &bad, true).is_none());
+        let pairs = match_features(&bad, &bad, CorrespondenceRule::Mutual).expect("falls back");
+        assert!(pairs.len() <= 3);
     }
 
     #[test]
