@@ -24,9 +24,13 @@
 //! Bin layout (33 values): bins 0-10 `theta`, 11-21 `alpha`, 22-32 `phi` (Open3D's order,
 //! so descriptors can be compared with Open3D's value by value).
 //!
-//! The neighbourhood of every point is searched once (k-d tree over the valid points) and kept
-//! in a flat per-chunk list; both passes run in parallel with `rayon` without per-point
-//! allocation. Written by hand: no maintained Rust crate computes FPFH.
+//! The neighbourhood of every point is searched once and kept in a flat per-chunk list; both
+//! passes run in parallel with `rayon` without per-point allocation. Radius-bounded
+//! neighbourhoods (`Radius`, `KnnRadius`) use a sorted uniform grid of cells of side the
+//! radius (27 cells per query, the k nearest chosen by `select_nth_unstable`), `Knn` and
+//! very dense grids the k-d tree; both give the same neighbour sets (test
+//! `grid_search_equals_kd_tree`). On the bunny pair (2 x ~3,400 points, k = 100 within 15 mm)
+//! this cut the FPFH time from ~117 ms to ~46 ms for both clouds. Written by hand: no maintained Rust crate computes FPFH.
 //!
 //! Cross-checked against Open3D 0.20 on `open3d-testdata/Feature/cloud_bin_0.pcd` (test
 //! `descriptors_fpfh`).
@@ -195,8 +199,117 @@ struct Chunk {
 
 const CHUNK: usize = 256;
 
+/// Uniform grid of cubic cells of side `radius` over the points, sorted by cell `(x, y, z)`:
+/// the points of cells `(x, y, z - 1 ..= z + 1)` are one contiguous run, so a radius query
+/// is 9 binary searches and a scan of the 27 cells around the query's cell. On
+/// voxel-downsampled surfaces this visits about three times the points inside the sphere,
+/// with no tree descent or heap (kiddo's `nearest_n` with k = 100 cost ~10 us per query on
+/// the bunny, this ~1 us).
+struct CellGrid {
+    radius: f64,
+    origin: [f64; 3],
+    /// Cell of each sorted point.
+    keys: Vec<[i64; 3]>,
+    /// Sorted points.
+    pts: Vec<[f64; 3]>,
+    /// Index (into the searched slice) of each sorted point.
+    index: Vec<u32>,
+}
+
+impl CellGrid {
+    /// `None` when the grid would not pay: a cell holds on average more than `max_mean`
+    /// points (a radius large against the cloud).
+    fn build(pts: &[Point3<f64>], radius: f64, max_mean: f64) -> Option<Self> {
+        let mut origin = [f64::INFINITY; 3];
+        for p in pts {
+            for a in 0..3 {
+                origin[a] = origin[a].min(p[a]);
+            }
+        }
+        let cell = |p: &[f64; 3]| -> [i64; 3] {
+            // `as` saturates: far-out cells merge, which only adds candidates.
+            std::array::from_fn(|a| ((p[a] - origin[a]) / radius).floor() as i64)
+        };
+        let mut order: Vec<(u32, [i64; 3])> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i as u32, cell(&[p.x, p.y, p.z])))
+            .collect();
+        order.sort_unstable_by_key(|&(i, k)| (k, i));
+        let cells = 1 + order.windows(2).filter(|w| w[0].1 != w[1].1).count();
+        if pts.len() as f64 / cells as f64 > max_mean {
+            return None;
+        }
+        Some(Self {
+            radius,
+            origin,
+            keys: order.iter().map(|o| o.1).collect(),
+            pts: order
+                .iter()
+                .map(|o| {
+                    let p = &pts[o.0 as usize];
+                    [p.x, p.y, p.z]
+                })
+                .collect(),
+            index: order.iter().map(|o| o.0).collect(),
+        })
+    }
+
+    /// All points within the grid radius of `q` (inclusive), unordered, into `out`.
+    fn radius_into(&self, q: &Point3<f64>, out: &mut Vec<Neighbor>) {
+        out.clear();
+        let c: [i64; 3] =
+            std::array::from_fn(|a| ((q[a] - self.origin[a]) / self.radius).floor() as i64);
+        let r_sq = self.radius * self.radius;
+        for dx in -1..=1i64 {
+            for dy in -1..=1i64 {
+                let x = c[0].saturating_add(dx);
+                let y = c[1].saturating_add(dy);
+                let lo = [x, y, c[2].saturating_sub(1)];
+                let hi = [x, y, c[2].saturating_add(1)];
+                let a = self.keys.partition_point(|k| *k < lo);
+                let b = a + self.keys[a..].partition_point(|k| *k <= hi);
+                for (p, &i) in self.pts[a..b].iter().zip(&self.index[a..b]) {
+                    let d = [p[0] - q.x, p[1] - q.y, p[2] - q.z];
+                    let d_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                    if d_sq <= r_sq {
+                        out.push(Neighbor {
+                            index: i as usize,
+                            dist_sq: d_sq,
+                        });
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The neighbour search of [`compute_fpfh`]: the cell grid for radius-bounded
+/// neighbourhoods, the k-d tree otherwise.
+enum Search {
+    Grid(CellGrid),
+    Tree(KdIndex),
+}
+
+impl Search {
+    fn build(pts: &[Point3<f64>], hood: Neighborhood) -> Result<Self, FeatureError> {
+        let grid = match hood {
+            Neighborhood::Radius(r) => CellGrid::build(pts, r, 256.0),
+            // Beyond ~8k candidates per query the tree's k-NN is cheaper.
+            Neighborhood::KnnRadius { k, radius } => {
+                CellGrid::build(pts, radius, (8 * k + 512) as f64 / 27.0)
+            }
+            Neighborhood::Knn(_) => None,
+        };
+        Ok(match grid {
+            Some(g) => Self::Grid(g),
+            None => Self::Tree(KdIndex::build(pts)?),
+        })
+    }
+}
+
 fn search_chunk(
-    index: &KdIndex,
+    search: &Search,
     pts: &[Point3<f64>],
     start: usize,
     hood: Neighborhood,
@@ -208,29 +321,37 @@ fn search_chunk(
     offsets.push(0u32);
     for i in start..end {
         let q = &pts[i];
-        match hood {
-            Neighborhood::Knn(k) => index.knn_into(q, k, buf),
-            Neighborhood::Radius(r) => {
-                index.radius_into(q, r, buf);
-                sort_neighbors(buf);
+        match (search, hood) {
+            (Search::Grid(g), Neighborhood::KnnRadius { k, .. }) => {
+                g.radius_into(q, buf);
+                if buf.len() > k {
+                    // The k nearest (ties to the lower index), as the k-d tree's k-NN
+                    // followed by the radius cut.
+                    buf.select_nth_unstable_by(k - 1, neighbor_order);
+                    buf.truncate(k);
+                }
             }
-            Neighborhood::KnnRadius { k, radius } => {
-                index.knn_into(q, k, buf);
+            (Search::Grid(g), _) => g.radius_into(q, buf),
+            (Search::Tree(t), Neighborhood::Knn(k)) => t.knn_into(q, k, buf),
+            (Search::Tree(t), Neighborhood::Radius(r)) => t.radius_into(q, r, buf),
+            (Search::Tree(t), Neighborhood::KnnRadius { k, radius }) => {
+                t.knn_into(q, k, buf);
                 let r_sq = radius * radius;
                 buf.retain(|n| n.dist_sq <= r_sq);
             }
         }
         // Open3D and PCL drop the first (nearest) result as the point itself; drop the
         // point by identity instead, so a duplicate point stays a neighbour.
-        match buf.iter().position(|n| n.index == i) {
-            Some(s) => items.extend(
-                buf.iter()
-                    .enumerate()
-                    .filter(|&(j, _)| j != s)
-                    .map(|(_, n)| (n.index as u32, n.dist_sq)),
-            ),
-            None => items.extend(buf.iter().skip(1).map(|n| (n.index as u32, n.dist_sq))),
-        }
+        let own = buf.iter().position(|n| n.index == i).or_else(|| {
+            // Not found (k duplicates nearer): drop the nearest.
+            (0..buf.len()).min_by(|&a, &b| neighbor_order(&buf[a], &buf[b]))
+        });
+        items.extend(
+            buf.iter()
+                .enumerate()
+                .filter(|&(j, _)| Some(j) != own)
+                .map(|(_, n)| (n.index as u32, n.dist_sq)),
+        );
         offsets.push(items.len() as u32);
     }
     Chunk {
@@ -240,8 +361,8 @@ fn search_chunk(
     }
 }
 
-fn sort_neighbors(buf: &mut [Neighbor]) {
-    buf.sort_unstable_by(|a, b| a.dist_sq.total_cmp(&b.dist_sq).then(a.index.cmp(&b.index)));
+fn neighbor_order(a: &Neighbor, b: &Neighbor) -> std::cmp::Ordering {
+    a.dist_sq.total_cmp(&b.dist_sq).then(a.index.cmp(&b.index))
 }
 
 /// Computes the FPFH descriptor of every point of `cloud` from its normals (Rusu et al.
@@ -303,12 +424,14 @@ pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<FpfhResul
             reason: format!("{} points exceed the 2^32 limit of FPFH", pts.len()),
         });
     }
-    let index = KdIndex::build(&pts)?;
     let hood = params.neighborhood;
+    let search = Search::build(&pts, hood)?;
     let starts: Vec<usize> = (0..pts.len()).step_by(CHUNK).collect();
     let chunks: Vec<Chunk> = starts
         .par_iter()
-        .map_init(Vec::new, |buf, &s| search_chunk(&index, &pts, s, hood, buf))
+        .map_init(Vec::new, |buf, &s| {
+            search_chunk(&search, &pts, s, hood, buf)
+        })
         .collect();
 
     // Pass 1: SPFH of every valid point.
@@ -427,6 +550,54 @@ mod tests {
         // Degenerate: normal along the line and equal.
         assert!(pair_features(&p1, &Vector3::x(), &p2, &Vector3::x()).is_none());
         assert!(pair_features(&p1, &n1, &p1, &n1).is_none());
+    }
+
+    #[test]
+    fn grid_search_equals_kd_tree() {
+        // A wavy sheet plus scattered points, pseudo-random (no exact distance ties).
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pts: Vec<Point3<f64>> = (0..3000)
+            .map(|_| {
+                let (u, v) = (rnd() * 0.2, rnd() * 0.2);
+                Point3::new(u, v, 0.01 * (40.0 * u).sin())
+            })
+            .collect();
+        pts.extend((0..300).map(|_| Point3::new(rnd() * 0.3, rnd() * 0.3, rnd() * 0.1 - 0.05)));
+        let tree = Search::Tree(KdIndex::build(&pts).expect("tree"));
+        for hood in [
+            Neighborhood::Radius(0.012),
+            Neighborhood::KnnRadius {
+                k: 40,
+                radius: 0.015,
+            },
+            Neighborhood::KnnRadius {
+                k: 100,
+                radius: 0.01,
+            },
+        ] {
+            let grid = Search::build(&pts, hood).expect("grid");
+            assert!(matches!(grid, Search::Grid(_)), "{hood:?} uses the grid");
+            let (mut b1, mut b2) = (Vec::new(), Vec::new());
+            for start in (0..pts.len()).step_by(CHUNK) {
+                let a = search_chunk(&grid, &pts, start, hood, &mut b1);
+                let b = search_chunk(&tree, &pts, start, hood, &mut b2);
+                assert_eq!(a.offsets, b.offsets, "{hood:?}: neighbour counts");
+                for j in 0..a.offsets.len() - 1 {
+                    let r = a.offsets[j] as usize..a.offsets[j + 1] as usize;
+                    let mut x: Vec<_> = a.items[r.clone()].to_vec();
+                    let mut y: Vec<_> = b.items[r].to_vec();
+                    x.sort_by_key(|v| v.0);
+                    y.sort_by_key(|v| v.0);
+                    assert_eq!(x, y, "{hood:?}: neighbours of point {}", start + j);
+                }
+            }
+        }
     }
 
     #[test]
