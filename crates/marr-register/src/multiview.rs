@@ -20,6 +20,12 @@
 //!    re-matching until the largest pose update is below [`JointParams::min_update_m`]-
 //!    equivalent or the iteration cap (Pulli 1999; Neugebauer 1997 use the same
 //!    simultaneous formulation). Tukey weights with a MAD scale reject the remaining outliers.
+//!    Which pairs enter matters more than the solver: a pair is used only when its links
+//!    are at least [`JointParams::min_overlap_fraction`] of the smaller view's samples
+//!    (rim-only overlaps are grazing on both scans and pull the optimum by tenths of a
+//!    degree), and each pair's links are weighted by the inverse of its own robust residual
+//!    variance ([`PairWeighting::InverseVariance`]). [`evaluate_joint`] gives the same
+//!    objective at fixed poses, e.g. to compare a reference alignment with the optimum.
 //! 3. **Merged model**: the union of all views at the final poses, voxel-downsampled, with
 //!    the view index of each point as its label (the most frequent view of its voxel).
 //!
@@ -59,6 +65,86 @@ pub struct JointParams {
     /// from it, in its tangent plane, by more than [`BOUNDARY_OFFSET`] times their mean
     /// distance (0 inside a uniform disk, about 0.64 on the edge of a half disk).
     pub reject_boundary: bool,
+    /// Extra k-nearest-neighbour rings of boundary points rejected inside the rim (default
+    /// 0; only with [`JointParams::reject_boundary`]).
+    pub boundary_rings: usize,
+    /// Residual of a link (default point-to-plane on the target normal).
+    pub objective: JointObjective,
+    /// Weight each link by the product of its two points' incidence cosines (normal against
+    /// the direction to the view's sensor, from `viewpoint`): grazing samples of a
+    /// triangulation scanner are the noisiest (Curless & Levoy 1996). Default off.
+    pub incidence_weighting: bool,
+    /// Points whose incidence cosine is below this are not used (default 0: only points
+    /// facing away from their sensor are dropped).
+    pub min_incidence_cos: f64,
+    /// How links of different view pairs are weighted against each other (default
+    /// [`PairWeighting::InverseVariance`]).
+    pub pair_weighting: PairWeighting,
+    /// Fewest links of an ordered pair as a fraction of the smaller of the two views'
+    /// sample counts for the pair to be used (default 0.1). Small overlaps lie along the
+    /// rims of both scans, where range data are grazing: on the Stanford bunny the pairs
+    /// below 10 % (bun000-top2, bun090-bun315, bun180-chin, chin-ear_back, ...) fit
+    /// `bun.conf` with 0.23-0.44 mm RMS against 0.12-0.17 mm for the others, and their
+    /// pairwise optima lie 0.3-0.7 degrees from it.
+    pub min_overlap_fraction: f64,
+    /// A fixed Tukey scale (metres) instead of 4.685 times the MAD of the current residuals
+    /// (default `None`).
+    pub fixed_tukey_c_m: Option<f64>,
+}
+
+/// The residual of one link `p` (view `i`) -> `q` (view `j`) in the joint refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum JointObjective {
+    /// `n_q . (T_i p - T_j q)` with the target normal (Chen & Medioni 1992).
+    #[default]
+    PointToPlane,
+    /// `(n_p + n_q) / |n_p + n_q| . (T_i p - T_j q)`, the symmetric objective
+    /// (Rusinkiewicz 2019).
+    Symmetric,
+}
+
+/// Relative weight of the view pairs in the joint refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum PairWeighting {
+    /// Every link counts the same: large overlaps dominate.
+    PerLink,
+    /// Links of a pair with `m` links weigh `1 / sqrt(m)`.
+    SqrtBalanced,
+    /// Links of a pair weigh `sigma^2 / sigma_pair^2`, with `sigma_pair` the robust (MAD)
+    /// scale of the pair's residuals and `sigma` that of all residuals: each pair as a
+    /// measurement with its own noise level.
+    #[default]
+    InverseVariance,
+}
+
+impl JointParams {
+    /// Checks the parameters.
+    ///
+    /// # Errors
+    /// [`RegisterError::InvalidParameter`] for a zero iteration cap or non-positive lengths.
+    pub fn validate(&self) -> Result<(), RegisterError> {
+        let lengths_ok = [self.max_correspondence_distance_m, self.sample_voxel_m]
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0);
+        let c_ok = self
+            .fixed_tukey_c_m
+            .is_none_or(|c| c.is_finite() && c > 0.0);
+        if self.max_iterations == 0
+            || !lengths_ok
+            || !c_ok
+            || !self.max_normal_angle_rad.is_finite()
+            || self.min_incidence_cos.is_nan()
+            || !(0.0..=1.0).contains(&self.min_overlap_fraction)
+        {
+            return Err(RegisterError::InvalidParameter {
+                name: "joint",
+                reason: format!("{self:?} needs iterations >= 1 and positive finite lengths"),
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Neighbours of the boundary test of [`JointParams::reject_boundary`].
@@ -76,6 +162,13 @@ impl Default for JointParams {
             min_pairs: 200,
             min_update_m: 1e-6,
             reject_boundary: true,
+            boundary_rings: 0,
+            objective: JointObjective::PointToPlane,
+            incidence_weighting: false,
+            min_incidence_cos: 0.0,
+            pair_weighting: PairWeighting::InverseVariance,
+            fixed_tukey_c_m: None,
+            min_overlap_fraction: 0.1,
         }
     }
 }
@@ -275,14 +368,7 @@ pub fn build_model(
     }
     params.icp.validate()?;
     if let Some(j) = &params.joint {
-        if j.max_iterations == 0
-            || !(j.max_correspondence_distance_m > 0.0 && j.sample_voxel_m > 0.0)
-        {
-            return Err(RegisterError::InvalidParameter {
-                name: "joint",
-                reason: format!("{j:?} needs iterations >= 1 and positive lengths"),
-            });
-        }
+        j.validate()?;
     }
     for v in views {
         v.validate()?;
@@ -385,14 +471,23 @@ pub fn build_model(
 /// A point with its unit normal.
 type Oriented = (Point3<f64>, Vector3<f64>);
 
+/// A source sample of the joint refinement.
+struct Sample {
+    p: Point3<f64>,
+    n: Vector3<f64>,
+    /// Static weight (incidence confidence), 1 when incidence weighting is off.
+    w: f64,
+}
+
 struct JointView {
-    /// Voxel subsample used as sources.
-    sample: Vec<Oriented>,
-    /// Full-resolution points and normals, matched against.
+    /// Voxel subsample used as sources (boundary and grazing samples already removed).
+    sample: Vec<Sample>,
+    /// Full-resolution points, normals and static weights, matched against.
     points: Vec<Point3<f64>>,
     normals: Vec<Vector3<f64>>,
-    /// Whether each full-resolution point is on the view's boundary.
-    boundary: Vec<bool>,
+    weight: Vec<f64>,
+    /// Whether each full-resolution point is rejected as a target (boundary or grazing).
+    rejected: Vec<bool>,
     index: KdIndex,
 }
 
@@ -421,71 +516,327 @@ fn boundary_flags(points: &[Point3<f64>], normals: &[Vector3<f64>], index: &KdIn
         .collect()
 }
 
-/// One gated pair between views `i` (point `p`, normal `np`) and `j` (point `q`, normal
-/// `nq`), all in the views' own frames.
+/// Grows `flags` by `rings` k-nearest-neighbour rings (a point is flagged when one of its
+/// [`BOUNDARY_K`] neighbours was flagged in the previous ring).
+fn dilate_flags(flags: &mut Vec<bool>, points: &[Point3<f64>], index: &KdIndex, rings: usize) {
+    for _ in 0..rings {
+        let prev = flags.clone();
+        *flags = points
+            .par_iter()
+            .enumerate()
+            .map_init(Vec::new, |nb, (i, p)| {
+                if prev[i] {
+                    return true;
+                }
+                index.knn_into(p, 8, nb);
+                nb.iter().any(|x| prev[x.index])
+            })
+            .collect();
+    }
+}
+
+/// Cosine between a point's normal and the direction to its sensor (1 when the view has no
+/// viewpoint).
+fn incidence_cos(p: &Point3<f64>, n: &Vector3<f64>, sensor: Option<&Vector3<f64>>) -> f64 {
+    match sensor {
+        Some(s) => {
+            let d = s - p.coords;
+            let len = d.norm();
+            if len > 0.0 {
+                n.dot(&d) / len
+            } else {
+                0.0
+            }
+        }
+        None => 1.0,
+    }
+}
+
+fn prepare_view(v: &PointCloud, params: &JointParams) -> Result<JointView, RegisterError> {
+    let usable = |c: &PointCloud| -> Result<Vec<Oriented>, RegisterError> {
+        let normals = c.normals.as_ref().ok_or(RegisterError::MissingNormals {
+            what: "view",
+            method: "joint refinement",
+        })?;
+        Ok(c.points
+            .iter()
+            .zip(normals)
+            .filter(|(p, n)| {
+                p.coords.iter().chain(n.iter()).all(|c| c.is_finite()) && n.norm() > 0.0
+            })
+            .map(|(p, n)| (*p, n.normalize()))
+            .collect())
+    };
+    let sensor = v.viewpoint.map(|s| s.translation.vector);
+    let full = usable(v)?;
+    let points: Vec<Point3<f64>> = full.iter().map(|x| x.0).collect();
+    let normals: Vec<Vector3<f64>> = full.iter().map(|x| x.1).collect();
+    let index = KdIndex::build(&points)?;
+    let mut rejected = if params.reject_boundary {
+        boundary_flags(&points, &normals, &index)
+    } else {
+        vec![false; points.len()]
+    };
+    if params.reject_boundary && params.boundary_rings > 0 {
+        dilate_flags(&mut rejected, &points, &index, params.boundary_rings);
+    }
+    let cos: Vec<f64> = points
+        .iter()
+        .zip(&normals)
+        .map(|(p, n)| incidence_cos(p, n, sensor.as_ref()))
+        .collect();
+    for (r, c) in rejected.iter_mut().zip(&cos) {
+        if *c < params.min_incidence_cos {
+            *r = true;
+        }
+    }
+    let weight: Vec<f64> = cos
+        .iter()
+        .map(|&c| {
+            if params.incidence_weighting {
+                c.max(0.0)
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    // Samples: the voxel subsample, each inheriting the flags of its nearest full point.
+    let sample = usable(&downsample(v, params.sample_voxel_m)?)?
+        .into_iter()
+        .filter_map(|(p, n)| {
+            let nb = index.nearest(&p);
+            (!rejected[nb.index]).then_some(Sample {
+                p,
+                n,
+                w: weight[nb.index],
+            })
+        })
+        .collect();
+    Ok(JointView {
+        sample,
+        points,
+        normals,
+        weight,
+        rejected,
+        index,
+    })
+}
+
+/// One gated pair between a sample `p` (normal `np`) of view `i` and its closest point `q`
+/// (normal `nq`) of view `j`, both in their views' own frames.
 struct Link {
     i: usize,
     j: usize,
     p: Point3<f64>,
+    np: Vector3<f64>,
     q: Point3<f64>,
     nq: Vector3<f64>,
+    /// Static weight: the product of the two points' incidence weights.
+    w: f64,
 }
 
-/// Joint point-to-plane refinement of `poses` (`world_from_view`) over all overlapping pairs,
-/// view 0 fixed (see the module docs).
+/// Shared state of the joint refinement over prepared views.
+struct JointProblem<'a> {
+    jv: &'a [JointView],
+    params: &'a JointParams,
+}
+
+impl JointProblem<'_> {
+    /// All gated links of every ordered pair at `poses`, grouped by ordered pair.
+    fn links(&self, poses: &[Isometry3<f64>]) -> Vec<((usize, usize), Vec<Link>)> {
+        let n = self.jv.len();
+        let gate_sq = self.params.max_correspondence_distance_m.powi(2);
+        let cos_max = self.params.max_normal_angle_rad.cos();
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .collect();
+        pairs
+            .par_iter()
+            .map(|&(i, j)| {
+                let j_from_i = poses[j].inverse() * poses[i];
+                let (vi, vj) = (&self.jv[i], &self.jv[j]);
+                let mut out = Vec::new();
+                for s in &vi.sample {
+                    let pj = j_from_i * s.p;
+                    let nb = vj.index.nearest(&pj);
+                    if nb.dist_sq > gate_sq || vj.rejected[nb.index] {
+                        continue;
+                    }
+                    let nq = vj.normals[nb.index];
+                    if (j_from_i.rotation * s.n).dot(&nq) < cos_max {
+                        continue;
+                    }
+                    out.push(Link {
+                        i,
+                        j,
+                        p: s.p,
+                        np: s.n,
+                        q: vj.points[nb.index],
+                        nq,
+                        w: s.w * vj.weight[nb.index],
+                    });
+                }
+                ((i, j), out)
+            })
+            .collect()
+    }
+
+    /// Whether an ordered pair with `links` links is used.
+    fn usable(&self, i: usize, j: usize, links: usize) -> bool {
+        let smaller = self.jv[i].sample.len().min(self.jv[j].sample.len()) as f64;
+        links >= self.params.min_pairs && links as f64 >= self.params.min_overlap_fraction * smaller
+    }
+
+    /// World-frame residual normal of a link at `poses`.
+    fn normal(&self, l: &Link, poses: &[Isometry3<f64>]) -> Vector3<f64> {
+        let nq = poses[l.j].rotation * l.nq;
+        match self.params.objective {
+            JointObjective::PointToPlane => nq,
+            JointObjective::Symmetric => {
+                let s = poses[l.i].rotation * l.np + nq;
+                let len = s.norm();
+                if len > 1e-9 {
+                    s / len
+                } else {
+                    nq
+                }
+            }
+        }
+    }
+}
+
+/// Evaluation of the joint objective at fixed poses (see [`evaluate_joint`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointEvaluation {
+    /// RMS of the gated point-to-plane (or symmetric) residuals of all overlapping pairs
+    /// (metres, unweighted).
+    pub rmse_m: f64,
+    /// Weighted robust cost: the mean Tukey loss (scale `c` fixed by
+    /// [`JointParams::fixed_tukey_c_m`] or the MAD of these residuals) times the static
+    /// link weights, divided by the sum of those weights (metres squared). Comparable between
+    /// two pose sets only for the same `c`.
+    pub robust_cost_m2: f64,
+    /// The Tukey scale used (metres).
+    pub tukey_c_m: f64,
+    /// Gated links counted.
+    pub links: usize,
+    /// Overlapping ordered pairs `(i, j, links, rms_m)`.
+    pub pairs: Vec<(usize, usize, usize, f64)>,
+}
+
+fn tukey_rho(r: f64, c: f64) -> f64 {
+    let u = r / c;
+    if u.abs() >= 1.0 {
+        c * c / 6.0
+    } else {
+        c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3))
+    }
+}
+
+/// Median absolute residual times 1.4826 (a robust standard deviation).
+fn mad_scale(resid: &[f64]) -> f64 {
+    let mut abs: Vec<f64> = resid.iter().map(|r| r.abs()).collect();
+    if abs.is_empty() {
+        return 0.0;
+    }
+    abs.sort_unstable_by(f64::total_cmp);
+    abs[abs.len() / 2] * 1.4826
+}
+
+fn check_poses(views: &[PointCloud], poses: &[Isometry3<f64>]) -> Result<(), RegisterError> {
+    if poses.len() != views.len() {
+        return Err(RegisterError::InvalidParameter {
+            name: "poses",
+            reason: format!("{} poses for {} views", poses.len(), views.len()),
+        });
+    }
+    Ok(())
+}
+
+fn evaluate_prepared(
+    prob: &JointProblem<'_>,
+    poses: &[Isometry3<f64>],
+    tukey_c: Option<f64>,
+) -> JointEvaluation {
+    let groups = prob.links(poses);
+    let mut resid = Vec::new();
+    let mut weights = Vec::new();
+    let mut pairs = Vec::new();
+    for ((i, j), links) in &groups {
+        if !prob.usable(*i, *j, links.len()) {
+            continue;
+        }
+        let mut ss = 0.0;
+        for l in links {
+            let r = prob
+                .normal(l, poses)
+                .dot(&(poses[l.i] * l.p - poses[l.j] * l.q));
+            ss += r * r;
+            resid.push(r);
+            weights.push(l.w);
+        }
+        pairs.push((*i, *j, links.len(), (ss / links.len() as f64).sqrt()));
+    }
+    let rmse = (resid.iter().map(|r| r * r).sum::<f64>() / resid.len().max(1) as f64).sqrt();
+    let c = tukey_c.unwrap_or_else(|| (4.685 * mad_scale(&resid)).max(1e-7));
+    let wsum: f64 = weights.iter().sum();
+    let cost = resid
+        .iter()
+        .zip(&weights)
+        .map(|(r, w)| w * tukey_rho(*r, c))
+        .sum::<f64>()
+        / wsum.max(f64::MIN_POSITIVE);
+    JointEvaluation {
+        rmse_m: if resid.is_empty() { f64::NAN } else { rmse },
+        robust_cost_m2: cost,
+        tukey_c_m: c,
+        links: resid.len(),
+        pairs,
+    }
+}
+
+/// The joint objective of [`joint_refine`] at the given poses, without moving them: for
+/// comparing, e.g., a reference alignment (a Stanford `.conf`) with the refinement's optimum
+/// on the same correspondences rules.
+///
+/// # Errors
+/// As [`joint_refine`].
+pub fn evaluate_joint(
+    views: &[PointCloud],
+    poses: &[Isometry3<f64>],
+    params: &JointParams,
+) -> Result<JointEvaluation, RegisterError> {
+    check_poses(views, poses)?;
+    params.validate()?;
+    let jv: Vec<JointView> = views
+        .par_iter()
+        .map(|v| prepare_view(v, params))
+        .collect::<Result<_, _>>()?;
+    let prob = JointProblem { jv: &jv, params };
+    Ok(evaluate_prepared(&prob, poses, params.fixed_tukey_c_m))
+}
+
+/// Joint refinement of `poses` (`world_from_view`) over all overlapping pairs, view 0 fixed
+/// (see the module docs).
 ///
 /// # Errors
 /// [`RegisterError::MissingNormals`] for a view without normals, geometry errors for empty
-/// views.
+/// views, [`RegisterError::InvalidParameter`] for bad parameters or a view that overlaps
+/// no other.
 pub fn joint_refine(
     views: &[PointCloud],
     poses: &mut [Isometry3<f64>],
     params: &JointParams,
 ) -> Result<JointReport, RegisterError> {
+    check_poses(views, poses)?;
+    params.validate()?;
     let n = views.len();
-    if poses.len() != n {
-        return Err(RegisterError::InvalidParameter {
-            name: "poses",
-            reason: format!("{} poses for {n} views", poses.len()),
-        });
-    }
     let jv: Vec<JointView> = views
         .par_iter()
-        .map(|v| {
-            let usable = |c: &PointCloud| -> Result<Vec<Oriented>, RegisterError> {
-                let normals = c.normals.as_ref().ok_or(RegisterError::MissingNormals {
-                    what: "view",
-                    method: "joint refinement",
-                })?;
-                Ok(c.points
-                    .iter()
-                    .zip(normals)
-                    .filter(|(p, n)| {
-                        p.coords.iter().chain(n.iter()).all(|c| c.is_finite()) && n.norm() > 0.0
-                    })
-                    .map(|(p, n)| (*p, n.normalize()))
-                    .collect())
-            };
-            let full = usable(v)?;
-            let sample = usable(&downsample(v, params.sample_voxel_m)?)?;
-            let points: Vec<Point3<f64>> = full.iter().map(|x| x.0).collect();
-            let normals: Vec<Vector3<f64>> = full.iter().map(|x| x.1).collect();
-            let index = KdIndex::build(&points)?;
-            let boundary = if params.reject_boundary {
-                boundary_flags(&points, &normals, &index)
-            } else {
-                vec![false; points.len()]
-            };
-            Ok(JointView {
-                sample,
-                points,
-                normals,
-                boundary,
-                index,
-            })
-        })
-        .collect::<Result<_, RegisterError>>()?;
-    // Centre of the linearisation: centroid of all points at the starting poses.
+        .map(|v| prepare_view(v, params))
+        .collect::<Result<_, _>>()?;
+    let prob = JointProblem { jv: &jv, params };
+    // Centre of the linearisation: centroid of all samples at the starting poses.
     let total: usize = jv.iter().map(|v| v.sample.len()).sum();
     let centre = jv
         .iter()
@@ -494,7 +845,7 @@ pub fn joint_refine(
             a + v
                 .sample
                 .iter()
-                .fold(Vector3::zeros(), |b, x| b + (p * x.0).coords)
+                .fold(Vector3::zeros(), |b, x| b + (p * x.p).coords)
         })
         / total.max(1) as f64;
     let radius = jv
@@ -503,12 +854,10 @@ pub fn joint_refine(
         .flat_map(|(v, p)| {
             v.sample
                 .iter()
-                .map(move |x| ((p * x.0).coords - centre).norm())
+                .map(move |x| ((p * x.p).coords - centre).norm())
         })
         .fold(0.0f64, f64::max)
         .max(1e-3);
-    let gate_sq = params.max_correspondence_distance_m.powi(2);
-    let cos_max = params.max_normal_angle_rad.cos();
     let mut rmse_before = f64::NAN;
     let mut rmse_after = f64::NAN;
     let mut overlaps = Vec::new();
@@ -517,87 +866,84 @@ pub fn joint_refine(
     let dim = 6 * (n - 1);
     for _ in 0..params.max_iterations {
         iterations += 1;
-        // Match every ordered pair in parallel.
-        let pairs: Vec<(usize, usize)> = (0..n)
-            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+        let groups = prob.links(poses);
+        let groups: Vec<_> = groups
+            .into_iter()
+            .filter(|((i, j), l)| prob.usable(*i, *j, l.len()))
             .collect();
-        let links: Vec<Vec<Link>> = pairs
-            .par_iter()
-            .map(|&(i, j)| {
-                let j_from_i = poses[j].inverse() * poses[i];
-                let mut out = Vec::new();
-                for (p, np) in &jv[i].sample {
-                    let pj = j_from_i * p;
-                    let nb = jv[j].index.nearest(&pj);
-                    if nb.dist_sq > gate_sq || jv[j].boundary[nb.index] {
-                        continue;
-                    }
-                    let nq = jv[j].normals[nb.index];
-                    if (j_from_i.rotation * np).dot(&nq) < cos_max {
-                        continue;
-                    }
-                    out.push(Link {
-                        i,
-                        j,
-                        p: *p,
-                        q: jv[j].points[nb.index],
-                        nq,
-                    });
-                }
-                out
+        overlaps = groups.iter().map(|((i, j), l)| (*i, *j, l.len())).collect();
+        // Per-pair robust scales (for inverse-variance pair weights).
+        let pair_mad: Vec<f64> = groups
+            .iter()
+            .map(|(_, l)| {
+                let r: Vec<f64> = l
+                    .iter()
+                    .map(|x| {
+                        prob.normal(x, poses)
+                            .dot(&(poses[x.i] * x.p - poses[x.j] * x.q))
+                    })
+                    .collect();
+                mad_scale(&r)
             })
             .collect();
-        overlaps = links
+        let all_mad = {
+            let mut m = pair_mad.clone();
+            m.sort_unstable_by(f64::total_cmp);
+            m.get(m.len() / 2).copied().unwrap_or(0.0)
+        };
+        let used: Vec<(&Link, f64)> = groups
             .iter()
-            .zip(&pairs)
-            .filter(|(l, _)| l.len() >= params.min_pairs)
-            .map(|(l, &(i, j))| (i, j, l.len()))
-            .collect();
-        let used: Vec<&Link> = links
-            .iter()
-            .filter(|l| l.len() >= params.min_pairs)
-            .flatten()
+            .zip(&pair_mad)
+            .flat_map(|((_, l), &mad)| {
+                let pw = match params.pair_weighting {
+                    PairWeighting::PerLink => 1.0,
+                    PairWeighting::SqrtBalanced => 1.0 / (l.len() as f64).sqrt(),
+                    PairWeighting::InverseVariance => {
+                        if mad > 0.0 {
+                            (all_mad / mad).powi(2)
+                        } else {
+                            1.0
+                        }
+                    }
+                };
+                l.iter().map(move |x| (x, pw))
+            })
             .collect();
         if used.len() < 6 {
             break;
         }
         // Residuals and a robust scale.
-        let resid: Vec<f64> = used
+        let resid: Vec<(f64, Vector3<f64>)> = used
             .par_iter()
-            .map(|l| {
-                let x = poses[l.i] * l.p;
-                let y = poses[l.j] * l.q;
-                (poses[l.j].rotation * l.nq).dot(&(x - y))
+            .map(|(l, _)| {
+                let nw = prob.normal(l, poses);
+                (nw.dot(&(poses[l.i] * l.p - poses[l.j] * l.q)), nw)
             })
             .collect();
-        let rmse = (resid.iter().map(|r| r * r).sum::<f64>() / resid.len() as f64).sqrt();
+        let rmse = (resid.iter().map(|r| r.0 * r.0).sum::<f64>() / resid.len() as f64).sqrt();
         if rmse_before.is_nan() {
             rmse_before = rmse;
         }
-        let mut abs: Vec<f64> = resid.iter().map(|r| r.abs()).collect();
-        abs.sort_unstable_by(f64::total_cmp);
-        let mad = abs[abs.len() / 2] * 1.4826;
-        let c = (4.685 * mad).max(1e-7);
+        let c = params.fixed_tukey_c_m.unwrap_or_else(|| {
+            let r: Vec<f64> = resid.iter().map(|r| r.0).collect();
+            (4.685 * mad_scale(&r)).max(1e-7)
+        });
         // Normal equations, accumulated per link in a fixed order.
         let mut h = DMatrix::<f64>::zeros(dim, dim);
         let mut g = DVector::<f64>::zeros(dim);
-        for (l, &r) in used.iter().zip(&resid) {
+        for ((l, pw), &(r, nw)) in used.iter().zip(&resid) {
             let u = r / c;
             if u.abs() >= 1.0 {
                 continue;
             }
-            let w = (1.0 - u * u).powi(2);
+            let w = (1.0 - u * u).powi(2) * l.w * pw;
+            if w <= 0.0 {
+                continue;
+            }
             let x = (poses[l.i] * l.p).coords - centre;
             let y = (poses[l.j] * l.q).coords - centre;
-            let nw = poses[l.j].rotation * l.nq;
-            let ji = Vector6::new(
-                x.cross(&nw).x,
-                x.cross(&nw).y,
-                x.cross(&nw).z,
-                nw.x,
-                nw.y,
-                nw.z,
-            );
+            let xn = x.cross(&nw);
+            let ji = Vector6::new(xn.x, xn.y, xn.z, nw.x, nw.y, nw.z);
             let yn = y.cross(&nw);
             let jj = -Vector6::new(yn.x, yn.y, yn.z, nw.x, nw.y, nw.z);
             let blocks = [(l.i, ji), (l.j, jj)];
@@ -619,7 +965,7 @@ pub fn joint_refine(
                 gv -= ja * (w * r);
             }
         }
-        // Tikhonov-free solve; a view without overlap makes H singular.
+        // No damping: a view without overlap makes H singular.
         let Some(chol) = h.clone().cholesky() else {
             return Err(RegisterError::InvalidParameter {
                 name: "views",

@@ -3,7 +3,9 @@
 use marr_features::normals::{estimate_normals, NormalParams, Orientation};
 use marr_geom::transform::pose_difference;
 use marr_geom::PointCloud;
-use marr_register::multiview::{build_model, MultiviewParams, StartSource};
+use marr_register::multiview::{
+    build_model, evaluate_joint, JointParams, MultiviewParams, StartSource,
+};
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use std::path::Path;
@@ -145,43 +147,303 @@ fn bunny_eight_views_from_perturbed_poses() {
         );
         worst_pair = worst_pair.max(a.to_degrees());
     }
+    // The joint objective (same links, gates and Tukey scale) at bun.conf and at the result.
+    let jp = mp.joint.expect("joint params");
+    let at_truth = evaluate_joint(&views, &truth, &jp).expect("objective at bun.conf");
+    let at_result = evaluate_joint(
+        &views,
+        &r.world_from_view,
+        &JointParams {
+            fixed_tukey_c_m: Some(at_truth.tukey_c_m),
+            ..jp
+        },
+    )
+    .expect("objective at the result");
+    let mut objective = format!(
+        "joint objective: RMS {:.4} mm at bun.conf, {:.4} mm at the result; robust cost {:.4e} -> {:.4e} m^2 ({} / {} links)\npair RMS (mm) at bun.conf -> result:",
+        at_truth.rmse_m * 1e3,
+        at_result.rmse_m * 1e3,
+        at_truth.robust_cost_m2,
+        at_result.robust_cost_m2,
+        at_truth.links,
+        at_result.links
+    );
+    for &(i, j, m, rms) in &at_truth.pairs {
+        if i < j {
+            let after = at_result
+                .pairs
+                .iter()
+                .find(|x| x.0 == i && x.1 == j)
+                .map_or(f64::NAN, |x| x.3);
+            objective += &format!(
+                " {}-{}({m}):{:.3}->{:.3}",
+                SCANS[i].trim_end_matches(".ply"),
+                SCANS[j].trim_end_matches(".ply"),
+                rms * 1e3,
+                after * 1e3
+            );
+        }
+    }
     let j = r.joint.as_ref().expect("joint ran");
     eprintln!(
-        "{table}{fitted}\n{pair_line}\njoint: {} iterations, rmse {:.4} -> {:.4} mm, {} overlapping ordered pairs, converged {}\nmodel {} points",
+        "{table}{fitted}\n{pair_line}\n{objective}\njoint: {} iterations, rmse {:.4} -> {:.4} mm, {} overlapping ordered pairs, converged {}\nmodel {} points",
         j.iterations, j.rmse_before_m * 1e3, j.rmse_after_m * 1e3, j.overlaps.len(), j.converged, r.model.len()
     );
-    // Issue 5 asks for 0.2 deg / 0.5 mm. Measured (this seed, boundary rejection on): the
-    // joint optimum of the 8 shared scans lies 0.04-0.39 deg / 0.04-0.59 mm from bun.conf
-    // relative to bun000, worst for bun180 / ear_back / top2, and it is the same when the
-    // refinement STARTS AT bun.conf (0.384 deg / 0.585 mm; 0.385 / 0.58 without boundary
-    // rejection, 0.389 / 0.583 with a 1 mm gate, 0.380 / 0.582 with 0.8 mm samples): the
-    // gap is in the objective, not in convergence, and the pair weighting, gate, density and
-    // rim pairs (which boundary rejection removes, RMS 0.25 -> 0.19 mm) do not move it.
-    // bun180, ear_back and top2 hang off bun000 through the chain bun045-bun090 (bun270,
-    // which closes the back in bun.conf's 10-scan alignment, is not shared), so pairwise
-    // offsets from bun.conf accumulate along it. The per-pair table locates the gap: every
-    // neighbouring pair is within 0.05-0.10 deg of bun.conf except bun180-bun090 (0.298 deg /
-    // 0.368 mm), the one link bun.conf also constrains through bun270. With the gauge fitted
-    // to all views instead of pinned to bun000, the worst view is 0.234 deg / 0.377 mm
-    // (chin). Bounds: measured plus margin.
+    // Issue 5 asks for 0.2 deg / 0.5 mm. Measured (this seed): relative to bun000 the worst
+    // views are bun180 0.290 deg / 0.395 mm, top2 0.269 / 0.434, ear_back 0.255 / 0.209; all
+    // others within 0.10 deg / 0.15 mm (before pair selection and inverse-variance pair
+    // weights: bun180 0.384 / 0.532, top2 0.322 / 0.585). The joint refinement STARTED AT
+    // bun.conf lands on the same optimum (0.289 / 0.434), so this is the objective's
+    // minimum, not a convergence failure, and bun.conf is not a minimiser of it: the
+    // assertion below checks that the result fits the shared scans better than bun.conf
+    // does (RMS 0.1485 vs 0.1558 mm, robust cost -8 %). Why the back group (bun180, ear_back,
+    // top2: consistent among themselves within 0.05-0.15 deg) sits 0.25-0.29 deg off: every
+    // strong link between it and the front scans has its own pairwise optimum 0.23-0.29 deg
+    // from bun.conf, mostly about the turntable (y) axis (bun090-bun180 0.236, bun090-ear_back
+    // 0.289, bun090-top2 0.232, bun045-top2 0.232), and the links that would close the
+    // turntable loop in bun.conf (bun270, top3) are not shared. Varied and measured without
+    // moving this below 0.29 deg: symmetric objective, 1 mm gate, 10 deg normal gate, wider
+    // boundary rejection, incidence weights (worse: 0.34-0.46). In the gauge fitted to all
+    // views (bun.conf's frame is itself only defined up to that motion) every view is
+    // within 0.185 deg / 0.451 mm. Bounds: the bun000 gauge measured plus margin; the
+    // fitted gauge at the issue's 0.2 deg / 0.5 mm.
     assert!(
-        worst.0 < 0.45 && worst.1 < 0.7,
-        "worst view pose error {:.3} deg / {:.3} mm relative to bun000, bound 0.45 deg / 0.7 mm (target 0.2 / 0.5):\n{table}",
+        worst.0 < 0.33 && worst.1 < 0.5,
+        "worst view pose error {:.3} deg / {:.3} mm relative to bun000, bound 0.33 deg / 0.5 mm (target 0.2 / 0.5):\n{table}",
         worst.0,
         worst.1
     );
     assert!(
-        worst_fit.0 < 0.3 && worst_fit.1 < 0.5,
-        "worst view after the best-fit gauge {:.3} deg / {:.3} mm, bound 0.3 deg / 0.5 mm:\n{fitted}",
+        worst_fit.0 < 0.2 && worst_fit.1 < 0.5,
+        "worst view after the best-fit gauge {:.3} deg / {:.3} mm, bound 0.2 deg / 0.5 mm:\n{fitted}",
         worst_fit.0,
         worst_fit.1
     );
     assert!(
-        worst_pair < 0.35,
-        "worst neighbouring pair {worst_pair:.3} deg, bound 0.35:\n{pair_line}"
+        worst_pair < 0.3,
+        "worst neighbouring pair {worst_pair:.3} deg, bound 0.3:\n{pair_line}"
+    );
+    assert!(
+        at_result.robust_cost_m2 < at_truth.robust_cost_m2 && at_result.rmse_m < at_truth.rmse_m,
+        "the joint optimum must fit the shared scans better than bun.conf:\n{objective}"
     );
     let labels = r.model.labels.as_ref().expect("labels");
     for k in 0..SCANS.len() as u32 {
         assert!(labels.contains(&k), "view {k} contributes to the model");
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_joint_variants() {
+    use marr_register::multiview::{
+        evaluate_joint, joint_refine, JointObjective, JointParams, PairWeighting,
+    };
+    let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
+    let truth: Vec<Isometry3<f64>> = SCANS
+        .iter()
+        .map(|s| conf.view(s).expect("in conf").world_from_scan)
+        .collect();
+    let base = JointParams::default();
+    let which = std::env::var("VARIANTS").unwrap_or_default();
+    let variants: Vec<(&str, JointParams)> = vec![
+        ("base", base),
+        (
+            "rings2",
+            JointParams {
+                boundary_rings: 2,
+                ..base
+            },
+        ),
+        (
+            "inc",
+            JointParams {
+                incidence_weighting: true,
+                ..base
+            },
+        ),
+        (
+            "inc0.3",
+            JointParams {
+                min_incidence_cos: 0.3,
+                ..base
+            },
+        ),
+        (
+            "sym",
+            JointParams {
+                objective: JointObjective::Symmetric,
+                ..base
+            },
+        ),
+        (
+            "sqrtbal",
+            JointParams {
+                pair_weighting: PairWeighting::SqrtBalanced,
+                ..base
+            },
+        ),
+        (
+            "gate1",
+            JointParams {
+                max_correspondence_distance_m: 0.001,
+                ..base
+            },
+        ),
+        (
+            "nrm10",
+            JointParams {
+                max_normal_angle_rad: 10f64.to_radians(),
+                ..base
+            },
+        ),
+        (
+            "min1000",
+            JointParams {
+                min_pairs: 1000,
+                ..base
+            },
+        ),
+        (
+            "frac05",
+            JointParams {
+                min_overlap_fraction: 0.05,
+                ..base
+            },
+        ),
+        (
+            "frac10",
+            JointParams {
+                min_overlap_fraction: 0.10,
+                ..base
+            },
+        ),
+        (
+            "frac15",
+            JointParams {
+                min_overlap_fraction: 0.15,
+                ..base
+            },
+        ),
+        (
+            "invvar",
+            JointParams {
+                pair_weighting: PairWeighting::InverseVariance,
+                ..base
+            },
+        ),
+        (
+            "invvar10",
+            JointParams {
+                pair_weighting: PairWeighting::InverseVariance,
+                min_overlap_fraction: 0.10,
+                ..base
+            },
+        ),
+        (
+            "min2500",
+            JointParams {
+                min_pairs: 2500,
+                ..base
+            },
+        ),
+        (
+            "min1000inc",
+            JointParams {
+                min_pairs: 1000,
+                incidence_weighting: true,
+                ..base
+            },
+        ),
+    ];
+    for (name, p) in variants {
+        if !which.is_empty() && !which.split(',').any(|w| w == name) {
+            continue;
+        }
+        let t0 = std::time::Instant::now();
+        let at_truth = evaluate_joint(&views, &truth, &p).expect("eval");
+        eprintln!(
+            "{name}: pairs {:?}",
+            at_truth
+                .pairs
+                .iter()
+                .map(|x| (x.0, x.1, x.2))
+                .collect::<Vec<_>>()
+        );
+        let mut poses = truth.clone();
+        let rep = joint_refine(&views, &mut poses, &p).expect("joint");
+        let at_opt = evaluate_joint(
+            &views,
+            &poses,
+            &JointParams {
+                fixed_tukey_c_m: Some(at_truth.tukey_c_m),
+                ..p
+            },
+        )
+        .expect("eval");
+        let mut line = format!("{name:<8}");
+        let mut worst = (0.0f64, 0.0f64);
+        for k in 1..SCANS.len() {
+            let (a, d) = pose_difference(&(poses[0].inverse() * poses[k]), &truth[k]);
+            line += &format!(" {:.3}/{:.3}", a.to_degrees(), d * 1e3);
+            worst = (worst.0.max(a.to_degrees()), worst.1.max(d * 1e3));
+        }
+        eprintln!(
+            "{line} | worst {:.3}/{:.3} | rms truth {:.4} opt {:.4} mm, cost truth {:.5e} opt {:.5e}, it {} {:.1}s",
+            worst.0,
+            worst.1,
+            at_truth.rmse_m * 1e3,
+            at_opt.rmse_m * 1e3,
+            at_truth.robust_cost_m2,
+            at_opt.robust_cost_m2,
+            rep.iterations,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_pairwise_optima() {
+    use marr_register::multiview::{evaluate_joint, joint_refine, JointParams};
+    let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
+    let truth: Vec<Isometry3<f64>> = SCANS
+        .iter()
+        .map(|s| conf.view(s).expect("in conf").world_from_scan)
+        .collect();
+    let p = JointParams::default();
+    let ev = evaluate_joint(&views, &truth, &p).expect("eval");
+    for &(i, j, m, rms) in &ev.pairs {
+        if i > j {
+            continue;
+        }
+        let two = vec![views[i].clone(), views[j].clone()];
+        let mut poses = vec![truth[i], truth[j]];
+        let r = joint_refine(&two, &mut poses, &p);
+        let Ok(r) = r else { continue };
+        let got = poses[0].inverse() * poses[1];
+        let (a, d) = pose_difference(&got, &(truth[i].inverse() * truth[j]));
+        let wv =
+            (poses[1] * truth[j].inverse()).rotation.scaled_axis() * 180.0 / std::f64::consts::PI;
+        eprintln!(
+            "{:<10} {:<10} links {m:6} rms@truth {:.4} mm -> {:.4} | pairwise optimum vs bun.conf {:.3} deg {:.3} mm | world rot of j (deg) [{:.3} {:.3} {:.3}]",
+            SCANS[i],
+            SCANS[j],
+            rms * 1e3,
+            r.rmse_after_m * 1e3,
+            a.to_degrees(),
+            d * 1e3,
+            wv.x,
+            wv.y,
+            wv.z
+        );
     }
 }
