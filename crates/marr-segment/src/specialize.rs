@@ -20,7 +20,11 @@
 //! - **plane pair**: two negligible eigenvalues (rank one `A`), or rank two of opposite
 //!   signs with `K ~ 0`; kept as a [`Specialised::Quadric`] with class
 //!   [`QuadricClass::PlanePair`];
-//! - anything else (paraboloids, hyperboloids, elliptic cylinders) stays a general quadric.
+//! - anything else (paraboloids, hyperboloids, elliptic cylinders) is tried as the
+//!   circular cylinder about its least-curved eigenvector (axis point and radius from a
+//!   circle fit of the points projected along it), since on a narrow or noisy arc of a
+//!   cylinder the general fit often misses the thresholds; it is kept only when the refit
+//!   passes the acceptance test below, else it stays a general quadric.
 //!
 //! The initial parameters from the reduction are then refined by Levenberg-Marquardt
 //! ([`levenberg_marquardt`]) on the true geometric distance to the specific surface:
@@ -41,6 +45,12 @@
 //! toward models seen more obliquely: a narrow plane strip at 60 degrees of incidence by
 //! `sigma^2 sin(i) cos(i) / w_rms^2` radians (about 1.2 degrees for an 8 mm strip at 0.5 mm
 //! noise), a convex cylinder toward a smaller radius.
+//!
+//! # Robust refit
+//! Every refit runs twice: Levenberg-Marquardt on all points, then again from that result
+//! on the points whose residual lies within 3.5 robust standard deviations (`1.4826 MAD`)
+//! of the median (Hampel's x84 rejection rule): a few pixels of a neighbouring surface at a
+//! region's border otherwise pull a small region's radius by millimetres.
 //!
 //! # Written by hand
 //! The small LM solver (a few parameters; numerical Jacobians by central differences on a
@@ -632,19 +642,16 @@ pub fn specialise_surface_along_rays(
                     n: Unit::new_normalize(*normal),
                     d: d / nn,
                 };
-                let (m, it) = levenberg_marquardt(
-                    AlongRay {
-                        inner: start,
-                        rays: *rays,
-                        min_cos: MIN_RAY_COS_PLANE,
-                    },
+                let (m, it) = lm_trimmed(
+                    start,
                     &fit_pts,
+                    Some((rays, MIN_RAY_COS_PLANE)),
                     params.max_iterations,
                 );
-                if m.inner.n.iter().all(|v| v.is_finite()) && m.inner.d.is_finite() {
+                if m.n.iter().all(|v| v.is_finite()) && m.d.is_finite() {
                     surface = Specialised::Plane {
-                        normal: m.inner.n,
-                        d: m.inner.d,
+                        normal: m.n,
+                        d: m.d,
                     };
                     iterations = it.iterations;
                 }
@@ -664,7 +671,26 @@ pub fn specialise_surface_along_rays(
         SurfaceModel::Quadric { coeffs } => *coeffs,
     };
     let red = classify_quadric(&coeffs, points, params)?;
-    let need = match red.class {
+    // Fallback (module docs): a quadric of no specific class (a near-cylinder whose null
+    // eigenvalue or circular ratio missed the thresholds on a narrow or noisy arc) is
+    // tried as the cylinder about its least-curved eigenvector.
+    let (class, initial) = match red.class {
+        QuadricClass::Other => {
+            let k = (0..3)
+                .min_by(|&i, &j| {
+                    red.eigenvalues[i]
+                        .abs()
+                        .total_cmp(&red.eigenvalues[j].abs())
+                })
+                .unwrap_or(0);
+            match cylinder_about_axis(points, &red.axes[k]) {
+                Some(c) => (QuadricClass::Cylinder, c),
+                None => (red.class, red.initial.clone()),
+            }
+        }
+        c => (c, red.initial.clone()),
+    };
+    let need = match class {
         QuadricClass::Sphere => 5,
         QuadricClass::Cylinder => 6,
         QuadricClass::Cone => 7,
@@ -688,15 +714,16 @@ pub fn specialise_surface_along_rays(
         .sqrt();
     let stride = n.div_ceil(params.max_fit_points).max(1);
     let fit_pts: Vec<Point3<f64>> = points.iter().step_by(stride).copied().collect();
-    let (refit, iterations) = match &red.initial {
+    let curved_rays = rays.map(|r| (r, MIN_RAY_COS_CURVED));
+    let (refit, iterations) = match &initial {
         Specialised::Sphere { center, radius } => {
-            let (m, it) = lm_along_rays(
+            let (m, it) = lm_trimmed(
                 SphereM {
                     c: *center,
                     r: *radius,
                 },
                 &fit_pts,
-                rays,
+                curved_rays,
                 params.max_iterations,
             );
             (
@@ -712,14 +739,14 @@ pub fn specialise_surface_along_rays(
             axis,
             radius,
         } => {
-            let (m, it) = lm_along_rays(
+            let (m, it) = lm_trimmed(
                 CylM {
                     p: *axis_point,
                     u: *axis,
                     r: *radius,
                 },
                 &fit_pts,
-                rays,
+                curved_rays,
                 params.max_iterations,
             );
             let g = centroid(points).unwrap_or(m.p);
@@ -738,14 +765,14 @@ pub fn specialise_surface_along_rays(
             axis,
             half_angle,
         } => {
-            let (m, it) = lm_along_rays(
+            let (m, it) = lm_trimmed(
                 ConeM {
                     a: *apex,
                     u: *axis,
                     t: *half_angle,
                 },
                 &fit_pts,
-                rays,
+                curved_rays,
                 params.max_iterations,
             );
             let ok = m.t > 0.0 && m.t < std::f64::consts::FRAC_PI_2;
@@ -767,14 +794,14 @@ pub fn specialise_surface_along_rays(
             let z = axes[0].cross(&axes[1]);
             let m0 = Matrix3::from_columns(&[axes[0].into_inner(), axes[1].into_inner(), z]);
             let r0 = Rotation3::from_matrix_eps(&m0, 1e-12, 100, Rotation3::identity());
-            let (m, it) = lm_along_rays(
+            let (m, it) = lm_trimmed(
                 EllM {
                     c: *center,
                     rot: r0,
                     r: Vector3::new(radii[0], radii[1], radii[2]),
                 },
                 &fit_pts,
-                rays,
+                curved_rays,
                 params.max_iterations,
             );
             let axes: [UnitVector3<f64>; 3] =
@@ -797,7 +824,7 @@ pub fn specialise_surface_along_rays(
         if accept {
             return Ok(Specialisation {
                 surface: s,
-                class: red.class,
+                class,
                 accepted: true,
                 rms_m: rms,
                 max_m: max,
@@ -818,6 +845,33 @@ pub fn specialise_surface_along_rays(
         general_rms_m: general_rms,
         iterations,
         n_points: n,
+    })
+}
+
+/// The cylinder about `axis` through `points`: the points projected on the plane normal to
+/// the axis, an algebraic (Kasa) circle fit there. `None` when degenerate.
+fn cylinder_about_axis(points: &[Point3<f64>], axis: &UnitVector3<f64>) -> Option<Specialised> {
+    let g = centroid(points)?;
+    let (e1, e2) = tangent_basis(axis);
+    let mut ata = Matrix3::zeros();
+    let mut atb = Vector3::zeros();
+    for p in points {
+        let q = p - g;
+        let (x, y) = (q.dot(&e1), q.dot(&e2));
+        let row = Vector3::new(x, y, 1.0);
+        ata += row * row.transpose();
+        atb += row * (-(x * x + y * y));
+    }
+    let sol = ata.cholesky()?.solve(&atb);
+    let (cx, cy) = (-0.5 * sol.x, -0.5 * sol.y);
+    let r2 = cx * cx + cy * cy - sol.z;
+    if !(r2 > 0.0 && r2.is_finite()) {
+        return None;
+    }
+    Some(Specialised::Cylinder {
+        axis_point: g + e1 * cx + e2 * cy,
+        axis: *axis,
+        radius: r2.sqrt(),
     })
 }
 
@@ -943,16 +997,16 @@ impl<const N: usize, M: LmModel<N>> LmModel<N> for AlongRay<M> {
 fn lm_along_rays<const N: usize, M: LmModel<N>>(
     model: M,
     points: &[Point3<f64>],
-    rays: Option<&RayGeometry>,
+    rays: Option<(&RayGeometry, f64)>,
     max_iterations: usize,
 ) -> (M, LmReport) {
     match rays {
-        Some(r) => {
+        Some((r, min_cos)) => {
             let (m, rep) = levenberg_marquardt(
                 AlongRay {
                     inner: model,
                     rays: *r,
-                    min_cos: MIN_RAY_COS_CURVED,
+                    min_cos,
                 },
                 points,
                 max_iterations,
@@ -960,6 +1014,62 @@ fn lm_along_rays<const N: usize, M: LmModel<N>>(
             (m.inner, rep)
         }
         None => levenberg_marquardt(model, points, max_iterations),
+    }
+}
+
+/// Outliers are residuals beyond this many robust standard deviations (`1.4826 MAD`) from
+/// the median (Hampel's x84 rule uses 5.2 MAD = 3.5 sigma).
+const TRIM_SIGMAS: f64 = 3.5;
+
+/// [`lm_along_rays`], then once more on the points within [`TRIM_SIGMAS`] robust standard
+/// deviations of the median residual (module docs, "Robust refit"): a few pixels of a
+/// neighbouring surface at a region's border pull a small region's refit by millimetres.
+fn lm_trimmed<const N: usize, M: LmModel<N>>(
+    model: M,
+    points: &[Point3<f64>],
+    rays: Option<(&RayGeometry, f64)>,
+    max_iterations: usize,
+) -> (M, LmReport) {
+    let (m, rep) = lm_along_rays(model, points, rays, max_iterations);
+    let res: Vec<f64> = points.iter().map(|p| m.residual(p)).collect();
+    if res.len() < 2 * N + 4 || res.iter().any(|r| !r.is_finite()) {
+        return (m, rep);
+    }
+    let med = median_of(&res);
+    let dev: Vec<f64> = res.iter().map(|r| (r - med).abs()).collect();
+    let sigma = 1.4826 * median_of(&dev);
+    if !(sigma > 0.0) {
+        return (m, rep);
+    }
+    let inliers: Vec<Point3<f64>> = points
+        .iter()
+        .zip(&dev)
+        .filter(|(_, d)| **d <= TRIM_SIGMAS * sigma)
+        .map(|(p, _)| *p)
+        .collect();
+    if inliers.len() == points.len() || inliers.len() < 2 * N + 4 {
+        return (m, rep);
+    }
+    let (m2, rep2) = lm_along_rays(m, &inliers, rays, max_iterations);
+    (
+        m2,
+        LmReport {
+            iterations: rep.iterations + rep2.iterations,
+            ..rep2
+        },
+    )
+}
+
+fn median_of(v: &[f64]) -> f64 {
+    let mut a = v.to_vec();
+    a.sort_by(f64::total_cmp);
+    let n = a.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        a[n / 2]
+    } else {
+        0.5 * (a[n / 2 - 1] + a[n / 2])
     }
 }
 

@@ -364,7 +364,11 @@ fn match_surfaces(
                 gt: kind.transformed(&sensor_from_world),
                 label: g,
                 got: s.surface.clone(),
-                class: format!("{:?}", s.class),
+                class: format!(
+                    "{:?}, {:.0}% own",
+                    s.class,
+                    100.0 * n as f64 / region.pixels.len() as f64
+                ),
                 px: n,
             },
         );
@@ -584,9 +588,8 @@ fn cylinder_radii_and_plane_angles_over_viewpoints() {
     let (_, radii, unspec) = errs(&rows[0], 1e3, 300);
     let (n, med, _, _) = stats(&radii);
     assert!(
-        n >= 12 && n >= 2 * unspec,
-        "{n} specialised cylinders of {} matched (want >= 12 and 2/3)",
-        radii.len()
+        n >= 16 && unspec <= 2,
+        "{n} specialised cylinders, {unspec} of the matched not specialised (measured 20 and 0)"
     );
     assert!(
         med < 0.2,

@@ -393,3 +393,82 @@ fn narrow_plane_strip_refit_along_rays_removes_the_range_noise_bias() {
         "normal error along rays {e_ray:.3} deg (issue 4 target 0.2 deg)"
     );
 }
+
+/// Orthographic samples (rays along z, `step` apart) of the cylinder of `radius` about the
+/// axis through `c` along `u`, with returns fading from 60 to 80 degrees of incidence (the
+/// ABW-like sensor) and Gaussian range noise along the rays.
+fn ray_sampled_cylinder(
+    c: &Point3<f64>,
+    u: &Vector3<f64>,
+    radius: f64,
+    step: f64,
+    half: f64,
+    seed: u64,
+) -> Vec<Point3<f64>> {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, SIGMA).unwrap();
+    let d = Vector3::z();
+    let n = (half / step) as i64;
+    let mut pts = Vec::new();
+    for iy in -n..=n {
+        for ix in -n..=n {
+            let o = Point3::new(c.x + ix as f64 * step, c.y + iy as f64 * step, 0.0);
+            // |(o + t d - c) x u|^2 = r^2
+            let (w, du) = ((o - c).cross(u), d.cross(u));
+            let (a, b, cc) = (du.dot(&du), 2.0 * w.dot(&du), w.dot(&w) - radius * radius);
+            let disc = b * b - 4.0 * a * cc;
+            if disc < 0.0 || a == 0.0 {
+                continue;
+            }
+            let t = (-b - disc.sqrt()) / (2.0 * a);
+            let p = o + d * t;
+            let q = p - c;
+            let nrm = (q - u * q.dot(u)).normalize();
+            let inc = nrm.dot(&d).abs().min(1.0).acos().to_degrees();
+            let keep = 1.0 - ((inc - 60.0) / 20.0).clamp(0.0, 1.0);
+            if rng.random::<f64>() >= keep {
+                continue;
+            }
+            pts.push(p + d * noise.sample(&mut rng));
+        }
+    }
+    pts
+}
+
+/// A cylinder of 15 mm radius seen with its axis 30 degrees from the rays (a vertical shaft
+/// from 60 degrees elevation): every return at 60-80 degrees of incidence. Measured mean
+/// radius error over 8 noise draws -0.047 mm (geometric and along the rays alike: beyond 60
+/// degrees the curved-surface weights are capped).
+#[test]
+fn cylinder_at_high_incidence_radius_within_0_2_mm() {
+    let u = Vector3::new(0.0, 30f64.to_radians().sin(), 30f64.to_radians().cos());
+    let c = Point3::new(0.0, 0.0, 0.5);
+    let rays = RayGeometry::Parallel {
+        direction: Vector3::z_axis(),
+    };
+    let mut errs = Vec::new();
+    for seed in 0..8 {
+        let pts = ray_sampled_cylinder(&c, &u, 0.015, 1e-3, 0.03, seed);
+        let q = SurfaceModel::cylinder(&c, &u, 0.015);
+        let s = specialise_surface_along_rays(&q, &pts, Some(&rays), &SpecialiseParams::default())
+            .unwrap();
+        let Specialised::Cylinder { radius, axis, .. } = s.surface else {
+            panic!("not a cylinder: {:?}", s.surface)
+        };
+        assert!(
+            angle_deg(&axis, &u) < 0.2,
+            "axis error {:.3} deg (tolerance 0.2)",
+            angle_deg(&axis, &u)
+        );
+        errs.push(radius - 0.015);
+    }
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    let worst = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    assert!(
+        mean.abs() < 0.1e-3 && worst < 0.2e-3,
+        "radius bias {:.3} mm, worst {:.3} mm (measured -0.047 / 0.073; tolerance 0.1 / 0.2 mm)",
+        mean * 1e3,
+        worst * 1e3
+    );
+}
