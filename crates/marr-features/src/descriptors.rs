@@ -178,12 +178,16 @@ pub fn pair_features(
     Some([theta, alpha, phi])
 }
 
+/// Bin of `value` among 11 equal bins over `[lo, lo + span]`, clamped. For positive `x`
+/// the truncating cast equals `floor` (which is a libm call on baseline x86-64); NaN gives
+/// bin 0, as `floor` did.
+#[inline]
 fn bin(value: f64, lo: f64, span: f64) -> usize {
-    let b = (SUB_BINS as f64 * (value - lo) / span).floor();
-    if b >= SUB_BINS as f64 {
+    let x = SUB_BINS as f64 * (value - lo) / span;
+    if x >= SUB_BINS as f64 {
         SUB_BINS - 1
-    } else if b > 0.0 {
-        b as usize
+    } else if x > 0.0 {
+        x as usize
     } else {
         0
     }
@@ -470,16 +474,24 @@ pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<FpfhResul
                 }
                 match weighting {
                     FpfhWeighting::Normalized => {
+                        // Open3D divides each bin by d^2; one reciprocal per neighbour
+                        // differs from that in the last bit only.
                         let mut sum = [0.0f64; 3];
                         for &(q, d_sq) in nb {
                             if d_sq == 0.0 {
                                 continue;
                             }
+                            let w = 1.0 / d_sq;
                             let s = &spfh[q as usize];
-                            for b in 0..FPFH_BINS {
-                                let val = s[b] / d_sq;
-                                sum[b / SUB_BINS] += val;
-                                h[b] += val;
+                            for (blk, total) in sum.iter_mut().enumerate() {
+                                let r = blk * SUB_BINS..(blk + 1) * SUB_BINS;
+                                let mut part = 0.0;
+                                for (hb, &sb) in h[r.clone()].iter_mut().zip(&s[r]) {
+                                    let val = sb * w;
+                                    part += val;
+                                    *hb += val;
+                                }
+                                *total += part;
                             }
                         }
                         for s in &mut sum {
