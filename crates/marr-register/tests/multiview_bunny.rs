@@ -253,6 +253,34 @@ fn explore_joint_variants() {
     let variants: Vec<(&str, JointParams)> = vec![
         ("base", base),
         (
+            "dense",
+            JointParams {
+                sample_voxel_m: 0.001,
+                ..base
+            },
+        ),
+        (
+            "gate15",
+            JointParams {
+                max_correspondence_distance_m: 0.0015,
+                ..base
+            },
+        ),
+        (
+            "symnew",
+            JointParams {
+                objective: JointObjective::Symmetric,
+                ..base
+            },
+        ),
+        (
+            "incnew",
+            JointParams {
+                incidence_weighting: true,
+                ..base
+            },
+        ),
+        (
             "rings2",
             JointParams {
                 boundary_rings: 2,
@@ -446,4 +474,113 @@ fn explore_pairwise_optima() {
             wv.z
         );
     }
+}
+
+/// Control for the bun.conf gap: the same pipeline on views ray-cast from the zippered
+/// bunny mesh at bun.conf's poses (pinhole 0.5 m in front of each scan frame, looking down
+/// its -z like the Cyberware, 0.1 mm Gaussian range noise), started 3 deg / 3 mm off. The
+/// views are exactly consistent with their poses, so the joint optimum should lie on them.
+#[test]
+fn simulated_bunny_views_recover_their_poses() {
+    use marr_geom::PinholeIntrinsics;
+    use marr_sim::scene::Scene;
+    use marr_sim::sensor::{NoiseModel, SimSensor};
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let truth: Vec<Isometry3<f64>> = SCANS
+        .iter()
+        .map(|s| conf.view(s).expect("in conf").world_from_scan)
+        .collect();
+    let doc = marr_io::read_path(&mesh_path, &Default::default()).expect("mesh reads");
+    let marr_io::Geometry::Mesh(mesh) = doc.geometry else {
+        panic!("bun_zipper is not a mesh")
+    };
+    let centre_w = Point3::from(
+        mesh.vertices.iter().map(|p| p.coords).sum::<Vector3<f64>>() / mesh.vertices.len() as f64,
+    );
+    let mut scene = Scene::new();
+    scene
+        .add_part(&mesh, Isometry3::identity(), 1)
+        .expect("scene");
+    let sensor = SimSensor::Pinhole {
+        intrinsics: PinholeIntrinsics {
+            fx: 900.0,
+            fy: 900.0,
+            cx: 200.0,
+            cy: 200.0,
+        },
+        width: 400,
+        height: 400,
+    };
+    let views: Vec<PointCloud> = truth
+        .iter()
+        .enumerate()
+        .map(|(k, world_from_view)| {
+            let c = world_from_view.inverse() * centre_w;
+            // Sensor z forward = the scan frame's -z; y down = -y.
+            let view_from_sensor = Translation3::new(c.x, c.y, c.z + 0.5)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+            let noise = NoiseModel {
+                gaussian_sigma_m: 1e-4,
+                seed: 900 + k as u64,
+                ..Default::default()
+            };
+            let scan = scene
+                .scan(&sensor, &(world_from_view * view_from_sensor), &noise)
+                .expect("scan");
+            let mut cloud = scan.image.to_cloud();
+            cloud.transform(&view_from_sensor);
+            cloud.viewpoint = Some(view_from_sensor);
+            let eye = Point3::from(view_from_sensor.translation.vector);
+            let nr = estimate_normals(
+                &cloud,
+                &NormalParams {
+                    orientation: Orientation::Viewpoint(eye),
+                    ..Default::default()
+                },
+            )
+            .expect("normals");
+            cloud.normals = Some(nr.normals);
+            cloud
+        })
+        .collect();
+    let init: Vec<Option<Isometry3<f64>>> = truth
+        .iter()
+        .zip(&views)
+        .enumerate()
+        .map(|(i, (t, v))| Some(perturb(t, v, 3f64.to_radians(), 0.003, 700 + i as u64)))
+        .collect();
+    let r = build_model(&views, &init, &MultiviewParams::default()).expect("model");
+    let mut table = String::from("simulated view   points  sequential(deg,mm)  joint(deg,mm)\n");
+    let mut worst = (0.0f64, 0.0f64);
+    for k in 1..SCANS.len() {
+        let gt = truth[k];
+        let rel = |p: &[Isometry3<f64>]| p[0].inverse() * p[k];
+        let (a1, d1) = pose_difference(&rel(&r.sequential_world_from_view), &gt);
+        let (a, d) = pose_difference(&rel(&r.world_from_view), &gt);
+        table += &format!(
+            "{:<14} {:7}     {:6.3} {:6.3}       {:6.3} {:6.3}\n",
+            SCANS[k],
+            views[k].len(),
+            a1.to_degrees(),
+            d1 * 1e3,
+            a.to_degrees(),
+            d * 1e3
+        );
+        worst = (worst.0.max(a.to_degrees()), worst.1.max(d * 1e3));
+    }
+    eprintln!("{table}");
+    // Measured: worst 0.010 deg / 0.023 mm (top2, ear_back), 30x inside the issue target,
+    // while the real scans stop at 0.29 deg: the method is not what limits the real case.
+    assert!(
+        worst.0 < 0.03 && worst.1 < 0.06,
+        "simulated views: worst {:.3} deg / {:.3} mm, bound 0.03 deg / 0.06 mm:\n{table}",
+        worst.0,
+        worst.1
+    );
 }
