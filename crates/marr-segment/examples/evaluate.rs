@@ -3,7 +3,7 @@
 //! Perceptron-like noise, several views each; prints a table per image, the averages and
 //! the failure modes. Protocol: `tests/evaluation_support/mod.rs`.
 //!
-//! `cargo run --release -p marr-segment --example evaluate -- [--views N] [--max-px N] [--noise abw|perceptron|both] [--elevation DEG]`
+//! `cargo run --release -p marr-segment --example evaluate -- [--views N] [--max-px N] [--noise abw|perceptron|both] [--elevation DEG] [--parts a,b]`
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 #[path = "../tests/evaluation_support/mod.rs"]
@@ -46,6 +46,10 @@ fn main() {
     ] {
         parts.push(builtin_part(n));
     }
+    if let Some(only) = get("--parts") {
+        let only: Vec<&str> = only.split(',').collect();
+        parts.retain(|p| only.contains(&p.name.as_str()));
+    }
     for noise in noises {
         let mut results = Vec::new();
         for part in &parts {
@@ -62,6 +66,9 @@ fn main() {
                 println!("{}: gt {:?}", r.name, r.scores.gt);
                 println!("   seg {:?}", r.scores.seg);
                 println!("   failures {:?}", r.failures);
+                for c in &r.composition {
+                    println!("   region {} {} {} px: gt {:?}", c.0, c.1, c.2, c.3);
+                }
             }
         }
     }

@@ -258,6 +258,27 @@ pub struct FitParams {
     pub irls_iterations: usize,
     /// Model choice.
     pub choice: ModelChoice,
+    /// Fast path of the [`ModelChoice::Auto`] rule: a region the eigenvalue ratio calls
+    /// planar stays a plane without a quadric fit when the RMS of its plane residuals is at
+    /// most this many noise sigmas (`sigma = inlier_distance_m / 1.96`, `tau` being the 95th
+    /// percentile residual); otherwise the plane and the quadric compete by BIC.
+    #[serde(default = "default_plane_rms_factor")]
+    pub plane_rms_factor: f64,
+}
+
+fn default_plane_rms_factor() -> f64 {
+    1.1
+}
+
+/// Whether BIC prefers the quadric (9 parameters) over the plane (3) for `n` points with
+/// residual sums of squares `rss_plane` and `rss_quadric`:
+/// `n ln(rss_plane / rss_quadric) > 6 ln n` (Gaussian residuals of unknown variance).
+pub fn bic_prefers_quadric(n: usize, rss_plane: f64, rss_quadric: f64) -> bool {
+    if !(rss_quadric > 0.0) || n < 10 {
+        return rss_plane > 0.0 && rss_quadric == 0.0 && n >= 10;
+    }
+    let n_f = n as f64;
+    n_f * (rss_plane / rss_quadric).ln() > 6.0 * n_f.ln()
 }
 
 impl Default for FitParams {
@@ -267,6 +288,7 @@ impl Default for FitParams {
             inlier_distance_m: 1e-3,
             irls_iterations: 4,
             choice: ModelChoice::Auto,
+            plane_rms_factor: default_plane_rms_factor(),
         }
     }
 }
@@ -470,8 +492,50 @@ pub fn is_plane_pair(model: &SurfaceModel, points: &[Point3<f64>]) -> bool {
     sv[2] < 0.02 * sv[0]
 }
 
-/// Fits a plane or a quadric to `points` (seed 003 "Surface fitting"; choice rule in
-/// [`FitParams`]), robustly.
+/// The [`ModelChoice::Auto`] rule (see [`fit_surface`]).
+fn select_model(
+    points: &[Point3<f64>],
+    ratio: f64,
+    params: &FitParams,
+) -> Result<SurfaceModel, SegmentError> {
+    let plane = fit_model_robust(points, false, params);
+    if points.len() < 10 {
+        return plane;
+    }
+    let rss = |m: &SurfaceModel| residuals(m, points).iter().map(|v| v * v).sum::<f64>();
+    let rss_plane = plane.as_ref().ok().map(rss);
+    if let (Ok(pl), Some(rp)) = (&plane, rss_plane) {
+        let sigma = params.inlier_distance_m / 1.96;
+        let rms = (rp / points.len() as f64).sqrt();
+        if ratio > params.plane_eigen_ratio && rms <= params.plane_rms_factor * sigma {
+            return Ok(*pl);
+        }
+    }
+    match (fit_model_robust(points, true, params), plane) {
+        (Ok(q), Ok(pl)) => {
+            let rp = rss_plane.unwrap_or(f64::INFINITY);
+            Ok(if bic_prefers_quadric(points.len(), rp, rss(&q)) {
+                q
+            } else {
+                pl
+            })
+        }
+        (Ok(q), Err(_)) => Ok(q),
+        (Err(_), Ok(pl)) => Ok(pl),
+        (Err(e), Err(_)) => Err(e),
+    }
+}
+
+/// Fits a plane or a quadric to `points` (seed 003 "Surface fitting"), robustly.
+///
+/// [`ModelChoice::Auto`]: the seed's rule (a plane when the ratio of the two smallest
+/// covariance eigenvalues exceeds `plane_eigen_ratio`) is the fast path, taken when the
+/// plane's residuals are also consistent with the sensor noise (`plane_rms_factor`);
+/// otherwise both models are fitted and the Bayesian information criterion picks one
+/// ([`bic_prefers_quadric`]). The seed's fixed ratio depends on the region's extent (a
+/// 15 mm plane at 0.5 mm noise has a ratio near 100, a 40 mm radius cylinder strip one
+/// above 1e3); BIC does not, so small planes stay planes and planar strips of gently
+/// curved surfaces become quadrics.
 ///
 /// # Errors
 /// [`SegmentError::NotEnoughPoints`] / [`SegmentError::Degenerate`] when no model can be fitted
@@ -488,29 +552,10 @@ pub fn fit_surface(points: &[Point3<f64>], params: &FitParams) -> Result<Surface
     let (_, cov) = covariance(points, None);
     let e = symmetric_eigen3(&cov);
     let ratio = e.values[1] / e.values[0].max(f64::MIN_POSITIVE);
-    let plane_first = match params.choice {
-        ModelChoice::Plane => true,
-        ModelChoice::Quadric => false,
-        ModelChoice::Auto => ratio > params.plane_eigen_ratio || points.len() < 9,
-    };
-    let model = if plane_first {
-        fit_model_robust(points, false, params)?
-    } else {
-        let plane = fit_model_robust(points, false, params);
-        let keep_plane = params.choice == ModelChoice::Auto
-            && plane
-                .as_ref()
-                .is_ok_and(|pl| quantile(&residuals(pl, points), 0.95) <= params.inlier_distance_m);
-        match (keep_plane, plane) {
-            (true, Ok(pl)) => pl,
-            (_, pl) => match fit_model_robust(points, true, params) {
-                Ok(q) => q,
-                Err(e) => match (params.choice, pl) {
-                    (ModelChoice::Auto, Ok(pl)) => pl,
-                    _ => return Err(e),
-                },
-            },
-        }
+    let model = match params.choice {
+        ModelChoice::Plane => fit_model_robust(points, false, params)?,
+        ModelChoice::Quadric => fit_model_robust(points, true, params)?,
+        ModelChoice::Auto => select_model(points, ratio, params)?,
     };
     let r = residuals(&model, points);
     let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();

@@ -32,7 +32,7 @@ pub use tau::{estimate_tau, KnownShape, TauEstimate};
 use crate::fit::{fit_surface, FitParams, SurfaceModel};
 use crate::partition::{Partition, Region};
 use crate::preprocess::{pixel_normals, preprocess, PreprocessParams};
-use crate::seeds::{components4, find_seeds, SeedParams};
+use crate::seeds::{components_bridged, find_seeds, SeedParams, NO_NEIGHBOUR};
 use crate::SegmentError;
 use marr_geom::{RangeImage, SensorModel};
 use nalgebra::{Point3, Vector3};
@@ -60,12 +60,21 @@ pub struct SegmentParams {
     pub merge_min_inlier_fraction: f64,
     /// Half-size of the pixel-normal window (2 = the seed's 5 x 5).
     pub normal_half_window: usize,
+    /// Runs of up to this many unmeasured pixels along a row or column are bridged by the
+    /// 4-adjacency of condition 1 (module docs, "Adjacency across dropouts"); 0 = the
+    /// plain 4-adjacency of the pixel grid.
+    #[serde(default = "default_max_gap_px")]
+    pub max_gap_px: usize,
     /// Pre-processing.
     pub preprocess: PreprocessParams,
     /// Seeds (includes `min_seed_px`).
     pub seeds: SeedParams,
     /// Surface fitting (its `inlier_distance_m` is replaced by `tau_m`).
     pub fit: FitParams,
+}
+
+fn default_max_gap_px() -> usize {
+    3
 }
 
 impl Default for SegmentParams {
@@ -79,6 +88,7 @@ impl Default for SegmentParams {
             boundary_passes: 2,
             merge_min_inlier_fraction: 0.95,
             normal_half_window: 2,
+            max_gap_px: default_max_gap_px(),
             preprocess: PreprocessParams::default(),
             seeds: SeedParams::default(),
             fit: FitParams::default(),
@@ -181,6 +191,8 @@ pub(crate) struct Ctx<'a> {
     pub points: &'a [Point3<f64>],
     pub valid: &'a [bool],
     pub normals: &'a [Vector3<f64>],
+    /// Condition-1 adjacency ([`crate::seeds::bridged_neighbours`]).
+    pub nbrs: &'a [[u32; 4]],
     pub tau: f64,
     pub cos_theta: f64,
     pub sensor: &'a SensorModel,
@@ -225,22 +237,18 @@ fn beats(ctx: &Ctx, i: usize, d: f64, cos: f64, other: Option<&SurfaceModel>) ->
     }
 }
 
-fn neighbours4(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
-    let (r, c) = (i / w, i % w);
-    [
-        (r > 0).then(|| i - w),
-        (r + 1 < h).then(|| i + w),
-        (c > 0).then(|| i - 1),
-        (c + 1 < w).then(|| i + 1),
-    ]
-    .into_iter()
-    .flatten()
+/// The condition-1 neighbours of pixel `i`.
+pub(crate) fn neighbours(nbrs: &[[u32; 4]], i: usize) -> impl Iterator<Item = usize> + '_ {
+    nbrs[i]
+        .iter()
+        .filter(|&&j| j != NO_NEIGHBOUR)
+        .map(|&j| j as usize)
 }
 
 /// Largest 4-connected subset of `set` (given as a membership mask over `members`, which
 /// must be false elsewhere); clears the mask. The mask doubles as the visited set (no hash
 /// set: `HashSet` inserts were 10 % of the bench cycles).
-fn largest_component(w: usize, h: usize, members: &[usize], mask: &mut [bool]) -> Vec<usize> {
+fn largest_component(nbrs: &[[u32; 4]], members: &[usize], mask: &mut [bool]) -> Vec<usize> {
     let mut best: Vec<usize> = Vec::new();
     let mut comp: Vec<usize> = Vec::new();
     for &s in members {
@@ -254,7 +262,7 @@ fn largest_component(w: usize, h: usize, members: &[usize], mask: &mut [bool]) -
         while k < comp.len() {
             let i = comp[k];
             k += 1;
-            for j in neighbours4(i, w, h) {
+            for j in neighbours(nbrs, i) {
                 if mask[j] {
                     mask[j] = false;
                     comp.push(j);
@@ -303,7 +311,7 @@ fn grow_region(
         while k < grown.len() {
             let i = grown[k];
             k += 1;
-            for j in neighbours4(i, ctx.w, ctx.h) {
+            for j in neighbours(ctx.nbrs, i) {
                 if mask[j] || !ctx.valid[j] {
                     continue;
                 }
@@ -332,7 +340,7 @@ fn grow_region(
                 }
             }
         }
-        let mut next = largest_component(ctx.w, ctx.h, &kept, mask);
+        let mut next = largest_component(ctx.nbrs, &kept, mask);
         next.sort_unstable();
         model = new_model;
         if next.len() < 3 {
@@ -346,6 +354,69 @@ fn grow_region(
         }
     }
     (pix, model, iters)
+}
+
+/// Passes over the unlabelled pixels whatever their HK class (after the two HK rounds); a
+/// pass that grows nothing ends the loop.
+const ANY_CLASS_ROUNDS: usize = 3;
+
+/// Hypotheses tried by [`local_plane_hypothesis`].
+const PLANE_HYPOTHESES: usize = 16;
+
+/// Robust start for a component without curvature class (it may span several surfaces, so
+/// one least-squares fit straddles a crease): the tangent planes (5 x 5 pixel normal through
+/// the pixel's point) of up to [`PLANE_HYPOTHESES`] pixels spread over the component are
+/// scored by how many component pixels they explain within `tau` and `theta` (a RANSAC with
+/// local hypotheses); the best one's inliers are refitted ([`fit_surface`]).
+fn local_plane_hypothesis(ctx: &Ctx, pix: &[usize], fp: &FitParams) -> Option<SurfaceModel> {
+    let with_normal: Vec<usize> = pix
+        .iter()
+        .copied()
+        .filter(|&i| ctx.normals[i].x.is_finite())
+        .collect();
+    if with_normal.is_empty() {
+        return fit_pixels(ctx, pix, fp);
+    }
+    let step = (with_normal.len() / PLANE_HYPOTHESES).max(1);
+    let best = with_normal
+        .par_iter()
+        .skip(step / 2)
+        .step_by(step)
+        .map(|&c| {
+            let hyp = SurfaceModel::plane_through(&ctx.points[c], &ctx.normals[c]);
+            let n = pix
+                .iter()
+                .filter(|&&i| evaluate(ctx, i, &hyp).is_some())
+                .count();
+            (n, std::cmp::Reverse(c), hyp)
+        })
+        .max_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)))?;
+    let inl: Vec<usize> = pix
+        .iter()
+        .copied()
+        .filter(|&i| evaluate(ctx, i, &best.2).is_some())
+        .collect();
+    if inl.len() < 3 {
+        return None;
+    }
+    fit_pixels(ctx, &inl, fp)
+}
+
+/// Pairs of adjacent labels (condition-1 adjacency) with their shared edge counts.
+fn label_adjacency(nbrs: &[[u32; 4]], labels: &[u32]) -> Vec<((u32, u32), usize)> {
+    let mut map = std::collections::BTreeMap::new();
+    for (i, &a) in labels.iter().enumerate() {
+        if a == 0 {
+            continue;
+        }
+        for j in neighbours(nbrs, i) {
+            let b = labels[j];
+            if j > i && b != 0 && b != a {
+                *map.entry((a.min(b), a.max(b))).or_insert(0usize) += 1;
+            }
+        }
+    }
+    map.into_iter().collect()
 }
 
 /// Pixels of each label (index = label - 1).
@@ -382,13 +453,7 @@ fn merge_regions(
 ) -> usize {
     let mut merges = 0;
     loop {
-        let part = Partition {
-            width: ctx.w,
-            height: ctx.h,
-            labels: labels.to_vec(),
-            regions: Vec::new(),
-        };
-        let mut adj = part.adjacency();
+        let mut adj = label_adjacency(ctx.nbrs, labels);
         adj.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
         let by = pixels_by_label(labels, models.len());
         let mut merged_any = false;
@@ -436,7 +501,11 @@ fn clean_labels(
     min_px: usize,
     fp: &FitParams,
 ) {
-    let (comp, n) = components4(ctx.w, ctx.h, |i| (labels[i] != 0).then_some(labels[i]));
+    let (comp, n) = components_bridged(
+        ctx.nbrs,
+        |i| (labels[i] != 0).then_some(labels[i]),
+        |_, _| true,
+    );
     let mut size = vec![0usize; n];
     for &c in &comp {
         if c != u32::MAX {
@@ -525,6 +594,7 @@ pub fn segment_range_image(
         return Ok(empty(timings, diag));
     }
     let t = Instant::now();
+    let nbrs = crate::seeds::bridged_neighbours(&pre.cleaned.valid, w, h, params.max_gap_px);
     let normals = pixel_normals(
         &pre.cleaned,
         params.normal_half_window,
@@ -543,6 +613,7 @@ pub fn segment_range_image(
         points: &pre.cleaned.points,
         valid: &pre.cleaned.valid,
         normals: &normals,
+        nbrs: &nbrs,
         tau: params.tau_m,
         cos_theta: params.theta_rad.cos(),
         sensor: &img.sensor,
@@ -556,6 +627,7 @@ pub fn segment_range_image(
     let mut models: Vec<SurfaceModel> = Vec::new();
     let mut alive: Vec<bool> = Vec::new();
     let mut mask = vec![false; w * h];
+    let mut grown_this_round = usize::MAX;
     // Round 0: the HK seeds; round 1: components of the same HK classes among the pixels
     // still unlabelled (seeds absorbed by a neighbour's surface, or split by a step).
     let mut seed_list: Vec<Vec<usize>> = seeds
@@ -565,15 +637,16 @@ pub fn segment_range_image(
         .collect();
     // Round 2: connected unlabelled pixels whatever their class (curvature undefined, e.g.
     // around holes in the data), started from the inliers of a robust fit.
-    for round in 0..3 {
+    for round in 0..2 + ANY_CLASS_ROUNDS {
         if round >= 1 {
             let classes: Vec<marr_features::hk::HkClass> = if round == 1 {
                 seeds.hk.classes.clone()
             } else {
                 vec![marr_features::hk::HkClass::Flat; w * h]
             };
-            let (comp, n) = crate::seeds::hk_components(
+            let (comp, n) = crate::seeds::hk_components_bridged(
                 &pre.smoothed,
+                &nbrs,
                 &classes,
                 params.seeds.depth_jump_rel,
                 |i| labels[i] == 0,
@@ -588,6 +661,10 @@ pub fn segment_range_image(
             pix.sort_by(|a, b| b.len().cmp(&a.len()).then(a[0].cmp(&b[0])));
             seed_list = pix;
         }
+        if round >= 2 && grown_this_round == 0 {
+            break;
+        }
+        grown_this_round = 0;
         for seed in &seed_list {
             let free: Vec<usize> = seed
                 .iter()
@@ -597,7 +674,14 @@ pub fn segment_range_image(
             if 2 * free.len() < seed.len() || free.len() < params.seeds.min_seed_px {
                 continue;
             }
-            let Some(model) = fit_pixels(&ctx, &free, &fp) else {
+            // Rounds 0 and 1: fit the seed; later rounds (no curvature class, possibly
+            // several surfaces in one component): the best local-plane hypothesis.
+            let model = if round < 2 {
+                fit_pixels(&ctx, &free, &fp)
+            } else {
+                local_plane_hypothesis(&ctx, &free, &fp)
+            };
+            let Some(model) = model else {
                 continue;
             };
             // Start from the seed's inliers (largest connected piece).
@@ -609,11 +693,12 @@ pub fn segment_range_image(
             for &i in &inl {
                 mask[i] = true;
             }
-            let mut start = largest_component(w, h, &inl, &mut mask);
+            let mut start = largest_component(&nbrs, &inl, &mut mask);
             start.sort_unstable();
             if start.len() < params.seeds.min_seed_px {
                 continue;
             }
+            grown_this_round += 1;
             let (pix, model, iters) =
                 grow_region(&ctx, start, model, &labels, &models, params, &fp, &mut mask);
             diag.iterations += iters;

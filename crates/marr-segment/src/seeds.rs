@@ -141,17 +141,9 @@ pub struct SeedMap {
     pub components: usize,
 }
 
-/// 4-connected components of pixels with `key(i) = Some(k)` and equal keys; returns the
-/// component id per pixel (`u32::MAX` = none) and the component count.
-pub(crate) fn components4<K: PartialEq + Copy>(
-    w: usize,
-    h: usize,
-    key: impl Fn(usize) -> Option<K>,
-) -> (Vec<u32>, usize) {
-    components4_linked(w, h, key, |_, _| true)
-}
-
-/// As [`components4`], but neighbours join only when `linked(i, j)`.
+/// 4-connected components of pixels with `key(i) = Some(k)` and equal keys whose
+/// neighbours join only when `linked(i, j)`; returns the component id per pixel
+/// (`u32::MAX` = none) and the component count.
 pub(crate) fn components4_linked<K: PartialEq + Copy>(
     w: usize,
     h: usize,
@@ -213,6 +205,115 @@ pub(crate) fn hk_components(
         |i, j| {
             let (a, b) = (img.points[i].z, img.points[j].z);
             (a - b).abs() <= depth_jump_rel * a.abs().max(b.abs())
+        },
+    )
+}
+
+/// No neighbour in a [`bridged_neighbours`] table.
+pub(crate) const NO_NEIGHBOUR: u32 = u32::MAX;
+
+/// The 4-neighbours of every valid pixel across dropouts: in each of the four grid
+/// directions, the first valid pixel at most `max_gap + 1` steps away when every pixel in
+/// between is invalid ([`NO_NEIGHBOUR`] otherwise, and for invalid pixels). The relation is
+/// symmetric; with `max_gap = 0` it is the plain 4-adjacency of valid pixels.
+pub(crate) fn bridged_neighbours(
+    valid: &[bool],
+    w: usize,
+    h: usize,
+    max_gap: usize,
+) -> Vec<[u32; 4]> {
+    (0..w * h)
+        .into_par_iter()
+        .with_min_len(w.max(1))
+        .map(|i| {
+            let mut out = [NO_NEIGHBOUR; 4];
+            if !valid[i] {
+                return out;
+            }
+            let (r, c) = ((i / w) as isize, (i % w) as isize);
+            for (k, (dr, dc)) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)]
+                .into_iter()
+                .enumerate()
+            {
+                for step in 1..=(max_gap as isize + 1) {
+                    let (rr, cc) = (r + dr * step, c + dc * step);
+                    if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                        break;
+                    }
+                    let j = rr as usize * w + cc as usize;
+                    if valid[j] {
+                        out[k] = j as u32;
+                        break;
+                    }
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// Grid steps between two pixels of the same row or column (1 for plain neighbours).
+pub(crate) fn grid_steps(i: usize, j: usize, w: usize) -> usize {
+    let d = i.abs_diff(j);
+    if d < w {
+        d.max(1)
+    } else {
+        (d / w.max(1)).max(1)
+    }
+}
+
+/// As [`components4_linked`] over a [`bridged_neighbours`] table.
+pub(crate) fn components_bridged<K: PartialEq + Copy>(
+    nbrs: &[[u32; 4]],
+    key: impl Fn(usize) -> Option<K>,
+    linked: impl Fn(usize, usize) -> bool,
+) -> (Vec<u32>, usize) {
+    let mut comp = vec![u32::MAX; nbrs.len()];
+    let mut n = 0u32;
+    let mut stack = Vec::new();
+    for s in 0..nbrs.len() {
+        if comp[s] != u32::MAX {
+            continue;
+        }
+        let Some(k) = key(s) else { continue };
+        comp[s] = n;
+        stack.push(s);
+        while let Some(i) = stack.pop() {
+            for &j in &nbrs[i] {
+                if j == NO_NEIGHBOUR {
+                    continue;
+                }
+                let j = j as usize;
+                if comp[j] == u32::MAX && key(j) == Some(k) && linked(i, j) {
+                    comp[j] = n;
+                    stack.push(j);
+                }
+            }
+        }
+        n += 1;
+    }
+    (comp, n as usize)
+}
+
+/// As [`hk_components`] over a [`bridged_neighbours`] table; the depth-jump test scales
+/// with the number of grid steps bridged.
+pub(crate) fn hk_components_bridged(
+    img: &RangeImage,
+    nbrs: &[[u32; 4]],
+    classes: &[HkClass],
+    depth_jump_rel: f64,
+    take: impl Fn(usize) -> bool,
+) -> (Vec<u32>, usize) {
+    let w = img.width;
+    components_bridged(
+        nbrs,
+        |i| {
+            let c = classes[i];
+            (img.valid[i] && c != HkClass::Unknown && take(i)).then_some(c)
+        },
+        |i, j| {
+            let (a, b) = (img.points[i].z, img.points[j].z);
+            (a - b).abs() <= depth_jump_rel * a.abs().max(b.abs()) * grid_steps(i, j, w) as f64
         },
     )
 }

@@ -68,17 +68,8 @@ pub(crate) fn consistency_pass(
                 }
             };
             push(own);
-            if r > 0 {
-                push(old[i - w]);
-            }
-            if r + 1 < h {
-                push(old[i + w]);
-            }
-            if c > 0 {
-                push(old[i - 1]);
-            }
-            if c + 1 < w {
-                push(old[i + 1]);
+            for j in super::neighbours(ctx.nbrs, i) {
+                push(old[j]);
             }
             let mut compat: Vec<(u32, f64)> = cand[..n]
                 .iter()

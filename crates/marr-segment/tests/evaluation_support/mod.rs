@@ -214,6 +214,9 @@ pub struct Failure {
     pub incidence_deg: f64,
 }
 
+/// A segmented region: label, surface kind, pixels, ground-truth labels with counts.
+pub type RegionComposition = (u32, &'static str, usize, Vec<(u32, usize)>);
+
 /// One evaluated image.
 #[derive(Debug, Clone)]
 pub struct ImageResult {
@@ -231,6 +234,9 @@ pub struct ImageResult {
     pub failures: Vec<Failure>,
     /// Seconds of segmentation.
     pub segment_s: f64,
+    /// Per segmented region: label, surface kind, pixels, and the ground-truth labels it
+    /// covers with their pixel counts (largest first; 0 = no ground truth).
+    pub composition: Vec<RegionComposition>,
 }
 
 /// Scans `part` from `azimuth_deg`, segments and scores it.
@@ -380,7 +386,22 @@ pub fn evaluate_view(
             })
         })
         .collect();
+    let composition = seg
+        .partition
+        .regions
+        .iter()
+        .map(|r| {
+            let mut m: BTreeMap<u32, usize> = BTreeMap::new();
+            for &i in &r.pixels {
+                *m.entry(gt[i as usize]).or_default() += 1;
+            }
+            let mut v: Vec<(u32, usize)> = m.into_iter().collect();
+            v.sort_by_key(|e| std::cmp::Reverse(e.1));
+            (r.label, r.surface.kind(), r.pixels.len(), v)
+        })
+        .collect();
     ImageResult {
+        composition,
         name: format!("{}/{}/az{:.0}", part.name, noise.name(), azimuth_deg),
         width: img.width,
         height: img.height,
