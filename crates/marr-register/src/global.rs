@@ -766,17 +766,15 @@ pub fn evaluate_alignment(
         return (0.0, f64::NAN);
     }
     let d_sq = max_distance_m * max_distance_m;
-    let (n, sse) = source
+    // Distances in parallel, summed in order: the same bits for any thread count.
+    let dist: Vec<f64> = source
         .par_iter()
-        .map(|p| {
-            let nb = target.nearest(&(target_from_source * p));
-            if nb.dist_sq <= d_sq {
-                (1usize, nb.dist_sq)
-            } else {
-                (0, 0.0)
-            }
-        })
-        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        .map(|p| target.nearest(&(target_from_source * p)).dist_sq)
+        .collect();
+    let (n, sse) = dist
+        .iter()
+        .filter(|&&d| d <= d_sq)
+        .fold((0usize, 0.0), |a, &d| (a.0 + 1, a.1 + d));
     let rmse = if n > 0 {
         (sse / n as f64).sqrt()
     } else {

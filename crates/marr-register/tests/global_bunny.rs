@@ -158,3 +158,40 @@ fn cloud_bin_pair_from_random_rotation() {
         assert!(r.fitness > 0.3, "fitness {}", r.fitness);
     }
 }
+
+/// The whole pipeline (voxels, normals, FPFH grid search, GEMM matching, RANSAC) gives the
+/// same result with one worker thread as with the default pool.
+#[test]
+fn bunny_pair_deterministic_across_thread_counts() {
+    let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
+        return;
+    };
+    let (src, tgt) = (load_scan(&dir, "bun045.ply"), load_scan(&dir, "bun000.ply"));
+    let params = GlobalParams {
+        refine: None,
+        seed: 42,
+        ..GlobalParams::for_voxel(0.003)
+    };
+    let many = register_global(&src, &tgt, &params).expect("global");
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool")
+        .install(|| register_global(&src, &tgt, &params))
+        .expect("global");
+    assert_eq!(
+        many,
+        one,
+        "{} threads vs 1 thread",
+        rayon::current_num_threads()
+    );
+    let (a, _) = pose_difference(
+        &many.coarse_target_from_source,
+        &truth(&dir, "bun045.ply", "bun000.ply"),
+    );
+    assert!(
+        a.to_degrees() < 2.0,
+        "seed 42: {:.3} deg off bun.conf (need < 2)",
+        a.to_degrees()
+    );
+}
