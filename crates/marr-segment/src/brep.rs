@@ -56,7 +56,10 @@
 //!    RMS radial residual within `hole_max_radial_rms_m`, radius within
 //!    `[hole_min_radius_m, hole_max_radius_m]`, and the Wald-Wolfowitz runs test on the
 //!    signs of `R_i - R` in boundary order (z above `hole_min_runs_z`: too few runs mean a
-//!    systematic, non-circular shape).
+//!    systematic, non-circular shape). Seen obliquely, the rim points where the hole's wall
+//!    faces the sensor and the pixel beyond is not another surface are left out of the fit
+//!    ([`fit_hole_along_rays`]): there the first pixels of a wall too sparse to be segmented
+//!    are labelled as the plane and the rim lies inside the true circle.
 //!
 //! # JSON schema (`brep.json`)
 //! `serde_json` of [`Brep`]; lengths metres, angles radians, sensor frame; ids are indices.
@@ -1267,11 +1270,21 @@ impl Builder<'_> {
             .iter()
             .filter_map(|e| self.point(e.crack.inside))
             .collect();
-        let boundary: Vec<Point3<f64>> = lp
-            .iter()
-            .filter_map(|e| self.edgel_point(e, surface))
-            .collect();
-        let fit = fit_hole(&inner, &boundary, self.params)?;
+        let mut boundary: Vec<Point3<f64>> = Vec::with_capacity(lp.len());
+        let mut rays: Vec<Vector3<f64>> = Vec::with_capacity(lp.len());
+        let mut against: Vec<bool> = Vec::with_capacity(lp.len());
+        for e in lp {
+            if let Some(x) = self.edgel_point(e, surface) {
+                let (r0, c0) = self.corner_rc(e.crack.from);
+                let (r1, c1) = self.corner_rc(e.crack.to);
+                let u = 0.5 * (c0 + c1) as f64 - 0.5;
+                let v = 0.5 * (r0 + r1) as f64 - 0.5;
+                boundary.push(x);
+                rays.push(self.ray(u, v).map_or_else(Vector3::zeros, |(_, d)| d));
+                against.push(e.out_label != 0 && self.sid_of_label.contains_key(&e.out_label));
+            }
+        }
+        let fit = fit_hole_along_rays(&inner, &boundary, &rays, &against, self.params)?;
         // One closed circle curve with one vertex at the boundary point nearest its start.
         let vid = self.vertices.len();
         let n = fit.normal.into_inner();
@@ -1729,6 +1742,34 @@ pub fn fit_hole(
     boundary: &[Point3<f64>],
     params: &BrepParams,
 ) -> Option<HoleFit> {
+    fit_hole_along_rays(loop_pixels, boundary, &[], &[], params)
+}
+
+/// Largest cosine between a rim point's outward radial direction and the in-plane part of
+/// its viewing ray for the point to be used by [`fit_hole_along_rays`]: beyond it the hole's
+/// wall is seen just past the rim (module docs, step 8).
+pub const HOLE_WALL_FACING_MAX_COS: f64 = 0.25;
+
+/// [`fit_hole`] knowing the unit viewing ray of each boundary point (`rays[i]` for
+/// `boundary[i]`; empty or zero = unknown) and whether the pixel outside it belongs to
+/// another surface (`against_surface[i]`): when the rays cross the plane obliquely (more
+/// than 5 degrees off its normal), the circle is refitted without the rim points where the
+/// hole's wall faces the sensor (outward radial direction `e` with
+/// `e . d_t > HOLE_WALL_FACING_MAX_COS`, `d_t` the ray's unit in-plane direction) and the
+/// pixel outside is not another surface. There the wall is seen continuing from the rim a
+/// fraction of a millimetre below the plane; when it is too sparse (grazing) to be segmented
+/// as its own surface, its first pixels are labelled as the plane, so the rim lies inside
+/// the true circle (the radius comes out short and the centre moves toward the eye). Where
+/// the wall is its own region the boundary is the segmentation's decision surface and kept;
+/// on the rest of the rim the boundary is a jump and kept. The six steps' tests run on the
+/// points used.
+pub fn fit_hole_along_rays(
+    loop_pixels: &[Point3<f64>],
+    boundary: &[Point3<f64>],
+    rays: &[Vector3<f64>],
+    against_surface: &[bool],
+    params: &BrepParams,
+) -> Option<HoleFit> {
     if boundary.len() < params.hole_min_points.max(3) {
         return None;
     }
@@ -1745,7 +1786,37 @@ pub fn fit_hole(
         .map(|p| Vector2::new((p - g).dot(&e1), (p - g).dot(&e2)))
         .collect();
     // 4. Circle fit, algebraic then geometric.
-    let (c, r) = fit_circle_2d(&xy)?;
+    let (mut c, mut r) = fit_circle_2d(&xy)?;
+    // The arc where the wall faces away from the sensor (oblique views).
+    let mut xy = xy;
+    if rays.len() == boundary.len() && against_surface.len() == boundary.len() {
+        let dt: Vec<Vector2<f64>> = rays
+            .iter()
+            .map(|d| Vector2::new(d.dot(&e1), d.dot(&e2)))
+            .collect();
+        let mean = dt.iter().sum::<Vector2<f64>>() / dt.len().max(1) as f64;
+        if mean.norm() > 5f64.to_radians().sin() {
+            let keep: Vec<Vector2<f64>> = xy
+                .iter()
+                .zip(&dt)
+                .zip(against_surface)
+                .filter(|((p, d), &against)| {
+                    let (e, dn) = (*p - c, d.norm());
+                    let en = e.norm();
+                    against
+                        || !(en > 0.0 && dn > 0.0)
+                        || e.dot(d) / (en * dn) <= HOLE_WALL_FACING_MAX_COS
+                })
+                .map(|((p, _), _)| *p)
+                .collect();
+            if keep.len() >= (params.hole_min_points / 2).max(12) {
+                if let Some((c2, r2)) = fit_circle_2d(&keep) {
+                    (c, r) = (c2, r2);
+                    xy = keep;
+                }
+            }
+        }
+    }
     // 5. Sample radii.
     let res: Vec<f64> = xy.iter().map(|p| (p - c).norm() - r).collect();
     let rms = (res.iter().map(|x| x * x).sum::<f64>() / res.len() as f64).sqrt();
@@ -1765,7 +1836,7 @@ pub fn fit_hole(
         fit_rms_m: rms,
         plane_rms_m: plane_rms,
         runs_z: z,
-        points: boundary.len(),
+        points: xy.len(),
     })
 }
 

@@ -76,6 +76,8 @@ struct HoleRow {
     median_signed_mm: f64,
     max_err_mm: f64,
     median_centre_mm: f64,
+    /// Signed centre offset toward the side the eye leans to (the near rim).
+    median_centre_toward_eye_mm: f64,
 }
 
 /// The hole plate seen with its normal tilted by `tilt_deg` from the view direction (about
@@ -119,6 +121,7 @@ fn measure_holes(tilt_deg: f64, azimuth_deg: f64, seed: u64) -> HoleRow {
     let mut errs = Vec::new();
     let mut signed = Vec::new();
     let mut centre_errs = Vec::new();
+    let mut lean_off = Vec::new();
     for hole in &brep.holes {
         let c = world_from_sensor * hole.center;
         let (best, d) = centres
@@ -126,13 +129,13 @@ fn measure_holes(tilt_deg: f64, azimuth_deg: f64, seed: u64) -> HoleRow {
             .map(|t| (t, ((c.x - t[0]).powi(2) + (c.y - t[1]).powi(2)).sqrt()))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .unwrap();
-        let _ = best;
         if d > 3e-3 || (c.z - height).abs() > 3e-3 {
             continue;
         }
         errs.push((hole.radius - 0.0075).abs() * 1e3);
         signed.push((hole.radius - 0.0075) * 1e3);
         centre_errs.push(d * 1e3);
+        lean_off.push(((c.x - best[0]) * lean.x + (c.y - best[1]) * lean.y) * 1e3);
     }
     let max = errs.iter().copied().fold(0.0, f64::max);
     HoleRow {
@@ -142,6 +145,7 @@ fn measure_holes(tilt_deg: f64, azimuth_deg: f64, seed: u64) -> HoleRow {
         median_signed_mm: median(&mut signed),
         max_err_mm: max,
         median_centre_mm: median(&mut centre_errs),
+        median_centre_toward_eye_mm: median(&mut lean_off),
     }
 }
 
@@ -154,23 +158,24 @@ fn hole_radii_over_viewpoints() {
             rows.push((az, measure_holes(t, az, 11 + (3 * k + j) as u64)));
         }
     }
-    println!("az_deg tilt_deg holes_found median_|err|_mm median_signed_mm max_|err|_mm median_centre_mm");
+    println!("az_deg tilt_deg holes_found median_|err|_mm median_signed_mm max_|err|_mm median_centre_mm toward_eye_mm");
     for (az, r) in &rows {
         println!(
-            "{:>6.0} {:>8.0} {:>11} {:>15.3} {:>16.3} {:>12.3} {:>16.3}",
+            "{:>6.0} {:>8.0} {:>11} {:>15.3} {:>16.3} {:>12.3} {:>16.3} {:>12.3}",
             az,
             r.tilt_deg,
             r.found,
             r.median_err_mm,
             r.median_signed_mm,
             r.max_err_mm,
-            r.median_centre_mm
+            r.median_centre_mm,
+            r.median_centre_toward_eye_mm
         );
     }
     for (az, r) in &rows {
         assert!(
-            r.found >= 12,
-            "tilt {} az {az}: {} of 15 holes modelled as circles (want >= 12; measured 12-15)",
+            r.found >= 14,
+            "tilt {} az {az}: {} of 15 holes modelled as circles (want >= 14; measured 14-15)",
             r.tilt_deg,
             r.found
         );
