@@ -1,6 +1,35 @@
 //! Issue 4, "Geometric accuracy" (seed 003, Tables 1 and 2 and Figs. 13-15), measured over
-//! several viewpoints at ABW-like noise (0.5 mm Gaussian, grazing dropouts 60-80 degrees),
-//! `tau = 1 mm`, orthographic sensors sampling at 1 mm (the seed's X-Y sampling).
+//! several viewpoints at ABW-like noise (0.5 mm Gaussian along the rays, grazing dropouts
+//! 60-80 degrees), `tau = 1 mm`, sensors sampling at 1 mm (the seed's X-Y sampling).
+//! Targets: hole radii within 0.3 mm median, cylinder radii within 0.2 mm, plane angles
+//! within 0.2 degrees. Run with `--nocapture` for the tables.
+//!
+//! Holes (`hole_radii_over_viewpoints`): the seed's Fig. 13 plate (15 holes of 7.5 mm on a
+//! 40 mm grid, 10 mm thick) tilted 0/20/35/50 degrees about three in-plane axes
+//! (orthographic) and one (pinhole, 1 mm pixels at 0.5 m). Measured median |radius error|
+//! per view (mm), before -> after leaving out the wall-facing rim where the wall is not its
+//! own surface (`fit_hole_along_rays`), same segmentation:
+//! ```text
+//! tilt  ortho az0      ortho az30     ortho az90     pinhole az30
+//!  0    0.015          0.016          0.016          0.025 -> 0.033
+//! 20    0.071 -> 0.065 0.093 -> 0.062 0.113 -> 0.041 0.120 -> 0.050
+//! 35    0.074 -> 0.056 0.108 -> 0.090 0.149 -> 0.089 0.123 -> 0.099
+//! 50    0.132 -> 0.129 0.121 -> 0.121 0.091 -> 0.091 0.069 -> 0.069
+//! ```
+//! (holes found 13-15 -> 14-15 of 15; at 20 degrees the centres sat 0.13-0.17 mm toward the
+//! eye, now 0.03-0.05 mm.) Worst single hole 0.46 mm.
+//!
+//! Cylinders and planes (`cylinder_radii_and_plane_angles_over_viewpoints`): stepped shaft,
+//! cylinder, block, L-bracket and the ABC plate from azimuths 30/150/270 at elevations
+//! 30/60 (orthographic, 1 mm), B-rep surfaces matched to the ground-truth surface of >= 80 %
+//! of their pixels (>= 300 px). Medians |error| at the start of this work -> now:
+//! cylinder radius 0.057 mm (17 of 21 specialised) -> 0.045 mm (20 of 20), max 0.31 mm
+//! (small regions seen beyond 60 degrees); plane-plane angle 0.043 (mean 0.29, max 1.50)
+//! -> 0.037 (mean 0.09, max 0.54) degrees, the largest planes (>= 1000 px) max 0.11
+//! degrees; plane-axis 0.059 -> 0.036 degrees. The worst plane pairs involve the 8 mm edge
+//! strips of the L-bracket (~400 px): fitted along the rays their normals err 0.25-0.55
+//! degrees, about the noise floor of 0.5 mm on a 4-8 px wide strip (they were 1.5 degrees,
+//! the total-least-squares bias under range noise).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use marr_segment::brep::{build_brep, Brep, BrepParams};
@@ -83,7 +112,7 @@ struct HoleRow {
 /// The hole plate seen with its normal tilted by `tilt_deg` from the view direction (about
 /// an axis turned 30 degrees from the plate's x axis, so that no row of holes lines up with
 /// the pixel grid), 1 mm sensor sampling.
-fn measure_holes(tilt_deg: f64, azimuth_deg: f64, seed: u64) -> HoleRow {
+fn measure_holes(tilt_deg: f64, azimuth_deg: f64, pinhole: bool, seed: u64) -> HoleRow {
     let (mesh, centres, height) = hole_plate();
     let t = tilt_deg.to_radians();
     let az = azimuth_deg.to_radians();
@@ -100,13 +129,27 @@ fn measure_holes(tilt_deg: f64, azimuth_deg: f64, seed: u64) -> HoleRow {
     };
     let world_from_sensor = look_at(&eye, &target, &up);
     let (w, h) = (250usize, 200usize);
-    let sensor = SimSensor::Orthographic {
-        x0: -(w as f64) * 0.5e-3 + 0.37e-3,
-        y0: -(h as f64) * 0.5e-3 + 0.21e-3,
-        dx: 1e-3,
-        dy: 1e-3,
-        width: w,
-        height: h,
+    let sensor = if pinhole {
+        // 1 mm pixels at the plate's centre, 0.5 m away; rays up to 14 degrees off axis.
+        SimSensor::Pinhole {
+            intrinsics: marr_geom::PinholeIntrinsics {
+                fx: 500.0,
+                fy: 500.0,
+                cx: 0.5 * (w as f64 - 1.0) + 0.37,
+                cy: 0.5 * (h as f64 - 1.0) + 0.21,
+            },
+            width: w,
+            height: h,
+        }
+    } else {
+        SimSensor::Orthographic {
+            x0: -(w as f64) * 0.5e-3 + 0.37e-3,
+            y0: -(h as f64) * 0.5e-3 + 0.21e-3,
+            dx: 1e-3,
+            dy: 1e-3,
+            width: w,
+            height: h,
+        }
     };
     let (_, _, brep) = scan_brep(&mesh, &sensor, &world_from_sensor, seed);
     eprintln!(
@@ -155,13 +198,20 @@ fn hole_radii_over_viewpoints() {
     let mut rows = Vec::new();
     for (k, &t) in [0.0, 20.0, 35.0, 50.0].iter().enumerate() {
         for (j, &az) in [1e-7, 30.0, 90.0].iter().enumerate() {
-            rows.push((az, measure_holes(t, az, 11 + (3 * k + j) as u64)));
+            rows.push((
+                format!("ortho az {az:.0}"),
+                measure_holes(t, az, false, 11 + (3 * k + j) as u64),
+            ));
         }
+        rows.push((
+            "pinhole az 30".to_string(),
+            measure_holes(t, 30.0, true, 31 + k as u64),
+        ));
     }
-    println!("az_deg tilt_deg holes_found median_|err|_mm median_signed_mm max_|err|_mm median_centre_mm toward_eye_mm");
+    println!("view           tilt_deg holes_found median_|err|_mm median_signed_mm max_|err|_mm median_centre_mm toward_eye_mm");
     for (az, r) in &rows {
         println!(
-            "{:>6.0} {:>8.0} {:>11} {:>15.3} {:>16.3} {:>12.3} {:>16.3} {:>12.3}",
+            "{:<14} {:>8.0} {:>11} {:>15.3} {:>16.3} {:>12.3} {:>16.3} {:>12.3}",
             az,
             r.tilt_deg,
             r.found,
@@ -175,19 +225,19 @@ fn hole_radii_over_viewpoints() {
     for (az, r) in &rows {
         assert!(
             r.found >= 14,
-            "tilt {} az {az}: {} of 15 holes modelled as circles (want >= 14; measured 14-15)",
+            "tilt {} {az}: {} of 15 holes modelled as circles (want >= 14; measured 14-15)",
             r.tilt_deg,
             r.found
         );
         assert!(
             r.median_err_mm < 0.3,
-            "tilt {} az {az}: median hole radius error {:.3} mm (issue 4 target 0.3 mm)",
+            "tilt {} {az}: median hole radius error {:.3} mm (issue 4 target 0.3 mm)",
             r.tilt_deg,
             r.median_err_mm
         );
         assert!(
             r.median_centre_mm < 0.5,
-            "tilt {} az {az}: median hole centre error {:.3} mm (tolerance 0.5 mm)",
+            "tilt {} {az}: median hole centre error {:.3} mm (tolerance 0.5 mm)",
             r.tilt_deg,
             r.median_centre_mm
         );
