@@ -85,7 +85,8 @@ pub struct JointParams {
     /// rims of both scans, where range data are grazing: on the Stanford bunny the pairs
     /// below 10 % (bun000-top2, bun090-bun315, bun180-chin, chin-ear_back, ...) fit
     /// `bun.conf` with 0.23-0.44 mm RMS against 0.12-0.17 mm for the others, and their
-    /// pairwise optima lie 0.3-0.7 degrees from it.
+    /// pairwise optima lie 0.3-0.7 degrees from it. Weaker pairs are still used where they
+    /// are the only ones joining the views into one connected set.
     pub min_overlap_fraction: f64,
     /// A fixed Tukey scale (metres) instead of 4.685 times the MAD of the current residuals
     /// (default `None`).
@@ -681,10 +682,55 @@ impl JointProblem<'_> {
             .collect()
     }
 
-    /// Whether an ordered pair with `links` links is used.
-    fn usable(&self, i: usize, j: usize, links: usize) -> bool {
-        let smaller = self.jv[i].sample.len().min(self.jv[j].sample.len()) as f64;
-        links >= self.params.min_pairs && links as f64 >= self.params.min_overlap_fraction * smaller
+    /// Which ordered pairs of `groups` are used: those with at least
+    /// [`JointParams::min_pairs`] links and [`JointParams::min_overlap_fraction`] of the
+    /// smaller view's samples, plus, where those leave the views in several connected
+    /// components, the largest weaker pairs (still `min_pairs`) that join them (Kruskal), so
+    /// that a sparse set of views is never cut apart by the overlap fraction.
+    fn select(&self, groups: &[((usize, usize), Vec<Link>)]) -> Vec<bool> {
+        let n = self.jv.len();
+        let strong = |i: usize, j: usize, m: usize| {
+            let smaller = self.jv[i].sample.len().min(self.jv[j].sample.len()) as f64;
+            m >= self.params.min_pairs && m as f64 >= self.params.min_overlap_fraction * smaller
+        };
+        let mut keep: Vec<bool> = groups
+            .iter()
+            .map(|((i, j), l)| strong(*i, *j, l.len()))
+            .collect();
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn root(parent: &mut [usize], mut a: usize) -> usize {
+            while parent[a] != a {
+                parent[a] = parent[parent[a]];
+                a = parent[a];
+            }
+            a
+        }
+        for (((i, j), _), &k) in groups.iter().zip(&keep) {
+            if k {
+                let (a, b) = (root(&mut parent, *i), root(&mut parent, *j));
+                parent[a] = b;
+            }
+        }
+        let mut weak: Vec<usize> = (0..groups.len())
+            .filter(|&g| !keep[g] && groups[g].1.len() >= self.params.min_pairs)
+            .collect();
+        weak.sort_by_key(|&g| std::cmp::Reverse(groups[g].1.len()));
+        for g in weak {
+            let (i, j) = groups[g].0;
+            let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+            if a != b {
+                parent[a] = b;
+                // Both directions of the joining pair.
+                for (h, ((x, y), l)) in groups.iter().enumerate() {
+                    if ((*x, *y) == (i, j) || (*x, *y) == (j, i))
+                        && l.len() >= self.params.min_pairs
+                    {
+                        keep[h] = true;
+                    }
+                }
+            }
+        }
+        keep
     }
 
     /// World-frame residual normal of a link at `poses`.
@@ -759,13 +805,11 @@ fn evaluate_prepared(
     tukey_c: Option<f64>,
 ) -> JointEvaluation {
     let groups = prob.links(poses);
+    let keep = prob.select(&groups);
     let mut resid = Vec::new();
     let mut weights = Vec::new();
     let mut pairs = Vec::new();
-    for ((i, j), links) in &groups {
-        if !prob.usable(*i, *j, links.len()) {
-            continue;
-        }
+    for (((i, j), links), _) in groups.iter().zip(&keep).filter(|(_, k)| **k) {
         let mut ss = 0.0;
         for l in links {
             let r = prob
@@ -867,9 +911,11 @@ pub fn joint_refine(
     for _ in 0..params.max_iterations {
         iterations += 1;
         let groups = prob.links(poses);
+        let keep = prob.select(&groups);
         let groups: Vec<_> = groups
             .into_iter()
-            .filter(|((i, j), l)| prob.usable(*i, *j, l.len()))
+            .zip(keep)
+            .filter_map(|(g, k)| k.then_some(g))
             .collect();
         overlaps = groups.iter().map(|((i, j), l)| (*i, *j, l.len())).collect();
         // Per-pair robust scales (for inverse-variance pair weights).
@@ -997,4 +1043,102 @@ pub fn joint_refine(
         overlaps,
         converged,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A patch `x0..x1` by `0..0.1` m of the bumpy surface
+    /// `z = 0.005 sin(150 x) cos(100 y)` (1 mm grid), analytic normals up, sensor 1 m above.
+    fn patch(x0: f64, x1: f64) -> PointCloud {
+        let (mut pts, mut nrm) = (Vec::new(), Vec::new());
+        let steps = ((x1 - x0) / 0.001).round() as usize;
+        for a in 0..=steps {
+            for b in 0..=100 {
+                let (x, y) = (x0 + a as f64 * 0.001, b as f64 * 0.001);
+                let z = 0.005 * (150.0 * x).sin() * (100.0 * y).cos();
+                let zx = 0.75 * (150.0 * x).cos() * (100.0 * y).cos();
+                let zy = -0.5 * (150.0 * x).sin() * (100.0 * y).sin();
+                pts.push(Point3::new(x, y, z));
+                nrm.push(Vector3::new(-zx, -zy, 1.0).normalize());
+            }
+        }
+        let mut c = PointCloud::from_points(pts);
+        c.normals = Some(nrm);
+        c.viewpoint = Some(Isometry3::translation(0.05, 0.05, 1.0));
+        c
+    }
+
+    #[test]
+    fn weak_only_overlap_is_kept_for_connectivity_and_recovers_the_pose() {
+        // 0.1 m and 0.098 m patches sharing an 8 mm strip: below the 10 % overlap fraction.
+        let views = vec![patch(0.0, 0.1), patch(0.092, 0.19)];
+        let truth = Isometry3::identity();
+        let start = Isometry3::new(
+            Vector3::new(0.0004, -0.0003, 0.0002),
+            Vector3::new(0.004, -0.006, 0.005),
+        );
+        let mut poses = vec![truth, start];
+        let params = JointParams::default();
+        let r = joint_refine(&views, &mut poses, &params).unwrap();
+        assert!(!r.overlaps.is_empty(), "the weak pair joins the two views");
+        let (a, d) = marr_geom::transform::pose_difference(&poses[1], &truth);
+        // Measured 0.012 deg / 0.026 mm (a 1 mm grid on bumps of 0.1 mm^-1 curvature).
+        assert!(
+            a.to_degrees() < 0.03 && d < 5e-5,
+            "recovered within {:.4} deg / {:.4} mm, bound 0.03 deg / 0.05 mm ({r:?})",
+            a.to_degrees(),
+            d * 1e3
+        );
+        // At the truth only the curvature offset of the voxel-centroid samples remains
+        // (measured 0.015 mm).
+        let e = evaluate_joint(&views, &[truth, truth], &params).unwrap();
+        assert!(
+            e.rmse_m < 3e-5 && e.pairs.len() == 2,
+            "rms at the truth {} m, bound 0.03 mm, pairs {:?}",
+            e.rmse_m,
+            e.pairs
+        );
+    }
+
+    #[test]
+    fn bad_inputs_are_reported() {
+        let views = vec![patch(0.0, 0.05), patch(0.03, 0.08)];
+        let id = Isometry3::identity();
+        let p = JointParams::default();
+        assert!(evaluate_joint(&views, &[id], &p).is_err(), "pose count");
+        assert!(joint_refine(&views, &mut [id], &p).is_err(), "pose count");
+        for bad in [
+            JointParams {
+                max_iterations: 0,
+                ..p
+            },
+            JointParams {
+                min_overlap_fraction: f64::NAN,
+                ..p
+            },
+            JointParams {
+                fixed_tukey_c_m: Some(0.0),
+                ..p
+            },
+            JointParams {
+                sample_voxel_m: -1.0,
+                ..p
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+            assert!(
+                joint_refine(&views, &mut [id, id], &bad).is_err(),
+                "{bad:?}"
+            );
+        }
+        // Views far apart: nothing overlaps, the poses are left alone and not converged.
+        let far = Isometry3::translation(1.0, 0.0, 0.0);
+        let mut poses = [id, far];
+        let r = joint_refine(&views, &mut poses, &p).unwrap();
+        assert!(!r.converged && r.overlaps.is_empty(), "{r:?}");
+        assert_eq!(poses[1], far);
+    }
 }
