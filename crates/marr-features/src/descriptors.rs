@@ -152,6 +152,18 @@ pub fn pair_features(
     p2: &Point3<f64>,
     n2: &Vector3<f64>,
 ) -> Option<[f64; 3]> {
+    let [y, x, alpha, phi] = pair_values(p1, n1, p2, n2)?;
+    Some([y.atan2(x), alpha, phi])
+}
+
+/// [`pair_features`] before the arc tangent: `[w · m, u · m, alpha, phi]`.
+#[inline]
+fn pair_values(
+    p1: &Point3<f64>,
+    n1: &Vector3<f64>,
+    p2: &Point3<f64>,
+    n2: &Vector3<f64>,
+) -> Option<[f64; 4]> {
     let mut d = p2 - p1;
     let len = d.norm();
     if len == 0.0 {
@@ -174,8 +186,57 @@ pub fn pair_features(
     let v = v / vn;
     let w = u.cross(&v);
     let alpha = v.dot(m);
-    let theta = w.dot(m).atan2(u.dot(m));
-    Some([theta, alpha, phi])
+    Some([w.dot(m), u.dot(m), alpha, phi])
+}
+
+/// `bin(y.atan2(x), -PI, 2 PI)` without the libm call in all but rare cases.
+///
+/// `atan(t)` for `t = min / max` of `|x|, |y|` is reduced to `|z| <= tan(pi / 12)` (by
+/// `atan t = pi/6 + atan((t sqrt3 - 1) / (t + sqrt3))`) and summed as its Taylor series to
+/// `z^15` (truncation below `z^17 / 17 < 1.2e-11`), then unfolded into `[-pi, pi]`. When the
+/// bin coordinate `11 (theta + pi) / (2 pi)` lands within 1e-9 of a bin edge (the
+/// approximation errs by < 1e-10 there), or `x` or `y` is zero (signed zeros decide
+/// `atan2`) or not finite, the libm path decides, so the bin is always the one of `atan2`
+/// (test `theta_bin_equals_atan2_bin`).
+#[inline]
+fn theta_bin(y: f64, x: f64) -> usize {
+    use std::f64::consts::FRAC_PI_2;
+    const SQRT3: f64 = 1.732_050_807_568_877_2;
+    const TAN_PI_12: f64 = 0.267_949_192_431_122_7;
+    let (ax, ay) = (x.abs(), y.abs());
+    if x == 0.0 || y == 0.0 || !(ax.is_finite() && ay.is_finite()) {
+        return bin(y.atan2(x), -PI, 2.0 * PI);
+    }
+    let swap = ay > ax;
+    let t = if swap { ax / ay } else { ay / ax };
+    let (z, base) = if t > TAN_PI_12 {
+        ((t * SQRT3 - 1.0) / (t + SQRT3), PI / 6.0)
+    } else {
+        (t, 0.0)
+    };
+    let z2 = z * z;
+    let series = z
+        * (1.0
+            + z2 * (-1.0 / 3.0
+                + z2 * (1.0 / 5.0
+                    + z2 * (-1.0 / 7.0
+                        + z2 * (1.0 / 9.0 + z2 * (-1.0 / 11.0 + z2 * (1.0 / 13.0 - z2 / 15.0)))))));
+    let mut a = base + series;
+    if swap {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        a = -a;
+    }
+    let c = SUB_BINS as f64 * (a + PI) / (2.0 * PI);
+    if (c - c.round()).abs() < 1e-9 {
+        return bin(y.atan2(x), -PI, 2.0 * PI);
+    }
+    // c is at least 1e-9 inside (-1e-9, 11 + 1e-9) and off every edge.
+    (c as usize).min(SUB_BINS - 1)
 }
 
 /// Bin of `value` among 11 equal bins over `[lo, lo + span]`, clamped. For positive `x`
@@ -452,10 +513,20 @@ pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<FpfhResul
                 let incr = 100.0 / nb.len() as f64;
                 for &(q, _) in nb {
                     let q = q as usize;
-                    let f = pair_features(&pts[i], &nrm[i], &pts[q], &nrm[q]).unwrap_or([0.0; 3]);
-                    h[bin(f[0], -PI, 2.0 * PI)] += incr;
-                    h[SUB_BINS + bin(f[1], -1.0, 2.0)] += incr;
-                    h[2 * SUB_BINS + bin(f[2], -1.0, 2.0)] += incr;
+                    // Degenerate pairs count as zeros (Open3D).
+                    let b = match pair_values(&pts[i], &nrm[i], &pts[q], &nrm[q]) {
+                        Some([y, x, alpha, phi]) => {
+                            [theta_bin(y, x), bin(alpha, -1.0, 2.0), bin(phi, -1.0, 2.0)]
+                        }
+                        None => [
+                            bin(0.0, -PI, 2.0 * PI),
+                            bin(0.0, -1.0, 2.0),
+                            bin(0.0, -1.0, 2.0),
+                        ],
+                    };
+                    h[b[0]] += incr;
+                    h[SUB_BINS + b[1]] += incr;
+                    h[2 * SUB_BINS + b[2]] += incr;
                 }
             }
         });
@@ -609,6 +680,53 @@ mod tests {
                     assert_eq!(x, y, "{hood:?}: neighbours of point {}", start + j);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn theta_bin_equals_atan2_bin() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let check = |y: f64, x: f64| {
+            assert_eq!(
+                theta_bin(y, x),
+                bin(y.atan2(x), -PI, 2.0 * PI),
+                "atan2({y:e}, {x:e})"
+            );
+        };
+        for _ in 0..200_000 {
+            let (y, x) = (rnd(), rnd());
+            check(y, x);
+            check(y * 1e-200, x * 1e-200);
+        }
+        // On and next to every bin edge, and the special values.
+        for k in 0..=SUB_BINS {
+            let edge = -PI + 2.0 * PI * k as f64 / SUB_BINS as f64;
+            for e in [-1e-9, -1e-12, -1e-15, 0.0, 1e-15, 1e-12, 1e-9] {
+                let a = edge + e;
+                check(a.sin(), a.cos());
+                check(3.0 * a.sin(), 3.0 * a.cos());
+            }
+        }
+        for (y, x) in [
+            (0.0, 1.0),
+            (-0.0, 1.0),
+            (0.0, -1.0),
+            (-0.0, -1.0),
+            (0.0, 0.0),
+            (-0.0, -0.0),
+            (1.0, 0.0),
+            (-1.0, -0.0),
+            (f64::NAN, 1.0),
+            (1.0, f64::INFINITY),
+            (f64::INFINITY, -f64::INFINITY),
+        ] {
+            check(y, x);
         }
     }
 
