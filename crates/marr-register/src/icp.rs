@@ -33,6 +33,7 @@
 
 pub mod bench;
 mod estimate;
+mod grid;
 
 pub use estimate::{Pair, MIN_CONDITION};
 
@@ -45,6 +46,7 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Maximum re-estimations per iteration for the normal-compatibility test (the seed reports
 /// "only two or three ICP passes are necessary at each iteration").
@@ -392,12 +394,72 @@ impl IcpResult {
     }
 }
 
-/// A k-d tree over `f32` copies of the finite target points (half the memory traffic of
-/// `f64`; ~1e-8 m resolution at bunny scale), with the original index of each item. The
-/// match's distance is recomputed in `f64`.
+/// Closest-point search over a cloud target: dense grids sized by the correspondence gate
+/// ([`grid`]), built on first use for each gate and cached, with a k-d tree over `f32`
+/// copies of the finite target points (built on first use) for unbounded queries and for
+/// gates too small for a dense grid over the target's extent. Matches' distances are
+/// recomputed in `f64`.
 struct CloudIndex {
-    tree: kiddo::ImmutableKdTree<f32, 3>,
-    original: Vec<u32>,
+    /// Indices of the finite target points.
+    valid: Vec<u32>,
+    tree: std::sync::OnceLock<Option<kiddo::ImmutableKdTree<f32, 3>>>,
+    /// Grids by gate (bit pattern of the gate in metres), most recent last; `None` = the
+    /// dense grid was refused, use the tree.
+    grids: std::sync::Mutex<Vec<(u64, Arc<Option<grid::Grid>>)>>,
+}
+
+/// Most grids kept per target (one per distinct gate, e.g. the coarse-to-fine levels).
+const MAX_CACHED_GRIDS: usize = 6;
+
+/// Cell budget of a dense grid: `max(GRID_CELLS_PER_POINT * n, GRID_MIN_CELLS)`.
+const GRID_CELLS_PER_POINT: usize = 24;
+const GRID_MIN_CELLS: usize = 1 << 20;
+
+impl CloudIndex {
+    fn tree(&self, points: &[Point3<f64>]) -> Option<&kiddo::ImmutableKdTree<f32, 3>> {
+        self.tree
+            .get_or_init(|| {
+                let coords: Vec<[f32; 3]> = self
+                    .valid
+                    .iter()
+                    .map(|&i| {
+                        let p = &points[i as usize];
+                        [p.x as f32, p.y as f32, p.z as f32]
+                    })
+                    .collect();
+                kiddo::ImmutableKdTree::new_from_slice(&coords).ok()
+            })
+            .as_ref()
+    }
+
+    fn grid(&self, points: &[Point3<f64>], gate: f64) -> Arc<Option<grid::Grid>> {
+        let key = gate.to_bits();
+        let mut cache = self
+            .grids
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some((_, g)) = cache.iter().find(|(k, _)| *k == key) {
+            return Arc::clone(g);
+        }
+        let budget = (GRID_CELLS_PER_POINT * self.valid.len()).max(GRID_MIN_CELLS);
+        let g = Arc::new(grid::Grid::build_for_gate(
+            points,
+            &self.valid,
+            gate,
+            budget,
+        ));
+        if cache.len() >= MAX_CACHED_GRIDS {
+            cache.remove(0);
+        }
+        cache.push((key, Arc::clone(&g)));
+        g
+    }
+}
+
+/// What one `correspond` pass searches with (fetched once per pass, not per query).
+enum Searcher<'a> {
+    Grid(Arc<Option<grid::Grid>>, &'a CloudIndex),
+    Mesh(&'a MeshDistance),
 }
 
 enum Index {
@@ -438,28 +500,31 @@ impl IcpTarget {
     /// [`RegisterError::Geom`] for inconsistent attribute arrays or no finite point.
     pub fn from_cloud(cloud: &PointCloud) -> Result<Self, RegisterError> {
         cloud.validate()?;
-        let mut coords = Vec::with_capacity(cloud.len());
-        let mut original = Vec::with_capacity(cloud.len());
-        for (i, p) in cloud.points.iter().enumerate() {
-            if finite_point(p) && p.coords.iter().all(|v| v.abs() < 1e30) {
-                coords.push([p.x as f32, p.y as f32, p.z as f32]);
-                original.push(i as u32);
-            }
+        if cloud.len() > u32::MAX as usize {
+            return Err(RegisterError::InvalidParameter {
+                name: "target",
+                reason: format!("{} points exceed the 2^32 index limit", cloud.len()),
+            });
         }
-        if coords.is_empty() {
+        let valid: Vec<u32> = (0..cloud.len())
+            .filter(|&i| {
+                let p = &cloud.points[i];
+                finite_point(p) && p.coords.iter().all(|v| v.abs() < 1e30)
+            })
+            .map(|i| i as u32)
+            .collect();
+        if valid.is_empty() {
             return Err(RegisterError::NotEnoughPoints {
                 what: "ICP target (finite points)",
                 need: 1,
                 got: 0,
             });
         }
-        let tree = kiddo::ImmutableKdTree::new_from_slice(&coords).map_err(|e| {
-            RegisterError::InvalidParameter {
-                name: "target",
-                reason: format!("k-d tree build failed: {e:?}"),
-            }
-        })?;
-        let index = CloudIndex { tree, original };
+        let index = CloudIndex {
+            valid,
+            tree: std::sync::OnceLock::new(),
+            grids: std::sync::Mutex::new(Vec::new()),
+        };
         Ok(Self {
             index: Index::Cloud(index),
             points: cloud.points.clone(),
@@ -500,23 +565,17 @@ impl IcpTarget {
         max_distance_m: f64,
     ) -> Option<(Point3<f64>, Vector3<f64>, f64)> {
         match &self.index {
-            Index::Cloud(kd) => {
-                let r = kd
-                    .tree
+            Index::Cloud(ci) => {
+                if !finite_point(q) {
+                    return None;
+                }
+                let r = ci
+                    .tree(&self.points)?
                     .query(&[q.x as f32, q.y as f32, q.z as f32])
                     .nearest_one::<kiddo::SquaredEuclidean<f32>>()
                     .execute();
-                let i = *kd.original.get(r.item as usize)? as usize;
-                let p = *self.points.get(i)?;
-                let dist_sq = (p - q).norm_squared();
-                if dist_sq.is_nan() || dist_sq > max_distance_m * max_distance_m {
-                    return None;
-                }
-                let n = match &self.normals {
-                    Some(ns) => ns.get(i).copied().unwrap_or(NAN3),
-                    None => NAN3,
-                };
-                Some((p, n, dist_sq))
+                let i = *ci.valid.get(r.item as usize)?;
+                self.cloud_match(i, q, max_distance_m)
             }
             Index::Mesh(bvh) => bvh
                 .closest(q, max_distance_m)
@@ -524,6 +583,78 @@ impl IcpTarget {
         }
     }
 }
+
+impl IcpTarget {
+    /// The target point `i` as a match for `q` if within `gate` (`f64` distance).
+    fn cloud_match(
+        &self,
+        i: u32,
+        q: &Point3<f64>,
+        gate: f64,
+    ) -> Option<(Point3<f64>, Vector3<f64>, f64)> {
+        let i = i as usize;
+        let p = *self.points.get(i)?;
+        let dist_sq = (p - q).norm_squared();
+        if dist_sq.is_nan() || dist_sq > gate * gate {
+            return None;
+        }
+        let n = match &self.normals {
+            Some(ns) => ns.get(i).copied().unwrap_or(NAN3),
+            None => NAN3,
+        };
+        Some((p, n, dist_sq))
+    }
+
+    /// The search structure for queries bounded by `gate` (built on first use).
+    fn searcher(&self, gate: f64) -> Searcher<'_> {
+        match &self.index {
+            Index::Cloud(ci) => Searcher::Grid(ci.grid(&self.points, gate), ci),
+            Index::Mesh(bvh) => Searcher::Mesh(bvh),
+        }
+    }
+
+    /// Closest target point to `q` within `gate` through a [`Searcher`] for that gate,
+    /// warm-started by `hint` (a target point index, e.g. the previous match; [`NO_HINT`]
+    /// for none); also returns the index of the match (the next hint).
+    fn closest_with(
+        &self,
+        s: &Searcher<'_>,
+        q: &Point3<f64>,
+        gate: f64,
+        hint: u32,
+    ) -> Option<(TargetMatch, u32)> {
+        match s {
+            Searcher::Grid(g, ci) => match g.as_ref() {
+                Some(g) => {
+                    let i = g.nearest_within(q, gate, &self.points, hint)?;
+                    self.cloud_match(i, q, gate).map(|m| (m, i))
+                }
+                None => {
+                    if !finite_point(q) {
+                        return None;
+                    }
+                    let r = ci
+                        .tree(&self.points)?
+                        .query(&[q.x as f32, q.y as f32, q.z as f32])
+                        .nearest_one::<kiddo::SquaredEuclidean<f32>>()
+                        .execute();
+                    let i = *ci.valid.get(r.item as usize)?;
+                    self.cloud_match(i, q, gate).map(|m| (m, i))
+                }
+            },
+            Searcher::Mesh(bvh) => bvh
+                .closest(q, gate)
+                .map(|c| ((c.point, c.normal, c.dist_sq), NO_HINT)),
+        }
+    }
+}
+
+/// A closest-point answer: target point, target normal there (NaN when unknown), squared
+/// distance (m^2).
+type TargetMatch = (Point3<f64>, Vector3<f64>, f64);
+
+/// No warm-start hint for a closest-point query.
+const NO_HINT: u32 = u32::MAX;
 
 const NAN3: Vector3<f64> = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
 
@@ -623,6 +754,8 @@ fn median_of(v: &mut [f64]) -> f64 {
 #[derive(Clone, Copy)]
 struct Match {
     src: u32,
+    /// Target point index (the next query's warm start; [`NO_HINT`] for a mesh).
+    tgt: u32,
     p: Point3<f64>,
     q: Point3<f64>,
     n: Vector3<f64>,
@@ -635,20 +768,36 @@ fn correspond(
     pose: &Isometry3<f64>,
     target: &IcpTarget,
     gate: f64,
+    hints: &mut [u32],
 ) -> Vec<Match> {
-    idx.par_iter()
-        .with_min_len(512)
-        .filter_map(|&i| {
-            let p = pose * source[i];
-            target.closest(&p, gate).map(|(q, n, dist_sq)| Match {
-                src: i as u32,
-                p,
-                q,
-                n,
-                dist_sq,
+    let searcher = target.searcher(gate);
+    let matches: Vec<Match> = {
+        let hints = &*hints;
+        idx.par_iter()
+            .with_min_len(512)
+            .filter_map(|&i| {
+                let p = pose * source[i];
+                let hint = hints.get(i).copied().unwrap_or(NO_HINT);
+                target
+                    .closest_with(&searcher, &p, gate, hint)
+                    .map(|((q, n, dist_sq), tgt)| Match {
+                        src: i as u32,
+                        tgt,
+                        p,
+                        q,
+                        n,
+                        dist_sq,
+                    })
             })
-        })
-        .collect()
+            .collect()
+    };
+    // A stale hint (a point that found no match) is still a valid candidate: keep it.
+    for m in &matches {
+        if let Some(h) = hints.get_mut(m.src as usize) {
+            *h = m.tgt;
+        }
+    }
+    matches
 }
 
 /// Registers `source` onto `target` by ICP, starting from `init` (`target_from_source`).
@@ -715,7 +864,7 @@ pub fn register_icp(
         }
         _ => {}
     }
-    let mut finite: Vec<usize> = (0..source.len())
+    let finite: Vec<usize> = (0..source.len())
         .filter(|&i| finite_point(&source.points[i]))
         .collect();
     if finite.is_empty() {
@@ -741,6 +890,10 @@ pub fn register_icp(
     let mut history = Vec::new();
     let mut stop = StopReason::MaxIterations;
     let use_plane = !matches!(params.method, IcpMethod::PointToPoint);
+    // Per source point, its last match on the target: the next query's warm start.
+    let mut hints = vec![NO_HINT; source.len()];
+    // (pairs, sum of squared distances) within the final gate at `pose`, when known.
+    let mut at_pose: Option<(usize, f64)> = None;
     'levels: for (li, level) in levels.iter().enumerate() {
         let mut idx = voxel_select(&source.points, &finite, level.voxel_m);
         if let Some(m) = params.max_source_points {
@@ -756,7 +909,15 @@ pub fn register_icp(
         let mut growing = 0usize;
         stop = StopReason::MaxIterations;
         for _ in 0..level.max_iterations {
-            let mut matches = correspond(&source.points, &idx, &pose, target, gate);
+            let mut matches = correspond(&source.points, &idx, &pose, target, gate, &mut hints);
+            // At the last level over every finite point, these are the final measurement's
+            // pairs for as long as the pose does not move.
+            at_pose = (li + 1 == levels.len() && idx.len() == n_finite).then(|| {
+                (
+                    matches.len(),
+                    matches.iter().map(|m| m.dist_sq).sum::<f64>(),
+                )
+            });
             if use_plane {
                 matches.retain(|m| m.n.iter().all(|v| v.is_finite()));
             }
@@ -846,6 +1007,7 @@ pub fn register_icp(
                 pairs = weigh(&matches, params, use_plane).0;
             }
             pose = delta * pose;
+            at_pose = None;
             let small = delta.rotation.angle() < params.min_increment_rotation_rad
                 && delta.translation.vector.norm() < params.min_increment_translation_m;
             history.push(IterationStats {
@@ -869,20 +1031,32 @@ pub fn register_icp(
         .map_or(params.max_correspondence_distance_m, |l| {
             l.max_correspondence_distance_m
         });
-    finite.shrink_to_fit();
-    let last = correspond(&source.points, &finite, &pose, target, final_gate);
-    let rmse_m = if last.is_empty() {
+    let (n_last, sum_sq) = match at_pose {
+        Some(v) => v,
+        None => {
+            let last = correspond(
+                &source.points,
+                &finite,
+                &pose,
+                target,
+                final_gate,
+                &mut hints,
+            );
+            (last.len(), last.iter().map(|m| m.dist_sq).sum::<f64>())
+        }
+    };
+    let rmse_m = if n_last == 0 {
         f64::NAN
     } else {
-        (last.iter().map(|m| m.dist_sq).sum::<f64>() / last.len() as f64).sqrt()
+        (sum_sq / n_last as f64).sqrt()
     };
-    if stop == StopReason::Converged && last.len() < params.min_correspondences {
+    if stop == StopReason::Converged && n_last < params.min_correspondences {
         stop = StopReason::TooFewCorrespondences;
     }
     Ok(IcpResult {
         target_from_source: pose,
         rmse_m,
-        inlier_fraction: last.len() as f64 / n_finite as f64,
+        inlier_fraction: n_last as f64 / n_finite as f64,
         iterations: history.len(),
         stop_reason: stop,
         normal_test_applied: normal_cos.is_some(),
