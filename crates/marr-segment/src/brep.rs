@@ -57,7 +57,7 @@
 //!    `[hole_min_radius_m, hole_max_radius_m]`, and the Wald-Wolfowitz runs test on the
 //!    signs of `R_i - R` in boundary order (z above `hole_min_runs_z`: too few runs mean a
 //!    systematic, non-circular shape). Seen obliquely, the rim points where the hole's wall
-//!    faces the sensor and the pixel beyond is not another surface are left out of the fit
+//!    faces the sensor and the pixel beyond is not a curved surface are left out of the fit
 //!    ([`fit_hole_along_rays`]): there the first pixels of a wall too sparse to be segmented
 //!    are labelled as the plane and the rim lies inside the true circle.
 //!
@@ -1281,7 +1281,13 @@ impl Builder<'_> {
                 let v = 0.5 * (r0 + r1) as f64 - 0.5;
                 boundary.push(x);
                 rays.push(self.ray(u, v).map_or_else(Vector3::zeros, |(_, d)| d));
-                against.push(e.out_label != 0 && self.sid_of_label.contains_key(&e.out_label));
+                // The wall as a curved surface of its own: the boundary is the decision
+                // surface between the two (a plane fitted to a patch of the curved wall
+                // is not a wall model: it wins the rim's first pixels back from the wall).
+                against.push(
+                    self.surf(e.out_label)
+                        .is_some_and(|o| !matches!(o.surface, Specialised::Plane { .. })),
+                );
             }
         }
         let fit = fit_hole_along_rays(&inner, &boundary, &rays, &against, self.params)?;
@@ -1751,16 +1757,17 @@ pub fn fit_hole(
 pub const HOLE_WALL_FACING_MAX_COS: f64 = 0.25;
 
 /// [`fit_hole`] knowing the unit viewing ray of each boundary point (`rays[i]` for
-/// `boundary[i]`; empty or zero = unknown) and whether the pixel outside it belongs to
-/// another surface (`against_surface[i]`): when the rays cross the plane obliquely (more
+/// `boundary[i]`; empty or zero = unknown) and whether the pixel outside it belongs to a
+/// curved surface of its own, i.e. the wall (`against_surface[i]`): when the rays cross the plane obliquely (more
 /// than 5 degrees off its normal), the circle is refitted without the rim points where the
 /// hole's wall faces the sensor (outward radial direction `e` with
 /// `e . d_t > HOLE_WALL_FACING_MAX_COS`, `d_t` the ray's unit in-plane direction) and the
-/// pixel outside is not another surface. There the wall is seen continuing from the rim a
+/// pixel outside is not such a surface. There the wall is seen continuing from the rim a
 /// fraction of a millimetre below the plane; when it is too sparse (grazing) to be segmented
-/// as its own surface, its first pixels are labelled as the plane, so the rim lies inside
-/// the true circle (the radius comes out short and the centre moves toward the eye). Where
-/// the wall is its own region the boundary is the segmentation's decision surface and kept;
+/// as its own curved surface (grazing, or a few dozen pixels fitted by a plane), its first
+/// pixels are labelled as the plane, so the rim lies inside the true circle (the radius
+/// comes out short and the centre moves toward the eye). Where the wall is a curved region
+/// of its own the boundary is the segmentation's decision surface and kept;
 /// on the rest of the rim the boundary is a jump and kept. The six steps' tests run on the
 /// points used.
 pub fn fit_hole_along_rays(

@@ -19,17 +19,21 @@
 //! (holes found 13-15 -> 14-15 of 15; at 20 degrees the centres sat 0.13-0.17 mm toward the
 //! eye, now 0.03-0.05 mm.) Worst single hole 0.46 mm.
 //!
-//! Cylinders and planes (`cylinder_radii_and_plane_angles_over_viewpoints`): stepped shaft,
-//! cylinder, block, L-bracket and the ABC plate from azimuths 30/150/270 at elevations
-//! 30/60 (orthographic, 1 mm), B-rep surfaces matched to the ground-truth surface of >= 80 %
-//! of their pixels (>= 300 px). Medians |error| at the start of this work -> now:
-//! cylinder radius 0.057 mm (17 of 21 specialised) -> 0.045 mm (20 of 20), max 0.31 mm
-//! (small regions seen beyond 60 degrees); plane-plane angle 0.043 (mean 0.29, max 1.50)
-//! -> 0.037 (mean 0.09, max 0.54) degrees, the largest planes (>= 1000 px) max 0.11
-//! degrees; plane-axis 0.059 -> 0.036 degrees. The worst plane pairs involve the 8 mm edge
-//! strips of the L-bracket (~400 px): fitted along the rays their normals err 0.25-0.55
-//! degrees, about the noise floor of 0.5 mm on a 4-8 px wide strip (they were 1.5 degrees,
-//! the total-least-squares bias under range noise).
+//! Cylinders, planes and holes of the parts (`cylinder_radii_and_plane_angles_over_viewpoints`):
+//! block-holes, stepped shaft, cylinder, block, L-bracket and the ABC plate (0.5 mm pixels)
+//! from azimuths 30/150/270 at elevations 30/60 (orthographic, 1 mm), B-rep surfaces
+//! matched to the ground-truth surface of >= 80 % of their pixels (>= 300 px). Medians of
+//! |error|, "geometric" = the segmentation's plane / the unweighted refit of the same region,
+//! "now" = the B-rep's refit along the rays (start of this work in brackets, other
+//! segmentation): cylinder radius 0.068 -> 0.045 mm, max 0.31 mm, 20 of 20 specialised
+//! [0.057 mm, 17 of 21]; plane-plane angle 0.059 (mean 0.59, max 8.8) -> 0.029 (mean 0.09,
+//! max 0.67) degrees, planes >= 1000 px max 0.17 -> 0.11 degrees [0.043, max 1.5];
+//! plane-axis 0.059 -> 0.036 degrees; hole radii (holes >= 2 mm, 25 holes) median 0.133 mm,
+//! max 0.85 mm (block-holes' 30 mm deep holes seen at 60 degrees: -0.3 to -0.85 mm). The
+//! worst plane pairs involve 6.5-8 mm edge strips (~400 px): fitted along the rays their
+//! normals err 0.25-0.67 degrees, about the noise floor of 0.5 mm on a 4-8 px wide strip
+//! (the segmentation's planes err 1.5-8.8 degrees there: the total-least-squares bias under
+//! range noise and border pixels of the neighbouring face).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use marr_segment::brep::{build_brep, Brep, BrepParams};
@@ -251,6 +255,8 @@ struct GtPart {
     mesh: marr_geom::TriangleMesh,
     gt: Vec<Option<SurfaceKind>>,
     up: Vector3<f64>,
+    /// Pixel spacing (metres).
+    spacing: f64,
 }
 
 fn builtin(name: &str, resolution: Resolution) -> GtPart {
@@ -268,6 +274,7 @@ fn builtin(name: &str, resolution: Resolution) -> GtPart {
         mesh: part.mesh,
         gt,
         up: Vector3::z(),
+        spacing: 1e-3,
     }
 }
 
@@ -305,11 +312,14 @@ fn abc_gt_part() -> Option<GtPart> {
         mesh,
         gt,
         up: Vector3::y(),
+        // A 65 x 118 mm plate whose cylinders have radii of 0.9-5 mm: 0.5 mm pixels.
+        spacing: 0.5e-3,
     })
 }
 
 /// An orthographic view of `part` from azimuth / elevation (degrees, about `part.up`),
-/// 1 mm pixels, the image fitted to the projected bounding box (at most 200 px a side).
+/// `part.spacing` pixels, the image fitted to the projected bounding box (at most 260 px a
+/// side).
 fn view_of(part: &GtPart, azimuth_deg: f64, elevation_deg: f64) -> (Isometry3<f64>, SimSensor) {
     let bb = part.mesh.bounding_box().unwrap();
     let c = bb.center();
@@ -339,9 +349,9 @@ fn view_of(part: &GtPart, azimuth_deg: f64, elevation_deg: f64) -> (Isometry3<f6
         xr = (xr.0.min(x), xr.1.max(x));
         yr = (yr.0.min(y), yr.1.max(y));
     }
-    let s = 1e-3;
-    let wn = (((xr.1 - xr.0) / s).ceil() as usize + 6).min(200);
-    let hn = (((yr.1 - yr.0) / s).ceil() as usize + 6).min(200);
+    let s = part.spacing;
+    let wn = (((xr.1 - xr.0) / s).ceil() as usize + 6).min(260);
+    let hn = (((yr.1 - yr.0) / s).ceil() as usize + 6).min(260);
     let sensor = SimSensor::Orthographic {
         x0: 0.5 * (xr.0 + xr.1) - 0.5 * (wn as f64 - 1.0) * s + 0.31e-3,
         y0: 0.5 * (yr.0 + yr.1) - 0.5 * (hn as f64 - 1.0) * s + 0.17e-3,
@@ -480,6 +490,9 @@ struct ViewAccuracy {
     plane_pairs: Vec<Meas>,
     /// Acute angles between a plane normal and a cylinder axis (degrees).
     plane_axis: Vec<Meas>,
+    /// Hole radii (metres) against the ground-truth cylinder whose axis passes within 2 mm
+    /// of the hole's centre along its normal (`geometric` unused: NaN).
+    holes: Vec<Meas>,
 }
 
 fn measure_view(part: &GtPart, az: f64, el: f64, seed: u64, min_px: usize) -> ViewAccuracy {
@@ -488,6 +501,41 @@ fn measure_view(part: &GtPart, az: f64, el: f64, seed: u64, min_px: usize) -> Vi
     let m = match_surfaces(part, &scan, &partition, &brep, min_px);
     let mut out = ViewAccuracy::default();
     let nan = f64::NAN;
+    let sensor_from_world = scan.world_from_sensor.inverse();
+    for h in &brep.holes {
+        let best = part
+            .gt
+            .iter()
+            .enumerate()
+            .filter_map(
+                |(k, g)| match g.map(|g| g.transformed(&sensor_from_world)) {
+                    Some(SurfaceKind::Cylinder {
+                        axis_point,
+                        axis,
+                        radius,
+                        // Holes below the detector's smallest radius (2 mm) would be measured only
+                        // when overestimated: left out.
+                    }) if axis.dot(&h.normal).abs() > 0.98
+                        && radius >= BrepParams::default().hole_min_radius_m =>
+                    {
+                        let v = h.center - axis_point;
+                        let off = (v - axis.into_inner() * v.dot(&axis)).norm();
+                        (off < 2e-3).then_some((k + 1, radius, off))
+                    }
+                    _ => None,
+                },
+            )
+            .min_by(|a, b| a.2.total_cmp(&b.2));
+        if let Some((label, radius, _)) = best {
+            out.holes.push(Meas {
+                what: format!("hole at cylinder {label}"),
+                truth: radius,
+                got: h.radius,
+                geometric: nan,
+                px: h.points,
+            });
+        }
+    }
     for x in &m {
         if let SurfaceKind::Cylinder { radius, .. } = &x.gt {
             out.radii.push(Meas {
@@ -561,8 +609,8 @@ fn stats(v: &[f64]) -> (usize, f64, f64, f64) {
 }
 
 /// Every view of every part: `(part, az, el, measurement)` per kind.
-fn survey(parts: &[GtPart], min_px: usize) -> [Vec<(String, Meas)>; 3] {
-    let mut out: [Vec<(String, Meas)>; 3] = Default::default();
+fn survey(parts: &[GtPart], min_px: usize) -> [Vec<(String, Meas)>; 4] {
+    let mut out: [Vec<(String, Meas)>; 4] = Default::default();
     for part in parts {
         for (k, &(az, el)) in VIEWS.iter().enumerate() {
             let v = measure_view(part, az, el, 100 + k as u64, min_px);
@@ -570,12 +618,14 @@ fn survey(parts: &[GtPart], min_px: usize) -> [Vec<(String, Meas)>; 3] {
             out[0].extend(v.radii.into_iter().map(|m| (tag.clone(), m)));
             out[1].extend(v.plane_pairs.into_iter().map(|m| (tag.clone(), m)));
             out[2].extend(v.plane_axis.into_iter().map(|m| (tag.clone(), m)));
+            out[3].extend(v.holes.into_iter().map(|m| (tag.clone(), m)));
         }
     }
     for (kind, rows, scale, unit) in [
         ("cylinder radius", &out[0], 1e3, "mm"),
         ("plane-plane angle", &out[1], 1.0, "deg"),
         ("plane-axis angle", &out[2], 1.0, "deg"),
+        ("hole radius (px = rim points)", &out[3], 1e3, "mm"),
     ] {
         println!(
             "-- {kind} ({unit}): view, what, px, truth, geometric refit (err), along rays (err)"
@@ -616,6 +666,7 @@ fn errs(rows: &[(String, Meas)], scale: f64, min_px: usize) -> (Vec<f64>, Vec<f6
 fn cylinder_radii_and_plane_angles_over_viewpoints() {
     let fine = Resolution::ChordalTolerance(1e-5);
     let mut parts = vec![
+        builtin("block-holes", fine),
         builtin("stepped-shaft", fine),
         builtin("cylinder", fine),
         builtin("block", fine),
@@ -631,6 +682,7 @@ fn cylinder_radii_and_plane_angles_over_viewpoints() {
         ("plane-plane deg", 1, 1.0, 300),
         ("plane-plane deg, >=1000px", 1, 1.0, 1000),
         ("plane-axis deg", 2, 1.0, 300),
+        ("hole |dr| mm", 3, 1e3, 0),
     ] {
         let (before, after, unspec) = errs(&rows[k], scale, min_px);
         let (nb, mb, ab, xb) = stats(&before);
@@ -663,6 +715,12 @@ fn cylinder_radii_and_plane_angles_over_viewpoints() {
     assert!(
         n >= 10 && max < 0.2,
         "largest plane error {max:.3} deg over {n} pairs of planes >= 1000 px (target 0.2)"
+    );
+    let (_, hr, _) = errs(&rows[3], 1e3, 0);
+    let (n, med, _, _) = stats(&hr);
+    assert!(
+        n >= 15 && med < 0.3,
+        "median hole radius error {med:.3} mm over {n} holes of the parts (target 0.3 mm)"
     );
     let (_, pa, _) = errs(&rows[2], 1.0, 300);
     let (n, med, _, _) = stats(&pa);
