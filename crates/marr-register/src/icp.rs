@@ -614,19 +614,20 @@ impl IcpTarget {
     }
 
     /// Closest target point to `q` within `gate` through a [`Searcher`] for that gate,
-    /// warm-started by `hint` (a target point index, e.g. the previous match; [`NO_HINT`]
-    /// for none); also returns the index of the match (the next hint).
+    /// warm-started by `hints` (target point indices, e.g. the previous matches of this
+    /// and of the previous source point; [`NO_HINT`] for none); also returns the index of
+    /// the match (the next hint).
     fn closest_with(
         &self,
         s: &Searcher<'_>,
         q: &Point3<f64>,
         gate: f64,
-        hint: u32,
+        hints: [u32; 2],
     ) -> Option<(TargetMatch, u32)> {
         match s {
             Searcher::Grid(g, ci) => match g.as_ref() {
                 Some(g) => {
-                    let i = g.nearest_within(q, gate, &self.points, hint)?;
+                    let i = g.nearest_within(q, gate, &self.points, hints)?;
                     self.cloud_match(i, q, gate).map(|m| (m, i))
                 }
                 None => {
@@ -652,6 +653,9 @@ impl IcpTarget {
 /// A closest-point answer: target point, target normal there (NaN when unknown), squared
 /// distance (m^2).
 type TargetMatch = (Point3<f64>, Vector3<f64>, f64);
+
+/// Source points per parallel work item of a correspondence pass.
+const CORRESPOND_CHUNK: usize = 512;
 
 /// No warm-start hint for a closest-point query.
 const NO_HINT: u32 = u32::MAX;
@@ -773,14 +777,19 @@ fn correspond(
     let searcher = target.searcher(gate);
     let matches: Vec<Match> = {
         let hints = &*hints;
-        idx.par_iter()
-            .with_min_len(512)
-            .filter_map(|&i| {
-                let p = pose * source[i];
-                let hint = hints.get(i).copied().unwrap_or(NO_HINT);
-                target
-                    .closest_with(&searcher, &p, gate, hint)
-                    .map(|((q, n, dist_sq), tgt)| Match {
+        let searcher = &searcher;
+        // Fixed-size chunks, each walked in order: the previous source point's match (scan
+        // order keeps neighbours together) warm-starts the next query even in the first
+        // iteration; chunking does not depend on the thread count.
+        idx.par_chunks(CORRESPOND_CHUNK)
+            .flat_map_iter(|chunk| {
+                let mut previous = NO_HINT;
+                chunk.iter().filter_map(move |&i| {
+                    let p = pose * source[i];
+                    let own = hints.get(i).copied().unwrap_or(NO_HINT);
+                    let found = target.closest_with(searcher, &p, gate, [own, previous]);
+                    previous = found.map_or(NO_HINT, |(_, t)| t);
+                    found.map(|((q, n, dist_sq), tgt)| Match {
                         src: i as u32,
                         tgt,
                         p,
@@ -788,6 +797,7 @@ fn correspond(
                         n,
                         dist_sq,
                     })
+                })
             })
             .collect()
     };

@@ -3,9 +3,13 @@
 //!
 //! The peer runs in a `python3 -c` subprocess (as `marr bench` does); when Open3D cannot be
 //! imported the report says so in `peer_note` and carries no ratio. Both timings include
-//! building the target's search structure (Open3D builds its k-d tree inside
-//! `registration_icp`); target normals are estimated before timing on both sides (20
-//! nearest neighbours, as Open3D's `KDTreeSearchParamKNN(20)`).
+//! building the target's search structure: Open3D builds its k-d tree inside
+//! `registration_icp`, marr's timed loop calls [`IcpTarget::from_cloud`] and
+//! [`register_icp`], which builds its gate-sized grid on first use. Target normals are
+//! estimated before timing on both sides (20 nearest neighbours, as Open3D's
+//! `KDTreeSearchParamKNN(20)`). On a shared machine the load drifts, so the two sides are
+//! measured in [`ROUNDS`] alternating rounds (marr, then Open3D, each best of `repeat`) and
+//! each side reports its best over all rounds.
 
 use super::{register_icp, IcpParams, IcpTarget, StopReason};
 use crate::RegisterError;
@@ -16,6 +20,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
+
+/// Alternating measurement rounds (marr, peer) per comparison.
+pub const ROUNDS: usize = 3;
 
 /// Open3D side: reads both files, estimates target normals (k = 20), then times
 /// `registration_icp` (point-to-plane) `repeat` times from the given start.
@@ -123,10 +130,10 @@ fn errors(pose: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
     (a.to_degrees(), d * 1e3)
 }
 
-/// Runs marr's [`register_icp`] (`params`, best of `repeat`) and Open3D's
-/// `registration_icp` (same files, start, `params.max_correspondence_distance_m` and
-/// `params.max_iterations`) and compares times and errors against `truth`
-/// (`target_from_source`).
+/// Runs marr's [`register_icp`] (`params`) and Open3D's `registration_icp` (same files,
+/// start, `params.max_correspondence_distance_m` and `params.max_iterations`) in
+/// [`ROUNDS`] alternating rounds of `repeat` runs each, and compares the best times and
+/// the errors against `truth` (`target_from_source`).
 ///
 /// `source` and `target` must be the contents of `source_path` / `target_path` (the peer
 /// reads the files itself); `target` must carry normals.
@@ -148,12 +155,28 @@ pub fn compare_with_open3d(
 ) -> Result<IcpBenchReport, RegisterError> {
     let mut best = f64::INFINITY;
     let mut last = None;
-    for _ in 0..repeat.max(1) {
-        let t = Instant::now();
-        let tgt = IcpTarget::from_cloud(target)?;
-        let r = register_icp(source, &tgt, init, params)?;
-        best = best.min(t.elapsed().as_secs_f64());
-        last = Some(r);
+    let mut peer_runs: Vec<Result<PeerOut, String>> = Vec::new();
+    for _ in 0..ROUNDS {
+        for _ in 0..repeat.max(1) {
+            let t = Instant::now();
+            let tgt = IcpTarget::from_cloud(target)?;
+            let r = register_icp(source, &tgt, init, params)?;
+            best = best.min(t.elapsed().as_secs_f64());
+            last = Some(r);
+        }
+        let run = run_peer(peer_command(
+            python,
+            source_path,
+            target_path,
+            init,
+            params,
+            repeat,
+        ));
+        let failed = run.is_err();
+        peer_runs.push(run);
+        if failed {
+            break;
+        }
     }
     let r = last.ok_or(RegisterError::InvalidParameter {
         name: "repeat",
@@ -175,36 +198,31 @@ pub fn compare_with_open3d(
         },
         r.iterations
     );
-    let m = init.to_homogeneous();
-    let mut cmd = Command::new(python);
-    cmd.arg("-c")
-        .arg(PEER_SCRIPT)
-        .arg(source_path)
-        .arg(target_path)
-        .arg(params.max_correspondence_distance_m.to_string())
-        .arg(params.max_iterations.to_string())
-        .arg(repeat.max(1).to_string());
-    for i in 0..4 {
-        for j in 0..4 {
-            cmd.arg(format!("{:e}", m[(i, j)]));
-        }
-    }
-    let (peer, peer_note) = match run_peer(cmd) {
-        Ok((secs, fitness, rmse, version, pose)) => {
-            let (pa, pt) = errors(&pose, truth);
-            (
-                Some(IcpBenchSide {
-                    seconds: secs,
-                    rotation_error_deg: pa,
-                    translation_error_mm: pt,
-                    rmse_m: rmse,
-                    fitness,
-                }),
-                format!("open3d {version}"),
-            )
-        }
-        Err(e) => (None, e),
-    };
+    let peer_best = peer_runs
+        .into_iter()
+        .try_fold(None, |acc: Option<PeerOut>, run| {
+            run.map(|p| match acc {
+                Some(a) if a.0 <= p.0 => Some(a),
+                _ => Some(p),
+            })
+        });
+    let (peer, peer_note) =
+        match peer_best.and_then(|p| p.ok_or_else(|| "peer did not run".to_string())) {
+            Ok((secs, fitness, rmse, version, pose)) => {
+                let (pa, pt) = errors(&pose, truth);
+                (
+                    Some(IcpBenchSide {
+                        seconds: secs,
+                        rotation_error_deg: pa,
+                        translation_error_mm: pt,
+                        rmse_m: rmse,
+                        fitness,
+                    }),
+                    format!("open3d {version}"),
+                )
+            }
+            Err(e) => (None, e),
+        };
     Ok(IcpBenchReport {
         source_points: source.len(),
         target_points: target.len(),
@@ -220,6 +238,31 @@ pub fn compare_with_open3d(
 }
 
 type PeerOut = (f64, f64, f64, String, Isometry3<f64>);
+
+fn peer_command(
+    python: &str,
+    source_path: &Path,
+    target_path: &Path,
+    init: &Isometry3<f64>,
+    params: &IcpParams,
+    repeat: usize,
+) -> Command {
+    let m = init.to_homogeneous();
+    let mut cmd = Command::new(python);
+    cmd.arg("-c")
+        .arg(PEER_SCRIPT)
+        .arg(source_path)
+        .arg(target_path)
+        .arg(params.max_correspondence_distance_m.to_string())
+        .arg(params.max_iterations.to_string())
+        .arg(repeat.max(1).to_string());
+    for i in 0..4 {
+        for j in 0..4 {
+            cmd.arg(format!("{:e}", m[(i, j)]));
+        }
+    }
+    cmd
+}
 
 fn run_peer(mut cmd: Command) -> Result<PeerOut, String> {
     let out = cmd

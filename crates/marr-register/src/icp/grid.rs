@@ -323,16 +323,17 @@ impl Grid {
     /// build slice `points`. Exact for any `radius`; fast when `radius` is at most the gate
     /// the grid was built for (the search looks at the cells within `radius`).
     ///
-    /// `hint` (an index into `points`, or `u32::MAX` for none) is a warm start: typically
-    /// the previous iteration's match of the same source point. Its distance bounds the
-    /// search from the start, so far cells and leaves are skipped without being scanned; any
-    /// hint gives the same answer (up to exact `f32` ties).
+    /// `hints` (indices into `points`, `u32::MAX` for none) are warm starts: typically the
+    /// previous iteration's match of the same source point and the match of the previous
+    /// source point in scan order. The nearer one bounds the search from the start, so far
+    /// cells and leaves are skipped without being scanned; any hints give the same answer
+    /// (up to exact `f32` ties).
     pub(crate) fn nearest_within(
         &self,
         q: &Point3<f64>,
         radius: f64,
         points: &[Point3<f64>],
-        hint: u32,
+        hints: [u32; 2],
     ) -> Option<u32> {
         let mut range = [(0usize, 0usize); 3];
         let mut rel = [0f32; 3];
@@ -364,7 +365,10 @@ impl Grid {
         let slack = radius * (1.0 + 1e-6) + 1e-7;
         let mut best_sq = (slack * slack) as f32;
         let mut best = EMPTY;
-        if let Some(h) = points.get(hint as usize) {
+        for hint in hints {
+            let Some(h) = points.get(hint as usize) else {
+                continue;
+            };
             let mut d_sq = 0f32;
             for a in 0..3 {
                 // The same rounding as the stored coordinates.
@@ -446,9 +450,9 @@ mod tests {
                     .map(|(i, p)| (i, (p - q).norm_squared()))
                     .min_by(|a, b| a.1.total_cmp(&b.1))
                     .filter(|(_, d)| *d <= gate * gate);
-                let got = g.nearest_within(&q, gate, &pts, u32::MAX);
+                let got = g.nearest_within(&q, gate, &pts, [u32::MAX; 2]);
                 let hinted =
-                    g.nearest_within(&q, gate, &pts, rng.random_range(0..pts.len() as u32));
+                    g.nearest_within(&q, gate, &pts, [rng.random_range(0..pts.len() as u32), 7]);
                 assert_eq!(
                     got.map(|j| (pts[j as usize] - q).norm_squared()),
                     hinted.map(|j| (pts[j as usize] - q).norm_squared()),
@@ -483,15 +487,15 @@ mod tests {
         assert!(Grid::build(&pts, &[0, 1], 1e-3, 1 << 20).is_none());
         let g = Grid::build(&pts, &[0], 1e-3, 1 << 20).expect("one point");
         assert_eq!(
-            g.nearest_within(&Point3::new(f64::NAN, 0.0, 0.0), 1e-3, &pts, 0),
+            g.nearest_within(&Point3::new(f64::NAN, 0.0, 0.0), 1e-3, &pts, [0, 1]),
             None
         );
         assert_eq!(
-            g.nearest_within(&Point3::new(1e300, 0.0, 0.0), 1e-3, &pts, 1),
+            g.nearest_within(&Point3::new(1e300, 0.0, 0.0), 1e-3, &pts, [1, u32::MAX]),
             None
         );
         assert_eq!(
-            g.nearest_within(&Point3::new(0.0, 0.0, 0.0005), 1e-3, &pts, 1),
+            g.nearest_within(&Point3::new(0.0, 0.0, 0.0005), 1e-3, &pts, [1, u32::MAX]),
             Some(0)
         );
     }
