@@ -1160,3 +1160,60 @@ fn weigh(matches: &[Match], params: &IcpParams, use_plane: bool) -> (Vec<Pair>, 
         .collect();
     (pairs, k)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    /// The gate-bounded grid path (with arbitrary warm-start hints) against the k-d tree on
+    /// a curved, unevenly sampled patch with gaps, for gates from below the point spacing to
+    /// far above it: the same distance (f32 ties aside) or both beyond the gate.
+    #[test]
+    fn grid_search_agrees_with_kd_tree() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let pts: Vec<Point3<f64>> = (0..6000)
+            .filter_map(|_| {
+                let (x, y): (f64, f64) = (rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
+                // A hole in the middle and a sparse strip.
+                if x.hypot(y) < 0.02 || (x > 0.05 && rng.random_bool(0.8)) {
+                    return None;
+                }
+                Some(Point3::new(x, y, 2.0 * x * x - y * y + 0.3 * x * y))
+            })
+            .collect();
+        let cloud = PointCloud::from_points(pts.clone());
+        let target = IcpTarget::from_cloud(&cloud).unwrap();
+        let mut checked = 0;
+        for gate in [0.0005, 0.003, 0.01, 0.04] {
+            let searcher = target.searcher(gate);
+            for _ in 0..3000 {
+                let q = Point3::new(
+                    rng.random_range(-0.12..0.12),
+                    rng.random_range(-0.12..0.12),
+                    rng.random_range(-0.03..0.06),
+                );
+                let hints = [
+                    rng.random_range(0..pts.len() as u32),
+                    if rng.random_bool(0.5) { NO_HINT } else { 3 },
+                ];
+                let kd = target.closest(&q, gate).map(|m| m.2);
+                let grid = target
+                    .closest_with(&searcher, &q, gate, hints)
+                    .map(|(m, _)| m.2);
+                match (kd, grid) {
+                    (Some(a), Some(b)) => {
+                        assert!(
+                            (a - b).abs() < 1e-12,
+                            "gate {gate} m: kd {a} m^2, grid {b} m^2"
+                        );
+                        checked += 1;
+                    }
+                    (None, None) => {}
+                    other => panic!("gate {gate} m at {q:?}: kd/grid disagree {other:?}"),
+                }
+            }
+        }
+        assert!(checked > 3000, "only {checked} queries found a match");
+    }
+}
