@@ -37,11 +37,12 @@
 //!
 //! # Range noise
 //! A range sensor's noise is along its rays, not isotropic. With rays known
-//! ([`specialise_surface_along_rays`], [`RayGeometry`]), every refit (planes included,
-//! starting from the segmentation's total-least-squares plane) minimises the residuals along
-//! the rays (geometric residual over `|n . d|`): the maximum-likelihood fit under range
-//! noise. Exact for planes (capped at 81 degrees of incidence); first order for curved
-//! surfaces, so there the weights stop growing at 60 degrees. Unweighted geometric fits are biased
+//! ([`specialise_surface_along_rays`], [`RayGeometry`]), every refit (planes included)
+//! minimises the residuals along the rays (geometric residual over `|n . d|`): the
+//! maximum-likelihood fit under range noise. For planes this is exact and solved in closed
+//! form (linear least squares of the coordinate along parallel rays; reweighted linear
+//! least squares for rays from a centre); for curved surfaces it is first order, so there
+//! the weights stop growing at 60 degrees of incidence. Unweighted geometric fits are biased
 //! toward models seen more obliquely: a narrow plane strip at 60 degrees of incidence by
 //! `sigma^2 sin(i) cos(i) / w_rms^2` radians (about 1.2 degrees for an 8 mm strip at 0.5 mm
 //! noise), a convex cylinder toward a smaller radius.
@@ -636,24 +637,9 @@ pub fn specialise_surface_along_rays(
             };
             let mut iterations = 0;
             if let Some(rays) = rays {
-                let stride = n.div_ceil(params.max_fit_points).max(1);
-                let fit_pts: Vec<Point3<f64>> = points.iter().step_by(stride).copied().collect();
-                let start = PlaneM {
-                    n: Unit::new_normalize(*normal),
-                    d: d / nn,
-                };
-                let (m, it) = lm_trimmed(
-                    start,
-                    &fit_pts,
-                    Some((rays, MIN_RAY_COS_PLANE)),
-                    params.max_iterations,
-                );
-                if m.n.iter().all(|v| v.is_finite()) && m.d.is_finite() {
-                    surface = Specialised::Plane {
-                        normal: m.n,
-                        d: m.d,
-                    };
-                    iterations = it.iterations;
+                if let Some((normal, d)) = fit_plane_along_rays(points, rays) {
+                    surface = Specialised::Plane { normal, d };
+                    iterations = 2;
                 }
             }
             let (rms, max) = residual_stats(&surface, points);
@@ -969,15 +955,18 @@ impl<const N: usize, M: LmModel<N>> LmModel<N> for AlongRay<M> {
         let Some(d) = self.rays.direction(p) else {
             return r;
         };
-        let h = 1e-6;
-        let g = Vector3::new(
-            self.inner.residual(&(p + Vector3::x() * h))
-                - self.inner.residual(&(p - Vector3::x() * h)),
-            self.inner.residual(&(p + Vector3::y() * h))
-                - self.inner.residual(&(p - Vector3::y() * h)),
-            self.inner.residual(&(p + Vector3::z() * h))
-                - self.inner.residual(&(p - Vector3::z() * h)),
-        );
+        let g = match self.inner.normal(p) {
+            Some(n) => n,
+            None => {
+                let h = 1e-6;
+                let f = |q: Point3<f64>| self.inner.residual(&q);
+                Vector3::new(
+                    f(p + Vector3::x() * h) - f(p - Vector3::x() * h),
+                    f(p + Vector3::y() * h) - f(p - Vector3::y() * h),
+                    f(p + Vector3::z() * h) - f(p - Vector3::z() * h),
+                )
+            }
+        };
         let gn = g.norm();
         if !(gn > 0.0 && gn.is_finite()) {
             return r;
@@ -1073,24 +1062,96 @@ fn median_of(v: &[f64]) -> f64 {
     }
 }
 
-/// The plane `n . x = d` for [`levenberg_marquardt`]: the normal moves in its tangent plane.
-#[derive(Clone)]
-struct PlaneM {
-    n: UnitVector3<f64>,
-    d: f64,
-}
-
-impl LmModel<3> for PlaneM {
-    fn residual(&self, p: &Point3<f64>) -> f64 {
-        self.n.dot(&p.coords) - self.d
-    }
-    fn step(&self, delta: &SVector<f64, 3>) -> Self {
-        let (e1, e2) = tangent_basis(&self.n);
-        PlaneM {
-            n: Unit::new_normalize(self.n.into_inner() + e1 * delta[0] + e2 * delta[1]),
-            d: self.d + delta[2],
+/// The plane `n . x = d` minimising the squared residuals along the rays (module docs,
+/// "Range noise"), in closed form, then once more without the points beyond
+/// [`TRIM_SIGMAS`] robust standard deviations: parallel rays along `d` make it ordinary
+/// least squares of the coordinate along `d` on the two across it; rays from a centre `o`
+/// make the residual of `q = p - o` on the plane `m . q = 1` equal `|q| (m . q - 1) / (m . q)`,
+/// minimised by reweighted linear least squares (weights `|q|^2 / (m . q)^2`, three rounds).
+/// `None` when degenerate (collinear points, a plane through the centre).
+fn fit_plane_along_rays(
+    points: &[Point3<f64>],
+    rays: &RayGeometry,
+) -> Option<(UnitVector3<f64>, f64)> {
+    let solve = |pts: &[&Point3<f64>]| -> Option<(UnitVector3<f64>, f64)> {
+        match rays {
+            RayGeometry::Parallel { direction } => {
+                let (e1, e2) = tangent_basis(direction);
+                let g = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64;
+                let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+                for p in pts {
+                    let q = p.coords - g;
+                    let row = Vector3::new(q.dot(&e1), q.dot(&e2), 1.0);
+                    ata += row * row.transpose();
+                    atb += row * q.dot(direction);
+                }
+                let x = ata.cholesky()?.solve(&atb);
+                // w = a u + b v + c  <=>  (d - a e1 - b e2) . q = c
+                let nv = direction.into_inner() - e1 * x.x - e2 * x.y;
+                let k = nv.norm();
+                let n = Unit::new_normalize(nv);
+                Some((n, x.z / k + n.dot(&g)))
+            }
+            RayGeometry::Central { origin } => {
+                let mut m: Option<Vector3<f64>> = None;
+                for _ in 0..3 {
+                    let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+                    for p in pts {
+                        let q = *p - origin;
+                        let w = match m {
+                            Some(m) => {
+                                let mq = m.dot(&q);
+                                if !(mq.abs() > 1e-9) {
+                                    continue;
+                                }
+                                q.norm_squared() / (mq * mq)
+                            }
+                            None => q.norm_squared(),
+                        };
+                        ata += q * q.transpose() * w;
+                        atb += q * w;
+                    }
+                    m = Some(ata.cholesky()?.solve(&atb));
+                }
+                let m = m?;
+                let mn = m.norm();
+                if !(mn > 0.0 && mn.is_finite()) {
+                    return None;
+                }
+                let n = Unit::new_normalize(m);
+                Some((n, 1.0 / mn + n.dot(&origin.coords)))
+            }
         }
+    };
+    let along = |n: &UnitVector3<f64>, d: f64, p: &Point3<f64>| {
+        let r = n.dot(&p.coords) - d;
+        match rays.direction(p) {
+            Some(dir) => r / n.dot(&dir).abs().max(MIN_RAY_COS_PLANE),
+            None => r,
+        }
+    };
+    if points.len() < 3 {
+        return None;
     }
+    let all: Vec<&Point3<f64>> = points.iter().collect();
+    let (n, d) = solve(&all)?;
+    let res: Vec<f64> = points.iter().map(|p| along(&n, d, p)).collect();
+    let med = median_of(&res);
+    let dev: Vec<f64> = res.iter().map(|r| (r - med).abs()).collect();
+    let sigma = 1.4826 * median_of(&dev);
+    if !(sigma > 0.0) {
+        return Some((n, d));
+    }
+    let inliers: Vec<&Point3<f64>> = points
+        .iter()
+        .zip(&dev)
+        .filter(|(_, e)| **e <= TRIM_SIGMAS * sigma)
+        .map(|(p, _)| p)
+        .collect();
+    if inliers.len() == points.len() || inliers.len() < 3 {
+        return Some((n, d));
+    }
+    solve(&inliers).or(Some((n, d)))
 }
 
 /// A model for [`levenberg_marquardt`]: a residual per point and a local update of `N`
@@ -1100,6 +1161,11 @@ pub trait LmModel<const N: usize>: Sized + Clone {
     fn residual(&self, p: &Point3<f64>) -> f64;
     /// The model moved by `delta` in its local parameterisation.
     fn step(&self, delta: &SVector<f64, N>) -> Self;
+    /// The unit gradient of [`LmModel::residual`] at `p` (the surface normal) when known in
+    /// closed form; `None` (the default) = by central differences where needed.
+    fn normal(&self, _p: &Point3<f64>) -> Option<Vector3<f64>> {
+        None
+    }
 }
 
 /// How [`levenberg_marquardt`] ended.
@@ -1226,6 +1292,9 @@ impl LmModel<4> for SphereM {
     fn residual(&self, p: &Point3<f64>) -> f64 {
         (p - self.c).norm() - self.r
     }
+    fn normal(&self, p: &Point3<f64>) -> Option<Vector3<f64>> {
+        (p - self.c).try_normalize(1e-15)
+    }
     fn step(&self, d: &SVector<f64, 4>) -> Self {
         SphereM {
             c: self.c + Vector3::new(d[0], d[1], d[2]),
@@ -1244,6 +1313,10 @@ struct CylM {
 impl LmModel<5> for CylM {
     fn residual(&self, p: &Point3<f64>) -> f64 {
         cyl_dist(&self.p, &self.u, self.r, p)
+    }
+    fn normal(&self, p: &Point3<f64>) -> Option<Vector3<f64>> {
+        let v = p - self.p;
+        (v - self.u.into_inner() * v.dot(&self.u)).try_normalize(1e-15)
     }
     fn step(&self, d: &SVector<f64, 5>) -> Self {
         let (e1, e2) = tangent_basis(&self.u);

@@ -472,3 +472,58 @@ fn cylinder_at_high_incidence_radius_within_0_2_mm() {
         worst * 1e3
     );
 }
+
+/// The narrow strip seen by a pinhole (rays from the origin, 0.5 mm noise along them): the
+/// closed-form refit along central rays.
+#[test]
+fn narrow_plane_strip_refit_along_central_rays() {
+    let inc = 60f64.to_radians();
+    let n = Vector3::new(inc.sin(), 0.0, -inc.cos());
+    let p0 = Point3::new(0.0, 0.0, 0.5);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let noise = Normal::new(0.0, SIGMA).unwrap();
+    // In-plane axes: across the strip (8 mm) and along it (150 mm).
+    let across = Vector3::new(inc.cos(), 0.0, inc.sin());
+    let mut pts = Vec::new();
+    for i in 0..80 {
+        for j in 0..1500 {
+            let q =
+                p0 + across * (-4e-3 + i as f64 * 1e-4) + Vector3::y() * (-0.075 + j as f64 * 1e-4);
+            let dir = q.coords.normalize();
+            pts.push(q + dir * noise.sample(&mut rng));
+        }
+    }
+    let g = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64;
+    let mut cov = nalgebra::Matrix3::zeros();
+    for p in &pts {
+        let q = p.coords - g;
+        cov += q * q.transpose();
+    }
+    let e = cov.symmetric_eigen();
+    let tn = e.eigenvectors.column(e.eigenvalues.imin()).into_owned();
+    let tls = SurfaceModel::Plane {
+        normal: tn,
+        d: tn.dot(&g),
+    };
+    let rays = RayGeometry::Central {
+        origin: Point3::origin(),
+    };
+    let s = specialise_surface_along_rays(&tls, &pts, Some(&rays), &SpecialiseParams::default())
+        .unwrap();
+    let Specialised::Plane { normal, d } = s.surface else {
+        panic!("not a plane: {:?}", s.surface)
+    };
+    let (e_tls, e_ray) = (angle_deg(&tn, &n), angle_deg(&normal, &n));
+    eprintln!("pinhole strip normal error: TLS {e_tls:.3} deg, along rays {e_ray:.3} deg");
+    assert!(e_tls > 0.8, "TLS bias {e_tls:.3} deg must show");
+    assert!(
+        e_ray < 0.2,
+        "normal error along rays {e_ray:.3} deg (target 0.2)"
+    );
+    let off = (normal.dot(&p0.coords) - d).abs();
+    assert!(
+        off < 0.1e-3,
+        "plane offset {:.3} mm (tolerance 0.1 mm)",
+        off * 1e3
+    );
+}
