@@ -164,15 +164,31 @@ fn pair_values(
     p2: &Point3<f64>,
     n2: &Vector3<f64>,
 ) -> Option<[f64; 4]> {
+    pair_values_sym(p1, n1, p2, n2).0
+}
+
+/// [`pair_values`] and whether the values of the reversed pair `(p2, p1)` are bit for bit
+/// the same: `p1 - p2 = -(p2 - p1)` and the dot products flip sign exactly, so when
+/// `|a1| != |a2|` (both within `[-1, 1]`) exactly one order swaps and both orders evaluate
+/// the same frame on the same inputs. Coincident points are `None` both ways.
+#[inline]
+fn pair_values_sym(
+    p1: &Point3<f64>,
+    n1: &Vector3<f64>,
+    p2: &Point3<f64>,
+    n2: &Vector3<f64>,
+) -> (Option<[f64; 4]>, bool) {
     let mut d = p2 - p1;
     let len = d.norm();
     if len == 0.0 {
-        return None;
+        return (None, true);
     }
     let a1 = n1.dot(&d) / len;
     let a2 = n2.dot(&d) / len;
+    let inside = a1.abs() <= 1.0 && a2.abs() <= 1.0;
+    let symmetric = inside && a1.abs() != a2.abs();
     // Open3D compares acos(|a1|) > acos(|a2|), which is |a1| < |a2| on [0, 1].
-    let (u, m, phi) = if a1.abs() <= 1.0 && a2.abs() <= 1.0 && a1.abs() < a2.abs() {
+    let (u, m, phi) = if inside && a1.abs() < a2.abs() {
         d = -d;
         (n2, n1, -a2)
     } else {
@@ -181,12 +197,37 @@ fn pair_values(
     let v = d.cross(u);
     let vn = v.norm();
     if vn == 0.0 {
-        return None;
+        return (None, symmetric);
     }
     let v = v / vn;
     let w = u.cross(&v);
     let alpha = v.dot(m);
-    Some([w.dot(m), u.dot(m), alpha, phi])
+    (Some([w.dot(m), u.dot(m), alpha, phi]), symmetric)
+}
+
+/// Set on a [`pair_code`] whose reversed pair must be computed on its own.
+const ASYMMETRIC: u16 = 0x8000;
+
+/// The three bins of the pair `(p1, p2)` packed as `b0 + 11 b1 + 121 b2`, with
+/// [`ASYMMETRIC`] set when the reversed pair may bin differently. Degenerate pairs count as
+/// zero values (Open3D).
+#[inline]
+fn pair_code(p1: &Point3<f64>, n1: &Vector3<f64>, p2: &Point3<f64>, n2: &Vector3<f64>) -> u16 {
+    let (vals, symmetric) = pair_values_sym(p1, n1, p2, n2);
+    let b = match vals {
+        Some([y, x, alpha, phi]) => [theta_bin(y, x), bin(alpha, -1.0, 2.0), bin(phi, -1.0, 2.0)],
+        None => [
+            bin(0.0, -PI, 2.0 * PI),
+            bin(0.0, -1.0, 2.0),
+            bin(0.0, -1.0, 2.0),
+        ],
+    };
+    let packed = (b[0] + SUB_BINS * (b[1] + SUB_BINS * b[2])) as u16;
+    if symmetric {
+        packed
+    } else {
+        packed | ASYMMETRIC
+    }
 }
 
 /// `bin(y.atan2(x), -PI, 2 PI)` without the libm call in all but rare cases.
@@ -499,34 +540,60 @@ pub fn compute_fpfh(cloud: &PointCloud, params: &FpfhParams) -> Result<FpfhResul
         })
         .collect();
 
-    // Pass 1: SPFH of every valid point.
+    // Pass 1: SPFH of every valid point. Each pair is binned once, by its lower index
+    // (codes aligned with the neighbour lists); the higher index finds itself in the lower
+    // one's list and reuses the code unless the pair is order-dependent or the lists are not
+    // mutual (k-capped). The SPFH adds equal increments, so it is bit for bit the same as
+    // binning every ordered pair.
+    let codes: Vec<Vec<u16>> = chunks
+        .par_iter()
+        .map(|chunk| {
+            let mut out = vec![0u16; chunk.items.len()];
+            for j in 0..chunk.offsets.len() - 1 {
+                let i = chunk.start + j;
+                let r = chunk.offsets[j] as usize..chunk.offsets[j + 1] as usize;
+                for (c, &(q, _)) in out[r.clone()].iter_mut().zip(&chunk.items[r]) {
+                    let q = q as usize;
+                    if q > i {
+                        *c = pair_code(&pts[i], &nrm[i], &pts[q], &nrm[q]);
+                    }
+                }
+            }
+            out
+        })
+        .collect();
     let mut spfh = vec![[0.0f64; FPFH_BINS]; pts.len()];
     spfh.par_chunks_mut(CHUNK)
-        .zip(chunks.par_iter())
-        .for_each(|(out, chunk)| {
+        .zip(chunks.par_iter().zip(&codes))
+        .for_each(|(out, (chunk, own))| {
             for (j, h) in out.iter_mut().enumerate() {
                 let i = chunk.start + j;
-                let nb = &chunk.items[chunk.offsets[j] as usize..chunk.offsets[j + 1] as usize];
-                if nb.is_empty() {
+                let r = chunk.offsets[j] as usize..chunk.offsets[j + 1] as usize;
+                if r.is_empty() {
                     continue;
                 }
-                let incr = 100.0 / nb.len() as f64;
-                for &(q, _) in nb {
+                let incr = 100.0 / r.len() as f64;
+                for (&c, &(q, _)) in own[r.clone()].iter().zip(&chunk.items[r]) {
                     let q = q as usize;
-                    // Degenerate pairs count as zeros (Open3D).
-                    let b = match pair_values(&pts[i], &nrm[i], &pts[q], &nrm[q]) {
-                        Some([y, x, alpha, phi]) => {
-                            [theta_bin(y, x), bin(alpha, -1.0, 2.0), bin(phi, -1.0, 2.0)]
+                    let code = if q > i {
+                        c
+                    } else {
+                        let (qc, k) = (q / CHUNK, q % CHUNK);
+                        let other = &chunks[qc];
+                        let rq = other.offsets[k] as usize..other.offsets[k + 1] as usize;
+                        let found = other.items[rq.clone()]
+                            .iter()
+                            .position(|&(x, _)| x as usize == i)
+                            .map(|pos| codes[qc][rq.start + pos]);
+                        match found {
+                            Some(code) if code & ASYMMETRIC == 0 => code,
+                            _ => pair_code(&pts[i], &nrm[i], &pts[q], &nrm[q]),
                         }
-                        None => [
-                            bin(0.0, -PI, 2.0 * PI),
-                            bin(0.0, -1.0, 2.0),
-                            bin(0.0, -1.0, 2.0),
-                        ],
-                    };
-                    h[b[0]] += incr;
-                    h[SUB_BINS + b[1]] += incr;
-                    h[2 * SUB_BINS + b[2]] += incr;
+                    } as usize
+                        & !(ASYMMETRIC as usize);
+                    h[code % SUB_BINS] += incr;
+                    h[SUB_BINS + (code / SUB_BINS) % SUB_BINS] += incr;
+                    h[2 * SUB_BINS + code / (SUB_BINS * SUB_BINS)] += incr;
                 }
             }
         });
@@ -728,6 +795,102 @@ mod tests {
         ] {
             check(y, x);
         }
+    }
+
+    /// The pair-sharing SPFH and the grid search against a plain per-ordered-pair
+    /// reference (k-d tree lists, `pair_features` + `atan2`, Open3D's division by `d^2`), on
+    /// a cloud with a flat patch of exactly parallel normals (order-dependent ties) and a
+    /// k cap that makes lists non-mutual.
+    #[test]
+    fn fpfh_equals_plain_reference() {
+        let mut x = 0x1234_5678_9abc_def1u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pts = Vec::new();
+        let mut nrm = Vec::new();
+        for _ in 0..1500 {
+            let (u, v) = (rnd() * 0.1, rnd() * 0.1);
+            pts.push(Point3::new(
+                u,
+                v,
+                0.005 * (60.0 * u).sin() * (40.0 * v).cos(),
+            ));
+            nrm.push(Vector3::new(rnd() - 0.5, rnd() - 0.5, 3.0).normalize());
+        }
+        for i in 0..20 {
+            for j in 0..20 {
+                pts.push(Point3::new(0.12 + 0.002 * i as f64, 0.002 * j as f64, 0.0));
+                nrm.push(Vector3::z());
+            }
+        }
+        let mut cloud = PointCloud::from_points(pts.clone());
+        cloud.normals = Some(nrm.clone());
+        let hood = Neighborhood::KnnRadius {
+            k: 30,
+            radius: 0.012,
+        };
+        let got = compute_fpfh(
+            &cloud,
+            &FpfhParams {
+                neighborhood: hood,
+                weighting: FpfhWeighting::Normalized,
+            },
+        )
+        .expect("fpfh");
+        let tree = Search::Tree(KdIndex::build(&pts).expect("tree"));
+        let mut buf = Vec::new();
+        let lists: Vec<Vec<(u32, f64)>> = (0..pts.len())
+            .step_by(CHUNK)
+            .flat_map(|s| {
+                let c = search_chunk(&tree, &pts, s, hood, &mut buf);
+                (0..c.offsets.len() - 1)
+                    .map(|j| c.items[c.offsets[j] as usize..c.offsets[j + 1] as usize].to_vec())
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let spfh: Vec<[f64; FPFH_BINS]> = (0..pts.len())
+            .map(|i| {
+                let mut h = [0.0; FPFH_BINS];
+                let incr = 100.0 / lists[i].len() as f64;
+                for &(q, _) in &lists[i] {
+                    let q = q as usize;
+                    let f = pair_features(&pts[i], &nrm[i], &pts[q], &nrm[q]).unwrap_or([0.0; 3]);
+                    h[bin(f[0], -PI, 2.0 * PI)] += incr;
+                    h[SUB_BINS + bin(f[1], -1.0, 2.0)] += incr;
+                    h[2 * SUB_BINS + bin(f[2], -1.0, 2.0)] += incr;
+                }
+                h
+            })
+            .collect();
+        let mut capped = 0;
+        for i in 0..pts.len() {
+            capped += usize::from(lists[i].len() == 29);
+            let mut h = [0.0; FPFH_BINS];
+            let mut sum = [0.0; 3];
+            for &(q, d_sq) in &lists[i] {
+                for b in 0..FPFH_BINS {
+                    let val = spfh[q as usize][b] / d_sq;
+                    sum[b / SUB_BINS] += val;
+                    h[b] += val;
+                }
+            }
+            for b in 0..FPFH_BINS {
+                let want = h[b] * (100.0 / sum[b / SUB_BINS]) + spfh[i][b];
+                let g = got.descriptors[i][b];
+                assert!(
+                    (g - want).abs() <= 1e-9 * want.abs().max(1.0),
+                    "point {i} bin {b}: {g} vs reference {want}"
+                );
+            }
+        }
+        assert!(
+            capped > 100,
+            "{capped} k-capped lists (the test needs non-mutual lists)"
+        );
     }
 
     #[test]
