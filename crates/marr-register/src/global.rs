@@ -9,8 +9,9 @@
 //!    has them, else [`GlobalParams::normal_orientation`]) and FPFH descriptors computed
 //!    ([`GlobalParams::fpfh`]; [`marr_features::descriptors`]);
 //! 2. each source descriptor is matched to its nearest target descriptor in the 33-D feature
-//!    space (exhaustive `f32` search), optionally kept only when the match is mutual
-//!    ([`CorrespondenceRule`]);
+//!    space (exact `f64` nearest neighbour: an `f32` matrix product nominates candidates
+//!    within a proven rounding bound, re-scored in `f64`; `global/matching.rs`), optionally
+//!    kept only when the match is mutual ([`CorrespondenceRule`]);
 //! 3. RANSAC ([`ransac_on_correspondences`]): samples of [`RansacParams::sample_size`]
 //!    correspondences are rejected unless every pair of edges agrees in length to
 //!    [`RansacParams::edge_length_ratio`] (Open3D's `CorrespondenceCheckerBasedOnEdgeLength`,
@@ -358,11 +359,10 @@ fn to_f32(desc: &[[f64; FPFH_BINS]]) -> Vec<[f32; PADDED]> {
         .collect()
 }
 
-/// Index of the nearest row of `data` to every query, by exhaustive search: in 33
-/// dimensions a k-d tree prunes little (measured on the bunny pair, 3,333 x 3,477
-/// descriptors both ways, on a loaded 2-core machine: kiddo 172 ms, this loop 114-214 ms;
-/// no clear winner, and this one has no build step and deterministic ties). Ties go to the
-/// lower index.
+/// Index of the nearest row of `data` to every query, by exhaustive search (the fallback
+/// of [`match_features`] for non-finite descriptors; in 33 dimensions a k-d tree prunes
+/// little: on the bunny pair, 3,333 x 3,477 descriptors both ways, kiddo took 172 ms, this
+/// loop 114-214 ms, the GEMM path of `matching.rs` 15-30 ms). Ties go to the lower index.
 fn nearest_all(data: &[[f32; PADDED]], queries: &[[f32; PADDED]]) -> Vec<u32> {
     queries
         .par_iter()
@@ -454,8 +454,9 @@ fn nearest_both(src: &[[f32; PADDED]], tgt: &[[f32; PADDED]]) -> (Vec<u32>, Vec<
 }
 
 /// Feature correspondences `(source index, target index)` between two descriptor sets, by
-/// nearest neighbour in descriptor space (exhaustive search over `f32` copies of the descriptors),
-/// in source order.
+/// exact nearest neighbour in descriptor space (squared Euclidean distance in `f64`, ties
+/// to the lower index; see `global/matching.rs`), in source order. Non-finite descriptor
+/// values fall back to an exhaustive `f32` loop in which a NaN distance never wins.
 ///
 /// # Errors
 /// [`RegisterError::NotEnoughPoints`] when either set is empty.
