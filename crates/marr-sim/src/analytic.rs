@@ -522,7 +522,11 @@ pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>, up: &Vector3<f64>) -> Is
     let x = x.normalize();
     let y = z.cross(&x);
     let r = marr_geom::Matrix3::from_columns(&[x, y, z]);
-    let rot = nalgebra::UnitQuaternion::from_matrix(&r);
+    // `from_rotation_matrix` is the closed form (exact for any rotation); `from_matrix` is an
+    // iterative projection that starts at the identity and stalls near 180 degrees.
+    let rot = nalgebra::UnitQuaternion::from_rotation_matrix(
+        &nalgebra::Rotation3::from_matrix_unchecked(r),
+    );
     Isometry3::from_parts(nalgebra::Translation3::from(eye.coords), rot)
 }
 
@@ -888,6 +892,37 @@ pub fn demo_scene(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn look_at_points_the_optical_axis_at_the_target_from_any_eye() {
+        // Includes the eye that needs a ~180 degree rotation from the identity (found by the
+        // geometric-accuracy survey: the iterative quaternion projection stalled there).
+        let target = Point3::new(0.0, 0.0, 0.01);
+        let up = Vector3::z();
+        let mut eyes = vec![Point3::new(0.0, 0.171, 0.490)];
+        for k in 0..72 {
+            let az = (k as f64 * 5.0).to_radians();
+            for el in [5.0f64, 30.0, 60.0, 85.0] {
+                let el = el.to_radians();
+                eyes.push(Point3::new(
+                    0.5 * el.cos() * az.cos(),
+                    0.5 * el.cos() * az.sin(),
+                    0.5 * el.sin(),
+                ));
+            }
+        }
+        for eye in eyes {
+            let pose = look_at(&eye, &target, &up);
+            let axis = pose.rotation * Vector3::z();
+            let want = (target - eye).normalize();
+            assert!(
+                (axis - want).norm() < 1e-9,
+                "eye {eye:?}: optical axis {axis:?}, want {want:?}"
+            );
+            // Image rows run down: the camera's +y has no component along `up`'s positive side.
+            assert!((pose.rotation * Vector3::y()).dot(&up) <= 1e-9, "eye {eye:?}");
+        }
+    }
 
     #[test]
     fn graph_curvature_matches_sphere_cap() {
