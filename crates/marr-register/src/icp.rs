@@ -2,13 +2,16 @@
 //! normal-compatibility test, distance gating, trimming, robust weighting, relative-error
 //! stopping, divergence detection and coarse-to-fine levels.
 //!
-//! One entry point, [`register_icp`], over a prepared [`IcpTarget`] (a cloud indexed by a
-//! k-d tree, or a mesh indexed by a triangle BVH, built once and reusable across many
-//! sources). Each iteration:
+//! One entry point, [`register_icp`], over a prepared [`IcpTarget`] (a cloud, searched
+//! through a dense grid sized by each level's gate and built on first use, or a mesh
+//! indexed by a triangle BVH; reusable across many sources and threads). Each iteration:
 //!
 //! 1. every finite source point, moved by the current estimate, is matched to its closest
 //!    target point (cloud) or closest point on the closest triangle (mesh), in parallel;
-//!    pairs farther than the level's gate (`max_correspondence_distance_m`) are dropped;
+//!    pairs farther than the level's gate (`max_correspondence_distance_m`) are dropped.
+//!    The search is exact within the gate and only looks within it; each query starts
+//!    from the previous iteration's match of the same point and from the match of the
+//!    previous point in scan order, which bound it from the first step (`icp/grid.rs`);
 //! 2. with [`IcpParams::normal_compatibility_rad`] = θ and normals on both sides, pairs with
 //!    `n_target · (R n_source) <= cos θ` are rejected (seed §2.1);
 //! 3. the worst pairs beyond [`IcpParams::trim_fraction`] are dropped, the rest weighted by
@@ -492,7 +495,8 @@ impl std::fmt::Debug for IcpTarget {
 }
 
 impl IcpTarget {
-    /// Indexes a cloud (k-d tree over its finite points). Its `normals`, if present, are
+    /// Prepares a cloud (its finite points; the search grids and the k-d tree for
+    /// unbounded [`IcpTarget::closest`] queries are built on first use). Its `normals`, if present, are
     /// used by point-to-plane and the normal test (NaN normals exclude their point from
     /// point-to-plane pairs).
     ///

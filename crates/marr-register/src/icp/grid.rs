@@ -65,10 +65,10 @@ pub(crate) struct Grid {
     leaves: Vec<Leaf>,
 }
 
-fn box_of(pts: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+fn box_of(pts: &[([f32; 3], u32)]) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
-    for p in pts {
+    for (p, _) in pts {
         for a in 0..3 {
             lo[a] = lo[a].min(p[a]);
             hi[a] = hi[a].max(p[a]);
@@ -80,9 +80,8 @@ fn box_of(pts: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
 /// Splits `pts` (with their `ids`) at the median of the longest box axis until at most
 /// [`LEAF`] remain, appending one leaf per part.
 fn split_into_leaves(pts: &mut [([f32; 3], u32)], out: &mut Vec<Leaf>) {
+    let (lo, hi) = box_of(pts);
     if pts.len() <= LEAF {
-        let coords: Vec<[f32; 3]> = pts.iter().map(|(p, _)| *p).collect();
-        let (lo, hi) = box_of(&coords);
         let mut leaf = Leaf {
             lo,
             hi,
@@ -100,8 +99,6 @@ fn split_into_leaves(pts: &mut [([f32; 3], u32)], out: &mut Vec<Leaf>) {
         out.push(leaf);
         return;
     }
-    let coords: Vec<[f32; 3]> = pts.iter().map(|(p, _)| *p).collect();
-    let (lo, hi) = box_of(&coords);
     let axis = (0..3)
         .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
         .unwrap_or(0);
@@ -335,24 +332,18 @@ impl Grid {
         points: &[Point3<f64>],
         hints: [u32; 2],
     ) -> Option<u32> {
-        let mut range = [(0usize, 0usize); 3];
+        let mut offset = [0f64; 3];
         let mut rel = [0f32; 3];
         let mut own = [0usize; 3];
         for a in 0..3 {
             let r = q[a] - self.origin[a];
-            let lo = (r - radius) * self.inv_cell;
-            let hi = (r + radius) * self.inv_cell;
             let top = (self.dims[a] - 1) as f64;
             // `!(..)` also rejects NaN.
-            if !(hi >= 0.0 && lo < top + 1.0) {
+            if !((r + radius) * self.inv_cell >= 0.0 && (r - radius) * self.inv_cell < top + 1.0) {
                 return None;
             }
-            let (lo, hi) = (
-                floor_i64(lo.max(0.0)) as usize,
-                floor_i64(hi.min(top)) as usize,
-            );
-            range[a] = (lo, hi);
-            own[a] = (floor_i64((r * self.inv_cell).clamp(0.0, top)) as usize).clamp(lo, hi);
+            offset[a] = r;
+            own[a] = floor_i64((r * self.inv_cell).clamp(0.0, top)) as usize;
             rel[a] = r as f32;
         }
         // Squared distance from `rel` to cell `c`'s slab along axis `a`.
@@ -388,6 +379,22 @@ impl Grid {
         let s = slot_of(own_c);
         if s != EMPTY {
             self.visit(s as usize, &rel, &mut best_sq, &mut best);
+        }
+        // Only cells nearer than the best so far can hold a better point: with a good hint
+        // that is usually the own cell alone.
+        let reach = f64::from(best_sq).sqrt() * (1.0 + 1e-6) + 1e-9;
+        let mut range = [(0usize, 0usize); 3];
+        for a in 0..3 {
+            let top = (self.dims[a] - 1) as f64;
+            let lo = (offset[a] - reach) * self.inv_cell;
+            let hi = (offset[a] + reach) * self.inv_cell;
+            if !(hi >= 0.0 && lo < top + 1.0) {
+                return (best != EMPTY).then_some(best);
+            }
+            range[a] = (
+                floor_i64(lo.clamp(0.0, top)) as usize,
+                floor_i64(hi.min(top)) as usize,
+            );
         }
         for z in range[2].0..=range[2].1 {
             let dz = slab(2, z);
