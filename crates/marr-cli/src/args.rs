@@ -202,6 +202,8 @@ pub enum Command {
         /// Print the JSON summary.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        input: InputArgs,
     },
     /// Triangulate a range image or height-field cloud so that every point lies within
     /// TOLERANCE of the mesh (seed 002 §3.2), cutting triangles across depth jumps.
@@ -224,6 +226,8 @@ pub enum Command {
         /// Print the JSON summary.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        input: InputArgs,
     },
     /// Score a segmentation against ground truth with the Hoover et al. (1996) metrics:
     /// correct detections, over- and under-segmentation, missed and noise regions at the
@@ -268,6 +272,11 @@ pub enum Command {
         /// Replace an existing output.
         #[arg(long)]
         force: bool,
+        /// Print the JSON summary.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
     },
     /// Segment a range image into planes and quadrics and extract a B-rep (seed 003): writes
     /// labels.png (16-bit, 0 = no surface), overlay.png, segments.ply, brep.json, model.step

@@ -156,7 +156,9 @@ pub fn run(cli: Cli) -> Result<()> {
             tolerance,
             out,
             force,
-        } => features::fit_surface(&input_file, tolerance, &out, force),
+            json,
+            input,
+        } => features::fit_surface(&input_file, tolerance, &out, force, json, &input),
         Command::Segment {
             range_image,
             out,
@@ -172,7 +174,8 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             force,
             json,
-        } => register::merge(&views, poses.as_deref(), &out, force, json),
+            input,
+        } => register::merge(&views, poses.as_deref(), &out, force, json, &input),
         Command::Triangulate {
             input_file,
             tolerance,
@@ -180,7 +183,8 @@ pub fn run(cli: Cli) -> Result<()> {
             smooth,
             force,
             json,
-        } => features::triangulate(&input_file, tolerance, &out, smooth, force, json),
+            input,
+        } => features::triangulate(&input_file, tolerance, &out, smooth, force, json, &input),
         Command::EstimateTau {
             image,
             shape,

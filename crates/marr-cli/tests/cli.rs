@@ -440,6 +440,7 @@ fn register_triangulate_and_merge_bunny_scans() {
         "--global",
         "--aligned",
         s(&dir.join("al.ply")),
+        "--json",
     ]);
     assert_eq!(v["found"], true, "{v}");
     let m = &v["target_from_source"];
@@ -453,6 +454,46 @@ fn register_triangulate_and_merge_bunny_scans() {
         "global alignment + ICP finds the turn: {angle}"
     );
     assert!(dir.join("al.ply").exists());
+    // --init with the whole bun.conf picks the two scans' lines by file name.
+    let v = json(&[
+        "register",
+        s(&a),
+        s(&b),
+        "--init",
+        s(&d.join("bun.conf")),
+        "--json",
+    ]);
+    assert_eq!(v["stop_reason"], "converged", "{v}");
+    assert!(
+        v["failure"].is_null() && v["warnings"].as_array().unwrap().is_empty(),
+        "{v}"
+    );
+    let m = &v["target_from_source"];
+    let cos = (m[0][0].as_f64().unwrap() + m[1][1].as_f64().unwrap() + m[2][2].as_f64().unwrap()
+        - 1.0)
+        / 2.0;
+    let angle = cos.clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(
+        (angle - 34.28).abs() < 0.5,
+        "ICP from bun.conf keeps the turn: {angle}"
+    );
+    // A conf without the target's name is an error that lists what it holds.
+    let conf = dir.join("one_view.conf");
+    std::fs::write(
+        &conf,
+        "bmesh bun045.ply 0 0 0 0 0 0 1\nbmesh bun090.ply 0 0 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let err = fails(&["register", s(&a), s(&b), "--init", s(&conf)]);
+    assert!(
+        err.contains("bun000.ply") && err.contains("bun090.ply"),
+        "{err}"
+    );
+    // Clouds 5 m apart: no correspondence within the gate is a failure, exit non-zero.
+    let far = dir.join("far.json");
+    std::fs::write(&far, "[[1,0,0,5],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap();
+    let err = fails(&["register", s(&a), s(&b), "--init", s(&far)]);
+    assert!(err.contains("must not be used"), "{err}");
     let t = json(&[
         "triangulate",
         s(&b),
@@ -460,6 +501,7 @@ fn register_triangulate_and_merge_bunny_scans() {
         "0.0005",
         "--out",
         s(&dir.join("tri.ply")),
+        "--json",
     ]);
     let st = &t["stats"];
     assert!(

@@ -216,12 +216,13 @@ pub fn downsample(
 
 /// `marr triangulate`.
 pub fn triangulate(
-    input: &Path,
+    input_path: &Path,
     tolerance: f64,
     out: &Path,
     smooth: Option<usize>,
     force: bool,
     json: bool,
+    input: &InputArgs,
 ) -> Result<()> {
     use marr::pipelines::triangulate::{triangulate_file, TriangulateRequest};
     check_output(out, force)?;
@@ -229,28 +230,101 @@ pub fn triangulate(
         tolerance_m: tolerance,
         bezier_subdivisions: smooth,
         overwrite: force,
+        read_options: super::read_options(input)?,
     };
     let stage = Stage::start("triangulating", json);
-    let s = triangulate_file(input, out, &req)
-        .with_context(|| format!("triangulating {}", input.display()))?;
+    let s = triangulate_file(input_path, out, &req)
+        .with_context(|| format!("triangulating {}", input_path.display()))?;
     stage.finish();
-    outln!("{}", serde_json::to_string_pretty(&s)?);
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    let st = &s.stats;
+    outln!(
+        "{} ({} points): {} triangles on {} vertices ({:.1}% of the {} grid triangles), \
+         max error {:.3} mm, mean {:.3} mm (tolerance {:.3} mm)",
+        s.input,
+        st.input_points,
+        st.triangles,
+        st.vertices,
+        100.0 * st.triangles as f64 / st.grid_triangles.max(1) as f64,
+        st.grid_triangles,
+        st.max_error_m * 1e3,
+        st.mean_error_m * 1e3,
+        tolerance * 1e3
+    );
+    outln!(
+        "{} insertions, {} removals, {} triangles cut at depth jumps, {} points left \
+         uncovered by the cuts; {:.2} s",
+        st.insertions,
+        st.removals,
+        st.cut_triangles,
+        st.uncovered_points,
+        s.seconds
+    );
+    if s.bezier_patches > 0 {
+        outln!(
+            "smooth output: {} Clough-Tocher Bezier patches tessellated into {} triangles",
+            s.bezier_patches,
+            s.output_triangles
+        );
+    }
+    outln!("wrote {}", out.display());
     Ok(())
 }
 
-/// `marr fit-surface`.
-pub fn fit_surface(input: &Path, tolerance: f64, out: &Path, force: bool) -> Result<()> {
+/// `marr fit-surface`: exits non-zero (after writing the file) when the fit does not reach
+/// the tolerance everywhere.
+pub fn fit_surface(
+    input_path: &Path,
+    tolerance: f64,
+    out: &Path,
+    force: bool,
+    json: bool,
+    input: &InputArgs,
+) -> Result<()> {
     use marr::pipelines::fit_surface::{fit_surface_file, FitSurfaceRequest};
     check_output(out, force)?;
     let mut req = FitSurfaceRequest {
         overwrite: force,
+        read_options: super::read_options(input)?,
         ..Default::default()
     };
     req.params.tolerance_m = tolerance;
-    let stage = Stage::start("fitting a NURBS surface", false);
-    let s = fit_surface_file(input, out, &req)
-        .with_context(|| format!("fitting {}", input.display()))?;
+    let stage = Stage::start("fitting a NURBS surface", json);
+    let s = fit_surface_file(input_path, out, &req)
+        .with_context(|| format!("fitting {}", input_path.display()))?;
     stage.finish();
-    outln!("{}", serde_json::to_string_pretty(&s)?);
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        outln!(
+            "{} ({}, {} samples): {} x {} control points ({} + {} knots inserted, {} \
+             iterations), max error {:.3} mm, RMS {:.3} mm, {} trimming loops; {:.2} s",
+            s.input,
+            s.input_kind,
+            s.samples,
+            s.control_mesh[0],
+            s.control_mesh[1],
+            s.knots_inserted[0],
+            s.knots_inserted[1],
+            s.iterations,
+            s.max_error_m * 1e3,
+            s.rms_error_m * 1e3,
+            s.trim_loops,
+            s.seconds
+        );
+        outln!("wrote {} ({})", s.output, s.format);
+    }
+    if !s.converged {
+        anyhow::bail!(
+            "the fit does not meet the tolerance: max error {:.3} mm > {:.3} mm (the surface \
+             was written to {} anyway; raise --tolerance or fit a smaller region)",
+            s.max_error_m * 1e3,
+            tolerance * 1e3,
+            out.display()
+        );
+    }
     Ok(())
 }

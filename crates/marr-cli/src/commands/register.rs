@@ -6,7 +6,7 @@ use crate::progress::Stage;
 use anyhow::{bail, Context, Result};
 use marr::io::{self, Document, Geometry};
 use marr::pipelines::register::{
-    pose_conf, pose_json, read_pose, register_geometries, RegisterRequest,
+    pose_conf, pose_json, read_init_pose, register_geometries, RegisterRequest,
 };
 use marr::register::icp::{IcpMethod, IcpParams};
 use std::path::{Path, PathBuf};
@@ -52,7 +52,11 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
     if let Some(n) = a.iterations {
         params.max_iterations = n;
     }
-    let init = a.init.as_deref().map(read_pose).transpose()?;
+    let init = a
+        .init
+        .as_deref()
+        .map(|p| read_init_pose(p, &a.source, &a.target))
+        .transpose()?;
     let stage = Stage::start("registering", a.json);
     let out = register_geometries(
         &source.geometry,
@@ -114,7 +118,19 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
             );
         }
     }
-    Ok(())
+    report_verdict(s.failure.as_deref(), &s.warnings)
+}
+
+/// Prints the warnings to stderr and turns a failure into an error (non-zero exit), after
+/// the report has been printed.
+fn report_verdict(failure: Option<&str>, warnings: &[String]) -> Result<()> {
+    for w in warnings {
+        eprintln!("warning: {w}");
+    }
+    match failure {
+        Some(f) => bail!("{f}; the pose above must not be used"),
+        None => Ok(()),
+    }
 }
 
 /// `marr estimate-tau`.
@@ -137,7 +153,36 @@ pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs
     if json {
         outln!("{}", serde_json::to_string_pretty(&t)?);
     } else {
-        outln!("{t:#?}");
+        outln!(
+            "tau = {:.3} mm: the 95th percentile of |residual| to the fitted {} over {} pixels \
+             (RMS {:.3} mm, robust sigma {:.3} mm{})",
+            t.tau_m * 1e3,
+            match shape {
+                KnownShape::Plane => "plane",
+                _ => "sphere",
+            },
+            t.n_points,
+            t.rms_m * 1e3,
+            t.robust_sigma_m * 1e3,
+            t.sphere_radius_m
+                .map(|r| format!(", sphere radius {:.2} mm", r * 1e3))
+                .unwrap_or_default()
+        );
+        outln!("use it as `marr segment --tau {:.6}`", t.tau_m);
+    }
+    // Gaussian residuals put the 95th percentile of |r| at 1.96 sigma; far above that the
+    // image holds more than the one surface.
+    if t.tau_m > 4.0 * t.robust_sigma_m {
+        eprintln!(
+            "warning: the residuals are far from sensor noise (95th percentile {:.1} x the \
+             robust sigma; Gaussian noise gives 2): the image does not show one {}, so this \
+             tau is not the sensor's; crop to the known surface",
+            t.tau_m / t.robust_sigma_m.max(1e-300),
+            match shape {
+                KnownShape::Plane => "plane",
+                _ => "sphere",
+            }
+        );
     }
     Ok(())
 }
@@ -167,8 +212,47 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
     if let Some(p) = &a.pose_out {
         std::fs::write(p, pose_json(&out.result.target_from_source))?;
     }
-    outln!("{}", serde_json::to_string_pretty(&out.summary)?);
-    Ok(())
+    let s = &out.summary;
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(s)?);
+    } else {
+        outln!(
+            "global alignment: {} ({:?} after {} RANSAC hypotheses; {} of {} feature matches \
+             consistent; fitness {:.3}) on {} / {} points at voxel {:.2} mm",
+            if s.found { "found" } else { "not found" },
+            s.ransac_stop_reason,
+            s.ransac_iterations,
+            s.correspondence_inliers,
+            s.correspondences,
+            s.fitness,
+            s.downsampled.0,
+            s.downsampled.1,
+            s.voxel_size_m * 1e3
+        );
+        if let (Some(r), Some(n), Some(rmse), Some(f)) = (
+            &s.icp_stop_reason,
+            s.icp_iterations,
+            s.icp_rmse_m,
+            s.icp_inlier_fraction,
+        ) {
+            outln!(
+                "ICP refinement: {r} after {n} iterations, RMSE {:.3} mm, inliers {:.1}%",
+                rmse * 1e3,
+                100.0 * f
+            );
+        }
+        outln!("in {:.2} s; target_from_source =", s.seconds);
+        for r in &s.target_from_source {
+            outln!(
+                "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
+                r[0],
+                r[1],
+                r[2],
+                r[3]
+            );
+        }
+    }
+    report_verdict(s.failure.as_deref(), &s.warnings)
 }
 
 /// `marr merge`.
@@ -178,24 +262,79 @@ pub fn merge(
     out: &Path,
     force: bool,
     json: bool,
+    input: &InputArgs,
 ) -> Result<()> {
     use marr::pipelines::merge::{merge_views, write_merge, MergeParams};
     check_output(out, force)?;
-    let stage = Stage::start(&format!("merging {} views", views.len()), json);
-    let m = merge_views(views, poses, &MergeParams::default())?;
+    let params = MergeParams {
+        read_options: super::read_options(input)?,
+        ..Default::default()
+    };
+    let stage = Stage::start(
+        &format!(
+            "merging {} views (sequential ICP, then joint refinement)",
+            views.len()
+        ),
+        json,
+    );
+    let m = merge_views(views, poses, &params)?;
     stage.finish();
     let files = write_merge(&m, out, force)?;
+    let s = &m.summary;
     if json {
-        outln!("{}", serde_json::to_string_pretty(&m.summary)?);
-    } else {
-        outln!("{}", serde_json::to_string_pretty(&m.summary)?);
+        outln!("{}", serde_json::to_string_pretty(s)?);
+        return Ok(());
+    }
+    outln!(
+        "{:<16} {:>8} {:>7} {:>6} {:>9} {:<24} {:>14}",
+        "view",
+        "points",
+        "start",
+        "iters",
+        "rmse_mm",
+        "icp",
+        "joint_deg/mm"
+    );
+    for v in &s.views {
         outln!(
-            "wrote {}, {} and {}",
-            files.model.display(),
-            files.conf.display(),
-            files.json.display()
+            "{:<16} {:>8} {:>7} {:>6} {:>9} {:<24} {:>6.3}/{:<7.3}",
+            v.file,
+            v.points,
+            v.start,
+            v.icp_iterations.map(|n| n.to_string()).unwrap_or_default(),
+            v.icp_rmse_m
+                .map(|r| format!("{:.3}", r * 1e3))
+                .unwrap_or_default(),
+            v.icp_stop_reason.clone().unwrap_or_default(),
+            v.joint_change_deg_mm.0,
+            v.joint_change_deg_mm.1
         );
     }
+    if let (Some(n), Some((before, after)), Some(pairs)) = (
+        s.joint_iterations,
+        s.joint_rmse_m,
+        s.joint_overlapping_pairs,
+    ) {
+        outln!(
+            "joint refinement over {pairs} overlapping pairs: {n} iterations, RMS {:.3} -> \
+             {:.3} mm{}",
+            before * 1e3,
+            after * 1e3,
+            if s.joint_converged == Some(false) {
+                " (not converged)"
+            } else {
+                ""
+            }
+        );
+    }
+    outln!(
+        "{} points in {:.1} s; wrote {}, {} and {}",
+        s.model_points,
+        s.seconds,
+        files.model.display(),
+        files.conf.display(),
+        files.json.display()
+    );
     Ok(())
 }
 

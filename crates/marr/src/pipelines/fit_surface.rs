@@ -48,6 +48,8 @@ pub struct FitSurfaceRequest {
     pub params: NurbsFitParams,
     /// Replace an existing output file.
     pub overwrite: bool,
+    /// How to read the input (unit, depth scale, camera intrinsics for depth images).
+    pub read_options: ReadOptions,
 }
 
 /// The summary `marr fit-surface` prints (JSON).
@@ -237,7 +239,7 @@ pub fn fit_surface_file(
         }
         .into());
     }
-    let doc = read_path(input, &ReadOptions::default())?;
+    let doc = read_path(input, &req.read_options)?;
     let fit = fit_geometry(&doc.geometry, &req.params)?;
     let mut buf: Vec<u8> = Vec::new();
     match format {
@@ -338,6 +340,7 @@ mod tests {
                 ..Default::default()
             },
             overwrite: false,
+            read_options: Default::default(),
         };
         let igs = dir.join("para.igs");
         let s = fit_surface_file(&input, &igs, &req).expect("fit iges");

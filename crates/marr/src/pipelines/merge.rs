@@ -107,8 +107,9 @@ pub fn read_view(
     path: &Path,
     rule: ViewpointRule,
     normals: &NormalParams,
+    read_options: &marr_io::ReadOptions,
 ) -> Result<PointCloud, MergeError> {
-    let doc = marr_io::read_path(path, &Default::default())?;
+    let doc = marr_io::read_path(path, read_options)?;
     let cyberware = is_cyberware(&doc.geometry);
     let mut c = match doc.geometry {
         Geometry::Cloud(c) => c,
@@ -284,6 +285,8 @@ pub struct MergeParams {
     pub normals: NormalParams,
     /// Where each view's sensor is.
     pub viewpoint: ViewpointRule,
+    /// How to read the views (unit, depth scale, camera intrinsics for depth images).
+    pub read_options: marr_io::ReadOptions,
 }
 
 /// One view in [`MergeSummary`].
@@ -373,7 +376,7 @@ pub fn merge_views(
     };
     let views: Vec<PointCloud> = paths
         .iter()
-        .map(|p| read_view(p, params.viewpoint, &params.normals))
+        .map(|p| read_view(p, params.viewpoint, &params.normals, &params.read_options))
         .collect::<Result<_, _>>()?;
     let first = given.iter().position(Option::is_some).unwrap_or(0);
     let order: Vec<usize> = std::iter::once(first)
@@ -515,6 +518,8 @@ pub struct GlobalRegisterParams {
     pub viewpoint: ViewpointRule,
     /// Normals of clouds that carry none.
     pub normals: NormalParams,
+    /// How to read both files (unit, depth scale, camera intrinsics for depth images).
+    pub read_options: marr_io::ReadOptions,
 }
 
 /// The JSON of `marr register --global`.
@@ -552,6 +557,11 @@ pub struct GlobalRegisterSummary {
     pub icp_iterations: Option<usize>,
     /// Seconds spent (normals, features, RANSAC, ICP).
     pub seconds: f64,
+    /// Why the result must not be used (no consistent RANSAC hypothesis, or the ICP
+    /// refinement failed); `marr register --global` exits non-zero then.
+    pub failure: Option<String>,
+    /// Reasons to doubt a result that is not a failure.
+    pub warnings: Vec<String>,
 }
 
 /// Output of [`register_global_files`].
@@ -593,8 +603,8 @@ pub fn register_global_files(
     params: &GlobalRegisterParams,
 ) -> Result<GlobalRegisterOutcome, MergeError> {
     let t = Instant::now();
-    let src = read_view(source, params.viewpoint, &params.normals)?;
-    let tgt = read_view(target, params.viewpoint, &params.normals)?;
+    let src = read_view(source, params.viewpoint, &params.normals, &params.read_options)?;
+    let tgt = read_view(target, params.viewpoint, &params.normals, &params.read_options)?;
     let gp = match (&params.global, params.voxel_size_m) {
         (Some(g), _) => g.clone(),
         (None, Some(v)) => GlobalParams::for_voxel(v),
@@ -610,7 +620,20 @@ pub fn register_global_files(
     let mut aligned = src;
     aligned.transform(&r.target_from_source);
     let icp = r.refinement.as_ref();
+    let (mut failure, warnings) = match icp {
+        Some(i) => crate::pipelines::register::icp_verdict(i),
+        None => (None, Vec::new()),
+    };
+    if !found {
+        failure = Some(format!(
+            "global alignment found no consistent pose (RANSAC: {:?} after {} hypotheses, {} \
+             feature correspondences)",
+            r.stop_reason, r.iterations, r.correspondences
+        ));
+    }
     let summary = GlobalRegisterSummary {
+        failure,
+        warnings,
         found,
         target_from_source: pose_matrix(&r.target_from_source),
         coarse_target_from_source: pose_matrix(&r.coarse_target_from_source),

@@ -78,6 +78,49 @@ pub struct RegisterSummary {
     pub rmse_history_m: Vec<f64>,
     /// Seconds spent (normals + ICP).
     pub seconds: f64,
+    /// Why the result must not be used (diverged, no correspondences, degenerate); `None`
+    /// when ICP converged or ran out of iterations. `marr register` exits non-zero then.
+    pub failure: Option<String>,
+    /// Reasons to doubt a result that is not a failure (see [`icp_verdict`]).
+    pub warnings: Vec<String>,
+}
+
+/// Below this share of source points within the final gate, a converged pose is reported
+/// with a warning: on the Stanford bunny the neighbouring pairs overlap 31-91 % (measured at
+/// the bun.conf poses), and QA found poses 15-57 degrees off truth "converged" at 24-28 %.
+pub const LOW_INLIER_FRACTION: f64 = 0.3;
+
+/// Failure and warnings for an ICP outcome, for reports and exit codes: diverged, too few
+/// correspondences and degenerate systems are failures; hitting the iteration cap and an
+/// inlier fraction below [`LOW_INLIER_FRACTION`] are warnings.
+pub fn icp_verdict(result: &IcpResult) -> (Option<String>, Vec<String>) {
+    let mut warnings = Vec::new();
+    let failure = match &result.stop_reason {
+        StopReason::Converged => None,
+        StopReason::MaxIterations => {
+            warnings.push(format!(
+                "ICP stopped at the iteration limit ({}) before the error settled",
+                result.iterations
+            ));
+            None
+        }
+        StopReason::Diverged => Some(
+            "ICP diverged: the error grew from the start (the initial pose is too far off)".into(),
+        ),
+        StopReason::TooFewCorrespondences => Some(
+            "ICP found too few correspondences within the gate (no overlap at this start?)".into(),
+        ),
+        StopReason::Degenerate(r) => Some(format!("ICP system degenerate: {r}")),
+        other => Some(format!("ICP stopped: {other:?}")),
+    };
+    if failure.is_none() && result.inlier_fraction < LOW_INLIER_FRACTION {
+        warnings.push(format!(
+            "only {:.0} % of the source points lie within the gate of the target: the overlap \
+             may be too small or the start too far for a reliable pose",
+            100.0 * result.inlier_fraction
+        ));
+    }
+    (failure, warnings)
 }
 
 /// Output of [`register_geometries`].
@@ -164,6 +207,14 @@ pub fn register_geometries(
         normal_test_applied: result.normal_test_applied,
         rmse_history_m: result.history.iter().map(|h| h.rmse_m).collect(),
         seconds: t.elapsed().as_secs_f64(),
+        failure: None,
+        warnings: Vec::new(),
+    };
+    let (failure, warnings) = icp_verdict(&result);
+    let summary = RegisterSummary {
+        failure,
+        warnings,
+        ..summary
     };
     Ok(RegisterOutcome {
         result,
@@ -245,7 +296,8 @@ pub fn pose_conf(pose: &Isometry3<f64>, source_name: &str) -> String {
     })
 }
 
-/// Reads `--init FILE`: `.conf` (first `bmesh` line) or JSON (anything else).
+/// Reads a pose file: `.conf` (its first `bmesh` line) or JSON (anything else); for
+/// `--init` with a multi-view `.conf` use [`read_init_pose`].
 ///
 /// # Errors
 /// [`RegisterPipelineError::Io`] when the file cannot be read or a `.conf` is malformed,
@@ -269,10 +321,99 @@ pub fn read_pose(path: &Path) -> Result<Isometry3<f64>, RegisterPipelineError> {
     parse_pose_json(&text, path)
 }
 
+/// Reads `--init FILE` for registering `source` onto `target` (paths as given): a JSON pose
+/// is `target_from_source`; a Stanford `.conf` holding lines for both files' names gives
+/// `world_from_target^-1 * world_from_source` (so `bun.conf` itself starts any pair); a
+/// `.conf` with a single `bmesh` line (as `marr register --pose-out` writes) is
+/// `target_from_source` directly.
+///
+/// # Errors
+/// As [`read_pose`]; [`RegisterPipelineError::Pose`] when a `.conf` of several views lacks
+/// the source's or the target's file name (the names it holds are listed).
+pub fn read_init_pose(
+    path: &Path,
+    source: &Path,
+    target: &Path,
+) -> Result<Isometry3<f64>, RegisterPipelineError> {
+    let is_conf = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
+    if !is_conf {
+        return read_pose(path);
+    }
+    let conf = read_conf(path)?;
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let (s, t) = (name(source), name(target));
+    match (conf.view(&s), conf.view(&t)) {
+        (Some(vs), Some(vt)) => Ok(vt.world_from_scan.inverse() * vs.world_from_scan),
+        _ if conf.views.len() == 1 => Ok(conf.views[0].world_from_scan),
+        (found_s, found_t) => {
+            let missing: Vec<&str> = [
+                (found_s.is_none(), s.as_str()),
+                (found_t.is_none(), t.as_str()),
+            ]
+            .iter()
+            .filter(|(m, _)| *m)
+            .map(|(_, n)| *n)
+            .collect();
+            let names: Vec<&str> = conf.views.iter().map(|v| v.file.as_str()).collect();
+            Err(pose_err(
+                path,
+                format!(
+                    "has {} views but none for {} (it holds: {})",
+                    conf.views.len(),
+                    missing.join(" and "),
+                    names.join(", ")
+                ),
+            ))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::Vector3;
+
+    #[test]
+    fn init_pose_from_a_multi_view_conf_uses_both_names() {
+        let dir = std::env::temp_dir().join(format!("marr-init-conf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let conf = dir.join("views.conf");
+        let a = Isometry3::new(Vector3::new(0.01, 0.0, 0.0), Vector3::new(0.0, 0.3, 0.0));
+        let b = Isometry3::new(Vector3::new(0.0, 0.02, 0.0), Vector3::new(0.0, -0.2, 0.1));
+        let text = format_conf(&StanfordConf {
+            camera: None,
+            views: vec![
+                ConfView {
+                    file: "a.ply".into(),
+                    world_from_scan: a,
+                },
+                ConfView {
+                    file: "b.ply".into(),
+                    world_from_scan: b,
+                },
+            ],
+        });
+        std::fs::write(&conf, text).unwrap();
+        let got = read_init_pose(&conf, Path::new("x/a.ply"), Path::new("y/b.ply")).unwrap();
+        let (ang, d) = marr_geom::transform::pose_difference(&got, &(b.inverse() * a));
+        assert!(ang < 1e-6 && d < 1e-6, "b_from_a off by {ang} rad {d} m");
+        let err = read_init_pose(&conf, Path::new("a.ply"), Path::new("c.ply")).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("c.ply") && msg.contains("b.ply"), "{msg}");
+        // A single-line conf is target_from_source itself.
+        let one = dir.join("one.conf");
+        std::fs::write(&one, pose_conf(&a, "whatever.ply")).unwrap();
+        let got = read_init_pose(&one, Path::new("s.ply"), Path::new("t.ply")).unwrap();
+        let (ang, d) = marr_geom::transform::pose_difference(&got, &a);
+        assert!(ang < 1e-6 && d < 1e-6);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn pose_json_and_conf_round_trip() {

@@ -17,7 +17,7 @@ use serde::Serialize;
 use std::path::Path;
 
 /// What the caller asked for (the CLI flags).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TriangulateRequest {
     /// Tolerance (metres): every input point within this distance of its triangle.
     pub tolerance_m: f64,
@@ -27,6 +27,8 @@ pub struct TriangulateRequest {
     pub bezier_subdivisions: Option<usize>,
     /// Replace an existing output file.
     pub overwrite: bool,
+    /// How to read the input (unit, depth scale, camera intrinsics for depth images).
+    pub read_options: ReadOptions,
 }
 
 impl Default for TriangulateRequest {
@@ -35,6 +37,7 @@ impl Default for TriangulateRequest {
             tolerance_m: TriangulateParams::default().tolerance,
             bezier_subdivisions: None,
             overwrite: false,
+            read_options: ReadOptions::default(),
         }
     }
 }
@@ -155,7 +158,7 @@ pub fn triangulate_file(
     output: &Path,
     req: &TriangulateRequest,
 ) -> Result<TriangulateSummary, TriangulatePipelineError> {
-    let doc = read_path(input, &ReadOptions::default())?;
+    let doc = read_path(input, &req.read_options)?;
     let (mesh, summary) = triangulate_geometry(&doc.geometry, req)?;
     let opts = WriteOptions {
         overwrite: req.overwrite,
@@ -233,6 +236,7 @@ mod tests {
                 tolerance_m: 0.002,
                 bezier_subdivisions: Some(4),
                 overwrite: false,
+                read_options: Default::default(),
             },
         )
         .unwrap();
