@@ -258,10 +258,12 @@ pub struct FitParams {
     pub irls_iterations: usize,
     /// Model choice.
     pub choice: ModelChoice,
-    /// Fast path of the [`ModelChoice::Auto`] rule: a region the eigenvalue ratio calls
-    /// planar stays a plane without a quadric fit when the RMS of its plane residuals is at
-    /// most this many noise sigmas (`sigma = inlier_distance_m / 1.96`, `tau` being the 95th
-    /// percentile residual); otherwise the plane and the quadric compete by BIC.
+    /// Noise-consistency test of the [`ModelChoice::Auto`] rule, in sensor noise sigmas
+    /// (`sigma = inlier_distance_m / 1.96`, `tau` being the 95th percentile residual): a
+    /// region the eigenvalue ratio calls planar stays a plane when the RMS of its plane
+    /// residuals is within this many sigmas (no quadric fit); any region stays a plane when
+    /// the robust sigma (1.4826 MAD) of its plane residuals is; otherwise the plane and the
+    /// quadric compete by BIC.
     #[serde(default = "default_plane_rms_factor")]
     pub plane_rms_factor: f64,
 }
@@ -510,6 +512,12 @@ fn select_model(
         if ratio > params.plane_eigen_ratio && rms <= params.plane_rms_factor * sigma {
             return Ok(*pl);
         }
+        // Occam: a plane whose robust residual sigma matches the sensor's stays a plane
+        // (robust, so mixed pixels or a neighbour's points do not promote it).
+        let r: Vec<f64> = residuals(pl, points).iter().map(|v| v.abs()).collect();
+        if 1.4826 * median(&r) <= params.plane_rms_factor * sigma {
+            return Ok(*pl);
+        }
     }
     match (fit_model_robust(points, true, params), plane) {
         (Ok(q), Ok(pl)) => {
@@ -530,8 +538,9 @@ fn select_model(
 ///
 /// [`ModelChoice::Auto`]: the seed's rule (a plane when the ratio of the two smallest
 /// covariance eigenvalues exceeds `plane_eigen_ratio`) is the fast path, taken when the
-/// plane's residuals are also consistent with the sensor noise (`plane_rms_factor`);
-/// otherwise both models are fitted and the Bayesian information criterion picks one
+/// plane's residuals are also consistent with the sensor noise (`plane_rms_factor`); a
+/// plane whose robust residual sigma is consistent with the noise is kept too; otherwise
+/// both models are fitted and the Bayesian information criterion picks one
 /// ([`bic_prefers_quadric`]). The seed's fixed ratio depends on the region's extent (a
 /// 15 mm plane at 0.5 mm noise has a ratio near 100, a 40 mm radius cylinder strip one
 /// above 1e3); BIC does not, so small planes stay planes and planar strips of gently

@@ -23,6 +23,32 @@
 //!    to a region; a pixel compatible with one surface takes it, a pixel compatible with two
 //!    (ambiguous) is labelled by the decision surface between their local tangent planes.
 //! 6. Regions below `min_region_px` are dropped and the rest refitted.
+//!
+//! # Adjacency across dropouts
+//! Condition 1 is 4-adjacency on the label image. A scanner loses returns at grazing
+//! incidence (ABW-like: half of the pixels at 70 degrees), which leaves the measured pixels
+//! of an oblique face below the 4-connected percolation density (0.59): no region could
+//! grow over it. A dropout is missing data, not a boundary, so the 4-neighbour of a pixel
+//! in each grid direction is the first *measured* pixel across a run of at most
+//! `max_gap_px` unmeasured ones ([`crate::seeds::bridged_neighbours`]); every connectivity
+//! of this module (expansion, largest piece, components, merging adjacency, boundary
+//! passes) uses it. Conditions 2-5 still decide membership.
+//!
+//! # tau from the flat seeds
+//! Seed 003 chooses `tau` so that about 95 % of the range points lie within it of their
+//! true surface. The flat HK seeds are eroded interiors of planar patches, so their
+//! plane-fit residuals sample the sensor noise of *this* image: with
+//! `tau_from_seeds`, `tau = max(tau_m, 1.96 sigma)` where `sigma` is the median over flat
+//! seeds of `1.4826 MAD` of the residuals (the median over seeds discounts a gently
+//! curved patch classified flat). A fixed `tau` below the noise fragments every surface.
+//!
+//! # Model selection and unclassified starts
+//! Every refit chooses plane or quadric by [`crate::fit::fit_surface`] (the seed's
+//! eigenvalue-ratio rule as a fast path, BIC otherwise), so a region that keeps failing as
+//! a plane becomes a quadric as it grows. Components of unlabelled pixels without a
+//! curvature class (rounds 2 and later) may span a crease; they start from the best of
+//! several local tangent-plane hypotheses (RANSAC-like) instead of one straddling fit,
+//! and the rounds repeat while they grow new regions.
 
 pub mod boundary;
 pub mod tau;
@@ -65,6 +91,11 @@ pub struct SegmentParams {
     /// plain 4-adjacency of the pixel grid.
     #[serde(default = "default_max_gap_px")]
     pub max_gap_px: usize,
+    /// Raise `tau_m` to the noise measured on the image (module docs, "tau from the flat
+    /// seeds"): `tau = max(tau_m, 1.96 * median over flat seeds of 1.4826 MAD of their plane
+    /// residuals)`. `tau_m` stays a lower bound, so a known sensor tau is never lowered.
+    #[serde(default = "default_tau_from_seeds")]
+    pub tau_from_seeds: bool,
     /// Pre-processing.
     pub preprocess: PreprocessParams,
     /// Seeds (includes `min_seed_px`).
@@ -75,6 +106,36 @@ pub struct SegmentParams {
 
 fn default_max_gap_px() -> usize {
     3
+}
+
+fn default_tau_from_seeds() -> bool {
+    true
+}
+
+/// The noise-derived `tau` (see [`SegmentParams::tau_from_seeds`]); `None` without a flat
+/// seed of `min_px` pixels.
+fn tau_from_flat_seeds(
+    points: &[Point3<f64>],
+    seeds: &crate::seeds::SeedMap,
+    min_px: usize,
+) -> Option<f64> {
+    let mut sigmas: Vec<f64> = seeds
+        .seeds
+        .par_iter()
+        .filter(|s| s.class == marr_features::hk::HkClass::Flat && s.pixels.len() >= min_px)
+        .filter_map(|s| {
+            let pts: Vec<Point3<f64>> = s.pixels.iter().map(|&i| points[i as usize]).collect();
+            let m = crate::fit::fit_plane(&pts).ok()?;
+            let r: Vec<f64> = pts.iter().map(|p| m.value(p).abs()).collect();
+            let sigma = 1.4826 * crate::fit::median(&r);
+            sigma.is_finite().then_some(sigma)
+        })
+        .collect();
+    if sigmas.is_empty() {
+        return None;
+    }
+    sigmas.sort_by(f64::total_cmp);
+    Some(1.96 * sigmas[sigmas.len() / 2])
 }
 
 impl Default for SegmentParams {
@@ -89,6 +150,7 @@ impl Default for SegmentParams {
             merge_min_inlier_fraction: 0.95,
             normal_half_window: 2,
             max_gap_px: default_max_gap_px(),
+            tau_from_seeds: default_tau_from_seeds(),
             preprocess: PreprocessParams::default(),
             seeds: SeedParams::default(),
             fit: FitParams::default(),
@@ -171,6 +233,9 @@ pub struct SegmentDiagnostics {
     pub ambiguous_pixels: usize,
     /// Labelled pixels at the end.
     pub labelled_pixels: usize,
+    /// The `tau` used (metres): `tau_m`, or the noise measured on the flat seeds if larger.
+    #[serde(default)]
+    pub tau_used_m: f64,
 }
 
 /// Result of [`segment_range_image`].
@@ -607,6 +672,13 @@ pub fn segment_range_image(
     diag.seeds = seeds.seeds.len();
     timings.seeds_s = t.elapsed().as_secs_f64();
 
+    let tau = if params.tau_from_seeds {
+        tau_from_flat_seeds(&pre.cleaned.points, &seeds, params.seeds.min_seed_px)
+            .map_or(params.tau_m, |t| t.max(params.tau_m))
+    } else {
+        params.tau_m
+    };
+    diag.tau_used_m = tau;
     let ctx = Ctx {
         w,
         h,
@@ -614,12 +686,12 @@ pub fn segment_range_image(
         valid: &pre.cleaned.valid,
         normals: &normals,
         nbrs: &nbrs,
-        tau: params.tau_m,
+        tau,
         cos_theta: params.theta_rad.cos(),
         sensor: &img.sensor,
     };
     let fp = FitParams {
-        inlier_distance_m: params.tau_m,
+        inlier_distance_m: tau,
         ..params.fit
     };
     let t = Instant::now();

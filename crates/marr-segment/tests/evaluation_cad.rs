@@ -5,21 +5,22 @@
 //! `cargo run --release -p marr-segment --example evaluate`.
 //!
 //! Measured (3 views at azimuths 30/150/270, elevation 50 degrees, at most 120 x 120 px,
-//! tau = 2 sigma, GT regions >= 100 px), ABW-like: 71/88 = 80.7 % correct, 0.05 over,
-//! 0 under, 0.76 missed, 0.57 noise per image, mean angle error 0.63 degrees over 29 pairs;
-//! Perceptron-like: 44/92 = 47.8 % correct, angle error 3.6 degrees over 18 pairs.
-//! The target (>= 90 % at ABW-like noise) is NOT met; failure modes:
-//! - Almost every missed region is seen at grazing incidence (mean 57 degrees, where the
-//!   ABW-like dropouts start at 60): the sparse, foreshortened, noisy pixels give no
-//!   4-connected HK seed of `min_seed_px`, so the region is never grown (planes: side faces
-//!   of block-holes, l-bracket, featuretype; cylinders: the fillets and small holes of
-//!   featuretype and the ABC plate, 100-300 px).
-//! - The ABC plate: at 1 mm per pixel only the face, and a few of its 23 cylinders (radii
-//!   0.9-5 mm) reach 100 px; the thin (6.5 mm) side strips are missed.
-//! - Perceptron-like: cones and spheres come out over-segmented (2 pieces each) and the
-//!   stepped shaft's cylinders are missed (the HK classes of 2 mm noise on 1 mm pixels do
-//!   not form seeds on curved surfaces of 10-20 mm radius); mixed pixels at depth jumps add
-//!   noise regions.
+//! tau = 2 sigma, GT regions >= 100 px), ABW-like: 75/88 = 85.2 % correct, 0.10 over,
+//! 0 under, 0.52 missed, 0.62 noise per image, mean angle error 0.47 degrees over 38 pairs
+//! (before the dropout-bridging adjacency, BIC model selection and local-plane starts:
+//! 71/88 = 80.7 %, 0.63 degrees over 29 pairs); Perceptron-like: 44/92 = 47.8 % correct,
+//! angle error 3.5 degrees over 25 pairs (was 47.8 %, 3.6 over 18).
+//! The target (>= 90 % at ABW-like noise) is NOT met; remaining failure modes:
+//! - Small cylinders (fillets and holes of the ABC plate and `featuretype`, 100-200 px,
+//!   seen at ~56 degrees) and the thin (6.5 mm) side strips of the ABC plate: no seed of
+//!   their own; a quadric grown from a neighbour spans two or three of them.
+//! - A plane meeting a small cylinder or a sparse grazing face (l-bracket, stepped-shaft
+//!   shoulder) can be absorbed by one general quadric across the crease.
+//! - `featuretype`'s top face is split by raised features into pieces that are not
+//!   4-adjacent, which Hoover counts as over-segmentation (no non-adjacent merging).
+//! - Perceptron-like: cones and spheres come out over-segmented and the stepped shaft's
+//!   cylinders are missed (2 mm noise on 1 mm pixels: the 5 x 5 normals are near random and
+//!   HK classes do not form seeds on 10-20 mm radii); mixed pixels add noise regions.
 #![allow(clippy::unwrap_used)]
 
 mod evaluation_support;
@@ -68,29 +69,32 @@ fn hoover_scores_on_cad_parts_abw_like() {
     };
     let s = summarise(&results);
     assert_eq!(s.images, 21);
-    // Measured 71/88 = 80.7 % (target 90 % not reached; see the module docs).
+    // Measured 75/88 = 85.2 % (target 90 % not reached; see the module docs); the margin
+    // is about three regions.
     assert!(
-        s.correct_fraction >= 0.75,
-        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.807",
+        s.correct_fraction >= 0.82,
+        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.852",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 0.63 degrees over 29 pairs (target < 1 degree).
+    // Measured 0.47 degrees over 38 pairs (target < 1 degree).
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
-        a < 1.0 && s.angle_pairs >= 20,
-        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.63 over 29)",
+        a < 0.8 && s.angle_pairs >= 32,
+        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.47 over 38)",
         s.angle_pairs
     );
-    // Measured: 0.05 over-, 0 under-segmentations, 0.57 noise regions per image.
+    // Measured: 0.10 over-, 0 under-segmentations, 0.52 missed and 0.62 noise regions per
+    // image.
     assert!(
-        s.mean[1] <= 0.2 && s.mean[2] <= 0.2 && s.mean[4] <= 1.0,
-        "over {:.2} under {:.2} noise {:.2} per image",
+        s.mean[1] <= 0.25 && s.mean[2] <= 0.15 && s.mean[3] <= 0.7 && s.mean[4] <= 0.9,
+        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0.10 0 0.52 0.62)",
         s.mean[1],
         s.mean[2],
+        s.mean[3],
         s.mean[4]
     );
     // The analytic cone and sphere and the stepped shaft from two of three views: every
@@ -116,13 +120,13 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 3.6 degrees over 18 pairs.
+    // Measured 3.5 degrees over 25 pairs.
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
         a < 5.0,
-        "Perceptron-like mean angle error {a:.3} deg, measured 3.6"
+        "Perceptron-like mean angle error {a:.3} deg, measured 3.5"
     );
     // block-holes (large planes, 11-mm holes) is fully recovered from all three views.
     for r in results
