@@ -392,6 +392,11 @@ pub enum Command {
         /// Unit of the model file's coordinates.
         #[arg(long, value_enum)]
         unit: Option<UnitArg>,
+        /// Ground truth per CAD surface for a real mesh: its STEP B-rep (.step/.stp) or ABC
+        /// features file (.yml); without it a mesh file's labels are its triangles (or the
+        /// file's own face labels).
+        #[arg(long)]
+        labels_from: Option<PathBuf>,
     },
     /// The model database (SQLite): add, list, show, remove objects.
     Db {

@@ -229,7 +229,9 @@ pub fn run(cli: Cli) -> Result<()> {
             force,
             json,
             unit,
+            labels_from,
         } => cad::scan(&cad::ScanArgs {
+            labels_from,
             model,
             sensor,
             pose,

@@ -648,3 +648,54 @@ fn segment_reads_a_depth_image_with_intrinsics() {
         "{largest}"
     );
 }
+
+#[test]
+fn scan_of_a_real_cad_mesh_labels_its_step_faces() {
+    let (Some(stl), Some(step)) = (
+        data_path("trimesh-cad-parts/featuretype.STL"),
+        data_path("trimesh-cad-parts/featuretype.STEP"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("cli-scan-step");
+    let pcd = dir.join("ft.pcd");
+    ok(&[
+        "scan",
+        s(&stl),
+        "--unit",
+        "in",
+        "--labels-from",
+        s(&step),
+        "--size",
+        "320x240",
+        "--out",
+        s(&pcd),
+    ]);
+    let img = image::open(dir.join("ft_labels.png"))
+        .unwrap()
+        .into_luma16();
+    let mut labels: Vec<u16> = img.pixels().map(|p| p.0[0]).filter(|&l| l > 0).collect();
+    labels.sort_unstable();
+    labels.dedup();
+    // The STEP B-rep has 96 faces (49 planes, 46 cylinders, 1 B-spline); one view from +z
+    // sees a few dozen of them. Without --labels-from every triangle is its own label
+    // (QA measured 1,105 labels).
+    assert!(
+        (10..=96).contains(&labels.len()) && labels.iter().all(|&l| l <= 96),
+        "{} distinct labels, max {:?}",
+        labels.len(),
+        labels.last()
+    );
+    let err = fails(&[
+        "scan",
+        s(&stl),
+        "--labels-from",
+        s(&step),
+        "--out",
+        s(&dir.join("wrong_unit.pcd")),
+    ]);
+    assert!(
+        err.contains("--unit"),
+        "read in metres the mesh misses its B-rep: {err}"
+    );
+}

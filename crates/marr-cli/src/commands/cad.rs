@@ -247,6 +247,7 @@ pub struct ScanArgs {
     pub force: bool,
     pub json: bool,
     pub unit: Option<UnitArg>,
+    pub labels_from: Option<std::path::PathBuf>,
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize)> {
@@ -321,7 +322,22 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
     for p in [&a.out, &labels] {
         super::check_output(p, a.force)?;
     }
-    let loaded = load_model(&a.model, a.unit.map(|u| u.unit()))?;
+    let mut loaded = load_model(&a.model, a.unit.map(|u| u.unit()))?;
+    if let Some(brep) = &a.labels_from {
+        let stage = Stage::start(&format!("labelling by {}", brep.display()), a.json);
+        let l = marr::pipelines::model::label_by_cad_file(&mut loaded, brep)?;
+        stage.finish();
+        if !a.json {
+            eprintln!(
+                "labels: {} of {} surfaces of {} used, {:.1} % of triangles within {} mm",
+                l.surfaces_used,
+                l.surfaces,
+                l.file,
+                100.0 * l.fraction_within_tolerance,
+                l.tolerance_m * 1e3
+            );
+        }
+    }
     let bounds = loaded
         .mesh
         .bounding_box()

@@ -76,6 +76,9 @@ pub enum DbPipelineError {
         /// The file or part.
         what: String,
     },
+    /// Any other model-loading error.
+    #[error(transparent)]
+    Model(crate::pipelines::model::ModelError),
 }
 
 /// A representation [`add_part_or_file`] can compute.
@@ -230,6 +233,7 @@ fn load_model(name_or_path: &str, params: &DbAddParams) -> Result<Model, DbPipel
         ModelError::NotAMesh { path, kind } => DbPipelineError::NotAMesh { path, kind },
         ModelError::UnknownPart { name, known } => DbPipelineError::UnknownPart { name, known },
         ModelError::Part { name, source } => DbPipelineError::Part { name, source },
+        e => DbPipelineError::Model(e),
     })?;
     let source = match &loaded.source {
         ModelSource::File {

@@ -89,6 +89,14 @@ pub enum ModelError {
         /// What it holds.
         kind: String,
     },
+    /// Labelling the mesh by its CAD B-rep failed.
+    #[error("{}: {reason}", path.display())]
+    Labels {
+        /// The B-rep file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
     /// Neither a file nor a known part.
     #[error("{name:?} is neither a file nor a built-in part (parts: {})", known.join(", "))]
     UnknownPart {
@@ -106,6 +114,113 @@ pub enum ModelError {
         #[source]
         source: marr_sim::analytic::SimError,
     },
+}
+
+/// How well a mesh's triangles were labelled by the surfaces of its CAD B-rep
+/// ([`label_by_cad_file`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct CadLabelSummary {
+    /// The B-rep file.
+    pub file: String,
+    /// `step` or `abc-yaml`.
+    pub kind: &'static str,
+    /// Surfaces read from it.
+    pub surfaces: usize,
+    /// Surfaces that label at least one triangle.
+    pub surfaces_used: usize,
+    /// Share of triangles whose residual is within the labelling tolerance.
+    pub fraction_within_tolerance: f64,
+    /// Labelling tolerance (metres).
+    pub tolerance_m: f64,
+    /// Largest triangle residual (metres).
+    pub max_residual_m: f64,
+}
+
+/// Labels every triangle of `model.mesh` with the B-rep face (STEP) or surface (ABC
+/// features YAML) it lies on, so that `marr scan` writes per-surface ground truth for a real
+/// CAD mesh instead of per-triangle labels (`marr_sim::cad_labels`). Surface `k` (1-based,
+/// file order) becomes label `k`.
+///
+/// STEP files carry their unit (the reader returns metres); an ABC YAML is in the mesh
+/// file's own unit, so it is matched against the mesh as read before `--unit` scaling.
+/// The tolerance is 0.05 mm: `featuretype.STL`'s corners lie within 0.0061 mm of its STEP
+/// B-rep but its chord triangles on the fillets sit up to 0.043 mm inside (measured, see
+/// `marr-sim/tests/cad_labels_real.rs`).
+///
+/// # Errors
+/// [`ModelError::Labels`] when the file cannot be read, holds no usable surface, or fits
+/// fewer than half of the triangles (wrong file or wrong `--unit`).
+pub fn label_by_cad_file(
+    model: &mut LoadedModel,
+    brep: &Path,
+) -> Result<CadLabelSummary, ModelError> {
+    use marr_sim::cad_labels::{
+        label_mesh_by_surfaces, surfaces_from_abc, surfaces_from_step, LabelParams,
+    };
+    let bad = |reason: String| ModelError::Labels {
+        path: brep.to_path_buf(),
+        reason,
+    };
+    let ext = brep
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let tolerance_m = 5e-5;
+    let (kind, surfaces, scale) = match ext.as_str() {
+        "step" | "stp" => {
+            let m = marr_io::step::read_step_path(brep).map_err(|e| bad(e.to_string()))?;
+            let params = LabelParams {
+                tolerance: tolerance_m,
+                ..Default::default()
+            };
+            ("step", surfaces_from_step(&m, &params).0, 1.0)
+        }
+        "yml" | "yaml" => {
+            let f = marr_io::abc::read_features_path(brep).map_err(|e| bad(e.to_string()))?;
+            ("abc-yaml", surfaces_from_abc(&f), model.unit.metres())
+        }
+        _ => {
+            return Err(bad(
+                "expected a STEP B-rep (.step/.stp) or an ABC features file (.yml)".into(),
+            ))
+        }
+    };
+    if surfaces.is_empty() {
+        return Err(bad(
+            "holds no plane, cylinder, cone, sphere or B-spline surface the labeller uses".into(),
+        ));
+    }
+    // Match in the surfaces' unit (metres for STEP, the file unit for ABC).
+    let mut mesh = model.mesh.clone();
+    if scale != 1.0 {
+        for v in &mut mesh.vertices {
+            v.coords /= scale;
+        }
+    }
+    let params = LabelParams {
+        tolerance: tolerance_m / scale,
+        ..Default::default()
+    };
+    let r = label_mesh_by_surfaces(&mesh, &surfaces, &params).map_err(|e| bad(e.to_string()))?;
+    let frac = r.fraction_within_tolerance();
+    if frac < 0.5 {
+        return Err(bad(format!(
+            "only {:.1} % of the mesh's triangles lie within {} mm of its surfaces: is it \
+             the B-rep of this mesh, and is --unit right?",
+            100.0 * frac,
+            tolerance_m * 1e3
+        )));
+    }
+    model.mesh.face_labels = Some(r.labels.clone());
+    Ok(CadLabelSummary {
+        file: brep.display().to_string(),
+        kind,
+        surfaces: surfaces.len(),
+        surfaces_used: r.counts.iter().filter(|c| **c > 0).count(),
+        fraction_within_tolerance: frac,
+        tolerance_m,
+        max_residual_m: r.max_residual * scale,
+    })
 }
 
 /// Loads `name_or_path`: an existing file is read as a mesh (in `unit`, default metres);
