@@ -517,6 +517,8 @@ fn merge_regions(
     fp: &FitParams,
 ) -> usize {
     let mut merges = 0;
+    // Pairs that failed while neither region changed fail again: not retried.
+    let mut failed: std::collections::BTreeSet<(u32, u32)> = Default::default();
     loop {
         let mut adj = label_adjacency(ctx.nbrs, labels);
         adj.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
@@ -525,7 +527,7 @@ fn merge_regions(
         let mut touched = vec![false; models.len()];
         for ((a, b), _) in adj {
             let (ia, ib) = (a as usize - 1, b as usize - 1);
-            if touched[ia] || touched[ib] || !alive[ia] || !alive[ib] {
+            if touched[ia] || touched[ib] || !alive[ia] || !alive[ib] || failed.contains(&(a, b)) {
                 continue;
             }
             let union: Vec<usize> = by[ia].iter().chain(&by[ib]).copied().collect();
@@ -535,6 +537,7 @@ fn merge_regions(
                 fp.choice
             };
             let Some(m) = fit_pixels(ctx, &union, &FitParams { choice, ..*fp }) else {
+                failed.insert((a, b));
                 continue;
             };
             let f = params.merge_min_inlier_fraction;
@@ -548,6 +551,9 @@ fn merge_regions(
                 touched[ib] = true;
                 merges += 1;
                 merged_any = true;
+                failed.retain(|&(x, y)| x != a && y != a);
+            } else {
+                failed.insert((a, b));
             }
         }
         if !merged_any {
