@@ -100,6 +100,10 @@ pub enum StepSurfaceOut {
         axis: UnitVector3<f64>,
         /// Radius (> 0).
         radius: f64,
+        /// Reference direction of the placement (where the angle `u = 0` lies; made
+        /// perpendicular to the axis); `None`: any perpendicular. Put it opposite the face so
+        /// the face does not straddle the seam.
+        ref_direction: Option<UnitVector3<f64>>,
     },
     /// `CONICAL_SURFACE`: radius `radius` in the plane through `origin` normal to `axis`,
     /// opening by `semi_angle` toward `+axis` (the apex is at
@@ -113,6 +117,8 @@ pub enum StepSurfaceOut {
         radius: f64,
         /// Half opening angle (radians, in (0, pi/2)).
         semi_angle: f64,
+        /// Reference direction (as for [`StepSurfaceOut::Cylinder`]).
+        ref_direction: Option<UnitVector3<f64>>,
     },
     /// `SPHERICAL_SURFACE`.
     Sphere {
@@ -120,6 +126,11 @@ pub enum StepSurfaceOut {
         center: Point3<f64>,
         /// Radius (> 0).
         radius: f64,
+        /// Polar axis of the placement (`None`: `+z`). Put it perpendicular to the face's
+        /// mean normal so neither pole lies on the face.
+        axis: Option<UnitVector3<f64>>,
+        /// Reference direction (as for [`StepSurfaceOut::Cylinder`]).
+        ref_direction: Option<UnitVector3<f64>>,
     },
     /// `B_SPLINE_SURFACE_WITH_KNOTS` (rational when any weight differs from 1).
     BSpline(NurbsSurface),
@@ -261,7 +272,7 @@ fn validate(shell: &StepShell, path: &Path) -> Result<(), IoError> {
                     && *semi_angle > 0.0
                     && *semi_angle < std::f64::consts::FRAC_PI_2
             }
-            StepSurfaceOut::Sphere { center, radius } => {
+            StepSurfaceOut::Sphere { center, radius, .. } => {
                 finite(center) && *radius > 0.0 && radius.is_finite()
             }
             StepSurfaceOut::BSpline(_) => true,
@@ -360,7 +371,17 @@ impl Out {
         ))
     }
     fn placement(&mut self, origin: &Point3<f64>, axis: &UnitVector3<f64>) -> u64 {
-        let refd = perpendicular(axis);
+        self.placement_ref(origin, axis, None)
+    }
+    fn placement_ref(
+        &mut self,
+        origin: &Point3<f64>,
+        axis: &UnitVector3<f64>,
+        ref_direction: Option<&UnitVector3<f64>>,
+    ) -> u64 {
+        let refd = ref_direction
+            .and_then(|r| (r.into_inner() - axis.into_inner() * r.dot(axis)).try_normalize(1e-9))
+            .unwrap_or_else(|| perpendicular(axis));
         let o = self.point(origin);
         let a = self.direction(axis);
         let r = self.direction(&refd);
@@ -482,8 +503,9 @@ fn surface_entity(o: &mut Out, s: &StepSurfaceOut) -> u64 {
             origin,
             axis,
             radius,
+            ref_direction,
         } => {
-            let ax = o.placement(origin, axis);
+            let ax = o.placement_ref(origin, axis, ref_direction.as_ref());
             o.add(format!(
                 "CYLINDRICAL_SURFACE('',#{ax},{})",
                 o.length(*radius)
@@ -494,16 +516,26 @@ fn surface_entity(o: &mut Out, s: &StepSurfaceOut) -> u64 {
             axis,
             radius,
             semi_angle,
+            ref_direction,
         } => {
-            let ax = o.placement(origin, axis);
+            let ax = o.placement_ref(origin, axis, ref_direction.as_ref());
             o.add(format!(
                 "CONICAL_SURFACE('',#{ax},{},{})",
                 o.length(*radius),
                 real(*semi_angle)
             ))
         }
-        StepSurfaceOut::Sphere { center, radius } => {
-            let ax = o.placement(center, &Vector3::z_axis());
+        StepSurfaceOut::Sphere {
+            center,
+            radius,
+            axis,
+            ref_direction,
+        } => {
+            let ax = o.placement_ref(
+                center,
+                &axis.unwrap_or_else(Vector3::z_axis),
+                ref_direction.as_ref(),
+            );
             o.add(format!("SPHERICAL_SURFACE('',#{ax},{})", o.length(*radius)))
         }
         StepSurfaceOut::BSpline(n) => {

@@ -129,6 +129,7 @@ fn sample_shell() -> StepShell {
                 origin: p(5.0, 5.0, 0.0),
                 axis: z,
                 radius: 2.0 * mm,
+                ref_direction: None,
             },
             bounds: vec![StepBoundOut {
                 outer: true,
@@ -140,6 +141,8 @@ fn sample_shell() -> StepShell {
             surface: StepSurfaceOut::Sphere {
                 center: p(20.0, 5.0, 0.0),
                 radius: 3.0 * mm,
+                axis: None,
+                ref_direction: None,
             },
             bounds: vec![StepBoundOut {
                 outer: true,
@@ -235,6 +238,7 @@ fn invalid_shells_are_typed_errors() {
         origin: Point3::origin(),
         axis: Unit::new_normalize(Vector3::z()),
         radius: -1.0,
+        ref_direction: None,
     };
     assert!(step_shell_to_string(&s, &StepWriteOptions::default(), path).is_err());
 }

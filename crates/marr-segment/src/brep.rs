@@ -335,6 +335,15 @@ pub struct BrepLoop {
     pub outer: bool,
     /// Curves in order; consecutive ones share a vertex.
     pub segments: Vec<LoopSegment>,
+    /// Area the loop encloses on the pixel lattice (pixels, >= 0): a region component's
+    /// outer loop encloses its pixels and its holes.
+    #[serde(default)]
+    pub area_px: f64,
+    /// For an inner loop: the index in [`Brep::loops`] of the smallest outer loop of the
+    /// same surface enclosing it (`None` for outer loops, and for an inner loop no outer
+    /// loop encloses).
+    #[serde(default)]
+    pub parent: Option<usize>,
 }
 
 /// A hole modelled as a circle (module docs, step 8).
@@ -547,6 +556,7 @@ pub fn build_brep(
         crack_curve: HashMap::new(),
         labels: Vec::new(),
         fallback: None,
+        loop_corners: Vec::new(),
     };
     b.labels = fill_gaps(image, partition, &surfaces, &sid_of_label, params);
     // 2-3. Tracking and 3-D adjacency.
@@ -590,6 +600,7 @@ pub fn build_brep(
     for (label, lp) in loops {
         b.process_loop(label, lp, &adjacent_pairs);
     }
+    b.assign_parents();
     let Builder {
         curves,
         vertices,
@@ -645,6 +656,9 @@ struct Builder<'a> {
     labels: Vec<u32>,
     /// A valid point of the loop being processed (last-resort vertex estimate).
     fallback: Option<Point3<f64>>,
+    /// The lattice corners `(col, row)` of every loop in `loops` (same order), for the
+    /// containment of inner loops in outer ones.
+    loop_corners: Vec<Vec<(f64, f64)>>,
 }
 
 impl Builder<'_> {
@@ -910,6 +924,46 @@ impl Builder<'_> {
     }
 
     /// Labels of the (up to 4) pixels around a corner.
+    /// How far a vertex may lie from its corner's point (metres): five pixel footprints
+    /// (the largest 4-neighbour spacing of the region's points at the corner) plus `2 tau`,
+    /// at most the old fixed `10 tau + 5 mm` (used when no spacing is measurable). A
+    /// 3-surface or 2-surface intersection farther away belongs to another corner: taking
+    /// it would make the loop's edges cross.
+    fn vertex_reach(&self, corner: usize, label: u32) -> f64 {
+        let cap = 10.0 * self.params.tau_m + 0.005;
+        let (r, c) = self.corner_rc(corner);
+        let mut spacing: Option<f64> = None;
+        for (dr, dc) in [(0usize, 0usize), (0, 1), (1, 0), (1, 1)] {
+            if r + dr < 1 || c + dc < 1 {
+                continue;
+            }
+            let (rr, cc) = (r + dr - 1, c + dc - 1);
+            if rr >= self.h || cc >= self.w {
+                continue;
+            }
+            let i = rr * self.w + cc;
+            if self.label(i) != label {
+                continue;
+            }
+            let Some(p) = self.point(i) else { continue };
+            let nbs = [
+                (rr > 0).then(|| i - self.w),
+                (rr + 1 < self.h).then(|| i + self.w),
+                (cc > 0).then(|| i - 1),
+                (cc + 1 < self.w).then(|| i + 1),
+            ];
+            for j in nbs.into_iter().flatten() {
+                if self.label(j) == label {
+                    if let Some(q) = self.point(j) {
+                        let d = (q - p).norm();
+                        spacing = Some(spacing.map_or(d, |s: f64| s.max(d)));
+                    }
+                }
+            }
+        }
+        spacing.map_or(cap, |s| (5.0 * s + 2.0 * self.params.tau_m).min(cap))
+    }
+
     fn corner_labels(&self, corner: usize) -> Vec<u32> {
         let (r, c) = self.corner_rc(corner);
         let mut ls = Vec::new();
@@ -960,6 +1014,7 @@ impl Builder<'_> {
         let mut position = est;
         let mut kind = VertexKind::Junction;
         let mut vs = own.map(|s| vec![s]).unwrap_or_default();
+        let reach = self.vertex_reach(corner, label);
         if let (Some(g), Some(o)) = (est, own) {
             // Triple: three mutually adjacent surfaces including ours.
             let others: Vec<usize> = sids.iter().copied().filter(|&s| s != o).collect();
@@ -974,7 +1029,7 @@ impl Builder<'_> {
                             &self.surfaces[q].surface,
                         ];
                         if let Some(x) = intersect_surfaces(&ss, &g) {
-                            if (x - g).norm() < 10.0 * self.params.tau_m + 0.005 {
+                            if (x - g).norm() < reach {
                                 let mut key = [o, p, q];
                                 key.sort_unstable();
                                 // The same three surfaces meet once near here: reuse it.
@@ -1002,7 +1057,7 @@ impl Builder<'_> {
                     if adj(o, p) {
                         let ss = [&self.surfaces[o].surface, &self.surfaces[p].surface];
                         if let Some(x) = intersect_surfaces(&ss, &g) {
-                            if (x - g).norm() < 10.0 * self.params.tau_m + 0.005 {
+                            if (x - g).norm() < reach {
                                 position = Some(x);
                                 vs = vec![o, p];
                                 break;
@@ -1044,11 +1099,7 @@ impl Builder<'_> {
         // Holes in planes.
         if !outer && matches!(surface, Specialised::Plane { .. }) {
             if let Some(seg) = self.try_hole(sid, &surface, &lp) {
-                self.loops.push(BrepLoop {
-                    surface: sid,
-                    outer,
-                    segments: vec![seg],
-                });
+                self.push_loop(sid, outer, vec![seg], &lp);
                 return;
             }
         }
@@ -1139,11 +1190,66 @@ impl Builder<'_> {
                 forward: true,
             });
         }
+        self.push_loop(sid, outer, segments, &lp);
+    }
+
+    /// Records a loop with its enclosed lattice area and corners.
+    fn push_loop(&mut self, sid: usize, outer: bool, segments: Vec<LoopSegment>, lp: &[Edgel]) {
+        let area_px = self.loop_area(lp).abs();
+        let corners = lp
+            .iter()
+            .map(|e| {
+                let (r, c) = self.corner_rc(e.crack.from);
+                (c as f64, r as f64)
+            })
+            .collect();
         self.loops.push(BrepLoop {
             surface: sid,
             outer,
             segments,
+            area_px,
+            parent: None,
         });
+        self.loop_corners.push(corners);
+    }
+
+    /// Sets [`BrepLoop::parent`] of every inner loop: the smallest outer loop of the same
+    /// surface containing [`Self::loop_probe`] (even-odd test on the lattice polygon).
+    fn assign_parents(&mut self) {
+        let n = self.loops.len();
+        for i in 0..n {
+            if self.loops[i].outer {
+                continue;
+            }
+            let Some(probe) = self.loop_probe(i) else {
+                continue;
+            };
+            let mut best: Option<(usize, f64)> = None;
+            for j in 0..n {
+                let lj = &self.loops[j];
+                if !lj.outer || lj.surface != self.loops[i].surface {
+                    continue;
+                }
+                if best.is_some_and(|(_, a)| a <= lj.area_px) {
+                    continue;
+                }
+                if point_in_polygon(probe, &self.loop_corners[j]) {
+                    best = Some((j, lj.area_px));
+                }
+            }
+            self.loops[i].parent = best.map(|(j, _)| j);
+        }
+    }
+
+    /// A point a quarter pixel beside the midpoint of loop `i`'s first crack: off every
+    /// lattice line, and on either side inside every outer loop that encloses loop `i` (a
+    /// crack belongs to one loop only, so it is on no other loop).
+    fn loop_probe(&self, i: usize) -> Option<(f64, f64)> {
+        let c = self.loop_corners.get(i)?;
+        let (a, b) = (*c.first()?, *c.get(1).or(c.first())?);
+        let (mx, my) = (0.5 * (a.0 + b.0), 0.5 * (a.1 + b.1));
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        Some((mx - 0.25 * dy, my + 0.25 * dx))
     }
 
     fn intersection_curve(
@@ -1351,6 +1457,22 @@ impl Builder<'_> {
             forward: true,
         })
     }
+}
+
+/// Even-odd point-in-polygon test (`(x, y)` vertices, closed implicitly).
+fn point_in_polygon(p: (f64, f64), poly: &[(f64, f64)]) -> bool {
+    let n = poly.len();
+    let mut inside = false;
+    for k in 0..n {
+        let (a, b) = (poly[k], poly[(k + 1) % n]);
+        if (a.1 > p.1) != (b.1 > p.1) {
+            let x = a.0 + (p.1 - a.1) / (b.1 - a.1) * (b.0 - a.0);
+            if p.0 < x {
+                inside = !inside;
+            }
+        }
+    }
+    inside
 }
 
 /// Merges a chain shorter than `min` whose neighbours (cyclically) have the same outside

@@ -247,124 +247,439 @@ pub fn segment_to_brep(
     Ok((seg, brep))
 }
 
-/// The STEP open shell of a B-rep: one face per plane, cylinder, cone or sphere with at
-/// least one connected loop; edges from the curves (lines as `LINE`, closed circles as
-/// `CIRCLE`, arcs and polylines as `POLYLINE` through their points). Returns the shell
-/// and the number of surfaces left out.
+/// Parameters of [`brep_to_step`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepExportParams {
+    /// Inner loops enclosing fewer pixels than this (dropout gaps and single unlabelled
+    /// pixels inside a region) are not holes: the face covers them. Inner loops that are
+    /// modelled holes ([`Brep::holes`]) or run along an intersection curve are always kept.
+    pub min_inner_loop_px: f64,
+    /// Largest spacing of the points of an edge on a curved surface (metres): the edge is
+    /// resampled this densely and every new point projected onto the surfaces it lies on,
+    /// so the chords stay within a few micrometres of the surface.
+    pub max_edge_step_m: f64,
+    /// A line or circle edge farther than this from one of its surfaces (metres, at 16
+    /// samples) is replaced by a projected polyline.
+    pub on_surface_tol_m: f64,
+}
+
+impl Default for StepExportParams {
+    fn default() -> Self {
+        Self {
+            min_inner_loop_px: 20.0,
+            max_edge_step_m: 0.25e-3,
+            on_surface_tol_m: 1e-6,
+        }
+    }
+}
+
+/// The STEP shell of a B-rep with its bookkeeping ([`brep_to_step`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepExport {
+    /// The shell to write.
+    pub shell: StepShell,
+    /// The B-rep surface id of each face of `shell` (same order).
+    pub face_surfaces: Vec<usize>,
+    /// Surfaces without a face: general quadrics, ellipsoids, or no usable outer loop.
+    pub skipped: usize,
+    /// Inner loops left out: dropout gaps below
+    /// [`StepExportParams::min_inner_loop_px`], loops of other components.
+    pub dropped_inner_loops: usize,
+    /// Outer loops left out: every surface becomes one face, bounded by the outer loop of
+    /// its largest component; the other (small) components are left out.
+    pub dropped_outer_loops: usize,
+}
+
+/// The STEP open shell of a B-rep with the default [`StepExportParams`]; returns the shell
+/// and the number of surfaces left out (see [`brep_to_step`]).
 pub fn brep_to_step_shell(brep: &Brep, name: &str) -> (StepShell, usize) {
-    let finite = |p: &Point3<f64>| p.x.is_finite() && p.y.is_finite() && p.z.is_finite();
-    let mut shell = StepShell {
-        name: name.to_string(),
-        ..Default::default()
-    };
-    let mut vmap: HashMap<usize, usize> = HashMap::new();
-    let mut vid = |shell: &mut StepShell, v: usize| -> Option<usize> {
-        let p = brep.vertices.get(v)?.position;
-        if !finite(&p) {
+    let e = brep_to_step(brep, name, &StepExportParams::default());
+    (e.shell, e.skipped)
+}
+
+/// Whether a surface is elementary in AP214 (a face can be written).
+fn writable(s: &Specialised) -> bool {
+    matches!(
+        s,
+        Specialised::Plane { .. }
+            | Specialised::Cylinder { .. }
+            | Specialised::Cone { .. }
+            | Specialised::Sphere { .. }
+    )
+}
+
+/// Points of an edge from its start to its end vertex (a closed circle sampled at 32
+/// points, first = last).
+fn edge_points(shell: &StepShell, e: &StepEdgeOut) -> Vec<Point3<f64>> {
+    let (a, b) = (shell.vertices[e.start], shell.vertices[e.end]);
+    match &e.curve {
+        StepCurveOut::Line => vec![a, b],
+        StepCurveOut::Circle {
+            center,
+            normal,
+            radius,
+        } => circle_points(center, normal, *radius, &a, 32),
+        StepCurveOut::Polyline(p) => p.clone(),
+        StepCurveOut::BSpline(c) => c.control().to_vec(),
+    }
+}
+
+/// `n + 1` points of the full circle counter-clockwise about `normal`, starting (and
+/// ending) at the point of the circle nearest `start`.
+fn circle_points(
+    center: &Point3<f64>,
+    normal: &nalgebra::UnitVector3<f64>,
+    radius: f64,
+    start: &Point3<f64>,
+    n: usize,
+) -> Vec<Point3<f64>> {
+    let nn = normal.into_inner();
+    let r = (start - center) - nn * (start - center).dot(&nn);
+    let u = r.try_normalize(1e-15).unwrap_or_else(|| {
+        let a = if nn.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        (a - nn * a.dot(&nn)).normalize()
+    });
+    let v = nn.cross(&u);
+    (0..=n)
+        .map(|k| {
+            let t = std::f64::consts::TAU * k as f64 / n as f64;
+            center + (u * t.cos() + v * t.sin()) * radius
+        })
+        .collect()
+}
+
+/// The points of a loop in loop order (each edge's points, traversed as the loop does).
+fn loop_points(shell: &StepShell, edges: &[StepOrientedEdge]) -> Vec<Point3<f64>> {
+    let mut out = Vec::new();
+    for oe in edges {
+        let mut p = edge_points(shell, &shell.edges[oe.edge]);
+        if !oe.forward {
+            p.reverse();
+        }
+        // Drop the last point: it is the next edge's first.
+        p.pop();
+        out.extend(p);
+    }
+    out
+}
+
+/// Signed area of a closed polygon about `m` (positive: counter-clockwise seen from the
+/// side `m` points to).
+fn signed_area(points: &[Point3<f64>], m: &Vector3<f64>) -> f64 {
+    let n = points.len();
+    if n < 3 {
+        return 0.0;
+    }
+    let c = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n as f64;
+    let mut a = 0.0;
+    for k in 0..n {
+        let (p, q) = (points[k].coords - c, points[(k + 1) % n].coords - c);
+        a += p.cross(&q).dot(m);
+    }
+    0.5 * a
+}
+
+/// Resamples `pts` so that no two consecutive points are farther apart than `step`, and
+/// projects every interior point onto all of `surfaces` (Newton, from the point); the ends
+/// stay.
+fn densify_on(pts: &[Point3<f64>], surfaces: &[&Specialised], step: f64) -> Vec<Point3<f64>> {
+    let mut out: Vec<Point3<f64>> = Vec::with_capacity(pts.len() * 2);
+    let last = pts.len().saturating_sub(1);
+    for (k, w) in pts.windows(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
+        let n = (((b - a).norm() / step).ceil() as usize).clamp(1, 10_000);
+        if k == 0 {
+            out.push(a);
+        }
+        for j in 1..=n {
+            let x = a + (b - a) * (j as f64 / n as f64);
+            let is_end = k + 1 == last && j == n;
+            if is_end {
+                out.push(b);
+            } else {
+                let y = marr_segment::brep::intersect_surfaces(surfaces, &x)
+                    .filter(|y| (y - x).norm() < 10.0 * step.max(1e-4))
+                    .unwrap_or(x);
+                out.push(y);
+            }
+        }
+    }
+    out.dedup_by(|a, b| (*a - *b).norm() < 1e-10);
+    out
+}
+
+/// Converts the B-rep's curves to STEP edges (memoised per curve).
+struct EdgeMaker<'a> {
+    brep: &'a Brep,
+    params: &'a StepExportParams,
+    vmap: HashMap<usize, usize>,
+    emap: HashMap<usize, Option<usize>>,
+}
+
+impl EdgeMaker<'_> {
+    fn vertex(&mut self, shell: &mut StepShell, v: usize) -> Option<usize> {
+        let p = self.brep.vertices.get(v)?.position;
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
             return None;
         }
-        Some(*vmap.entry(v).or_insert_with(|| {
+        Some(*self.vmap.entry(v).or_insert_with(|| {
             shell.vertices.push(p);
             shell.vertices.len() - 1
         }))
-    };
-    let mut emap: HashMap<usize, Option<usize>> = HashMap::new();
-    let mut edge_of = |shell: &mut StepShell, c: usize| -> Option<usize> {
-        if let Some(e) = emap.get(&c) {
+    }
+
+    fn edge(&mut self, shell: &mut StepShell, c: usize) -> Option<usize> {
+        if let Some(e) = self.emap.get(&c) {
             return *e;
         }
-        let curve = brep.curves.get(c)?;
-        let made = (|| {
-            let s = vid(shell, curve.start_vertex)?;
-            let e = vid(shell, curve.end_vertex)?;
-            let ps = shell.vertices[s];
-            let pe = shell.vertices[e];
-            let geom = match (curve.kind, &curve.circle) {
-                (CurveKind::Line, _) if s != e => StepCurveOut::Line,
-                (CurveKind::Circle, Some(ci)) if s == e => StepCurveOut::Circle {
-                    center: ci.center,
-                    normal: ci.normal,
-                    radius: ci.radius,
-                },
-                _ => {
-                    let mut pts: Vec<Point3<f64>> =
-                        curve.points.iter().copied().filter(finite).collect();
-                    if pts.len() < 2 {
-                        pts = vec![ps, pe];
-                    }
-                    let last = pts.len() - 1;
-                    pts[0] = ps;
-                    pts[last] = pe;
-                    pts.dedup_by(|a, b| (*a - *b).norm() < 1e-9);
-                    if pts.len() < 2 || (s == e && pts.len() < 3) {
-                        return None;
-                    }
-                    if pts.len() == 2 && s != e {
-                        StepCurveOut::Line
-                    } else {
-                        StepCurveOut::Polyline(pts)
-                    }
-                }
-            };
-            shell.edges.push(StepEdgeOut {
-                start: s,
-                end: e,
-                curve: geom,
-            });
-            Some(shell.edges.len() - 1)
-        })();
-        emap.insert(c, made);
+        let made = self.make(shell, c);
+        self.emap.insert(c, made);
         made
-    };
-    let mut skipped = 0;
-    for s in &brep.surfaces {
-        let loops: Vec<_> = brep.loops.iter().filter(|l| l.surface == s.id).collect();
-        let mut bounds = Vec::new();
-        let mut ref_point = None;
-        for l in &loops {
-            let mut edges = Vec::new();
-            let mut ok = !l.segments.is_empty();
-            for seg in &l.segments {
-                match edge_of(&mut shell, seg.curve) {
-                    Some(e) => edges.push(StepOrientedEdge {
-                        edge: e,
-                        forward: seg.forward,
-                    }),
-                    None => {
-                        ok = false;
-                        break;
-                    }
+    }
+
+    fn make(&mut self, shell: &mut StepShell, c: usize) -> Option<usize> {
+        let finite = |p: &Point3<f64>| p.x.is_finite() && p.y.is_finite() && p.z.is_finite();
+        let curve = self.brep.curves.get(c)?;
+        let s = self.vertex(shell, curve.start_vertex)?;
+        let e = self.vertex(shell, curve.end_vertex)?;
+        let (ps, pe) = (shell.vertices[s], shell.vertices[e]);
+        let surfaces: Vec<&Specialised> = curve
+            .surfaces
+            .iter()
+            .filter_map(|&id| self.brep.surfaces.get(id).map(|x| &x.surface))
+            .filter(|x| writable(x))
+            .collect();
+        let curved = surfaces
+            .iter()
+            .any(|x| !matches!(x, Specialised::Plane { .. }));
+        let tol = self.params.on_surface_tol_m;
+        let on_all = |pts: &[Point3<f64>]| {
+            pts.iter()
+                .all(|p| surfaces.iter().all(|x| x.distance(p) <= tol))
+        };
+        let sampled_line = |n: usize| -> Vec<Point3<f64>> {
+            (0..=n)
+                .map(|k| ps + (pe - ps) * (k as f64 / n as f64))
+                .collect()
+        };
+        let pts: Vec<Point3<f64>> = match (curve.kind, &curve.circle) {
+            (CurveKind::Line, _) if s != e => {
+                if on_all(&sampled_line(16)) {
+                    return push_edge(shell, s, e, StepCurveOut::Line);
                 }
+                vec![ps, pe]
             }
-            // Connected head to tail?
-            if ok {
-                let ends = |oe: &StepOrientedEdge| {
-                    let e = &shell.edges[oe.edge];
-                    if oe.forward {
-                        (e.start, e.end)
-                    } else {
-                        (e.end, e.start)
-                    }
-                };
-                ok = (0..edges.len())
-                    .all(|k| ends(&edges[k]).1 == ends(&edges[(k + 1) % edges.len()]).0);
-            }
-            if ok {
-                if ref_point.is_none() {
-                    ref_point = Some(shell.vertices[ends_start(&shell, &edges[0])]);
+            (CurveKind::Circle, Some(ci)) if s == e => {
+                let cp = circle_points(&ci.center, &ci.normal, ci.radius, &ps, 16);
+                if on_all(&cp) {
+                    return push_edge(
+                        shell,
+                        s,
+                        e,
+                        StepCurveOut::Circle {
+                            center: ci.center,
+                            normal: ci.normal,
+                            radius: ci.radius,
+                        },
+                    );
                 }
-                bounds.push(StepBoundOut {
-                    outer: l.outer,
-                    edges,
-                });
+                let mut cp = circle_points(&ci.center, &ci.normal, ci.radius, &ps, 64);
+                cp[0] = ps;
+                if let Some(l) = cp.last_mut() {
+                    *l = ps;
+                }
+                cp
             }
+            _ => {
+                let mut pts: Vec<Point3<f64>> =
+                    curve.points.iter().copied().filter(finite).collect();
+                if pts.len() < 2 {
+                    pts = vec![ps, pe];
+                }
+                let last = pts.len() - 1;
+                pts[0] = ps;
+                pts[last] = pe;
+                pts
+            }
+        };
+        let mut pts = if curved {
+            densify_on(&pts, &surfaces, self.params.max_edge_step_m)
+        } else {
+            pts
+        };
+        pts.dedup_by(|a, b| (*a - *b).norm() < 1e-9);
+        if pts.len() < 2 || (s == e && pts.len() < 4) {
+            return None;
         }
-        bounds.sort_by_key(|b| !b.outer);
-        if bounds.is_empty() || !bounds[0].outer {
-            skipped += 1;
+        let geom = if pts.len() == 2 && s != e {
+            StepCurveOut::Line
+        } else {
+            StepCurveOut::Polyline(pts)
+        };
+        push_edge(shell, s, e, geom)
+    }
+
+    /// The oriented edges of `lp`, `None` when an edge cannot be made or the loop is not
+    /// connected head to tail.
+    fn build_loop(
+        &mut self,
+        shell: &mut StepShell,
+        lp: &marr_segment::brep::BrepLoop,
+    ) -> Option<Vec<StepOrientedEdge>> {
+        if lp.segments.is_empty() {
+            return None;
+        }
+        let mut edges = Vec::with_capacity(lp.segments.len());
+        for seg in &lp.segments {
+            edges.push(StepOrientedEdge {
+                edge: self.edge(shell, seg.curve)?,
+                forward: seg.forward,
+            });
+        }
+        let ends = |oe: &StepOrientedEdge| {
+            let e = &shell.edges[oe.edge];
+            if oe.forward {
+                (e.start, e.end)
+            } else {
+                (e.end, e.start)
+            }
+        };
+        let n = edges.len();
+        (0..n)
+            .all(|k| ends(&edges[k]).1 == ends(&edges[(k + 1) % n]).0)
+            .then_some(edges)
+    }
+}
+
+fn push_edge(
+    shell: &mut StepShell,
+    start: usize,
+    end: usize,
+    curve: StepCurveOut,
+) -> Option<usize> {
+    shell.edges.push(StepEdgeOut { start, end, curve });
+    Some(shell.edges.len() - 1)
+}
+
+/// Reverses a loop (edges in the opposite order, each traversed the other way).
+fn reverse_loop(edges: &mut [StepOrientedEdge]) {
+    edges.reverse();
+    for e in edges.iter_mut() {
+        e.forward = !e.forward;
+    }
+}
+
+/// The STEP open shell of a B-rep (a face-based surface model: a range view never sees
+/// the back of a part, so the shell is open).
+///
+/// - **One face per surface** that is a plane, cylinder, cone or sphere (general quadrics
+///   and ellipsoids have no AP214 elementary surface): bounded by one `FACE_OUTER_BOUND`,
+///   the outer loop of the surface's largest component (by enclosed pixels), and one
+///   `FACE_BOUND` per inner loop of that component that is a hole: a modelled circular hole,
+///   a loop along an intersection curve, or one enclosing at least
+///   [`StepExportParams::min_inner_loop_px`] pixels (smaller ones are dropout gaps the face
+///   covers).
+/// - **Orientation**: the outer loop runs counter-clockwise and the inner loops clockwise
+///   about the face normal. The face normal is the side the outer loop turns
+///   counter-clockwise about (`same_sense` says whether that is the surface's own normal).
+///   The tracker walks every outer loop counter-clockwise seen from the sensor, so every
+///   face's normal faces the sensor and a curve shared by two faces is traversed in
+///   opposite directions by them.
+/// - **Edges**: one STEP edge per B-rep curve, shared by the two faces of an intersection
+///   curve. Plane-plane lines as `LINE`, closed circles as `CIRCLE` when they lie within
+///   [`StepExportParams::on_surface_tol_m`] of their surfaces; everything else as a
+///   `POLYLINE`, which on a curved surface is resampled every
+///   [`StepExportParams::max_edge_step_m`] with each point projected onto all the surfaces
+///   of the curve (so it lies on both faces of an intersection).
+/// - **Seams**: cylinders, cones and spheres are placed with the angle origin opposite the
+///   face (and a sphere's poles off the face), so a face from one view does not straddle
+///   the parametric seam.
+pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepExport {
+    let mut out = StepExport {
+        shell: StepShell {
+            name: name.to_string(),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut maker = EdgeMaker {
+        brep,
+        params,
+        vmap: HashMap::new(),
+        emap: HashMap::new(),
+    };
+    let hole_curves: std::collections::HashSet<usize> =
+        brep.holes.iter().map(|h| h.curve).collect();
+    for s in &brep.surfaces {
+        let mine: Vec<usize> = (0..brep.loops.len())
+            .filter(|&i| brep.loops[i].surface == s.id)
+            .collect();
+        if !writable(&s.surface) {
+            out.skipped += 1;
             continue;
         }
-        let rp = ref_point.unwrap_or_else(Point3::origin);
+        let mut outers: Vec<usize> = mine
+            .iter()
+            .copied()
+            .filter(|&i| brep.loops[i].outer)
+            .collect();
+        outers.sort_by(|&a, &b| brep.loops[b].area_px.total_cmp(&brep.loops[a].area_px));
+        let mut chosen = None;
+        for &i in &outers {
+            if let Some(edges) = maker.build_loop(&mut out.shell, &brep.loops[i]) {
+                chosen = Some((i, edges));
+                break;
+            }
+        }
+        let Some((oi, outer_edges)) = chosen else {
+            out.skipped += 1;
+            continue;
+        };
+        out.dropped_outer_loops += outers.len() - 1;
+        let mut inners = Vec::new();
+        for &i in &mine {
+            let l = &brep.loops[i];
+            if l.outer {
+                continue;
+            }
+            let keep = l.parent == Some(oi)
+                && (l.area_px >= params.min_inner_loop_px
+                    || l.segments.iter().any(|g| {
+                        hole_curves.contains(&g.curve)
+                            || brep
+                                .curves
+                                .get(g.curve)
+                                .is_some_and(|c| c.surfaces.len() == 2)
+                    }));
+            match keep.then(|| maker.build_loop(&mut out.shell, l)).flatten() {
+                Some(edges) => inners.push(edges),
+                None => out.dropped_inner_loops += 1,
+            }
+        }
+        // Orientation about the mean surface normal along the outer loop.
+        let pts = loop_points(&out.shell, &outer_edges);
+        let mut m = pts
+            .iter()
+            .filter_map(|p| s.surface.normal_at(p))
+            .fold(Vector3::zeros(), |a, n| a + n);
+        if m.norm() < 1e-9 {
+            m = s.surface.normal_at(&pts[0]).unwrap_or(Vector3::z());
+        }
+        let m = m.normalize();
+        let a_outer = signed_area(&pts, &m);
+        let same_sense = a_outer >= 0.0;
+        for lp in &mut inners {
+            let a = signed_area(&loop_points(&out.shell, lp), &m);
+            if (a >= 0.0) == same_sense {
+                reverse_loop(lp);
+            }
+        }
+        let rp = pts[0];
+        let away = Some(nalgebra::Unit::new_normalize(-m));
         let surface = match &s.surface {
             Specialised::Plane { normal, d } => StepSurfaceOut::Plane {
                 origin: rp - normal.into_inner() * (normal.dot(&rp.coords) - d),
@@ -378,6 +693,7 @@ pub fn brep_to_step_shell(brep: &Brep, name: &str) -> (StepShell, usize) {
                 origin: *axis_point,
                 axis: *axis,
                 radius: *radius,
+                ref_direction: away,
             },
             Specialised::Cone {
                 apex,
@@ -390,33 +706,44 @@ pub fn brep_to_step_shell(brep: &Brep, name: &str) -> (StepShell, usize) {
                     axis: *axis,
                     radius: h * half_angle.tan(),
                     semi_angle: *half_angle,
+                    ref_direction: away,
                 }
             }
-            Specialised::Sphere { center, radius } => StepSurfaceOut::Sphere {
-                center: *center,
-                radius: *radius,
-            },
+            Specialised::Sphere { center, radius } => {
+                let a = if m.x.abs() < 0.9 {
+                    Vector3::x()
+                } else {
+                    Vector3::y()
+                };
+                let pole = (a - m * a.dot(&m)).normalize();
+                StepSurfaceOut::Sphere {
+                    center: *center,
+                    radius: *radius,
+                    axis: Some(nalgebra::Unit::new_normalize(pole)),
+                    ref_direction: away,
+                }
+            }
             _ => {
-                skipped += 1;
+                out.skipped += 1;
                 continue;
             }
         };
-        shell.faces.push(StepFaceOut {
+        let mut bounds = vec![StepBoundOut {
+            outer: true,
+            edges: outer_edges,
+        }];
+        bounds.extend(inners.into_iter().map(|edges| StepBoundOut {
+            outer: false,
+            edges,
+        }));
+        out.shell.faces.push(StepFaceOut {
             surface,
             bounds,
-            same_sense: true,
+            same_sense,
         });
+        out.face_surfaces.push(s.id);
     }
-    (shell, skipped)
-}
-
-fn ends_start(shell: &StepShell, oe: &StepOrientedEdge) -> usize {
-    let e = &shell.edges[oe.edge];
-    if oe.forward {
-        e.start
-    } else {
-        e.end
-    }
+    out
 }
 
 fn write_err(path: &Path, reason: impl Into<String>) -> SegmentPipelineError {
@@ -517,6 +844,32 @@ fn overlay(image: &RangeImage, labels: &[u32]) -> image::RgbImage {
     img
 }
 
+/// The files [`run_segment`] writes into the output directory.
+pub const SEGMENT_OUTPUTS: [&str; 6] = [
+    "labels.png",
+    "overlay.png",
+    "segments.ply",
+    "brep.json",
+    "model.step",
+    "report.json",
+];
+
+/// Creates the output directory and checks that no output exists (unless `overwrite`)
+/// and that none is a directory.
+fn check_outputs(job: &SegmentJob) -> Result<(), SegmentPipelineError> {
+    std::fs::create_dir_all(&job.out_dir).map_err(|e| write_err(&job.out_dir, e.to_string()))?;
+    for name in SEGMENT_OUTPUTS {
+        let p = job.out_dir.join(name);
+        if p.is_dir() {
+            return Err(write_err(&p, "is a directory"));
+        }
+        if p.exists() && !job.overwrite {
+            return Err(IoError::WouldOverwrite { path: p }.into());
+        }
+    }
+    Ok(())
+}
+
 /// Runs the whole pipeline (module docs) and returns the report it also writes.
 ///
 /// # Errors
@@ -552,6 +905,8 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         }
         None => (seg_params, brep_params),
     };
+    // Refuse before the work, not after it: every output must be writable.
+    check_outputs(job)?;
     let t = Instant::now();
     let doc = marr_io::read_path(&job.input, &job.read_options)?;
     let image = match doc.geometry {
@@ -636,11 +991,12 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "marr".into());
-    let (shell, skipped) = brep_to_step_shell(&brep, &name);
+    let export = brep_to_step(&brep, &name, &StepExportParams::default());
+    let skipped = export.skipped;
     let p = out("model.step");
-    let step_faces = shell.faces.len();
+    let step_faces = export.shell.faces.len();
     if step_faces > 0 {
-        let text = step_shell_to_string(&shell, &StepWriteOptions::default(), &p)?;
+        let text = step_shell_to_string(&export.shell, &StepWriteOptions::default(), &p)?;
         write_bytes(&p, text.as_bytes(), job.overwrite)?;
         outputs.push(p.display().to_string());
     }
