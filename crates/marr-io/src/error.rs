@@ -83,7 +83,7 @@ pub enum IoError {
         what: String,
     },
     /// The output file exists and overwriting was not allowed.
-    #[error("{}: exists; refusing to overwrite (pass --force / WriteOptions::overwrite)", path.display())]
+    #[error("{}: exists; refusing to overwrite (pass --force to replace it)", path.display())]
     WouldOverwrite {
         /// The file.
         path: PathBuf,

@@ -261,6 +261,12 @@ pub struct WriteOptions {
 /// # Errors
 /// [`IoError::UnknownFormat`] when nothing matches.
 pub fn detect_format(bytes: &[u8], path: &Path) -> Result<Format, IoError> {
+    if bytes.is_empty() {
+        return Err(IoError::UnknownFormat {
+            path: path.to_path_buf(),
+            hint: "the file is empty (0 bytes)".into(),
+        });
+    }
     let head = &bytes[..bytes.len().min(512)];
     let text = String::from_utf8_lossy(head);
     let trimmed = text.trim_start();
@@ -409,6 +415,17 @@ pub fn write_path(doc: &Document, path: &Path, opts: &WriteOptions) -> Result<()
             path: path.to_path_buf(),
             hint: "cannot tell the output format from the extension".into(),
         })?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            return Err(IoError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!("the output directory {} does not exist", dir.display()),
+                ),
+            });
+        }
+    }
     let mut buf: Vec<u8> = Vec::new();
     write_to(doc, format, opts, &mut buf, path)?;
     let tmp = tmp_sibling(path);

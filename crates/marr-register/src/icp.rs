@@ -873,7 +873,7 @@ pub fn register_icp(
         IcpMethod::PointToTriangle if !target.is_mesh() => {
             return Err(RegisterError::WrongTarget {
                 method: "point-to-triangle ICP",
-                need: "mesh (IcpTarget::from_mesh)",
+                need: "a triangle mesh target (a file with faces: PLY/OBJ/STL/OFF)",
             })
         }
         _ => {}
