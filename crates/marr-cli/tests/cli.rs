@@ -414,7 +414,7 @@ fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
         .find(|o| o["name"] == "block-holes")
         .unwrap();
     assert_eq!(bh["view_count"], 3, "{bh}");
-    let shown = json(&["db", "show", "featuretype", "--db", s(&db)]);
+    let shown = json(&["db", "show", "featuretype", "--db", s(&db), "--json"]);
     assert!(shown.to_string().contains("egi"), "{shown}");
     ok(&["db", "remove", "featuretype", "--db", s(&db)]);
     let list = json(&["db", "list", "--db", s(&db), "--json"]);

@@ -199,14 +199,69 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
             } else if objects.is_empty() {
                 outln!("{}: no objects", db.display());
             } else {
+                outln!(
+                    "{:<24} {:<9} {:>9} {:>10} {:>6} {:>6}  created",
+                    "name",
+                    "kind",
+                    "vertices",
+                    "triangles",
+                    "reprs",
+                    "views"
+                );
                 for o in &objects {
-                    outln!("{}", serde_json::to_string(o)?);
+                    outln!(
+                        "{:<24} {:<9} {:>9} {:>10} {:>6} {:>6}  {}",
+                        o.name,
+                        o.kind.as_str(),
+                        o.vertex_count,
+                        o.triangle_count,
+                        o.representation_count,
+                        o.view_count,
+                        o.created
+                    );
                 }
             }
         }
         DbAction::Show { name } => {
             let rec = show(db, &name)?;
-            outln!("{}", serde_json::to_string_pretty(&rec)?);
+            if json {
+                outln!("{}", serde_json::to_string_pretty(&rec)?);
+            } else {
+                outln!(
+                    "{} ({}), created {}: {} vertices, {} triangles, area {:.6} m^2, mesh {} \
+                     bytes, unit of the source {}, {} views",
+                    rec.name,
+                    rec.kind.as_str(),
+                    rec.created,
+                    rec.vertex_count,
+                    rec.triangle_count,
+                    rec.surface_area_m2,
+                    rec.mesh_bytes,
+                    rec.source_unit,
+                    rec.view_count
+                );
+                outln!("source: {}", serde_json::to_string(&rec.source)?);
+                if let Some(b) = &rec.bounding_box {
+                    outln!(
+                        "bounding box (m): [{:.4}, {:.4}, {:.4}] .. [{:.4}, {:.4}, {:.4}]",
+                        b.min.x,
+                        b.min.y,
+                        b.min.z,
+                        b.max.x,
+                        b.max.y,
+                        b.max.z
+                    );
+                }
+                for r in &rec.representations {
+                    outln!(
+                        "  representation {:<18} {:>10} bytes ({}) params {}",
+                        r.kind,
+                        r.data_bytes,
+                        r.encoding,
+                        r.params
+                    );
+                }
+            }
         }
         DbAction::Remove { name } => {
             let r = remove(db, &name)?;
