@@ -509,6 +509,7 @@ fn register_triangulate_and_merge_bunny_scans() {
         "{st}"
     );
     // Measured: 3,255 triangles for the 79,312 grid triangles over valid pixels (4.1%).
+    assert_eq!(st["valid_grid_triangles"].as_u64(), Some(79_312), "{st}");
     assert!(st["triangles"].as_u64().unwrap() < 5000, "{st}");
     let out = dir.join("merged.ply");
     let v = json(&[

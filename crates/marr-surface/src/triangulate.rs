@@ -150,6 +150,10 @@ pub struct TriangulationStats {
     pub triangles: usize,
     /// Triangles of the full pixel grid, `2 (W - 1)(H - 1)` (0 for clouds).
     pub grid_triangles: usize,
+    /// Triangles the pixel grid has over valid pixels only (per 2 x 2 cell: 2 with four
+    /// valid corners, 1 with three; 0 for clouds): the mesh a plain grid triangulation
+    /// would write, the fair size to compare [`Self::triangles`] with.
+    pub valid_grid_triangles: usize,
     /// Delaunay triangles cut because they bridged a jump or spanned invalid pixels.
     pub cut_triangles: usize,
     /// Valid input points not covered by any output triangle.
@@ -956,6 +960,7 @@ fn run<D: Domain>(
         vertices: vertices.len(),
         triangles: faces.len(),
         grid_triangles: 0,
+        valid_grid_triangles: 0,
         cut_triangles: cut,
         uncovered_points: input_points.saturating_sub(covered),
         max_error_m: max_e,
@@ -1035,6 +1040,21 @@ pub fn triangulate_range_image(
     let n_valid = img.valid_count();
     let mut t = run(&d, hc, n_valid, params, facing, start)?;
     t.stats.grid_triangles = 2 * img.width.saturating_sub(1) * img.height.saturating_sub(1);
+    t.stats.valid_grid_triangles = (1..img.height)
+        .flat_map(|r| (1..img.width).map(move |c| (r, c)))
+        .map(|(r, c)| {
+            let corners = [(r - 1, c - 1), (r - 1, c), (r, c - 1), (r, c)];
+            match corners
+                .iter()
+                .filter(|&&(y, x)| img.get(y, x).is_some())
+                .count()
+            {
+                4 => 2,
+                3 => 1,
+                _ => 0,
+            }
+        })
+        .sum();
     t.stats.seconds = start.elapsed().as_secs_f64();
     Ok(t)
 }

@@ -242,14 +242,21 @@ pub fn triangulate(
     }
     let st = &s.stats;
     outln!(
-        "{} ({} points): {} triangles on {} vertices ({:.1}% of the {} grid triangles), \
-         max error {:.3} mm, mean {:.3} mm (tolerance {:.3} mm)",
+        "{} ({} points): {} triangles on {} vertices{}, max error {:.3} mm, mean {:.3} mm \
+         over the covered points (tolerance {:.3} mm)",
         s.input,
         st.input_points,
         st.triangles,
         st.vertices,
-        100.0 * st.triangles as f64 / st.grid_triangles.max(1) as f64,
-        st.grid_triangles,
+        if st.valid_grid_triangles > 0 {
+            format!(
+                " ({:.1}% of the {} grid triangles over valid pixels)",
+                100.0 * st.triangles as f64 / st.valid_grid_triangles as f64,
+                st.valid_grid_triangles
+            )
+        } else {
+            String::new()
+        },
         st.max_error_m * 1e3,
         st.mean_error_m * 1e3,
         tolerance * 1e3
