@@ -263,7 +263,8 @@ pub struct FitParams {
     /// region the eigenvalue ratio calls planar stays a plane when the RMS of its plane
     /// residuals is within this many sigmas (no quadric fit); any region stays a plane when
     /// the robust sigma (1.4826 MAD) of its plane residuals is; otherwise the plane and the
-    /// quadric compete by BIC.
+    /// quadric compete by BIC. `0` selects the residual rule instead: a plane only when 95 %
+    /// of its residuals are within `inlier_distance_m`, else the quadric.
     #[serde(default = "default_plane_rms_factor")]
     pub plane_rms_factor: f64,
 }
@@ -506,6 +507,13 @@ fn select_model(
     }
     let rss = |m: &SurfaceModel| residuals(m, points).iter().map(|v| v * v).sum::<f64>();
     let rss_plane = plane.as_ref().ok().map(rss);
+    if params.plane_rms_factor == 0.0 {
+        // The residual rule: a plane only when 95 % of its residuals are within tau.
+        return match plane {
+            Ok(pl) if quantile(&residuals(&pl, points), 0.95) <= params.inlier_distance_m => Ok(pl),
+            pl => fit_model_robust(points, true, params).or(pl),
+        };
+    }
     if let (Ok(pl), Some(rp)) = (&plane, rss_plane) {
         let sigma = params.inlier_distance_m / 1.96;
         let rms = (rp / points.len() as f64).sqrt();

@@ -754,6 +754,22 @@ pub fn segment_range_image(
             }
             // Rounds 0 and 1: fit the seed; later rounds (no curvature class, possibly
             // several surfaces in one component): the best local-plane hypothesis.
+            // A seed of a curved HK class is evidence of curvature: its region uses the
+            // residual rule (`plane_rms_factor = 0`), since the noise-consistency test
+            // cannot see a sag below the noise on a narrow strip of a cylinder.
+            let curved = round < 2
+                && !matches!(
+                    seeds.hk.classes[seed[0]],
+                    marr_features::hk::HkClass::Flat | marr_features::hk::HkClass::Unknown
+                );
+            let fp = if curved {
+                FitParams {
+                    plane_rms_factor: 0.0,
+                    ..fp
+                }
+            } else {
+                fp
+            };
             let model = if round < 2 {
                 fit_pixels(&ctx, &free, &fp)
             } else {

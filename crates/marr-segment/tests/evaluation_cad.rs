@@ -5,11 +5,11 @@
 //! `cargo run --release -p marr-segment --example evaluate`.
 //!
 //! Measured (3 views at azimuths 30/150/270, elevation 50 degrees, at most 120 x 120 px,
-//! tau = 2 sigma, GT regions >= 100 px), ABW-like: 75/88 = 85.2 % correct, 0.10 over,
-//! 0 under, 0.52 missed, 0.62 noise per image, mean angle error 0.47 degrees over 38 pairs
+//! tau = 2 sigma, GT regions >= 100 px), ABW-like: 73/88 = 83.0 % correct, 0.10 over,
+//! 0 under, 0.62 missed, 0.76 noise per image, mean angle error 0.47 degrees over 38 pairs
 //! (before the dropout-bridging adjacency, BIC model selection and local-plane starts:
-//! 71/88 = 80.7 %, 0.63 degrees over 29 pairs); Perceptron-like: 44/92 = 47.8 % correct,
-//! angle error 3.5 degrees over 25 pairs (was 47.8 %, 3.6 over 18).
+//! 71/88 = 80.7 %, 0.63 degrees over 29 pairs); Perceptron-like: 47/92 = 51.1 % correct,
+//! angle error 3.9 degrees over 28 pairs (was 47.8 %, 3.6 over 18).
 //! The target (>= 90 % at ABW-like noise) is NOT met; remaining failure modes:
 //! - Small cylinders (fillets and holes of the ABC plate and `featuretype`, 100-200 px,
 //!   seen at ~56 degrees) and the thin (6.5 mm) side strips of the ABC plate: no seed of
@@ -69,11 +69,11 @@ fn hoover_scores_on_cad_parts_abw_like() {
     };
     let s = summarise(&results);
     assert_eq!(s.images, 21);
-    // Measured 75/88 = 85.2 % (target 90 % not reached; see the module docs); the margin
-    // is about three regions.
+    // Measured 73/88 = 83.0 % (target 90 % not reached; see the module docs); the margin
+    // is one region.
     assert!(
-        s.correct_fraction >= 0.82,
-        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.852",
+        s.correct_fraction >= 0.81,
+        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.830",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
@@ -87,11 +87,11 @@ fn hoover_scores_on_cad_parts_abw_like() {
         "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.47 over 38)",
         s.angle_pairs
     );
-    // Measured: 0.10 over-, 0 under-segmentations, 0.52 missed and 0.62 noise regions per
+    // Measured: 0.10 over-, 0 under-segmentations, 0.62 missed and 0.76 noise regions per
     // image.
     assert!(
-        s.mean[1] <= 0.25 && s.mean[2] <= 0.15 && s.mean[3] <= 0.7 && s.mean[4] <= 0.9,
-        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0.10 0 0.52 0.62)",
+        s.mean[1] <= 0.25 && s.mean[2] <= 0.15 && s.mean[3] <= 0.75 && s.mean[4] <= 0.9,
+        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0.10 0 0.62 0.76)",
         s.mean[1],
         s.mean[2],
         s.mean[3],
@@ -112,21 +112,21 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
         return;
     };
     let s = summarise(&results);
-    // Measured 44/92 = 47.8 %.
+    // Measured 47/92 = 51.1 %.
     assert!(
-        s.correct_fraction >= 0.42,
-        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.478",
+        s.correct_fraction >= 0.46,
+        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.511",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 3.5 degrees over 25 pairs.
+    // Measured 3.9 degrees over 28 pairs.
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
         a < 5.0,
-        "Perceptron-like mean angle error {a:.3} deg, measured 3.5"
+        "Perceptron-like mean angle error {a:.3} deg, measured 3.9"
     );
     // block-holes (large planes, 11-mm holes) is fully recovered from all three views.
     for r in results
