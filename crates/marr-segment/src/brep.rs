@@ -83,7 +83,9 @@
 //!   "vertices": [ { "id": int, "position": [..], "kind": "triple"|"junction",
 //!                   "surfaces": [int], "curves": [int], "corner": [row, col] } ],
 //!   "loops": [ { "surface": int, "outer": bool,
-//!                "segments": [ { "curve": int, "forward": bool } ] } ],
+//!                "segments": [ { "curve": int, "forward": bool } ],
+//!                "area_px": float (pixels enclosed), "parent": null | int (inner loops: the
+//!                enclosing outer loop of the same surface) } ],
 //!   "holes": [ { "surface": int, "curve": int, "center": [..], "normal": [..], "radius": m,
 //!                "fit_rms_m": m, "plane_rms_m": m, "runs_z": float, "points": int } ],
 //!   "adjacency": [ { "a": int, "b": int (surface ids, a < b), "edgels_2d": int,
