@@ -267,7 +267,45 @@ pub fn global(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) 
         python: peer.then(|| python.to_string()),
     };
     let r = bench_global(&req)?;
-    outln!("{}", serde_json::to_string_pretty(&r)?);
-    let _ = json;
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    let err = |e: Option<(f64, f64)>| {
+        e.map(|(d, mm)| format!("{d:.3} deg / {mm:.3} mm"))
+            .unwrap_or_else(|| "-".into())
+    };
+    outln!(
+        "FPFH + RANSAC, bun045 -> bun000 ({} / {} points, 3 mm voxels, best of {}, {} threads)",
+        r.points.0,
+        r.points.1,
+        repeat,
+        r.threads
+    );
+    outln!(
+        "  marr     {:.3} s (features {:.3} s, matching {:.3} s, RANSAC {:.3} s), error {}, \
+         fitness {:.3}",
+        r.marr_seconds,
+        r.marr_breakdown_s.0,
+        r.marr_breakdown_s.1,
+        r.marr_breakdown_s.2,
+        err(r.marr_error_deg_mm),
+        r.marr_fitness
+    );
+    match r.peer_seconds {
+        Some(t) => {
+            outln!(
+                "  {:<8} {:.3} s, error {}, fitness {:.3}",
+                r.peer,
+                t,
+                err(r.peer_error_deg_mm),
+                r.peer_fitness.unwrap_or(f64::NAN)
+            );
+            if let Some(x) = r.speedup {
+                outln!("  ratio    {x:.2}x (above 1: marr is faster)");
+            }
+        }
+        None => outln!("  peer     did not run: {}", r.peer),
+    }
     Ok(())
 }
