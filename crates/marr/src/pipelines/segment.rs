@@ -146,6 +146,9 @@ pub struct SegmentReport {
     pub valid_pixels: usize,
     /// Labelled pixels.
     pub labelled_pixels: usize,
+    /// The distance threshold tau the segmentation used (metres): the given one, or the
+    /// noise measured on the flat seeds when that is larger (`tau_from_seeds`).
+    pub tau_used_m: f64,
     /// Timings.
     pub timings: SegmentTimings,
     /// Surfaces with residuals.
@@ -265,6 +268,9 @@ pub struct StepExportParams {
     /// A line or circle edge farther than this from one of its surfaces (metres, at 16
     /// samples) is replaced by a projected polyline.
     pub on_surface_tol_m: f64,
+    /// A face whose loop folds over itself cutting off a lobe larger than this (m^2) is
+    /// left out (OpenCASCADE would split it); smaller folds are tolerated.
+    pub min_fold_lobe_m2: f64,
 }
 
 impl Default for StepExportParams {
@@ -273,6 +279,7 @@ impl Default for StepExportParams {
             min_inner_loop_px: 20.0,
             max_edge_step_m: 0.25e-3,
             on_surface_tol_m: 1e-6,
+            min_fold_lobe_m2: 5e-8,
         }
     }
 }
@@ -292,7 +299,7 @@ pub struct StepExport {
     /// Outer loops left out: every surface becomes one face, bounded by the outer loop of
     /// its largest component; the other (small) components are left out.
     pub dropped_outer_loops: usize,
-    /// Surfaces left out because their loops cross (counted in `skipped` too).
+    /// Surfaces left out because a loop folds over itself (counted in `skipped` too).
     pub crossing_loops: usize,
 }
 
@@ -389,10 +396,13 @@ fn signed_area(points: &[Point3<f64>], m: &Vector3<f64>) -> f64 {
     0.5 * a
 }
 
-/// Whether the closed polygons `loops` (projected along `m`) cross themselves or each
-/// other: any two non-adjacent segments intersecting properly. OpenCASCADE splits such a
-/// face into pieces (a bow-tie loop from a misplaced vertex), so it is left out.
-fn loops_cross(loops: &[Vec<Point3<f64>>], m: &Vector3<f64>) -> bool {
+/// Whether a loop of `loops` (projected along `m`) folds over itself: two non-adjacent
+/// segments of one loop cross properly and the lobe they cut off, on either side, is larger
+/// than `min_lobe_m2`. OpenCASCADE splits such a face into pieces (a bow-tie from a
+/// misplaced vertex), so it is left out. Micro-folds (the densified curves wiggling by a
+/// fraction of a pixel where two edges meet), touching and crossings between different
+/// loops are tolerated: OpenCASCADE reads those faces as valid.
+fn loop_folds(loops: &[Vec<Point3<f64>>], m: &Vector3<f64>, min_lobe_m2: f64) -> bool {
     let a = if m.x.abs() < 0.9 {
         Vector3::x()
     } else {
@@ -400,36 +410,50 @@ fn loops_cross(loops: &[Vec<Point3<f64>>], m: &Vector3<f64>) -> bool {
     };
     let u = (a - m * a.dot(m)).normalize();
     let v = m.cross(&u);
-    // (start, end, loop index, segment index, loop length)
-    type Seg = ((f64, f64), (f64, f64), usize, usize, usize);
-    let segs: Vec<Seg> = loops
-        .iter()
-        .enumerate()
-        .flat_map(|(li, l)| {
-            let n = l.len();
-            let (u, v) = (u, v);
-            (0..n).map(move |k| {
-                let p = l[k].coords;
-                let q = l[(k + 1) % n].coords;
-                ((p.dot(&u), p.dot(&v)), (q.dot(&u), q.dot(&v)), li, k, n)
-            })
-        })
-        .collect();
+    let len = |a: (f64, f64), b: (f64, f64)| (b.0 - a.0).hypot(b.1 - a.1);
     let orient = |a: (f64, f64), b: (f64, f64), c: (f64, f64)| {
         (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)
     };
-    for i in 0..segs.len() {
-        let (p1, p2, li, ki, ni) = segs[i];
-        for &(q1, q2, lj, kj, _) in &segs[i + 1..] {
-            if li == lj && (kj == ki + 1 || (ki == 0 && kj + 1 == ni)) {
-                continue;
-            }
-            let d1 = orient(p1, p2, q1);
-            let d2 = orient(p1, p2, q2);
-            let d3 = orient(q1, q2, p1);
-            let d4 = orient(q1, q2, p2);
-            if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
-                return true;
+    let shoelace = |p: &[(f64, f64)]| -> f64 {
+        let n = p.len();
+        0.5 * (0..n)
+            .map(|k| p[k].0 * p[(k + 1) % n].1 - p[(k + 1) % n].0 * p[k].1)
+            .sum::<f64>()
+    };
+    for l in loops {
+        let p: Vec<(f64, f64)> = l
+            .iter()
+            .map(|x| (x.coords.dot(&u), x.coords.dot(&v)))
+            .collect();
+        let n = p.len();
+        let total = shoelace(&p);
+        for i in 0..n {
+            let (p1, p2) = (p[i], p[(i + 1) % n]);
+            for j in i + 2..n {
+                if i == 0 && j + 1 == n {
+                    continue;
+                }
+                let (q1, q2) = (p[j], p[(j + 1) % n]);
+                let d = [
+                    orient(p1, p2, q1),
+                    orient(p1, p2, q2),
+                    orient(q1, q2, p1),
+                    orient(q1, q2, p2),
+                ];
+                // Touching (a point on the other segment, up to rounding) is not crossing.
+                let eps = 1e-9 * len(p1, p2) * len(q1, q2);
+                if d.iter().any(|x| x.abs() <= eps) || d[0] * d[1] >= 0.0 || d[2] * d[3] >= 0.0 {
+                    continue;
+                }
+                // The lobe: the crossing point and the points between the two segments.
+                let t = d[2] / (d[2] - d[3]);
+                let x = (p1.0 + (p2.0 - p1.0) * t, p1.1 + (p2.1 - p1.1) * t);
+                let mut lobe_pts = vec![x];
+                lobe_pts.extend_from_slice(&p[i + 1..=j]);
+                let lobe = shoelace(&lobe_pts);
+                if lobe.abs().min((total - lobe).abs()) > min_lobe_m2 {
+                    return true;
+                }
             }
         }
     }
@@ -733,7 +757,7 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
         }
         let mut all = vec![pts.clone()];
         all.extend(inners.iter().map(|lp| loop_points(&out.shell, lp)));
-        if loops_cross(&all, &m) {
+        if loop_folds(&all, &m, params.min_fold_lobe_m2) {
             out.skipped += 1;
             out.crossing_loops += 1;
             continue;
@@ -951,8 +975,11 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     };
     let (seg_params, brep_params) = match job.tau_m {
         Some(tau) => {
+            // An explicit tau is the user's measurement of the sensor: use it as given,
+            // not as a floor for the noise estimate from the flat seeds.
             let seg = SegmentParams {
                 tau_m: tau,
+                tau_from_seeds: false,
                 ..seg_params
             };
             let brep = BrepParams {
@@ -993,6 +1020,12 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     timings.segment_s = t.elapsed().as_secs_f64();
     timings.segment_stages = seg.timings;
     let t = Instant::now();
+    // The B-rep's adjacency and curve tests use the tau the segmentation ended with (it
+    // raises the default to the noise of the flat seeds, `SegmentParams::tau_from_seeds`).
+    let brep_params = BrepParams {
+        tau_m: brep_params.tau_m.max(seg.diagnostics.tau_used_m),
+        ..brep_params
+    };
     let brep = build_brep(&image, &seg.partition, &brep_params)?;
     timings.brep_s = t.elapsed().as_secs_f64();
     timings.brep_stages = brep.timings;
@@ -1069,6 +1102,7 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         height: h,
         valid_pixels: image.valid.iter().filter(|v| **v).count(),
         labelled_pixels: seg.partition.labelled_count(),
+        tau_used_m: seg.diagnostics.tau_used_m,
         timings,
         surfaces: brep
             .surfaces
