@@ -758,60 +758,228 @@ fn median_of(v: &mut [f64]) -> f64 {
     v[m]
 }
 
-/// A gated correspondence before weighting.
+/// Slot states in the match buffer.
+const UNMATCHED: u8 = 0;
+/// Within the gate, but the target normal is unknown (plane metrics cannot use it).
+const UNUSABLE: u8 = 1;
+/// Gated and (so far) normal-compatible: used by the estimate.
+const ACTIVE: u8 = 2;
+/// Gated but rejected by the normal-compatibility test.
+const REJECTED: u8 = 3;
+
+/// A correspondence slot (one per queried source point) before weighting.
 #[derive(Clone, Copy)]
 struct Match {
     src: u32,
     /// Target point index (the next query's warm start; [`NO_HINT`] for a mesh).
     tgt: u32,
+    state: u8,
     p: Point3<f64>,
     q: Point3<f64>,
     n: Vector3<f64>,
-    dist_sq: f64,
+    /// Residual the kernel weighs: `|n · (p - q)|` (plane metrics) or `|p - q|`.
+    r: f64,
 }
 
+impl Match {
+    const NONE: Self = Self {
+        src: 0,
+        tgt: NO_HINT,
+        state: UNMATCHED,
+        p: Point3::new(0.0, 0.0, 0.0),
+        q: Point3::new(0.0, 0.0, 0.0),
+        n: NAN3,
+        r: f64::NAN,
+    };
+}
+
+/// What every pass of one [`register_icp`] call shares.
+struct Ctx<'a> {
+    source: &'a [Point3<f64>],
+    src_normals: Option<&'a [Vector3<f64>]>,
+    /// `cos θ` of the normal test when it applies.
+    normal_cos: Option<f64>,
+    use_plane: bool,
+    target: &'a IcpTarget,
+}
+
+/// Counts of one correspondence pass (summed over chunks in chunk order).
+#[derive(Default, Clone, Copy)]
+struct PassStats {
+    /// Pairs within the gate, and their sum of squared distances.
+    matched: usize,
+    matched_sum_sq: f64,
+    /// Of those, usable by the metric (finite target normal for plane metrics).
+    gated: usize,
+    gated_sum_sq: f64,
+    /// Usable pairs failing the normal test at the matching pose.
+    rejected: usize,
+}
+
+/// Matches `source[idx[k]]` (moved by `pose`) into `buf[k]` within `gate`, in parallel
+/// over fixed chunks, and marks each slot's state (the normal test at `pose` included).
 fn correspond(
-    source: &[Point3<f64>],
+    ctx: &Ctx<'_>,
     idx: &[usize],
     pose: &Isometry3<f64>,
-    target: &IcpTarget,
     gate: f64,
     hints: &mut [u32],
-) -> Vec<Match> {
-    let searcher = target.searcher(gate);
-    let matches: Vec<Match> = {
+    buf: &mut Vec<Match>,
+) -> PassStats {
+    let searcher = ctx.target.searcher(gate);
+    if buf.len() != idx.len() {
+        // Every slot is overwritten below.
+        buf.clear();
+        buf.resize(idx.len(), Match::NONE);
+    }
+    let chunks: Vec<PassStats> = {
         let hints = &*hints;
         let searcher = &searcher;
         // Fixed-size chunks, each walked in order: the previous source point's match (scan
         // order keeps neighbours together) warm-starts the next query even in the first
         // iteration; chunking does not depend on the thread count.
-        idx.par_chunks(CORRESPOND_CHUNK)
-            .flat_map_iter(|chunk| {
+        buf.par_chunks_mut(CORRESPOND_CHUNK)
+            .zip(idx.par_chunks(CORRESPOND_CHUNK))
+            .map(|(out, ids)| {
+                let mut st = PassStats::default();
                 let mut previous = NO_HINT;
-                chunk.iter().filter_map(move |&i| {
-                    let p = pose * source[i];
+                for (slot, &i) in out.iter_mut().zip(ids) {
+                    let p = pose * ctx.source[i];
                     let own = hints.get(i).copied().unwrap_or(NO_HINT);
-                    let found = target.closest_with(searcher, &p, gate, [own, previous]);
+                    let found = ctx.target.closest_with(searcher, &p, gate, [own, previous]);
                     previous = found.map_or(NO_HINT, |(_, t)| t);
-                    found.map(|((q, n, dist_sq), tgt)| Match {
-                        src: i as u32,
-                        tgt,
-                        p,
-                        q,
-                        n,
-                        dist_sq,
-                    })
-                })
+                    *slot = match found {
+                        None => Match {
+                            src: i as u32,
+                            ..Match::NONE
+                        },
+                        Some(((q, n, dist_sq), tgt)) => {
+                            st.matched += 1;
+                            st.matched_sum_sq += dist_sq;
+                            let mut m = Match {
+                                src: i as u32,
+                                tgt,
+                                state: ACTIVE,
+                                p,
+                                q,
+                                n,
+                                r: 0.0,
+                            };
+                            if ctx.use_plane && !n.iter().all(|v| v.is_finite()) {
+                                m.state = UNUSABLE;
+                            } else {
+                                st.gated += 1;
+                                st.gated_sum_sq += dist_sq;
+                                m.r = if ctx.use_plane {
+                                    n.dot(&(p - q)).abs()
+                                } else {
+                                    dist_sq.sqrt()
+                                };
+                                if let (Some(c), Some(ns)) = (ctx.normal_cos, ctx.src_normals) {
+                                    if !compatible(pose, ns, &m, c) {
+                                        m.state = REJECTED;
+                                        st.rejected += 1;
+                                    }
+                                }
+                            }
+                            m
+                        }
+                    };
+                }
+                st
             })
             .collect()
     };
     // A stale hint (a point that found no match) is still a valid candidate: keep it.
-    for m in &matches {
-        if let Some(h) = hints.get_mut(m.src as usize) {
-            *h = m.tgt;
+    for m in buf.iter() {
+        if m.state != UNMATCHED {
+            if let Some(h) = hints.get_mut(m.src as usize) {
+                *h = m.tgt;
+            }
         }
     }
-    matches
+    chunks.iter().fold(PassStats::default(), |mut acc, c| {
+        acc.matched += c.matched;
+        acc.matched_sum_sq += c.matched_sum_sq;
+        acc.gated += c.gated;
+        acc.gated_sum_sq += c.gated_sum_sq;
+        acc.rejected += c.rejected;
+        acc
+    })
+}
+
+/// Re-applies the normal test at `pose` to the active slots; returns how many it rejected.
+fn retest_normals(
+    buf: &mut [Match],
+    pose: &Isometry3<f64>,
+    src_normals: &[Vector3<f64>],
+    cos_max: f64,
+) -> usize {
+    buf.par_chunks_mut(CORRESPOND_CHUNK)
+        .map(|chunk| {
+            let mut rejected = 0;
+            for m in chunk.iter_mut() {
+                if m.state == ACTIVE && !compatible(pose, src_normals, m, cos_max) {
+                    m.state = REJECTED;
+                    rejected += 1;
+                }
+            }
+            rejected
+        })
+        .sum()
+}
+
+/// The increment from the active slots weighted by `w`: `(delta, pairs used)`, or the
+/// reason it is undetermined. Point-to-plane sums the normal equations over fixed chunks
+/// in parallel (merged in chunk order: the same result for any thread count) about
+/// `origin`; point-to-point gathers the pairs for Horn's solution.
+fn estimate_increment(
+    buf: &[Match],
+    w: &Weights,
+    use_plane: bool,
+    origin: &Point3<f64>,
+    min_pairs: usize,
+) -> Result<(Isometry3<f64>, usize), Option<String>> {
+    if use_plane {
+        let parts: Vec<estimate::PlaneSystem> = buf
+            .par_chunks(CORRESPOND_CHUNK)
+            .map(|chunk| {
+                let mut sys = estimate::PlaneSystem::new(*origin);
+                for m in chunk {
+                    if m.state == ACTIVE {
+                        sys.add(&m.p, &m.q, &m.n, w.of(m.r));
+                    }
+                }
+                sys
+            })
+            .collect();
+        let mut sys = estimate::PlaneSystem::new(*origin);
+        for part in &parts {
+            sys.merge(part);
+        }
+        if sys.used < min_pairs {
+            return Err(None);
+        }
+        sys.solve().map(|d| (d, sys.used)).map_err(Some)
+    } else {
+        let pairs: Vec<Pair> = buf
+            .iter()
+            .filter(|m| m.state == ACTIVE)
+            .map(|m| Pair {
+                p: m.p,
+                q: m.q,
+                n: m.n,
+                w: w.of(m.r),
+            })
+            .filter(|p| p.w > 0.0)
+            .collect();
+        if pairs.len() < min_pairs {
+            return Err(None);
+        }
+        estimate::point_to_point(&pairs)
+            .map(|d| (d, pairs.len()))
+            .map_err(Some)
+    }
 }
 
 /// Registers `source` onto `target` by ICP, starting from `init` (`target_from_source`).
@@ -904,8 +1072,18 @@ pub fn register_icp(
     let mut history = Vec::new();
     let mut stop = StopReason::MaxIterations;
     let use_plane = !matches!(params.method, IcpMethod::PointToPoint);
+    let ctx = Ctx {
+        source: &source.points,
+        src_normals,
+        normal_cos,
+        use_plane,
+        target,
+    };
     // Per source point, its last match on the target: the next query's warm start.
     let mut hints = vec![NO_HINT; source.len()];
+    // One match buffer and one residual scratch for every pass (no per-pass allocation).
+    let mut buf: Vec<Match> = Vec::new();
+    let mut scratch: Vec<f64> = Vec::new();
     // (pairs, sum of squared distances) within the final gate at `pose`, when known.
     let mut at_pose: Option<(usize, f64)> = None;
     'levels: for (li, level) in levels.iter().enumerate() {
@@ -917,30 +1095,30 @@ pub fn register_icp(
                 idx.sort_unstable();
             }
         }
+        // The normal equations are summed about the moved centroid of the level's points.
+        let centroid = Point3::from(
+            idx.iter()
+                .map(|&i| source.points[i].coords)
+                .sum::<Vector3<f64>>()
+                / idx.len().max(1) as f64,
+        );
         let gate = level.max_correspondence_distance_m;
         let mut prev_rmse: Option<f64> = None;
         let mut first: Option<(f64, usize)> = None;
         let mut growing = 0usize;
         stop = StopReason::MaxIterations;
         for _ in 0..level.max_iterations {
-            let mut matches = correspond(&source.points, &idx, &pose, target, gate, &mut hints);
+            let st = correspond(&ctx, &idx, &pose, gate, &mut hints, &mut buf);
             // At the last level over every finite point, these are the final measurement's
             // pairs for as long as the pose does not move.
-            at_pose = (li + 1 == levels.len() && idx.len() == n_finite).then(|| {
-                (
-                    matches.len(),
-                    matches.iter().map(|m| m.dist_sq).sum::<f64>(),
-                )
-            });
-            if use_plane {
-                matches.retain(|m| m.n.iter().all(|v| v.is_finite()));
-            }
-            let gated = matches.len();
+            at_pose = (li + 1 == levels.len() && idx.len() == n_finite)
+                .then_some((st.matched, st.matched_sum_sq));
+            let gated = st.gated;
             if gated < params.min_correspondences {
                 stop = StopReason::TooFewCorrespondences;
                 break 'levels;
             }
-            let rmse = (matches.iter().map(|m| m.dist_sq).sum::<f64>() / gated as f64).sqrt();
+            let rmse = (st.gated_sum_sq / gated as f64).sqrt();
             // Divergence: the error grows above its start, or correspondences are lost.
             let (e0, c0) = *first.get_or_insert((rmse, gated));
             if let Some(prev) = prev_rmse {
@@ -976,34 +1154,35 @@ pub fn register_icp(
                 break;
             }
             prev_rmse = Some(rmse);
-            // Normal-compatibility test with the current pose.
-            let mut rejected = 0usize;
-            if let (Some(c), Some(ns)) = (normal_cos, src_normals) {
-                let before = matches.len();
-                matches.retain(|m| compatible(&pose, ns, m, c));
-                rejected += before - matches.len();
-            }
-            let (mut pairs, kernel_scale) = weigh(&matches, params, use_plane);
+            // The normal-compatibility test with the current pose ran in `correspond`.
+            let mut rejected = st.rejected;
+            let origin = pose * centroid;
+            let mut weights = Weights::new(&buf, params, &mut scratch);
+            let kernel_scale = weights.k;
             let mut delta;
+            let mut used;
             let mut passes = 0;
             loop {
-                let used = pairs.iter().filter(|p| p.w > 0.0).count();
-                if used < params.min_correspondences {
-                    stop = StopReason::TooFewCorrespondences;
-                    break 'levels;
-                }
-                let est = if use_plane {
-                    estimate::point_to_plane(&pairs)
-                } else {
-                    estimate::point_to_point(&pairs)
-                };
-                delta = match est {
-                    Ok(d) => d,
-                    Err(reason) => {
+                match estimate_increment(
+                    &buf,
+                    &weights,
+                    use_plane,
+                    &origin,
+                    params.min_correspondences,
+                ) {
+                    Ok((d, u)) => {
+                        delta = d;
+                        used = u;
+                    }
+                    Err(None) => {
+                        stop = StopReason::TooFewCorrespondences;
+                        break 'levels;
+                    }
+                    Err(Some(reason)) => {
                         stop = StopReason::Degenerate(reason);
                         break 'levels;
                     }
-                };
+                }
                 passes += 1;
                 let (Some(c), Some(ns)) = (normal_cos, src_normals) else {
                     break;
@@ -1012,13 +1191,12 @@ pub fn register_icp(
                     break;
                 }
                 let next = delta * pose;
-                let before = matches.len();
-                matches.retain(|m| compatible(&next, ns, m, c));
-                if matches.len() == before {
+                let newly = retest_normals(&mut buf, &next, ns, c);
+                if newly == 0 {
                     break;
                 }
-                rejected += before - matches.len();
-                pairs = weigh(&matches, params, use_plane).0;
+                rejected += newly;
+                weights = Weights::new(&buf, params, &mut scratch);
             }
             pose = delta * pose;
             at_pose = None;
@@ -1027,7 +1205,7 @@ pub fn register_icp(
             history.push(IterationStats {
                 level: li,
                 rmse_m: rmse,
-                inliers: pairs.iter().filter(|p| p.w > 0.0).count(),
+                inliers: used,
                 normal_rejections: rejected,
                 kernel_scale_m: kernel_scale,
                 delta_rotation_rad: delta.rotation.angle(),
@@ -1048,15 +1226,8 @@ pub fn register_icp(
     let (n_last, sum_sq) = match at_pose {
         Some(v) => v,
         None => {
-            let last = correspond(
-                &source.points,
-                &finite,
-                &pose,
-                target,
-                final_gate,
-                &mut hints,
-            );
-            (last.len(), last.iter().map(|m| m.dist_sq).sum::<f64>())
+            let st = correspond(&ctx, &finite, &pose, final_gate, &mut hints, &mut buf);
+            (st.matched, st.matched_sum_sq)
         }
     };
     let rmse_m = if n_last == 0 {
@@ -1094,75 +1265,82 @@ fn compatible(
     m.n.dot(&(pose.rotation * ns)) > cos_max
 }
 
-/// Trims, weights and converts matches into estimator pairs; returns the kernel scale.
-fn weigh(matches: &[Match], params: &IcpParams, use_plane: bool) -> (Vec<Pair>, f64) {
-    let resid = |m: &Match| {
-        if use_plane {
-            m.n.dot(&(m.p - m.q)).abs()
+/// The weights of one estimate: trimming cut and robust kernel with its scale.
+struct Weights {
+    /// Residuals above the cut are trimmed (weight 0; +inf without trimming).
+    cut: f64,
+    /// 0 none, 1 Huber, 2 Tukey.
+    kind: u8,
+    /// Kernel scale (metres; NaN without a kernel).
+    k: f64,
+}
+
+impl Weights {
+    /// Trimming cut and kernel scale from the residuals of the active slots.
+    fn new(buf: &[Match], params: &IcpParams, scratch: &mut Vec<f64>) -> Self {
+        let needs_residuals = params.trim_fraction < 1.0
+            || matches!(
+                params.robust_kernel,
+                RobustKernel::Huber(KernelScale::Adaptive { .. })
+                    | RobustKernel::Tukey(KernelScale::Adaptive { .. })
+            );
+        scratch.clear();
+        if needs_residuals {
+            scratch.extend(buf.iter().filter(|m| m.state == ACTIVE).map(|m| m.r));
+        }
+        // Trimming: keep the best `trim_fraction` by residual.
+        let cut = if params.trim_fraction < 1.0 && !scratch.is_empty() {
+            let keep = ((scratch.len() as f64 * params.trim_fraction).ceil() as usize)
+                .clamp(1, scratch.len());
+            scratch.select_nth_unstable_by(keep - 1, f64::total_cmp);
+            let cut = scratch[keep - 1];
+            scratch.retain(|v| *v <= cut);
+            cut
         } else {
-            m.dist_sq.sqrt()
-        }
-    };
-    let mut r: Vec<f64> = matches.iter().map(resid).collect();
-    // Trimming: keep the best `trim_fraction` by residual.
-    let cut = if params.trim_fraction < 1.0 && !r.is_empty() {
-        let keep = ((r.len() as f64 * params.trim_fraction).ceil() as usize).clamp(1, r.len());
-        let mut s = r.clone();
-        s.select_nth_unstable_by(keep - 1, f64::total_cmp);
-        s[keep - 1]
-    } else {
-        f64::INFINITY
-    };
-    let scale = |ks: &KernelScale, r: &[f64]| match *ks {
-        KernelScale::Fixed(v) => v,
-        KernelScale::Adaptive { factor, min_m } => {
-            let mut kept: Vec<f64> = r.iter().copied().filter(|v| *v <= cut).collect();
-            (factor * 1.4826 * median_of(&mut kept)).max(min_m)
-        }
-    };
-    let (kernel, k) = match &params.robust_kernel {
-        RobustKernel::None => (0u8, f64::NAN),
-        RobustKernel::Huber(s) => (1, scale(s, &r)),
-        RobustKernel::Tukey(s) => (2, scale(s, &r)),
-    };
-    let pairs = matches
-        .iter()
-        .zip(r.iter_mut())
-        .map(|(m, ri)| {
-            let ri = *ri;
-            let w = if ri > cut {
-                0.0
-            } else {
-                match kernel {
-                    1 => {
-                        if ri <= k {
-                            1.0
-                        } else {
-                            k / ri
-                        }
-                    }
-                    2 => {
-                        if k > 0.0 && ri < k {
-                            let u = ri / k;
-                            (1.0 - u * u) * (1.0 - u * u)
-                        } else if ri == 0.0 {
-                            1.0
-                        } else {
-                            0.0
-                        }
-                    }
-                    _ => 1.0,
-                }
-            };
-            Pair {
-                p: m.p,
-                q: m.q,
-                n: m.n,
-                w,
+            f64::INFINITY
+        };
+        let scale = |ks: &KernelScale, kept: &mut [f64]| match *ks {
+            KernelScale::Fixed(v) => v,
+            KernelScale::Adaptive { factor, min_m } => {
+                (factor * 1.4826 * median_of(kept)).max(min_m)
             }
-        })
-        .collect();
-    (pairs, k)
+        };
+        let (kind, k) = match &params.robust_kernel {
+            RobustKernel::None => (0u8, f64::NAN),
+            RobustKernel::Huber(s) => (1, scale(s, scratch)),
+            RobustKernel::Tukey(s) => (2, scale(s, scratch)),
+        };
+        Self { cut, kind, k }
+    }
+
+    /// The weight of residual `r`.
+    #[inline]
+    fn of(&self, r: f64) -> f64 {
+        if r > self.cut {
+            return 0.0;
+        }
+        let k = self.k;
+        match self.kind {
+            1 => {
+                if r <= k {
+                    1.0
+                } else {
+                    k / r
+                }
+            }
+            2 => {
+                if k > 0.0 && r < k {
+                    let u = r / k;
+                    (1.0 - u * u) * (1.0 - u * u)
+                } else if r == 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            _ => 1.0,
+        }
+    }
 }
 
 #[cfg(test)]

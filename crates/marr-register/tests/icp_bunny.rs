@@ -154,3 +154,52 @@ fn open3d_cloud_bin_pair_from_identity() {
         d * 1e3
     );
 }
+
+/// The bench pair (bun000 -> bun045, 5 deg / 5 mm off, 5 mm gate, 30 iterations) gives the
+/// bit-identical result on 1, 2 and 3 rayon threads (the passes split into fixed chunks
+/// and sum them in chunk order), converged within 0.15 deg / 0.2 mm of bun.conf.
+#[test]
+fn bench_pair_is_deterministic_across_thread_counts() {
+    let Some(dir) = bunny_dir() else {
+        return;
+    };
+    let (s, t) = ("bun000.ply", "bun045.ply");
+    let src = load_scan(&dir, s);
+    let tgt = load_scan(&dir, t);
+    let truth = truth(&dir, s, t);
+    let init = perturb(&truth, &src, 5f64.to_radians(), 0.005, 7);
+    let params = IcpParams {
+        max_correspondence_distance_m: 0.005,
+        max_iterations: 30,
+        multiscale: Multiscale::Off,
+        ..Default::default()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let target = IcpTarget::from_cloud(&tgt).unwrap();
+            register_icp(&src, &target, &init, &params).unwrap()
+        })
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        let r = run(threads);
+        assert_eq!(
+            (r.target_from_source, r.rmse_m.to_bits(), r.iterations),
+            (one.target_from_source, one.rmse_m.to_bits(), one.iterations),
+            "{threads} threads differ from 1 thread"
+        );
+        assert_eq!(r.history, one.history, "{threads} threads: history differs");
+    }
+    let (a, d) = pose_difference(&one.target_from_source, &truth);
+    assert_eq!(one.stop_reason, StopReason::Converged);
+    assert!(
+        a.to_degrees() < 0.15 && d < 0.0002,
+        "bench pair off by {:.3} deg / {:.3} mm (want < 0.15 deg / 0.2 mm)",
+        a.to_degrees(),
+        d * 1e3
+    );
+}

@@ -5,9 +5,13 @@
 //! imported the report says so in `peer_note` and carries no ratio. Both timings include
 //! building the target's search structure: Open3D builds its k-d tree inside
 //! `registration_icp`, marr's timed loop calls [`IcpTarget::from_cloud`] and
-//! [`register_icp`], which builds its gate-sized grid on first use. Target normals are
-//! estimated before timing on both sides (20 nearest neighbours, as Open3D's
-//! `KDTreeSearchParamKNN(20)`). On a shared machine the load drifts, so the two sides are
+//! [`register_icp`], which builds its gate-sized grid on first use. Normal estimation is
+//! outside the timed region on both sides: the target's normals (PCA over 20 nearest
+//! neighbours on both sides, Open3D's `KDTreeSearchParamKNN(20)`) and, for marr only, the
+//! source's normals that the seed's normal-compatibility test needs (point-to-plane
+//! itself uses the target's only; Open3D has no such test). `source` and `target` must
+//! therefore arrive with their normals, as Open3D's target gets them before its clock
+//! starts. On a shared machine the load drifts, so the two sides are
 //! measured in [`ROUNDS`] alternating rounds (marr, then Open3D, each best of `repeat`) and
 //! each side reports its best over all rounds.
 

@@ -3,7 +3,7 @@
 //! - [`point_to_point`]: Horn's closed-form quaternion (seed 002 eq. 1; Horn 1987): the
 //!   rotation is the eigenvector of the largest eigenvalue of a 4 x 4 symmetric matrix built
 //!   from the cross-covariance, the translation maps the weighted centroids.
-//! - [`point_to_plane`]: one Gauss-Newton step of `sum w (n · (R p + t - q))^2` (Chen &
+//! - [`PlaneSystem`]: one Gauss-Newton step of `sum w (n · (R p + t - q))^2` (Chen &
 //!   Medioni 1992; Low 2004), 6 x 6 normal equations in a centred, length-normalised frame so
 //!   the condition number compares like with like; the small rotation is then applied
 //!   exactly (axis-angle), not as the linearised matrix.
@@ -98,73 +98,163 @@ pub fn point_to_point(pairs: &[Pair]) -> Result<Isometry3<f64>, String> {
     Ok(Isometry3::from_parts(Translation3::from(t), q))
 }
 
-/// One linearised point-to-plane step: the motion `delta` reducing
+/// One linearised point-to-plane step (serially, through [`PlaneSystem`]): the motion `delta` reducing
 /// `sum w (n · (delta * p - q))^2`.
 ///
 /// # Errors
 /// A reason string when the weights sum to zero, a normal is not finite, or the normal
 /// equations are rank deficient (condition below [`MIN_CONDITION`]: planar overlap,
 /// a cylinder's or sphere's sliding directions, collinear points).
+#[cfg(test)]
 pub fn point_to_plane(pairs: &[Pair]) -> Result<Isometry3<f64>, String> {
-    let (sw, cp, _) = weighted_centroids(pairs).ok_or("all correspondence weights are zero")?;
-    let mut r2 = 0.0;
+    let origin = pairs.first().map_or(Point3::origin(), |p| p.p);
+    let mut sys = PlaneSystem::new(origin);
     for pr in pairs {
-        r2 += pr.w * (pr.p.coords - cp).norm_squared();
+        sys.add(&pr.p, &pr.q, &pr.n, pr.w);
     }
-    let len = (r2 / sw).sqrt();
-    if len.is_nan() || len <= 0.0 {
-        return Err("all matched source points coincide".into());
-    }
-    let mut a: Matrix6<f64> = Matrix6::zeros();
-    let mut b: Vector6<f64> = Vector6::zeros();
-    for pr in pairs {
-        if pr.w == 0.0 {
-            continue;
+    sys.solve()
+}
+
+/// The point-to-plane normal equations accumulated in one pass, relative to a fixed
+/// `origin` near the points (e.g. the moved source centroid): partial sums over disjoint
+/// chunks of pairs can be [`PlaneSystem::merge`]d (in a fixed order, for results that do
+/// not depend on the thread count). [`PlaneSystem::solve`] then moves the system exactly
+/// (a linear change of the unknowns) into the frame centred on the weighted centroid and
+/// scaled by the RMS radius, where the condition test ([`MIN_CONDITION`]) is defined.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PlaneSystem {
+    origin: Point3<f64>,
+    /// Pairs with a positive weight.
+    pub(crate) used: usize,
+    sw: f64,
+    /// `sum w (p - origin)`.
+    sp: Vector3<f64>,
+    /// `sum w |p - origin|^2`.
+    spp: f64,
+    /// Upper triangle of `sum w j j^T`, `j = [(p - origin) x n, n]`, row by row.
+    a: [f64; 21],
+    /// `-sum w j r`, `r = n · (p - q)`.
+    b: [f64; 6],
+}
+
+impl PlaneSystem {
+    pub(crate) fn new(origin: Point3<f64>) -> Self {
+        Self {
+            origin,
+            used: 0,
+            sw: 0.0,
+            sp: Vector3::zeros(),
+            spp: 0.0,
+            a: [0.0; 21],
+            b: [0.0; 6],
         }
-        let u = (pr.p.coords - cp) / len;
-        let c = u.cross(&pr.n);
-        let j = Vector6::new(c.x, c.y, c.z, pr.n.x, pr.n.y, pr.n.z);
-        let r = pr.n.dot(&(pr.p - pr.q));
-        // Upper triangle only; mirrored below.
+    }
+
+    /// Adds one pair (skipped when `w` is not positive).
+    #[inline]
+    pub(crate) fn add(&mut self, p: &Point3<f64>, q: &Point3<f64>, n: &Vector3<f64>, w: f64) {
+        if w.is_nan() || w <= 0.0 {
+            return;
+        }
+        self.used += 1;
+        let u = p - self.origin;
+        self.sw += w;
+        self.sp += u * w;
+        self.spp += w * u.norm_squared();
+        let c = u.cross(n);
+        let j = [c.x, c.y, c.z, n.x, n.y, n.z];
+        let r = n.dot(&(p - q));
+        let mut k = 0;
         for i in 0..6 {
-            let wi = pr.w * j[i];
-            for k in i..6 {
-                a[(i, k)] += wi * j[k];
+            let wi = w * j[i];
+            for jk in &j[i..] {
+                self.a[k] += wi * jk;
+                k += 1;
             }
-            b[i] -= wi * r;
+            self.b[i] -= wi * r;
         }
     }
-    for i in 0..6 {
-        for k in 0..i {
-            a[(i, k)] = a[(k, i)];
+
+    /// Adds another partial sum with the same origin.
+    pub(crate) fn merge(&mut self, o: &Self) {
+        self.used += o.used;
+        self.sw += o.sw;
+        self.sp += o.sp;
+        self.spp += o.spp;
+        for (a, b) in self.a.iter_mut().zip(&o.a) {
+            *a += b;
+        }
+        for (a, b) in self.b.iter_mut().zip(&o.b) {
+            *a += b;
         }
     }
-    if !a.iter().all(|v| v.is_finite()) || !b.iter().all(|v| v.is_finite()) {
-        return Err("point-to-plane system is not finite (NaN normal?)".into());
+
+    /// Solves the accumulated system.
+    ///
+    /// # Errors
+    /// A reason string when the weights sum to zero, a normal is not finite, or the normal
+    /// equations are rank deficient (condition below [`MIN_CONDITION`]: planar overlap,
+    /// a cylinder's or sphere's sliding directions, collinear points).
+    pub(crate) fn solve(&self) -> Result<Isometry3<f64>, String> {
+        let sw = self.sw;
+        if !(sw > 0.0 && sw.is_finite()) {
+            return Err("all correspondence weights are zero".into());
+        }
+        let d = self.sp / sw;
+        let cp = self.origin + d;
+        let len = (self.spp / sw - d.norm_squared()).max(0.0).sqrt();
+        if len.is_nan() || len <= 1e-7 * (self.spp / sw).sqrt() {
+            return Err("all matched source points coincide".into());
+        }
+        let mut a0: Matrix6<f64> = Matrix6::zeros();
+        let mut k = 0;
+        for i in 0..6 {
+            for j in i..6 {
+                a0[(i, j)] = self.a[k];
+                a0[(j, i)] = self.a[k];
+                k += 1;
+            }
+        }
+        let b0 = Vector6::from_column_slice(&self.b);
+        // j = M j0 with j the Jacobian about the centroid, scaled by 1 / len:
+        // (p - cp) x n = (p - origin) x n - [d]x n.
+        let mut m: Matrix6<f64> = Matrix6::identity();
+        let dx = d.cross_matrix();
+        for i in 0..3 {
+            for j in 0..3 {
+                m[(i, j)] = if i == j { 1.0 / len } else { 0.0 };
+                m[(i, j + 3)] = -dx[(i, j)] / len;
+            }
+        }
+        let a = m * a0 * m.transpose();
+        let b = m * b0;
+        if !a.iter().all(|v| v.is_finite()) || !b.iter().all(|v| v.is_finite()) {
+            return Err("point-to-plane system is not finite (NaN normal?)".into());
+        }
+        let ev = SymmetricEigen::new(a / sw).eigenvalues;
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for &e in ev.iter() {
+            lo = lo.min(e);
+            hi = hi.max(e);
+        }
+        if hi.is_nan() || hi <= 0.0 || lo.is_nan() || lo < MIN_CONDITION * hi {
+            return Err(format!(
+                "point-to-plane normal equations are rank deficient (eigenvalue ratio {:.1e} < {:.0e}): the overlap is planar, collinear or slides along itself (cylinder, sphere)",
+                (lo / hi).max(0.0),
+                MIN_CONDITION
+            ));
+        }
+        let x = a
+            .cholesky()
+            .ok_or("point-to-plane normal equations are not positive definite")?
+            .solve(&b);
+        let omega = Vector3::new(x[0], x[1], x[2]) / len;
+        let t = Vector3::new(x[3], x[4], x[5]);
+        let rot = UnitQuaternion::from_scaled_axis(omega);
+        // delta(p) = R (p - c) + c + t
+        let trans = cp.coords - rot * cp.coords + t;
+        Ok(Isometry3::from_parts(Translation3::from(trans), rot))
     }
-    let ev = SymmetricEigen::new(a / sw).eigenvalues;
-    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for &e in ev.iter() {
-        lo = lo.min(e);
-        hi = hi.max(e);
-    }
-    if hi.is_nan() || hi <= 0.0 || lo.is_nan() || lo < MIN_CONDITION * hi {
-        return Err(format!(
-            "point-to-plane normal equations are rank deficient (eigenvalue ratio {:.1e} < {:.0e}): the overlap is planar, collinear or slides along itself (cylinder, sphere)",
-            (lo / hi).max(0.0),
-            MIN_CONDITION
-        ));
-    }
-    let x = a
-        .cholesky()
-        .ok_or("point-to-plane normal equations are not positive definite")?
-        .solve(&b);
-    let omega = Vector3::new(x[0], x[1], x[2]) / len;
-    let t = Vector3::new(x[3], x[4], x[5]);
-    let rot = UnitQuaternion::from_scaled_axis(omega);
-    // delta(p) = R (p - c) + c + t
-    let trans = cp - rot * cp + t;
-    Ok(Isometry3::from_parts(Translation3::from(trans), rot))
 }
 
 #[cfg(test)]
@@ -208,5 +298,56 @@ mod tests {
         let ps: Vec<Point3<f64>> = (0..10).map(|i| Point3::new(i as f64, 0.0, 0.0)).collect();
         let e = point_to_point(&pairs_from(&ps, &Isometry3::identity())).unwrap_err();
         assert!(e.contains("collinear"), "{e}");
+    }
+
+    /// The one-pass system about an arbitrary origin, merged from chunks, gives the motion
+    /// of a small exact displacement on a curved patch (one Gauss-Newton step is exact to
+    /// second order in the angle), and the same answer as the serial sum within rounding.
+    #[test]
+    fn plane_system_chunked_matches_serial_and_recovers_motion() {
+        let ps: Vec<Point3<f64>> = (0..400)
+            .map(|i| {
+                let (x, y) = ((i % 20) as f64 * 0.005, (i / 20) as f64 * 0.005);
+                Point3::new(x, y, 4.0 * x * x - 3.0 * y * y + 6.0 * x * y)
+            })
+            .collect();
+        let normal = |p: &Point3<f64>| {
+            Vector3::new(-(8.0 * p.x + 6.0 * p.y), -(-6.0 * p.y + 6.0 * p.x), 1.0).normalize()
+        };
+        let m = Isometry3::new(
+            Vector3::new(1e-4, -2e-4, 1.5e-4),
+            Vector3::new(1e-4, 2e-4, -1e-4),
+        );
+        // Targets q = m p with the normal of the moved surface there.
+        let pairs: Vec<Pair> = ps
+            .iter()
+            .map(|p| Pair {
+                p: *p,
+                q: m * p,
+                n: m.rotation * normal(p),
+                w: 1.0,
+            })
+            .collect();
+        let serial = point_to_plane(&pairs).unwrap();
+        let origin = Point3::new(0.3, -0.2, 0.1);
+        let mut merged = PlaneSystem::new(origin);
+        for chunk in pairs.chunks(37) {
+            let mut part = PlaneSystem::new(origin);
+            for pr in chunk {
+                part.add(&pr.p, &pr.q, &pr.n, pr.w);
+            }
+            merged.merge(&part);
+        }
+        let chunked = merged.solve().unwrap();
+        let (a, t) = marr_geom::transform::pose_difference(&serial, &chunked);
+        assert!(
+            a < 1e-12 && t < 1e-12,
+            "serial vs chunked: {a} rad, {t} m (want < 1e-12)"
+        );
+        let (a, t) = marr_geom::transform::pose_difference(&serial, &m);
+        assert!(
+            a < 1e-7 && t < 1e-8,
+            "one step vs truth: {a} rad, {t} m (want < 1e-7, 1e-8)"
+        );
     }
 }
