@@ -275,6 +275,12 @@ fn demo_meets_its_accuracy_on_the_analytic_scene() {
         g >= 8 && c * 10 >= g * 7,
         "segmentation of the cluttered scan: {c}/{g}"
     );
+    // Registration stage: two views of the l-bracket from the identity (measured 0.053 deg /
+    // 0.27 mm after ICP, RANSAC 0.53 deg / 2.6 mm).
+    let reg = &v["registration"];
+    let fin = reg["final_error_deg_mm"].as_array().unwrap();
+    let (deg, mm) = (fin[0].as_f64().unwrap(), fin[1].as_f64().unwrap());
+    assert!(deg < 0.25 && mm < 0.5, "registration error {deg} deg / {mm} mm");
     let v = &v["analytic"];
     for p in v["patches"].as_array().unwrap() {
         let name = p["patch"].as_str().unwrap();

@@ -12,6 +12,7 @@ pub mod merge;
 pub mod model;
 pub mod normals;
 pub mod register;
+pub mod register_demo;
 pub mod represent;
 pub mod scan;
 pub mod segment;

@@ -54,7 +54,12 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
             ..Default::default()
         },
     )?;
-    let html = marr::pipelines::demo::demo_html(&result.report, &result.pictures, Some(&cad));
+    let stage =
+        crate::progress::Stage::start("aligning two simulated views with no initial guess", json);
+    let reg = marr::pipelines::register_demo::run_register_demo(&Default::default())?;
+    stage.finish();
+    let html =
+        marr::pipelines::demo::demo_html(&result.report, &result.pictures, Some(&cad), Some(&reg));
     for p in &result.pictures {
         marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
     }
@@ -79,6 +84,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     let summary = serde_json::to_string_pretty(&serde_json::json!({
         "analytic": &result.report,
         "cad": &cad.report,
+        "registration": &reg,
     }))?;
     std::fs::write(out.join("summary.json"), &summary)?;
     std::fs::write(out.join("index.html"), &html)?;
@@ -132,6 +138,16 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     for (stage, s) in &c.timings {
         outln!("  {stage}: {s:.3} s");
     }
+    outln!(
+        "registration: two views of the {} {:.0} deg apart, no initial guess: RANSAC {:.2} deg / {:.2} mm, after ICP {:.3} deg / {:.3} mm off the truth ({:.2} s)",
+        reg.part,
+        reg.view_separation_deg,
+        reg.coarse_error_deg_mm.0,
+        reg.coarse_error_deg_mm.1,
+        reg.final_error_deg_mm.0,
+        reg.final_error_deg_mm.1,
+        reg.seconds
+    );
     outln!(
         "wrote {}/index.html (open it in a browser), summary.json, scene.pcd, clutter.pcd, curvature.ply, models.sqlite and {} pictures",
         out.display(),

@@ -326,7 +326,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
         timings,
         patches,
     };
-    let html = demo_html(&report, &pictures, None);
+    let html = demo_html(&report, &pictures, None, None);
     Ok(DemoOutput {
         scan: img.clone(),
         cloud: curv.cloud,
@@ -341,6 +341,7 @@ pub fn demo_html(
     r: &DemoReport,
     pictures: &[Picture],
     cad: Option<&crate::pipelines::cad_demo::CadDemoOutput>,
+    registration: Option<&crate::pipelines::register_demo::RegisterDemoReport>,
 ) -> String {
     let mut page = HtmlReport::new("marr demo: analytic scene through normals, curvature and HK");
     page.paragraph(&format!(
@@ -392,6 +393,9 @@ pub fn demo_html(
     page.table(&["stage", "seconds"], &rows);
     if let Some(cad) = cad {
         crate::pipelines::cad_demo::append_html(&mut page, cad);
+    }
+    if let Some(r) = registration {
+        crate::pipelines::register_demo::append_html(&mut page, r);
     }
     page.render()
 }
