@@ -415,13 +415,14 @@ pub fn segment(
     }
     let kinds: Vec<String> = kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
     outln!(
-        "{}: {} x {}, {} valid pixels, {} labelled ({:.1}%)",
+        "{}: {} x {}, {} valid pixels, {} labelled ({:.1}%), tau {:.2} mm",
         input_path.display(),
         r.width,
         r.height,
         r.valid_pixels,
         r.labelled_pixels,
-        100.0 * r.labelled_pixels as f64 / r.valid_pixels.max(1) as f64
+        100.0 * r.labelled_pixels as f64 / r.valid_pixels.max(1) as f64,
+        r.tau_used_m * 1e3
     );
     outln!(
         "surfaces: {} ({}); curves {}, vertices {}, holes {}; model.step: {} faces ({} surfaces left out)",
