@@ -20,6 +20,10 @@
 //! then falls back to the k-d tree.
 
 use nalgebra::Point3;
+use rayon::prelude::*;
+
+/// Occupied cells per parallel work item when cutting cells into leaves.
+const CELLS_PER_TASK: usize = 64;
 
 /// Largest `k` (cells per gate length): the search visits at most `(2k + 2)^3` cells.
 const MAX_SPLIT: usize = 3;
@@ -63,6 +67,9 @@ pub(crate) struct Grid {
     /// `origin`): a thin surface patch in a cell prunes far better than the cell.
     boxes: Vec<[f32; 6]>,
     leaves: Vec<Leaf>,
+    /// Each leaf's box (`lo`, `hi`), packed apart from the points: a cell's leaf boxes are
+    /// tested from one or two cache lines and only the leaves that pass are read.
+    leaf_boxes: Vec<[f32; 6]>,
 }
 
 fn box_of(pts: &[([f32; 3], u32)]) -> ([f32; 3], [f32; 3]) {
@@ -198,7 +205,8 @@ impl Grid {
         };
         // Counting sort by cell: counts, then occupied ranks, then offsets.
         let keys: Vec<u32> = valid
-            .iter()
+            .par_iter()
+            .with_min_len(4096)
             .map(|&i| cell_of(&points[i as usize]) as u32)
             .collect();
         let mut slot = vec![0u32; ncell];
@@ -234,31 +242,62 @@ impl Grid {
                 i,
             );
         }
+        // Cut each cell into leaves, groups of cells in parallel (the leaves do not depend
+        // on the grouping), then concatenate in cell order.
+        let mut runs: Vec<&mut [([f32; 3], u32)]> = Vec::with_capacity(occupied);
+        let mut rest: &mut [([f32; 3], u32)] = &mut sorted;
+        for s in 0..occupied {
+            let (run, tail) =
+                std::mem::take(&mut rest).split_at_mut((offsets[s + 1] - offsets[s]) as usize);
+            runs.push(run);
+            rest = tail;
+        }
+        let groups: Vec<(Vec<Leaf>, Vec<u32>)> = runs
+            .par_chunks_mut(CELLS_PER_TASK)
+            .map(|cells| {
+                let n: usize = cells.iter().map(|c| c.len()).sum();
+                let mut leaves = Vec::with_capacity(n / (LEAF / 2) + cells.len());
+                let mut ends = Vec::with_capacity(cells.len());
+                for run in cells.iter_mut() {
+                    split_into_leaves(run, &mut leaves);
+                    ends.push(leaves.len() as u32);
+                }
+                (leaves, ends)
+            })
+            .collect();
         let mut spans = Vec::with_capacity(occupied + 1);
         let mut boxes = Vec::with_capacity(occupied);
-        let mut leaves = Vec::with_capacity(valid.len() / (LEAF / 2) + occupied);
-        for s in 0..occupied {
-            let run = &mut sorted[offsets[s] as usize..offsets[s + 1] as usize];
-            spans.push(leaves.len() as u32);
-            let first = leaves.len();
-            split_into_leaves(run, &mut leaves);
-            let mut b = [
-                f32::INFINITY,
-                f32::INFINITY,
-                f32::INFINITY,
-                f32::NEG_INFINITY,
-                f32::NEG_INFINITY,
-                f32::NEG_INFINITY,
-            ];
-            for l in &leaves[first..] {
-                for a in 0..3 {
-                    b[a] = b[a].min(l.lo[a]);
-                    b[a + 3] = b[a + 3].max(l.hi[a]);
+        let mut leaves = Vec::with_capacity(groups.iter().map(|g| g.0.len()).sum());
+        for (group, ends) in groups {
+            let base = leaves.len();
+            let mut from = 0usize;
+            for end in ends {
+                let end = end as usize;
+                spans.push((base + from) as u32);
+                let mut b = [
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                    f32::NEG_INFINITY,
+                ];
+                for l in &group[from..end] {
+                    for a in 0..3 {
+                        b[a] = b[a].min(l.lo[a]);
+                        b[a + 3] = b[a + 3].max(l.hi[a]);
+                    }
                 }
+                boxes.push(b);
+                from = end;
             }
-            boxes.push(b);
+            leaves.extend(group);
         }
         spans.push(leaves.len() as u32);
+        let leaf_boxes = leaves
+            .iter()
+            .map(|l: &Leaf| [l.lo[0], l.lo[1], l.lo[2], l.hi[0], l.hi[1], l.hi[2]])
+            .collect();
         Some(Self {
             origin: lo,
             inv_cell,
@@ -269,6 +308,7 @@ impl Grid {
             spans,
             boxes,
             leaves,
+            leaf_boxes,
         })
     }
 
@@ -289,8 +329,13 @@ impl Grid {
         if box_dist_sq(&lo, &hi, q) >= *best_sq {
             return;
         }
-        for leaf in self.leaves.get(from as usize..to as usize).unwrap_or(&[]) {
-            if box_dist_sq(&leaf.lo, &leaf.hi, q) >= *best_sq {
+        let (from, to) = (from as usize, to as usize);
+        let (Some(lbs), Some(leaves)) = (self.leaf_boxes.get(from..to), self.leaves.get(from..to))
+        else {
+            return;
+        };
+        for (lb, leaf) in lbs.iter().zip(leaves) {
+            if box_dist_sq(&[lb[0], lb[1], lb[2]], &[lb[3], lb[4], lb[5]], q) >= *best_sq {
                 continue;
             }
             let mut d = [0f32; LEAF];
