@@ -26,6 +26,12 @@
 //!    its starting value, or half of the initial correspondences are lost (the seed's
 //!    poor-start symptom: "the mean square error e tends to increase or even diverge").
 //!
+//! Every pass over the correspondences (matching with the first normal test, the normal
+//! re-tests, the point-to-plane normal equations) runs in parallel over fixed chunks of
+//! 512 source points whose partial sums are merged in chunk order, so the result is
+//! bit-identical for any thread count; one match buffer serves every pass of a call.
+//! Only the trimming / MAD selection of the kernel scale and the 6 x 6 solve are serial.
+//!
 //! Failing to converge is a [`StopReason`], never an error, and never reported as
 //! `Converged`. Errors ([`RegisterError`]) are for inputs the loop cannot start on.
 //!
