@@ -648,7 +648,9 @@ struct Builder<'a> {
     h: usize,
     curves: Vec<BrepCurve>,
     vertices: Vec<BrepVertex>,
-    vertex_of_corner: HashMap<usize, usize>,
+    /// The vertices at a lattice corner: one per depth layer (at an occluding corner the
+    /// near and the far surfaces each get their own vertex).
+    vertex_of_corner: HashMap<usize, Vec<usize>>,
     loops: Vec<BrepLoop>,
     holes: Vec<Hole>,
     /// Unordered pixel pair of a crack -> (curve id, start corner, end corner) of the
@@ -993,8 +995,27 @@ impl Builder<'_> {
         chain_labels: &[u32],
         adjacent: &HashMap<(usize, usize), bool>,
     ) -> usize {
-        if let Some(&v) = self.vertex_of_corner.get(&corner) {
-            return v;
+        // Reuse a vertex of this corner that lies on our surface: across a depth
+        // discontinuity the same image corner holds one vertex per side.
+        let reuse_tol = 2.0 * self.params.adjacency_factor * self.params.tau_m;
+        let own_sid = self.sid_of_label.get(&label).copied();
+        if let Some(vs) = self.vertex_of_corner.get(&corner) {
+            // Same layer: on our surface, or made by a surface 3-D adjacent to ours (they
+            // meet along a crease there).
+            let fits = |v: usize| {
+                let vx = &self.vertices[v];
+                let p = vx.position;
+                let Some(o) = own_sid else { return true };
+                !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+                    || self.surfaces[o].surface.distance(&p) <= reuse_tol
+                    || vx
+                        .surfaces
+                        .iter()
+                        .any(|&t| t == o || *adjacent.get(&(t.min(o), t.max(o))).unwrap_or(&false))
+            };
+            if let Some(&v) = vs.iter().find(|&&v| fits(v)) {
+                return v;
+            }
         }
         let mut labels = self.corner_labels(corner);
         for &l in chain_labels {
@@ -1041,7 +1062,7 @@ impl Builder<'_> {
                                         && (v.position - x).norm() < 0.005
                                 }) {
                                     let id = v.id;
-                                    self.vertex_of_corner.insert(corner, id);
+                                    self.vertex_of_corner.entry(corner).or_default().push(id);
                                     return id;
                                 }
                                 position = Some(x);
@@ -1079,7 +1100,7 @@ impl Builder<'_> {
             curves: Vec::new(),
             corner: [r, c],
         });
-        self.vertex_of_corner.insert(corner, id);
+        self.vertex_of_corner.entry(corner).or_default().push(id);
         id
     }
 
@@ -1139,11 +1160,33 @@ impl Builder<'_> {
         }
         let mut segments = Vec::with_capacity(chains.len());
         let nc = chains.len();
+        // Corners where this loop reuses a shared intersection curve take that curve's
+        // vertex, so the neighbouring chains connect to it.
+        let mut forced: HashMap<usize, usize> = HashMap::new();
+        for ch in chains.iter().filter(|c| c.adjacent) {
+            let e = ch.edgels[ch.edgels.len() / 2].crack;
+            let j = e.outside.unwrap_or(usize::MAX);
+            if let Some(&(cid, sc, ec)) = self.crack_curve.get(&(e.inside.min(j), e.inside.max(j)))
+            {
+                if sc == ch.end_corner && ec == ch.start_corner {
+                    if let Some(c) = self.curves.get(cid) {
+                        forced.insert(ch.start_corner, c.end_vertex);
+                        forced.insert(ch.end_corner, c.start_vertex);
+                    }
+                }
+            }
+        }
         for (k, ch) in chains.iter().enumerate() {
             let prev = chains[(k + nc - 1) % nc].out_label;
             let next = chains[(k + 1) % nc].out_label;
-            let v0 = self.vertex_at(ch.start_corner, label, &[prev, ch.out_label], adjacent);
-            let v1 = self.vertex_at(ch.end_corner, label, &[ch.out_label, next], adjacent);
+            let v0 = match forced.get(&ch.start_corner) {
+                Some(&v) => v,
+                None => self.vertex_at(ch.start_corner, label, &[prev, ch.out_label], adjacent),
+            };
+            let v1 = match forced.get(&ch.end_corner) {
+                Some(&v) => v,
+                None => self.vertex_at(ch.end_corner, label, &[ch.out_label, next], adjacent),
+            };
             let other = self.sid_of_label.get(&ch.out_label).copied();
             // Shared intersection curve created by the other region?
             if ch.adjacent {

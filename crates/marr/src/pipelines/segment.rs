@@ -1431,6 +1431,14 @@ mod tests {
                 step_shell_to_string(&export.shell, &StepWriteOptions::default(), &path).unwrap();
             std::fs::write(&path, &text).unwrap();
             let nf = export.shell.faces.len();
+            eprintln!(
+                "{name}: {} surfaces, {nf} faces, skipped {} (folded {}), dropped inner {} outer {}",
+                brep.surfaces.len(),
+                export.skipped,
+                export.crossing_loops,
+                export.dropped_inner_loops,
+                export.dropped_outer_loops
+            );
             assert!(nf >= 1, "{name}: at least one face");
             // One ADVANCED_FACE per counted face, one outer bound each.
             assert_eq!(
