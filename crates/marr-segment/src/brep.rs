@@ -43,7 +43,12 @@
 //!    solved by Newton's method from the corner (exact for three planes); where an
 //!    intersection curve meets an occluding contour, at the point of the intersection curve
 //!    nearest the corner (the seed links the background curve to it); elsewhere at the ray
-//!    through the corner on the region's surface;
+//!    through the corner on the region's surface. An intersection point counts only within
+//!    five pixel footprints plus `2 tau` of the corner. A corner holds one vertex per depth
+//!    layer: a vertex is reused by a region whose surface it lies on (within
+//!    `2 adjacency_factor tau`) or that is 3-D adjacent to its surfaces, so across an
+//!    occluding corner the near and far surfaces each get their own; a loop that reuses an
+//!    intersection curve takes that curve's end vertices;
 //! 7. approximates **occluding contours** by points on the region's surface where the ray
 //!    through each crack's midpoint meets it, then a circle when one fits within
 //!    `polyline_tolerance_m` (at least 16 points), else a split-and-merge polyline
