@@ -79,16 +79,30 @@ fn main() {
     };
     let scan = scan_scene(&patches, &p).unwrap();
     let params = SegmentParams::with_tau(1e-3);
+    // The same image without merging planar strips into quadrics, alternated with the
+    // defaults so that both see the same load.
+    let no_strips = SegmentParams {
+        merge_strip_angle_rad: 0.0,
+        ..params
+    };
     let _ = segment_range_image(&scan.image, &params).unwrap();
-    let mut best = f64::INFINITY;
+    let mut best = [f64::INFINITY; 2];
     for _ in 0..3 {
-        let seg = segment_range_image(&scan.image, &params).unwrap();
-        best = best.min(seg.timings.total_s);
-        println!(
-            "{n}x{n}: {} regions; {:?}",
-            seg.partition.regions.len(),
-            seg.timings
-        );
+        for (k, (name, p)) in [("default", &params), ("no strip merge", &no_strips)]
+            .into_iter()
+            .enumerate()
+        {
+            let seg = segment_range_image(&scan.image, p).unwrap();
+            best[k] = best[k].min(seg.timings.total_s);
+            println!(
+                "{n}x{n} {name}: {} regions; {:?}",
+                seg.partition.regions.len(),
+                seg.timings
+            );
+        }
     }
-    println!("best total {best:.3} s");
+    println!(
+        "best total {:.3} s (no strip merge {:.3} s)",
+        best[0], best[1]
+    );
 }

@@ -19,6 +19,18 @@
 //! 4. **Merging**: adjacent regions whose union one surface explains (at least
 //!    `merge_min_inlier_fraction` of each of the two regions within `tau` and `theta`; two planes merge
 //!    only into a plane, and a quadric that is a plane pair is never accepted) are merged.
+//!    Two adjacent planes whose normals differ by less than `merge_strip_angle_rad` (45
+//!    degrees) may also merge into one quadric that is not a plane pair: a gently curved
+//!    surface grows as planar strips (each strip of width `sqrt(8 r tau)` fits a plane
+//!    within `tau`; adjacent strip normals differ by `sqrt(8 tau / r)`, 26 degrees for
+//!    r = 40 mm at tau = 1 mm), which the plane-only rule left apart (the bench cylinder
+//!    was 10 strips; now 1 region). Regions larger than 1500 pixels are fitted and tested
+//!    on an even subsample of at most 1500 pixels each (the 95 % test to about +-0.6 %);
+//!    the merged region is refitted on all pixels by the next clean-up. Measured
+//!    (`examples/evaluate`, ABW-like, 120 px): 3 views 73/88 unchanged, 4 views 101 -> 104
+//!    of 117; Perceptron-like 3 views 47 -> 52 of 92; bench merge stage 0.18-0.25 s ->
+//!    0.04 s without strips, 0.09 s with them (45 degrees: 90 degrees merged grazing side
+//!    faces of `featuretype`, 3 views 73 -> 67).
 //! 5. **Boundary consistency** ([`boundary`]): `boundary_passes` passes over all pixels next
 //!    to a region; a pixel compatible with one surface takes it, a pixel compatible with two
 //!    (ambiguous) is labelled by the decision surface between their local tangent planes.
@@ -58,7 +70,7 @@ pub use tau::{estimate_tau, KnownShape, TauEstimate};
 use crate::fit::{fit_surface, FitParams, SurfaceModel};
 use crate::partition::{Partition, Region};
 use crate::preprocess::{pixel_normals, preprocess, PreprocessParams};
-use crate::seeds::{components_bridged, find_seeds, SeedParams, NO_NEIGHBOUR};
+use crate::seeds::{components_bridged, find_seeds_with_noise, SeedParams, NO_NEIGHBOUR};
 use crate::SegmentError;
 use marr_geom::{RangeImage, SensorModel};
 use nalgebra::{Point3, Vector3};
@@ -96,6 +108,10 @@ pub struct SegmentParams {
     /// residuals)`. `tau_m` stays a lower bound, so a known sensor tau is never lowered.
     #[serde(default = "default_tau_from_seeds")]
     pub tau_from_seeds: bool,
+    /// Two adjacent planes whose normals differ by less than this (radians) may merge into
+    /// one quadric (module docs, "Merging"); 0 = planes merge only into a plane.
+    #[serde(default = "default_merge_strip_angle_rad")]
+    pub merge_strip_angle_rad: f64,
     /// Pre-processing.
     pub preprocess: PreprocessParams,
     /// Seeds (includes `min_seed_px`).
@@ -110,6 +126,10 @@ fn default_max_gap_px() -> usize {
 
 fn default_tau_from_seeds() -> bool {
     true
+}
+
+fn default_merge_strip_angle_rad() -> f64 {
+    std::f64::consts::FRAC_PI_4
 }
 
 /// The noise-derived `tau` (see [`SegmentParams::tau_from_seeds`]); `None` without a flat
@@ -151,6 +171,7 @@ impl Default for SegmentParams {
             normal_half_window: 2,
             max_gap_px: default_max_gap_px(),
             tau_from_seeds: default_tau_from_seeds(),
+            merge_strip_angle_rad: default_merge_strip_angle_rad(),
             preprocess: PreprocessParams::default(),
             seeds: SeedParams::default(),
             fit: FitParams::default(),
@@ -236,6 +257,15 @@ pub struct SegmentDiagnostics {
     /// The `tau` used (metres): `tau_m`, or the noise measured on the flat seeds if larger.
     #[serde(default)]
     pub tau_used_m: f64,
+    /// Range noise measured on the image (metres; [`crate::seeds::estimate_range_noise`]).
+    #[serde(default)]
+    pub range_noise_m: f64,
+    /// Pixel footprint measured on the image (metres).
+    #[serde(default)]
+    pub pixel_spacing_m: f64,
+    /// H / K thresholds used (`h_inner, h_outer` in 1/m, `k_inner, k_outer` in 1/m^2).
+    #[serde(default)]
+    pub hk_thresholds: [f64; 4],
 }
 
 /// Result of [`segment_range_image`].
@@ -531,17 +561,48 @@ fn merge_regions(
                 continue;
             }
             let union: Vec<usize> = by[ia].iter().chain(&by[ib]).copied().collect();
-            let choice = if models[ia].is_plane() && models[ib].is_plane() {
+            let both_planes = models[ia].is_plane() && models[ib].is_plane();
+            let choice = if both_planes {
                 crate::fit::ModelChoice::Plane
             } else {
                 fp.choice
             };
-            let Some(m) = fit_pixels(ctx, &union, &FitParams { choice, ..*fp }) else {
-                failed.insert((a, b));
-                continue;
-            };
             let f = params.merge_min_inlier_fraction;
-            if inlier_fraction(ctx, &by[ia], &m) >= f && inlier_fraction(ctx, &by[ib], &m) >= f {
+            let explains = |m: &SurfaceModel| {
+                inlier_fraction(ctx, &by[ia], m) >= f && inlier_fraction(ctx, &by[ib], m) >= f
+            };
+            // Fits and tests on an even subsample of each region (at most STRIP_SAMPLE
+            // pixels) first: most attempted pairs meet at a crease and fail there cheaply.
+            let (sa, sb) = (subsample(&by[ia]), subsample(&by[ib]));
+            let pts: Vec<Point3<f64>> = sa.iter().chain(&sb).map(|&i| ctx.points[i]).collect();
+            let sample_fit = |choice| {
+                fit_surface(&pts, &FitParams { choice, ..*fp })
+                    .ok()
+                    .map(|r| r.model)
+            };
+            let sample_explains = |m: &SurfaceModel, slack: f64| {
+                inlier_fraction(ctx, &sa, m) >= f - slack
+                    && inlier_fraction(ctx, &sb, m) >= f - slack
+            };
+            let small = sa.len() == by[ia].len() && sb.len() == by[ib].len();
+            // Regions larger than the sample merge on the sample's evidence (the merged
+            // region is refitted on all its pixels by the next clean-up).
+            let mut model = if small {
+                fit_pixels(ctx, &union, &FitParams { choice, ..*fp }).filter(|m| explains(m))
+            } else {
+                sample_fit(choice).filter(|m| sample_explains(m, 0.0))
+            };
+            // Two planar strips of one gently curved surface (module docs, "Merging"): the
+            // quadric of the subsample, refitted on all pixels by the next clean-up.
+            if model.is_none()
+                && both_planes
+                && planes_within(&models[ia], &models[ib], params.merge_strip_angle_rad)
+            {
+                model = sample_fit(crate::fit::ModelChoice::Quadric).filter(|m| {
+                    !m.is_plane() && !crate::fit::is_plane_pair(m, &pts) && sample_explains(m, 0.0)
+                });
+            }
+            if let Some(m) = model {
                 for &i in &by[ib] {
                     labels[i] = a;
                 }
@@ -559,6 +620,25 @@ fn merge_regions(
         if !merged_any {
             return merges;
         }
+    }
+}
+
+/// Largest subsample of a region in the merge tests.
+const STRIP_SAMPLE: usize = 1500;
+
+/// Every k-th pixel of `pix` so that at most [`STRIP_SAMPLE`] remain.
+fn subsample(pix: &[usize]) -> Vec<usize> {
+    let step = pix.len().div_ceil(STRIP_SAMPLE).max(1);
+    pix.iter().step_by(step).copied().collect()
+}
+
+/// Whether two planes' normals are within `angle` (either orientation).
+fn planes_within(a: &SurfaceModel, b: &SurfaceModel, angle: f64) -> bool {
+    match (a, b) {
+        (SurfaceModel::Plane { normal: na, .. }, SurfaceModel::Plane { normal: nb, .. }) => {
+            na.dot(nb).abs() >= angle.cos()
+        }
+        _ => false,
     }
 }
 
@@ -673,7 +753,13 @@ pub fn segment_range_image(
     );
     timings.normals_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let seeds = find_seeds(&pre.smoothed, &params.seeds)?;
+    let noise = crate::seeds::estimate_range_noise(&pre.cleaned, params.preprocess.depth_jump_rel);
+    if let Some(n) = noise {
+        diag.range_noise_m = n.sigma_m;
+        diag.pixel_spacing_m = n.spacing_m;
+    }
+    diag.hk_thresholds = crate::seeds::noise_scaled_thresholds(&params.seeds, noise);
+    let seeds = find_seeds_with_noise(&pre.smoothed, &params.seeds, noise)?;
     diag.hk_components = seeds.components;
     diag.seeds = seeds.seeds.len();
     timings.seeds_s = t.elapsed().as_secs_f64();

@@ -9,6 +9,20 @@
 //! curvature window straddles boundaries, so seed borders are the least reliable pixels)
 //! and kept if at least `min_seed_px` pixels remain.
 //!
+//! # Thresholds from the noise (measured; off by default)
+//! The curvature noise of a fixed-window fit grows like `sigma / s^2` (range noise over the
+//! squared pixel footprint); [`estimate_range_noise`] measures both per image (second
+//! differences along the rays, robust to creases: 0.50-0.51 mm on the 0.5 mm ABW-like
+//! scans). At 0.5 mm noise and 1 mm pixels the 5 x 5 `|H|` on planes has a median of
+//! 12-36 / m (after diffusion), so the default 8 / 15 / m thresholds leave planes with few
+//! flat pixels (a stepped-shaft end face gets no seed). Raising `h_inner` to
+//! `hk_noise_inner sigma / s^2` (0.024 / 0.032 / 0.04 / 0.05, outer ~1.9x) gave 74 / 74 /
+//! 76 / 71 of 88 regions on 3 views (baseline 73), 104 / 101 of 117 on 4 views (0.032 /
+//! 0.04; baseline 104) and 48 -> 43 of 92 at Perceptron-like noise: no consistent gain,
+//! because a shallow cone's `H` (~18 / m) is inside the same noise band and turns flat.
+//! Larger curvature windows (7 x 7, 9 x 9; [`grid_quadric_hk_window`]) were worse (72, 68
+//! of 88). The estimate is reported in `SegmentDiagnostics`; the scaling is opt-in.
+//!
 //! # Curvature for seeding: separable 5 x 5 quadric (deviation from the seed, for speed)
 //! The default [`SeedCurvature::Quadric5x5Grid`] fits, per window, a least-squares quadratic
 //! `X(u, v)` to each coordinate of the 3-D points over the pixel grid (`u` = column, `v` =
@@ -69,12 +83,29 @@ pub struct SeedParams {
     /// Curvature estimator.
     #[serde(default)]
     pub curvature: SeedCurvature,
+    /// Noise-scaled thresholds (module docs, "Thresholds from the noise"): with a measured
+    /// range noise `sigma` and pixel footprint `s`, `h_inner` is raised to at least
+    /// `hk_noise_inner * sigma / s^2` (and `k_inner` to its square); 0 = fixed thresholds.
+    #[serde(default = "default_hk_noise_inner")]
+    pub hk_noise_inner: f64,
+    /// As `hk_noise_inner` for `h_outer` (and `k_outer`).
+    #[serde(default = "default_hk_noise_outer")]
+    pub hk_noise_outer: f64,
+
     /// Erosion of each component (4-neighbour steps).
     pub erosion_px: usize,
     /// Smallest seed kept (pixels, after erosion).
     pub min_seed_px: usize,
     /// Components never join across a relative depth jump larger than this.
     pub depth_jump_rel: f64,
+}
+
+fn default_hk_noise_inner() -> f64 {
+    0.0
+}
+
+fn default_hk_noise_outer() -> f64 {
+    0.0
 }
 
 impl Default for SeedParams {
@@ -91,6 +122,8 @@ impl Default for SeedParams {
             dilation_iterations: 10,
             curvature_smoothing_iterations: 0,
             curvature: SeedCurvature::Quadric5x5Grid,
+            hk_noise_inner: default_hk_noise_inner(),
+            hk_noise_outer: default_hk_noise_outer(),
             erosion_px: 1,
             min_seed_px: 30,
             depth_jump_rel: 0.005,
@@ -318,10 +351,120 @@ pub(crate) fn hk_components_bridged(
     )
 }
 
+/// Largest `half` of [`grid_quadric_hk_window`] (larger values are clamped).
+pub const MAX_HALF: usize = 5;
+
+/// Range noise and pixel footprint of an image ([`estimate_range_noise`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RangeNoise {
+    /// Robust standard deviation of the range noise along the rays (metres).
+    pub sigma_m: f64,
+    /// Median distance between 4-neighbour points across the rays (metres).
+    pub spacing_m: f64,
+}
+
+impl RangeNoise {
+    /// `sigma / spacing^2` (1/m): the scale of the curvature noise of a fixed-window fit.
+    pub fn curvature_scale(&self) -> f64 {
+        self.sigma_m / (self.spacing_m * self.spacing_m)
+    }
+}
+
+/// Range noise from second differences of the ray parameter `t` along rows and columns
+/// (`t[i-1] - 2 t[i] + t[i+1]` is zero on a plane seen by an orthographic sensor and nearly
+/// so under perspective, and has standard deviation `sqrt(6) sigma` for white noise):
+/// `sigma = 1.4826 median |d2| / sqrt(6)`, the median discounting creases; triples across
+/// a depth jump (`|dt| > depth_jump_rel t`) or with an invalid pixel are skipped. The
+/// footprint is the median distance across the ray between horizontal neighbours. `None`
+/// with fewer than 100 triples.
+pub fn estimate_range_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<RangeNoise> {
+    let (w, h) = (img.width, img.height);
+    let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
+    let t_of = |i: usize| -> f64 {
+        let p = img.points[i];
+        if ortho {
+            p.z
+        } else {
+            p.coords.norm()
+        }
+    };
+    let per_row: Vec<(Vec<f64>, Vec<f64>)> = (0..h)
+        .into_par_iter()
+        .map(|r| {
+            let mut d2 = Vec::new();
+            let mut sp = Vec::new();
+            for c in 0..w {
+                let i = r * w + c;
+                if !img.valid[i] {
+                    continue;
+                }
+                let ti = t_of(i);
+                let jump = depth_jump_rel * ti.abs();
+                let mut tri = |a: usize, b: usize| {
+                    if img.valid[a] && img.valid[b] {
+                        let (ta, tb) = (t_of(a), t_of(b));
+                        if (ta - ti).abs() <= jump && (tb - ti).abs() <= jump {
+                            d2.push((ta - 2.0 * ti + tb).abs());
+                        }
+                    }
+                };
+                if c > 0 && c + 1 < w {
+                    tri(i - 1, i + 1);
+                }
+                if r > 0 && r + 1 < h {
+                    tri(i - w, i + w);
+                }
+                if c + 1 < w && img.valid[i + 1] {
+                    let (p, q) = (img.points[i], img.points[i + 1]);
+                    let d = q - p;
+                    let ray = if ortho {
+                        Vector3::z()
+                    } else {
+                        p.coords.try_normalize(1e-300).unwrap_or(Vector3::z())
+                    };
+                    if (t_of(i + 1) - ti).abs() <= jump {
+                        sp.push((d - ray * d.dot(&ray)).norm());
+                    }
+                }
+            }
+            (d2, sp)
+        })
+        .collect();
+    let (mut d2, mut sp): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+    for (a, b) in per_row {
+        d2.extend(a);
+        sp.extend(b);
+    }
+    if d2.len() < 100 || sp.is_empty() {
+        return None;
+    }
+    let med = |v: &mut Vec<f64>| {
+        let k = v.len() / 2;
+        *v.select_nth_unstable_by(k, f64::total_cmp).1
+    };
+    let sigma_m = 1.4826 * med(&mut d2) / 6f64.sqrt();
+    let spacing_m = med(&mut sp);
+    (sigma_m.is_finite() && spacing_m > 0.0 && spacing_m.is_finite())
+        .then_some(RangeNoise { sigma_m, spacing_m })
+}
+
 /// Mean and Gaussian curvature per pixel by the separable 5 x 5 grid quadric (module docs);
 /// NaN where the window is incomplete or crosses a depth step.
 pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
+    grid_quadric_hk_window(img, 2)
+}
+
+/// As [`grid_quadric_hk`] over a `(2 half + 1)^2` window (`half >= 1`; 2 = 5 x 5): the
+/// separable kernels of the orthogonal basis `1, u, v, u^2 - m, uv, v^2 - m` with
+/// `m = half (half + 1) / 3` the mean of `u^2` over the window.
+pub fn grid_quadric_hk_window(img: &RangeImage, half: usize) -> (Vec<f64>, Vec<f64>) {
     const STEP_REL: f64 = 0.02;
+    let half = half.clamp(1, MAX_HALF);
+    let n = 2 * half + 1;
+    let hf = half as f64;
+    let m2 = hf * (hf + 1.0) / 3.0;
+    let su2: f64 = (0..n).map(|k| (k as f64 - hf).powi(2)).sum();
+    let sq: f64 = (0..n).map(|k| ((k as f64 - hf).powi(2) - m2).powi(2)).sum();
     let (w, h) = (img.width, img.height);
     let pinhole = matches!(img.sensor, SensorModel::Pinhole(_));
     let hk: Vec<(f64, f64)> = (0..w * h)
@@ -330,18 +473,18 @@ pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
         .map(|i| {
             let nan = (f64::NAN, f64::NAN);
             let (row, col) = (i / w, i % w);
-            if !img.valid[i] || row < 2 || col < 2 || row + 2 >= h || col + 2 >= w {
+            if !img.valid[i] || row < half || col < half || row + half >= h || col + half >= w {
                 return nan;
             }
             let c = img.points[i];
             let zc = c.z.abs();
-            // Row sums S0 = sum X, S1 = sum u X, S2 = sum (u^2 - 2) X per row v.
-            let mut s0 = [Vector3::zeros(); 5];
-            let mut s1 = [Vector3::zeros(); 5];
-            let mut s2 = [Vector3::zeros(); 5];
-            for (k, r) in (row - 2..=row + 2).enumerate() {
+            // Row sums S0 = sum X, S1 = sum u X, S2 = sum (u^2 - m) X per row v.
+            let mut s0 = [Vector3::zeros(); 2 * MAX_HALF + 1];
+            let mut s1 = [Vector3::zeros(); 2 * MAX_HALF + 1];
+            let mut s2 = [Vector3::zeros(); 2 * MAX_HALF + 1];
+            for (k, r) in (row - half..=row + half).enumerate() {
                 let dv = r.abs_diff(row);
-                for (m, cc) in (col - 2..=col + 2).enumerate() {
+                for (m, cc) in (col - half..=col + half).enumerate() {
                     let j = r * w + cc;
                     if !img.valid[j] {
                         return nan;
@@ -352,10 +495,10 @@ pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
                         return nan;
                     }
                     let d = p - c;
-                    let u = m as f64 - 2.0;
+                    let u = m as f64 - hf;
                     s0[k] += d;
                     s1[k] += d * u;
-                    s2[k] += d * (u * u - 2.0);
+                    s2[k] += d * (u * u - m2);
                 }
             }
             let mut xu = Vector3::zeros();
@@ -363,16 +506,21 @@ pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
             let mut xuu = Vector3::zeros();
             let mut xvv = Vector3::zeros();
             let mut xuv = Vector3::zeros();
-            for k in 0..5 {
-                let v = k as f64 - 2.0;
+            for k in 0..n {
+                let v = k as f64 - hf;
                 xu += s1[k];
                 xuu += s2[k];
                 xv += s0[k] * v;
-                xvv += s0[k] * (v * v - 2.0);
+                xvv += s0[k] * (v * v - m2);
                 xuv += s1[k] * v;
             }
-            let (xu, xv) = (xu / 50.0, xv / 50.0);
-            let (xuu, xvv, xuv) = (xuu * (2.0 / 70.0), xvv * (2.0 / 70.0), xuv / 100.0);
+            let nf = n as f64;
+            let (xu, xv) = (xu / (nf * su2), xv / (nf * su2));
+            let (xuu, xvv, xuv) = (
+                xuu * (2.0 / (nf * sq)),
+                xvv * (2.0 / (nf * sq)),
+                xuv / (su2 * su2),
+            );
             let Some(mut n) = xu.cross(&xv).try_normalize(1e-300) else {
                 return nan;
             };
@@ -401,7 +549,43 @@ pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
 /// [`SegmentError::InvalidParameter`] from [`SeedParams::validate`];
 /// [`SegmentError::Feature`] from the curvature and HK estimators.
 pub fn find_seeds(img: &RangeImage, params: &SeedParams) -> Result<SeedMap, SegmentError> {
+    find_seeds_with_noise(img, params, None)
+}
+
+/// The H and K thresholds of `params` raised by the noise (see
+/// [`SeedParams::hk_noise_inner`]): `(h_inner, h_outer, k_inner, k_outer)`.
+pub fn noise_scaled_thresholds(params: &SeedParams, noise: Option<RangeNoise>) -> [f64; 4] {
+    let mut t = [
+        params.h_inner,
+        params.h_outer,
+        params.k_inner,
+        params.k_outer,
+    ];
+    if let Some(n) = noise {
+        let c = n.curvature_scale();
+        if c.is_finite() {
+            let (hi, ho) = (params.hk_noise_inner * c, params.hk_noise_outer * c);
+            t[0] = t[0].max(hi);
+            t[1] = t[1].max(ho).max(t[0]);
+            t[2] = t[2].max(hi * hi);
+            t[3] = t[3].max(ho * ho).max(t[2]);
+        }
+    }
+    t
+}
+
+/// [`find_seeds`] with the thresholds raised by the measured range noise of the unsmoothed
+/// image ([`noise_scaled_thresholds`]; `None` = the fixed thresholds).
+///
+/// # Errors
+/// As [`find_seeds`].
+pub fn find_seeds_with_noise(
+    img: &RangeImage,
+    params: &SeedParams,
+    noise: Option<RangeNoise>,
+) -> Result<SeedMap, SegmentError> {
     params.validate()?;
+    let [h_inner, h_outer, k_inner, k_outer] = noise_scaled_thresholds(params, noise);
     crate::preprocess::check_image(img)?;
     let (w, h) = (img.width, img.height);
     let (mean, gaussian) = match params.curvature {
@@ -425,10 +609,10 @@ pub fn find_seeds(img: &RangeImage, params: &SeedParams) -> Result<SeedMap, Segm
         w,
         h,
         &HkParams {
-            h_inner: params.h_inner,
-            h_outer: params.h_outer,
-            k_inner: params.k_inner,
-            k_outer: params.k_outer,
+            h_inner,
+            h_outer,
+            k_inner,
+            k_outer,
             dilation_iterations: params.dilation_iterations,
         },
     )?;

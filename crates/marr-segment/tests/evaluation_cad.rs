@@ -9,7 +9,10 @@
 //! 0 under, 0.62 missed, 0.76 noise per image, mean angle error 0.47 degrees over 38 pairs
 //! (before the dropout-bridging adjacency, BIC model selection and local-plane starts:
 //! 71/88 = 80.7 %, 0.63 degrees over 29 pairs); Perceptron-like: 47/92 = 51.1 % correct,
-//! angle error 3.9 degrees over 28 pairs (was 47.8 %, 3.6 over 18).
+//! angle error 3.9 degrees over 28 pairs (was 47.8 %, 3.6 over 18); with planar strips
+//! merged into quadrics (`merge_strip_angle_rad`): ABW-like unchanged at 73/88 (0.46
+//! degrees over 37 pairs; 4 views 104/117 = 88.9 %, was 101), Perceptron-like 52/92 =
+//! 56.5 %, 3.5 degrees over 25 pairs.
 //! The target (>= 90 % at ABW-like noise) is NOT met; remaining failure modes:
 //! - Small cylinders (fillets and holes of the ABC plate and `featuretype`, 100-200 px,
 //!   seen at ~56 degrees) and the thin (6.5 mm) side strips of the ABC plate: no seed of
@@ -84,7 +87,7 @@ fn hoover_scores_on_cad_parts_abw_like() {
         .expect("adjacent correct planes exist");
     assert!(
         a < 0.8 && s.angle_pairs >= 32,
-        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.47 over 38)",
+        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.46 over 37)",
         s.angle_pairs
     );
     // Measured: 0.10 over-, 0 under-segmentations, 0.62 missed and 0.76 noise regions per
@@ -112,21 +115,21 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
         return;
     };
     let s = summarise(&results);
-    // Measured 47/92 = 51.1 %.
+    // Measured 52/92 = 56.5 % (one region of margin).
     assert!(
-        s.correct_fraction >= 0.46,
-        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.511",
+        s.correct_fraction >= 0.55,
+        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.565",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 3.9 degrees over 28 pairs.
+    // Measured 3.5 degrees over 25 pairs.
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
         a < 5.0,
-        "Perceptron-like mean angle error {a:.3} deg, measured 3.9"
+        "Perceptron-like mean angle error {a:.3} deg, measured 3.5"
     );
     // block-holes (large planes, 11-mm holes) is fully recovered from all three views.
     for r in results

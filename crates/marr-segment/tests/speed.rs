@@ -158,11 +158,11 @@ fn bench_scene() -> marr_sim::analytic::AnalyticScan {
 }
 
 /// The bench scene: no region straddles two surfaces, and the floor, both roof planes and
-/// the sphere each come out as one region holding >= 95 % of their pixels. Known open
-/// issue (measured): the lying r = 40 mm cylinder is split into ~10 planar strips (each
-/// ~18 mm strip fits a plane within tau = 1 mm; its H = 12.5 / m lies in the 8..15 / m
-/// hysteresis band), which is what made 12-14 regions of 5 surfaces; asserted here as at
-/// most 12 cylinder regions so that a regression is caught and a fix can tighten it.
+/// the sphere each come out as one region holding >= 95 % of their pixels. The lying
+/// r = 40 mm cylinder grows as ~10 planar strips (each ~18 mm strip fits a plane within
+/// tau = 1 mm; its H = 12.5 / m lies in the 8..15 / m hysteresis band); the planar-strip
+/// merge joins them into one quadric (measured: 5 regions for 5 surfaces, was 14 with
+/// 10 cylinder strips).
 #[test]
 fn bench_scene_region_count() {
     let scan = bench_scene();
@@ -198,12 +198,12 @@ fn bench_scene_region_count() {
         );
     }
     assert!(
-        cylinder_regions <= 12,
-        "cylinder in {cylinder_regions} regions (measured 10)"
+        cylinder_regions <= 2,
+        "cylinder in {cylinder_regions} regions (measured 1)"
     );
     assert!(
-        seg.partition.regions.len() <= 16,
-        "{} regions for 5 surfaces (measured 14)",
+        seg.partition.regions.len() <= 6,
+        "{} regions for 5 surfaces (measured 5)",
         seg.partition.regions.len()
     );
 }

@@ -239,14 +239,24 @@ pub struct ImageResult {
     pub composition: Vec<RegionComposition>,
 }
 
-/// Scans `part` from `azimuth_deg`, segments and scores it.
-pub fn evaluate_view(
+/// A simulated view with its ground truth.
+pub struct ScannedView {
+    /// The scan (image, per-pixel surface, normal and status).
+    pub scan: marr_sim::scene::SimScan,
+    /// Ground-truth label per pixel (simulator surface + 1 at measured pixels, else 0).
+    pub gt: Vec<u32>,
+    /// Pixel spacing (metres).
+    pub spacing_m: f64,
+}
+
+/// Scans `part` from `azimuth_deg` (the protocol of the module docs).
+pub fn scan_view(
     part: &EvalPart,
     noise: Noise,
     azimuth_deg: f64,
     view: &ViewParams,
     seed: u64,
-) -> ImageResult {
+) -> ScannedView {
     let scene = Scene::single(&part.mesh).unwrap();
     let bounds = scene.bounding_box().unwrap();
     let c = bounds.center();
@@ -314,8 +324,39 @@ pub fn evaluate_view(
             }
         })
         .collect();
+    ScannedView {
+        scan,
+        gt,
+        spacing_m: spacing,
+    }
+}
+
+/// Scans `part` from `azimuth_deg`, segments and scores it.
+pub fn evaluate_view(
+    part: &EvalPart,
+    noise: Noise,
+    azimuth_deg: f64,
+    view: &ViewParams,
+    seed: u64,
+) -> ImageResult {
+    let ScannedView {
+        scan,
+        gt,
+        spacing_m: spacing,
+    } = scan_view(part, noise, azimuth_deg, view, seed);
+    let img = &scan.image;
     let sigma = noise.model(0).gaussian_sigma_m;
-    let params = SegmentParams::with_tau(2.0 * sigma);
+    let mut params = SegmentParams::with_tau(2.0 * sigma);
+    // Ablations for `examples/evaluate.rs`: EVAL_NS="inner,outer" (noise-scaled HK
+    // thresholds) and EVAL_MS=DEG (planar-strip merge angle; 0 = off).
+    if let Ok(v) = std::env::var("EVAL_NS") {
+        let v: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+        params.seeds.hk_noise_inner = v[0];
+        params.seeds.hk_noise_outer = v[1];
+    }
+    if let Ok(v) = std::env::var("EVAL_MS") {
+        params.merge_strip_angle_rad = v.parse::<f64>().unwrap().to_radians();
+    }
     let t0 = std::time::Instant::now();
     let seg = segment_range_image(img, &params).unwrap();
     let segment_s = t0.elapsed().as_secs_f64();
