@@ -280,7 +280,10 @@ fn demo_meets_its_accuracy_on_the_analytic_scene() {
     let reg = &v["registration"];
     let fin = reg["final_error_deg_mm"].as_array().unwrap();
     let (deg, mm) = (fin[0].as_f64().unwrap(), fin[1].as_f64().unwrap());
-    assert!(deg < 0.25 && mm < 0.5, "registration error {deg} deg / {mm} mm");
+    assert!(
+        deg < 0.25 && mm < 0.5,
+        "registration error {deg} deg / {mm} mm"
+    );
     let v = &v["analytic"];
     for p in v["patches"].as_array().unwrap() {
         let name = p["patch"].as_str().unwrap();

@@ -920,7 +920,10 @@ mod tests {
                 "eye {eye:?}: optical axis {axis:?}, want {want:?}"
             );
             // Image rows run down: the camera's +y has no component along `up`'s positive side.
-            assert!((pose.rotation * Vector3::y()).dot(&up) <= 1e-9, "eye {eye:?}");
+            assert!(
+                (pose.rotation * Vector3::y()).dot(&up) <= 1e-9,
+                "eye {eye:?}"
+            );
         }
     }
 

@@ -603,8 +603,18 @@ pub fn register_global_files(
     params: &GlobalRegisterParams,
 ) -> Result<GlobalRegisterOutcome, MergeError> {
     let t = Instant::now();
-    let src = read_view(source, params.viewpoint, &params.normals, &params.read_options)?;
-    let tgt = read_view(target, params.viewpoint, &params.normals, &params.read_options)?;
+    let src = read_view(
+        source,
+        params.viewpoint,
+        &params.normals,
+        &params.read_options,
+    )?;
+    let tgt = read_view(
+        target,
+        params.viewpoint,
+        &params.normals,
+        &params.read_options,
+    )?;
     let gp = match (&params.global, params.voxel_size_m) {
         (Some(g), _) => g.clone(),
         (None, Some(v)) => GlobalParams::for_voxel(v),
