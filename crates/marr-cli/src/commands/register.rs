@@ -108,17 +108,23 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
             s.seconds
         );
         outln!("target_from_source =");
-        for r in &s.target_from_source {
-            outln!(
-                "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
-                r[0],
-                r[1],
-                r[2],
-                r[3]
-            );
-        }
+        print_matrix(&s.target_from_source)?;
     }
     report_verdict(s.failure.as_deref(), &s.warnings)
+}
+
+/// Prints a row-major 4 x 4 pose, one bracketed row a line.
+fn print_matrix(m: &[[f64; 4]; 4]) -> Result<()> {
+    for r in m {
+        outln!(
+            "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
+            r[0],
+            r[1],
+            r[2],
+            r[3]
+        );
+    }
+    Ok(())
 }
 
 /// Prints the warnings to stderr and turns a failure into an error (non-zero exit), after
@@ -242,15 +248,7 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
             );
         }
         outln!("in {:.2} s; target_from_source =", s.seconds);
-        for r in &s.target_from_source {
-            outln!(
-                "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
-                r[0],
-                r[1],
-                r[2],
-                r[3]
-            );
-        }
+        print_matrix(&s.target_from_source)?;
     }
     report_verdict(s.failure.as_deref(), &s.warnings)
 }
