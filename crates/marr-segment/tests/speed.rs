@@ -3,11 +3,9 @@
 //! 512 x 512 bench scene.
 #![allow(clippy::unwrap_used)]
 
-use marr_geom::{Aabb, SensorModel};
 use marr_segment::fit::distance::closest_point_polynomial;
 use marr_segment::fit::{closest_point, normalize_quadric, SurfaceModel};
 use marr_segment::{segment_range_image, SegmentParams};
-use marr_sim::analytic::{scan_scene, AnalyticScanParams, AnalyticSurface, ScenePatch};
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -85,76 +83,7 @@ fn fast_distance_matches_polynomial() {
 /// The 512 x 512 scene of `benches/segment.rs` (floor, two 20-degree roof planes, a lying
 /// cylinder r = 40 mm, a sphere r = 60 mm; orthographic 1 mm pixels, 0.5 mm noise).
 fn bench_scene() -> marr_sim::analytic::AnalyticScan {
-    let n = 512;
-    let z0 = 1.0;
-    let t = 20f64.to_radians();
-    let patches = vec![
-        ScenePatch {
-            surface: AnalyticSurface::Plane {
-                point: Point3::new(0.0, 0.0, z0),
-                normal: -Vector3::z(),
-            },
-            clip: None,
-            label: 1,
-        },
-        ScenePatch {
-            surface: AnalyticSurface::Plane {
-                point: Point3::new(-0.1, -0.1, z0 - 0.06),
-                normal: Vector3::new(-t.sin(), 0.0, -t.cos()),
-            },
-            clip: Some(Aabb {
-                min: Point3::new(-0.22, -0.22, 0.0),
-                max: Point3::new(-0.1, 0.0, 2.0),
-            }),
-            label: 2,
-        },
-        ScenePatch {
-            surface: AnalyticSurface::Plane {
-                point: Point3::new(-0.1, -0.1, z0 - 0.06),
-                normal: Vector3::new(t.sin(), 0.0, -t.cos()),
-            },
-            clip: Some(Aabb {
-                min: Point3::new(-0.1, -0.22, 0.0),
-                max: Point3::new(0.0, 0.0, 2.0),
-            }),
-            label: 3,
-        },
-        ScenePatch {
-            surface: AnalyticSurface::Cylinder {
-                axis_point: Point3::new(0.0, 0.12, z0 - 0.03),
-                axis: Vector3::x(),
-                radius: 0.04,
-            },
-            clip: Some(Aabb {
-                min: Point3::new(-0.2, 0.05, 0.0),
-                max: Point3::new(0.2, 0.2, 2.0),
-            }),
-            label: 4,
-        },
-        ScenePatch {
-            surface: AnalyticSurface::Sphere {
-                center: Point3::new(0.12, -0.1, z0 - 0.02),
-                radius: 0.06,
-            },
-            clip: None,
-            label: 5,
-        },
-    ];
-    let sensor = SensorModel::Orthographic {
-        x0: -0.256,
-        y0: -0.256,
-        dx: 1e-3,
-        dy: 1e-3,
-    };
-    let p = AnalyticScanParams {
-        width: n,
-        height: n,
-        sensor,
-        noise_sigma_m: 0.5e-3,
-        seed: 1,
-        ..Default::default()
-    };
-    scan_scene(&patches, &p).unwrap()
+    marr_sim::analytic::segmentation_bench_scene(0.5e-3, 1).unwrap()
 }
 
 /// The bench scene: no region straddles two surfaces, and the floor, both roof planes and

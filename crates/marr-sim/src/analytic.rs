@@ -889,6 +889,75 @@ pub fn demo_scene(
     Ok(DemoScene { scan, patches })
 }
 
+/// The 512 x 512 segmentation benchmark scene (seed 003's kind of machined part seen from
+/// above): a floor at 1 m, a roof of two planes tilted +-20 degrees, a lying cylinder of
+/// radius 40 mm and a sphere of radius 60 mm (labels 1-5), scanned orthographically with
+/// 1 mm pixels and `noise_sigma_m` Gaussian range noise (the benchmarks use 0.5 mm, seed 1).
+///
+/// # Errors
+/// As [`scan_scene`] (a negative or non-finite noise level).
+pub fn segmentation_bench_scene(noise_sigma_m: f64, seed: u64) -> Result<AnalyticScan, SimError> {
+    let z0 = 1.0;
+    let t = 20f64.to_radians();
+    let roof = |nx: f64, min_x: f64, max_x: f64, label: u32| ScenePatch {
+        surface: AnalyticSurface::Plane {
+            point: Point3::new(-0.1, -0.1, z0 - 0.06),
+            normal: Vector3::new(nx * t.sin(), 0.0, -t.cos()),
+        },
+        clip: Some(Aabb {
+            min: Point3::new(min_x, -0.22, 0.0),
+            max: Point3::new(max_x, 0.0, 2.0),
+        }),
+        label,
+    };
+    let patches = [
+        ScenePatch {
+            surface: AnalyticSurface::Plane {
+                point: Point3::new(0.0, 0.0, z0),
+                normal: -Vector3::z(),
+            },
+            clip: None,
+            label: 1,
+        },
+        roof(-1.0, -0.22, -0.1, 2),
+        roof(1.0, -0.1, 0.0, 3),
+        ScenePatch {
+            surface: AnalyticSurface::Cylinder {
+                axis_point: Point3::new(0.0, 0.12, z0 - 0.03),
+                axis: Vector3::x(),
+                radius: 0.04,
+            },
+            clip: Some(Aabb {
+                min: Point3::new(-0.2, 0.05, 0.0),
+                max: Point3::new(0.2, 0.2, 2.0),
+            }),
+            label: 4,
+        },
+        ScenePatch {
+            surface: AnalyticSurface::Sphere {
+                center: Point3::new(0.12, -0.1, z0 - 0.02),
+                radius: 0.06,
+            },
+            clip: None,
+            label: 5,
+        },
+    ];
+    let p = AnalyticScanParams {
+        width: 512,
+        height: 512,
+        sensor: SensorModel::Orthographic {
+            x0: -0.256,
+            y0: -0.256,
+            dx: 1e-3,
+            dy: 1e-3,
+        },
+        noise_sigma_m,
+        seed,
+        ..Default::default()
+    };
+    scan_scene(&patches, &p)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
