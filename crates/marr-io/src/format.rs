@@ -75,6 +75,32 @@ pub enum Geometry {
 }
 
 impl Geometry {
+    /// Vertex arrays and triangles for a writer of vertex-and-face formats (OBJ, OFF): a
+    /// mesh's vertices, normals, colours and faces; any other geometry as its cloud
+    /// ([`Geometry::to_cloud`]) with no faces.
+    #[allow(clippy::type_complexity)]
+    pub fn vertex_arrays(
+        &self,
+    ) -> (
+        Vec<marr_geom::Point3<f64>>,
+        Option<Vec<marr_geom::Vector3<f64>>>,
+        Option<Vec<marr_geom::Rgba>>,
+        &[[u32; 3]],
+    ) {
+        match self {
+            Geometry::Mesh(m) => (
+                m.vertices.clone(),
+                m.vertex_normals.clone(),
+                m.vertex_colors.clone(),
+                &m.faces,
+            ),
+            g => {
+                let c = g.to_cloud();
+                (c.points, c.normals, c.colors, &[])
+            }
+        }
+    }
+
     /// Scales every length by `factor` (unit conversion).
     pub fn scale(&mut self, factor: f64) {
         if factor == 1.0 {

@@ -261,18 +261,7 @@ pub fn write(
     out: &mut dyn Write,
     path: &Path,
 ) -> Result<(), IoError> {
-    let (points, normals, colors, faces): (_, _, _, &[[u32; 3]]) = match &doc.geometry {
-        Geometry::Mesh(m) => (
-            m.vertices.clone(),
-            m.vertex_normals.clone(),
-            m.vertex_colors.clone(),
-            &m.faces,
-        ),
-        g => {
-            let c = g.to_cloud();
-            (c.points, c.normals, c.colors, &[])
-        }
-    };
+    let (points, normals, colors, faces) = doc.geometry.vertex_arrays();
     let mut s = String::with_capacity(points.len() * 60 + faces.len() * 24 + 32);
     let kw = match (colors.is_some(), normals.is_some()) {
         (true, true) => "CNOFF",
