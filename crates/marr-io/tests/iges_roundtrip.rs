@@ -209,35 +209,9 @@ print(json.dumps(out))
 
 /// Loads `igs` into OpenCASCADE; returns the JSON report, or `None` (loud skip) without OCP.
 pub fn occ_check(igs: &Path, spec: &serde_json::Value) -> Option<serde_json::Value> {
-    let have = std::process::Command::new("python3")
-        .args(["-c", "import OCP"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !have {
-        assert!(
-            std::env::var("MARR_REQUIRE_DATA").as_deref() != Ok("1"),
-            "python3 with OCP (pip install cadquery-ocp) is required (MARR_REQUIRE_DATA=1)"
-        );
-        eprintln!(
-            "SKIP: python3 -c 'import OCP' failed; pip install cadquery-ocp to run this test"
-        );
-        return None;
-    }
     let spec_path = igs.with_extension("json");
     std::fs::write(&spec_path, spec.to_string()).expect("spec");
-    let out = std::process::Command::new("python3")
-        .args(["-c", OCC_SCRIPT])
-        .arg(igs)
-        .arg(&spec_path)
-        .output()
-        .expect("python3");
-    assert!(
-        out.status.success(),
-        "OCC script failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = marr_testkit::run_ocp_script(OCC_SCRIPT, &[igs, spec_path.as_path()])?;
     let line = text.lines().last().unwrap_or("");
     Some(serde_json::from_str(line).unwrap_or_else(|e| panic!("OCC output {line:?}: {e}")))
 }

@@ -243,61 +243,7 @@ fn invalid_shells_are_typed_errors() {
     assert!(step_shell_to_string(&s, &StepWriteOptions::default(), path).is_err());
 }
 
-/// Loads a STEP file with OpenCASCADE and returns the surface type of each face, or `None`
-/// when `python3` / `OCP` is unavailable (a loud skip; a failure under MARR_REQUIRE_DATA=1).
-pub fn occ_face_types(path: &Path) -> Option<Vec<String>> {
-    const SCRIPT: &str = r#"
-import sys
-from OCP.STEPControl import STEPControl_Reader
-from OCP.IFSelect import IFSelect_RetDone
-from OCP.TopExp import TopExp_Explorer
-from OCP.TopAbs import TopAbs_FACE
-from OCP.TopoDS import TopoDS
-from OCP.BRepAdaptor import BRepAdaptor_Surface
-r = STEPControl_Reader()
-st = r.ReadFile(sys.argv[1])
-if st != IFSelect_RetDone:
-    print("READFAIL", st); sys.exit(2)
-r.TransferRoots()
-shape = r.OneShape()
-ex = TopExp_Explorer(shape, TopAbs_FACE)
-out = []
-while ex.More():
-    f = TopoDS.Face(ex.Current())
-    out.append(str(BRepAdaptor_Surface(f).GetType()).split('.')[-1])
-    ex.Next()
-print("TYPES", " ".join(out))
-"#;
-    let require = std::env::var("MARR_REQUIRE_DATA").is_ok_and(|v| v == "1");
-    let probe = std::process::Command::new("python3")
-        .args(["-c", "import OCP"])
-        .output();
-    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-        assert!(
-            !require,
-            "MARR_REQUIRE_DATA=1 but python3 with OCP (pip install cadquery-ocp) is missing"
-        );
-        eprintln!("SKIP: python3 with OCP (pip install cadquery-ocp) not available");
-        return None;
-    }
-    let out = std::process::Command::new("python3")
-        .args(["-c", SCRIPT])
-        .arg(path)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "OpenCASCADE could not read {}: {stdout} {}",
-        path.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let line = stdout
-        .lines()
-        .find(|l| l.starts_with("TYPES"))
-        .unwrap_or("TYPES");
-    Some(line.split_whitespace().skip(1).map(String::from).collect())
-}
+use marr_testkit::occ_face_types;
 
 #[test]
 fn opencascade_reads_the_shell() {

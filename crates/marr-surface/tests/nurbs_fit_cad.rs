@@ -57,41 +57,14 @@ if faces:
 print(json.dumps(out))
 "#;
 
-fn have_ocp() -> bool {
-    let ok = std::process::Command::new("python3")
-        .args(["-c", "import OCP"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        assert!(
-            std::env::var("MARR_REQUIRE_DATA").as_deref() != Ok("1"),
-            "python3 with OCP (pip install cadquery-ocp) is required (MARR_REQUIRE_DATA=1)"
-        );
-        eprintln!(
-            "SKIP: python3 -c 'import OCP' failed; pip install cadquery-ocp to run this test"
-        );
-    }
-    ok
-}
-
-fn occ(file: &Path, spec: &serde_json::Value) -> serde_json::Value {
+/// OpenCASCADE's report on `file` for `spec` (written beside it as JSON); `None` (loud
+/// skip, a failure under MARR_REQUIRE_DATA=1) without python3 / OCP.
+fn occ(file: &Path, spec: &serde_json::Value) -> Option<serde_json::Value> {
     let sp = file.with_extension("json");
     std::fs::write(&sp, spec.to_string()).expect("spec");
-    let out = std::process::Command::new("python3")
-        .args(["-c", SCRIPT])
-        .arg(file)
-        .arg(&sp)
-        .output()
-        .expect("python3");
-    assert!(
-        out.status.success(),
-        "OCC script: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = marr_testkit::run_ocp_script(SCRIPT, &[file, sp.as_path()])?;
     let line = text.lines().last().unwrap_or("").to_string();
-    serde_json::from_str(&line).unwrap_or_else(|e| panic!("OCC output {line:?}: {e}"))
+    Some(serde_json::from_str(&line).unwrap_or_else(|e| panic!("OCC output {line:?}: {e}")))
 }
 
 fn closed_polyline(pts: Vec<Point3<f64>>) -> NurbsCurve {
@@ -102,7 +75,8 @@ fn closed_polyline(pts: Vec<Point3<f64>>) -> NurbsCurve {
 
 #[test]
 fn fitted_surface_survives_iges_and_step_into_opencascade() {
-    if !have_ocp() {
+    // Skip (loudly) before the fit when OpenCASCADE is not there.
+    if marr_testkit::run_ocp_script("import OCP", &[] as &[&str]).is_none() {
         return;
     }
     let (w, h) = (90, 70);
@@ -186,7 +160,9 @@ fn fitted_surface_survives_iges_and_step_into_opencascade() {
         to_iges_string(&[face], &IgesWriteOptions::default(), &igs).expect("iges"),
     )
     .expect("write");
-    let rep = occ(&igs, &spec);
+    let Some(rep) = occ(&igs, &spec) else {
+        return;
+    };
     eprintln!("IGES in OCC: {rep}");
     assert_eq!(rep["faces"], 1, "IGES: one face");
     let dev = rep["max_dev"].as_f64().expect("dev");
@@ -243,10 +219,12 @@ fn fitted_surface_survives_iges_and_step_into_opencascade() {
         step_shell_to_string(&shell, &StepWriteOptions::default(), &step).expect("step"),
     )
     .expect("write");
-    let rep = occ(
+    let Some(rep) = occ(
         &step,
         &serde_json::json!({"samples": spec["samples"], "probe": []}),
-    );
+    ) else {
+        return;
+    };
     eprintln!("STEP in OCC: {rep}");
     assert_eq!(rep["faces"], 1, "STEP: one face");
     let dev = rep["max_dev"].as_f64().expect("dev");

@@ -64,3 +64,51 @@ pub fn temp_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).expect("create temp dir");
     d
 }
+
+/// Runs a Python 3 script that imports OpenCASCADE's binding (`OCP`, from the PyPI package
+/// `cadquery-ocp`, which `.ci/run` installs) with `args`, and returns its standard output.
+///
+/// Returns `None` after a loud `SKIP` line when `python3` or `OCP` is missing; panics
+/// instead when `MARR_REQUIRE_DATA=1`, and whenever the script itself fails (with its
+/// output and error text).
+pub fn run_ocp_script<S: AsRef<std::ffi::OsStr>>(script: &str, args: &[S]) -> Option<String> {
+    let have = std::process::Command::new("python3")
+        .args(["-c", "import OCP"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(
+            std::env::var("MARR_REQUIRE_DATA").as_deref() != Ok("1"),
+            "python3 with OCP (pip install cadquery-ocp) is required (MARR_REQUIRE_DATA=1)"
+        );
+        eprintln!(
+            "SKIP: python3 -c 'import OCP' failed; pip install cadquery-ocp to run this test"
+        );
+        return None;
+    }
+    let out = std::process::Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .expect("run python3");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "OpenCASCADE script failed: {stdout} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(stdout)
+}
+
+/// OpenCASCADE's surface type of every face of a STEP file, in file order (`Plane`,
+/// `Cylinder`, `BSplineSurface`, ...); `None` as [`run_ocp_script`].
+pub fn occ_face_types(step: &std::path::Path) -> Option<Vec<String>> {
+    const SCRIPT: &str = "import sys\nfrom OCP.STEPControl import STEPControl_Reader\nfrom OCP.TopExp import TopExp_Explorer\nfrom OCP.TopAbs import TopAbs_FACE\nfrom OCP.TopoDS import TopoDS\nfrom OCP.BRepAdaptor import BRepAdaptor_Surface\nr = STEPControl_Reader()\nassert int(r.ReadFile(sys.argv[1])) == 1, 'cannot read ' + sys.argv[1]\nr.TransferRoots()\nex = TopExp_Explorer(r.OneShape(), TopAbs_FACE)\nout = []\nwhile ex.More():\n    out.append(str(BRepAdaptor_Surface(TopoDS.Face(ex.Current())).GetType()).split('.')[-1])\n    ex.Next()\nprint('TYPES', ' '.join(out))\n";
+    let stdout = run_ocp_script(SCRIPT, &[step])?;
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("TYPES"))
+        .unwrap_or("TYPES");
+    Some(line.split_whitespace().skip(1).map(String::from).collect())
+}

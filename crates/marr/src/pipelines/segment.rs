@@ -1141,37 +1141,7 @@ mod tests {
     use marr_sim::scene::Scene;
     use marr_sim::sensor::{NoiseModel, SimSensor};
 
-    /// OpenCASCADE face types of a STEP file (`None` = python3 / OCP missing: loud skip,
-    /// a failure under MARR_REQUIRE_DATA=1).
-    fn occ_face_types(path: &Path) -> Option<Vec<String>> {
-        const SCRIPT: &str = "import sys\nfrom OCP.STEPControl import STEPControl_Reader\nfrom OCP.TopExp import TopExp_Explorer\nfrom OCP.TopAbs import TopAbs_FACE\nfrom OCP.TopoDS import TopoDS\nfrom OCP.BRepAdaptor import BRepAdaptor_Surface\nr = STEPControl_Reader()\nassert int(r.ReadFile(sys.argv[1])) == 1\nr.TransferRoots()\nex = TopExp_Explorer(r.OneShape(), TopAbs_FACE)\nout = []\nwhile ex.More():\n    out.append(str(BRepAdaptor_Surface(TopoDS.Face(ex.Current())).GetType()).split('.')[-1])\n    ex.Next()\nprint('TYPES', ' '.join(out))\n";
-        let require = std::env::var("MARR_REQUIRE_DATA").is_ok_and(|v| v == "1");
-        let probe = std::process::Command::new("python3")
-            .args(["-c", "import OCP"])
-            .output();
-        if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-            assert!(
-                !require,
-                "MARR_REQUIRE_DATA=1 but python3 with OCP is missing"
-            );
-            eprintln!("SKIP: python3 with OCP (pip install cadquery-ocp) not available");
-            return None;
-        }
-        let out = std::process::Command::new("python3")
-            .args(["-c", SCRIPT])
-            .arg(path)
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-        assert!(
-            out.status.success(),
-            "OpenCASCADE failed on {}: {stdout} {}",
-            path.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let line = stdout.lines().find(|l| l.starts_with("TYPES"))?.to_string();
-        Some(line.split_whitespace().skip(1).map(String::from).collect())
-    }
+    use marr_testkit::occ_face_types;
 
     #[test]
     fn block_with_holes_scan_to_all_outputs_and_cad_kernel() {
@@ -1293,30 +1263,7 @@ mod tests {
     #[allow(clippy::type_complexity)]
     fn occ_faces(path: &Path) -> Option<(bool, Vec<(String, f64, bool, usize, Point3<f64>)>)> {
         const SCRIPT: &str = "import sys\nfrom OCP.STEPControl import STEPControl_Reader\nfrom OCP.BRepCheck import BRepCheck_Analyzer\nfrom OCP.TopExp import TopExp_Explorer\nfrom OCP.TopAbs import TopAbs_FACE, TopAbs_WIRE\nfrom OCP.TopoDS import TopoDS\nfrom OCP.GProp import GProp_GProps\nfrom OCP.BRepGProp import BRepGProp\nfrom OCP.BRepAdaptor import BRepAdaptor_Surface\nr = STEPControl_Reader()\nassert int(r.ReadFile(sys.argv[1])) == 1\nr.TransferRoots()\ns = r.OneShape()\nprint('SHELL', int(BRepCheck_Analyzer(s).IsValid()))\nex = TopExp_Explorer(s, TopAbs_FACE)\nwhile ex.More():\n    f = TopoDS.Face(ex.Current())\n    g = GProp_GProps()\n    BRepGProp.SurfaceProperties_s(f, g)\n    w = TopExp_Explorer(f, TopAbs_WIRE)\n    nw = 0\n    while w.More():\n        nw += 1\n        w.Next()\n    t = str(BRepAdaptor_Surface(f).GetType()).split('.')[-1]\n    c = g.CentreOfMass()\n    print('FACE', t, repr(g.Mass()), int(BRepCheck_Analyzer(f).IsValid()), nw, repr(c.X()), repr(c.Y()), repr(c.Z()))\n    ex.Next()\n";
-        let require = std::env::var("MARR_REQUIRE_DATA").is_ok_and(|v| v == "1");
-        let probe = std::process::Command::new("python3")
-            .args(["-c", "import OCP"])
-            .output();
-        if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-            assert!(
-                !require,
-                "MARR_REQUIRE_DATA=1 but python3 with OCP (pip install cadquery-ocp) is missing"
-            );
-            eprintln!("SKIP: python3 with OCP (pip install cadquery-ocp) not available");
-            return None;
-        }
-        let out = std::process::Command::new("python3")
-            .args(["-c", SCRIPT])
-            .arg(path)
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-        assert!(
-            out.status.success(),
-            "OpenCASCADE failed on {}: {stdout} {}",
-            path.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let stdout = marr_testkit::run_ocp_script(SCRIPT, &[path])?;
         let mut shell = false;
         let mut faces = Vec::new();
         for l in stdout.lines() {
