@@ -185,6 +185,7 @@ pub fn register_geometries(
     let result = register_icp(&src, &target_index, &init, &req.params)?;
     let mut aligned = src.clone();
     aligned.transform(&result.target_from_source);
+    let (failure, warnings) = icp_verdict(&result);
     let summary = RegisterSummary {
         method: method.name().into(),
         source_points: src
@@ -207,14 +208,8 @@ pub fn register_geometries(
         normal_test_applied: result.normal_test_applied,
         rmse_history_m: result.history.iter().map(|h| h.rmse_m).collect(),
         seconds: t.elapsed().as_secs_f64(),
-        failure: None,
-        warnings: Vec::new(),
-    };
-    let (failure, warnings) = icp_verdict(&result);
-    let summary = RegisterSummary {
         failure,
         warnings,
-        ..summary
     };
     Ok(RegisterOutcome {
         result,
