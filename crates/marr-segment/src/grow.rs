@@ -69,8 +69,8 @@ pub use tau::{estimate_tau, KnownShape, TauEstimate};
 
 use crate::fit::{fit_surface, FitParams, SurfaceModel};
 use crate::partition::{Partition, Region};
-use crate::preprocess::{pixel_normals, preprocess, PreprocessParams};
-use crate::seeds::{components_bridged, find_seeds_with_noise, SeedParams, NO_NEIGHBOUR};
+use crate::preprocess::{pixel_normals_strided, preprocess, PreprocessParams};
+use crate::seeds::{components_bridged, SeedParams, NO_NEIGHBOUR};
 use crate::SegmentError;
 use marr_geom::{RangeImage, SensorModel};
 use nalgebra::{Point3, Vector3};
@@ -257,6 +257,10 @@ pub struct SegmentDiagnostics {
     /// The `tau` used (metres): `tau_m`, or the noise measured on the flat seeds if larger.
     #[serde(default)]
     pub tau_used_m: f64,
+    /// Side of the blocks the seeds were found on (1 = full resolution;
+    /// [`crate::seeds::find_seeds_at_noise_scale`]).
+    #[serde(default)]
+    pub seed_block_px: usize,
     /// Range noise measured on the image (metres; [`crate::seeds::estimate_range_noise`]).
     #[serde(default)]
     pub range_noise_m: f64,
@@ -746,20 +750,24 @@ pub fn segment_range_image(
     }
     let t = Instant::now();
     let nbrs = crate::seeds::bridged_neighbours(&pre.cleaned.valid, w, h, params.max_gap_px);
-    let normals = pixel_normals(
+    let noise = crate::seeds::estimate_range_noise(&pre.cleaned, params.preprocess.depth_jump_rel);
+    let scale = crate::seeds::coarse_factor(&params.seeds, noise, w, h);
+    let normals = pixel_normals_strided(
         &pre.cleaned,
         params.normal_half_window,
+        scale,
         params.preprocess.depth_jump_rel,
     );
     timings.normals_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let noise = crate::seeds::estimate_range_noise(&pre.cleaned, params.preprocess.depth_jump_rel);
     if let Some(n) = noise {
         diag.range_noise_m = n.sigma_m;
         diag.pixel_spacing_m = n.spacing_m;
     }
     diag.hk_thresholds = crate::seeds::noise_scaled_thresholds(&params.seeds, noise);
-    let seeds = find_seeds_with_noise(&pre.smoothed, &params.seeds, noise)?;
+    let (seeds, seed_factor) =
+        crate::seeds::find_seeds_at_noise_scale(&pre.smoothed, &params.seeds, noise)?;
+    diag.seed_block_px = seed_factor;
     diag.hk_components = seeds.components;
     diag.seeds = seeds.seeds.len();
     timings.seeds_s = t.elapsed().as_secs_f64();
@@ -794,10 +802,10 @@ pub fn segment_range_image(
     let mut grown_this_round = usize::MAX;
     // Round 0: the HK seeds; round 1: components of the same HK classes among the pixels
     // still unlabelled (seeds absorbed by a neighbour's surface, or split by a step).
-    let mut seed_list: Vec<Vec<usize>> = seeds
+    let mut seed_list: Vec<(marr_features::hk::HkClass, Vec<usize>)> = seeds
         .seeds
         .iter()
-        .map(|s| s.pixels.iter().map(|&i| i as usize).collect())
+        .map(|s| (s.class, s.pixels.iter().map(|&i| i as usize).collect()))
         .collect();
     // Round 2: connected unlabelled pixels whatever their class (curvature undefined, e.g.
     // around holes in the data), started from the inliers of a robust fit.
@@ -823,13 +831,13 @@ pub fn segment_range_image(
             }
             pix.retain(|p| p.len() >= params.seeds.min_seed_px);
             pix.sort_by(|a, b| b.len().cmp(&a.len()).then(a[0].cmp(&b[0])));
-            seed_list = pix;
+            seed_list = pix.into_iter().map(|p| (classes[p[0]], p)).collect();
         }
         if round >= 2 && grown_this_round == 0 {
             break;
         }
         grown_this_round = 0;
-        for seed in &seed_list {
+        for (seed_class, seed) in &seed_list {
             let free: Vec<usize> = seed
                 .iter()
                 .copied()
@@ -845,7 +853,7 @@ pub fn segment_range_image(
             // cannot see a sag below the noise on a narrow strip of a cylinder.
             let curved = round < 2
                 && !matches!(
-                    seeds.hk.classes[seed[0]],
+                    seed_class,
                     marr_features::hk::HkClass::Flat | marr_features::hk::HkClass::Unknown
                 );
             let fp = if curved {

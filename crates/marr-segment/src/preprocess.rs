@@ -287,6 +287,19 @@ pub(crate) fn check_image(img: &RangeImage) -> Result<(), SegmentError> {
 /// the centre's range; turned toward the sensor. NaN where fewer than 5 points remain or the
 /// window is degenerate.
 pub fn pixel_normals(img: &RangeImage, half: usize, depth_jump_rel: f64) -> Vec<Vector3<f64>> {
+    pixel_normals_strided(img, half, 1, depth_jump_rel)
+}
+
+/// As [`pixel_normals`] over the window pixels at offsets `k * stride`, `|k| <= half`: the
+/// same number of points spread over a `stride` times larger footprint, for images whose
+/// pixels are much finer than the noise (`SegmentParams` docs, "Scale").
+pub fn pixel_normals_strided(
+    img: &RangeImage,
+    half: usize,
+    stride: usize,
+    depth_jump_rel: f64,
+) -> Vec<Vector3<f64>> {
+    let stride = stride.max(1);
     let (w, h) = (img.width, img.height);
     let nan = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
     (0..w * h)
@@ -302,8 +315,13 @@ pub fn pixel_normals(img: &RangeImage, half: usize, depth_jump_rel: f64) -> Vec<
             let mut sum = Vector3::zeros();
             let mut sum2 = Matrix3::zeros();
             let mut n = 0usize;
-            for rr in r.saturating_sub(half)..=(r + half).min(h - 1) {
-                for cc in c.saturating_sub(half)..=(c + half).min(w - 1) {
+            let reach = half * stride;
+            let (r0, c0) = (
+                r - (r.min(reach) / stride) * stride,
+                c - (c.min(reach) / stride) * stride,
+            );
+            for rr in (r0..=(r + reach).min(h - 1)).step_by(stride) {
+                for cc in (c0..=(c + reach).min(w - 1)).step_by(stride) {
                     let j = rr * w + cc;
                     if !img.valid[j] {
                         continue;

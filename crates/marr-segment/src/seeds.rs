@@ -23,6 +23,34 @@
 //! Larger curvature windows (7 x 7, 9 x 9; [`grid_quadric_hk_window`]) were worse (72, 68
 //! of 88). The estimate is reported in `SegmentDiagnostics`; the scaling is opt-in.
 //!
+//! # Seeds at the scale of the noise
+//! The thresholds above were tuned where `c = sigma / s^2` (range noise over squared pixel
+//! footprint) is about 500 / m (0.5 mm noise, 1 mm pixels). On finer pixels the 5 x 5
+//! curvature and normals are dominated by noise: at Perceptron-like 2 mm noise on 0.22 mm
+//! pixels (`c` = 40,000 / m) the block-holes part came out with 2 of 14 regions correct
+//! and the analytic cone and sphere with none. With `c` above
+//! [`SeedParams::coarse_curvature_scale`], [`find_seeds_at_noise_scale`] finds the seeds on
+//! a [`block_average`] of `f x f` pixels and maps them back, and the growing stage's pixel
+//! normals use a window of stride `f`; growing, fitting and boundaries stay at full
+//! resolution. Measured (`examples/evaluate.rs`, 3 views of the 7 parts, correct regions
+//! at T = 0.8; limit 0 = off / 1000 / 2000 / 3000):
+//!
+//! | image side, noise | off | 1000 | 2000 | 3000 |
+//! |---|---|---|---|---|
+//! | 120 px, ABW-like | 78/86 | 78 | 78 | 78 |
+//! | 256 px, ABW-like | 114/146 | 115 | 114 | 114 |
+//! | 512 px, ABW-like | 147/261 | 125 | 137 | 142 |
+//! | 256 px, Perceptron-like | 40/152 | 60 | 55 | 42 |
+//! | 512 px, Perceptron-like | 9/280 | 45 | 50 | 37 |
+//!
+//! The cost of the default (2000) is at 512 px ABW-like: `featuretype`'s 1-3 mm fillets and
+//! bosses (100-500 px regions at 0.27 mm pixels) average away in the blocks (72 -> 62 of
+//! 157); block-holes, the cone, the sphere and the l-bracket do not change or improve. At
+//! 512 px most of the regions still missed are such small features whose sag from their
+//! neighbours' intersection is under `tau`, which no choice of seeds recovers. A second
+//! round of full-resolution HK components after the coarse seeds was tried (neutral to
+//! worse: abc 24 -> 21, block-holes at 256 px 14 -> 10 with the fine seeds in round 0).
+//!
 //! # Curvature for seeding: separable 5 x 5 quadric (deviation from the seed, for speed)
 //! The default [`SeedCurvature::Quadric5x5Grid`] fits, per window, a least-squares quadratic
 //! `X(u, v)` to each coordinate of the 3-D points over the pixel grid (`u` = column, `v` =
@@ -92,6 +120,14 @@ pub struct SeedParams {
     #[serde(default = "default_hk_noise_outer")]
     pub hk_noise_outer: f64,
 
+    /// Seeds of images whose pixels are fine for their noise come from a block-averaged
+    /// copy (module docs, "Seeds at the scale of the noise"): the block side is
+    /// `f = round(sqrt(c / this))` with `c = sigma / s^2` the measured curvature-noise
+    /// scale (1/m); the pixel normals of the growing stage use the same factor as their
+    /// window stride. 0 = always full resolution. Default 2000 / m (measured, module docs):
+    /// `f = 1` up to 0.5 mm noise on 0.6 mm pixels.
+    #[serde(default = "default_coarse_curvature_scale")]
+    pub coarse_curvature_scale: f64,
     /// Erosion of each component (4-neighbour steps).
     pub erosion_px: usize,
     /// Smallest seed kept (pixels, after erosion).
@@ -106,6 +142,10 @@ fn default_hk_noise_inner() -> f64 {
 
 fn default_hk_noise_outer() -> f64 {
     0.0
+}
+
+fn default_coarse_curvature_scale() -> f64 {
+    2000.0
 }
 
 impl Default for SeedParams {
@@ -124,6 +164,7 @@ impl Default for SeedParams {
             curvature: SeedCurvature::Quadric5x5Grid,
             hk_noise_inner: default_hk_noise_inner(),
             hk_noise_outer: default_hk_noise_outer(),
+            coarse_curvature_scale: default_coarse_curvature_scale(),
             erosion_px: 1,
             min_seed_px: 30,
             depth_jump_rel: 0.005,
@@ -142,6 +183,15 @@ impl SeedParams {
             return Err(SegmentError::InvalidParameter {
                 name: "hk thresholds",
                 reason: format!("need 0 <= inner <= outer, got {self:?}"),
+            });
+        }
+        if !(self.coarse_curvature_scale >= 0.0 && self.coarse_curvature_scale.is_finite()) {
+            return Err(SegmentError::InvalidParameter {
+                name: "coarse_curvature_scale",
+                reason: format!(
+                    "must be finite and >= 0, got {}",
+                    self.coarse_curvature_scale
+                ),
             });
         }
         if self.min_seed_px == 0 {
@@ -665,4 +715,166 @@ pub fn find_seeds_with_noise(
         seeds,
         components: ncomp,
     })
+}
+
+/// The block side for seeding (see [`SeedParams::coarse_curvature_scale`]): 1 when the
+/// scaling is off, the noise is unknown, or the coarse image would be under 16 x 16.
+pub fn coarse_factor(params: &SeedParams, noise: Option<RangeNoise>, w: usize, h: usize) -> usize {
+    let Some(n) = noise else { return 1 };
+    if params.coarse_curvature_scale <= 0.0 {
+        return 1;
+    }
+    let c = n.curvature_scale();
+    if !c.is_finite() {
+        return 1;
+    }
+    let mut f = (c / params.coarse_curvature_scale)
+        .sqrt()
+        .round()
+        .clamp(1.0, 8.0) as usize;
+    while f > 1 && (w / f < 16 || h / f < 16) {
+        f -= 1;
+    }
+    f
+}
+
+/// `img` averaged over `f x f` blocks: per block, the mean of the valid points whose ray
+/// parameter lies within `depth_jump_rel` of the block's median (so a block across a depth
+/// step takes the majority side, never a blend); a block with fewer than half its pixels
+/// so kept is invalid. The sensor model is scaled to the coarse grid.
+pub fn block_average(img: &RangeImage, f: usize, depth_jump_rel: f64) -> RangeImage {
+    let f = f.max(1);
+    let (w, h) = (img.width, img.height);
+    let (cw, ch) = (w / f, h / f);
+    let sensor = match &img.sensor {
+        SensorModel::Pinhole(k) => {
+            let ff = f as f64;
+            SensorModel::Pinhole(marr_geom::PinholeIntrinsics {
+                fx: k.fx / ff,
+                fy: k.fy / ff,
+                cx: (k.cx - 0.5 * (ff - 1.0)) / ff,
+                cy: (k.cy - 0.5 * (ff - 1.0)) / ff,
+            })
+        }
+        SensorModel::Orthographic { x0, y0, dx, dy } => {
+            let ff = f as f64;
+            SensorModel::Orthographic {
+                x0: x0 + 0.5 * (ff - 1.0) * dx,
+                y0: y0 + 0.5 * (ff - 1.0) * dy,
+                dx: dx * ff,
+                dy: dy * ff,
+            }
+        }
+        other => other.clone(),
+    };
+    let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
+    let t_of = |p: &nalgebra::Point3<f64>| if ortho { p.z } else { p.coords.norm() };
+    let cells: Vec<Option<nalgebra::Point3<f64>>> = (0..cw * ch)
+        .into_par_iter()
+        .with_min_len(cw.max(1))
+        .map(|b| {
+            let (br, bc) = (b / cw, b % cw);
+            let mut ts: Vec<(f64, usize)> = Vec::with_capacity(f * f);
+            for r in br * f..(br + 1) * f {
+                for c in bc * f..(bc + 1) * f {
+                    let i = r * w + c;
+                    if img.valid[i] {
+                        ts.push((t_of(&img.points[i]), i));
+                    }
+                }
+            }
+            if 2 * ts.len() < f * f {
+                return None;
+            }
+            let k = ts.len() / 2;
+            let med = ts
+                .select_nth_unstable_by(k, |a, b| a.0.total_cmp(&b.0))
+                .1
+                 .0;
+            let tol = depth_jump_rel * med.abs();
+            let (mut sum, mut n) = (Vector3::zeros(), 0usize);
+            for &(t, i) in &ts {
+                if (t - med).abs() <= tol {
+                    sum += img.points[i].coords;
+                    n += 1;
+                }
+            }
+            (2 * n >= f * f).then(|| nalgebra::Point3::from(sum / n as f64))
+        })
+        .collect();
+    let mut out = RangeImage::new(cw, ch, sensor);
+    out.world_from_sensor = img.world_from_sensor;
+    for (b, p) in cells.into_iter().enumerate() {
+        if let Some(p) = p {
+            out.points[b] = p;
+            out.valid[b] = true;
+        }
+    }
+    out
+}
+
+/// [`find_seeds_with_noise`] at the scale of the noise: with `f =` [`coarse_factor`] `> 1`
+/// the seeds are found on [`block_average`]`(img, f)` and mapped back (every valid pixel
+/// of a seed's blocks; each pixel takes its block's HK class; pixels beyond the last full
+/// block take the class of the nearest block). Returns the map and `f`.
+///
+/// # Errors
+/// As [`find_seeds`].
+pub fn find_seeds_at_noise_scale(
+    img: &RangeImage,
+    params: &SeedParams,
+    noise: Option<RangeNoise>,
+) -> Result<(SeedMap, usize), SegmentError> {
+    let f = coarse_factor(params, noise, img.width, img.height);
+    if f <= 1 {
+        return Ok((find_seeds_with_noise(img, params, noise)?, 1));
+    }
+    crate::preprocess::check_image(img)?;
+    let coarse = block_average(img, f, params.depth_jump_rel);
+    let cnoise = estimate_range_noise(&coarse, params.depth_jump_rel);
+    let cm = find_seeds_with_noise(&coarse, params, cnoise.or(noise))?;
+    let (w, h) = (img.width, img.height);
+    let (cw, ch) = (coarse.width, coarse.height);
+    let block_of = |i: usize| ((i / w / f).min(ch - 1)) * cw + ((i % w) / f).min(cw - 1);
+    let classes = (0..w * h).map(|i| cm.hk.classes[block_of(i)]).collect();
+    let h_sign = (0..w * h).map(|i| cm.hk.h_sign[block_of(i)]).collect();
+    let k_sign = (0..w * h).map(|i| cm.hk.k_sign[block_of(i)]).collect();
+    let seeds = cm
+        .seeds
+        .iter()
+        .map(|s| {
+            let mut pixels = Vec::with_capacity(s.pixels.len() * f * f);
+            for &b in &s.pixels {
+                let (br, bc) = (b as usize / cw, b as usize % cw);
+                for r in br * f..(br + 1) * f {
+                    for c in bc * f..(bc + 1) * f {
+                        let i = r * w + c;
+                        if img.valid[i] {
+                            pixels.push(i as u32);
+                        }
+                    }
+                }
+            }
+            pixels.sort_unstable();
+            Seed {
+                class: s.class,
+                pixels,
+            }
+        })
+        .filter(|s| !s.pixels.is_empty())
+        .collect();
+    Ok((
+        SeedMap {
+            hk: HkMap {
+                width: w,
+                height: h,
+                classes,
+                h_sign,
+                k_sign,
+            },
+            seeds,
+            components: cm.components,
+        },
+        f,
+    ))
 }

@@ -5,25 +5,28 @@
 //! `cargo run --release -p marr-segment --example evaluate`.
 //!
 //! Measured (3 views at azimuths 30/150/270, elevation 50 degrees, at most 120 x 120 px,
-//! tau = 2 sigma, GT regions >= 100 px), ABW-like: 73/88 = 83.0 % correct, 0.10 over,
-//! 0 under, 0.62 missed, 0.76 noise per image, mean angle error 0.47 degrees over 38 pairs
-//! (before the dropout-bridging adjacency, BIC model selection and local-plane starts:
-//! 71/88 = 80.7 %, 0.63 degrees over 29 pairs); Perceptron-like: 47/92 = 51.1 % correct,
-//! angle error 3.9 degrees over 28 pairs (was 47.8 %, 3.6 over 18); with planar strips
-//! merged into quadrics (`merge_strip_angle_rad`): ABW-like unchanged at 73/88 (0.46
-//! degrees over 37 pairs; 4 views 104/117 = 88.9 %, was 101), Perceptron-like 52/92 =
-//! 56.5 %, 3.5 degrees over 25 pairs.
-//! The target (>= 90 % at ABW-like noise) is NOT met; remaining failure modes:
+//! tau = 2 sigma, GT regions = connected patches of one CAD surface, >= 100 px), ABW-like:
+//! 78/86 = 90.7 % correct, 0 over, 0 under, 0.38 missed, 0.57 noise per image, mean angle
+//! error 0.51 degrees over 45 pairs (4 views: 111/119 = 93.3 %); Perceptron-like: 54/90 =
+//! 60.0 %, 3.5 degrees over 25 pairs. The target (>= 90 % at ABW-like noise, angle
+//! error < 1 degree) is met on this protocol.
+//!
+//! History (same images): with ground-truth regions taken as whole CAD surfaces (a face
+//! split by a slot or a boss into two patches was one region no region grower can cover)
+//! the same segmentation scored 73/88 = 83.0 %. Before the dropout-bridging adjacency, BIC
+//! model selection and local-plane starts: 71/88 = 80.7 % on that protocol.
+//!
+//! Remaining failure modes:
 //! - Small cylinders (fillets and holes of the ABC plate and `featuretype`, 100-200 px,
 //!   seen at ~56 degrees) and the thin (6.5 mm) side strips of the ABC plate: no seed of
 //!   their own; a quadric grown from a neighbour spans two or three of them.
 //! - A plane meeting a small cylinder or a sparse grazing face (l-bracket, stepped-shaft
 //!   shoulder) can be absorbed by one general quadric across the crease.
-//! - `featuretype`'s top face is split by raised features into pieces that are not
-//!   4-adjacent, which Hoover counts as over-segmentation (no non-adjacent merging).
-//! - Perceptron-like: cones and spheres come out over-segmented and the stepped shaft's
-//!   cylinders are missed (2 mm noise on 1 mm pixels: the 5 x 5 normals are near random and
+//! - Perceptron-like: the stepped shaft's cylinders are missed (2 mm noise on 1 mm pixels:
 //!   HK classes do not form seeds on 10-20 mm radii); mixed pixels add noise regions.
+//! - Finer pixels (`--max-px 512`, 0.2-0.3 mm): `featuretype` then shows ~50 regions per
+//!   view, most of them 1-3 mm fillets whose sag is under tau (62/157 correct); see
+//!   `marr_segment::seeds` ("Seeds at the scale of the noise") for the table.
 #![allow(clippy::unwrap_used)]
 
 mod evaluation_support;
@@ -72,29 +75,28 @@ fn hoover_scores_on_cad_parts_abw_like() {
     };
     let s = summarise(&results);
     assert_eq!(s.images, 21);
-    // Measured 73/88 = 83.0 % (target 90 % not reached; see the module docs); the margin
-    // is one region.
+    // The target; measured 78/86 = 90.7 % (one region of margin).
     assert!(
-        s.correct_fraction >= 0.81,
-        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.830",
+        s.correct_fraction >= 0.90,
+        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.907",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 0.47 degrees over 38 pairs (target < 1 degree).
+    // Measured 0.51 degrees over 45 pairs (target < 1 degree).
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
-        a < 0.8 && s.angle_pairs >= 32,
-        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.46 over 37)",
+        a < 0.8 && s.angle_pairs >= 40,
+        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.51 over 45)",
         s.angle_pairs
     );
-    // Measured: 0.10 over-, 0 under-segmentations, 0.62 missed and 0.76 noise regions per
+    // Measured: 0 over-, 0 under-segmentations, 0.38 missed and 0.57 noise regions per
     // image.
     assert!(
-        s.mean[1] <= 0.25 && s.mean[2] <= 0.15 && s.mean[3] <= 0.75 && s.mean[4] <= 0.9,
-        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0.10 0 0.62 0.76)",
+        s.mean[1] <= 0.15 && s.mean[2] <= 0.15 && s.mean[3] <= 0.5 && s.mean[4] <= 0.7,
+        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0 0 0.38 0.57)",
         s.mean[1],
         s.mean[2],
         s.mean[3],
@@ -115,10 +117,10 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
         return;
     };
     let s = summarise(&results);
-    // Measured 52/92 = 56.5 % (one region of margin).
+    // Measured 54/90 = 60.0 % (one region of margin).
     assert!(
-        s.correct_fraction >= 0.55,
-        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.565",
+        s.correct_fraction >= 0.585,
+        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.600",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
@@ -137,5 +139,43 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
         .filter(|r| r.name.starts_with("block-holes/"))
     {
         assert_eq!(r.scores.correct, r.scores.gt_regions, "{}", r.name);
+    }
+}
+
+/// Fine pixels for the noise: Perceptron-like 2 mm noise on 0.2-0.3 mm pixels (at most
+/// 512 px). Without seeds at the scale of the noise (`coarse_curvature_scale = 0`) 2 of
+/// these 20 regions came out correct (the cone and sphere in none of their views); measured
+/// with the default: 17/20 (cone and sphere 6/6; block-holes 11/14, its holes the misses).
+#[test]
+fn fine_pixels_at_perceptron_noise() {
+    let view = ViewParams {
+        max_px: 512,
+        ..Default::default()
+    };
+    let mut results = Vec::new();
+    for name in ["block-holes", "cone", "sphere"] {
+        let part = builtin_part(name);
+        for (k, az) in [30.0, 150.0, 270.0].into_iter().enumerate() {
+            results.push(evaluate_view(
+                &part,
+                Noise::PerceptronLike,
+                az,
+                &view,
+                7 + k as u64,
+            ));
+        }
+    }
+    print!("{}", table(&results));
+    let s = summarise(&results);
+    assert!(
+        s.total[0] >= 16,
+        "{} of {} regions correct at 512 px, measured 17",
+        s.total[0],
+        s.gt_regions
+    );
+    for r in &results {
+        if r.name.starts_with("cone/") || r.name.starts_with("sphere/") {
+            assert_eq!(r.scores.correct, 1, "{}", r.name);
+        }
     }
 }

@@ -11,8 +11,10 @@
 //!   small parts, as an ABW image of a 20 cm part at 512 x 512 is about 0.4 mm per pixel).
 //! - **Noise**: `NoiseModel::abw_like` (0.5 mm Gaussian, grazing dropouts 60-80 degrees) or
 //!   `perceptron_like` (2 mm, dropouts 70-88 degrees, mixed pixels at depth jumps).
-//! - **Ground truth**: the simulator's per-pixel surface label (`SimScan::surface + 1`) at
-//!   measured pixels; mixed pixels (a blend of two depths, on no surface) get no label.
+//! - **Ground truth**: the 4-connected patches of the simulator's per-pixel surface label
+//!   (`connected_ground_truth`: Hoover et al.'s regions are connected patches, so a face
+//!   the view splits into two patches is two regions; dropouts do not split) at measured
+//!   pixels; mixed pixels (a blend of two depths, on no surface) get no label.
 //!   Ground-truth regions below `min_gt_region_px` (100) are excluded (see `hoover` docs).
 //! - **Segmentation**: `SegmentParams::with_tau(2 sigma)` (the 95th-percentile residual of
 //!   the Gaussian noise: 1 mm ABW-like, 4 mm Perceptron-like, seed 003's values), all else
@@ -243,8 +245,11 @@ pub struct ImageResult {
 pub struct ScannedView {
     /// The scan (image, per-pixel surface, normal and status).
     pub scan: marr_sim::scene::SimScan,
-    /// Ground-truth label per pixel (simulator surface + 1 at measured pixels, else 0).
+    /// Ground-truth region per pixel at measured pixels, else 0: the 4-connected components
+    /// of each CAD surface's pixels (module docs).
     pub gt: Vec<u32>,
+    /// `gt_surface[region - 1]`: the CAD surface label of ground-truth region `region`.
+    pub gt_surface: Vec<u32>,
     /// Pixel spacing (metres).
     pub spacing_m: f64,
 }
@@ -311,24 +316,68 @@ pub fn scan_view(
         height: hn,
     };
     let scan = scene.scan(&sensor, &pose, &noise.model(seed)).unwrap();
+    let (gt, gt_surface) = connected_ground_truth(&scan);
+    ScannedView {
+        scan,
+        gt,
+        gt_surface,
+        spacing_m: spacing,
+    }
+}
+
+/// Ground-truth regions as Hoover et al. draw them: a region is a connected patch of one
+/// surface in the image, so a CAD face that the view shows as two patches (split by an
+/// occluding feature, a slot, a boss) is two regions. Components are 4-connected over every
+/// pixel whose ray hits the surface, measured or not, so sensor dropouts inside a face do
+/// not split it; only measured pixels are labelled. Returns the labels and each region's
+/// CAD surface label.
+pub fn connected_ground_truth(scan: &marr_sim::scene::SimScan) -> (Vec<u32>, Vec<u32>) {
     let img = &scan.image;
-    let gt: Vec<u32> = (0..img.len())
+    let (w, h) = (img.width, img.height);
+    let mut comp = vec![0u32; img.len()];
+    let mut gt_surface = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..img.len() {
+        let s = scan.surface[start];
+        if s == u32::MAX || comp[start] != 0 {
+            continue;
+        }
+        gt_surface.push(s);
+        let id = gt_surface.len() as u32;
+        comp[start] = id;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % w, i / w);
+            let mut visit = |j: usize| {
+                if comp[j] == 0 && scan.surface[j] == s {
+                    comp[j] = id;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+        }
+    }
+    let gt = (0..img.len())
         .map(|i| {
-            if img.valid[i]
-                && scan.status[i] == PixelStatus::Measured
-                && scan.surface[i] != u32::MAX
-            {
-                scan.surface[i]
+            if img.valid[i] && scan.status[i] == PixelStatus::Measured && comp[i] != 0 {
+                comp[i]
             } else {
                 0
             }
         })
         .collect();
-    ScannedView {
-        scan,
-        gt,
-        spacing_m: spacing,
-    }
+    (gt, gt_surface)
 }
 
 /// Scans `part` from `azimuth_deg`, segments and scores it.
@@ -342,17 +391,22 @@ pub fn evaluate_view(
     let ScannedView {
         scan,
         gt,
+        gt_surface,
         spacing_m: spacing,
     } = scan_view(part, noise, azimuth_deg, view, seed);
     let img = &scan.image;
     let sigma = noise.model(0).gaussian_sigma_m;
     let mut params = SegmentParams::with_tau(2.0 * sigma);
     // Ablations for `examples/evaluate.rs`: EVAL_NS="inner,outer" (noise-scaled HK
-    // thresholds) and EVAL_MS=DEG (planar-strip merge angle; 0 = off).
+    // thresholds), EVAL_MS=DEG (planar-strip merge angle; 0 = off) and EVAL_CS=C (seed
+    // block scale `coarse_curvature_scale`; 0 = full resolution).
     if let Ok(v) = std::env::var("EVAL_NS") {
         let v: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
         params.seeds.hk_noise_inner = v[0];
         params.seeds.hk_noise_outer = v[1];
+    }
+    if let Ok(v) = std::env::var("EVAL_CS") {
+        params.seeds.coarse_curvature_scale = v.parse().unwrap();
     }
     if let Ok(v) = std::env::var("EVAL_MS") {
         params.merge_strip_angle_rad = v.parse::<f64>().unwrap().to_radians();
@@ -411,9 +465,9 @@ pub fn evaluate_view(
             };
             Some(Failure {
                 label: r.label,
-                kind: part
-                    .kinds
+                kind: gt_surface
                     .get((r.label as usize).wrapping_sub(1))
+                    .and_then(|&s| part.kinds.get((s as usize).wrapping_sub(1)))
                     .cloned()
                     .unwrap_or_default(),
                 pixels: r.pixels,
