@@ -53,6 +53,14 @@
 //! `tau_from_seeds`, `tau = max(tau_m, 1.96 sigma)` where `sigma` is the median over flat
 //! seeds of `1.4826 MAD` of the residuals (the median over seeds discounts a gently
 //! curved patch classified flat). A fixed `tau` below the noise fragments every surface.
+//! Two more measurements of the same image raise it where the flat seeds cannot see the
+//! noise: [`tau::patch_noise`] (planar 9 x 9 patches, `sigma = k t^2`, `tau` at the 90th
+//! percentile range) and, for quantised depth (OpenNI / Kinect millimetre or disparity
+//! steps, stereo), [`tau::depth_quantisation`] (1.5 far-range steps). At Kinect noise no
+//! pixel is flat at the default HK thresholds; with only the seeds `tau` stayed 0.6 mm and
+//! the PCL table scenes came out in pieces (`tests/kinect.rs`). On the simulated ABW-like
+//! images (continuous noise, not quantised) correct detections are unchanged (78/86) and
+//! the mean angle error moves from 0.51 to 0.56 degrees (46 pairs instead of 45).
 //!
 //! # Model selection and unclassified starts
 //! Every refit chooses plane or quadric by [`crate::fit::fit_surface`] (the seed's
@@ -105,7 +113,8 @@ pub struct SegmentParams {
     pub max_gap_px: usize,
     /// Raise `tau_m` to the noise measured on the image (module docs, "tau from the flat
     /// seeds"): `tau = max(tau_m, 1.96 * median over flat seeds of 1.4826 MAD of their plane
-    /// residuals)`. `tau_m` stays a lower bound, so a known sensor tau is never lowered.
+    /// residuals, the planar-patch estimate, 1.5 depth-quantisation steps)`. `tau_m` stays a
+    /// lower bound, so a known sensor tau is never lowered.
     #[serde(default = "default_tau_from_seeds")]
     pub tau_from_seeds: bool,
     /// Two adjacent planes whose normals differ by less than this (radians) may merge into
@@ -257,6 +266,14 @@ pub struct SegmentDiagnostics {
     /// The `tau` used (metres): `tau_m`, or the noise measured on the flat seeds if larger.
     #[serde(default)]
     pub tau_used_m: f64,
+    /// `tau` from the image's planar patches at its far range (metres; 0 = not measured;
+    /// [`tau::patch_noise`]).
+    #[serde(default)]
+    pub tau_patches_m: f64,
+    /// Depth quantisation step at the far range (metres; 0 = not quantised;
+    /// [`tau::depth_quantisation`]).
+    #[serde(default)]
+    pub depth_step_far_m: f64,
     /// Side of the blocks the seeds were found on (1 = full resolution;
     /// [`crate::seeds::find_seeds_at_noise_scale`]).
     #[serde(default)]
@@ -773,8 +790,20 @@ pub fn segment_range_image(
     timings.seeds_s = t.elapsed().as_secs_f64();
 
     let tau = if params.tau_from_seeds {
-        tau_from_flat_seeds(&pre.cleaned.points, &seeds, params.seeds.min_seed_px)
-            .map_or(params.tau_m, |t| t.max(params.tau_m))
+        let seeds_tau = tau_from_flat_seeds(&pre.cleaned.points, &seeds, params.seeds.min_seed_px);
+        let patch = tau::patch_noise(&pre.cleaned, params.preprocess.depth_jump_rel);
+        diag.tau_patches_m = patch.map_or(0.0, |p| p.tau_far_m);
+        let quant = tau::depth_quantisation(&pre.cleaned, params.preprocess.depth_jump_rel);
+        diag.depth_step_far_m = quant.map_or(0.0, |q| q.step_far_m);
+        let measured = [
+            seeds_tau,
+            patch.map(|p| p.tau_far_m),
+            quant.map(|q| tau::QUANTISED_TAU_STEPS * q.step_far_m),
+        ]
+        .into_iter()
+        .flatten()
+        .reduce(f64::max);
+        measured.map_or(params.tau_m, |t| t.max(params.tau_m))
     } else {
         params.tau_m
     };

@@ -7,7 +7,7 @@
 //! Measured (3 views at azimuths 30/150/270, elevation 50 degrees, at most 120 x 120 px,
 //! tau = 2 sigma, GT regions = connected patches of one CAD surface, >= 100 px), ABW-like:
 //! 78/86 = 90.7 % correct, 0 over, 0 under, 0.38 missed, 0.57 noise per image, mean angle
-//! error 0.51 degrees over 45 pairs (4 views: 111/119 = 93.3 %); Perceptron-like: 54/90 =
+//! error 0.56 degrees over 46 pairs (4 views: 111/119 = 93.3 %); Perceptron-like: 54/90 =
 //! 60.0 %, 3.5 degrees over 25 pairs. The target (>= 90 % at ABW-like noise, angle
 //! error < 1 degree) is met on this protocol.
 //!
@@ -83,13 +83,13 @@ fn hoover_scores_on_cad_parts_abw_like() {
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 0.51 degrees over 45 pairs (target < 1 degree).
+    // Measured 0.56 degrees over 46 pairs (target < 1 degree).
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
         a < 0.8 && s.angle_pairs >= 40,
-        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.51 over 45)",
+        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.56 over 46)",
         s.angle_pairs
     );
     // Measured: 0 over-, 0 under-segmentations, 0.38 missed and 0.57 noise regions per

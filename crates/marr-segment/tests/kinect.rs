@@ -35,16 +35,14 @@ fn kinect_params() -> SegmentParams {
     }
 }
 
-fn check(rel: &str, min_px: usize) {
-    let Some(path) = marr_testkit::data_path(rel) else {
-        return;
-    };
+fn check(rel: &str, min_px: usize, params: &SegmentParams) -> Option<marr_segment::Segmentation> {
+    let path = marr_testkit::data_path(rel)?;
     let doc = read_path(&path, &ReadOptions::default()).unwrap();
     let Geometry::Range(img) = doc.geometry else {
         panic!("{rel}: expected an organised cloud")
     };
     assert_eq!((img.width, img.height), (640, 480));
-    let seg = segment_range_image(&img, &kinect_params()).unwrap();
+    let seg = segment_range_image(&img, params).unwrap();
     let big = seg.partition.largest_region().unwrap();
     eprintln!(
         "{rel}: {} regions, largest {} px ({}), rms {:.2} mm, timings {:?}",
@@ -68,11 +66,16 @@ fn check(rel: &str, min_px: usize) {
         "{rel}: table plane rms {:.2} mm >= 5 mm",
         big.rms_residual_m * 1e3
     );
+    Some(seg)
 }
 
 #[test]
 fn table_scene_mug_table_is_one_plane() {
-    check("pcl-test/table_scene_mug_stereo_textured.pcd", 100_000) // measured 119 699 px, rms 0.80 mm;
+    check(
+        "pcl-test/table_scene_mug_stereo_textured.pcd",
+        100_000,
+        &kinect_params(),
+    ); // measured 119 699 px, rms 0.80 mm
 }
 
 #[test]
@@ -80,5 +83,35 @@ fn grabber_frame_table_is_one_plane() {
     check(
         "pcl-test/grabber_sequences/pcd/frame_20121214T142255.814212.pcd",
         150_000,
-    ) // measured 187 473 px, rms 2.21 mm;
+        &kinect_params(),
+    ); // measured 187 473 px, rms 2.21 mm
+}
+
+/// With the default parameters (tuned for ABW-like 0.5 mm noise) `tau` comes from the
+/// image: both frames store quantised depth (51 % and 80 % of neighbour pairs equal), so
+/// `tau` is 1.5 far-range steps (5.2 mm and 10.1 mm measured). Before, `tau` stayed at
+/// 0.6 mm and the stereo table came out in pieces (largest region 118,572 px of a
+/// fragmented table and 50.9 % of the pixels labelled; the grabber table 49,956 px).
+#[test]
+fn default_parameters_find_the_quantisation_and_the_table() {
+    let p = SegmentParams::default();
+    if let Some(seg) = check("pcl-test/table_scene_mug_stereo_textured.pcd", 110_000, &p) {
+        // Measured 121,940 px; step 3.5 mm at the far range.
+        let d = seg.diagnostics;
+        assert!(d.depth_step_far_m > 1e-3, "{d:?}");
+        assert!(d.tau_used_m > 3e-3 && d.tau_used_m < 8e-3, "{d:?}");
+        assert!(
+            d.labelled_pixels as f64 > 0.9 * d.valid_pixels as f64,
+            "{d:?}"
+        );
+    }
+    if let Some(seg) = check(
+        "pcl-test/grabber_sequences/pcd/frame_20121214T142255.814212.pcd",
+        180_000,
+        &p,
+    ) {
+        // Measured 192,157 px.
+        let d = seg.diagnostics;
+        assert!(d.tau_used_m > 6e-3 && d.tau_used_m < 15e-3, "{d:?}");
+    }
 }

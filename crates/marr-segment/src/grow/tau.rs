@@ -151,3 +151,165 @@ pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, 
         n_points: pts.len(),
     })
 }
+
+/// Range noise measured on the image itself from small planar patches, as a function of
+/// range (see [`patch_noise`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PatchNoise {
+    /// `k` of the model `sigma(t) = k t^2` (1/m; `t` = range along the ray, metres): the
+    /// quadratic growth of triangulation sensors (structured light, stereo, Kinect); for a
+    /// sensor of constant noise over a shallow scene it is `sigma / t^2` at that range.
+    pub k_per_m: f64,
+    /// The 90th percentile range of the patches (metres).
+    pub far_range_m: f64,
+    /// `1.96 k far^2` (metres): the 95 % inlier distance at the far range.
+    pub tau_far_m: f64,
+    /// Patches used.
+    pub patches: usize,
+}
+
+/// Side of the patches of [`patch_noise`] (pixels).
+pub const NOISE_PATCH_PX: usize = 9;
+
+/// Range noise from non-overlapping `9 x 9` patches with every pixel valid and no depth
+/// step (`|dt| <= depth_jump_rel t` from the patch median): a total-least-squares plane
+/// per patch, its RMS residual `s_p` and median range `t_p`; `k` is the 30th percentile of
+/// `s_p / t_p^2` (planar patches are the lower part of the distribution; patches over a
+/// crease or a strongly curved surface have larger residuals). `None` with fewer than 20
+/// patches.
+///
+/// Deviation from seed 003, which takes `tau` from a calibration image of a known shape
+/// ([`estimate_tau`]): when no calibration is given, the flat HK seeds supply the noise
+/// (`SegmentParams::tau_from_seeds`), but at Kinect noise (several mm, quantised) no pixel
+/// is flat at the default thresholds and `tau` stayed at 0.6 mm: the PCL table scene came
+/// out with 51 % of its pixels labelled and the table in pieces.
+pub fn patch_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<PatchNoise> {
+    use rayon::prelude::*;
+    let (w, h) = (img.width, img.height);
+    let n = NOISE_PATCH_PX;
+    let ortho = matches!(img.sensor, marr_geom::SensorModel::Orthographic { .. });
+    let t_of = |p: &Point3<f64>| if ortho { p.z.abs() } else { p.coords.norm() };
+    let (pw, ph) = (w / n, h / n);
+    let samples: Vec<(f64, f64)> = (0..pw * ph)
+        .into_par_iter()
+        .filter_map(|b| {
+            let (br, bc) = (b / pw, b % pw);
+            let mut pts = Vec::with_capacity(n * n);
+            for r in br * n..(br + 1) * n {
+                for c in bc * n..(bc + 1) * n {
+                    let i = r * w + c;
+                    if !img.valid[i] {
+                        return None;
+                    }
+                    pts.push(img.points[i]);
+                }
+            }
+            let mut ts: Vec<f64> = pts.iter().map(t_of).collect();
+            let k = ts.len() / 2;
+            let tm = *ts.select_nth_unstable_by(k, f64::total_cmp).1;
+            if !(tm > 0.0 && tm.is_finite())
+                || pts
+                    .iter()
+                    .any(|p| (t_of(p) - tm).abs() > depth_jump_rel * tm)
+            {
+                return None;
+            }
+            let m = crate::fit::fit_plane(&pts).ok()?;
+            let ss: f64 = pts.iter().map(|p| m.value(p).powi(2)).sum();
+            let s = (ss / pts.len() as f64).sqrt();
+            (s.is_finite() && s > 0.0).then_some((s / (tm * tm), tm))
+        })
+        .collect();
+    if samples.len() < 20 {
+        return None;
+    }
+    let ratios: Vec<f64> = samples.iter().map(|s| s.0).collect();
+    let k = quantile(&ratios, 0.3);
+    let ranges: Vec<f64> = samples.iter().map(|s| s.1).collect();
+    let far = quantile(&ranges, 0.9);
+    Some(PatchNoise {
+        k_per_m: k,
+        far_range_m: far,
+        tau_far_m: 1.96 * k * far * far,
+        patches: samples.len(),
+    })
+}
+
+/// Depth quantisation of an image (see [`depth_quantisation`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DepthQuantisation {
+    /// Fraction of valid horizontal neighbour pairs (no depth step) with exactly equal range.
+    pub equal_fraction: f64,
+    /// `c` of the step model `q(t) = c t^2` (1/m): the median over neighbour pairs with
+    /// unequal range of `|dt| / t^2` (disparity quantisation of stereo and structured-light
+    /// sensors grows with the square of the range; a fixed millimetre grid makes `c`
+    /// depend on `t` and the median is then that of the image's ranges).
+    pub step_per_m: f64,
+    /// The 90th percentile range (metres).
+    pub far_range_m: f64,
+    /// The step at the far range, `c far^2` (metres).
+    pub step_far_m: f64,
+}
+
+/// Fraction of equal neighbours above which an image counts as quantised in
+/// [`depth_quantisation`]: continuous noise makes equal ranges rare (0 on the simulated
+/// ABW-like images); the PCL stereo table scene has 0.51, the Kinect grabber frame 0.80.
+pub const QUANTISED_EQUAL_FRACTION: f64 = 0.2;
+
+/// `tau` of a quantised image as a multiple of its far-range step (see
+/// [`depth_quantisation`]): the surface comes back as a staircase whose treads lie up to
+/// half a step from the true plane, plus noise, and a tenth of the pixels lie beyond the
+/// 90th-percentile range. Measured on the PCL Kinect grabber frame (`--tau`, step 4.5 mm at
+/// 1.39 m): 1 step -> table 174,498 px, 1.33 -> 188,741, 1.78 -> 191,759, 2.2 -> 192,152.
+pub const QUANTISED_TAU_STEPS: f64 = 1.5;
+
+/// Detects quantised ranges (OpenNI / Kinect depth in millimetres or disparity steps,
+/// stereo disparities): among horizontal neighbour pairs that do not cross a depth step
+/// (`|dt| <= depth_jump_rel t`), the fraction with exactly equal range, and the median
+/// step of the others relative to `t^2`. `None` when the image is not quantised (equal
+/// fraction below [`QUANTISED_EQUAL_FRACTION`]) or has fewer than 100 pairs.
+pub fn depth_quantisation(img: &RangeImage, depth_jump_rel: f64) -> Option<DepthQuantisation> {
+    let (w, h) = (img.width, img.height);
+    let ortho = matches!(img.sensor, marr_geom::SensorModel::Orthographic { .. });
+    let t_of = |p: &Point3<f64>| if ortho { p.z.abs() } else { p.coords.norm() };
+    let (mut equal, mut pairs) = (0usize, 0usize);
+    let mut ratios = Vec::new();
+    let mut ranges = Vec::new();
+    for r in 0..h {
+        for c in 0..w.saturating_sub(1) {
+            let i = r * w + c;
+            if !(img.valid[i] && img.valid[i + 1]) {
+                continue;
+            }
+            let (a, b) = (t_of(&img.points[i]), t_of(&img.points[i + 1]));
+            if !(a > 0.0 && a.is_finite() && b.is_finite()) || (a - b).abs() > depth_jump_rel * a {
+                continue;
+            }
+            pairs += 1;
+            ranges.push(a);
+            // Equal depth, not equal range: a pinhole image stores z per pixel.
+            if img.points[i].z == img.points[i + 1].z {
+                equal += 1;
+            } else {
+                let dz = (img.points[i].z - img.points[i + 1].z).abs();
+                let z = img.points[i].z.abs();
+                ratios.push(dz / (z * z));
+            }
+        }
+    }
+    if pairs < 100 || ratios.is_empty() {
+        return None;
+    }
+    let equal_fraction = equal as f64 / pairs as f64;
+    if equal_fraction < QUANTISED_EQUAL_FRACTION {
+        return None;
+    }
+    let step_per_m = median(&ratios);
+    let far = quantile(&ranges, 0.9);
+    Some(DepthQuantisation {
+        equal_fraction,
+        step_per_m,
+        far_range_m: far,
+        step_far_m: step_per_m * far * far,
+    })
+}
