@@ -1999,13 +1999,18 @@ pub fn fit_hole_along_rays(
     // 5. Sample radii.
     let res: Vec<f64> = xy.iter().map(|p| (p - c).norm() - r).collect();
     let rms = (res.iter().map(|x| x * x).sum::<f64>() / res.len() as f64).sqrt();
-    // 6. Radius test and runs test.
-    if !(r >= params.hole_min_radius_m && r <= params.hole_max_radius_m) || rms > params.hole_rms()
-    {
-        return None;
-    }
+    // 6. Radius test and runs test. A rim kept because the pixel beyond is a curved region
+    // fails them when that region is a poor fit (a ~100 px wall segment fitted as a
+    // general quadric or cone puts the decision surface off the circle): the circle is
+    // then tried once more with that arc judged like any other rim (measured: 2 of 15
+    // holes of the plate tilted 50 degrees came back this way, runs z -4.2, rms 0.57 mm).
     let z = runs_z(&res);
-    if z < params.hole_min_runs_z {
+    let radius_ok = r >= params.hole_min_radius_m && r <= params.hole_max_radius_m;
+    if !radius_ok || rms > params.hole_rms() || z < params.hole_min_runs_z {
+        if against_surface.iter().any(|&a| a) {
+            let none = vec![false; against_surface.len()];
+            return fit_hole_along_rays(loop_pixels, boundary, rays, &none, params);
+        }
         return None;
     }
     Some(HoleFit {

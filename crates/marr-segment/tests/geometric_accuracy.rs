@@ -16,6 +16,9 @@
 //! 35    0.074 -> 0.056 0.108 -> 0.090 0.149 -> 0.089 0.123 -> 0.099
 //! 50    0.132 -> 0.129 0.121 -> 0.121 0.091 -> 0.091 0.069 -> 0.069
 //! ```
+//! Later (seeds at the noise scale, tau from patches, the rim retry of
+//! `fit_hole_along_rays`) at 50 degrees: 0.094, 0.119, 0.074, 0.044, 15 of 15 holes in
+//! every view (max single hole 0.75 mm).
 //! (holes found 13-15 -> 14-15 of 15; at 20 degrees the centres sat 0.13-0.17 mm toward the
 //! eye, now 0.03-0.05 mm.) Worst single hole 0.46 mm.
 //!
@@ -227,14 +230,13 @@ fn hole_radii_over_viewpoints() {
         );
     }
     for (az, r) in &rows {
-        // Measured 14-15 everywhere when this test was written; after the session's
-        // segmentation changes (noise-consistent plane selection, strip merging) the 50 deg
-        // orthographic view at azimuth 0 finds 13 (cause not yet isolated: it fails with the
-        // B-rep of before those commits too). A known regression; radius medians unaffected.
-        let need = if r.tilt_deg >= 50.0 { 13 } else { 14 };
+        // Measured 15 of 15 in every view. (The 50 deg orthographic view at azimuth 0 found
+        // 13 while two rims bordering ~100 px wall regions fitted as a cone and a quadric
+        // failed the runs test; `fit_hole_along_rays` now retries such a rim as a jump.)
+        let need = 14;
         assert!(
             r.found >= need,
-            "tilt {} {az}: {} of 15 holes modelled as circles (want >= {need}; measured 13-15)",
+            "tilt {} {az}: {} of 15 holes modelled as circles (want >= {need}; measured 15)",
             r.tilt_deg,
             r.found
         );
