@@ -709,3 +709,70 @@ fn scan_of_a_real_cad_mesh_labels_its_step_faces() {
         "read in metres the mesh misses its B-rep: {err}"
     );
 }
+
+#[test]
+fn register_pose_out_writes_json_and_conf_whatever_the_extension() {
+    let dir = temp_dir("cli-pose-out");
+    let scan = dir.join("a.pcd");
+    ok(&[
+        "scan",
+        "block-holes",
+        "--size",
+        "160x120",
+        "--noise",
+        "abw",
+        "--out",
+        s(&scan),
+    ]);
+    // `--pose-out P.conf`: the .conf is P itself, the JSON goes beside it (it used to write
+    // the JSON into P.conf and then refuse to write the .conf over it).
+    let conf = dir.join("p.conf");
+    ok(&["register", s(&scan), s(&scan), "--pose-out", s(&conf)]);
+    let text = std::fs::read_to_string(&conf).expect("p.conf");
+    assert!(text.starts_with("bmesh a.pcd "), "a Stanford .conf: {text}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("p.json")).expect("p.json"))
+            .expect("JSON pose");
+    for i in 0..4 {
+        for k in 0..4 {
+            let want = if i == k { 1.0 } else { 0.0 };
+            let got = j["target_from_source"][i][k].as_f64().unwrap();
+            assert!(
+                (got - want).abs() < 1e-6,
+                "a scan onto itself is the identity within 1e-6: ({i}, {k}) = {got}"
+            );
+        }
+    }
+    // Both files are checked before any work: a second run refuses and leaves them alone.
+    let err = fails(&["register", s(&scan), s(&scan), "--pose-out", s(&conf)]);
+    assert!(err.contains("exists"), "{err}");
+    // Only the .conf beside the JSON exists: still refused up front, the JSON not written.
+    let lone = dir.join("q.conf");
+    std::fs::write(&lone, "keep").unwrap();
+    let err = fails(&[
+        "register",
+        s(&scan),
+        s(&scan),
+        "--pose-out",
+        s(&dir.join("q.json")),
+    ]);
+    assert!(err.contains("q.conf") && err.contains("exists"), "{err}");
+    assert!(
+        !dir.join("q.json").exists(),
+        "nothing written after the refusal"
+    );
+    assert_eq!(std::fs::read_to_string(&lone).unwrap(), "keep");
+    // --global writes the .conf beside the JSON too, as --help says.
+    let g = dir.join("g.json");
+    ok(&[
+        "register",
+        s(&scan),
+        s(&scan),
+        "--global",
+        "--pose-out",
+        s(&g),
+    ]);
+    assert!(g.exists() && dir.join("g.conf").exists(), "JSON and .conf");
+    let text = std::fs::read_to_string(dir.join("g.conf")).unwrap();
+    assert!(text.starts_with("bmesh a.pcd "), "{text}");
+}

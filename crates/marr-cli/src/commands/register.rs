@@ -30,9 +30,7 @@ pub struct RegisterArgs {
 
 /// `marr register`.
 pub fn run(a: &RegisterArgs) -> Result<()> {
-    for p in a.aligned.iter().chain(a.pose_out.iter()) {
-        check_output(p, a.output_args.force)?;
-    }
+    check_output_paths(a)?;
     if a.global {
         return run_global(a);
     }
@@ -78,17 +76,7 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
             &write_options(&a.output_args),
         )?;
     }
-    if let Some(p) = &a.pose_out {
-        std::fs::write(p, pose_json(&out.result.target_from_source))?;
-        let name = a
-            .source
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let conf = p.with_extension("conf");
-        check_output(&conf, a.output_args.force)?;
-        std::fs::write(&conf, pose_conf(&out.result.target_from_source, &name))?;
-    }
+    write_pose(a, &out.result.target_from_source)?;
     let s = &out.summary;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(s)?);
@@ -111,6 +99,51 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
         print_matrix(&s.target_from_source)?;
     }
     report_verdict(s.failure.as_deref(), &s.warnings)
+}
+
+/// The two files `--pose-out P` writes: `(json, conf)`. `P` names the JSON and the `.conf`
+/// goes beside it with the extension replaced, unless `P` itself ends in `.conf`: then it is
+/// the `.conf` and the JSON goes beside it as `.json`.
+fn pose_paths(p: &Path) -> (PathBuf, PathBuf) {
+    let is_conf = p
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
+    if is_conf {
+        (p.with_extension("json"), p.to_path_buf())
+    } else {
+        (p.to_path_buf(), p.with_extension("conf"))
+    }
+}
+
+/// Refuses, before any work, every output that exists (unless `--force`).
+fn check_output_paths(a: &RegisterArgs) -> Result<()> {
+    if let Some(p) = &a.aligned {
+        check_output(p, a.output_args.force)?;
+    }
+    if let Some(p) = &a.pose_out {
+        let (json, conf) = pose_paths(p);
+        check_output(&json, a.output_args.force)?;
+        check_output(&conf, a.output_args.force)?;
+    }
+    Ok(())
+}
+
+/// Writes `--pose-out`: the 4 x 4 JSON and the Stanford `.conf` (see [`pose_paths`]).
+fn write_pose(a: &RegisterArgs, pose: &marr::geom::Isometry3<f64>) -> Result<()> {
+    let Some(p) = &a.pose_out else {
+        return Ok(());
+    };
+    let (json, conf) = pose_paths(p);
+    let name = a
+        .source
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    std::fs::write(&json, pose_json(pose))
+        .with_context(|| format!("writing {}", json.display()))?;
+    std::fs::write(&conf, pose_conf(pose, &name))
+        .with_context(|| format!("writing {}", conf.display()))?;
+    Ok(())
 }
 
 /// Prints a row-major 4 x 4 pose, one bracketed row a line.
@@ -215,9 +248,7 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
             &write_options(&a.output_args),
         )?;
     }
-    if let Some(p) = &a.pose_out {
-        std::fs::write(p, pose_json(&out.result.target_from_source))?;
-    }
+    write_pose(a, &out.result.target_from_source)?;
     let s = &out.summary;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(s)?);
