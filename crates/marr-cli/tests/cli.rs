@@ -776,3 +776,54 @@ fn register_pose_out_writes_json_and_conf_whatever_the_extension() {
     let text = std::fs::read_to_string(dir.join("g.conf")).unwrap();
     assert!(text.starts_with("bmesh a.pcd "), "{text}");
 }
+
+#[test]
+fn segment_names_only_the_files_it_wrote() {
+    let dir = temp_dir("cli-segment-outputs");
+    // An organised 4 x 2 image without a valid pixel: no surface, so no model.step.
+    let empty = dir.join("nan.pcd");
+    let mut pcd = String::from(
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n\
+         WIDTH 4\nHEIGHT 2\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 8\nDATA ascii\n",
+    );
+    pcd.push_str(&"nan nan nan\n".repeat(8));
+    std::fs::write(&empty, pcd).unwrap();
+    let scan = dir.join("block.pcd");
+    ok(&["scan", "block", "--size", "160x120", "--out", s(&scan)]);
+    for (input, step_expected) in [(&empty, false), (&scan, true)] {
+        let out_dir = dir.join(input.file_stem().unwrap());
+        let out = marr(&["segment", s(input), "--out", s(&out_dir)]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let wrote = stdout
+            .lines()
+            .find(|l| l.starts_with("wrote "))
+            .unwrap_or_else(|| panic!("a 'wrote' line: {stdout}"));
+        for f in [
+            "labels.png",
+            "overlay.png",
+            "segments.ply",
+            "brep.json",
+            "model.step",
+            "report.json",
+        ] {
+            assert_eq!(
+                wrote.contains(f),
+                out_dir.join(f).exists(),
+                "the summary names {f} exactly when it exists: {wrote}"
+            );
+        }
+        assert_eq!(
+            out_dir.join("model.step").exists(),
+            step_expected,
+            "{}: {stdout}",
+            input.display()
+        );
+        assert_eq!(
+            stderr.contains("no model.step written"),
+            !step_expected,
+            "the user is told when model.step is missing: {stderr}"
+        );
+    }
+}

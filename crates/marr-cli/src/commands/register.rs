@@ -472,9 +472,24 @@ pub fn segment(
         t.image_to_brep_s,
         t.write_s
     );
-    outln!(
-        "wrote labels.png, overlay.png, segments.ply, brep.json, model.step and report.json to {}",
-        out.display()
-    );
+    // Name the files actually written: model.step is left out when no surface could be
+    // exported (a sphere-only or empty scene).
+    let names: Vec<String> = r
+        .outputs
+        .iter()
+        .map(|o| {
+            Path::new(o)
+                .file_name()
+                .map_or_else(|| o.clone(), |n| n.to_string_lossy().into_owned())
+        })
+        .collect();
+    outln!("wrote {} to {}", names.join(", "), out.display());
+    if !names.iter().any(|n| n == "model.step") {
+        eprintln!(
+            "warning: no model.step written: none of the {} surfaces could be exported as a \
+             bounded STEP face",
+            r.surfaces.len()
+        );
+    }
     Ok(())
 }
