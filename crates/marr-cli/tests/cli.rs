@@ -827,3 +827,29 @@ fn segment_names_only_the_files_it_wrote() {
         );
     }
 }
+
+#[test]
+fn merge_refuses_existing_pose_files_before_merging() {
+    let dir = temp_dir("cli-merge-refuse");
+    let (a, b) = (dir.join("a.pcd"), dir.join("b.pcd"));
+    ok(&["scan", "block-holes", "--size", "160x120", "--out", s(&a)]);
+    // An unreadable second view: the refusal must come before any view is read or merged
+    // (it used to come only after the whole merge, so this run reported the bad view).
+    std::fs::write(&b, "").unwrap();
+    // The model does not exist but its .poses.json does: refused, nothing written.
+    let model = dir.join("m.ply");
+    std::fs::write(dir.join("m.poses.json"), "keep").unwrap();
+    let err = fails(&["merge", s(&a), s(&b), "--out", s(&model)]);
+    assert!(
+        err.contains("m.poses.json") && err.contains("exists"),
+        "{err}"
+    );
+    assert!(
+        !model.exists() && !dir.join("m.conf").exists(),
+        "nothing written"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("m.poses.json")).unwrap(),
+        "keep"
+    );
+}

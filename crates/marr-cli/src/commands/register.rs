@@ -293,8 +293,12 @@ pub fn merge(
     json: bool,
     input: &InputArgs,
 ) -> Result<()> {
-    use marr::pipelines::merge::{merge_views, write_merge, MergeParams};
-    check_output(out, force)?;
+    use marr::pipelines::merge::{merge_output_paths, merge_views, write_merge, MergeParams};
+    // All three outputs are refused before the (seconds-long) merge, not after it.
+    let files = merge_output_paths(out);
+    for p in [&files.model, &files.conf, &files.json] {
+        check_output(p, force)?;
+    }
     let params = MergeParams {
         read_options: super::read_options(input)?,
         ..Default::default()

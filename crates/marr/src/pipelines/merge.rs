@@ -465,6 +465,16 @@ pub struct MergeFiles {
     pub json: PathBuf,
 }
 
+/// The files [`write_merge`] writes for `model_path`: the model, `<stem>.conf` and
+/// `<stem>.poses.json` beside it (so a caller can refuse existing outputs before merging).
+pub fn merge_output_paths(model_path: &Path) -> MergeFiles {
+    MergeFiles {
+        model: model_path.to_path_buf(),
+        conf: model_path.with_extension("conf"),
+        json: model_path.with_extension("poses.json"),
+    }
+}
+
 /// Writes the merged model to `model_path` (format from its extension) and the poses next to
 /// it as `.conf` and `.poses.json`.
 ///
@@ -475,11 +485,7 @@ pub fn write_merge(
     model_path: &Path,
     overwrite: bool,
 ) -> Result<MergeFiles, MergeError> {
-    let files = MergeFiles {
-        model: model_path.to_path_buf(),
-        conf: model_path.with_extension("conf"),
-        json: model_path.with_extension("poses.json"),
-    };
+    let files = merge_output_paths(model_path);
     for p in [&files.conf, &files.json] {
         if p.exists() && !overwrite {
             return Err(IoError::WouldOverwrite { path: p.clone() }.into());
