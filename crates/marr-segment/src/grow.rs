@@ -53,8 +53,12 @@
 //! `tau_from_seeds`, `tau = max(tau_m, 1.96 sigma)` where `sigma` is the median over flat
 //! seeds of `1.4826 MAD` of the residuals (the median over seeds discounts a gently
 //! curved patch classified flat). A fixed `tau` below the noise fragments every surface.
-//! Two more measurements of the same image raise it where the flat seeds cannot see the
-//! noise: [`tau::patch_noise`] (planar 9 x 9 patches, `sigma = k t^2`, `tau` at the 90th
+//! Without a flat seed, `1.96 sigma` of [`crate::seeds::estimate_range_noise`] (second
+//! differences along the rays; 0.50-0.51 mm on 0.5 mm ABW-like scans) stands in (on
+//! 0.43 mm pixels a stepped shaft had no flat seed, `tau` stayed 0.6 mm and its cylinders
+//! broke up: 4 of 7 regions correct, 6 with it). Used alongside the seeds it raised one
+//! ABW-like evaluation image's `tau` past a crease (78 -> 77 of 86). More measurements
+//! raise `tau` where the seeds cannot see the noise: [`tau::patch_noise`] (planar 9 x 9 patches, `sigma = k t^2`, `tau` at the 90th
 //! percentile range) and, for quantised depth (OpenNI / Kinect millimetre or disparity
 //! steps, stereo), [`tau::depth_quantisation`] (1.5 far-range steps). At Kinect noise no
 //! pixel is flat at the default HK thresholds; with only the seeds `tau` stayed 0.6 mm and
@@ -113,7 +117,8 @@ pub struct SegmentParams {
     pub max_gap_px: usize,
     /// Raise `tau_m` to the noise measured on the image (module docs, "tau from the flat
     /// seeds"): `tau = max(tau_m, 1.96 * median over flat seeds of 1.4826 MAD of their plane
-    /// residuals, the planar-patch estimate, 1.5 depth-quantisation steps)`. `tau_m` stays a
+    /// residuals (without flat seeds: 1.96 sigma of the second-difference noise), the
+    /// planar-patch estimate, 1.5 depth-quantisation steps)`. `tau_m` stays a
     /// lower bound, so a known sensor tau is never lowered.
     #[serde(default = "default_tau_from_seeds")]
     pub tau_from_seeds: bool,
@@ -796,7 +801,7 @@ pub fn segment_range_image(
         let quant = tau::depth_quantisation(&pre.cleaned, params.preprocess.depth_jump_rel);
         diag.depth_step_far_m = quant.map_or(0.0, |q| q.step_far_m);
         let measured = [
-            seeds_tau,
+            seeds_tau.or(noise.map(|n| 1.96 * n.sigma_m)),
             patch.map(|p| p.tau_far_m),
             quant.map(|q| tau::QUANTISED_TAU_STEPS * q.step_far_m),
         ]

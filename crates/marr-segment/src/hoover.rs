@@ -712,3 +712,89 @@ pub fn plane_normals_from_partition(
         })
         .collect()
 }
+
+/// Ground-truth regions as connected patches: each non-zero label of `labels` split into
+/// its 4-connected components, where two pixels of the same label also connect across a
+/// run of at most `max_gap_px` unlabelled (0) pixels along a row or a column (sensor
+/// dropouts inside a face do not split it). Hoover et al.'s regions are connected patches,
+/// while a label image made from CAD surface ids (`marr scan`) gives one id to every patch
+/// of a face that the view splits apart (by a slot, a boss, an occluding feature), which
+/// no region grower can cover as one region. Returns labels renumbered `1..=n` in raster
+/// order of each component's first pixel (0 stays 0).
+///
+/// # Errors
+/// [`SegmentError::InvalidParameter`] when `labels.len() != width * height`.
+pub fn connected_regions(
+    labels: &[u32],
+    width: usize,
+    height: usize,
+    max_gap_px: usize,
+) -> Result<Vec<u32>, SegmentError> {
+    if labels.len() != width * height {
+        return Err(SegmentError::InvalidParameter {
+            name: "labels",
+            reason: format!("{} labels for a {width} x {height} image", labels.len()),
+        });
+    }
+    let n = labels.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    let union = |p: &mut Vec<usize>, a: usize, b: usize| {
+        let (ra, rb) = (find(p, a), find(p, b));
+        if ra != rb {
+            let (lo, hi) = (ra.min(rb), ra.max(rb));
+            p[hi] = lo;
+        }
+    };
+    // Rows: the next labelled pixel within max_gap_px + 1 steps.
+    for r in 0..height {
+        for c in 0..width {
+            let i = r * width + c;
+            let l = labels[i];
+            if l == 0 {
+                continue;
+            }
+            for k in 1..=max_gap_px + 1 {
+                if c + k >= width {
+                    break;
+                }
+                let j = i + k;
+                if labels[j] != 0 {
+                    if labels[j] == l {
+                        union(&mut parent, i, j);
+                    }
+                    break;
+                }
+            }
+            for k in 1..=max_gap_px + 1 {
+                if r + k >= height {
+                    break;
+                }
+                let j = i + k * width;
+                if labels[j] != 0 {
+                    if labels[j] == l {
+                        union(&mut parent, i, j);
+                    }
+                    break;
+                }
+            }
+        }
+    }
+    let mut out = vec![0u32; n];
+    let mut id_of_root: std::collections::HashMap<usize, u32> = std::collections::HashMap::new();
+    for i in 0..n {
+        if labels[i] == 0 {
+            continue;
+        }
+        let root = find(&mut parent, i);
+        let next = id_of_root.len() as u32 + 1;
+        out[i] = *id_of_root.entry(root).or_insert(next);
+    }
+    Ok(out)
+}

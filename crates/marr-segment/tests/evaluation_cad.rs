@@ -11,6 +11,10 @@
 //! 60.0 %, 3.5 degrees over 25 pairs. The target (>= 90 % at ABW-like noise, angle
 //! error < 1 degree) is met on this protocol.
 //!
+//! With the defaults a user gets (`SegmentParams::default()`, `tau` measured from each
+//! image; `EVAL_DEFAULT=1` in the example): ABW-like 77/86 = 89.5 % (0.53 degrees);
+//! at 160 px 92/101 either way, Perceptron-like 56/103 (49 with tau = 2 sigma).
+//!
 //! History (same images): with ground-truth regions taken as whole CAD surfaces (a face
 //! split by a slot or a boss into two patches was one region no region grower can cover)
 //! the same segmentation scored 73/88 = 83.0 %. Before the dropout-bridging adjacency, BIC

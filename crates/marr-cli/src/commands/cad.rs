@@ -425,9 +425,11 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
             if !(sp.is_finite() && sp > 0.0) {
                 bail!("--spacing must be positive metres");
             }
+            // The grid is centred on the optical axis, so a `--pose` looking at the model
+            // centre puts it in the middle of the image (default_view keeps it there too).
             SimSensor::Orthographic {
-                x0: 0.0,
-                y0: 0.0,
+                x0: -0.5 * sp * (w as f64 - 1.0),
+                y0: -0.5 * sp * (h as f64 - 1.0),
                 dx: sp,
                 dy: sp,
                 width: w,

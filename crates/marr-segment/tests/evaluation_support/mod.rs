@@ -397,6 +397,10 @@ pub fn evaluate_view(
     let img = &scan.image;
     let sigma = noise.model(0).gaussian_sigma_m;
     let mut params = SegmentParams::with_tau(2.0 * sigma);
+    // EVAL_DEFAULT=1: the defaults a user gets (tau measured from the image).
+    if std::env::var("EVAL_DEFAULT").is_ok() {
+        params = SegmentParams::default();
+    }
     // Ablations for `examples/evaluate.rs`: EVAL_NS="inner,outer" (noise-scaled HK
     // thresholds), EVAL_MS=DEG (planar-strip merge angle; 0 = off) and EVAL_CS=C (seed
     // block scale `coarse_curvature_scale`; 0 = full resolution).

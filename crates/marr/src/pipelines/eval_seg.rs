@@ -10,6 +10,13 @@
 //! `T = 0.51 .. 0.95`. [`sweep_plot`] draws the five curves against `T`;
 //! [`format_report`] prints the human-readable table.
 //!
+//! **Ground-truth regions.** By default a ground-truth region is a connected patch of one
+//! label ([`GtRegions::Connected`]), as in Hoover et al., whose regions are connected
+//! sets of pixels: a label image from CAD surface ids (`marr scan`) gives one id to every
+//! visible patch of a face the view splits apart, and no region-based segmenter can cover
+//! such a label with one region. Region ids in the report are then the components' ids
+//! (raster order); [`GtRegions::Labels`] (`--gt-as-labels`) keeps the labels as they are.
+//!
 //! **Planes for the angle error.** Without surface ground truth, the planes are found from
 //! the range image: a region (ground truth or machine) is a plane when the RMS residual of
 //! its total-least-squares plane is at most [`EvalSegRequest::plane_max_rms_m`], and its
@@ -22,8 +29,8 @@
 use image::{Rgb, RgbImage};
 use marr_io::{Geometry, IoError, ReadOptions};
 use marr_segment::hoover::{
-    plane_normals_from_range, sweep_tolerances, HooverCounts, HooverParams, HooverScores,
-    OverlapTable, PlaneNormals,
+    connected_regions, plane_normals_from_range, sweep_tolerances, HooverCounts, HooverParams,
+    HooverScores, OverlapTable, PlaneNormals,
 };
 use marr_segment::SegmentError;
 use serde::Serialize;
@@ -157,6 +164,39 @@ pub struct EvalSegRequest {
     /// Largest RMS plane residual of a region that counts as a plane for the angle error
     /// (metres; module docs). Default 1.5 mm (3 sigma of ABW-like noise).
     pub plane_max_rms_m: f64,
+    /// How ground-truth labels become regions (module docs, "Ground-truth regions").
+    pub gt_regions: GtRegions,
+}
+
+/// How the ground-truth label image is read as regions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GtRegions {
+    /// Hoover et al.'s regions: the connected patches of each label
+    /// ([`marr_segment::hoover::connected_regions`]), joined across runs of at most
+    /// `max_gap_px` unlabelled pixels.
+    Connected {
+        /// Longest unlabelled run bridged (pixels).
+        max_gap_px: usize,
+        /// A patch of fewer pixels is a fragment and left out (its pixels count as
+        /// unlabelled) when its label has a larger patch: specks that dropouts along a
+        /// grazing rim cut off a face are not regions anyone would draw.
+        min_fragment_px: usize,
+    },
+    /// Every label is one region, connected or not.
+    Labels,
+}
+
+impl Default for GtRegions {
+    /// Connected patches, bridging dropout runs of up to 3 pixels (as the segmenter's
+    /// adjacency does, `SegmentParams::max_gap_px`), fragments under 10 pixels left out
+    /// (a simulated ABW-like view of the cone part had 13 one- and two-pixel specks of its
+    /// single face, each of which would count as a missed region).
+    fn default() -> Self {
+        GtRegions::Connected {
+            max_gap_px: 3,
+            min_fragment_px: 10,
+        }
+    }
 }
 
 /// Whether to sweep the tolerance.
@@ -175,6 +215,7 @@ impl Default for EvalSegRequest {
             min_gt_region_px: 1,
             sweep: SweepMode::Off,
             plane_max_rms_m: 1.5e-3,
+            gt_regions: GtRegions::default(),
         }
     }
 }
@@ -221,6 +262,41 @@ pub fn evaluate_labels(
         min_gt_region_px: req.min_gt_region_px,
     };
     params.validate()?;
+    let split;
+    let gt = match req.gt_regions {
+        GtRegions::Labels => gt,
+        GtRegions::Connected {
+            max_gap_px,
+            min_fragment_px,
+        } => {
+            let mut labels = connected_regions(&gt.labels, gt.width, gt.height, max_gap_px)?;
+            // Patch sizes, and the largest patch per original label.
+            let n = labels.iter().copied().max().unwrap_or(0) as usize;
+            let mut size = vec![0usize; n + 1];
+            let mut label_of = vec![0u32; n + 1];
+            for (i, &l) in labels.iter().enumerate() {
+                size[l as usize] += 1;
+                label_of[l as usize] = gt.labels[i];
+            }
+            let mut largest: std::collections::HashMap<u32, usize> = Default::default();
+            for k in 1..=n {
+                let e = largest.entry(label_of[k]).or_default();
+                *e = (*e).max(size[k]);
+            }
+            for l in labels.iter_mut() {
+                let k = *l as usize;
+                if k != 0 && size[k] < min_fragment_px && largest[&label_of[k]] > size[k] {
+                    *l = 0;
+                }
+            }
+            split = LabelImage {
+                width: gt.width,
+                height: gt.height,
+                labels,
+            };
+            &split
+        }
+    };
     let normals = match range {
         Some(img) => {
             if (img.width, img.height) != (gt.width, gt.height) {
@@ -566,5 +642,62 @@ mod tests {
             Err(EvalSegError::LabelPng { .. })
         ));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A face that a slot splits into two patches: one label in the ground truth, two
+    /// machine regions. As connected patches (the default) both are correct detections; as
+    /// labels, the face is over-segmented (each patch is half of it). A 2-pixel dropout run
+    /// inside a patch does not split it; a 4-pixel one, beyond `max_gap_px` 3, does.
+    #[test]
+    fn ground_truth_regions_are_connected_patches() {
+        let (w, h) = (30usize, 10usize);
+        let mut gt = vec![0u32; w * h];
+        let mut seg = vec![0u32; w * h];
+        for r in 0..h {
+            for c in 0..w {
+                let i = r * w + c;
+                // Columns 0-11 and 18-29: label 5; the slot 12-17: label 9.
+                gt[i] = if (12..18).contains(&c) { 9 } else { 5 };
+                seg[i] = if c < 12 {
+                    1
+                } else if c < 18 {
+                    2
+                } else {
+                    3
+                };
+            }
+        }
+        // A 2-px dropout column pair inside the left patch, rows 0-9.
+        for r in 0..h {
+            gt[r * w + 4] = 0;
+            gt[r * w + 5] = 0;
+        }
+        let img = |labels: Vec<u32>| LabelImage {
+            width: w,
+            height: h,
+            labels,
+        };
+        let (gti, segi) = (img(gt.clone()), img(seg.clone()));
+        let (s, _) = evaluate_labels(&gti, &segi, None, &EvalSegRequest::default()).unwrap();
+        assert_eq!(s.gt_regions, 3, "two patches of label 5 and the slot");
+        assert_eq!([s.correct, s.over, s.missed], [3, 0, 0]);
+        let labels = EvalSegRequest {
+            gt_regions: GtRegions::Labels,
+            ..Default::default()
+        };
+        let (s, _) = evaluate_labels(&gti, &segi, None, &labels).unwrap();
+        assert_eq!(s.gt_regions, 2);
+        assert_eq!([s.correct, s.over], [1, 1]);
+        // A 4-px dropout run splits the left patch into two regions.
+        let mut gt4 = gt;
+        for r in 0..h {
+            for c in 4..8 {
+                gt4[r * w + c] = 0;
+            }
+        }
+        let split = connected_regions(&gt4, w, h, 3).unwrap();
+        let ids: std::collections::BTreeSet<u32> = split.into_iter().filter(|&l| l != 0).collect();
+        assert_eq!(ids.len(), 4);
+        assert!(connected_regions(&gt4, w, h + 1, 3).is_err());
     }
 }
