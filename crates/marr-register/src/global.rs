@@ -837,7 +837,9 @@ pub fn register_global(
         let r = refine(source, target, &pose, icp, params)?;
         if matches!(
             r.stop_reason,
-            crate::icp::StopReason::Converged | crate::icp::StopReason::MaxIterations
+            crate::icp::StopReason::Converged
+                | crate::icp::StopReason::MaxIterations
+                | crate::icp::StopReason::ErrorRising
         ) {
             pose = r.target_from_source;
         }

@@ -19,11 +19,19 @@
 //! 4. the increment is estimated ([`IcpMethod`]); the normal test is re-applied with the
 //!    new rotation and the increment recomputed "until no point violates" it (seed §2.1; at
 //!    most [`MAX_NORMAL_PASSES`] passes);
-//! 5. stop when the relative change of the error between two iterations falls below
-//!    [`IcpParams::relative_error_stop`] (seed: 0.01 - 0.001) or the increment becomes
-//!    negligible, on the iteration cap, or when the error grows (by more than
-//!    [`DIVERGENCE_GROWTH`]) for [`IcpParams::divergence_window`] iterations in a row above
-//!    its starting value, or half of the initial correspondences are lost (the seed's
+//! 5. point-to-point only: when successive increments agree in direction and shrink, the
+//!    last one is extrapolated (Besl & McKay's accelerated ICP,
+//!    [`IcpParams::accelerate_point_to_point`]);
+//! 6. stop when the relative change of the error between two iterations falls below
+//!    [`IcpParams::relative_error_stop`] (seed: 0.01 - 0.001) at a fixed point of the pose
+//!    (point-to-point: the motion still to come, extrapolated from the decay of the
+//!    increments, below [`IcpParams::fixed_point_tolerance`] of the gate; its error levels
+//!    off, or over gated pairs rises, while the pose still slides) and not after an error
+//!    rise over the last [`IcpParams::divergence_window`] iterations, or when the increment
+//!    becomes negligible; on the iteration cap ([`StopReason::MaxIterations`], or
+//!    [`StopReason::ErrorRising`] when the error was rising then); or when the error grows
+//!    (by more than [`DIVERGENCE_GROWTH`]) for [`IcpParams::divergence_window`] iterations
+//!    in a row above its starting value, or half of the initial correspondences are lost (the seed's
 //!    poor-start symptom: "the mean square error e tends to increase or even diverge").
 //!
 //! Every pass over the correspondences (matching with the first normal test, the normal
@@ -64,6 +72,13 @@ pub const MAX_NORMAL_PASSES: usize = 5;
 /// Relative growth of the error per iteration counted towards divergence (1%): smaller
 /// creeps happen at a fixed point as the robust kernel re-weights.
 pub const DIVERGENCE_GROWTH: f64 = 0.01;
+
+/// Largest Besl-McKay extrapolation, as a multiple of the last increment (their cap, 25).
+pub const MAX_EXTRAPOLATION: f64 = 25.0;
+
+/// Successive increments within this angle (in the 6-D increment space) may be extrapolated
+/// (Besl & McKay's `delta theta` = 10 degrees).
+pub const EXTRAPOLATION_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
 /// The error metric minimised at each iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -196,6 +211,25 @@ pub struct IcpParams {
     pub min_increment_rotation_rad: f64,
     /// Translation part of the increment stop (metres; default 1e-6).
     pub min_increment_translation_m: f64,
+    /// The relative-error stop only counts as convergence when the pose is at a fixed point:
+    /// the motion still to come, extrapolated from the last two increments as a geometric
+    /// series (`m_k rho / (1 - rho)`, `rho = m_k / m_{k-1}`, `m` the RMS displacement of the
+    /// level's points by one increment), must be below this fraction of the level's gate
+    /// (dimensionless; default 1e-3: 10 um at the 10 mm default gate). Point-to-point ICP
+    /// converges linearly along sliding directions, so its error can level off (or, over
+    /// gated pairs, rise) while the pose still moves degrees from its optimum; such a run
+    /// keeps iterating. 0 disables the check (the error change alone decides). Applies to
+    /// [`IcpMethod::PointToPoint`] only: the Gauss-Newton plane steps converge in a few
+    /// iterations and keep the seed's error test alone (measured on the bunny pairs, the
+    /// check would only add 1-4 iterations there).
+    pub fixed_point_tolerance: f64,
+    /// Besl & McKay's (1992, §IV.C) accelerated ICP for [`IcpMethod::PointToPoint`]: when two
+    /// successive increments point the same way (within 10 degrees, in the 6-D space of
+    /// rotation times the RMS radius and centroid displacement) and shrink (`rho < 1`), the
+    /// last one is extrapolated by `rho / (1 - rho)` (at most [`MAX_EXTRAPOLATION`] times),
+    /// the remaining sum of the geometric series. Default on; other methods ignore it (their
+    /// Gauss-Newton steps converge in a few iterations).
+    pub accelerate_point_to_point: bool,
     /// Normal-compatibility angle θ (radians; seed §2.1: 5° < θ < 10°, default 10°). `None`
     /// disables the test. Applied only when source and target both carry normals
     /// ([`IcpResult::normal_test_applied`] says whether it was).
@@ -227,6 +261,8 @@ impl Default for IcpParams {
             relative_error_stop: 1e-3,
             min_increment_rotation_rad: 1e-5,
             min_increment_translation_m: 1e-6,
+            fixed_point_tolerance: 1e-3,
+            accelerate_point_to_point: true,
             normal_compatibility_rad: Some(10f64.to_radians()),
             trim_fraction: 1.0,
             robust_kernel: RobustKernel::Tukey(KernelScale::Adaptive {
@@ -282,6 +318,15 @@ impl IcpParams {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(name, format!("{v} is not a non-negative number")));
             }
+        }
+        if !(self.fixed_point_tolerance.is_finite() && self.fixed_point_tolerance >= 0.0) {
+            return Err(bad(
+                "fixed_point_tolerance",
+                format!(
+                    "{} is not a non-negative number",
+                    self.fixed_point_tolerance
+                ),
+            ));
         }
         if let Some(t) = self.normal_compatibility_rad {
             if !(t.is_finite() && t > 0.0 && t <= std::f64::consts::PI) {
@@ -341,12 +386,18 @@ impl IcpParams {
 #[serde(rename_all = "kebab-case")]
 #[non_exhaustive]
 pub enum StopReason {
-    /// The relative error change fell below [`IcpParams::relative_error_stop`], the
-    /// increment below the `min_increment_*` bounds, or the error reached zero, at the last
-    /// level.
+    /// The relative error change fell below [`IcpParams::relative_error_stop`] with the pose
+    /// at a fixed point ([`IcpParams::fixed_point_tolerance`]), the increment fell below the
+    /// `min_increment_*` bounds, or the error reached zero, at the last level.
     Converged,
-    /// The iteration cap of the last level was reached first.
+    /// The iteration cap of the last level was reached with the pose still moving (not at a
+    /// fixed point) and the error not rising.
     MaxIterations,
+    /// The iteration cap of the last level was reached while the error rose over the last
+    /// [`IcpParams::divergence_window`] iterations (staying below its start, else
+    /// [`StopReason::Diverged`]): the pose is not at a fixed point and may be moving away
+    /// from the optimum.
+    ErrorRising,
     /// The error grew for [`IcpParams::divergence_window`] iterations above its start, or
     /// half of the correspondences were lost: a poor start (seed §2.1).
     Diverged,
@@ -374,6 +425,9 @@ pub struct IterationStats {
     pub delta_rotation_rad: f64,
     /// Translation length of this iteration's increment (metres).
     pub delta_translation_m: f64,
+    /// Besl-McKay extrapolation applied after the increment (multiple of the increment added;
+    /// 0 = none, see [`IcpParams::accelerate_point_to_point`]).
+    pub extrapolation: f64,
 }
 
 /// Output of [`register_icp`].
@@ -1108,10 +1162,42 @@ pub fn register_icp(
                 .sum::<Vector3<f64>>()
                 / idx.len().max(1) as f64,
         );
+        // RMS radius of the level's points about their centroid: rotation increments times
+        // it are the displacements they cause.
+        let radius = (idx
+            .iter()
+            .map(|&i| (source.points[i] - centroid).norm_squared())
+            .sum::<f64>()
+            / idx.len().max(1) as f64)
+            .sqrt();
         let gate = level.max_correspondence_distance_m;
+        // A coarse level only hands its pose to the next one: the rising-error rule below
+        // labels the reported (last) level. (Coarse point-to-plane levels were measured
+        // rising 0.6 % over 11 iterations on gated pairs as the kernel trades pairs.)
+        let last_level = li + 1 == levels.len();
+        let settle_m = params.fixed_point_tolerance * gate;
+        // Point-to-point steps converge linearly (sliding directions): its error stop needs
+        // the fixed-point check. The Gauss-Newton plane steps converge in a few iterations
+        // and keep the seed's error test alone.
+        let check_fixed_point = !use_plane && params.fixed_point_tolerance > 0.0;
         let mut prev_rmse: Option<f64> = None;
+        let mut last_rmse = f64::NAN;
         let mut first: Option<(f64, usize)> = None;
         let mut growing = 0usize;
+        // Consecutive iterations whose error exceeded the previous one, and the error
+        // before them.
+        let mut rising = 0usize;
+        let mut rise_from = f64::INFINITY;
+        // Whether the error rose at each of the last `divergence_window` iterations and by
+        // more than the relative-error stop in all (creep at a fixed point rises less).
+        let rose = |rising: usize, from: f64, now: f64| {
+            rising >= params.divergence_window && now > from * (1.0 + params.relative_error_stop)
+        };
+        // The last increment as a 6-D motion (rotation * radius, centroid displacement),
+        // when the one before it was not extrapolated.
+        let mut prev_motion: Option<nalgebra::Vector6<f64>> = None;
+        // Whether the pose is at a fixed point (no increment yet: unknown, not settled).
+        let mut settled = !check_fixed_point;
         stop = StopReason::MaxIterations;
         for _ in 0..level.max_iterations {
             let st = correspond(&ctx, &idx, &pose, gate, &mut hints, &mut buf);
@@ -1125,6 +1211,7 @@ pub fn register_icp(
                 break 'levels;
             }
             let rmse = (st.gated_sum_sq / gated as f64).sqrt();
+            last_rmse = rmse;
             // Divergence: the error grows above its start, or correspondences are lost.
             let (e0, c0) = *first.get_or_insert((rmse, gated));
             if let Some(prev) = prev_rmse {
@@ -1132,6 +1219,12 @@ pub fn register_icp(
                     growing += 1;
                 } else {
                     growing = 0;
+                }
+                if rmse > prev {
+                    rising += 1;
+                } else {
+                    rising = 0;
+                    rise_from = rmse;
                 }
             }
             if growing >= params.divergence_window || 2 * gated < c0 {
@@ -1144,14 +1237,17 @@ pub fn register_icp(
                     kernel_scale_m: f64::NAN,
                     delta_rotation_rad: 0.0,
                     delta_translation_m: 0.0,
+                    extrapolation: 0.0,
                 });
                 break 'levels;
             }
-            // Relative error change (seed §2.1).
+            // Relative error change (seed §2.1), at a fixed point of the pose.
             let converged_now = match prev_rmse {
                 _ if rmse == 0.0 => true,
                 Some(prev) if prev > 0.0 => {
-                    ((prev - rmse).abs() / prev) < params.relative_error_stop
+                    settled
+                        && !(last_level && rose(rising, rise_from, rmse))
+                        && ((prev - rmse).abs() / prev) < params.relative_error_stop
                 }
                 _ => false,
             };
@@ -1208,6 +1304,48 @@ pub fn register_icp(
             at_pose = None;
             let small = delta.rotation.angle() < params.min_increment_rotation_rad
                 && delta.translation.vector.norm() < params.min_increment_translation_m;
+            // The increment as a 6-D motion of the level's points.
+            let moved_centroid = delta * origin;
+            let rot = delta.rotation.scaled_axis();
+            let motion = nalgebra::Vector6::new(
+                rot.x * radius,
+                rot.y * radius,
+                rot.z * radius,
+                moved_centroid.x - origin.x,
+                moved_centroid.y - origin.y,
+                moved_centroid.z - origin.z,
+            );
+            let m = motion.norm();
+            // Geometric decay of the increments: rho and the motion still to come.
+            let decay = prev_motion
+                .map(|pm| (pm, pm.norm()))
+                .filter(|(_, pn)| *pn > 0.0 && m < *pn)
+                .map(|(pm, pn)| (pm, m / pn));
+            settled = !check_fixed_point
+                || m == 0.0
+                || decay.is_some_and(|(_, rho)| m * rho / (1.0 - rho) <= settle_m);
+            // Besl-McKay extrapolation along consistent, shrinking increments.
+            let mut extrapolation = 0.0;
+            if params.accelerate_point_to_point && !use_plane && !small {
+                if let Some((pm, rho)) = decay {
+                    let cos = motion.dot(&pm) / (m * pm.norm());
+                    if cos > EXTRAPOLATION_MAX_ANGLE_RAD.cos() {
+                        extrapolation = (rho / (1.0 - rho)).min(MAX_EXTRAPOLATION);
+                    }
+                }
+            }
+            if extrapolation > 0.0 {
+                // `extrapolation` times the increment's twist, about the moved centroid.
+                let r = nalgebra::UnitQuaternion::from_scaled_axis(rot * extrapolation);
+                let c = moved_centroid.coords;
+                let t = c + (moved_centroid - origin) * extrapolation - r * c;
+                pose = Isometry3::from_parts(nalgebra::Translation3::from(t), r) * pose;
+                // The next increment starts a new decay estimate.
+                prev_motion = None;
+                settled = false;
+            } else {
+                prev_motion = Some(motion);
+            }
             history.push(IterationStats {
                 level: li,
                 rmse_m: rmse,
@@ -1216,11 +1354,15 @@ pub fn register_icp(
                 kernel_scale_m: kernel_scale,
                 delta_rotation_rad: delta.rotation.angle(),
                 delta_translation_m: delta.translation.vector.norm(),
+                extrapolation,
             });
             if small {
                 stop = StopReason::Converged;
                 break;
             }
+        }
+        if last_level && stop == StopReason::MaxIterations && rose(rising, rise_from, last_rmse) {
+            stop = StopReason::ErrorRising;
         }
     }
     // Re-measure at the returned pose with the final gate.

@@ -430,7 +430,10 @@ pub fn build_model(
             &params.icp,
         )?;
         let pose = match icp.stop_reason {
-            StopReason::Converged | StopReason::MaxIterations => icp.target_from_source,
+            // Stopped before settling (cap, rising at the cap): still the best estimate.
+            StopReason::Converged | StopReason::MaxIterations | StopReason::ErrorRising => {
+                icp.target_from_source
+            }
             _ => init,
         };
         poses[k] = pose;

@@ -69,8 +69,8 @@ pub struct RegisterSummary {
     pub inlier_fraction: f64,
     /// Iterations run.
     pub iterations: usize,
-    /// `converged`, `max-iterations`, `diverged`, `too-few-correspondences` or
-    /// `degenerate: <reason>`.
+    /// `converged`, `max-iterations`, `error-rising`, `diverged`, `too-few-correspondences`
+    /// or `degenerate: <reason>`.
     pub stop_reason: String,
     /// Whether the seed's normal-compatibility test ran.
     pub normal_test_applied: bool,
@@ -91,15 +91,23 @@ pub struct RegisterSummary {
 pub const LOW_INLIER_FRACTION: f64 = 0.3;
 
 /// Failure and warnings for an ICP outcome, for reports and exit codes: diverged, too few
-/// correspondences and degenerate systems are failures; hitting the iteration cap and an
-/// inlier fraction below [`LOW_INLIER_FRACTION`] are warnings.
+/// correspondences and degenerate systems are failures; hitting the iteration cap (with the
+/// error still falling or rising) and an inlier fraction below [`LOW_INLIER_FRACTION`] are warnings.
 pub fn icp_verdict(result: &IcpResult) -> (Option<String>, Vec<String>) {
     let mut warnings = Vec::new();
     let failure = match &result.stop_reason {
         StopReason::Converged => None,
         StopReason::MaxIterations => {
             warnings.push(format!(
-                "ICP stopped at the iteration limit ({}) before the error settled",
+                "ICP stopped at the iteration limit ({}) before the pose settled",
+                result.iterations
+            ));
+            None
+        }
+        StopReason::ErrorRising => {
+            warnings.push(format!(
+                "ICP stopped at the iteration limit ({}) while the error was rising: the pose \
+                 is not at a fixed point",
                 result.iterations
             ));
             None
@@ -200,6 +208,7 @@ pub fn register_geometries(
         stop_reason: match &result.stop_reason {
             StopReason::Converged => "converged".into(),
             StopReason::MaxIterations => "max-iterations".into(),
+            StopReason::ErrorRising => "error-rising".into(),
             StopReason::Diverged => "diverged".into(),
             StopReason::TooFewCorrespondences => "too-few-correspondences".into(),
             StopReason::Degenerate(r) => format!("degenerate: {r}"),
