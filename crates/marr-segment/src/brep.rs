@@ -1553,6 +1553,53 @@ fn merge_short_chains(chains: &mut Vec<Chain>, min: usize) {
 }
 
 /// Gap filling (module docs, step 2).
+/// The label on both sides of a dropout run through `(r, c)` along its row or its column:
+/// the nearest labelled pixels within [`DROPOUT_BRIDGE_PX`] on either side, with only
+/// dropouts between them, carry the same label. A steep face at grazing incidence loses
+/// 30-40 % of its pixels in a random pattern (ABW-like dropouts), where the 6-of-8 rule
+/// rarely holds and every dropout would become an inner loop of the B-rep (1,608 curves
+/// for one cone seen along its axis); a run between two pixels of one surface is inside
+/// it, and a silhouette never has the same label on its far side.
+fn bridged_label(
+    labels: &[u32],
+    image: &RangeImage,
+    w: usize,
+    h: usize,
+    r: usize,
+    c: usize,
+) -> Option<u32> {
+    let side = |dr: isize, dc: isize| -> Option<u32> {
+        let (mut rr, mut cc) = (r as isize, c as isize);
+        for _ in 0..DROPOUT_BRIDGE_PX {
+            rr += dr;
+            cc += dc;
+            if rr < 0 || cc < 0 || rr as usize >= h || cc as usize >= w {
+                return None;
+            }
+            let j = rr as usize * w + cc as usize;
+            if labels[j] != 0 {
+                return Some(labels[j]);
+            }
+            if image.valid[j] {
+                return None;
+            }
+        }
+        None
+    };
+    for (dr, dc) in [(0, 1), (1, 0)] {
+        if let (Some(a), Some(b)) = (side(dr, dc), side(-dr, -dc)) {
+            if a == b {
+                return Some(a);
+            }
+        }
+    }
+    None
+}
+
+/// Longest reach of [`bridged_label`] on each side (pixels; the segmenter bridges runs of
+/// 3, `SegmentParams::max_gap_px`).
+const DROPOUT_BRIDGE_PX: usize = 3;
+
 fn fill_gaps(
     image: &RangeImage,
     part: &Partition,
@@ -1602,6 +1649,8 @@ fn fill_gaps(
                         {
                             changes.push((i, l));
                         }
+                    } else if let Some(l) = bridged_label(&labels, image, w, h, r, c) {
+                        changes.push((i, l));
                     }
                     continue;
                 }

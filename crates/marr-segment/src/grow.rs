@@ -53,12 +53,16 @@
 //! `tau_from_seeds`, `tau = max(tau_m, 1.96 sigma)` where `sigma` is the median over flat
 //! seeds of `1.4826 MAD` of the residuals (the median over seeds discounts a gently
 //! curved patch classified flat). A fixed `tau` below the noise fragments every surface.
-//! Without a flat seed, `1.96 sigma` of [`crate::seeds::estimate_range_noise`] (second
-//! differences along the rays; 0.50-0.51 mm on 0.5 mm ABW-like scans) stands in (on
-//! 0.43 mm pixels a stepped shaft had no flat seed, `tau` stayed 0.6 mm and its cylinders
-//! broke up: 4 of 7 regions correct, 6 with it). Used alongside the seeds it raised one
-//! ABW-like evaluation image's `tau` past a crease (78 -> 77 of 86). More measurements
-//! raise `tau` where the seeds cannot see the noise: [`tau::patch_noise`] (planar 9 x 9 patches, `sigma = k t^2`, `tau` at the 90th
+//! The flat seeds under-estimate strong noise (they are the pixels whose noise happens to
+//! look flat: 1.09 mm for `tau` on a block scanned at 1 mm noise, which left 29 % of its
+//! top face unlabelled), and a scan may have no flat seed at all (on 0.43 mm pixels a
+//! stepped shaft had none, `tau` stayed 0.6 mm and its cylinders broke up: 4 of 7 regions
+//! correct, 6 with the fix), so `1.96 sigma` of [`crate::seeds::estimate_range_noise`]
+//! (second differences along the rays, unbiased for white noise; 0.50-0.51 mm on 0.5 mm
+//! ABW-like scans) is a lower bound too. Measured with these defaults on the evaluation
+//! images (`tests/evaluation_cad.rs`, `EVAL_DEFAULT=1`): ABW-like 77/86 (tau = 2 sigma
+//! given: 78), 90/101 at 160 px (92). More measurements raise `tau` where the seeds
+//! cannot see the noise: [`tau::patch_noise`] (planar 9 x 9 patches, `sigma = k t^2`, `tau` at the 90th
 //! percentile range) and, for quantised depth (OpenNI / Kinect millimetre or disparity
 //! steps, stereo), [`tau::depth_quantisation`] (1.5 far-range steps). At Kinect noise no
 //! pixel is flat at the default HK thresholds; with only the seeds `tau` stayed 0.6 mm and
@@ -117,8 +121,8 @@ pub struct SegmentParams {
     pub max_gap_px: usize,
     /// Raise `tau_m` to the noise measured on the image (module docs, "tau from the flat
     /// seeds"): `tau = max(tau_m, 1.96 * median over flat seeds of 1.4826 MAD of their plane
-    /// residuals (without flat seeds: 1.96 sigma of the second-difference noise), the
-    /// planar-patch estimate, 1.5 depth-quantisation steps)`. `tau_m` stays a
+    /// residuals, 1.96 sigma of the second-difference noise, the planar-patch estimate,
+    /// 1.5 depth-quantisation steps)`. `tau_m` stays a
     /// lower bound, so a known sensor tau is never lowered.
     #[serde(default = "default_tau_from_seeds")]
     pub tau_from_seeds: bool,
@@ -144,6 +148,44 @@ fn default_tau_from_seeds() -> bool {
 
 fn default_merge_strip_angle_rad() -> f64 {
     std::f64::consts::FRAC_PI_4
+}
+
+/// Depth steps of `5 sigma` are noise, not discontinuities: `params` with the relative
+/// depth-jump thresholds of pre-processing and seeding raised to at least `5 sigma / t`
+/// (`sigma` from [`crate::seeds::estimate_range_noise`] on the raw image, `t` the median
+/// range; the difference of two neighbours has `sqrt(2) sigma`, so `5 sigma` passes
+/// 99.96 % of noise pairs). At ~1 m and 0.5 mm noise this is 0.0025 and changes nothing;
+/// a block scanned at 0.15 m with 1 mm noise had a 0.75 mm seed gate (0.005 t), so noise
+/// split its faces (29 % of the top face unlabelled; now 1 region, 94.8 % labelled).
+/// On the Perceptron-like evaluation images (2 mm at ~1 m, so the seed gate rises from 5
+/// to 10 mm) the counts are sensitive to the factor: 3 / 4 / 5 / 6 sigma gave 51 / 48 /
+/// 54 / 48 of 90 regions at 120 px and 51 / 51 / 57 / 52 of 103 at 160 px (54 and 49
+/// before); ABW-like counts did not change.
+fn noise_aware_jumps(img: &RangeImage, params: &SegmentParams) -> SegmentParams {
+    let mut p = *params;
+    let Some(n) = crate::seeds::estimate_range_noise(img, params.preprocess.depth_jump_rel) else {
+        return p;
+    };
+    let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
+    let mut ts: Vec<f64> = img
+        .points
+        .iter()
+        .zip(&img.valid)
+        .filter(|(_, &v)| v)
+        .map(|(q, _)| if ortho { q.z.abs() } else { q.coords.norm() })
+        .filter(|t| t.is_finite() && *t > 0.0)
+        .collect();
+    if ts.is_empty() {
+        return p;
+    }
+    let k = ts.len() / 2;
+    let t_med = *ts.select_nth_unstable_by(k, f64::total_cmp).1;
+    let floor = 5.0 * n.sigma_m / t_med;
+    if floor.is_finite() {
+        p.preprocess.depth_jump_rel = p.preprocess.depth_jump_rel.max(floor);
+        p.seeds.depth_jump_rel = p.seeds.depth_jump_rel.max(floor);
+    }
+    p
 }
 
 /// The noise-derived `tau` (see [`SegmentParams::tau_from_seeds`]); `None` without a flat
@@ -194,10 +236,13 @@ impl Default for SegmentParams {
 }
 
 impl SegmentParams {
-    /// Parameters for a sensor whose `tau` is known (everything else default).
+    /// Parameters for a sensor whose `tau` is known (from a calibration image,
+    /// [`estimate_tau`], as seed 003 does): `tau_m` is used as given
+    /// (`tau_from_seeds = false`); everything else default.
     pub fn with_tau(tau_m: f64) -> Self {
         Self {
             tau_m,
+            tau_from_seeds: false,
             ..Default::default()
         }
     }
@@ -279,6 +324,10 @@ pub struct SegmentDiagnostics {
     /// [`tau::depth_quantisation`]).
     #[serde(default)]
     pub depth_step_far_m: f64,
+    /// The relative depth-jump threshold of pre-processing used (the parameter, or raised
+    /// to `6 sigma / t` for noisy close-range scans).
+    #[serde(default)]
+    pub depth_jump_rel_used: f64,
     /// Side of the blocks the seeds were found on (1 = full resolution;
     /// [`crate::seeds::find_seeds_at_noise_scale`]).
     #[serde(default)]
@@ -752,6 +801,10 @@ pub fn segment_range_image(
     let mut timings = StageTimings::default();
     let mut diag = SegmentDiagnostics::default();
     let (w, h) = (img.width, img.height);
+    crate::preprocess::check_image(img)?;
+    let owned = noise_aware_jumps(img, params);
+    let params = &owned;
+    diag.depth_jump_rel_used = params.preprocess.depth_jump_rel;
     let pre = preprocess(img, &params.preprocess)?;
     diag.valid_pixels = img.valid.iter().filter(|&&v| v).count();
     diag.spikes_removed = pre.spikes_removed;
@@ -801,7 +854,10 @@ pub fn segment_range_image(
         let quant = tau::depth_quantisation(&pre.cleaned, params.preprocess.depth_jump_rel);
         diag.depth_step_far_m = quant.map_or(0.0, |q| q.step_far_m);
         let measured = [
-            seeds_tau.or(noise.map(|n| 1.96 * n.sigma_m)),
+            match (seeds_tau, noise) {
+                (Some(a), Some(n)) => Some(a.max(1.96 * n.sigma_m)),
+                (a, n) => a.or(n.map(|n| 1.96 * n.sigma_m)),
+            },
             patch.map(|p| p.tau_far_m),
             quant.map(|q| tau::QUANTISED_TAU_STEPS * q.step_far_m),
         ]
@@ -867,7 +923,8 @@ pub fn segment_range_image(
             pix.sort_by(|a, b| b.len().cmp(&a.len()).then(a[0].cmp(&b[0])));
             seed_list = pix.into_iter().map(|p| (classes[p[0]], p)).collect();
         }
-        if round >= 2 && grown_this_round == 0 {
+        // The first any-class round always runs; later ones only while the previous grew.
+        if round >= 3 && grown_this_round == 0 {
             break;
         }
         grown_this_round = 0;

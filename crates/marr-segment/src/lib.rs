@@ -26,5 +26,8 @@ pub mod specialize;
 
 pub use error::SegmentError;
 pub use fit::SurfaceModel;
-pub use grow::{estimate_tau, segment_range_image, SegmentParams, Segmentation, TauEstimate};
+pub use grow::{
+    estimate_tau, segment_range_image, SegmentDiagnostics, SegmentParams, Segmentation,
+    StageTimings, TauEstimate,
+};
 pub use partition::{Partition, Region};

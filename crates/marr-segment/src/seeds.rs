@@ -61,7 +61,13 @@
 //! 70`, `X_uv = sum u v X / 100`); the second derivatives equal those of a bicubic fit on
 //! the same grid (the cubic terms are odd and orthogonal to them). Windows with an invalid
 //! pixel or a depth step (`|dz| > 0.02 z` per pixel of Chebyshev distance, as in
-//! `marr_features`) are undefined. It replaces the per-pixel PCA frame + 10 x 10 bicubic
+//! `marr_features`) are undefined; a window with up to 40 % of its pixels missing (grazing
+//! dropouts, a silhouette through its edge) gets the same quadratic by least squares on
+//! its valid pixels (`window_lsq`). Measured on the issue-4 evaluation (3 views, 120 px,
+//! T = 0.8): ABW-like 78 -> 82 of 86 regions correct, Perceptron-like 54 -> 50 of 90; at
+//! 160 px 92 -> 92 and 52 -> 56; a cone seen along its axis (30-40 % dropouts, no complete
+//! window) went from no labelled pixel to one cone region. Restricting it to windows
+//! whose rows and columns all keep most pixels (no silhouette) gave 78 and 54 at 120 px. It replaces the per-pixel PCA frame + 10 x 10 bicubic
 //! least squares of [`SeedCurvature::Bicubic5x5`] (`marr_features::curvature`), which took
 //! 0.56 s of the 2.17 s bench (16 % of all cycles in `perf`); the separable path takes
 //! ~0.02 s. Accuracy: every test in `tests/segment.rs` and `tests/kinect.rs` (region
@@ -438,6 +444,25 @@ pub fn estimate_range_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<Ran
             p.coords.norm()
         }
     };
+    // The jump gate never cuts into the noise itself: at least 8 robust sigmas of the
+    // first differences (a relative gate alone truncates the noise of close, noisy scans:
+    // 1 mm noise at 0.15 m range against a 1.5 mm gate measured 0.56 mm).
+    let mut d1: Vec<f64> = (0..h)
+        .into_par_iter()
+        .flat_map_iter(|r| {
+            (0..w.saturating_sub(1)).filter_map(move |c| {
+                let i = r * w + c;
+                (img.valid[i] && img.valid[i + 1]).then(|| (t_of(i + 1) - t_of(i)).abs())
+            })
+        })
+        .filter(|d| d.is_finite())
+        .collect();
+    let gate_abs = if d1.len() >= 100 {
+        let k = d1.len() / 2;
+        8.0 * 1.4826 * *d1.select_nth_unstable_by(k, f64::total_cmp).1
+    } else {
+        0.0
+    };
     let per_row: Vec<(Vec<f64>, Vec<f64>)> = (0..h)
         .into_par_iter()
         .map(|r| {
@@ -449,7 +474,7 @@ pub fn estimate_range_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<Ran
                     continue;
                 }
                 let ti = t_of(i);
-                let jump = depth_jump_rel * ti.abs();
+                let jump = (depth_jump_rel * ti.abs()).max(gate_abs);
                 let mut tri = |a: usize, b: usize| {
                     if img.valid[a] && img.valid[b] {
                         let (ta, tb) = (t_of(a), t_of(b));
@@ -504,6 +529,52 @@ pub fn grid_quadric_hk(img: &RangeImage) -> (Vec<f64>, Vec<f64>) {
     grid_quadric_hk_window(img, 2)
 }
 
+/// `(X_u, X_v, X_uu, X_vv, X_uv)` of one window (metres per pixel and per pixel^2).
+type WindowDerivatives = (
+    Vector3<f64>,
+    Vector3<f64>,
+    Vector3<f64>,
+    Vector3<f64>,
+    Vector3<f64>,
+);
+
+/// Derivatives `(X_u, X_v, X_uu, X_vv, X_uv)` of the least-squares quadratic
+/// `X(u, v) = X0 + a u + b v + c u^2 + d uv + e v^2` (each coordinate) through the valid
+/// pixels of the window, for windows with missing pixels (grazing dropouts leave 30-40 %
+/// of a steep surface's pixels empty in a random pattern, so no complete window exists and
+/// the separable kernels would leave the whole surface without curvature: a cone seen
+/// along its axis at ABW-like noise got no seed and not one labelled pixel). The basis is
+/// not orthogonal on an incomplete grid, so the 6 x 6 normal equations are solved
+/// (Cholesky); `None` when they are singular.
+fn window_lsq(img: &RangeImage, row: usize, col: usize, half: usize) -> Option<WindowDerivatives> {
+    let w = img.width;
+    let c = img.points[row * w + col];
+    let mut ata = nalgebra::Matrix6::<f64>::zeros();
+    let mut atb = nalgebra::Matrix6x3::<f64>::zeros();
+    for r in row - half..=row + half {
+        for cc in col - half..=col + half {
+            let j = r * w + cc;
+            if !img.valid[j] {
+                continue;
+            }
+            let (u, v) = (cc as f64 - col as f64, r as f64 - row as f64);
+            let phi = nalgebra::Vector6::new(1.0, u, v, u * u, u * v, v * v);
+            ata += phi * phi.transpose();
+            let d = img.points[j] - c;
+            atb += phi * d.transpose();
+        }
+    }
+    let sol = ata.cholesky()?.solve(&atb);
+    let row_of = |k: usize| Vector3::new(sol[(k, 0)], sol[(k, 1)], sol[(k, 2)]);
+    Some((
+        row_of(1),
+        row_of(2),
+        row_of(3) * 2.0,
+        row_of(5) * 2.0,
+        row_of(4),
+    ))
+}
+
 /// As [`grid_quadric_hk`] over a `(2 half + 1)^2` window (`half >= 1`; 2 = 5 x 5): the
 /// separable kernels of the orthogonal basis `1, u, v, u^2 - m, uv, v^2 - m` with
 /// `m = half (half + 1) / 3` the mean of `u^2` over the window.
@@ -532,12 +603,14 @@ pub fn grid_quadric_hk_window(img: &RangeImage, half: usize) -> (Vec<f64>, Vec<f
             let mut s0 = [Vector3::zeros(); 2 * MAX_HALF + 1];
             let mut s1 = [Vector3::zeros(); 2 * MAX_HALF + 1];
             let mut s2 = [Vector3::zeros(); 2 * MAX_HALF + 1];
+            let mut missing = 0usize;
             for (k, r) in (row - half..=row + half).enumerate() {
                 let dv = r.abs_diff(row);
                 for (m, cc) in (col - half..=col + half).enumerate() {
                     let j = r * w + cc;
                     if !img.valid[j] {
-                        return nan;
+                        missing += 1;
+                        continue;
                     }
                     let p = img.points[j];
                     let dist = dv.max(cc.abs_diff(col)) as f64;
@@ -551,26 +624,36 @@ pub fn grid_quadric_hk_window(img: &RangeImage, half: usize) -> (Vec<f64>, Vec<f
                     s2[k] += d * (u * u - m2);
                 }
             }
-            let mut xu = Vector3::zeros();
-            let mut xv = Vector3::zeros();
-            let mut xuu = Vector3::zeros();
-            let mut xvv = Vector3::zeros();
-            let mut xuv = Vector3::zeros();
-            for k in 0..n {
-                let v = k as f64 - hf;
-                xu += s1[k];
-                xuu += s2[k];
-                xv += s0[k] * v;
-                xvv += s0[k] * (v * v - m2);
-                xuv += s1[k] * v;
-            }
-            let nf = n as f64;
-            let (xu, xv) = (xu / (nf * su2), xv / (nf * su2));
-            let (xuu, xvv, xuv) = (
-                xuu * (2.0 / (nf * sq)),
-                xvv * (2.0 / (nf * sq)),
-                xuv / (su2 * su2),
-            );
+            let (xu, xv, xuu, xvv, xuv) = if missing == 0 {
+                let mut xu = Vector3::zeros();
+                let mut xv = Vector3::zeros();
+                let mut xuu = Vector3::zeros();
+                let mut xvv = Vector3::zeros();
+                let mut xuv = Vector3::zeros();
+                for k in 0..n {
+                    let v = k as f64 - hf;
+                    xu += s1[k];
+                    xuu += s2[k];
+                    xv += s0[k] * v;
+                    xvv += s0[k] * (v * v - m2);
+                    xuv += s1[k] * v;
+                }
+                let nf = n as f64;
+                (
+                    xu / (nf * su2),
+                    xv / (nf * su2),
+                    xuu * (2.0 / (nf * sq)),
+                    xvv * (2.0 / (nf * sq)),
+                    xuv / (su2 * su2),
+                )
+            } else if 5 * missing <= 2 * n * n {
+                match window_lsq(img, row, col, half) {
+                    Some(d) => d,
+                    None => return nan,
+                }
+            } else {
+                return nan;
+            };
             let Some(mut n) = xu.cross(&xv).try_normalize(1e-300) else {
                 return nan;
             };

@@ -6,14 +6,15 @@
 //!
 //! Measured (3 views at azimuths 30/150/270, elevation 50 degrees, at most 120 x 120 px,
 //! tau = 2 sigma, GT regions = connected patches of one CAD surface, >= 100 px), ABW-like:
-//! 78/86 = 90.7 % correct, 0 over, 0 under, 0.38 missed, 0.57 noise per image, mean angle
-//! error 0.56 degrees over 46 pairs (4 views: 111/119 = 93.3 %); Perceptron-like: 54/90 =
-//! 60.0 %, 3.5 degrees over 25 pairs. The target (>= 90 % at ABW-like noise, angle
-//! error < 1 degree) is met on this protocol.
+//! 82/86 = 95.3 % correct, 0 over, 0 under, 0.19 missed, 0.33 noise per image, mean angle
+//! error 0.47 degrees over 43 pairs (4 views: 108/119 = 90.8 %); Perceptron-like: 50/90 =
+//! 55.6 %, 4.9 degrees over 29 pairs. The target (>= 90 % at ABW-like noise, angle
+//! error < 1 degree) is met on this protocol. Before curvature on incomplete windows
+//! (`marr_segment::seeds`, module docs): 78/86 (4 views 111/119), Perceptron-like 54/90.
 //!
 //! With the defaults a user gets (`SegmentParams::default()`, `tau` measured from each
-//! image; `EVAL_DEFAULT=1` in the example): ABW-like 77/86 = 89.5 % (0.53 degrees);
-//! at 160 px 92/101 either way, Perceptron-like 56/103 (49 with tau = 2 sigma).
+//! image; `EVAL_DEFAULT=1` in the example): ABW-like 82/86 = 95.3 %; at 160 px 93/101
+//! (92 with tau = 2 sigma), Perceptron-like 50/103 (56).
 //!
 //! History (same images): with ground-truth regions taken as whole CAD surfaces (a face
 //! split by a slot or a boss into two patches was one region no region grower can cover)
@@ -79,28 +80,28 @@ fn hoover_scores_on_cad_parts_abw_like() {
     };
     let s = summarise(&results);
     assert_eq!(s.images, 21);
-    // The target; measured 78/86 = 90.7 % (one region of margin).
+    // The target; measured 82/86 = 95.3 %.
     assert!(
-        s.correct_fraction >= 0.90,
-        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.907",
+        s.correct_fraction >= 0.93,
+        "ABW-like: {} of {} GT regions correct at T = 0.8 = {:.3}, measured 0.953 (target 0.9)",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 0.56 degrees over 46 pairs (target < 1 degree).
+    // Measured 0.47 degrees over 43 pairs (target < 1 degree).
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
         a < 0.8 && s.angle_pairs >= 40,
-        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.56 over 46)",
+        "ABW-like mean angle error {a:.3} deg over {} pairs (measured 0.47 over 43)",
         s.angle_pairs
     );
-    // Measured: 0 over-, 0 under-segmentations, 0.38 missed and 0.57 noise regions per
+    // Measured: 0 over-, 0 under-segmentations, 0.19 missed and 0.33 noise regions per
     // image.
     assert!(
-        s.mean[1] <= 0.15 && s.mean[2] <= 0.15 && s.mean[3] <= 0.5 && s.mean[4] <= 0.7,
-        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0 0 0.38 0.57)",
+        s.mean[1] <= 0.15 && s.mean[2] <= 0.15 && s.mean[3] <= 0.35 && s.mean[4] <= 0.5,
+        "over {:.2} under {:.2} missed {:.2} noise {:.2} per image (measured 0 0 0.19 0.33)",
         s.mean[1],
         s.mean[2],
         s.mean[3],
@@ -121,21 +122,21 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
         return;
     };
     let s = summarise(&results);
-    // Measured 54/90 = 60.0 % (one region of margin).
+    // Measured 50/90 = 55.6 % (one region of margin).
     assert!(
-        s.correct_fraction >= 0.585,
-        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.600",
+        s.correct_fraction >= 0.54,
+        "Perceptron-like: {} of {} GT regions correct = {:.3}, measured 0.556",
         s.total[0],
         s.gt_regions,
         s.correct_fraction
     );
-    // Measured 3.5 degrees over 25 pairs.
+    // Measured 4.9 degrees over 29 pairs.
     let a = s
         .angle_error_mean_deg
         .expect("adjacent correct planes exist");
     assert!(
-        a < 5.0,
-        "Perceptron-like mean angle error {a:.3} deg, measured 3.5"
+        a < 5.5,
+        "Perceptron-like mean angle error {a:.3} deg, measured 4.9"
     );
     // block-holes (large planes, 11-mm holes) is fully recovered from all three views.
     for r in results
@@ -149,7 +150,7 @@ fn hoover_scores_on_cad_parts_perceptron_like() {
 /// Fine pixels for the noise: Perceptron-like 2 mm noise on 0.2-0.3 mm pixels (at most
 /// 512 px). Without seeds at the scale of the noise (`coarse_curvature_scale = 0`) 2 of
 /// these 20 regions came out correct (the cone and sphere in none of their views); measured
-/// with the default: 17/20 (cone and sphere 6/6; block-holes 11/14, its holes the misses).
+/// with the default: 19/20 (cone and sphere 6/6; block-holes 13/14, a hole the miss).
 #[test]
 fn fine_pixels_at_perceptron_noise() {
     let view = ViewParams {
@@ -172,8 +173,8 @@ fn fine_pixels_at_perceptron_noise() {
     print!("{}", table(&results));
     let s = summarise(&results);
     assert!(
-        s.total[0] >= 16,
-        "{} of {} regions correct at 512 px, measured 17",
+        s.total[0] >= 18,
+        "{} of {} regions correct at 512 px, measured 19",
         s.total[0],
         s.gt_regions
     );

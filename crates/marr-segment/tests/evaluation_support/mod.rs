@@ -397,6 +397,9 @@ pub fn evaluate_view(
     let img = &scan.image;
     let sigma = noise.model(0).gaussian_sigma_m;
     let mut params = SegmentParams::with_tau(2.0 * sigma);
+    if std::env::var("EVAL_FIXED_TAU").is_ok() {
+        params.tau_from_seeds = false;
+    }
     // EVAL_DEFAULT=1: the defaults a user gets (tau measured from the image).
     if std::env::var("EVAL_DEFAULT").is_ok() {
         params = SegmentParams::default();

@@ -149,6 +149,8 @@ pub struct SegmentReport {
     /// The distance threshold tau the segmentation used (metres): the given one, or the
     /// noise measured on the flat seeds when that is larger (`tau_from_seeds`).
     pub tau_used_m: f64,
+    /// What the segmentation measured and did (noise, thresholds used, seed counts, merges).
+    pub diagnostics: marr_segment::SegmentDiagnostics,
     /// Timings.
     pub timings: SegmentTimings,
     /// Surfaces with residuals.
@@ -1103,6 +1105,7 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         valid_pixels: image.valid.iter().filter(|v| **v).count(),
         labelled_pixels: seg.partition.labelled_count(),
         tau_used_m: seg.diagnostics.tau_used_m,
+        diagnostics: seg.diagnostics,
         timings,
         surfaces: brep
             .surfaces
@@ -1289,7 +1292,52 @@ mod tests {
 
     /// Area of a region on its surface (mm^2): every pixel's footprint on the tangent plane
     /// at its point (the neighbouring rays cut with that plane).
+    /// The region's area on its surface (mm^2): the footprints of its valid pixels plus,
+    /// at their mean footprint, the dropouts the B-rep fills into it (a run of at most 3
+    /// invalid pixels along a row or column with the region on both sides), since the face
+    /// covers those too.
     fn region_area_mm2(image: &RangeImage, pixels: &[u32], surface: &Specialised) -> f64 {
+        let (w, h) = (image.width, image.height);
+        let mut inside = vec![false; w * h];
+        for &i in pixels {
+            inside[i as usize] = true;
+        }
+        let valid_area = valid_footprints_mm2(image, pixels, surface);
+        let nvalid = pixels
+            .iter()
+            .filter(|&&i| image.valid.get(i as usize) == Some(&true))
+            .count();
+        let side = |r: usize, c: usize, dr: isize, dc: isize| -> bool {
+            let (mut rr, mut cc) = (r as isize, c as isize);
+            for _ in 0..3 {
+                rr += dr;
+                cc += dc;
+                if rr < 0 || cc < 0 || rr as usize >= h || cc as usize >= w {
+                    return false;
+                }
+                let j = rr as usize * w + cc as usize;
+                if inside[j] {
+                    return true;
+                }
+                if image.valid[j] {
+                    return false;
+                }
+            }
+            false
+        };
+        let filled = (0..w * h)
+            .filter(|&i| {
+                let (r, c) = (i / w, i % w);
+                !image.valid[i]
+                    && !inside[i]
+                    && ((side(r, c, 0, 1) && side(r, c, 0, -1))
+                        || (side(r, c, 1, 0) && side(r, c, -1, 0)))
+            })
+            .count();
+        valid_area * (1.0 + filled as f64 / nvalid.max(1) as f64)
+    }
+
+    fn valid_footprints_mm2(image: &RangeImage, pixels: &[u32], surface: &Specialised) -> f64 {
         let ray = |u: f64, v: f64| -> Option<(Point3<f64>, Vector3<f64>)> {
             let a = image.sensor.unproject(u, v, 1.0)?;
             let b = image.sensor.unproject(u, v, 2.0)?;
