@@ -248,6 +248,12 @@ pub enum Command {
         /// Ground-truth regions smaller than this many pixels are left out.
         #[arg(long, default_value_t = 1)]
         min_region_px: usize,
+        /// Take every ground-truth label as one region even when it is split into
+        /// several patches (default: each connected patch of a label is a region, as in
+        /// Hoover et al.; runs of up to 3 unlabelled pixels do not split a patch, and
+        /// specks under 10 pixels of a label with a larger patch are left out).
+        #[arg(long)]
+        gt_as_labels: bool,
         /// Sweep T from 0.51 to 0.95 and plot the five curves into this PNG.
         #[arg(long)]
         sweep: Option<PathBuf>,

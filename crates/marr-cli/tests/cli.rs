@@ -853,3 +853,70 @@ fn merge_refuses_existing_pose_files_before_merging() {
         "keep"
     );
 }
+
+/// The new user's path through issue 4 with default parameters: an orthographic scan from
+/// a chosen `--pose` is framed on the part (the grid was anchored at the optical axis, so
+/// the part sat in a corner with 15 % of the image valid), `segment` measures `tau` from
+/// the image (about 1 mm at 0.5 mm noise), and `eval-seg` scores connected patches by
+/// default (`--gt-as-labels` keeps labels whole). Measured on this view: l-bracket 7 of 9
+/// regions correct; block-holes 5 of 5; tau 0.99 mm.
+#[test]
+fn ortho_pose_scan_default_segment_and_eval_seg() {
+    let dir = temp_dir("cli-ortho-eval");
+    let pcd = dir.join("bh.pcd");
+    let summary = json(&[
+        "scan",
+        "block-holes",
+        "--sensor",
+        "ortho",
+        "--noise",
+        "abw",
+        "--pose",
+        "30,50,1",
+        "--size",
+        "256x256",
+        "--out",
+        s(&pcd),
+        "--json",
+    ]);
+    let valid = summary["valid"].as_u64().unwrap();
+    assert!(
+        valid > 256 * 256 / 4,
+        "the part fills the image: {valid} valid pixels (measured 32,464)"
+    );
+    let out = dir.join("seg");
+    let rep = json(&["segment", s(&pcd), "--out", s(&out), "--json"]);
+    let tau = rep["tau_used_m"].as_f64().unwrap();
+    assert!(
+        (0.8e-3..1.3e-3).contains(&tau),
+        "tau measured from 0.5 mm noise: {tau} m (measured 0.99 mm)"
+    );
+    let gt = dir.join("bh_labels.png");
+    let v = json(&[
+        "eval-seg",
+        "--gt",
+        s(&gt),
+        "--seg",
+        s(&out.join("labels.png")),
+        "--range",
+        s(&pcd),
+        "--json",
+    ]);
+    let sc = &v["scores"];
+    assert_eq!(sc["gt_regions"].as_u64(), Some(5), "{sc}");
+    assert_eq!(sc["correct"].as_u64(), Some(5), "all five faces: {sc}");
+    let w = json(&[
+        "eval-seg",
+        "--gt",
+        s(&gt),
+        "--seg",
+        s(&out.join("labels.png")),
+        "--gt-as-labels",
+        "--json",
+    ]);
+    assert!(
+        w["scores"]["gt_regions"].as_u64().unwrap() <= 5,
+        "labels kept whole: {}",
+        w["scores"]
+    );
+}

@@ -468,6 +468,16 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
     let out = scan_mesh(&loaded.mesh, &req)?;
     stage.finish();
     write_scan(&out, &a.out, &labels, a.force)?;
+    if out.summary.valid == 0 {
+        eprintln!(
+            "warning: no pixel of {} sees the model (check --pose and --unit: the model's \
+             bounding box is {:.4} x {:.4} x {:.4} m)",
+            a.out.display(),
+            bounds.extent().x,
+            bounds.extent().y,
+            bounds.extent().z
+        );
+    }
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&out.summary)?);
     } else {

@@ -379,12 +379,14 @@ pub fn eval_seg(
     tolerance: f64,
     range: Option<&Path>,
     min_region_px: usize,
+    gt_as_labels: bool,
     sweep: Option<&Path>,
     force: bool,
     json: bool,
 ) -> Result<()> {
     use marr::pipelines::eval_seg::{
-        evaluate_label_images, format_report, write_sweep_plot, EvalSegRequest, SweepMode,
+        evaluate_label_images, format_report, write_sweep_plot, EvalSegRequest, GtRegions,
+        SweepMode,
     };
     if let Some(p) = sweep {
         check_output(p, force)?;
@@ -396,6 +398,11 @@ pub fn eval_seg(
             SweepMode::Sweep
         } else {
             SweepMode::Off
+        },
+        gt_regions: if gt_as_labels {
+            GtRegions::Labels
+        } else {
+            GtRegions::default()
         },
         ..Default::default()
     };
