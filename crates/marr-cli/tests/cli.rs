@@ -854,6 +854,72 @@ fn merge_refuses_existing_pose_files_before_merging() {
     );
 }
 
+/// `marr register` point-to-point and point-to-triangle (onto a range-image target,
+/// triangulated over its grid) from 5 deg / 5.8 mm off bun.conf (bun090 -> bun045). QA found
+/// point-to-point "converged" 4.65 deg off with a rising error, and point-to-triangle refused
+/// the range image with a garbled message. Measured: point-to-point 0.10 deg / 0.10 mm in 30
+/// iterations, point-to-triangle 0.09 deg / 0.09 mm in 7.
+#[test]
+fn register_point_to_point_and_point_to_triangle_on_bunny_scans_from_5_degrees() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("cli-register-p2p");
+    let (a, b) = (d.join("bun090.ply"), d.join("bun045.ply"));
+    // bun.conf's world_from_bun045^-1 * world_from_bun090, and that pose turned 5.0 degrees
+    // about a random axis through the bunny and shifted by 5.8 mm.
+    let truth = [
+        [0.560569115, 0.005194130, 0.828091352, 0.036897162],
+        [0.006916391, 0.999916085, -0.010953875, -0.000290267],
+        [-0.828078759, 0.011867808, 0.560486150, 0.038273455],
+    ];
+    let init = dir.join("init.json");
+    std::fs::write(
+        &init,
+        "[[0.495740369, -0.023020808, 0.868165611, 0.034297573], \
+          [0.049853135, 0.998754590, -0.001983578, 0.003742997], \
+          [-0.867038725, 0.044264117, 0.496270628, 0.035011926], [0, 0, 0, 1]]",
+    )
+    .unwrap();
+    // Rotation angle (degrees) and translation distance (mm) of a result from `truth`.
+    let off = |v: &serde_json::Value| {
+        let m = &v["target_from_source"];
+        let g = |i: usize, j: usize| m[i][j].as_f64().unwrap();
+        // trace(R_truth^T R) = 1 + 2 cos(angle).
+        let tr: f64 = (0..3)
+            .flat_map(|i| (0..3).map(move |j| (i, j)))
+            .map(|(i, j)| truth[i][j] * g(i, j))
+            .sum();
+        let angle = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        let dist = (0..3)
+            .map(|i| (g(i, 3) - truth[i][3]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        (angle, dist * 1e3)
+    };
+    for (method, max_deg, max_mm) in [
+        ("point-to-point", 0.25, 0.4),
+        ("point-to-triangle", 0.25, 0.4),
+    ] {
+        let v = json(&[
+            "register",
+            s(&a),
+            s(&b),
+            "--method",
+            method,
+            "--init",
+            s(&init),
+            "--json",
+        ]);
+        let (deg, mm) = off(&v);
+        assert_eq!(v["stop_reason"], "converged", "{method}: {v}");
+        assert!(
+            deg < max_deg && mm < max_mm,
+            "{method}: {deg:.3} deg / {mm:.3} mm off bun.conf (want < {max_deg} deg / {max_mm} mm)"
+        );
+    }
+}
+
 /// The new user's path through issue 4 with default parameters: an orthographic scan from
 /// a chosen `--pose` is framed on the part (the grid was anchored at the optical axis, so
 /// the part sat in a corner with 15 % of the image valid), `segment` measures `tau` from

@@ -47,11 +47,11 @@ pub enum RegisterError {
         method: &'static str,
     },
     /// The method needs a different kind of target (e.g. point-to-triangle needs a mesh).
-    #[error("{method} needs a {need} target")]
+    #[error("{method} needs {need}")]
     WrongTarget {
         /// The method.
         method: &'static str,
-        /// The kind of target it needs.
+        /// The kind of target it needs, with its article (e.g. "a triangle mesh target").
         need: &'static str,
     },
     /// An error from the geometry layer (inconsistent attribute arrays, bad mesh indices).

@@ -1101,7 +1101,8 @@ pub fn register_icp(
         IcpMethod::PointToTriangle if !target.is_mesh() => {
             return Err(RegisterError::WrongTarget {
                 method: "point-to-triangle ICP",
-                need: "a triangle mesh target (a file with faces: PLY/OBJ/STL/OFF)",
+                need: "a triangle mesh target (a file with faces, or an organised range image \
+                       triangulated over its grid), not a point cloud",
             })
         }
         _ => {}

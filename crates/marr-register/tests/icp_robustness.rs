@@ -209,6 +209,14 @@ fn wrong_target_kinds_are_typed_errors() {
     };
     let e = register_icp(&c, &target, &Isometry3::identity(), &p).unwrap_err();
     assert!(matches!(e, RegisterError::WrongTarget { .. }), "{e}");
+    // QA found "needs a a triangle mesh target (...) target".
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("point-to-triangle ICP needs a triangle mesh target (")
+            && !msg.contains("a a ")
+            && msg.matches("target").count() == 1,
+        "{msg}"
+    );
 }
 
 #[test]

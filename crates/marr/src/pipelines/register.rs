@@ -3,7 +3,10 @@
 //! Stanford `.conf` lines.
 //!
 //! The source becomes a cloud (range images flatten to their valid pixels, meshes to their
-//! vertices). The target stays a mesh for point-to-triangle, otherwise becomes a cloud.
+//! vertices). The target stays a mesh for point-to-triangle, a range image (organised scan)
+//! is triangulated over its pixel grid for it ([`range_target_mesh`]: within
+//! [`RANGE_TARGET_TOLERANCE_M`] of every pixel, no triangle across a depth jump); otherwise
+//! the target becomes a cloud.
 //! Missing normals are estimated (20 nearest neighbours, PCA, facing the file's viewpoint:
 //! the same rule on both sides keeps their signs comparable for the normal test).
 //!
@@ -13,11 +16,12 @@
 
 use marr_features::normals::{estimate_normals, NormalParams};
 use marr_features::FeatureError;
-use marr_geom::{PointCloud, TriangleMesh};
+use marr_geom::{PointCloud, RangeImage, TriangleMesh};
 use marr_io::conf::{format_conf, read_conf, ConfView, StanfordConf};
 use marr_io::{Geometry, IoError};
 use marr_register::icp::{register_icp, IcpMethod, IcpParams, IcpResult, IcpTarget, StopReason};
 use marr_register::RegisterError;
+use marr_surface::triangulate::{triangulate_range_image, TriangulateParams};
 use nalgebra::{Isometry3, Matrix4};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -35,6 +39,9 @@ pub enum RegisterPipelineError {
     /// Normal estimation failed.
     #[error(transparent)]
     Features(#[from] FeatureError),
+    /// Triangulating a range-image target for point-to-triangle failed.
+    #[error("triangulating the range-image target for point-to-triangle ICP: {0}")]
+    Surface(#[from] marr_surface::SurfaceError),
     /// A pose file is malformed.
     #[error("pose file {path}: {reason}")]
     Pose {
@@ -163,12 +170,34 @@ pub fn pose_matrix(pose: &Isometry3<f64>) -> [[f64; 4]; 4] {
     std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
 }
 
+/// Largest distance (metres, 0.1 mm) of a range-image pixel from the mesh
+/// [`range_target_mesh`] builds for point-to-triangle ICP: well below the 0.25 mm / 0.5 mm
+/// accuracy ICP reaches on the bunny scans, and about a third of the full grid's triangles
+/// (bun000: 0.57 s).
+pub const RANGE_TARGET_TOLERANCE_M: f64 = 1e-4;
+
+/// The triangulation of a range image over its pixel grid that point-to-triangle ICP uses
+/// as its target (`marr_surface::triangulate::triangulate_range_image` at
+/// [`RANGE_TARGET_TOLERANCE_M`], default depth-jump rule: no triangle bridges a jump or a
+/// hole).
+///
+/// # Errors
+/// [`RegisterPipelineError::Surface`] when the valid pixels do not span a triangle.
+pub fn range_target_mesh(img: &RangeImage) -> Result<TriangleMesh, RegisterPipelineError> {
+    let params = TriangulateParams {
+        tolerance: RANGE_TARGET_TOLERANCE_M,
+        ..Default::default()
+    };
+    Ok(triangulate_range_image(img, &params)?.mesh)
+}
+
 /// Registers `source` onto `target` (see the module docs).
 ///
 /// # Errors
 /// [`RegisterPipelineError::Features`] when normals cannot be estimated,
 /// [`RegisterPipelineError::Register`] when ICP cannot start (bad parameters, no finite
-/// point, point-to-triangle without a mesh target). Non-convergence is in the summary's
+/// point, point-to-triangle onto a plain cloud), [`RegisterPipelineError::Surface`] when a
+/// range-image target cannot be triangulated. Non-convergence is in the summary's
 /// `stop_reason`, not an error.
 pub fn register_geometries(
     source: &Geometry,
@@ -179,6 +208,9 @@ pub fn register_geometries(
     let method = req.params.method;
     let target_index = match (method, target) {
         (IcpMethod::PointToTriangle, Geometry::Mesh(m)) => IcpTarget::from_mesh(m)?,
+        (IcpMethod::PointToTriangle, Geometry::Range(r)) => {
+            IcpTarget::from_mesh(&range_target_mesh(r)?)?
+        }
         (IcpMethod::PointToPoint, g) if req.params.normal_compatibility_rad.is_none() => {
             IcpTarget::from_cloud(&to_cloud(g))?
         }
