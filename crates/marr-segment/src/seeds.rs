@@ -33,7 +33,9 @@
 //! a [`block_average`] of `f x f` pixels and maps them back, and the growing stage's pixel
 //! normals use a window of stride `f`; growing, fitting and boundaries stay at full
 //! resolution. Measured (`examples/evaluate.rs`, 3 views of the 7 parts, correct regions
-//! at T = 0.8; limit 0 = off / 1000 / 2000 / 3000):
+//! at T = 0.8; limit 0 = off / 1000 / 2000 / 3000; before curvature on incomplete
+//! windows, which later moved 120 px ABW-like to 82/86 and left 1000 vs 2000 equal on
+//! ABW-like up to 256 px, 121 vs 138 of 261 at 512 px, Perceptron-like 51-59 vs 50-56):
 //!
 //! | image side, noise | off | 1000 | 2000 | 3000 |
 //! |---|---|---|---|---|
