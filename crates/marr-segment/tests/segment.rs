@@ -390,5 +390,24 @@ fn tau_from_a_known_plane_and_sphere() {
         "sphere tau {:.3e} (noise 0.5 mm along z, less along normals)",
         est.tau_m
     );
+    // The right shape leaves uncorrelated residuals; the wrong one a smooth misfit
+    // (measured: plane 0.00, sphere 0.00; the sphere fitted as a plane 0.99).
+    assert!(
+        est.neighbour_correlation.abs() < 0.2,
+        "sphere as sphere: neighbour correlation {}",
+        est.neighbour_correlation
+    );
+    let wrong = estimate_tau(&img, KnownShape::Plane).unwrap();
+    assert!(
+        wrong.neighbour_correlation > 0.9,
+        "sphere as plane: neighbour correlation {}",
+        wrong.neighbour_correlation
+    );
+    let flat = estimate_tau(&plane, KnownShape::Plane).unwrap();
+    assert!(
+        flat.neighbour_correlation.abs() < 0.2,
+        "plane as plane: {}",
+        flat.neighbour_correlation
+    );
     assert!(estimate_tau(&RangeImage::new(4, 4, ortho(4, 4, 1e-3)), KnownShape::Plane).is_err());
 }

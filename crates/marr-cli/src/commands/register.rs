@@ -209,6 +209,20 @@ pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs
         );
         outln!("use it as `marr segment --tau {:.6}`", t.tau_m);
     }
+    // Sensor noise is nearly uncorrelated between neighbouring pixels; a smooth misfit
+    // (wrong --shape, a curved target fitted as a plane) is not.
+    if t.neighbour_correlation > 0.5 {
+        eprintln!(
+            "warning: the residuals of neighbouring pixels are correlated ({:.2}; sensor \
+             noise gives about 0): the target is not a {} (or not one surface), so this tau \
+             measures the misfit, not the sensor; check --shape",
+            t.neighbour_correlation,
+            match shape {
+                KnownShape::Plane => "plane",
+                _ => "sphere",
+            }
+        );
+    }
     // Gaussian residuals put the 95th percentile of |r| at 1.96 sigma; far above that the
     // image holds more than the one surface.
     if t.tau_m > 4.0 * t.robust_sigma_m {

@@ -40,6 +40,14 @@ pub struct TauEstimate {
     pub robust_sigma_m: f64,
     /// Points used (all valid pixels).
     pub n_points: usize,
+    /// Correlation of the signed residuals of horizontally neighbouring pixels: about 0
+    /// for sensor noise, near 1 when the residuals are a smooth misfit (the target is not
+    /// the given shape, or not one surface), in which case `tau_m` measures the misfit.
+    /// Measured on ABW-like scans (`marr scan`, 0.5 mm): a block's top as a plane -0.003, a
+    /// sphere as a sphere 0.001; the sphere as a plane 0.99, the block as a sphere 0.9998,
+    /// a cone as a sphere 0.996.
+    #[serde(default)]
+    pub neighbour_correlation: f64,
 }
 
 fn weights(r: &[f64]) -> Vec<f64> {
@@ -101,13 +109,10 @@ fn fit_sphere(pts: &[Point3<f64>], w: Option<&[f64]>) -> Result<(Point3<f64>, f6
 /// ```
 pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, SegmentError> {
     crate::preprocess::check_image(img)?;
-    let pts: Vec<Point3<f64>> = img
-        .points
-        .iter()
-        .zip(&img.valid)
-        .filter(|(p, &v)| v && p.coords.iter().all(|c| c.is_finite()))
-        .map(|(p, _)| *p)
+    let idx: Vec<usize> = (0..img.len())
+        .filter(|&i| img.valid[i] && img.points[i].coords.iter().all(|c| c.is_finite()))
         .collect();
+    let pts: Vec<Point3<f64>> = idx.iter().map(|&i| img.points[i]).collect();
     if pts.is_empty() {
         return Err(SegmentError::NoValidPixels(
             "tau estimation needs an image of the target".into(),
@@ -120,7 +125,7 @@ pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, 
                 let r: Vec<f64> = pts.iter().map(|p| m.value(p)).collect();
                 m = fit_plane_weighted(&pts, Some(&weights(&r)))?;
             }
-            let r: Vec<f64> = pts.iter().map(|p| m.value(p).abs()).collect();
+            let r: Vec<f64> = pts.iter().map(|p| m.value(p)).collect();
             (m, None, r)
         }
         KnownShape::Sphere => {
@@ -136,10 +141,12 @@ pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, 
                 let res: Vec<f64> = pts.iter().map(|p| (p - c).norm() - r).collect();
                 (c, r) = fit_sphere(&pts, Some(&weights(&res)))?;
             }
-            let res: Vec<f64> = pts.iter().map(|p| ((p - c).norm() - r).abs()).collect();
+            let res: Vec<f64> = pts.iter().map(|p| (p - c).norm() - r).collect();
             (SurfaceModel::sphere(&c, r), Some(r), res)
         }
     };
+    let neighbour_correlation = neighbour_correlation(img.width, img.len(), &idx, &res);
+    let res: Vec<f64> = res.iter().map(|v| v.abs()).collect();
     let med = median(&res);
     Ok(TauEstimate {
         tau_m: quantile(&res, 0.95),
@@ -149,7 +156,36 @@ pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, 
         median_abs_m: med,
         robust_sigma_m: 1.4826 * med,
         n_points: pts.len(),
+        neighbour_correlation,
     })
+}
+
+/// Correlation of `res` (signed, at pixels `idx` of an image `w` wide with `n` pixels)
+/// over horizontal neighbour pairs; 0 with fewer than 10 pairs.
+fn neighbour_correlation(w: usize, n: usize, idx: &[usize], res: &[f64]) -> f64 {
+    let mut at = vec![f64::NAN; n];
+    for (&i, &r) in idx.iter().zip(res) {
+        at[i] = r;
+    }
+    let mean = res.iter().sum::<f64>() / res.len().max(1) as f64;
+    let (mut sab, mut saa, mut sbb, mut pairs) = (0.0, 0.0, 0.0, 0usize);
+    for &i in idx {
+        if (i + 1) % w == 0 || i + 1 >= n {
+            continue;
+        }
+        let (a, b) = (at[i], at[i + 1]);
+        if a.is_finite() && b.is_finite() {
+            let (a, b) = (a - mean, b - mean);
+            sab += a * b;
+            saa += a * a;
+            sbb += b * b;
+            pairs += 1;
+        }
+    }
+    if pairs < 10 || !(saa > 0.0 && sbb > 0.0) {
+        return 0.0;
+    }
+    sab / (saa * sbb).sqrt()
 }
 
 /// Range noise measured on the image itself from small planar patches, as a function of
