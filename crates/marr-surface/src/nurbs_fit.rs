@@ -104,12 +104,15 @@ pub struct NurbsFitParams {
     pub trim: bool,
     /// Douglas-Peucker tolerance of the trimming loops, in grid cells (pixels).
     pub trim_simplify_cells: f64,
+    /// Empty regions of fewer grid cells (pixels) than this, enclosed by the valid region,
+    /// are not holes of the trim (sensor dropout specks); larger ones are.
+    pub trim_min_hole_cells: usize,
 }
 
 impl Default for NurbsFitParams {
     /// 1 mm tolerance, bicubic, spans from the HK map, 12 iterations, 2 parameter
     /// refinements, smoothing 1e-6, up to 64 controls per direction, spans of at least 2
-    /// samples, trimmed with 0.5-pixel loops.
+    /// samples, trimmed with 0.5-pixel loops, holes of fewer than 20 pixels filled.
     fn default() -> Self {
         Self {
             tolerance_m: 1e-3,
@@ -123,6 +126,7 @@ impl Default for NurbsFitParams {
             min_samples_per_span: 2.0,
             trim: true,
             trim_simplify_cells: 0.5,
+            trim_min_hole_cells: 20,
         }
     }
 }
@@ -182,12 +186,9 @@ struct Prepared {
     uv: Vec<[f64; 2]>,
     /// Grid for the HK estimate (points, validity, dims): a range image.
     hk_image: RangeImage,
-    /// Occupancy over the grid, bbox-sized, `(width, height)`.
-    occ: Vec<bool>,
+    /// Size `(width, height)` of the occupancy grid the trim is traced on.
     occ_w: usize,
     occ_h: usize,
-    /// Occupancy cell of each sample.
-    cell_of: Vec<usize>,
     /// Grid `(x, y)` to `(u, v)`: `u = (x - ox) * sx`.
     to_uv: [f64; 4],
     /// Sample spacing in parameter units `[u, v]`.
@@ -280,21 +281,13 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
     let mut points = Vec::with_capacity(count);
     let mut source_index = Vec::with_capacity(count);
     let mut uv = Vec::with_capacity(count);
-    let mut cell_of = Vec::with_capacity(count);
     for (i, _) in use_px.iter().enumerate().filter(|(_, &u)| u) {
         let (r, c) = (i / w, i % w);
         points.push(image.points[i]);
         source_index.push(i);
         uv.push([(c - c0) as f64 * su, (r - r0) as f64 * sv]);
-        cell_of.push((r - r0) * (c1 - c0 + 1) + (c - c0));
     }
     let (ow, oh) = (c1 - c0 + 1, r1 - r0 + 1);
-    let mut occ = vec![false; ow * oh];
-    for r in r0..=r1 {
-        for c in c0..=c1 {
-            occ[(r - r0) * ow + (c - c0)] = use_px[r * w + c];
-        }
-    }
     let mut hk_image = image.clone();
     hk_image.valid = use_px;
     if !matches!(image.sensor, SensorModel::Pinhole(_)) {
@@ -309,10 +302,8 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
         source_index,
         uv,
         hk_image,
-        occ,
         occ_w: ow,
         occ_h: oh,
-        cell_of,
         to_uv: [0.0, su, 0.0, sv],
         spacing: [su, sv],
     })
@@ -424,7 +415,6 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
     let gh = ((lb / cell).floor() as usize + 1).max(2);
     let mut sum = vec![[0.0f64; 3]; gw * gh];
     let mut cnt = vec![0usize; gw * gh];
-    let mut cell_of = Vec::with_capacity(n);
     let uv: Vec<[f64; 2]> = local
         .iter()
         .map(|q| {
@@ -436,12 +426,9 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
                 sum[k][d] += q[d];
             }
             cnt[k] += 1;
-            cell_of.push(k);
             [u, v]
         })
         .collect();
-    let occ0: Vec<bool> = cnt.iter().map(|&c| c > 0).collect();
-    let occ = close3x3(&occ0, gw, gh);
     // Cell means, lifted far from the sensor plane so the relative depth-step test of the
     // curvature estimator does not reject them (curvature is translation invariant).
     let lift = 10.0 * (la + lb);
@@ -469,10 +456,8 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
         source_index,
         uv,
         hk_image,
-        occ,
         occ_w: gw,
         occ_h: gh,
-        cell_of,
         // Cell (x, y) has centre a0 + (x + 0.5) cell.
         to_uv: [0.5, cell / la, 0.5, cell / lb],
         spacing: [sample / la, sample / lb],
@@ -838,7 +823,6 @@ pub fn fit_nurbs(
     let mut kv = uniform_knots(pv, spans[1]);
     let points = prep.points;
     let mut uv = prep.uv;
-    let initial_uv = uv.clone();
     let mut surface = least_squares(pu, pv, &ku, &kv, &points, &uv, params.smoothing)?;
     let initial_controls = [surface.count_u(), surface.count_v()];
     let mut history = Vec::new();
@@ -922,41 +906,26 @@ pub fn fit_nurbs(
     }
     let (max_error_m, rms_error_m) = stats(&errors);
     let trim = if params.trim {
-        // Loops follow the samples' parameter drift (eq. 7): each vertex moves by the mean
-        // drift of the samples in the cells around it.
+        // The occupancy of the samples' final parameters (eq. 7 moves them, most near the
+        // boundary where the surface is steep), on the grid of the initial parameters: a
+        // loop around where the samples now are, simple by construction.
         let (ow, oh) = (prep.occ_w, prep.occ_h);
-        let mut drift = vec![[0.0f64; 3]; ow * oh];
-        for (k, &c) in prep.cell_of.iter().enumerate() {
-            if let Some(d) = drift.get_mut(c) {
-                d[0] += uv[k][0] - initial_uv[k][0];
-                d[1] += uv[k][1] - initial_uv[k][1];
-                d[2] += 1.0;
-            }
-        }
         let [ox, sx, oy, sy] = prep.to_uv;
-        trim::trim_from_occupancy(&prep.occ, ow, oh, params.trim_simplify_cells, |p| {
-            let mut acc = [0.0, 0.0, 0.0];
-            let (x0, y0) = ((p[0] - 1.0).ceil().max(0.0), (p[1] - 1.0).ceil().max(0.0));
-            let (x1, y1) = ((p[0] + 1.0).floor(), (p[1] + 1.0).floor());
-            let mut y = y0;
-            while y <= y1 && (y as usize) < oh {
-                let mut x = x0;
-                while x <= x1 && (x as usize) < ow {
-                    let d = drift[y as usize * ow + x as usize];
-                    for i in 0..3 {
-                        acc[i] += d[i];
-                    }
-                    x += 1.0;
-                }
-                y += 1.0;
-            }
-            let (du, dv) = if acc[2] > 0.0 {
-                (acc[0] / acc[2], acc[1] / acc[2])
-            } else {
-                (0.0, 0.0)
-            };
-            [(p[0] + ox) * sx + du, (p[1] + oy) * sy + dv]
-        })
+        let mut occ = vec![false; ow * oh];
+        for t in &uv {
+            let x = (t[0] / sx - ox).round().clamp(0.0, (ow - 1) as f64) as usize;
+            let y = (t[1] / sy - oy).round().clamp(0.0, (oh - 1) as f64) as usize;
+            occ[y * ow + x] = true;
+        }
+        let occ = close3x3(&occ, ow, oh);
+        trim::trim_from_occupancy(
+            &occ,
+            ow,
+            oh,
+            params.trim_simplify_cells,
+            params.trim_min_hole_cells,
+            |p| [(p[0] + ox) * sx, (p[1] + oy) * sy],
+        )
     } else {
         None
     };

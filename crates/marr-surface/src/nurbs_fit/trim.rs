@@ -214,28 +214,275 @@ fn dp(p: &[[f64; 2]], i: usize, j: usize, eps: f64, keep: &mut [bool]) {
     }
 }
 
-/// The trim of an occupancy grid: loops mapped by `to_uv` (grid `(x, y)` to `(u, v)`,
-/// orientation preserving) and clamped to `[0, 1]^2`; the loop of largest area is the outer
-/// boundary, loops inside it are holes, others (separate islands) are dropped. `None` when
-/// the grid has no loop.
+/// The occupancy a trim is traced from: only the largest 4-connected component of occupied
+/// cells (other islands are not part of the face), with every unoccupied 8-connected region
+/// enclosed by it of fewer than `min_hole_cells` cells filled (sensor dropout specks would
+/// otherwise each become a hole loop).
+pub(crate) fn clean_occupancy(
+    occ: &[bool],
+    width: usize,
+    height: usize,
+    min_hole_cells: usize,
+) -> Vec<bool> {
+    let n = width * height;
+    if occ.len() != n || n == 0 {
+        return occ.to_vec();
+    }
+    // Connected components by flood fill; `diag` adds the 4 diagonal neighbours.
+    let components = |want: bool, diag: bool| -> (Vec<u32>, Vec<(usize, bool)>) {
+        let mut label = vec![u32::MAX; n];
+        // (size, touches the grid border) per component.
+        let mut comps: Vec<(usize, bool)> = Vec::new();
+        let mut stack = Vec::new();
+        for s in 0..n {
+            if occ[s] != want || label[s] != u32::MAX {
+                continue;
+            }
+            let id = comps.len() as u32;
+            let mut size = 0;
+            let mut border = false;
+            label[s] = id;
+            stack.push(s);
+            while let Some(i) = stack.pop() {
+                size += 1;
+                let (r, c) = ((i / width) as i64, (i % width) as i64);
+                if r == 0 || c == 0 || r + 1 == height as i64 || c + 1 == width as i64 {
+                    border = true;
+                }
+                for (dr, dc) in [
+                    (-1i64, 0i64),
+                    (1, 0),
+                    (0, -1),
+                    (0, 1),
+                    (-1, -1),
+                    (-1, 1),
+                    (1, -1),
+                    (1, 1),
+                ]
+                .into_iter()
+                .take(if diag { 8 } else { 4 })
+                {
+                    let (rr, cc) = (r + dr, c + dc);
+                    if rr < 0 || cc < 0 || rr >= height as i64 || cc >= width as i64 {
+                        continue;
+                    }
+                    let j = rr as usize * width + cc as usize;
+                    if occ[j] == want && label[j] == u32::MAX {
+                        label[j] = id;
+                        stack.push(j);
+                    }
+                }
+            }
+            comps.push((size, border));
+        }
+        (label, comps)
+    };
+    let (label, comps) = components(true, false);
+    let Some(keep) = (0..comps.len()).max_by_key(|&k| comps[k].0) else {
+        return occ.to_vec();
+    };
+    let mut out: Vec<bool> = label.iter().map(|&l| l == keep as u32).collect();
+    // Empty regions of the original grid: the ones left out of `out` by dropping islands
+    // join their surroundings, so recompute on `out`.
+    let (hole_label, holes) = {
+        let occ = &out;
+        let mut label = vec![u32::MAX; n];
+        let mut comps: Vec<(usize, bool)> = Vec::new();
+        let mut stack = Vec::new();
+        for s in 0..n {
+            if occ[s] || label[s] != u32::MAX {
+                continue;
+            }
+            let id = comps.len() as u32;
+            let (mut size, mut border) = (0, false);
+            label[s] = id;
+            stack.push(s);
+            while let Some(i) = stack.pop() {
+                size += 1;
+                let (r, c) = ((i / width) as i64, (i % width) as i64);
+                if r == 0 || c == 0 || r + 1 == height as i64 || c + 1 == width as i64 {
+                    border = true;
+                }
+                for dr in -1i64..=1 {
+                    for dc in -1i64..=1 {
+                        let (rr, cc) = (r + dr, c + dc);
+                        if rr < 0 || cc < 0 || rr >= height as i64 || cc >= width as i64 {
+                            continue;
+                        }
+                        let j = rr as usize * width + cc as usize;
+                        if !occ[j] && label[j] == u32::MAX {
+                            label[j] = id;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            comps.push((size, border));
+        }
+        (label, comps)
+    };
+    for (i, o) in out.iter_mut().enumerate() {
+        if let Some(&(size, border)) = hole_label.get(i).and_then(|&l| holes.get(l as usize)) {
+            if !border && size < min_hole_cells {
+                *o = true;
+            }
+        }
+    }
+    out
+}
+
+/// Whether closed segments `a-b` and `c-d` share a point.
+fn segments_meet(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let orient = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+        let x = (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]);
+        if x > 0.0 {
+            1
+        } else if x < 0.0 {
+            -1
+        } else {
+            0
+        }
+    };
+    let on = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+        r[0] >= p[0].min(q[0])
+            && r[0] <= p[0].max(q[0])
+            && r[1] >= p[1].min(q[1])
+            && r[1] <= p[1].max(q[1])
+    };
+    let (o1, o2, o3, o4) = (
+        orient(a, b, c),
+        orient(a, b, d),
+        orient(c, d, a),
+        orient(c, d, b),
+    );
+    if o1 * o2 < 0 && o3 * o4 < 0 {
+        return true;
+    }
+    (o1 == 0 && on(a, b, c))
+        || (o2 == 0 && on(a, b, d))
+        || (o3 == 0 && on(c, d, a))
+        || (o4 == 0 && on(c, d, b))
+}
+
+/// Indices of the loops that cross or touch themselves or another loop (segments that are
+/// not neighbours in the same loop sharing a point). Uniform-grid broad phase.
+pub(crate) fn conflicting_loops(loops: &[Vec<[f64; 2]>]) -> Vec<bool> {
+    let mut bad = vec![false; loops.len()];
+    let segs: Vec<(usize, usize)> = loops
+        .iter()
+        .enumerate()
+        .flat_map(|(l, lp)| (0..lp.len()).map(move |i| (l, i)))
+        .collect();
+    if segs.is_empty() {
+        return bad;
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in loops.iter().flatten() {
+        for d in 0..2 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    let g = ((segs.len() as f64).sqrt().ceil() as usize).clamp(1, 1024);
+    let span = [(hi[0] - lo[0]).max(1e-300), (hi[1] - lo[1]).max(1e-300)];
+    let cell = |x: f64, d: usize| -> usize {
+        ((((x - lo[d]) / span[d]) * g as f64).floor().max(0.0) as usize).min(g - 1)
+    };
+    let mut grid: Vec<Vec<u32>> = vec![Vec::new(); g * g];
+    let ends = |k: usize| {
+        let (l, i) = segs[k];
+        let lp = &loops[l];
+        (lp[i], lp[(i + 1) % lp.len()])
+    };
+    for k in 0..segs.len() {
+        let (a, b) = ends(k);
+        for y in cell(a[1].min(b[1]), 1)..=cell(a[1].max(b[1]), 1) {
+            for x in cell(a[0].min(b[0]), 0)..=cell(a[0].max(b[0]), 0) {
+                grid[y * g + x].push(k as u32);
+            }
+        }
+    }
+    for bucket in &grid {
+        for (x, &k1) in bucket.iter().enumerate() {
+            for &k2 in &bucket[x + 1..] {
+                let ((l1, i1), (l2, i2)) = (segs[k1 as usize], segs[k2 as usize]);
+                if l1 == l2 {
+                    let n = loops[l1].len();
+                    if i1 == i2 || (i1 + 1) % n == i2 || (i2 + 1) % n == i1 {
+                        continue;
+                    }
+                }
+                let (a, b) = ends(k1 as usize);
+                let (c, d) = ends(k2 as usize);
+                if segments_meet(a, b, c, d) {
+                    bad[l1] = true;
+                    bad[l2] = true;
+                }
+            }
+        }
+    }
+    bad
+}
+
+/// A loop with consecutive duplicate vertices (and a repeated first vertex) removed.
+fn dedup_closed(mut lp: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    lp.dedup();
+    while lp.len() > 1 && lp.first() == lp.last() {
+        lp.pop();
+    }
+    lp
+}
+
+/// The trim of an occupancy grid (after [`clean_occupancy`] with `min_hole_cells`): loops
+/// simplified by `simplify_cells`, mapped by the affine, orientation-preserving `to_uv`
+/// (grid `(x, y)` to `(u, v)`) and clamped to `[0, 1]^2`; the loop of largest area is the
+/// outer boundary, loops inside it are holes. A simplified loop that crosses or touches
+/// itself or another loop is used unsimplified (the traced loops are simple and apart):
+/// OpenCASCADE splits a self-crossing trimming loop into several faces and integrates
+/// garbage areas over it. `None` when the grid has no loop.
 pub(crate) fn trim_from_occupancy(
     occ: &[bool],
     width: usize,
     height: usize,
     simplify_cells: f64,
+    min_hole_cells: usize,
     to_uv: impl Fn([f64; 2]) -> [f64; 2],
 ) -> Option<Trim> {
-    let loops: Vec<Vec<[f64; 2]>> = occupancy_loops(occ, width, height)
-        .into_iter()
-        .map(|l| {
-            simplify_closed(&l, simplify_cells)
-                .into_iter()
+    let clean = clean_occupancy(occ, width, height, min_hole_cells);
+    let raw = occupancy_loops(&clean, width, height);
+    let build = |l: &[[f64; 2]], level: u8| -> Vec<[f64; 2]> {
+        let pts = if level == 0 {
+            simplify_closed(l, simplify_cells)
+        } else {
+            l.to_vec()
+        };
+        dedup_closed(
+            pts.into_iter()
                 .map(|p| {
                     let q = to_uv(p);
                     [q[0].clamp(0.0, 1.0), q[1].clamp(0.0, 1.0)]
                 })
-                .collect::<Vec<_>>()
-        })
+                .collect(),
+        )
+    };
+    let mut level = vec![0u8; raw.len()];
+    let mut loops: Vec<Vec<[f64; 2]>> = raw.iter().map(|l| build(l, 0)).collect();
+    for _ in 0..1 {
+        let bad = conflicting_loops(&loops);
+        let mut changed = false;
+        for k in 0..loops.len() {
+            if bad[k] && level[k] < 1 {
+                level[k] += 1;
+                loops[k] = build(&raw[k], level[k]);
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let loops: Vec<Vec<[f64; 2]>> = loops
+        .into_iter()
         .filter(|l| l.len() >= 3 && signed_area(l).abs() > 0.0)
         .collect();
     let outer_idx = (0..loops.len()).max_by(|&a, &b| {
@@ -276,7 +523,7 @@ mod tests {
             }
         }
         let t =
-            trim_from_occupancy(&occ, w, h, 0.0, |p| [p[0] / 10.0, p[1] / 8.0]).expect("a loop");
+            trim_from_occupancy(&occ, w, h, 0.0, 0, |p| [p[0] / 10.0, p[1] / 8.0]).expect("a loop");
         assert_eq!(t.holes.len(), 1, "one hole");
         // Outer loop spans pixel centres 1..8 x 1..6 widened by half a pixel.
         let area = t.area() * 80.0;
