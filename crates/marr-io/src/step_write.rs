@@ -165,6 +165,22 @@ pub struct StepFaceOut {
     pub same_sense: bool,
 }
 
+/// The parameter-space image of a polyline edge on one face's surface (a `PCURVE` of a
+/// `SURFACE_CURVE`). Without it a CAD kernel has to project the 3-D polyline onto the
+/// surface itself, which OpenCASCADE gets badly wrong for long loops on a B-spline surface
+/// (a bun000 fit came back with 2.3 times the area of the untrimmed surface).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepPcurveOut {
+    /// Index into [`StepShell::edges`]; the edge's curve must be a
+    /// [`StepCurveOut::Polyline`] with as many points as `uv`.
+    pub edge: usize,
+    /// Index into [`StepShell::faces`]: the face whose surface `uv` lies on.
+    pub face: usize,
+    /// `(u, v)` of each polyline point on the face's surface (the same parameterisation:
+    /// both polylines run through their points at parameters 0, 1, 2, ...).
+    pub uv: Vec<[f64; 2]>,
+}
+
 /// An open shell to write.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct StepShell {
@@ -176,6 +192,9 @@ pub struct StepShell {
     pub edges: Vec<StepEdgeOut>,
     /// Faces.
     pub faces: Vec<StepFaceOut>,
+    /// Parameter-space curves of edges on faces (written with the edge's 3-D curve as a
+    /// `SURFACE_CURVE`); edges without one are written as their bare 3-D curve.
+    pub pcurves: Vec<StepPcurveOut>,
 }
 
 /// Options of [`write_step_shell`].
@@ -254,6 +273,40 @@ fn validate(shell: &StepShell, path: &Path) -> Result<(), IoError> {
         }
     }
     let ne = shell.edges.len();
+    for (k, pc) in shell.pcurves.iter().enumerate() {
+        let points = match shell.edges.get(pc.edge).map(|e| &e.curve) {
+            Some(StepCurveOut::Polyline(p)) => p.len(),
+            Some(_) => {
+                return Err(invalid(
+                    path,
+                    format!("pcurve {k}: edge {} is not a polyline", pc.edge),
+                ))
+            }
+            None => {
+                return Err(invalid(
+                    path,
+                    format!("pcurve {k}: edge {} of {ne}", pc.edge),
+                ))
+            }
+        };
+        if pc.face >= shell.faces.len() {
+            return Err(invalid(
+                path,
+                format!("pcurve {k}: face {} of {}", pc.face, shell.faces.len()),
+            ));
+        }
+        if pc.uv.len() != points || !pc.uv.iter().flatten().all(|x| x.is_finite()) {
+            return Err(invalid(
+                path,
+                format!(
+                    "pcurve {k}: {} finite (u, v) points needed for edge {}, got {}",
+                    points,
+                    pc.edge,
+                    pc.uv.len()
+                ),
+            ));
+        }
+    }
     for (fi, f) in shell.faces.iter().enumerate() {
         let ok = match &f.surface {
             StepSurfaceOut::Plane { origin, .. } => finite(origin),
@@ -659,12 +712,54 @@ pub fn step_shell_to_string(
             o.add(format!("VERTEX_POINT('',#{p})"))
         })
         .collect();
+    // Surfaces first: pcurves refer to them.
+    let sids: Vec<u64> = shell
+        .faces
+        .iter()
+        .map(|f| surface_entity(&mut o, &f.surface))
+        .collect();
+    let ctx2d = if shell.pcurves.is_empty() {
+        0
+    } else {
+        o.add(
+            "(GEOMETRIC_REPRESENTATION_CONTEXT(2) PARAMETRIC_REPRESENTATION_CONTEXT() \
+             REPRESENTATION_CONTEXT('2D SPACE',''))",
+        )
+    };
     // Edges.
     let eids: Vec<u64> = shell
         .edges
         .iter()
-        .map(|e| {
-            let c = curve_entity(&mut o, e, &shell.vertices);
+        .enumerate()
+        .map(|(k, e)| {
+            let mut c = curve_entity(&mut o, e, &shell.vertices);
+            let pcs: Vec<u64> = shell
+                .pcurves
+                .iter()
+                .filter(|pc| pc.edge == k)
+                .map(|pc| {
+                    let ids: Vec<u64> = pc
+                        .uv
+                        .iter()
+                        .map(|q| {
+                            o.add(format!(
+                                "CARTESIAN_POINT('',({},{}))",
+                                real(q[0]),
+                                real(q[1])
+                            ))
+                        })
+                        .collect();
+                    let pl = o.add(format!("POLYLINE('',({}))", Out::refs(&ids)));
+                    let rep = o.add(format!("DEFINITIONAL_REPRESENTATION('',(#{pl}),#{ctx2d})"));
+                    o.add(format!("PCURVE('',#{},#{rep})", sids[pc.face]))
+                })
+                .collect();
+            if !pcs.is_empty() {
+                c = o.add(format!(
+                    "SURFACE_CURVE('',#{c},({}),.PCURVE_S1.)",
+                    Out::refs(&pcs)
+                ));
+            }
             o.add(format!(
                 "EDGE_CURVE('',#{},#{},#{c},.T.)",
                 vids[e.start], vids[e.end]
@@ -673,8 +768,7 @@ pub fn step_shell_to_string(
         .collect();
     // Faces.
     let mut fids = Vec::with_capacity(shell.faces.len());
-    for f in &shell.faces {
-        let s = surface_entity(&mut o, &f.surface);
+    for (f, &s) in shell.faces.iter().zip(&sids) {
         let mut bids = Vec::with_capacity(f.bounds.len());
         for b in &f.bounds {
             let oes: Vec<u64> = b
@@ -754,6 +848,7 @@ pub fn step_shell_to_string(
 ///         }],
 ///         same_sense: true,
 ///     }],
+///     pcurves: Vec::new(),
 /// };
 /// let path = std::path::Path::new("square.step");
 /// let text = step_shell_to_string(&shell, &StepWriteOptions::default(), path).unwrap();

@@ -164,6 +164,7 @@ fn sample_shell() -> StepShell {
         vertices,
         edges,
         faces,
+        pcurves: Vec::new(),
     }
 }
 
