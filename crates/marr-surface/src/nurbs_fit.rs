@@ -107,12 +107,17 @@ pub struct NurbsFitParams {
     /// Empty regions of fewer grid cells (pixels) than this, enclosed by the valid region,
     /// are not holes of the trim (sensor dropout specks); larger ones are.
     pub trim_min_hole_cells: usize,
+    /// How far the trimming loops run outside the outermost sample centres, in grid cells
+    /// (0.5: the pixels' footprint). Small, because beyond the last samples the surface is
+    /// extrapolated, and at a silhouette a fraction of a pixel is a wide band of surface.
+    pub trim_margin_cells: f64,
 }
 
 impl Default for NurbsFitParams {
     /// 1 mm tolerance, bicubic, spans from the HK map, 12 iterations, 2 parameter
     /// refinements, smoothing 1e-6, up to 64 controls per direction, spans of at least 2
-    /// samples, trimmed with 0.5-pixel loops, holes of fewer than 20 pixels filled.
+    /// samples, trimmed with 0.5-pixel loops a quarter pixel outside the samples, holes of
+    /// fewer than 20 pixels filled.
     fn default() -> Self {
         Self {
             tolerance_m: 1e-3,
@@ -127,6 +132,7 @@ impl Default for NurbsFitParams {
             trim: true,
             trim_simplify_cells: 0.5,
             trim_min_hole_cells: 20,
+            trim_margin_cells: 0.25,
         }
     }
 }
@@ -924,6 +930,7 @@ pub fn fit_nurbs(
             oh,
             params.trim_simplify_cells,
             params.trim_min_hole_cells,
+            params.trim_margin_cells,
             |p| [(p[0] + ox) * sx, (p[1] + oy) * sy],
         )
     } else {

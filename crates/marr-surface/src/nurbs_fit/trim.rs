@@ -69,9 +69,16 @@ pub(crate) fn signed_area(poly: &[[f64; 2]]) -> f64 {
     0.5 * a
 }
 
-/// Closed iso-1/2 loops of a `width x height` row-major occupancy grid, in grid coordinates
-/// `(x = column, y = row)` of the cell centres.
-pub(crate) fn occupancy_loops(occ: &[bool], width: usize, height: usize) -> Vec<Vec<[f64; 2]>> {
+/// Closed boundary loops of a `width x height` row-major occupancy grid, in grid coordinates
+/// `(x = column, y = row)` of the cell centres: each crosses the line between an occupied
+/// and an empty centre `margin` cells from the occupied one (0.5: the iso-1/2 line, the
+/// cells' footprint; must be in (0, 1)).
+pub(crate) fn occupancy_loops(
+    occ: &[bool],
+    width: usize,
+    height: usize,
+    margin: f64,
+) -> Vec<Vec<[f64; 2]>> {
     let at = |r: i64, c: i64| -> bool {
         r >= 0
             && c >= 0
@@ -84,6 +91,8 @@ pub(crate) fn occupancy_loops(occ: &[bool], width: usize, height: usize) -> Vec<
     };
     // Crossing points are keyed by doubled coordinates (2x, 2y): unique and integral.
     let mut adj: HashMap<(i64, i64), Vec<(i64, i64)>> = HashMap::new();
+    // Where each crossing lies: `margin` from the occupied centre toward the empty one.
+    let mut pos: HashMap<(i64, i64), [f64; 2]> = HashMap::new();
     let mut link = |a: (i64, i64), b: (i64, i64)| {
         adj.entry(a).or_default().push(b);
         adj.entry(b).or_default().push(a);
@@ -99,17 +108,27 @@ pub(crate) fn occupancy_loops(occ: &[bool], width: usize, height: usize) -> Vec<
             let left = (2 * c, 2 * r + 1);
             let right = (2 * c + 2, 2 * r + 1);
             let mut edges = Vec::with_capacity(4);
+            // Centres of the cells: tl (c, r), tr (c + 1, r), br (c + 1, r + 1), bl (c, r + 1).
+            let (x0, y0) = (c as f64, r as f64);
+            let mut cross = |key: (i64, i64), a: bool, pa: [f64; 2], pb: [f64; 2]| {
+                let (from, to) = if a { (pa, pb) } else { (pb, pa) };
+                pos.entry(key).or_insert([
+                    from[0] + margin * (to[0] - from[0]),
+                    from[1] + margin * (to[1] - from[1]),
+                ]);
+                edges.push(key);
+            };
             if tl != tr {
-                edges.push(top);
+                cross(top, tl, [x0, y0], [x0 + 1.0, y0]);
             }
             if tr != br {
-                edges.push(right);
+                cross(right, tr, [x0 + 1.0, y0], [x0 + 1.0, y0 + 1.0]);
             }
             if br != bl {
-                edges.push(bottom);
+                cross(bottom, br, [x0 + 1.0, y0 + 1.0], [x0, y0 + 1.0]);
             }
             if bl != tl {
-                edges.push(left);
+                cross(left, bl, [x0, y0 + 1.0], [x0, y0]);
             }
             match edges.len() {
                 2 => link(edges[0], edges[1]),
@@ -140,7 +159,11 @@ pub(crate) fn occupancy_loops(occ: &[bool], width: usize, height: usize) -> Vec<
         let mut cur = start;
         loop {
             used.insert(cur);
-            lp.push([cur.0 as f64 * 0.5, cur.1 as f64 * 0.5]);
+            lp.push(
+                pos.get(&cur)
+                    .copied()
+                    .unwrap_or([cur.0 as f64 * 0.5, cur.1 as f64 * 0.5]),
+            );
             let next = adj.get(&cur).and_then(|n| {
                 n.iter()
                     .copied()
@@ -434,7 +457,8 @@ fn dedup_closed(mut lp: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
 }
 
 /// The trim of an occupancy grid (after [`clean_occupancy`] with `min_hole_cells`): loops
-/// simplified by `simplify_cells`, mapped by the affine, orientation-preserving `to_uv`
+/// `margin_cells` outside the occupied centres ([`occupancy_loops`]), simplified by
+/// `simplify_cells`, mapped by the affine, orientation-preserving `to_uv`
 /// (grid `(x, y)` to `(u, v)`) and clamped to `[0, 1]^2`; the loop of largest area is the
 /// outer boundary, loops inside it are holes. A simplified loop that crosses or touches
 /// itself or another loop is used unsimplified (the traced loops are simple and apart):
@@ -446,10 +470,11 @@ pub(crate) fn trim_from_occupancy(
     height: usize,
     simplify_cells: f64,
     min_hole_cells: usize,
+    margin_cells: f64,
     to_uv: impl Fn([f64; 2]) -> [f64; 2],
 ) -> Option<Trim> {
     let clean = clean_occupancy(occ, width, height, min_hole_cells);
-    let raw = occupancy_loops(&clean, width, height);
+    let raw = occupancy_loops(&clean, width, height, margin_cells.clamp(0.05, 0.95));
     let build = |l: &[[f64; 2]], level: u8| -> Vec<[f64; 2]> {
         let pts = if level == 0 {
             simplify_closed(l, simplify_cells)
@@ -522,8 +547,8 @@ mod tests {
                 occ[r * w + c] = !(r == 4 && c == 5);
             }
         }
-        let t =
-            trim_from_occupancy(&occ, w, h, 0.0, 0, |p| [p[0] / 10.0, p[1] / 8.0]).expect("a loop");
+        let t = trim_from_occupancy(&occ, w, h, 0.0, 0, 0.5, |p| [p[0] / 10.0, p[1] / 8.0])
+            .expect("a loop");
         assert_eq!(t.holes.len(), 1, "one hole");
         // Outer loop spans pixel centres 1..8 x 1..6 widened by half a pixel.
         let area = t.area() * 80.0;
@@ -534,5 +559,80 @@ mod tests {
         assert!(!t.contains(0.5, 0.5), "hole centre");
         assert!(!t.contains(0.02, 0.02), "outside");
         assert!(signed_area(&t.outer) > 0.0 && signed_area(&t.holes[0]) < 0.0);
+    }
+
+    #[test]
+    fn specks_are_filled_islands_dropped_and_loops_stay_simple() {
+        // 60 x 40 region with 30 one-pixel specks, one 5 x 5 hole and a separate island.
+        let (w, h) = (80, 50);
+        let mut occ = vec![false; w * h];
+        for r in 2..42 {
+            for c in 2..62 {
+                occ[r * w + c] = true;
+            }
+        }
+        for k in 0..30 {
+            occ[(5 + (k * 7) % 34) * w + 4 + (k * 13) % 55] = false;
+        }
+        for r in 20..25 {
+            for c in 30..35 {
+                occ[r * w + c] = false;
+            }
+        }
+        for r in 10..14 {
+            for c in 70..75 {
+                occ[r * w + c] = true;
+            }
+        }
+        let t = trim_from_occupancy(&occ, w, h, 0.5, 20, 0.25, |p| [p[0] / 80.0, p[1] / 50.0])
+            .expect("a trim");
+        assert_eq!(
+            t.holes.len(),
+            1,
+            "only the 25-pixel hole (specks < 20 px filled)"
+        );
+        let loops: Vec<Vec<[f64; 2]>> = std::iter::once(t.outer.clone())
+            .chain(t.holes.clone())
+            .collect();
+        assert!(
+            conflicting_loops(&loops).iter().all(|b| !b),
+            "no crossing or touching loops"
+        );
+        // Outer: centres 2..=61 x 2..=41 plus a 0.25 margin each side, 59.5 x 39.5 cells; the
+        // hole: empty cells 30..=34 bounded 0.25 inside the valid centres 29 and 35, 5.5 x 5.5.
+        // Douglas-Peucker at 0.5 cells moves edges by at most half a cell: allow 0.25 cells
+        // times the perimeter.
+        let outer = signed_area(&t.outer) * 4000.0;
+        let hole = -signed_area(&t.holes[0]) * 4000.0;
+        assert!(
+            (outer - 59.5 * 39.5).abs() <= 0.25 * 198.0,
+            "outer {outer} cells, expected 2350.25 +- 49.5"
+        );
+        assert!(
+            (hole - 5.5 * 5.5).abs() <= 0.25 * 22.0,
+            "hole {hole} cells, expected 30.25 +- 5.5"
+        );
+        assert!(!t.contains(72.0 / 80.0, 12.0 / 50.0), "island dropped");
+    }
+
+    #[test]
+    fn crossing_segments_are_found() {
+        let bow = vec![vec![[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]];
+        assert_eq!(
+            conflicting_loops(&bow),
+            vec![true],
+            "a bow tie crosses itself"
+        );
+        let two = vec![
+            vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+            vec![[1.0, 0.5], [2.0, 0.0], [2.0, 1.0]],
+        ];
+        assert_eq!(
+            conflicting_loops(&two),
+            vec![true, true],
+            "a vertex on another loop touches"
+        );
+        let apart = vec![two[0].clone(), vec![[1.5, 0.5], [2.0, 0.0], [2.0, 1.0]]];
+        assert_eq!(conflicting_loops(&apart), vec![false, false]);
     }
 }
