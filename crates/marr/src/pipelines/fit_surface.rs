@@ -351,6 +351,7 @@ pub fn fit_surface_file(
 mod tests {
     use super::*;
     use marr_geom::{PinholeIntrinsics, RangeImage, SensorModel};
+    use marr_surface::nurbs_fit::{fit_nurbs, FitInput};
 
     /// A pinhole range image of the paraboloid `z = 1 + 0.75 x^2 + 0.4 y^2` with a hole.
     fn image() -> RangeImage {
@@ -425,5 +426,249 @@ mod tests {
             Err(FitSurfaceError::UnknownOutput { .. })
         ));
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// OpenCASCADE's view of STEP and IGES files: faces, BRepCheck validity, area (mm^2).
+    const OCC_AREAS: &str = r#"
+import json, sys
+from OCP.IGESControl import IGESControl_Reader, IGESControl_Controller
+from OCP.STEPControl import STEPControl_Reader, STEPControl_Controller
+from OCP.Interface import Interface_Static
+from OCP.IFSelect import IFSelect_RetDone
+from OCP.TopExp import TopExp_Explorer
+from OCP.TopAbs import TopAbs_FACE
+from OCP.BRepCheck import BRepCheck_Analyzer
+from OCP.GProp import GProp_GProps
+from OCP.BRepGProp import BRepGProp
+out = {}
+for path in sys.argv[1:]:
+    if path.endswith(".igs"):
+        IGESControl_Controller.Init_s(); r = IGESControl_Reader()
+    else:
+        STEPControl_Controller.Init_s(); r = STEPControl_Reader()
+    Interface_Static.SetCVal_s("xstep.cascade.unit", "MM")
+    assert r.ReadFile(path) == IFSelect_RetDone, "cannot read " + path
+    r.TransferRoots()
+    sh = r.OneShape()
+    n = 0
+    ex = TopExp_Explorer(sh, TopAbs_FACE)
+    while ex.More():
+        n += 1; ex.Next()
+    g = GProp_GProps(); BRepGProp.SurfaceProperties_s(sh, g)
+    out[path.rsplit(".", 1)[1]] = {"faces": n, "valid": bool(BRepCheck_Analyzer(sh).IsValid()), "area_mm2": g.Mass()}
+print("OCC", json.dumps(out))
+"#;
+
+    /// Area (mm^2) of the fitted surface over its trim, by 400 x 400 parameter cells.
+    fn trimmed_area_mm2(fit: &NurbsFitResult) -> f64 {
+        let t = fit.trim.as_ref().expect("a trim");
+        let n = 400;
+        let d = 1.0 / n as f64;
+        let mut a = 0.0;
+        for j in 0..n {
+            for i in 0..n {
+                let (u, v) = ((i as f64 + 0.5) * d, (j as f64 + 0.5) * d);
+                if t.contains(u, v) {
+                    let p = fit.surface.eval(u - 0.5 * d, v - 0.5 * d);
+                    let q = fit.surface.eval(u + 0.5 * d, v - 0.5 * d);
+                    let r = fit.surface.eval(u - 0.5 * d, v + 0.5 * d);
+                    a += (q - p).cross(&(r - p)).norm();
+                }
+            }
+        }
+        a * 1e6
+    }
+
+    /// Area (mm^2) of the grid triangulation of the valid pixels (two triangles per cell of
+    /// four valid corners, one for three); with `cut_jumps`, without triangles with an edge
+    /// over 5 times the median (they bridge depth jumps; a sphere has none, only grazing
+    /// triangles at the rim that belong to it).
+    fn grid_area_mm2(img: &RangeImage, cut_jumps: bool) -> f64 {
+        let w = img.width;
+        let ok = |i: usize| img.valid[i] && img.points[i].x.is_finite();
+        let mut tris = Vec::new();
+        for r in 0..img.height - 1 {
+            for c in 0..w - 1 {
+                let q = [
+                    r * w + c,
+                    r * w + c + 1,
+                    (r + 1) * w + c + 1,
+                    (r + 1) * w + c,
+                ];
+                let v: Vec<usize> = q.iter().copied().filter(|&i| ok(i)).collect();
+                if v.len() == 4 {
+                    tris.push([v[0], v[1], v[2]]);
+                    tris.push([v[0], v[2], v[3]]);
+                } else if v.len() == 3 {
+                    tris.push([v[0], v[1], v[2]]);
+                }
+            }
+        }
+        let p = &img.points;
+        let mut lens: Vec<f64> = tris.iter().map(|t| (p[t[1]] - p[t[0]]).norm()).collect();
+        lens.sort_by(f64::total_cmp);
+        let long = if cut_jumps {
+            5.0 * lens[lens.len() / 2]
+        } else {
+            f64::INFINITY
+        };
+        tris.iter()
+            .filter(|t| (0..3).all(|k| (p[t[(k + 1) % 3]] - p[t[k]]).norm() <= long))
+            .map(|t| 0.5 * (p[t[1]] - p[t[0]]).cross(&(p[t[2]] - p[t[0]])).norm())
+            .sum::<f64>()
+            * 1e6
+    }
+
+    /// Writes the STEP and IGES of `fit`, loads both into OpenCASCADE and checks one valid
+    /// face each whose area agrees with the trimmed fit (2 %), with each other (1 %) and
+    /// with `data_mm2` (10 %). `None`: OCP missing (loud skip; a failure under
+    /// MARR_REQUIRE_DATA=1).
+    fn check_in_occ(fit: &NurbsFitResult, data_mm2: f64, name: &str) -> Option<()> {
+        let dir = marr_testkit::temp_dir(name);
+        let step = dir.join(format!("{name}.step"));
+        let igs = dir.join(format!("{name}.igs"));
+        let mut buf = Vec::new();
+        write_step_shell(
+            &step_shell(fit, name),
+            &StepWriteOptions::default(),
+            &mut buf,
+            &step,
+        )
+        .expect("step");
+        std::fs::write(&step, &buf).expect("write step");
+        let mut buf = Vec::new();
+        write_iges(
+            &[iges_face(fit, &igs).expect("iges face")],
+            &IgesWriteOptions::default(),
+            &mut buf,
+            &igs,
+        )
+        .expect("iges");
+        std::fs::write(&igs, &buf).expect("write iges");
+        let text = marr_testkit::run_ocp_script(OCC_AREAS, &[&step, &igs])?;
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix("OCC "))
+            .unwrap_or_else(|| panic!("no OCC line in {text}"));
+        let rep: serde_json::Value = serde_json::from_str(line).expect("json");
+        let fit_mm2 = trimmed_area_mm2(fit);
+        eprintln!("{name}: OCC {rep}, fit over trim {fit_mm2:.1} mm2, data {data_mm2:.1} mm2");
+        let mut areas = Vec::new();
+        for kind in ["step", "igs"] {
+            let r = &rep[kind];
+            assert_eq!(r["faces"], 1, "{name}.{kind}: one face in OCC, got {r}");
+            assert_eq!(r["valid"], true, "{name}.{kind}: BRepCheck_Analyzer valid");
+            let a = r["area_mm2"].as_f64().expect("area");
+            assert!(
+                (a - fit_mm2).abs() <= 0.02 * fit_mm2,
+                "{name}.{kind}: OCC area {a:.1} mm2 vs the fit over its trim {fit_mm2:.1} (2 %)"
+            );
+            assert!(
+                (a - data_mm2).abs() <= 0.10 * data_mm2,
+                "{name}.{kind}: OCC area {a:.1} mm2 vs the triangulated data {data_mm2:.1} (10 %)"
+            );
+            areas.push(a);
+        }
+        assert!(
+            (areas[0] - areas[1]).abs() <= 0.01 * areas[1],
+            "{name}: STEP area {:.1} vs IGES {:.1} mm2 (1 %)",
+            areas[0],
+            areas[1]
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+        Some(())
+    }
+
+    /// A pinhole scan of a 50 mm sphere (0.2 mm noise) with 80 dropout specks of 1-4 pixels
+    /// and one real 7-pixel-radius hole: the trim is the rim plus that hole only, and both
+    /// CAD files come back from OpenCASCADE as one valid face of the scanned area.
+    #[test]
+    fn sphere_scan_exports_one_valid_face_of_the_scanned_area() {
+        use marr_sim::analytic::{scan_range_image, AnalyticScanParams, AnalyticSurface};
+        let (w, h) = (160, 120);
+        let scan = |noise: f64| {
+            scan_range_image(
+                &AnalyticSurface::Sphere {
+                    center: Point3::new(0.0, 0.0, 0.3),
+                    radius: 0.05,
+                },
+                &AnalyticScanParams {
+                    width: w,
+                    height: h,
+                    sensor: SensorModel::Pinhole(PinholeIntrinsics {
+                        fx: 200.0,
+                        fy: 200.0,
+                        cx: 79.5,
+                        cy: 59.5,
+                    }),
+                    world_from_sensor: marr_geom::Isometry3::identity(),
+                    noise_sigma_m: noise,
+                    seed: 3,
+                },
+            )
+            .expect("scan")
+            .image
+        };
+        let (mut img, mut clean) = (scan(2e-4), scan(0.0));
+        let mut rng = 12345u64;
+        let mut next = |m: usize| {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng >> 33) as usize) % m
+        };
+        let drop = |img: &mut RangeImage, clean: &mut RangeImage, i: usize| {
+            for im in [img, clean] {
+                im.valid[i] = false;
+                im.points[i] = Point3::new(f64::NAN, f64::NAN, f64::NAN);
+            }
+        };
+        for _ in 0..80 {
+            let (r, c) = (20 + next(80), 30 + next(100));
+            for k in 0..1 + next(4) {
+                drop(&mut img, &mut clean, r * w + c + k % 2 + (k / 2) * w);
+            }
+        }
+        for r in 0..h {
+            for c in 0..w {
+                if (r as f64 - 50.0).powi(2) + (c as f64 - 90.0).powi(2) < 49.0 {
+                    drop(&mut img, &mut clean, r * w + c);
+                }
+            }
+        }
+        let fit = fit_nurbs(
+            &FitInput::RangeImage {
+                image: &img,
+                mask: None,
+            },
+            &NurbsFitParams {
+                tolerance_m: 1e-3,
+                ..Default::default()
+            },
+        )
+        .expect("fit");
+        let loops = fit.trim.as_ref().map_or(0, |t| 1 + t.holes.len());
+        assert_eq!(loops, 2, "rim + the 7 px hole; the 80 specks are not holes");
+        check_in_occ(&fit, grid_area_mm2(&clean, false), "sphere");
+    }
+
+    /// bun000 (the QA case `marr fit-surface bun000.ply --tolerance 0.001`): STEP was
+    /// 282,190 mm^2 in OCC, IGES 3 faces; now both one valid face of the scanned area.
+    #[test]
+    fn bun000_exports_one_valid_face_of_the_scanned_area() {
+        let Some(path) = marr_testkit::data_path("stanford-bunny/data/bun000.ply") else {
+            return;
+        };
+        if marr_testkit::run_ocp_script("import OCP", &[] as &[&str]).is_none() {
+            return;
+        }
+        let doc = read_path(&path, &ReadOptions::default()).expect("bun000");
+        let Geometry::Range(img) = &doc.geometry else {
+            panic!("bun000 is a range image")
+        };
+        let fit = fit_geometry(&doc.geometry, &NurbsFitParams::default()).expect("fit");
+        let loops = fit.trim.as_ref().map_or(0, |t| 1 + t.holes.len());
+        assert!(loops <= 8, "bun000: {loops} trimming loops (at most 8)");
+        check_in_occ(&fit, grid_area_mm2(img, true), "bun000");
     }
 }
