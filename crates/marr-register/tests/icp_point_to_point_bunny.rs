@@ -37,13 +37,12 @@ fn bunny_pairs_point_to_point_from_5deg_5mm() {
     println!("pair                       icp(deg, mm)   from truth(deg, mm)  between  it  stop");
     let mut failures = Vec::new();
     for (k, (s, t)) in PAIRS.iter().enumerate() {
-        let src = load_scan(&dir, s);
-        let tgt = load_scan(&dir, t);
-        let gt = truth(&dir, s, t);
-        let init = perturb(&gt, &src, 5f64.to_radians(), 0.005, 100 + k as u64);
-        let target = IcpTarget::from_cloud(&tgt).unwrap();
-        let r = register_icp(&src, &target, &init, &params).unwrap();
-        let r_truth = register_icp(&src, &target, &gt, &params).unwrap();
+        let PairRun {
+            truth: gt,
+            from_init: r,
+            from_truth: r_truth,
+            ..
+        } = run_pair(&dir, k, &params);
         let (a, d) = pose_difference(&r.target_from_source, &gt);
         let (at, dt) = pose_difference(&r_truth.target_from_source, &gt);
         let (ab, db) = pose_difference(&r.target_from_source, &r_truth.target_from_source);

@@ -85,3 +85,39 @@ pub fn perturb(
     let delta = Translation3::from(c.coords + shift) * rot * Translation3::from(-c.coords);
     delta * truth
 }
+
+/// One pair registered from `truth` perturbed by 5 degrees / 5 mm (seed `100 + k`, as every
+/// bunny-pair test uses) and from `truth` itself.
+pub struct PairRun {
+    /// bun.conf's relative pose.
+    pub truth: Isometry3<f64>,
+    /// The perturbed start.
+    pub init: Isometry3<f64>,
+    /// ICP from `init`.
+    pub from_init: marr_register::icp::IcpResult,
+    /// ICP from `truth`.
+    pub from_truth: marr_register::icp::IcpResult,
+}
+
+/// Runs pair `k` of [`PAIRS`] with `params` (see [`PairRun`]).
+pub fn run_pair(
+    dir: &std::path::Path,
+    k: usize,
+    params: &marr_register::icp::IcpParams,
+) -> PairRun {
+    use marr_register::icp::{register_icp, IcpTarget};
+    let (s, t) = PAIRS[k];
+    let src = load_scan(dir, s);
+    let tgt = load_scan(dir, t);
+    let truth = truth(dir, s, t);
+    let init = perturb(&truth, &src, 5f64.to_radians(), 0.005, 100 + k as u64);
+    let target = IcpTarget::from_cloud(&tgt).expect("target index");
+    let from_init = register_icp(&src, &target, &init, params).expect("ICP from the start");
+    let from_truth = register_icp(&src, &target, &truth, params).expect("ICP from the truth");
+    PairRun {
+        truth,
+        init,
+        from_init,
+        from_truth,
+    }
+}
