@@ -17,8 +17,9 @@
 //!   pixels; mixed pixels (a blend of two depths, on no surface) get no label.
 //!   Ground-truth regions below `min_gt_region_px` (100) are excluded (see `hoover` docs).
 //! - **Segmentation**: `SegmentParams::with_tau(2 sigma)` (the 95th-percentile residual of
-//!   the Gaussian noise: 1 mm ABW-like, 4 mm Perceptron-like, seed 003's values), all else
-//!   default.
+//!   the Gaussian noise: 1 mm ABW-like, 4 mm Perceptron-like, seed 003's values; used as
+//!   given, as for a calibrated sensor), all else default; `EVAL_DEFAULT=1` segments with
+//!   `SegmentParams::default()` (tau measured from each image).
 //! - **Angle error**: ground-truth plane normals are the simulator's exact per-pixel normals
 //!   (a region is a plane when all its pixel normals agree within 1e-6); machine normals are
 //!   the segmenter's fitted planes, both turned toward the sensor.
@@ -397,9 +398,6 @@ pub fn evaluate_view(
     let img = &scan.image;
     let sigma = noise.model(0).gaussian_sigma_m;
     let mut params = SegmentParams::with_tau(2.0 * sigma);
-    if std::env::var("EVAL_FIXED_TAU").is_ok() {
-        params.tau_from_seeds = false;
-    }
     // EVAL_DEFAULT=1: the defaults a user gets (tau measured from the image).
     if std::env::var("EVAL_DEFAULT").is_ok() {
         params = SegmentParams::default();
