@@ -453,9 +453,37 @@ impl NurbsSurface {
         let (pu, pv) = (self.degree_u, self.degree_v);
         let su = basis::find_span(pu, self.count_u, &self.knots_u, u);
         let sv = basis::find_span(pv, self.count_v, &self.knots_v, v);
+        let mut out = [[Vector4::zeros(); 3]; 3];
+        // The stack path for the usual degrees (no allocation per evaluation).
+        if let (Some(nu), Some(nv)) = (
+            basis::ders_basis_2(su, u, pu, &self.knots_u),
+            basis::ders_basis_2(sv, v, pv, &self.knots_v),
+        ) {
+            let mut temp = [Vector4::zeros(); basis::STACK_MAX_DEGREE + 1];
+            for k in 0..=2 {
+                for (s, t) in temp.iter_mut().enumerate().take(pv + 1) {
+                    *t = Vector4::zeros();
+                    for r in 0..=pu {
+                        let i = su - pu + r;
+                        let j = sv - pv + s;
+                        let idx = i * self.count_v + j;
+                        let w = self.weights[idx];
+                        let p = &self.control[idx];
+                        *t += Vector4::new(p.x * w, p.y * w, p.z * w, w) * nu[k][r];
+                    }
+                }
+                for l in 0..=(2 - k) {
+                    let mut acc = Vector4::zeros();
+                    for (s, t) in temp.iter().enumerate().take(pv + 1) {
+                        acc += t * nv[l][s];
+                    }
+                    out[k][l] = acc;
+                }
+            }
+            return out;
+        }
         let nu = basis::ders_basis(su, u, pu, 2, &self.knots_u);
         let nv = basis::ders_basis(sv, v, pv, 2, &self.knots_v);
-        let mut out = [[Vector4::zeros(); 3]; 3];
         let mut temp = vec![Vector4::zeros(); pv + 1];
         for k in 0..=2 {
             for (s, t) in temp.iter_mut().enumerate() {

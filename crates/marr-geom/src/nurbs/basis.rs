@@ -116,6 +116,86 @@ pub fn find_span(degree: usize, count: usize, knots: &[f64], u: f64) -> usize {
     lo
 }
 
+/// Largest degree [`ders_basis_2`] handles on the stack.
+pub const STACK_MAX_DEGREE: usize = 7;
+
+/// [`ders_basis`] with `nd = 2` for `degree <= STACK_MAX_DEGREE`, in fixed-size arrays: the
+/// same operations in the same order, without the 15 or so heap allocations per call that
+/// made `malloc`/`free` 45 % of a NURBS fit's profile (`marr fit-surface` on bun000).
+/// `out[k][j]` for `j <= degree`; `None` for a larger degree.
+pub fn ders_basis_2(
+    span: usize,
+    u: f64,
+    degree: usize,
+    knots: &[f64],
+) -> Option<[[f64; STACK_MAX_DEGREE + 1]; 3]> {
+    const M: usize = STACK_MAX_DEGREE + 1;
+    let p = degree;
+    if p > STACK_MAX_DEGREE {
+        return None;
+    }
+    let mut ndu = [[0.0f64; M]; M];
+    let mut left = [0.0f64; M];
+    let mut right = [0.0f64; M];
+    ndu[0][0] = 1.0;
+    for j in 1..=p {
+        left[j] = u - knots[span + 1 - j];
+        right[j] = knots[span + j] - u;
+        let mut saved = 0.0;
+        for r in 0..j {
+            ndu[j][r] = right[r + 1] + left[j - r];
+            let temp = ndu[r][j - 1] / ndu[j][r];
+            ndu[r][j] = saved + right[r + 1] * temp;
+            saved = left[j - r] * temp;
+        }
+        ndu[j][j] = saved;
+    }
+    let nd_eff = 2usize.min(p);
+    let mut ders = [[0.0f64; M]; 3];
+    for j in 0..=p {
+        ders[0][j] = ndu[j][p];
+    }
+    let mut a = [[0.0f64; M]; 2];
+    for r in 0..=p {
+        let (mut s1, mut s2) = (0usize, 1usize);
+        a[0][0] = 1.0;
+        for k in 1..=nd_eff {
+            let mut d = 0.0;
+            let rk = r as isize - k as isize;
+            let pk = p - k;
+            if r >= k {
+                a[s2][0] = a[s1][0] / ndu[pk + 1][rk as usize];
+                d = a[s2][0] * ndu[rk as usize][pk];
+            }
+            let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
+            let j2 = if (r as isize - 1) <= pk as isize {
+                k - 1
+            } else {
+                p - r
+            };
+            for j in j1..=j2 {
+                let idx = (rk + j as isize) as usize;
+                a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
+                d += a[s2][j] * ndu[idx][pk];
+            }
+            if r <= pk {
+                a[s2][k] = -a[s1][k - 1] / ndu[pk + 1][r];
+                d += a[s2][k] * ndu[r][pk];
+            }
+            ders[k][r] = d;
+            std::mem::swap(&mut s1, &mut s2);
+        }
+    }
+    let mut fac = p as f64;
+    for k in 1..=nd_eff {
+        for v in ders[k].iter_mut().take(p + 1) {
+            *v *= fac;
+        }
+        fac *= (p - k) as f64;
+    }
+    Some(ders)
+}
+
 /// Basis functions and their derivatives up to order `nd` at `u` in span `span` (A2.3):
 /// `out[k][j]` is the k-th derivative of `N_{span-degree+j, degree}(u)`.
 pub fn ders_basis(span: usize, u: f64, degree: usize, nd: usize, knots: &[f64]) -> Vec<Vec<f64>> {
@@ -185,6 +265,31 @@ pub fn ders_basis(span: usize, u: f64, degree: usize, nd: usize, knots: &[f64]) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stack_basis_equals_the_heap_one() {
+        let knots = [0.0, 0.0, 0.0, 0.0, 0.3, 0.5, 0.5, 1.0, 1.0, 1.0, 1.0];
+        for p in 1..=3 {
+            let kn: Vec<f64> = knots[3 - p..knots.len() - (3 - p)].to_vec();
+            let n = kn.len() - p - 2;
+            for k in 0..=50 {
+                let u = k as f64 / 50.0;
+                let s = find_span(p, n, &kn, u);
+                let a = ders_basis(s, u, p, 2, &kn);
+                let b = ders_basis_2(s, u, p, &kn).unwrap();
+                for d in 0..=2 {
+                    for j in 0..=p {
+                        assert_eq!(
+                            a[d][j].to_bits(),
+                            b[d][j].to_bits(),
+                            "p {p} u {u} d {d} j {j}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(ders_basis_2(0, 0.5, STACK_MAX_DEGREE + 1, &knots).is_none());
+    }
 
     #[test]
     fn partition_of_unity_and_derivative_sum_zero() {
