@@ -453,38 +453,32 @@ impl NurbsSurface {
         let (pu, pv) = (self.degree_u, self.degree_v);
         let su = basis::find_span(pu, self.count_u, &self.knots_u, u);
         let sv = basis::find_span(pv, self.count_v, &self.knots_v, v);
-        let mut out = [[Vector4::zeros(); 3]; 3];
         // The stack path for the usual degrees (no allocation per evaluation).
         if let (Some(nu), Some(nv)) = (
             basis::ders_basis_2(su, u, pu, &self.knots_u),
             basis::ders_basis_2(sv, v, pv, &self.knots_v),
         ) {
             let mut temp = [Vector4::zeros(); basis::STACK_MAX_DEGREE + 1];
-            for k in 0..=2 {
-                for (s, t) in temp.iter_mut().enumerate().take(pv + 1) {
-                    *t = Vector4::zeros();
-                    for r in 0..=pu {
-                        let i = su - pu + r;
-                        let j = sv - pv + s;
-                        let idx = i * self.count_v + j;
-                        let w = self.weights[idx];
-                        let p = &self.control[idx];
-                        *t += Vector4::new(p.x * w, p.y * w, p.z * w, w) * nu[k][r];
-                    }
-                }
-                for l in 0..=(2 - k) {
-                    let mut acc = Vector4::zeros();
-                    for (s, t) in temp.iter().enumerate().take(pv + 1) {
-                        acc += t * nv[l][s];
-                    }
-                    out[k][l] = acc;
-                }
-            }
-            return out;
+            return self.combine_derivs(su, sv, |k, r| nu[k][r], |l, s| nv[l][s], &mut temp[..=pv]);
         }
         let nu = basis::ders_basis(su, u, pu, 2, &self.knots_u);
         let nv = basis::ders_basis(sv, v, pv, 2, &self.knots_v);
         let mut temp = vec![Vector4::zeros(); pv + 1];
+        self.combine_derivs(su, sv, |k, r| nu[k][r], |l, s| nv[l][s], &mut temp)
+    }
+
+    /// The homogeneous derivatives from the basis derivatives `nu(k, r)` and `nv(l, s)` at
+    /// spans `su`, `sv` (`temp` holds `degree_v + 1` rows).
+    fn combine_derivs(
+        &self,
+        su: usize,
+        sv: usize,
+        nu: impl Fn(usize, usize) -> f64,
+        nv: impl Fn(usize, usize) -> f64,
+        temp: &mut [Vector4<f64>],
+    ) -> [[Vector4<f64>; 3]; 3] {
+        let (pu, pv) = (self.degree_u, self.degree_v);
+        let mut out = [[Vector4::zeros(); 3]; 3];
         for k in 0..=2 {
             for (s, t) in temp.iter_mut().enumerate() {
                 *t = Vector4::zeros();
@@ -494,13 +488,13 @@ impl NurbsSurface {
                     let idx = i * self.count_v + j;
                     let w = self.weights[idx];
                     let p = &self.control[idx];
-                    *t += Vector4::new(p.x * w, p.y * w, p.z * w, w) * nu[k][r];
+                    *t += Vector4::new(p.x * w, p.y * w, p.z * w, w) * nu(k, r);
                 }
             }
             for l in 0..=(2 - k) {
                 let mut acc = Vector4::zeros();
                 for (s, t) in temp.iter().enumerate() {
-                    acc += t * nv[l][s];
+                    acc += t * nv(l, s);
                 }
                 out[k][l] = acc;
             }

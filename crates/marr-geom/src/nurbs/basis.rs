@@ -120,8 +120,8 @@ pub fn find_span(degree: usize, count: usize, knots: &[f64], u: f64) -> usize {
 pub const STACK_MAX_DEGREE: usize = 7;
 
 /// [`ders_basis`] with `nd = 2` for `degree <= STACK_MAX_DEGREE`, in fixed-size arrays: the
-/// same operations in the same order, without the 15 or so heap allocations per call that
-/// made `malloc`/`free` 45 % of a NURBS fit's profile (`marr fit-surface` on bun000).
+/// same computation ([`ders_basis_into`]) without the 15 or so heap allocations per call
+/// that made `malloc`/`free` 45 % of a NURBS fit's profile (`marr fit-surface` on bun000).
 /// `out[k][j]` for `j <= degree`; `None` for a larger degree.
 pub fn ders_basis_2(
     span: usize,
@@ -130,42 +130,64 @@ pub fn ders_basis_2(
     knots: &[f64],
 ) -> Option<[[f64; STACK_MAX_DEGREE + 1]; 3]> {
     const M: usize = STACK_MAX_DEGREE + 1;
-    let p = degree;
-    if p > STACK_MAX_DEGREE {
+    if degree > STACK_MAX_DEGREE {
         return None;
     }
-    let mut ndu = [[0.0f64; M]; M];
-    let mut left = [0.0f64; M];
-    let mut right = [0.0f64; M];
-    ndu[0][0] = 1.0;
+    let mut work = [0.0f64; M * M + 4 * M];
+    let mut flat = [0.0f64; 3 * M];
+    ders_basis_into(span, u, degree, 2, knots, M, &mut work, &mut flat);
+    let mut out = [[0.0f64; M]; 3];
+    for (k, row) in out.iter_mut().enumerate() {
+        row.copy_from_slice(&flat[k * M..(k + 1) * M]);
+    }
+    Some(out)
+}
+
+/// Algorithm A2.3 into caller storage with row stride `m >= degree + 1`: `work` holds
+/// `ndu` (`m * m`), `a` (`2 m`), `left` and `right` (`m` each); `ders` (`(nd + 1) m`)
+/// receives `ders[k * m + j]`.
+#[allow(clippy::too_many_arguments)]
+fn ders_basis_into(
+    span: usize,
+    u: f64,
+    degree: usize,
+    nd: usize,
+    knots: &[f64],
+    m: usize,
+    work: &mut [f64],
+    ders: &mut [f64],
+) {
+    let p = degree;
+    let (ndu, rest) = work.split_at_mut(m * m);
+    let (a, rest) = rest.split_at_mut(2 * m);
+    let (left, right) = rest.split_at_mut(m);
+    ndu[0] = 1.0;
     for j in 1..=p {
         left[j] = u - knots[span + 1 - j];
         right[j] = knots[span + j] - u;
         let mut saved = 0.0;
         for r in 0..j {
-            ndu[j][r] = right[r + 1] + left[j - r];
-            let temp = ndu[r][j - 1] / ndu[j][r];
-            ndu[r][j] = saved + right[r + 1] * temp;
+            ndu[j * m + r] = right[r + 1] + left[j - r];
+            let temp = ndu[r * m + j - 1] / ndu[j * m + r];
+            ndu[r * m + j] = saved + right[r + 1] * temp;
             saved = left[j - r] * temp;
         }
-        ndu[j][j] = saved;
+        ndu[j * m + j] = saved;
     }
-    let nd_eff = 2usize.min(p);
-    let mut ders = [[0.0f64; M]; 3];
+    let nd_eff = nd.min(p);
     for j in 0..=p {
-        ders[0][j] = ndu[j][p];
+        ders[j] = ndu[j * m + p];
     }
-    let mut a = [[0.0f64; M]; 2];
     for r in 0..=p {
-        let (mut s1, mut s2) = (0usize, 1usize);
-        a[0][0] = 1.0;
+        let (mut s1, mut s2) = (0usize, m);
+        a[0] = 1.0;
         for k in 1..=nd_eff {
             let mut d = 0.0;
             let rk = r as isize - k as isize;
             let pk = p - k;
             if r >= k {
-                a[s2][0] = a[s1][0] / ndu[pk + 1][rk as usize];
-                d = a[s2][0] * ndu[rk as usize][pk];
+                a[s2] = a[s1] / ndu[(pk + 1) * m + rk as usize];
+                d = a[s2] * ndu[rk as usize * m + pk];
             }
             let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
             let j2 = if (r as isize - 1) <= pk as isize {
@@ -175,91 +197,34 @@ pub fn ders_basis_2(
             };
             for j in j1..=j2 {
                 let idx = (rk + j as isize) as usize;
-                a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
-                d += a[s2][j] * ndu[idx][pk];
+                a[s2 + j] = (a[s1 + j] - a[s1 + j - 1]) / ndu[(pk + 1) * m + idx];
+                d += a[s2 + j] * ndu[idx * m + pk];
             }
             if r <= pk {
-                a[s2][k] = -a[s1][k - 1] / ndu[pk + 1][r];
-                d += a[s2][k] * ndu[r][pk];
+                a[s2 + k] = -a[s1 + k - 1] / ndu[(pk + 1) * m + r];
+                d += a[s2 + k] * ndu[r * m + pk];
             }
-            ders[k][r] = d;
+            ders[k * m + r] = d;
             std::mem::swap(&mut s1, &mut s2);
         }
     }
     let mut fac = p as f64;
     for k in 1..=nd_eff {
-        for v in ders[k].iter_mut().take(p + 1) {
+        for v in ders[k * m..k * m + p + 1].iter_mut() {
             *v *= fac;
         }
         fac *= (p - k) as f64;
     }
-    Some(ders)
 }
 
 /// Basis functions and their derivatives up to order `nd` at `u` in span `span` (A2.3):
 /// `out[k][j]` is the k-th derivative of `N_{span-degree+j, degree}(u)`.
 pub fn ders_basis(span: usize, u: f64, degree: usize, nd: usize, knots: &[f64]) -> Vec<Vec<f64>> {
-    let p = degree;
-    let mut ndu = vec![vec![0.0; p + 1]; p + 1];
-    let mut left = vec![0.0; p + 1];
-    let mut right = vec![0.0; p + 1];
-    ndu[0][0] = 1.0;
-    for j in 1..=p {
-        left[j] = u - knots[span + 1 - j];
-        right[j] = knots[span + j] - u;
-        let mut saved = 0.0;
-        for r in 0..j {
-            ndu[j][r] = right[r + 1] + left[j - r];
-            let temp = ndu[r][j - 1] / ndu[j][r];
-            ndu[r][j] = saved + right[r + 1] * temp;
-            saved = left[j - r] * temp;
-        }
-        ndu[j][j] = saved;
-    }
-    let nd_eff = nd.min(p);
-    let mut ders = vec![vec![0.0; p + 1]; nd + 1];
-    for j in 0..=p {
-        ders[0][j] = ndu[j][p];
-    }
-    let mut a = vec![vec![0.0; p + 1]; 2];
-    for r in 0..=p {
-        let (mut s1, mut s2) = (0usize, 1usize);
-        a[0][0] = 1.0;
-        for k in 1..=nd_eff {
-            let mut d = 0.0;
-            let rk = r as isize - k as isize;
-            let pk = p - k;
-            if r >= k {
-                a[s2][0] = a[s1][0] / ndu[pk + 1][rk as usize];
-                d = a[s2][0] * ndu[rk as usize][pk];
-            }
-            let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
-            let j2 = if (r as isize - 1) <= pk as isize {
-                k - 1
-            } else {
-                p - r
-            };
-            for j in j1..=j2 {
-                let idx = (rk + j as isize) as usize;
-                a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
-                d += a[s2][j] * ndu[idx][pk];
-            }
-            if r <= pk {
-                a[s2][k] = -a[s1][k - 1] / ndu[pk + 1][r];
-                d += a[s2][k] * ndu[r][pk];
-            }
-            ders[k][r] = d;
-            std::mem::swap(&mut s1, &mut s2);
-        }
-    }
-    let mut fac = p as f64;
-    for k in 1..=nd_eff {
-        for v in ders[k].iter_mut() {
-            *v *= fac;
-        }
-        fac *= (p - k) as f64;
-    }
-    ders
+    let m = degree + 1;
+    let mut work = vec![0.0; m * m + 4 * m];
+    let mut flat = vec![0.0; (nd + 1) * m];
+    ders_basis_into(span, u, degree, nd, knots, m, &mut work, &mut flat);
+    flat.chunks(m).map(<[f64]>::to_vec).collect()
 }
 
 #[cfg(test)]
