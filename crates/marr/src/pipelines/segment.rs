@@ -1146,14 +1146,18 @@ mod tests {
 
     use marr_testkit::occ_face_types;
 
-    #[test]
-    fn block_with_holes_scan_to_all_outputs_and_cad_kernel() {
-        let part = by_name("block-holes").unwrap().build().unwrap();
+    /// A built-in part scanned orthographically (160 x 160 px at 1 mm, ABW-like noise with
+    /// `seed`) from `offset` above the point `(0, 0, tz)` it looks at.
+    fn ortho_scan(
+        name: &str,
+        tz: f64,
+        offset: Vector3<f64>,
+        seed: u64,
+    ) -> marr_sim::scene::SimScan {
+        let part = by_name(name).unwrap().build().unwrap();
         let scene = Scene::single(&part.mesh).unwrap();
-        // From above and to the side: top face with two holes and two side faces.
-        let target = Point3::new(0.0, 0.0, 0.015);
-        let eye = target + Vector3::new(0.3, 0.3, 0.35);
-        let world_from_sensor = look_at(&eye, &target, &Vector3::z());
+        let target = Point3::new(0.0, 0.0, tz);
+        let world_from_sensor = look_at(&(target + offset), &target, &Vector3::z());
         let sensor = SimSensor::Orthographic {
             x0: -0.08,
             y0: -0.08,
@@ -1162,9 +1166,15 @@ mod tests {
             width: 160,
             height: 160,
         };
-        let scan = scene
-            .scan(&sensor, &world_from_sensor, &NoiseModel::abw_like(4))
-            .unwrap();
+        scene
+            .scan(&sensor, &world_from_sensor, &NoiseModel::abw_like(seed))
+            .unwrap()
+    }
+
+    #[test]
+    fn block_with_holes_scan_to_all_outputs_and_cad_kernel() {
+        // From above and to the side: top face with two holes and two side faces.
+        let scan = ortho_scan("block-holes", 0.015, Vector3::new(0.3, 0.3, 0.35), 4);
         let dir = std::env::temp_dir().join(format!("marr_segment_pipe_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let input = dir.join("scan.pcd");
@@ -1399,21 +1409,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("marr_segment_occ_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         for (name, offset, tz, strict_count) in views {
-            let part = by_name(name).unwrap().build().unwrap();
-            let scene = Scene::single(&part.mesh).unwrap();
-            let target = Point3::new(0.0, 0.0, tz);
-            let world_from_sensor = look_at(&(target + offset), &target, &Vector3::z());
-            let sensor = SimSensor::Orthographic {
-                x0: -0.08,
-                y0: -0.08,
-                dx: 1e-3,
-                dy: 1e-3,
-                width: 160,
-                height: 160,
-            };
-            let scan = scene
-                .scan(&sensor, &world_from_sensor, &NoiseModel::abw_like(7))
-                .unwrap();
+            let scan = ortho_scan(name, tz, offset, 7);
             let seg_params = SegmentParams {
                 tau_m: 0.0015,
                 ..Default::default()
