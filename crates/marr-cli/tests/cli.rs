@@ -980,9 +980,13 @@ fn ortho_pose_scan_default_segment_and_eval_seg() {
         "--gt-as-labels",
         "--json",
     ]);
-    assert!(
-        w["scores"]["gt_regions"].as_u64().unwrap() <= 5,
-        "labels kept whole: {}",
+    // Every face of this view is one patch, so both readings agree (measured 5 and 5/5);
+    // the split case is `eval_seg::tests::ground_truth_regions_are_connected_patches`.
+    assert_eq!(
+        w["scores"]["gt_regions"].as_u64(),
+        Some(5),
+        "{}",
         w["scores"]
     );
+    assert_eq!(w["scores"]["correct"].as_u64(), Some(5), "{}", w["scores"]);
 }
