@@ -2,10 +2,12 @@
 
 use marr_features::normals::{estimate_normals, NormalParams, Orientation};
 use marr_geom::transform::pose_difference;
-use marr_geom::PointCloud;
+use marr_geom::{PinholeIntrinsics, PointCloud};
 use marr_register::multiview::{
     build_model, evaluate_joint, JointParams, MultiviewParams, StartSource,
 };
+use marr_sim::scene::Scene;
+use marr_sim::sensor::{NoiseModel, SimSensor};
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use std::path::Path;
@@ -70,6 +72,64 @@ fn perturb(
         * UnitQuaternion::from_axis_angle(&axis, angle)
         * Translation3::from(-centroid.coords)
         * pose
+}
+
+/// The zippered bunny mesh (`bun_zipper.ply`, in bun.conf's world frame) as a ray-casting
+/// scene, with the centroid of its vertices.
+struct ZipperScene {
+    scene: Scene,
+    centre_w: Point3<f64>,
+}
+
+impl ZipperScene {
+    fn load(mesh_path: &Path) -> Self {
+        let doc = marr_io::read_path(mesh_path, &Default::default()).expect("mesh reads");
+        let marr_io::Geometry::Mesh(mesh) = doc.geometry else {
+            panic!("bun_zipper is not a mesh")
+        };
+        let centre_w = Point3::from(
+            mesh.vertices.iter().map(|p| p.coords).sum::<Vector3<f64>>()
+                / mesh.vertices.len() as f64,
+        );
+        let mut scene = Scene::new();
+        scene
+            .add_part(&mesh, Isometry3::identity(), 1)
+            .expect("scene");
+        Self { scene, centre_w }
+    }
+
+    /// A view ray-cast at `world_from_view`, in the view's frame like a real scan: a sensor
+    /// 0.5 m in front of the view frame (on its +z through the mesh centroid) looking down the
+    /// frame's -z, like the Cyberware; `viewpoint` = `view_from_sensor`, PCA normals facing it.
+    fn view(
+        &self,
+        sensor: &SimSensor,
+        world_from_view: &Isometry3<f64>,
+        noise: &NoiseModel,
+    ) -> PointCloud {
+        let c = world_from_view.inverse() * self.centre_w;
+        // Sensor z forward = the scan frame's -z; y down = -y.
+        let view_from_sensor = Translation3::new(c.x, c.y, c.z + 0.5)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let scan = self
+            .scene
+            .scan(sensor, &(world_from_view * view_from_sensor), noise)
+            .expect("scan");
+        let mut cloud = scan.image.to_cloud();
+        cloud.transform(&view_from_sensor);
+        cloud.viewpoint = Some(view_from_sensor);
+        let eye = Point3::from(view_from_sensor.translation.vector);
+        let nr = estimate_normals(
+            &cloud,
+            &NormalParams {
+                orientation: Orientation::Viewpoint(eye),
+                ..Default::default()
+            },
+        )
+        .expect("normals");
+        cloud.normals = Some(nr.normals);
+        cloud
+    }
 }
 
 #[test]
@@ -482,9 +542,6 @@ fn explore_pairwise_optima() {
 /// views are exactly consistent with their poses, so the joint optimum should lie on them.
 #[test]
 fn simulated_bunny_views_recover_their_poses() {
-    use marr_geom::PinholeIntrinsics;
-    use marr_sim::scene::Scene;
-    use marr_sim::sensor::{NoiseModel, SimSensor};
     let (Some(dir), Some(mesh_path)) = (
         marr_testkit::data_path("stanford-bunny/data"),
         marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
@@ -496,17 +553,7 @@ fn simulated_bunny_views_recover_their_poses() {
         .iter()
         .map(|s| conf.view(s).expect("in conf").world_from_scan)
         .collect();
-    let doc = marr_io::read_path(&mesh_path, &Default::default()).expect("mesh reads");
-    let marr_io::Geometry::Mesh(mesh) = doc.geometry else {
-        panic!("bun_zipper is not a mesh")
-    };
-    let centre_w = Point3::from(
-        mesh.vertices.iter().map(|p| p.coords).sum::<Vector3<f64>>() / mesh.vertices.len() as f64,
-    );
-    let mut scene = Scene::new();
-    scene
-        .add_part(&mesh, Isometry3::identity(), 1)
-        .expect("scene");
+    let zipper = ZipperScene::load(&mesh_path);
     let sensor = SimSensor::Pinhole {
         intrinsics: PinholeIntrinsics {
             fx: 900.0,
@@ -521,32 +568,12 @@ fn simulated_bunny_views_recover_their_poses() {
         .iter()
         .enumerate()
         .map(|(k, world_from_view)| {
-            let c = world_from_view.inverse() * centre_w;
-            // Sensor z forward = the scan frame's -z; y down = -y.
-            let view_from_sensor = Translation3::new(c.x, c.y, c.z + 0.5)
-                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
             let noise = NoiseModel {
                 gaussian_sigma_m: 1e-4,
                 seed: 900 + k as u64,
                 ..Default::default()
             };
-            let scan = scene
-                .scan(&sensor, &(world_from_view * view_from_sensor), &noise)
-                .expect("scan");
-            let mut cloud = scan.image.to_cloud();
-            cloud.transform(&view_from_sensor);
-            cloud.viewpoint = Some(view_from_sensor);
-            let eye = Point3::from(view_from_sensor.translation.vector);
-            let nr = estimate_normals(
-                &cloud,
-                &NormalParams {
-                    orientation: Orientation::Viewpoint(eye),
-                    ..Default::default()
-                },
-            )
-            .expect("normals");
-            cloud.normals = Some(nr.normals);
-            cloud
+            zipper.view(&sensor, world_from_view, &noise)
         })
         .collect();
     let init: Vec<Option<Isometry3<f64>>> = truth
@@ -583,4 +610,255 @@ fn simulated_bunny_views_recover_their_poses() {
         worst.0,
         worst.1
     );
+}
+
+/// All ten scans of bun.conf: the eight shared ones (same order as [`SCANS`]) and the two
+/// withheld ones (bun270, top3), which the hybrid tests replace by views ray-cast from the
+/// zippered mesh.
+const TEN: [&str; 10] = [
+    "bun000.ply",
+    "bun045.ply",
+    "bun090.ply",
+    "bun180.ply",
+    "bun315.ply",
+    "chin.ply",
+    "ear_back.ply",
+    "top2.ply",
+    "bun270.ply",
+    "top3.ply",
+];
+
+/// A pinhole 0.5 m away whose pixels are 0.5 mm x 0.7 mm there, like the real scans' grid
+/// (measured: column step 0.500 mm in x, row step 0.69-0.72 mm in y; median neighbour
+/// distances 0.56 / 0.82 mm along the grid).
+const CYBERWARE_LIKE: SimSensor = SimSensor::Pinhole {
+    intrinsics: PinholeIntrinsics {
+        fx: 1000.0,
+        fy: 714.0,
+        cx: 200.0,
+        cy: 160.0,
+    },
+    width: 400,
+    height: 320,
+};
+
+/// Cyberware-like range noise: Gaussian `sigma_m` along the ray, returns fading from 65
+/// degrees of incidence and gone at 85 (the real scans have 10 % of their samples beyond
+/// 64 degrees and 1 % beyond 80).
+fn cyberware_noise(sigma_m: f64, seed: u64) -> NoiseModel {
+    NoiseModel {
+        gaussian_sigma_m: sigma_m,
+        grazing_dropout: Some(marr_sim::sensor::GrazingDropout {
+            start_angle_rad: 65f64.to_radians(),
+            full_angle_rad: 85f64.to_radians(),
+        }),
+        seed,
+        ..Default::default()
+    }
+}
+
+/// Per-view pose errors `(deg, mm)` of a multi-view result against bun.conf.
+struct ViewErrors {
+    /// Relative to view 0 (bun000), as the issue states the target; index 0 is zero.
+    rel: Vec<(f64, f64)>,
+    /// After the best rigid gauge motion fitted on the views in `gauge_on`.
+    fitted: Vec<(f64, f64)>,
+}
+
+impl ViewErrors {
+    fn new(
+        views: &[PointCloud],
+        got: &[Isometry3<f64>],
+        truth: &[Isometry3<f64>],
+        gauge_on: &[usize],
+    ) -> Self {
+        let rel = (0..views.len())
+            .map(|k| {
+                let (a, d) = pose_difference(&(got[0].inverse() * got[k]), &truth[k]);
+                (a.to_degrees(), d * 1e3)
+            })
+            .collect();
+        let (mut ps, mut qs) = (Vec::new(), Vec::new());
+        for &k in gauge_on {
+            for p in views[k].points.iter().step_by(50) {
+                ps.push(got[k] * p);
+                qs.push(truth[k] * p);
+            }
+        }
+        let g = marr_register::global::fit_rigid(&ps, &qs).expect("gauge fit");
+        let fitted = (0..views.len())
+            .map(|k| {
+                let (a, d) = pose_difference(&(g * got[k]), &truth[k]);
+                (a.to_degrees(), d * 1e3)
+            })
+            .collect();
+        Self { rel, fitted }
+    }
+
+    /// Worst `(deg, mm)` over `which` (each maximised separately).
+    fn worst(errs: &[(f64, f64)], which: impl IntoIterator<Item = usize>) -> (f64, f64) {
+        which.into_iter().fold((0.0f64, 0.0f64), |w, k| {
+            (w.0.max(errs[k].0), w.1.max(errs[k].1))
+        })
+    }
+}
+
+/// `build_model` with default parameters from bun.conf perturbed 3 deg / 3 mm (seed
+/// `500 + id` for the view with id `ids[k]`, so a view starts from the same pose in every
+/// experiment), with the wall-clock seconds.
+fn run_from_perturbed(
+    views: &[PointCloud],
+    truth: &[Isometry3<f64>],
+    ids: &[usize],
+) -> (marr_register::multiview::MultiviewResult, f64) {
+    let init: Vec<Option<Isometry3<f64>>> = truth
+        .iter()
+        .zip(views)
+        .zip(ids)
+        .map(|((t, v), &id)| Some(perturb(t, v, 3f64.to_radians(), 0.003, 500 + id as u64)))
+        .collect();
+    let t0 = std::time::Instant::now();
+    let r = build_model(views, &init, &MultiviewParams::default()).expect("model");
+    (r, t0.elapsed().as_secs_f64())
+}
+
+/// The eight real scans and two views ray-cast at bun.conf's bun270 / top3 poses from the
+/// zippered mesh with `sigma_m` Gaussian noise, in [`TEN`]'s order, with bun.conf's poses.
+fn hybrid_views(
+    dir: &Path,
+    zipper: &ZipperScene,
+    sigma_m: f64,
+) -> (Vec<PointCloud>, Vec<Isometry3<f64>>) {
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let truth: Vec<Isometry3<f64>> = TEN
+        .iter()
+        .map(|s| {
+            conf.view(s)
+                .expect("every scan is in bun.conf")
+                .world_from_scan
+        })
+        .collect();
+    let mut views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(dir, s)).collect();
+    for k in SCANS.len()..TEN.len() {
+        views.push(zipper.view(
+            &CYBERWARE_LIKE,
+            &truth[k],
+            &cyberware_noise(sigma_m, 1100 + k as u64),
+        ));
+    }
+    (views, truth)
+}
+
+/// Median nearest-neighbour distance (mm) and the 50/90/99th percentiles of the incidence
+/// angle (degrees, PCA normal vs the direction to `eye`, or +z for `None`).
+fn spacing_and_incidence(c: &PointCloud, eye: Option<Point3<f64>>) -> (f64, [f64; 3]) {
+    let index = marr_geom::neighbors::KdIndex::build(&c.points).expect("index");
+    let mut nn: Vec<f64> = c
+        .points
+        .iter()
+        .step_by(7)
+        .filter_map(|p| index.knn(p, 2).get(1).map(|n| n.dist_sq.sqrt()))
+        .collect();
+    nn.sort_by(f64::total_cmp);
+    let normals = c.normals.as_ref().expect("normals");
+    let mut inc: Vec<f64> = c
+        .points
+        .iter()
+        .zip(normals)
+        .map(|(p, n)| {
+            let dir = eye.map_or(Vector3::z(), |e| (e - p).normalize());
+            n.dot(&dir).abs().min(1.0).acos().to_degrees()
+        })
+        .collect();
+    inc.sort_by(f64::total_cmp);
+    let pct = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q) as usize];
+    (
+        pct(&nn, 0.5) * 1e3,
+        [pct(&inc, 0.5), pct(&inc, 0.9), pct(&inc, 0.99)],
+    )
+}
+
+/// Issue 5 hybrid experiment: the eight shared scans plus synthetic bun270 and top3 (what
+/// closing the turntable loop does), at 0.1 and 0.2 mm noise, against the eight real
+/// scans alone; prints the per-view table.
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_ten_view_hybrid`
+#[test]
+#[ignore]
+fn explore_ten_view_hybrid() {
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let zipper = ZipperScene::load(&mesh_path);
+    let (views, truth) = hybrid_views(&dir, &zipper, 1e-4);
+    for (k, v) in views.iter().enumerate() {
+        let eye = v.viewpoint.filter(|_| k >= SCANS.len());
+        let (sp, inc) = spacing_and_incidence(v, eye.map(|e| Point3::from(e.translation.vector)));
+        eprintln!(
+            "{:<12} {:6} points, median NN {sp:.3} mm, incidence p50/p90/p99 {:.1}/{:.1}/{:.1} deg",
+            TEN[k],
+            v.len(),
+            inc[0],
+            inc[1],
+            inc[2]
+        );
+    }
+    let ids: Vec<usize> = (0..TEN.len()).collect();
+    let (r8, s8) = run_from_perturbed(&views[..8], &truth[..8], &ids[..8]);
+    let e8 = ViewErrors::new(&views[..8], &r8.world_from_view, &truth[..8], &ids[..8]);
+    let (r10, s10) = run_from_perturbed(&views, &truth, &ids);
+    let e10 = ViewErrors::new(&views, &r10.world_from_view, &truth, &ids[..8]);
+    let (views2, _) = hybrid_views(&dir, &zipper, 2e-4);
+    let (r20, s20) = run_from_perturbed(&views2, &truth, &ids);
+    let e20 = ViewErrors::new(&views2, &r20.world_from_view, &truth, &ids[..8]);
+    let mut t = String::from(
+        "view          8 real: rel / gauge   10 hybrid 0.1mm: rel / gauge   10 hybrid 0.2mm: rel / gauge\n",
+    );
+    let cell = |e: &ViewErrors, k: usize| {
+        e.rel
+            .get(k)
+            .zip(e.fitted.get(k))
+            .map_or(format!("{:>29}", "-"), |(r, f)| {
+                format!("{:.3}/{:.3}  {:.3}/{:.3}", r.0, r.1, f.0, f.1)
+            })
+    };
+    for k in 0..TEN.len() {
+        t += &format!(
+            "{:<12}  {}   {}   {}\n",
+            TEN[k],
+            cell(&e8, k),
+            cell(&e10, k),
+            cell(&e20, k)
+        );
+    }
+    for (name, e, n) in [
+        ("8 real", &e8, 8),
+        ("10 hybrid 0.1", &e10, 10),
+        ("10 hybrid 0.2", &e20, 10),
+    ] {
+        let wr = ViewErrors::worst(&e.rel, 1..8);
+        let wf = ViewErrors::worst(&e.fitted, 0..8);
+        let ws = ViewErrors::worst(&e.rel, 8..n);
+        t += &format!(
+            "{name:<14} worst real view rel {:.3}/{:.3}, gauge {:.3}/{:.3}; synthetic rel {:.3}/{:.3}\n",
+            wr.0, wr.1, wf.0, wf.1, ws.0, ws.1
+        );
+    }
+    for (name, r, s) in [
+        ("8 real", &r8, s8),
+        ("10 hybrid 0.1", &r10, s10),
+        ("10 hybrid 0.2", &r20, s20),
+    ] {
+        let j = r.joint.as_ref().expect("joint");
+        t += &format!(
+            "{name:<14} {s:.1} s, joint {} iterations, rmse {:.4} mm, {} ordered pairs, converged {}\n",
+            j.iterations,
+            j.rmse_after_m * 1e3,
+            j.overlaps.len(),
+            j.converged
+        );
+    }
+    eprintln!("{t}");
 }
