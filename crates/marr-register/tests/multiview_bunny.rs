@@ -862,3 +862,182 @@ fn explore_ten_view_hybrid() {
     }
     eprintln!("{t}");
 }
+
+/// Sensitivity without synthetic data: the eight real scans with one non-anchor scan left
+/// out in turn (7 runs, every view from the same start as in the full run): does losing a
+/// loop link move the remaining views away from bun.conf?
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_leave_one_out`
+#[test]
+#[ignore]
+fn explore_leave_one_out() {
+    let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
+    let truth: Vec<Isometry3<f64>> = SCANS
+        .iter()
+        .map(|s| conf.view(s).expect("in conf").world_from_scan)
+        .collect();
+    let all: Vec<usize> = (0..SCANS.len()).collect();
+    let (r, s) = run_from_perturbed(&views, &truth, &all);
+    let full = ViewErrors::new(&views, &r.world_from_view, &truth, &all);
+    let w = ViewErrors::worst(&full.rel, 1..SCANS.len());
+    let mut t = format!(
+        "all 8 ({s:.1} s): worst rel {:.3}/{:.3}\nleft out     worst rel (deg/mm)  vs same views in full run   per view rel deg (full -> without)\n",
+        w.0, w.1
+    );
+    for out in 1..SCANS.len() {
+        let ids: Vec<usize> = all.iter().copied().filter(|&k| k != out).collect();
+        let v: Vec<PointCloud> = ids.iter().map(|&k| views[k].clone()).collect();
+        let tr: Vec<Isometry3<f64>> = ids.iter().map(|&k| truth[k]).collect();
+        let (r, s) = run_from_perturbed(&v, &tr, &ids);
+        let e = ViewErrors::new(
+            &v,
+            &r.world_from_view,
+            &tr,
+            &(0..ids.len()).collect::<Vec<_>>(),
+        );
+        let w = ViewErrors::worst(&e.rel, 1..ids.len());
+        let wf = ViewErrors::worst(&full.rel, ids.iter().copied().skip(1));
+        let mut per = String::new();
+        for (j, &k) in ids.iter().enumerate().skip(1) {
+            per += &format!(
+                " {}:{:.3}->{:.3}",
+                SCANS[k].trim_end_matches(".ply"),
+                full.rel[k].0,
+                e.rel[j].0
+            );
+        }
+        t += &format!(
+            "{:<12} {:.3}/{:.3}          {:.3}/{:.3}  ({s:.1} s) {per}\n",
+            SCANS[out], w.0, w.1, wf.0, wf.1
+        );
+    }
+    eprintln!("{t}");
+}
+
+/// A real scan meshed over its range grid in its own frame: two triangles per 2 x 2 block of
+/// valid pixels, none with an edge over 2.5 mm (no bridges across jumps).
+fn scan_grid_mesh(dir: &Path, name: &str) -> marr_geom::TriangleMesh {
+    let doc = marr_io::read_path(&dir.join(name), &Default::default()).expect("scan reads");
+    let marr_io::Geometry::Range(r) = doc.geometry else {
+        panic!("{name} is not a range image")
+    };
+    let mut faces = Vec::new();
+    let ok = |a: usize, b: usize| (r.points[a] - r.points[b]).norm() < 2.5e-3;
+    for row in 0..r.height.saturating_sub(1) {
+        for col in 0..r.width.saturating_sub(1) {
+            let [a, b, c, d] = [
+                row * r.width + col,
+                row * r.width + col + 1,
+                (row + 1) * r.width + col,
+                (row + 1) * r.width + col + 1,
+            ];
+            for [x, y, z] in [[a, c, b], [b, c, d]] {
+                if r.valid[x] && r.valid[y] && r.valid[z] && ok(x, y) && ok(y, z) && ok(z, x) {
+                    faces.push([x as u32, y as u32, z as u32]);
+                }
+            }
+        }
+    }
+    // Only the valid pixels as vertices (the others hold NaN).
+    let mut new_index = vec![u32::MAX; r.len()];
+    let mut vertices = Vec::new();
+    for (i, p) in r.points.iter().enumerate() {
+        if r.valid[i] {
+            new_index[i] = vertices.len() as u32;
+            vertices.push(*p);
+        }
+    }
+    for f in &mut faces {
+        for v in f.iter_mut() {
+            *v = new_index[*v as usize];
+        }
+    }
+    marr_geom::TriangleMesh::try_new(vertices, faces).expect("grid mesh")
+}
+
+/// The bias control of the hybrid experiment: bun270 and top3 ray-cast (0.1 mm noise) not
+/// from the zippered mesh (made at bun.conf's poses, so it pulls every view it overlaps
+/// toward bun.conf) but from the eight real scans meshed over their grids and placed at
+/// the eight-view joint optimum (in the gauge best fitting bun.conf). Extra views that
+/// agree with the eight-view optimum should leave it where it is.
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_ten_views_from_the_eight_view_optimum`
+#[test]
+#[ignore]
+fn explore_ten_views_from_the_eight_view_optimum() {
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let zipper = ZipperScene::load(&mesh_path);
+    let (mut views, truth) = hybrid_views(&dir, &zipper, 1e-4);
+    let ids: Vec<usize> = (0..TEN.len()).collect();
+    let (r8, _) = run_from_perturbed(&views[..8], &truth[..8], &ids[..8]);
+    // Gauge taking the eight-view result to bun.conf's frame.
+    let (mut ps, mut qs) = (Vec::new(), Vec::new());
+    for k in 0..SCANS.len() {
+        for p in views[k].points.iter().step_by(50) {
+            ps.push(r8.world_from_view[k] * p);
+            qs.push(truth[k] * p);
+        }
+    }
+    let g = marr_register::global::fit_rigid(&ps, &qs).expect("gauge fit");
+    let mut scene = Scene::new();
+    let mut centre = Vector3::zeros();
+    let mut n = 0usize;
+    for (k, name) in SCANS.iter().enumerate() {
+        let m = scan_grid_mesh(&dir, name);
+        let pose = g * r8.world_from_view[k];
+        centre += m
+            .vertices
+            .iter()
+            .map(|p| (pose * p).coords)
+            .sum::<Vector3<f64>>();
+        n += m.vertices.len();
+        scene.add_part(&m, pose, k as u32 + 1).expect("scene");
+    }
+    let layered = ZipperScene {
+        scene,
+        centre_w: Point3::from(centre / n as f64),
+    };
+    for k in SCANS.len()..TEN.len() {
+        views[k] = layered.view(
+            &CYBERWARE_LIKE,
+            &truth[k],
+            &cyberware_noise(1e-4, 1100 + k as u64),
+        );
+    }
+    let (r10, s10) = run_from_perturbed(&views, &truth, &ids);
+    let e8 = ViewErrors::new(&views[..8], &r8.world_from_view, &truth[..8], &ids[..8]);
+    let e10 = ViewErrors::new(&views, &r10.world_from_view, &truth, &ids[..8]);
+    let mut t = String::from(
+        "view          8 real: rel / gauge   10 (synthetic from the 8-view optimum): rel / gauge\n",
+    );
+    for k in 0..TEN.len() {
+        let c8 = e8.rel.get(k).map_or("-".to_string(), |r| {
+            format!(
+                "{:.3}/{:.3}  {:.3}/{:.3}",
+                r.0, r.1, e8.fitted[k].0, e8.fitted[k].1
+            )
+        });
+        t += &format!(
+            "{:<12}  {c8:<27}   {:.3}/{:.3}  {:.3}/{:.3}   ({} points)\n",
+            TEN[k],
+            e10.rel[k].0,
+            e10.rel[k].1,
+            e10.fitted[k].0,
+            e10.fitted[k].1,
+            views[k].len()
+        );
+    }
+    let wr = ViewErrors::worst(&e10.rel, 1..8);
+    let ws = ViewErrors::worst(&e10.rel, 8..10);
+    eprintln!(
+        "{t}worst real view rel {:.3}/{:.3}, synthetic {:.3}/{:.3}; {s10:.1} s",
+        wr.0, wr.1, ws.0, ws.1
+    );
+}
