@@ -649,8 +649,8 @@ fn cyberware_noise(sigma_m: f64, seed: u64) -> NoiseModel {
     NoiseModel {
         gaussian_sigma_m: sigma_m,
         grazing_dropout: Some(marr_sim::sensor::GrazingDropout {
-            start_angle_rad: 65f64.to_radians(),
-            full_angle_rad: 85f64.to_radians(),
+            start_angle_rad: 70f64.to_radians(),
+            full_angle_rad: 88f64.to_radians(),
         }),
         seed,
         ..Default::default()
@@ -711,11 +711,21 @@ fn run_from_perturbed(
     truth: &[Isometry3<f64>],
     ids: &[usize],
 ) -> (marr_register::multiview::MultiviewResult, f64) {
+    run_from_perturbed_seeded(views, truth, ids, 500)
+}
+
+/// As [`run_from_perturbed`] with seeds `seed + id`.
+fn run_from_perturbed_seeded(
+    views: &[PointCloud],
+    truth: &[Isometry3<f64>],
+    ids: &[usize],
+    seed: u64,
+) -> (marr_register::multiview::MultiviewResult, f64) {
     let init: Vec<Option<Isometry3<f64>>> = truth
         .iter()
         .zip(views)
         .zip(ids)
-        .map(|((t, v), &id)| Some(perturb(t, v, 3f64.to_radians(), 0.003, 500 + id as u64)))
+        .map(|((t, v), &id)| Some(perturb(t, v, 3f64.to_radians(), 0.003, seed + id as u64)))
         .collect();
     let t0 = std::time::Instant::now();
     let r = build_model(views, &init, &MultiviewParams::default()).expect("model");
@@ -723,11 +733,13 @@ fn run_from_perturbed(
 }
 
 /// The eight real scans and two views ray-cast at bun.conf's bun270 / top3 poses from the
-/// zippered mesh with `sigma_m` Gaussian noise, in [`TEN`]'s order, with bun.conf's poses.
+/// zippered mesh with `sigma_m` Gaussian noise (seeds `noise_seed + index`), in [`TEN`]'s
+/// order, with bun.conf's poses.
 fn hybrid_views(
     dir: &Path,
     zipper: &ZipperScene,
     sigma_m: f64,
+    noise_seed: u64,
 ) -> (Vec<PointCloud>, Vec<Isometry3<f64>>) {
     let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
     let truth: Vec<Isometry3<f64>> = TEN
@@ -743,7 +755,7 @@ fn hybrid_views(
         views.push(zipper.view(
             &CYBERWARE_LIKE,
             &truth[k],
-            &cyberware_noise(sigma_m, 1100 + k as u64),
+            &cyberware_noise(sigma_m, noise_seed + k as u64),
         ));
     }
     (views, truth)
@@ -792,7 +804,7 @@ fn explore_ten_view_hybrid() {
         return;
     };
     let zipper = ZipperScene::load(&mesh_path);
-    let (views, truth) = hybrid_views(&dir, &zipper, 1e-4);
+    let (views, truth) = hybrid_views(&dir, &zipper, 1e-4, 1100);
     for (k, v) in views.iter().enumerate() {
         let eye = v.viewpoint.filter(|_| k >= SCANS.len());
         let (sp, inc) = spacing_and_incidence(v, eye.map(|e| Point3::from(e.translation.vector)));
@@ -810,7 +822,7 @@ fn explore_ten_view_hybrid() {
     let e8 = ViewErrors::new(&views[..8], &r8.world_from_view, &truth[..8], &ids[..8]);
     let (r10, s10) = run_from_perturbed(&views, &truth, &ids);
     let e10 = ViewErrors::new(&views, &r10.world_from_view, &truth, &ids[..8]);
-    let (views2, _) = hybrid_views(&dir, &zipper, 2e-4);
+    let (views2, _) = hybrid_views(&dir, &zipper, 2e-4, 1100);
     let (r20, s20) = run_from_perturbed(&views2, &truth, &ids);
     let e20 = ViewErrors::new(&views2, &r20.world_from_view, &truth, &ids[..8]);
     let mut t = String::from(
@@ -974,7 +986,7 @@ fn explore_ten_views_from_the_eight_view_optimum() {
         return;
     };
     let zipper = ZipperScene::load(&mesh_path);
-    let (mut views, truth) = hybrid_views(&dir, &zipper, 1e-4);
+    let (mut views, truth) = hybrid_views(&dir, &zipper, 1e-4, 1100);
     let ids: Vec<usize> = (0..TEN.len()).collect();
     let (r8, _) = run_from_perturbed(&views[..8], &truth[..8], &ids[..8]);
     // Gauge taking the eight-view result to bun.conf's frame.
@@ -1040,4 +1052,34 @@ fn explore_ten_views_from_the_eight_view_optimum() {
         "{t}worst real view rel {:.3}/{:.3}, synthetic {:.3}/{:.3}; {s10:.1} s",
         wr.0, wr.1, ws.0, ws.1
     );
+}
+
+/// Spread of the hybrid ten-view result over noise and start seeds (4 runs at 0.1 mm).
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_ten_view_hybrid_seeds`
+#[test]
+#[ignore]
+fn explore_ten_view_hybrid_seeds() {
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let zipper = ZipperScene::load(&mesh_path);
+    let ids: Vec<usize> = (0..TEN.len()).collect();
+    for (noise_seed, start_seed) in [(1100, 500), (1200, 600), (1300, 700), (1400, 800)] {
+        let (views, truth) = hybrid_views(&dir, &zipper, 1e-4, noise_seed);
+        let (r, s) = run_from_perturbed_seeded(&views, &truth, &ids, start_seed);
+        let e = ViewErrors::new(&views, &r.world_from_view, &truth, &ids[..8]);
+        let wr = ViewErrors::worst(&e.rel, 1..8);
+        let ws = ViewErrors::worst(&e.rel, 8..10);
+        let wf = ViewErrors::worst(&e.fitted, 0..8);
+        let per: String = (1..TEN.len())
+            .map(|k| format!(" {}:{:.3}", TEN[k].trim_end_matches(".ply"), e.rel[k].0))
+            .collect();
+        eprintln!(
+            "noise seed {noise_seed} start seed {start_seed}: worst real rel {:.3}/{:.3}, synthetic {:.3}/{:.3}, real gauge {:.3}/{:.3} ({s:.1} s) |{per}",
+            wr.0, wr.1, ws.0, ws.1, wf.0, wf.1
+        );
+    }
 }
