@@ -1083,3 +1083,107 @@ fn explore_ten_view_hybrid_seeds() {
         );
     }
 }
+
+/// Ten views end to end: the eight shared scans plus bun270 and top3 ray-cast from the
+/// zippered mesh at their bun.conf poses (Cyberware-like pixels, 0.1 mm noise, grazing
+/// dropout), all started 3 deg / 3 mm off. The withheld scans' names resolve in bun.conf,
+/// `build_model` places all ten, the synthetic views enter the joint refinement as loop
+/// links, and closing the loop moves the worst real view from 0.290 deg (eight views, see
+/// `bunny_eight_views_from_perturbed_poses`) to about 0.20 deg.
+#[test]
+fn bunny_ten_views_hybrid() {
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    // bun270 is the turntable at 270 degrees: a rotation of 90 degrees (its inverse, as
+    // bun.conf stores R with p_world = R^T p + t) about y.
+    let bun270 = conf
+        .view("bun270.ply")
+        .expect("bun270 in bun.conf")
+        .world_from_scan;
+    let axis = bun270.rotation.axis().expect("rotates");
+    assert!(
+        (bun270.rotation.angle().to_degrees() - 90.0).abs() < 0.5 && axis.y.abs() > 0.999,
+        "bun270 pose in bun.conf: {} deg about {:?}, expected 90 deg about y within 0.5 deg",
+        bun270.rotation.angle().to_degrees(),
+        axis
+    );
+    assert!(conf.view("top3.ply").is_some(), "top3 in bun.conf");
+    let zipper = ZipperScene::load(&mesh_path);
+    let (views, truth) = hybrid_views(&dir, &zipper, 1e-4, 1100);
+    let ids: Vec<usize> = (0..TEN.len()).collect();
+    let (r, secs) = run_from_perturbed(&views, &truth, &ids);
+    assert_eq!(r.world_from_view.len(), TEN.len());
+    for (k, v) in r.views.iter().enumerate().skip(1) {
+        assert_eq!(
+            v.start,
+            StartSource::Given,
+            "{} starts from its pose",
+            TEN[k]
+        );
+    }
+    let e = ViewErrors::new(&views, &r.world_from_view, &truth, &ids[..8]);
+    let mut table = String::from("view          rel bun000 (deg,mm)  best-fit gauge (deg,mm)\n");
+    for k in 0..TEN.len() {
+        table += &format!(
+            "{:<12}  {:.3} {:.3}          {:.3} {:.3}\n",
+            TEN[k], e.rel[k].0, e.rel[k].1, e.fitted[k].0, e.fitted[k].1
+        );
+    }
+    let j = r.joint.as_ref().expect("joint ran");
+    let links = |v: usize| {
+        j.overlaps
+            .iter()
+            .filter(|o| o.0 == v || o.1 == v)
+            .map(|o| if o.0 == v { o.1 } else { o.0 })
+            .collect::<std::collections::BTreeSet<usize>>()
+    };
+    let (l270, l3) = (links(8), links(9));
+    eprintln!(
+        "{table}joint: {} iterations, rmse {:.4} mm, {} ordered pairs; bun270 linked to {:?}, top3 to {:?}; {secs:.1} s",
+        j.iterations,
+        j.rmse_after_m * 1e3,
+        j.overlaps.len(),
+        l270.iter().map(|&k| TEN[k]).collect::<Vec<_>>(),
+        l3.iter().map(|&k| TEN[k]).collect::<Vec<_>>()
+    );
+    // The turntable loop is closed: bun270 overlaps both its turntable neighbours.
+    assert!(
+        l270.contains(&3) && l270.contains(&4),
+        "bun270 must be linked to bun180 and bun315 in the joint refinement: {l270:?}"
+    );
+    assert!(!l3.is_empty(), "top3 must be linked to some view");
+    // Measured (seeds 1100 / 500): worst real view 0.201 deg / 0.340 mm (bun180; bun090
+    // 0.185, ear_back 0.195, top2 0.183), synthetic views 0.171 / 0.260, best-fit gauge over
+    // the real views 0.116 / 0.194; three more noise / start seeds 0.202-0.209 deg,
+    // 0.343-0.353 mm (explore_ten_view_hybrid_seeds). Bounds: measured plus ~10 %.
+    let worst_real = ViewErrors::worst(&e.rel, 1..8);
+    let worst_all = ViewErrors::worst(&e.rel, 1..TEN.len());
+    let worst_fit = ViewErrors::worst(&e.fitted, 0..8);
+    assert!(
+        worst_real.0 < 0.23 && worst_real.1 < 0.39,
+        "worst real view {:.3} deg / {:.3} mm relative to bun000, bound 0.23 / 0.39 (eight views alone: 0.290 / 0.434):\n{table}",
+        worst_real.0,
+        worst_real.1
+    );
+    assert!(
+        worst_all.0 < 0.23 && worst_all.1 < 0.39,
+        "worst of all ten views {:.3} deg / {:.3} mm, bound 0.23 / 0.39:\n{table}",
+        worst_all.0,
+        worst_all.1
+    );
+    assert!(
+        worst_fit.0 < 0.13 && worst_fit.1 < 0.22,
+        "worst real view after the best-fit gauge {:.3} deg / {:.3} mm, bound 0.13 / 0.22 (eight views alone: 0.185 / 0.451):\n{table}",
+        worst_fit.0,
+        worst_fit.1
+    );
+    let labels = r.model.labels.as_ref().expect("labels");
+    for k in 0..TEN.len() as u32 {
+        assert!(labels.contains(&k), "view {k} contributes to the model");
+    }
+}
