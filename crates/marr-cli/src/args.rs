@@ -272,6 +272,15 @@ pub enum Command {
         /// Largest allowed distance of any point from the surface (metres).
         #[arg(long, default_value_t = 0.0005)]
         tolerance: f64,
+        /// Range noise of the data (metres, 1 sigma along the rays). Default: measured on a
+        /// range image from second differences, 0 for a cloud.
+        #[arg(long)]
+        noise_sigma: Option<f64>,
+        /// Refine wherever a point is beyond the tolerance, even where the residuals are
+        /// the data's noise (the seed's plain rule; with a tolerance under the noise the
+        /// surface then follows the noise up to the control-point cap).
+        #[arg(long)]
+        no_noise_test: bool,
         /// Output: FILE.igs / FILE.iges or FILE.step / FILE.stp.
         #[arg(long)]
         out: PathBuf,

@@ -156,11 +156,24 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::FitSurface {
             input_file,
             tolerance,
+            noise_sigma,
+            no_noise_test,
             out,
             force,
             json,
             input,
-        } => features::fit_surface(&input_file, tolerance, &out, force, json, &input),
+        } => features::fit_surface(
+            &input_file,
+            &features::FitArgs {
+                tolerance,
+                noise_sigma,
+                noise_test: !no_noise_test,
+            },
+            &out,
+            force,
+            json,
+            &input,
+        ),
         Command::Segment {
             range_image,
             out,

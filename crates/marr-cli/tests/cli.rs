@@ -990,3 +990,66 @@ fn ortho_pose_scan_default_segment_and_eval_seg() {
     );
     assert_eq!(w["scores"]["correct"].as_u64(), Some(5), "{}", w["scores"]);
 }
+
+/// `fit-surface` on a noisy (ABW-like, 0.5 mm) top view of block-holes at a 1 mm tolerance,
+/// under the noise's largest excursions: the plane is not bent into the noise (a 4 x 4
+/// control mesh; the plain rule grows 64 x 64), the exit is non-zero with the measured noise
+/// and the tolerance that would pass, and that tolerance does pass.
+#[test]
+fn fit_surface_reports_a_tolerance_below_the_noise() {
+    let dir = temp_dir("cli-fit-noise");
+    let pcd = dir.join("bh.pcd");
+    ok(&[
+        "scan",
+        "block-holes",
+        "--sensor",
+        "ortho",
+        "--noise",
+        "abw",
+        "--size",
+        "200x200",
+        "--out",
+        s(&pcd),
+    ]);
+    let step = dir.join("bh.step");
+    let err = fails(&[
+        "fit-surface",
+        s(&pcd),
+        "--tolerance",
+        "0.001",
+        "--out",
+        s(&step),
+    ]);
+    assert!(
+        err.contains("noise") && err.contains("--tolerance 0.00"),
+        "names the noise and a passing tolerance: {err}"
+    );
+    assert!(step.exists(), "the surface is written anyway");
+    // The suggested tolerance, parsed from the message, passes and keeps the plane simple.
+    let t = err
+        .split("--tolerance ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .expect("suggested tolerance");
+    let v = json(&[
+        "fit-surface",
+        s(&pcd),
+        "--tolerance",
+        t,
+        "--out",
+        s(&dir.join("bh2.igs")),
+        "--json",
+    ]);
+    let sigma = v["noise_sigma_m"].as_f64().unwrap();
+    assert!(
+        (sigma - 5e-4).abs() < 5e-5,
+        "measured noise {sigma} m, ABW-like 0.5 mm (10 %)"
+    );
+    assert_eq!(v["converged"], true, "{v}");
+    let mesh = v["control_mesh"].as_array().unwrap();
+    assert!(
+        mesh.iter().all(|c| c.as_u64().unwrap() <= 8),
+        "a plane needs no more than 8 x 8 controls, got {mesh:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

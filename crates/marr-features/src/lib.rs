@@ -12,6 +12,7 @@ pub mod error;
 pub mod hk;
 pub mod normals;
 pub mod orient;
+pub mod range_noise;
 pub mod shape;
 
 pub use error::FeatureError;

@@ -24,8 +24,14 @@
 //!    direction `V`, the control point `F_ij` with the largest basis value `R_ij(u, v)` moves
 //!    by `D / R_ij * V / |V|`; a pass is kept only when it lowers the maximum error.
 //!
-//! The loop ends when every sample is within the tolerance (`converged`), at
-//! [`NurbsFitParams::max_iterations`], or when no span can be split any more.
+//! Steps 5 and 6 act only on samples the range noise does not explain
+//! ([`NurbsFitParams::noise_test_sigmas`]; the noise is measured on the image by fourth
+//! differences, `marr_features::range_noise::estimate_detrended_noise`): a tolerance
+//! below the noise would otherwise make the surface follow the noise.
+//!
+//! The loop ends when every sample is within the tolerance (`converged`), when every sample
+//! still beyond it is noise (`noise_limited`), at [`NurbsFitParams::max_iterations`], or
+//! when no span can be split any more.
 //!
 //! # Parameterisation
 //! Range images: the pixel grid, `u = (col - c0) / (c1 - c0)`, `v = (row - r0) / (r1 - r0)`
@@ -54,6 +60,7 @@ use crate::SurfaceError;
 use banded::BandMatrix;
 use marr_features::curvature::{curvature_range_image, GridCurvatureParams, GridMethod};
 use marr_features::hk::{classify_hk, HkClass, HkParams};
+use marr_features::range_noise::estimate_detrended_noise;
 use marr_geom::nurbs::basis::{ders_basis, find_span};
 use marr_geom::nurbs::{NurbsSurface, ParametricSurface};
 use marr_geom::{Matrix3, Point3, RangeImage, SensorModel, Vector3};
@@ -111,13 +118,33 @@ pub struct NurbsFitParams {
     /// (0.5: the pixels' footprint). Small, because beyond the last samples the surface is
     /// extrapolated, and at a silhouette a fraction of a pixel is a wide band of surface.
     pub trim_margin_cells: f64,
+    /// Range noise of the samples (metres, one standard deviation along the rays). `None`
+    /// measures it on a range image
+    /// ([`marr_features::range_noise::estimate_detrended_noise`])
+    /// and takes 0 (exact data) for a cloud.
+    pub noise_sigma_m: Option<f64>,
+    /// Noise test of the refinement, in standard deviations (`None`: the seed's plain rule,
+    /// every sample beyond the tolerance drives refinement). A knot span cell whose
+    /// samples' mean squared distance stays within `sigma^2 (1 + k sqrt(2 / n))` (`n`
+    /// samples, `k` this value: the chi-square bound) fits its data to the noise, and its
+    /// samples beyond the tolerance are noise, not shape: they insert no knots and move no
+    /// control points (eq. 8).
+    ///
+    /// Why this deviates from the seed: with a tolerance under the noise's largest
+    /// excursions (about 4 sigma over 10^4 samples) the plain rule inserts knots until
+    /// the control-point cap and follows the noise. Measured on an ABW-like (0.5 mm)
+    /// orthographic scan of the block-holes top at 1 mm tolerance: 64 x 64 control points
+    /// and a surface 53 % larger in area than the plane it samples (OpenCASCADE: 8,516 mm^2
+    /// as STEP, 10,378 as IGES, against 5,558 noise-free), versus 4 x 4 and the
+    /// plane's area with the test.
+    pub noise_test_sigmas: Option<f64>,
 }
 
 impl Default for NurbsFitParams {
     /// 1 mm tolerance, bicubic, spans from the HK map, 12 iterations, 2 parameter
     /// refinements, smoothing 1e-6, up to 64 controls per direction, spans of at least 2
     /// samples, trimmed with 0.5-pixel loops a quarter pixel outside the samples, holes of
-    /// fewer than 20 pixels filled.
+    /// fewer than 20 pixels filled; noise measured, 3-sigma noise test.
     fn default() -> Self {
         Self {
             tolerance_m: 1e-3,
@@ -133,6 +160,8 @@ impl Default for NurbsFitParams {
             trim_simplify_cells: 0.5,
             trim_min_hole_cells: 20,
             trim_margin_cells: 0.25,
+            noise_sigma_m: None,
+            noise_test_sigmas: Some(3.0),
         }
     }
 }
@@ -161,6 +190,12 @@ pub struct NurbsFitResult {
     pub rms_error_m: f64,
     /// Whether every sample is within the tolerance.
     pub converged: bool,
+    /// Range noise used by the noise test (metres; measured or given, 0 for exact data).
+    pub noise_sigma_m: f64,
+    /// Not converged, but every sample still beyond the tolerance lies in a knot span cell
+    /// whose residuals the noise explains ([`NurbsFitParams::noise_test_sigmas`]): the
+    /// tolerance is below the data's noise, and the surface was not bent to follow it.
+    pub noise_limited: bool,
     /// Iterations run.
     pub iterations: usize,
     /// HK patches counted `[u, v]` (0 when the spans were given).
@@ -185,6 +220,10 @@ pub struct NurbsFitResult {
     pub history: Vec<FitIteration>,
 }
 
+/// Relative depth step that ends a noise triple (1 % of the range, as segmentation's
+/// default depth-jump gate).
+const NOISE_DEPTH_JUMP_REL: f64 = 0.01;
+
 /// Samples with initial parameters and the grid used for HK spans and trimming.
 struct Prepared {
     points: Vec<Point3<f64>>,
@@ -192,6 +231,8 @@ struct Prepared {
     uv: Vec<[f64; 2]>,
     /// Grid for the HK estimate (points, validity, dims): a range image.
     hk_image: RangeImage,
+    /// Range noise measured on the samples' grid (metres; 0 for clouds or too few triples).
+    measured_noise_m: f64,
     /// Size `(width, height)` of the occupancy grid the trim is traced on.
     occ_w: usize,
     occ_h: usize,
@@ -296,6 +337,7 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
     let (ow, oh) = (c1 - c0 + 1, r1 - r0 + 1);
     let mut hk_image = image.clone();
     hk_image.valid = use_px;
+    let measured_noise_m = estimate_detrended_noise(&hk_image, NOISE_DEPTH_JUMP_REL).unwrap_or(0.0);
     if !matches!(image.sensor, SensorModel::Pinhole(_)) {
         // Parallel rays along z: lift the depths far from z = 0 so the estimator's relative
         // depth-step test does not reject every window (curvature is translation invariant).
@@ -308,6 +350,7 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
         source_index,
         uv,
         hk_image,
+        measured_noise_m,
         occ_w: ow,
         occ_h: oh,
         to_uv: [0.0, su, 0.0, sv],
@@ -462,6 +505,7 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
         source_index,
         uv,
         hk_image,
+        measured_noise_m: 0.0,
         occ_w: gw,
         occ_h: gh,
         // Cell (x, y) has centre a0 + (x + 0.5) cell.
@@ -772,6 +816,55 @@ fn modify_controls(
     Ok((out, count))
 }
 
+/// For each sample, whether its residual is explained by range noise of standard deviation
+/// `sigma` (metres): its knot span cell's mean squared distance is at most
+/// `sigma^2 (1 + k sqrt(2 / n))` over the cell's `n` samples (the `k`-sigma bound of a
+/// chi-square mean), and its own distance at most `sigma (sqrt(2 ln N) + 1)` over all `N`
+/// samples (beyond the largest excursion of `N` Gaussian samples). All false when `sigma`
+/// is 0.
+fn noise_explained(
+    s: &NurbsSurface,
+    uv: &[[f64; 2]],
+    errors: &[f64],
+    sigma: f64,
+    k: f64,
+) -> Vec<bool> {
+    if !(sigma > 0.0 && k.is_finite()) {
+        return vec![false; errors.len()];
+    }
+    let (pu, pv) = (s.degree_u(), s.degree_v());
+    let (nu, nv) = (s.count_u(), s.count_v());
+    let (ku, kv) = (s.knots_u(), s.knots_v());
+    let cells_v = nv - pv;
+    let cell: Vec<usize> = uv
+        .iter()
+        .map(|&[u, v]| {
+            let su = find_span(pu, nu, ku, u) - pu;
+            let sv = find_span(pv, nv, kv, v) - pv;
+            su * cells_v + sv
+        })
+        .collect();
+    let mut sum = vec![(0usize, 0.0f64); (nu - pu) * cells_v];
+    for (&c, &e) in cell.iter().zip(errors) {
+        sum[c].0 += 1;
+        sum[c].1 += e * e;
+    }
+    let ok: Vec<bool> = sum
+        .iter()
+        .map(|&(n, ss)| {
+            n > 0 && ss / n as f64 <= sigma * sigma * (1.0 + k * (2.0 / n as f64).sqrt())
+        })
+        .collect();
+    // No single Gaussian sample of n lies much beyond sigma sqrt(2 ln n): one that does is
+    // shape (a rim, a crease) even in a cell whose mean the noise explains.
+    let n = errors.len().max(2) as f64;
+    let largest = sigma * ((2.0 * n.ln()).sqrt() + 1.0);
+    cell.iter()
+        .zip(errors)
+        .map(|(&c, &e)| ok[c] && e <= largest)
+        .collect()
+}
+
 /// Fits a tensor-product NURBS surface to `input` until every sample is within
 /// `params.tolerance_m` (see the module documentation for the procedure).
 ///
@@ -811,6 +904,8 @@ pub fn fit_nurbs(
         FitInput::Cloud(c) => prepare_cloud(c)?,
     };
     let tol = params.tolerance_m;
+    let noise_sigma_m = params.noise_sigma_m.unwrap_or(prep.measured_noise_m);
+    let noise_k = params.noise_test_sigmas.unwrap_or(f64::INFINITY);
     let (pu, pv) = (params.degree_u, params.degree_v);
     let max_spans_u = params.max_controls - pu;
     let max_spans_v = params.max_controls - pv;
@@ -836,6 +931,7 @@ pub fn fit_nurbs(
     let mut modified_total = 0;
     let mut errors = Vec::new();
     let mut converged = false;
+    let mut noise_limited = false;
     let mut iterations = 0;
     let min_w = [
         params.min_samples_per_span * prep.spacing[0],
@@ -850,15 +946,35 @@ pub fn fit_nurbs(
         }
         errors = project(&surface, &points, &mut uv);
         let (mut max, mut rms) = stats(&errors);
+        // Samples beyond the tolerance in cells the noise explains drive no refinement.
+        let explained = noise_explained(&surface, &uv, &errors, noise_sigma_m, noise_k);
+        let shape_errors: Vec<f64> = errors
+            .iter()
+            .zip(&explained)
+            .map(|(&e, &x)| if x { 0.0 } else { e })
+            .collect();
         // Step 6: control-point modification (eq. 8) where samples are still off.
         let mut modified = 0;
-        if max > tol {
-            let (cand, n_mod) = modify_controls(&surface, &points, &uv, &errors, tol)?;
+        if max > tol && shape_errors.iter().any(|&e| e > tol) {
+            let (cand, n_mod) = modify_controls(&surface, &points, &uv, &shape_errors, tol)?;
             if n_mod > 0 {
                 let mut uv2 = uv.clone();
                 let e2 = project(&cand, &points, &mut uv2);
                 let (m2, r2) = stats(&e2);
-                if m2 < max {
+                let explained2 = noise_explained(&cand, &uv2, &e2, noise_sigma_m, noise_k);
+                let shape_max = |e: &[f64], x: &[bool]| {
+                    e.iter()
+                        .zip(x)
+                        .filter(|(_, &x)| !x)
+                        .fold(0.0f64, |m, (&e, _)| m.max(e))
+                };
+                // Kept when it lowers the largest error, or (noise test on) the largest
+                // error the noise does not explain without raising the largest one.
+                let better = m2 < max
+                    || (noise_k.is_finite()
+                        && m2 <= max
+                        && shape_max(&e2, &explained2) < shape_max(&errors, &explained));
+                if better {
                     surface = cand;
                     uv = uv2;
                     errors = e2;
@@ -878,18 +994,21 @@ pub fn fit_nurbs(
             converged = true;
             break;
         }
+        // Step 5: knots (and control points) where the error exceeds the tolerance and the
+        // noise does not explain the cell's residuals.
+        let explained = noise_explained(&surface, &uv, &errors, noise_sigma_m, noise_k);
+        let bad: Vec<usize> = (0..points.len())
+            .filter(|&i| errors[i] > tol && !explained[i])
+            .collect();
+        if bad.is_empty() {
+            noise_limited = true;
+            break;
+        }
         if it == params.max_iterations {
             break;
         }
-        // Step 5: knots (and control points) where the error exceeds the tolerance.
-        let bad_u: Vec<f64> = (0..points.len())
-            .filter(|&i| errors[i] > tol)
-            .map(|i| uv[i][0])
-            .collect();
-        let bad_v: Vec<f64> = (0..points.len())
-            .filter(|&i| errors[i] > tol)
-            .map(|i| uv[i][1])
-            .collect();
+        let bad_u: Vec<f64> = bad.iter().map(|&i| uv[i][0]).collect();
+        let bad_v: Vec<f64> = bad.iter().map(|&i| uv[i][1]).collect();
         let room_u = params.max_controls.saturating_sub(surface.count_u());
         let room_v = params.max_controls.saturating_sub(surface.count_v());
         let new_u = spans_to_split(pu, &ku, &bad_u, min_w[0], room_u);
@@ -941,6 +1060,8 @@ pub fn fit_nurbs(
         max_error_m,
         rms_error_m,
         converged,
+        noise_sigma_m,
+        noise_limited,
         iterations,
         hk_patches: hk,
         initial_controls,

@@ -475,3 +475,79 @@ fn bad_inputs_are_errors() {
         "negative tolerance"
     );
 }
+
+/// A tolerance (1 mm) under the largest excursions of 0.5 mm noise (about 4 sigma over
+/// 8,000 samples): with the noise test the fit stops where the residuals are the noise,
+/// reports `noise_limited`, and stays close to the true surface; the seed's plain rule
+/// (`noise_test_sigmas: None`) refines into the noise and lands farther from it.
+#[test]
+fn noise_limited_fit_follows_the_shape_not_the_noise() {
+    let par = AnalyticSurface::Paraboloid {
+        center: Point3::new(0.0, 0.0, 1.0),
+        k1: 1.5,
+        k2: 0.8,
+    };
+    let sigma = 5e-4;
+    let img = scan(par, None, sigma);
+    let tol = 1e-3;
+    let input = FitInput::RangeImage {
+        image: &img,
+        mask: None,
+    };
+    let tested = fit_nurbs(&input, &params(tol)).expect("fit");
+    let plain = fit_nurbs(
+        &input,
+        &NurbsFitParams {
+            noise_test_sigmas: None,
+            ..params(tol)
+        },
+    )
+    .expect("fit");
+    let truth_rms = |fit: &NurbsFitResult| {
+        let n = 60;
+        let mut ss = 0.0;
+        for i in 0..=n {
+            for j in 0..=n {
+                let p = fit.surface.eval(i as f64 / n as f64, j as f64 / n as f64);
+                ss += true_distance(&par, &p).powi(2);
+            }
+        }
+        (ss / ((n + 1) * (n + 1)) as f64).sqrt()
+    };
+    let (t_rms, p_rms) = (truth_rms(&tested), truth_rms(&plain));
+    let controls = |f: &NurbsFitResult| [f.surface.count_u(), f.surface.count_v()];
+    eprintln!(
+        "noise test: sigma {:.4} mm, controls {:?}, max {:.3} mm, truth RMS {:.4} mm, limited {}; \
+         plain: controls {:?}, max {:.3} mm, truth RMS {:.4} mm",
+        tested.noise_sigma_m * 1e3,
+        controls(&tested),
+        tested.max_error_m * 1e3,
+        t_rms * 1e3,
+        tested.noise_limited,
+        controls(&plain),
+        plain.max_error_m * 1e3,
+        p_rms * 1e3
+    );
+    assert!(
+        (tested.noise_sigma_m - sigma).abs() < 0.15 * sigma,
+        "measured noise {:.4} mm, true 0.5 mm (15 %)",
+        tested.noise_sigma_m * 1e3
+    );
+    assert!(
+        !tested.converged && tested.noise_limited,
+        "1 mm tolerance under 0.5 mm noise: not converged, noise-limited"
+    );
+    assert!(!plain.noise_limited, "the plain rule never reports noise");
+    // Measured: 8 x 9 controls, truth RMS 0.070 mm; plain 63 x 50, 0.252 mm.
+    assert!(
+        controls(&tested).iter().all(|&c| c <= 16),
+        "noise-tested control mesh {:?}, at most 16 per direction",
+        controls(&tested)
+    );
+    assert!(
+        t_rms < 0.2 * sigma && t_rms < 0.5 * p_rms,
+        "truth RMS {:.4} mm with the noise test: under 0.1 mm and half the plain rule's {:.4}",
+        t_rms * 1e3,
+        p_rms * 1e3
+    );
+}

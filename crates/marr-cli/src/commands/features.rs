@@ -281,11 +281,22 @@ pub fn triangulate(
     Ok(())
 }
 
+/// The fit options of `marr fit-surface`.
+#[derive(Debug, Clone, Copy)]
+pub struct FitArgs {
+    /// `--tolerance` (metres).
+    pub tolerance: f64,
+    /// `--noise-sigma` (metres; `None`: measured).
+    pub noise_sigma: Option<f64>,
+    /// Not `--no-noise-test`.
+    pub noise_test: bool,
+}
+
 /// `marr fit-surface`: exits non-zero (after writing the file) when the fit does not reach
 /// the tolerance everywhere.
 pub fn fit_surface(
     input_path: &Path,
-    tolerance: f64,
+    fit: &FitArgs,
     out: &Path,
     force: bool,
     json: bool,
@@ -298,7 +309,12 @@ pub fn fit_surface(
         read_options: super::read_options(input)?,
         ..Default::default()
     };
+    let tolerance = fit.tolerance;
     req.params.tolerance_m = tolerance;
+    req.params.noise_sigma_m = fit.noise_sigma;
+    if !fit.noise_test {
+        req.params.noise_test_sigmas = None;
+    }
     let stage = Stage::start("fitting a NURBS surface", json);
     let s = fit_surface_file(input_path, out, &req)
         .with_context(|| format!("fitting {}", input_path.display()))?;
@@ -308,7 +324,8 @@ pub fn fit_surface(
     } else {
         outln!(
             "{} ({}, {} samples): {} x {} control points ({} + {} knots inserted, {} \
-             iterations), max error {:.3} mm, RMS {:.3} mm, {} trimming loops; {:.2} s",
+             iterations), max error {:.3} mm, RMS {:.3} mm, data noise {:.3} mm, {} trimming \
+             loops; {:.2} s",
             s.input,
             s.input_kind,
             s.samples,
@@ -319,10 +336,30 @@ pub fn fit_surface(
             s.iterations,
             s.max_error_m * 1e3,
             s.rms_error_m * 1e3,
+            s.noise_sigma_m * 1e3,
             s.trim_loops,
             s.seconds
         );
         outln!("wrote {} ({})", s.output, s.format);
+    }
+    if !s.converged && s.noise_limited {
+        // The largest of n Gaussian samples lies near sigma sqrt(2 ln n).
+        let expected = s.noise_sigma_m * (2.0 * (s.samples.max(2) as f64).ln()).sqrt();
+        anyhow::bail!(
+            "the fit does not meet the tolerance, because the data's noise does not: max \
+             error {:.3} mm > {:.3} mm, but every point beyond it lies where the residuals \
+             are the measured noise (sigma {:.3} mm; the largest of {} such samples is \
+             expected near {:.3} mm). The surface follows the shape, not the noise, and was \
+             written to {}; use --tolerance {:.4} or more to pass, or --no-noise-test to \
+             refine into the noise",
+            s.max_error_m * 1e3,
+            tolerance * 1e3,
+            s.noise_sigma_m * 1e3,
+            s.samples,
+            expected * 1e3,
+            out.display(),
+            (s.max_error_m * 1.01 * 1e4).ceil() / 1e4
+        );
     }
     if !s.converged {
         anyhow::bail!(

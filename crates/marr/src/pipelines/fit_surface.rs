@@ -70,6 +70,11 @@ pub struct FitSurfaceSummary {
     pub tolerance_m: f64,
     /// Whether every sample is within the tolerance.
     pub converged: bool,
+    /// Range noise of the data used by the noise test (metres; measured unless given).
+    pub noise_sigma_m: f64,
+    /// Not converged only because of the noise: every sample beyond the tolerance lies
+    /// where the residuals are the data's noise (`NurbsFitResult::noise_limited`).
+    pub noise_limited: bool,
     /// Largest sample-to-surface distance (metres).
     pub max_error_m: f64,
     /// RMS sample-to-surface distance (metres).
@@ -335,6 +340,8 @@ pub fn fit_surface_file(
         samples: fit.points.len(),
         tolerance_m: req.params.tolerance_m,
         converged: fit.converged,
+        noise_sigma_m: fit.noise_sigma_m,
+        noise_limited: fit.noise_limited,
         max_error_m: fit.max_error_m,
         rms_error_m: fit.rms_error_m,
         control_mesh: [fit.surface.count_u(), fit.surface.count_v()],
