@@ -921,9 +921,10 @@ fn explore_leave_one_out() {
                 e.rel[j].0
             );
         }
+        let j = r.joint.as_ref().expect("joint");
         t += &format!(
-            "{:<12} {:.3}/{:.3}          {:.3}/{:.3}  ({s:.1} s) {per}\n",
-            SCANS[out], w.0, w.1, wf.0, wf.1
+            "{:<12} {:.3}/{:.3}          {:.3}/{:.3}  ({s:.1} s, joint {} it, converged {}) {per}\n",
+            SCANS[out], w.0, w.1, wf.0, wf.1, j.iterations, j.converged
         );
     }
     eprintln!("{t}");
@@ -1185,5 +1186,109 @@ fn bunny_ten_views_hybrid() {
     let labels = r.model.labels.as_ref().expect("labels");
     for k in 0..TEN.len() as u32 {
         assert!(labels.contains(&k), "view {k} contributes to the model");
+    }
+}
+
+/// What `marr merge data/*.ply --poses bun.conf` would meet with all ten scans: the hybrid
+/// views in the shell-glob (alphabetical) order, started 3 deg / 3 mm off and exactly at
+/// bun.conf, against [`TEN`]'s order.
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_ten_view_orders`
+#[test]
+#[ignore]
+fn explore_ten_view_orders() {
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let zipper = ZipperScene::load(&mesh_path);
+    let (views, truth) = hybrid_views(&dir, &zipper, 1e-4, 1100);
+    let mut glob: Vec<usize> = (0..TEN.len()).collect();
+    glob.sort_by_key(|&k| TEN[k]);
+    let real_in = |order: &[usize]| -> Vec<usize> {
+        (0..order.len())
+            .filter(|&p| order[p] < SCANS.len())
+            .collect()
+    };
+    for (name, order) in [
+        ("TEN order", (0..TEN.len()).collect::<Vec<_>>()),
+        ("glob order", glob),
+    ] {
+        let v: Vec<PointCloud> = order.iter().map(|&k| views[k].clone()).collect();
+        let t: Vec<Isometry3<f64>> = order.iter().map(|&k| truth[k]).collect();
+        let real = real_in(&order);
+        for start in ["perturbed", "at bun.conf"] {
+            let t0 = std::time::Instant::now();
+            let r = if start == "perturbed" {
+                run_from_perturbed(&v, &t, &order).0
+            } else {
+                let init: Vec<Option<Isometry3<f64>>> = t.iter().copied().map(Some).collect();
+                build_model(&v, &init, &MultiviewParams::default()).expect("model")
+            };
+            let e = ViewErrors::new(&v, &r.world_from_view, &t, &real);
+            let wr = ViewErrors::worst(&e.rel, real.iter().copied().skip(1));
+            let wa = ViewErrors::worst(&e.rel, 1..v.len());
+            let per: String = (1..v.len())
+                .map(|p| {
+                    format!(
+                        " {}:{:.3}",
+                        TEN[order[p]].trim_end_matches(".ply"),
+                        e.rel[p].0
+                    )
+                })
+                .collect();
+            eprintln!(
+                "{name:<10} {start:<11}: worst real {:.3}/{:.3}, all {:.3}/{:.3} ({:.1} s) |{per}",
+                wr.0,
+                wr.1,
+                wa.0,
+                wa.1,
+                t0.elapsed().as_secs_f64()
+            );
+        }
+    }
+}
+
+/// Which withheld scan closes the loop: the eight real scans plus only synthetic bun270,
+/// and plus only synthetic top3 (0.1 mm noise).
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_nine_view_hybrids`
+#[test]
+#[ignore]
+fn explore_nine_view_hybrids() {
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let zipper = ZipperScene::load(&mesh_path);
+    let (views, truth) = hybrid_views(&dir, &zipper, 1e-4, 1100);
+    for extra in [8usize, 9] {
+        let ids: Vec<usize> = (0..SCANS.len()).chain([extra]).collect();
+        let v: Vec<PointCloud> = ids.iter().map(|&k| views[k].clone()).collect();
+        let t: Vec<Isometry3<f64>> = ids.iter().map(|&k| truth[k]).collect();
+        let (r, s) = run_from_perturbed(&v, &t, &ids);
+        let e = ViewErrors::new(
+            &v,
+            &r.world_from_view,
+            &t,
+            &(0..SCANS.len()).collect::<Vec<_>>(),
+        );
+        let wr = ViewErrors::worst(&e.rel, 1..SCANS.len());
+        let per: String = (1..v.len())
+            .map(|p| {
+                format!(
+                    " {}:{:.3}/{:.3}",
+                    TEN[ids[p]].trim_end_matches(".ply"),
+                    e.rel[p].0,
+                    e.rel[p].1
+                )
+            })
+            .collect();
+        eprintln!(
+            "8 real + {:<10}: worst real {:.3}/{:.3} ({s:.1} s) |{per}",
+            TEN[extra], wr.0, wr.1
+        );
     }
 }
