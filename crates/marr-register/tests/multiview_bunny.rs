@@ -266,7 +266,11 @@ fn bunny_eight_views_from_perturbed_poses() {
     // boundary rejection, incidence weights (worse: 0.34-0.46). In the gauge fitted to all
     // views (bun.conf's frame is itself only defined up to that motion) every view is
     // within 0.185 deg / 0.451 mm. Bounds: the bun000 gauge measured plus margin; the
-    // fitted gauge at the 0.2 deg / 0.5 mm.
+    // fitted gauge at the 0.2 deg / 0.5 mm. With bun270 and top3 ray-cast from the
+    // zippered mesh added (bunny_ten_views_hybrid, explore_* below), the worst real view
+    // comes to 0.201-0.210 deg / 0.34-0.36 mm (top3 alone 0.202, bun270 alone 0.248);
+    // synthetic views from the eight-view optimum instead leave it at 0.277 deg. Leaving a
+    // real scan out moves it to 0.24-0.39 deg (bun090 out: 0.387, joint not converged).
     assert!(
         worst.0 < 0.33 && worst.1 < 0.5,
         "worst view pose error {:.3} deg / {:.3} mm relative to bun000, bound 0.33 deg / 0.5 mm (target 0.2 / 0.5):\n{table}",
@@ -1289,6 +1293,57 @@ fn explore_nine_view_hybrids() {
         eprintln!(
             "8 real + {:<10}: worst real {:.3}/{:.3} ({s:.1} s) |{per}",
             TEN[extra], wr.0, wr.1
+        );
+    }
+}
+
+/// The bias of the hybrid, measured: how well each pair fits at bun.conf's poses (the
+/// joint objective's per-pair RMS). Synthetic views copy the zippered mesh, itself a
+/// consensus of the scans at bun.conf, so their pairs should fit bun.conf better than the
+/// real pairs do; a real bun270 / top3 would fit like the real pairs.
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_hybrid_pair_fit_at_bun_conf`
+#[test]
+#[ignore]
+fn explore_hybrid_pair_fit_at_bun_conf() {
+    use marr_register::multiview::JointParams;
+    let (Some(dir), Some(mesh_path)) = (
+        marr_testkit::data_path("stanford-bunny/data"),
+        marr_testkit::data_path("stanford-bunny/reconstruction/bun_zipper.ply"),
+    ) else {
+        return;
+    };
+    let zipper = ZipperScene::load(&mesh_path);
+    for sigma in [1e-4, 2e-4] {
+        let (views, truth) = hybrid_views(&dir, &zipper, sigma, 1100);
+        let ev = evaluate_joint(&views, &truth, &JointParams::default()).expect("eval");
+        let (mut real, mut synth) = (Vec::new(), Vec::new());
+        let mut line = String::new();
+        for &(i, j, m, rms) in &ev.pairs {
+            if i >= j {
+                continue;
+            }
+            if j >= SCANS.len() {
+                synth.push(rms * 1e3);
+                line += &format!(
+                    " {}-{}({m}):{:.3}",
+                    TEN[i].trim_end_matches(".ply"),
+                    TEN[j].trim_end_matches(".ply"),
+                    rms * 1e3
+                );
+            } else {
+                real.push(rms * 1e3);
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        eprintln!(
+            "sigma {:.1} mm: real-real pairs RMS at bun.conf mean {:.3} mm (n {}, range {:.3}-{:.3}); pairs with a synthetic view mean {:.3} mm (n {}):{line}",
+            sigma * 1e3,
+            mean(&real),
+            real.len(),
+            real.iter().copied().fold(f64::INFINITY, f64::min),
+            real.iter().copied().fold(0.0, f64::max),
+            mean(&synth),
+            synth.len()
         );
     }
 }
