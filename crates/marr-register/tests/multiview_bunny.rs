@@ -270,7 +270,8 @@ fn bunny_eight_views_from_perturbed_poses() {
     // zippered mesh added (bunny_ten_views_hybrid, explore_* below), the worst real view
     // comes to 0.201-0.210 deg / 0.34-0.36 mm (top3 alone 0.202, bun270 alone 0.248);
     // synthetic views from the eight-view optimum instead leave it at 0.277 deg. Leaving a
-    // real scan out moves it to 0.24-0.39 deg (bun090 out: 0.387, joint not converged).
+    // real scan out moves it to 0.24-0.39 deg (bun090 out: 0.387 at the 30-iteration cap,
+    // 0.340 / 1.027 mm converged after 37).
     assert!(
         worst.0 < 0.33 && worst.1 < 0.5,
         "worst view pose error {:.3} deg / {:.3} mm relative to bun000, bound 0.33 deg / 0.5 mm (target 0.2 / 0.5):\n{table}",
@@ -1345,5 +1346,55 @@ fn explore_hybrid_pair_fit_at_bun_conf() {
             mean(&synth),
             synth.len()
         );
+    }
+}
+
+/// The one leave-one-out run whose joint refinement stops at the cap (bun090 left out):
+/// is it slow or oscillating? Joint refinement from the sequential poses and from bun.conf
+/// with caps 30 and 60. Measured: slow, not oscillating: from the sequential poses it
+/// converges after 37 iterations, from bun.conf after 9, both to 0.340 deg / 1.027 mm.
+/// `cargo test --release -p marr-register --test multiview_bunny -- --ignored --nocapture explore_without_bun090`
+#[test]
+#[ignore]
+fn explore_without_bun090() {
+    use marr_register::multiview::{joint_refine, JointParams};
+    let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let ids: Vec<usize> = (0..SCANS.len()).filter(|&k| k != 2).collect();
+    let views: Vec<PointCloud> = ids.iter().map(|&k| load_scan(&dir, SCANS[k])).collect();
+    let truth: Vec<Isometry3<f64>> = ids
+        .iter()
+        .map(|&k| conf.view(SCANS[k]).expect("in conf").world_from_scan)
+        .collect();
+    let (r, _) = run_from_perturbed(&views, &truth, &ids);
+    for (start, name) in [
+        (&r.sequential_world_from_view, "sequential"),
+        (&truth, "bun.conf"),
+    ] {
+        for cap in [30usize, 60] {
+            let mut poses = start.clone();
+            let rep = joint_refine(
+                &views,
+                &mut poses,
+                &JointParams {
+                    max_iterations: cap,
+                    ..JointParams::default()
+                },
+            )
+            .expect("joint");
+            let e = ViewErrors::new(&views, &poses, &truth, &(0..ids.len()).collect::<Vec<_>>());
+            let w = ViewErrors::worst(&e.rel, 1..ids.len());
+            eprintln!(
+                "from {name:<10} cap {cap:3}: {} it, converged {}, rmse {:.4} mm, worst {:.3}/{:.3}, pairs {}",
+                rep.iterations,
+                rep.converged,
+                rep.rmse_after_m * 1e3,
+                w.0,
+                w.1,
+                rep.overlaps.len()
+            );
+        }
     }
 }
