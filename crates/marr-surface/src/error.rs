@@ -45,6 +45,15 @@ pub enum SurfaceError {
         /// The triangulator's message.
         reason: String,
     },
+    /// The points have no best-fit plane to triangulate over.
+    #[error(
+        "the {points} points are collinear or coincident: no best-fit plane to triangulate \
+         over"
+    )]
+    NoPlane {
+        /// Finite points examined.
+        points: usize,
+    },
     /// A vertex tangent plane could not be built (too few or collinear incident edges).
     #[error("degenerate vertex {vertex} for the tangent frame: {reason}")]
     DegenerateVertex {

@@ -1083,11 +1083,7 @@ pub fn triangulate_cloud(
         });
     }
     let pts: Vec<Point3<f64>> = finite.iter().map(|&i| cloud.points[i]).collect();
-    let plane = fit_plane_pca(&pts).ok_or(SurfaceError::NotEnoughPoints {
-        what: "a best-fit plane",
-        need: 3,
-        got: pts.len(),
-    })?;
+    let plane = fit_plane_pca(&pts).ok_or(SurfaceError::NoPlane { points: pts.len() })?;
     let mut normal = plane.normal.normalize();
     if let Some(vp) = &cloud.viewpoint {
         if normal.dot(&(vp.translation.vector - plane.centroid.coords)) < 0.0 {

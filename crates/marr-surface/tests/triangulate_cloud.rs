@@ -84,7 +84,10 @@ fn folded_and_degenerate_clouds_are_reported() {
         &PointCloud::from_points(line),
         &TriangulateParams::default(),
     );
-    assert!(r.is_err(), "collinear points: {r:?}");
+    assert!(
+        matches!(r, Err(SurfaceError::NoPlane { points: 10 })),
+        "collinear points: {r:?}"
+    );
     let r = triangulate_cloud(
         &PointCloud::from_points(vec![Point3::origin(); 2]),
         &TriangulateParams::default(),

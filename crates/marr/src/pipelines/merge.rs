@@ -53,6 +53,30 @@ pub enum MergeError {
     /// Normal estimation failed.
     #[error(transparent)]
     Features(#[from] FeatureError),
+    /// Normals could not be estimated on one view.
+    #[error("view {path}: {source}")]
+    ViewFeatures {
+        /// The view's file.
+        path: PathBuf,
+        /// The normal estimator's error.
+        #[source]
+        source: FeatureError,
+    },
+    /// A view has too few points with a normal to be registered.
+    #[error(
+        "view {path}: only {with_normal} of {points} points have a normal (collinear, \
+         coincident or non-finite points); a view needs at least {need}"
+    )]
+    ViewTooSmall {
+        /// The view's file.
+        path: PathBuf,
+        /// Points read.
+        points: usize,
+        /// Points with a finite normal.
+        with_normal: usize,
+        /// Minimum needed.
+        need: usize,
+    },
     /// A pose file is malformed or does not fit the views.
     #[error("pose file {path}: {reason}")]
     Pose {
@@ -97,12 +121,16 @@ fn is_cyberware(g: &Geometry) -> bool {
     }
 }
 
+/// Fewest points with a normal a view must have (below it no registration is meaningful).
+pub const MIN_VIEW_POINTS: usize = 10;
+
 /// Reads one view as a cloud in its own frame with normals facing its sensor (see the
 /// module docs); `viewpoint` is set to the sensor pose the rule picked.
 ///
 /// # Errors
-/// [`MergeError::Io`] for unreadable files, [`MergeError::Features`] when normals cannot be
-/// estimated (too few points).
+/// [`MergeError::Io`] for unreadable files, [`MergeError::ViewFeatures`] when normals cannot
+/// be estimated (too few points), [`MergeError::ViewTooSmall`] when fewer than
+/// [`MIN_VIEW_POINTS`] points have a normal (collinear or non-finite points).
 pub fn read_view(
     path: &Path,
     rule: ViewpointRule,
@@ -129,8 +157,30 @@ pub fn read_view(
                 orientation: Orientation::Viewpoint(Point3::from(sensor.translation.vector)),
                 ..*normals
             },
-        )?;
+        )
+        .map_err(|source| MergeError::ViewFeatures {
+            path: path.to_path_buf(),
+            source,
+        })?;
         c.normals = Some(est.normals);
+    }
+    let with_normal = c.normals.as_ref().map_or(0, |n| {
+        n.iter()
+            .zip(&c.points)
+            .filter(|(n, p)| {
+                n.iter().all(|x| x.is_finite())
+                    && n.norm() > 0.5
+                    && p.coords.iter().all(|x| x.is_finite())
+            })
+            .count()
+    });
+    if with_normal < MIN_VIEW_POINTS {
+        return Err(MergeError::ViewTooSmall {
+            path: path.to_path_buf(),
+            points: c.len(),
+            with_normal,
+            need: MIN_VIEW_POINTS,
+        });
     }
     Ok(c)
 }
@@ -964,6 +1014,37 @@ mod tests {
         assert!(parse_poses_json(&format!("[{id},{id}]"), p, &files).is_err());
         assert!(parse_poses_json(&format!("{{\"z.ply\": {id}}}"), p, &files).is_err());
         assert!(parse_poses_json("[[1,0],[0,1]]", p, &files).is_err());
+    }
+
+    #[test]
+    fn views_without_normals_are_named() {
+        let dir = marr_testkit::temp_dir("merge-degenerate-view");
+        let line = dir.join("line.xyz");
+        let text: String = (0..50)
+            .map(|i| format!("{} 0 0\n", i as f64 * 1e-3))
+            .collect();
+        std::fs::write(&line, text).expect("write");
+        let one = dir.join("one.xyz");
+        std::fs::write(&one, "0 0 0\n").expect("write");
+        let p = MergeParams::default();
+        let r = merge_views(&[line.clone(), line.clone()], None, &p);
+        match r {
+            Err(MergeError::ViewTooSmall {
+                path,
+                points: 50,
+                with_normal: 0,
+                ..
+            }) => assert_eq!(path, line),
+            other => panic!("collinear view: {other:?}"),
+        }
+        let r = merge_views(&[one.clone(), line], None, &p);
+        match r {
+            Err(e @ MergeError::ViewFeatures { .. }) => {
+                assert!(e.to_string().contains("one.xyz"), "names the view: {e}")
+            }
+            other => panic!("one-point view: {other:?}"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
