@@ -45,7 +45,9 @@ use rayon::prelude::*;
 /// Parameters of the joint refinement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointParams {
-    /// Iteration cap (default 30).
+    /// Iteration cap (default 60). The bunny's 8 and 10 views converge in 7-10 iterations,
+    /// but a weakly linked set drifts slowly: without bun090 the refinement needed 37
+    /// (and stopped "not converged" at the former cap of 30).
     pub max_iterations: usize,
     /// Correspondence gate (metres, default 0.002: a few times the bunny scans' 0.3 mm
     /// aligned spacing, after sequential ICP has brought views within a millimetre).
@@ -156,7 +158,7 @@ pub const BOUNDARY_OFFSET: f64 = 0.3;
 impl Default for JointParams {
     fn default() -> Self {
         Self {
-            max_iterations: 30,
+            max_iterations: 60,
             max_correspondence_distance_m: 0.002,
             max_normal_angle_rad: 30f64.to_radians(),
             sample_voxel_m: 0.0015,
