@@ -27,7 +27,7 @@
 //! segmentation's unless given.
 
 use crate::render::label_color;
-use marr_geom::{PointCloud, RangeImage};
+use marr_geom::{PointCloud, RangeImage, SensorModel};
 use marr_io::step_write::{
     step_shell_to_string, StepBoundOut, StepCurveOut, StepEdgeOut, StepFaceOut, StepOrientedEdge,
     StepShell, StepSurfaceOut, StepWriteOptions,
@@ -161,10 +161,17 @@ pub struct SegmentReport {
     pub vertices: usize,
     /// Holes.
     pub holes: usize,
+    /// Pinhole intrinsics recovered from an organised cloud that came without them
+    /// (`RangeImage::fit_pinhole`), when they were.
+    pub fitted_intrinsics: Option<marr_geom::PinholeIntrinsics>,
     /// Faces written to `model.step`.
     pub step_faces: usize,
     /// Surfaces left out of `model.step` (general quadrics, ellipsoids, broken loops).
     pub step_skipped_surfaces: usize,
+    /// Why they were left out: `{"non_elementary": n, "no_outer_loop": n, "folded_loop": n}`
+    /// (general quadrics and ellipsoids; no outer loop of connected edges; a loop that
+    /// folds over itself).
+    pub step_skipped_reasons: std::collections::BTreeMap<&'static str, usize>,
     /// The parameters used.
     pub params: Value,
     /// Files written.
@@ -303,6 +310,12 @@ pub struct StepExport {
     pub dropped_outer_loops: usize,
     /// Surfaces left out because a loop folds over itself (counted in `skipped` too).
     pub crossing_loops: usize,
+    /// Surfaces left out because AP214 has no elementary surface for them (general
+    /// quadrics, ellipsoids; counted in `skipped` too).
+    pub non_elementary: usize,
+    /// Surfaces left out because no outer loop could be made into connected edges (counted
+    /// in `skipped` too).
+    pub no_outer_loop: usize,
 }
 
 /// The STEP open shell of a B-rep with the default [`StepExportParams`]; returns the shell
@@ -699,6 +712,7 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
             .collect();
         if !writable(&s.surface) {
             out.skipped += 1;
+            out.non_elementary += 1;
             continue;
         }
         let mut outers: Vec<usize> = mine
@@ -716,6 +730,7 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
         }
         let Some((oi, outer_edges)) = chosen else {
             out.skipped += 1;
+            out.no_outer_loop += 1;
             continue;
         };
         out.dropped_outer_loops += outers.len() - 1;
@@ -956,7 +971,13 @@ fn check_outputs(job: &SegmentJob) -> Result<(), SegmentPipelineError> {
     Ok(())
 }
 
-/// Runs the whole pipeline (module docs) and returns the report it also writes.
+/// Largest pixel residual at which an organised cloud counts as a pinhole's
+/// ([`marr_geom::RangeImage::fit_pinhole`]; PCL's stereo scene fits to 0.02 px).
+pub const PINHOLE_FIT_MAX_PX: f64 = 0.05;
+
+/// Runs the whole pipeline (module docs) and returns the report it also writes. An
+/// organised cloud without intrinsics whose points fit a pinhole within
+/// [`PINHOLE_FIT_MAX_PX`] is segmented as that pinhole's image (`fitted_intrinsics`).
 ///
 /// # Errors
 /// [`SegmentPipelineError`]: unreadable input or a non-range geometry, bad parameters,
@@ -1012,6 +1033,16 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
                 kind: "a triangle mesh",
             })
         }
+    };
+    // An organised cloud without intrinsics (PCD) is usually a pinhole's: recover them, so
+    // B-rep boundaries are placed along the pixels' rays (projecting the noisy boundary
+    // points instead folded 20 of office1's 29 STEP loops).
+    let mut image = image;
+    let fitted_intrinsics = match image.sensor {
+        SensorModel::Scanner { .. } => image.fit_pinhole(PINHOLE_FIT_MAX_PX).inspect(|k| {
+            image.sensor = SensorModel::Pinhole(*k);
+        }),
+        _ => None,
     };
     let mut timings = SegmentTimings {
         read_s: t.elapsed().as_secs_f64(),
@@ -1122,8 +1153,16 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         curves: brep.curves.len(),
         vertices: brep.vertices.len(),
         holes: brep.holes.len(),
+        fitted_intrinsics,
         step_faces,
         step_skipped_surfaces: skipped,
+        step_skipped_reasons: [
+            ("non_elementary", export.non_elementary),
+            ("no_outer_loop", export.no_outer_loop),
+            ("folded_loop", export.crossing_loops),
+        ]
+        .into_iter()
+        .collect(),
         params: serde_json::json!({
             "segment": serde_json::to_value(seg_params).unwrap_or(Value::Null),
             "brep": serde_json::to_value(brep_params).unwrap_or(Value::Null),
@@ -1394,6 +1433,44 @@ mod tests {
     /// Fails because the B-rep misplaces vertices of small pocket walls (5 px + 2 tau reach),
     /// giving loops far from the region (e.g. 3.9 vs 1948 mm^2) or bow-ties that
     /// OpenCASCADE splits (block-holes: 6 faces for 5 written).
+    /// PCL's `office1.pcd` (an organised Kinect cloud, no intrinsics): the pinhole is
+    /// recovered (525 / 320 / 240) and the B-rep boundaries follow the pixels' rays. Without
+    /// the rays, boundary points were the noisy data projected onto the planes, and 20 of
+    /// the 29 surfaces' loops folded: 7 STEP faces; with them 13 (grabber frame 11 -> 13,
+    /// stereo table scene 68 -> 64).
+    #[test]
+    fn organised_kinect_cloud_gets_its_pinhole_and_more_step_faces() {
+        let Some(input) = marr_testkit::data_path("pcl-test/office1.pcd") else {
+            return;
+        };
+        let dir = marr_testkit::temp_dir("segment-office1");
+        let job = SegmentJob {
+            input,
+            out_dir: dir.join("out"),
+            params_file: None,
+            overwrite: false,
+            read_options: ReadOptions::default(),
+            tau_m: None,
+        };
+        let report = run_segment(&job).unwrap();
+        let k = report.fitted_intrinsics.expect("a pinhole is recovered");
+        for (got, want) in [(k.fx, 525.0), (k.fy, 525.0), (k.cx, 320.0), (k.cy, 240.0)] {
+            assert!((got - want).abs() < 0.01, "intrinsics {k:?}");
+        }
+        eprintln!(
+            "office1: {} surfaces, {} STEP faces, skipped {:?}",
+            report.surfaces.len(),
+            report.step_faces,
+            report.step_skipped_reasons
+        );
+        assert!(
+            report.step_faces >= 12,
+            "office1: {} STEP faces (measured 13, 7 without the rays)",
+            report.step_faces
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     #[ignore = "known gap: B-rep vertex placement on small faces (see doc)"]
     fn step_faces_full_agreement() {
