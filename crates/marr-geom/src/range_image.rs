@@ -387,7 +387,8 @@ impl RangeImage {
         let (mut rmin, mut rmax, mut cmin, mut cmax) = (usize::MAX, 0, usize::MAX, 0);
         let mut samples = Vec::new();
         for (i, p) in self.points.iter().enumerate() {
-            if !self.valid[i] || !(p.z > 0.0) || !p.x.is_finite() || !p.y.is_finite() {
+            if !self.valid[i] || p.z.is_nan() || p.z <= 0.0 || !p.x.is_finite() || !p.y.is_finite()
+            {
                 continue;
             }
             let (r, c) = (i / w, i % w);
@@ -408,7 +409,7 @@ impl RangeImage {
         }
         let line = |s: &[f64; 5]| -> Option<(f64, f64)> {
             let det = s[4] * s[2] - s[0] * s[0];
-            if !(det.abs() > 0.0) {
+            if det.is_nan() || det == 0.0 {
                 return None;
             }
             let slope = (s[4] * s[3] - s[0] * s[1]) / det;
