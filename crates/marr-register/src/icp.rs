@@ -76,6 +76,14 @@ pub const DIVERGENCE_GROWTH: f64 = 0.01;
 /// Largest Besl-McKay extrapolation, as a multiple of the last increment (their cap, 25).
 pub const MAX_EXTRAPOLATION: f64 = 25.0;
 
+/// Point-to-plane and point-to-triangle: the seed's relative-error stop counts as convergence
+/// only when the last Gauss-Newton increment moved the level's points (RMS, 6-D motion) by
+/// at most this many times [`IcpParams::fixed_point_tolerance`] times the level's gate
+/// (10 * 1e-3 * 10 mm = 0.1 mm at the defaults). A single-iteration pause of the gated RMSE
+/// during a 0.4 degree step otherwise reads as convergence (QA: point-to-triangle
+/// bun180 -> bun090 stopped 3.24 degrees from bun.conf).
+pub const PLANE_SETTLE_FACTOR: f64 = 10.0;
+
 /// Successive increments within this angle (in the 6-D increment space) may be extrapolated
 /// (Besl & McKay's `delta theta` = 10 degrees).
 pub const EXTRAPOLATION_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
@@ -220,8 +228,8 @@ pub struct IcpParams {
     /// gated pairs, rise) while the pose still moves degrees from its optimum; such a run
     /// keeps iterating. 0 disables the check (the error change alone decides). Applies to
     /// [`IcpMethod::PointToPoint`] only: the Gauss-Newton plane steps converge in a few
-    /// iterations and keep the seed's error test alone (measured on the bunny pairs, the
-    /// check would only add 1-4 iterations there).
+    /// iterations; for them the error test needs only the last increment to have moved the
+    /// points at most [`PLANE_SETTLE_FACTOR`] times this fraction of the gate.
     pub fixed_point_tolerance: f64,
     /// Besl & McKay's (1992, §IV.C) accelerated ICP for [`IcpMethod::PointToPoint`]: when two
     /// successive increments point the same way (within 10 degrees, in the 6-D space of
@@ -1322,9 +1330,16 @@ pub fn register_icp(
                 .map(|pm| (pm, pm.norm()))
                 .filter(|(_, pn)| *pn > 0.0 && m < *pn)
                 .map(|(pm, pn)| (pm, m / pn));
-            settled = !check_fixed_point
-                || m == 0.0
-                || decay.is_some_and(|(_, rho)| m * rho / (1.0 - rho) <= settle_m);
+            settled = if check_fixed_point {
+                m == 0.0 || decay.is_some_and(|(_, rho)| m * rho / (1.0 - rho) <= settle_m)
+            } else {
+                // Gauss-Newton plane steps: the error test counts only once an increment
+                // moved the points less than the settle distance. QA: point-to-triangle
+                // bun180 -> bun090 from 5 deg / 5 mm off paused its gated RMSE for one
+                // iteration (3.288 -> 3.29 mm) after a 0.43 deg step and reported
+                // "converged" 3.24 deg from bun.conf.
+                params.fixed_point_tolerance <= 0.0 || m <= PLANE_SETTLE_FACTOR * settle_m
+            };
             // Besl-McKay extrapolation along consistent, shrinking increments.
             let mut extrapolation = 0.0;
             if params.accelerate_point_to_point && !use_plane && !small {

@@ -508,4 +508,72 @@ mod tests {
         assert_eq!(out.summary.stop_reason, "converged");
         assert!(a < 1e-4 && d < 1e-5, "off by {a} rad {d} m");
     }
+
+    /// QA (2026-12-14): `marr register bun180.ply bun090.ply --method point-to-triangle
+    /// --init start.json` from this start (5 deg about the source centroid and 5 mm off
+    /// bun.conf) stopped after 2 iterations "converged" 3.24 deg / 4.46 mm from bun.conf:
+    /// the gated RMSE paused for one iteration (5.73 -> 3.29 -> 3.29 mm) while the pose was
+    /// still moving degrees. Point-to-plane from the same start reaches 0.24 deg / 0.30 mm.
+    #[test]
+    fn point_to_triangle_does_not_stop_on_an_error_pause_while_moving() {
+        let (Some(src), Some(tgt), Some(conf)) = (
+            marr_testkit::data_path("stanford-bunny/data/bun180.ply"),
+            marr_testkit::data_path("stanford-bunny/data/bun090.ply"),
+            marr_testkit::data_path("stanford-bunny/data/bun.conf"),
+        ) else {
+            return;
+        };
+        let read = |p: &Path| marr_io::read_path(p, &marr_io::ReadOptions::default()).unwrap();
+        let (source, target) = (read(&src).geometry, read(&tgt).geometry);
+        let truth = read_init_pose(&conf, &src, &tgt).unwrap();
+        #[rustfmt::skip]
+        let start = Matrix4::new(
+            0.06862712620486866, -0.01088345901684312, 0.9975831104428348, -0.00414728160037574,
+            0.04966305646621667, 0.9987380225255182, 0.007479572364163, -0.00428117570517785,
+            -0.9964055864895395, 0.04902971243523151, 0.06908102622695786, -0.00776732080752262,
+            0.0, 0.0, 0.0, 1.0,
+        );
+        let init = parse_pose_json(
+            &serde_json::to_string(&std::array::from_fn::<[f64; 4], 4, _>(|i| {
+                std::array::from_fn(|j| start[(i, j)])
+            }))
+            .unwrap(),
+            Path::new("start.json"),
+        )
+        .unwrap();
+        let req = RegisterRequest {
+            params: IcpParams {
+                method: IcpMethod::PointToTriangle,
+                ..Default::default()
+            },
+            init: Some(init),
+        };
+        let out = register_geometries(&source, &target, &req).unwrap();
+        let (a, d) = marr_geom::transform::pose_difference(&out.result.target_from_source, &truth);
+        let hist: Vec<String> = out
+            .result
+            .history
+            .iter()
+            .map(|h| {
+                format!(
+                    "{:.3} mm / {:.3} deg",
+                    h.rmse_m * 1e3,
+                    h.delta_rotation_rad.to_degrees()
+                )
+            })
+            .collect();
+        println!(
+            "{} after {} iterations: {:.3} deg {:.3} mm; {hist:?}",
+            out.summary.stop_reason,
+            out.result.iterations,
+            a.to_degrees(),
+            d * 1e3
+        );
+        assert!(
+            out.summary.stop_reason != "converged" || (a.to_degrees() < 0.5 && d < 0.6e-3),
+            "point-to-triangle bun180->bun090 reported converged {:.3} deg / {:.3} mm from bun.conf (bound 0.5 deg / 0.6 mm); history {hist:?}",
+            a.to_degrees(),
+            d * 1e3
+        );
+    }
 }
