@@ -206,24 +206,48 @@ pub fn register_geometries(
 ) -> Result<RegisterOutcome, RegisterPipelineError> {
     let t = std::time::Instant::now();
     let method = req.params.method;
+    // The normal test compares signs: normals from a file (PCL faces them toward the PCD
+    // VIEWPOINT) and normals estimated here (toward the viewpoint, else outward by
+    // propagation) need not agree. When only one cloud side carries normals, both sides are
+    // estimated by the same rule. QA: `marr register moved.ply bun0.pcd` (bun0 with PCL's
+    // normals, 3 deg off) rejected every pair: "too few correspondences".
+    let cloud_target = !matches!(
+        (method, target),
+        (
+            IcpMethod::PointToTriangle,
+            Geometry::Mesh(_) | Geometry::Range(_)
+        )
+    );
+    let src_file = to_cloud(source);
+    let mut src_icp = src_file.clone();
+    let mut tgt_cloud = to_cloud(target);
+    if cloud_target && src_icp.normals.is_some() != tgt_cloud.normals.is_some() {
+        src_icp.normals = None;
+        tgt_cloud.normals = None;
+    }
     let target_index = match (method, target) {
         (IcpMethod::PointToTriangle, Geometry::Mesh(m)) => IcpTarget::from_mesh(m)?,
         (IcpMethod::PointToTriangle, Geometry::Range(r)) => {
             IcpTarget::from_mesh(&range_target_mesh(r)?)?
         }
-        (IcpMethod::PointToPoint, g) if req.params.normal_compatibility_rad.is_none() => {
-            IcpTarget::from_cloud(&to_cloud(g))?
+        (IcpMethod::PointToPoint, _) if req.params.normal_compatibility_rad.is_none() => {
+            IcpTarget::from_cloud(&tgt_cloud)?
         }
-        (_, g) => IcpTarget::from_cloud(&with_normals(to_cloud(g))?)?,
+        (_, _) => IcpTarget::from_cloud(&with_normals(tgt_cloud)?)?,
     };
     let src = if req.params.normal_compatibility_rad.is_some() {
-        with_normals(to_cloud(source))?
+        with_normals(src_icp)?
     } else {
-        to_cloud(source)
+        src_icp
     };
     let init = req.init.unwrap_or_else(Isometry3::identity);
     let result = register_icp(&src, &target_index, &init, &req.params)?;
-    let mut aligned = src.clone();
+    // The moved source keeps the file's own normals.
+    let mut aligned = if src_file.normals.is_some() {
+        src_file
+    } else {
+        src.clone()
+    };
     aligned.transform(&result.target_from_source);
     let (failure, warnings) = icp_verdict(&result);
     let summary = RegisterSummary {
@@ -575,5 +599,46 @@ mod tests {
             a.to_degrees(),
             d * 1e3
         );
+    }
+
+    /// QA (2026-12-14): `marr register moved.ply bun0.pcd` with `moved.ply` bun0 rotated 3 deg
+    /// about its centroid and shifted 2.2 mm, no normals in it, stopped at 0 iterations "too
+    /// few correspondences": bun0.pcd's PCL normals face the origin, the estimated ones face
+    /// outward, and the signed normal test rejected every pair.
+    #[test]
+    fn file_normals_on_one_side_only_do_not_reject_every_pair() {
+        let Some(path) = marr_testkit::data_path("pcl-test/bun0.pcd") else {
+            return;
+        };
+        let doc = marr_io::read_path(&path, &marr_io::ReadOptions::default()).unwrap();
+        let Geometry::Cloud(target) = doc.geometry else {
+            panic!("bun0.pcd is a cloud");
+        };
+        assert!(target.normals.is_some(), "bun0.pcd carries normals");
+        let n = target.len() as f64;
+        let c = target.points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
+        let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3f64.to_radians());
+        let source_from_target = Isometry3::from_parts(
+            nalgebra::Translation3::from(c + Vector3::new(0.002, 0.001, 0.0) - rot * c),
+            rot,
+        );
+        let mut source = PointCloud::from_points(target.points.clone());
+        source.transform(&source_from_target);
+        let out = register_geometries(
+            &Geometry::Cloud(source),
+            &Geometry::Cloud(target),
+            &RegisterRequest::default(),
+        )
+        .unwrap();
+        let (a, d) = marr_geom::transform::pose_difference(
+            &out.result.target_from_source,
+            &source_from_target.inverse(),
+        );
+        assert_eq!(out.summary.stop_reason, "converged", "{:?}", out.summary);
+        assert!(
+            a < 1e-4 && d < 1e-5,
+            "bun0 moved 3 deg / 2.2 mm back onto itself: off by {a} rad {d} m (bound 1e-4 rad, 1e-5 m)"
+        );
+        assert!(out.aligned.normals.is_some());
     }
 }
