@@ -17,7 +17,10 @@
 //!   one outer bound and one inner bound per hole, loops oriented about the face normal,
 //!   intersection edges shared by the two faces (general quadrics and ellipsoids have no
 //!   AP214 elementary surface and are left out, as are faces whose loops cross;
-//!   `report.json` counts them in `step_skipped_surfaces`);
+//!   `report.json` counts them in `step_skipped_surfaces`). A plane whose B-rep loop folds
+//!   or cannot be closed is written instead with its region's own pixel boundary carried
+//!   along the rays onto the plane ([`add_pixel_boundary_faces`]; its edges are not shared,
+//!   `step_pixel_boundary_faces` counts them);
 //! - `report.json`: [`SegmentReport`] (timings per stage, per-surface residuals, counts).
 //!
 //! **Parameters** (`--params FILE`): a JSON object `{"segment": {...}, "brep": {...}}`
@@ -42,6 +45,8 @@ use serde_json::Value;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+mod pixel_faces;
 
 /// Errors of the segment pipeline.
 #[derive(Debug, thiserror::Error)]
@@ -168,10 +173,15 @@ pub struct SegmentReport {
     pub step_faces: usize,
     /// Surfaces left out of `model.step` (general quadrics, ellipsoids, broken loops).
     pub step_skipped_surfaces: usize,
-    /// Why they were left out: `{"non_elementary": n, "no_outer_loop": n, "folded_loop": n}`
-    /// (general quadrics and ellipsoids; no outer loop of connected edges; a loop that
-    /// folds over itself).
+    /// Why B-rep surfaces had no face of shared edges:
+    /// `{"non_elementary": n, "no_outer_loop": n, "folded_loop": n}` (general quadrics and
+    /// ellipsoids; no outer loop of connected edges; a loop that folds over itself). Planes
+    /// of the last two kinds may still be written with their pixel boundary
+    /// (`step_pixel_boundary_faces`).
     pub step_skipped_reasons: std::collections::BTreeMap<&'static str, usize>,
+    /// Faces of `model.step` bounded by their region's pixel boundary instead of shared
+    /// B-rep curves ([`add_pixel_boundary_faces`]; counted in `step_faces`).
+    pub step_pixel_boundary_faces: usize,
     /// The parameters used.
     pub params: Value,
     /// Files written.
@@ -316,6 +326,11 @@ pub struct StepExport {
     /// Surfaces left out because no outer loop could be made into connected edges (counted
     /// in `skipped` too).
     pub no_outer_loop: usize,
+    /// Ids of the surfaces left out for a folded loop or no outer loop (candidates for
+    /// [`add_pixel_boundary_faces`]).
+    pub broken_loop_surfaces: Vec<usize>,
+    /// Faces bounded by their region's pixel boundary ([`add_pixel_boundary_faces`]).
+    pub pixel_boundary_faces: usize,
 }
 
 /// The STEP open shell of a B-rep with the default [`StepExportParams`]; returns the shell
@@ -323,6 +338,45 @@ pub struct StepExport {
 pub fn brep_to_step_shell(brep: &Brep, name: &str) -> (StepShell, usize) {
     let e = brep_to_step(brep, name, &StepExportParams::default());
     (e.shell, e.skipped)
+}
+
+/// Adds a face bounded by its region's own pixel boundary (`pixel_faces`) for every plane
+/// of `export.broken_loop_surfaces` (left out by [`brep_to_step`] for a folded or missing
+/// outer loop), when the image has rays (pinhole or orthographic). Returns how many were
+/// added; they move from `skipped` to the shell (`face_surfaces`, `pixel_boundary_faces`).
+/// Their edges are their own, not shared with the neighbouring faces.
+pub fn add_pixel_boundary_faces(
+    export: &mut StepExport,
+    brep: &Brep,
+    image: &RangeImage,
+    labels: &[u32],
+    params: &StepExportParams,
+) -> usize {
+    let mut added = 0;
+    for &sid in &export.broken_loop_surfaces {
+        let Some(s) = brep.surfaces.get(sid) else {
+            continue;
+        };
+        let Specialised::Plane { normal, d } = &s.surface else {
+            continue;
+        };
+        if let Some(face) = pixel_faces::plane_face(
+            image,
+            labels,
+            s.label,
+            normal,
+            *d,
+            params.min_inner_loop_px,
+            &mut export.shell,
+        ) {
+            export.shell.faces.push(face);
+            export.face_surfaces.push(sid);
+            export.skipped = export.skipped.saturating_sub(1);
+            added += 1;
+        }
+    }
+    export.pixel_boundary_faces += added;
+    added
 }
 
 /// Whether a surface is elementary in AP214 (a face can be written).
@@ -731,6 +785,7 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
         let Some((oi, outer_edges)) = chosen else {
             out.skipped += 1;
             out.no_outer_loop += 1;
+            out.broken_loop_surfaces.push(s.id);
             continue;
         };
         out.dropped_outer_loops += outers.len() - 1;
@@ -777,6 +832,7 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
         if loop_folds(&all, &m, params.min_fold_lobe_m2) {
             out.skipped += 1;
             out.crossing_loops += 1;
+            out.broken_loop_surfaces.push(s.id);
             continue;
         }
         let rp = pts[0];
@@ -1117,7 +1173,9 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "marr".into());
-    let export = brep_to_step(&brep, &name, &StepExportParams::default());
+    let step_params = StepExportParams::default();
+    let mut export = brep_to_step(&brep, &name, &step_params);
+    add_pixel_boundary_faces(&mut export, &brep, &image, labels, &step_params);
     let skipped = export.skipped;
     let p = out("model.step");
     let step_faces = export.shell.faces.len();
@@ -1163,6 +1221,7 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         ]
         .into_iter()
         .collect(),
+        step_pixel_boundary_faces: export.pixel_boundary_faces,
         params: serde_json::json!({
             "segment": serde_json::to_value(seg_params).unwrap_or(Value::Null),
             "brep": serde_json::to_value(brep_params).unwrap_or(Value::Null),
@@ -1433,13 +1492,13 @@ mod tests {
     /// Fails because the B-rep misplaces vertices of small pocket walls (5 px + 2 tau reach),
     /// giving loops far from the region (e.g. 3.9 vs 1948 mm^2) or bow-ties that
     /// OpenCASCADE splits (block-holes: 6 faces for 5 written).
-    /// PCL's `office1.pcd` (an organised Kinect cloud, no intrinsics): the pinhole is
-    /// recovered (525 / 320 / 240) and the B-rep boundaries follow the pixels' rays. Without
-    /// the rays, boundary points were the noisy data projected onto the planes, and 20 of
-    /// the 29 surfaces' loops folded: 7 STEP faces; with them 13 (grabber frame 11 -> 13,
-    /// stereo table scene 68 -> 64).
+    /// PCL's `office1.pcd` (an organised Kinect cloud, no intrinsics, tau 128 mm): the
+    /// pinhole is recovered (525 / 320 / 240), and the planes whose B-rep loops fold (the
+    /// shared curves of planes this rough do not fit together) are written with their pixel
+    /// boundary. Measured: 7 STEP faces before either, 13 with the rays, 29 of 29 with the
+    /// pixel boundaries (16 of them), every face valid in OpenCASCADE.
     #[test]
-    fn organised_kinect_cloud_gets_its_pinhole_and_more_step_faces() {
+    fn organised_kinect_cloud_exports_every_plane_as_a_valid_face() {
         let Some(input) = marr_testkit::data_path("pcl-test/office1.pcd") else {
             return;
         };
@@ -1457,17 +1516,47 @@ mod tests {
         for (got, want) in [(k.fx, 525.0), (k.fy, 525.0), (k.cx, 320.0), (k.cy, 240.0)] {
             assert!((got - want).abs() < 0.01, "intrinsics {k:?}");
         }
+        let planes = report.surfaces.iter().filter(|s| s.kind == "plane").count();
         eprintln!(
-            "office1: {} surfaces, {} STEP faces, skipped {:?}",
+            "office1: {} surfaces ({planes} planes), {} STEP faces ({} pixel-bounded), {:?}",
             report.surfaces.len(),
             report.step_faces,
+            report.step_pixel_boundary_faces,
             report.step_skipped_reasons
         );
         assert!(
-            report.step_faces >= 12,
-            "office1: {} STEP faces (measured 13, 7 without the rays)",
+            report.step_faces + 2 >= planes && report.step_pixel_boundary_faces > 0,
+            "office1: {} STEP faces for {planes} planes (measured 29 of 29; 7 before)",
             report.step_faces
         );
+        let script = r#"
+import sys
+from OCP.STEPControl import STEPControl_Reader
+from OCP.IFSelect import IFSelect_RetDone
+from OCP.TopExp import TopExp_Explorer
+from OCP.TopAbs import TopAbs_FACE
+from OCP.BRepCheck import BRepCheck_Analyzer
+r = STEPControl_Reader()
+assert r.ReadFile(sys.argv[1]) == IFSelect_RetDone
+r.TransferRoots()
+ex = TopExp_Explorer(r.OneShape(), TopAbs_FACE)
+n = bad = 0
+while ex.More():
+    n += 1
+    bad += 0 if BRepCheck_Analyzer(ex.Current()).IsValid() else 1
+    ex.Next()
+print("FACES", n, bad)
+"#;
+        let step = job.out_dir.join("model.step");
+        if let Some(text) = marr_testkit::run_ocp_script(script, &[&step]) {
+            let line = text
+                .lines()
+                .find_map(|l| l.strip_prefix("FACES "))
+                .unwrap_or_else(|| panic!("no FACES line: {text}"));
+            let v: Vec<usize> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+            assert!(v[0] >= report.step_faces, "OCC faces {line}");
+            assert_eq!(v[1], 0, "every face valid in OpenCASCADE: {line}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 
