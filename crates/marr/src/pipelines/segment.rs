@@ -379,6 +379,9 @@ pub fn add_pixel_boundary_faces(
     added
 }
 
+/// Outer loops enclosing less than this (m^2, a 30 um square) make no face.
+const MIN_LOOP_AREA_M2: f64 = 1e-9;
+
 /// Whether a surface is elementary in AP214 (a face can be written).
 fn writable(s: &Specialised) -> bool {
     matches!(
@@ -820,6 +823,14 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
         }
         let m = m.normalize();
         let a_outer = signed_area(&pts, &m);
+        // A loop of two edges between the same two vertices (or any loop enclosing next to
+        // nothing) is no face: OpenCASCADE rejects it (one in PCL's stereo table scene).
+        if a_outer.abs() < MIN_LOOP_AREA_M2 {
+            out.skipped += 1;
+            out.no_outer_loop += 1;
+            out.broken_loop_surfaces.push(s.id);
+            continue;
+        }
         let same_sense = a_outer >= 0.0;
         for lp in &mut inners {
             let a = signed_area(&loop_points(&out.shell, lp), &m);
