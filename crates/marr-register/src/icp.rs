@@ -217,7 +217,8 @@ pub struct IcpParams {
     /// of gated pairs can creep by 1e-4 per iteration at a fixed point while the pose no
     /// longer moves (PCL's `transformation_epsilon`).
     pub min_increment_rotation_rad: f64,
-    /// Translation part of the increment stop (metres; default 1e-6).
+    /// Translation part of the increment stop (metres; default 1e-6), measured as the motion
+    /// of the level's points' centroid (frame-independent).
     pub min_increment_translation_m: f64,
     /// The relative-error stop only counts as convergence when the pose is at a fixed point:
     /// the motion still to come, extrapolated from the last two increments as a geometric
@@ -1311,10 +1312,13 @@ pub fn register_icp(
             }
             pose = delta * pose;
             at_pose = None;
-            let small = delta.rotation.angle() < params.min_increment_rotation_rad
-                && delta.translation.vector.norm() < params.min_increment_translation_m;
             // The increment as a 6-D motion of the level's points.
             let moved_centroid = delta * origin;
+            // Translation of the increment measured at the points (their centroid), not at
+            // the frame origin: 4,000 km from it a 1e-12 rad rotation moves the origin
+            // 4e-6 m (QA: georeferenced clouds ran to the cap at a 2.5e-10 m RMSE).
+            let small = delta.rotation.angle() < params.min_increment_rotation_rad
+                && (moved_centroid - origin).norm() < params.min_increment_translation_m;
             let rot = delta.rotation.scaled_axis();
             let motion = nalgebra::Vector6::new(
                 rot.x * radius,

@@ -316,3 +316,60 @@ proptest! {
         prop_assert!(a.to_degrees() < 1e-3 && d < 1e-5, "point-to-point {} deg {} m ({:?})", a.to_degrees(), d, r.stop_reason);
     }
 }
+
+/// QA (2026-12-14): `marr register moved.ply target.ply` with both clouds 4,000 km from the
+/// origin (georeferenced coordinates) aligned them to 6e-10 m but ran to the 50-iteration cap
+/// ("before the pose settled"): the RMSE sits at the float noise floor (2.5e-10 m, jittering
+/// by 100 %) and the small-increment stop measured the increment's translation about the
+/// origin, where a 1e-12 rad rotation already moves 4e-6 m. Far away, each method must stop
+/// as it does at the origin, at the same point error.
+#[test]
+fn far_from_origin_converges_instead_of_running_to_the_cap() {
+    let run = |offset: Vector3<f64>, method: IcpMethod| {
+        let mut target = patch(40, 0.0);
+        for p in &mut target.points {
+            p.coords += offset;
+        }
+        let c = Point3::from(offset + Vector3::new(0.05, 0.05, 0.0));
+        let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3f64.to_radians());
+        let truth = Isometry3::from_parts(
+            nalgebra::Translation3::from(
+                c.coords + Vector3::new(0.002, 0.001, 0.0) - rot * c.coords,
+            ),
+            rot,
+        );
+        let source = moved(&target, &truth.inverse());
+        let params = IcpParams {
+            method,
+            max_iterations: 50,
+            ..Default::default()
+        };
+        let idx = IcpTarget::from_cloud(&target).unwrap();
+        let r = register_icp(&source, &idx, &Isometry3::identity(), &params).unwrap();
+        // The motion of one point of the patch (the poses' translations are 2e5 m).
+        let q = target.points[820];
+        let err = (r.target_from_source * (truth.inverse() * q) - q).norm();
+        (r.stop_reason, r.iterations, err)
+    };
+    let far = Vector3::new(5e5, 4e6, 100.0);
+    for method in [IcpMethod::PointToPlane, IcpMethod::PointToPoint] {
+        let (near_stop, near_it, near_err) = run(Vector3::zeros(), method);
+        let (stop, it, err) = run(far, method);
+        assert_eq!(
+            (&stop, it),
+            (&near_stop, near_it),
+            "{method:?} 4,000 km from the origin: {stop:?} after {it} iterations (point error \
+             {err:e} m); at the origin {near_stop:?} after {near_it} ({near_err:e} m)"
+        );
+        assert_eq!(stop, StopReason::Converged, "{method:?}");
+        assert!(
+            (err - near_err).abs() < 1e-6,
+            "{method:?}: point error {err:e} m far away vs {near_err:e} m at the origin (bound 1e-6 m)"
+        );
+    }
+    let (_, _, plane_err) = run(far, IcpMethod::PointToPlane);
+    assert!(
+        plane_err < 1e-6,
+        "point-to-plane far away: point error {plane_err:e} m (bound 1e-6 m)"
+    );
+}
