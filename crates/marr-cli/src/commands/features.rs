@@ -358,7 +358,7 @@ pub fn fit_surface(
             s.samples,
             expected * 1e3,
             out.display(),
-            (s.max_error_m * 1.01 * 1e4).ceil() / 1e4
+            noise_limited_tolerance_hint(s.max_error_m, expected)
         );
     }
     if !s.converged {
@@ -371,4 +371,31 @@ pub fn fit_surface(
         );
     }
     Ok(())
+}
+
+/// The `--tolerance` (metres, rounded up to 0.1 mm) that `marr fit-surface` suggests when the
+/// fit is noise-limited: 1 % above the larger of the fit's max error and the expected largest
+/// noise residual (`expected_max_m`). QA: the max error alone (2.034 mm on `marr scan
+/// block-holes --noise abw`, suggestion 0.0021) did not pass when re-run: the refit at 2.1 mm
+/// ended at 2.120 mm; the noise bound (2.362 mm -> 0.0024) passes (max error 2.132 mm).
+fn noise_limited_tolerance_hint(max_error_m: f64, expected_max_m: f64) -> f64 {
+    (max_error_m.max(expected_max_m) * 1.01 * 1e4).ceil() / 1e4
+}
+
+#[cfg(test)]
+mod noise_hint_tests {
+    use super::noise_limited_tolerance_hint;
+
+    #[test]
+    fn suggestion_covers_the_expected_noise_maximum() {
+        // block-holes, abw noise: sigma 0.5 mm, 70,102 samples, first fit's max error 2.034 mm.
+        let expected = 0.0005 * (2.0 * (70_102f64).ln()).sqrt();
+        let hint = noise_limited_tolerance_hint(0.002_034, expected);
+        assert!(
+            (hint - 0.0024).abs() < 1e-12,
+            "hint {hint} m (want 0.0024 m: above the expected noise maximum {expected} m)"
+        );
+        // A fit whose max error exceeds the noise bound still gets a passing suggestion.
+        assert!((noise_limited_tolerance_hint(0.003_05, expected) - 0.0031).abs() < 1e-12);
+    }
 }
