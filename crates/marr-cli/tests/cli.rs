@@ -1053,3 +1053,77 @@ fn fit_surface_reports_a_tolerance_below_the_noise() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `marr segment` on an orthographic PCD written by `marr scan` (no sensor model in the
+/// file): the grid is recovered, so B-rep boundaries follow the rays, and the surfaces whose
+/// shared loops fold get their pixel boundary: every surface of block-round-pocket (3
+/// planes, the pocket's cylinder and floor) is a face, all valid in OpenCASCADE (measured:
+/// 5 of 5, 2 pixel-bounded; 2 of 5 before).
+#[test]
+fn segment_writes_every_elementary_surface_of_an_ortho_scan_as_a_valid_face() {
+    let dir = temp_dir("cli-seg-faces");
+    let pcd = dir.join("rp.pcd");
+    ok(&[
+        "scan",
+        "block-round-pocket",
+        "--sensor",
+        "ortho",
+        "--noise",
+        "abw",
+        "--pose",
+        "30,40,0.5",
+        "--size",
+        "256x256",
+        "--out",
+        s(&pcd),
+    ]);
+    let out = dir.join("seg");
+    let rep = json(&["segment", s(&pcd), "--out", s(&out), "--json"]);
+    assert!(
+        rep["fitted_orthographic"].is_object(),
+        "{}",
+        rep["fitted_orthographic"]
+    );
+    let surfaces = rep["surfaces"].as_array().unwrap().len() as u64;
+    let faces = rep["step_faces"].as_u64().unwrap();
+    let non_elementary = rep["step_skipped_reasons"]["non_elementary"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(
+        faces + non_elementary,
+        surfaces,
+        "every elementary surface is a face: {}",
+        rep["step_skipped_reasons"]
+    );
+    let script = r#"
+import sys
+from OCP.STEPControl import STEPControl_Reader
+from OCP.IFSelect import IFSelect_RetDone
+from OCP.TopExp import TopExp_Explorer
+from OCP.TopAbs import TopAbs_FACE
+from OCP.BRepCheck import BRepCheck_Analyzer
+r = STEPControl_Reader()
+assert r.ReadFile(sys.argv[1]) == IFSelect_RetDone
+r.TransferRoots()
+sh = r.OneShape()
+ex = TopExp_Explorer(sh, TopAbs_FACE)
+n = bad = 0
+while ex.More():
+    n += 1
+    bad += 0 if BRepCheck_Analyzer(ex.Current()).IsValid() else 1
+    ex.Next()
+print("FACES", n, bad, int(BRepCheck_Analyzer(sh).IsValid()))
+"#;
+    if let Some(text) = marr_testkit::run_ocp_script(script, &[&out.join("model.step")]) {
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix("FACES "))
+            .unwrap_or_else(|| panic!("no FACES line: {text}"));
+        let v: Vec<u64> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+        assert!(
+            v[0] >= faces && v[1] == 0 && v[2] == 1,
+            "OCC faces/invalid/shape valid: {line}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -367,6 +367,59 @@ impl RangeImage {
         Ok(())
     }
 
+    /// The orthographic grid an organised cloud was made with, recovered from its points:
+    /// for parallel rays along `z`, `x = x0 + col dx` and `y = y0 + row dy` exactly (two
+    /// straight-line least-squares fits over the valid pixels). `None` unless at least 100
+    /// valid pixels span at least 2 rows and columns, both spacings are non-zero and every
+    /// valid pixel lies within `max_residual_px` (pixels) of its fitted position. `marr
+    /// scan --sensor ortho` writes such PCDs.
+    pub fn fit_orthographic(&self, max_residual_px: f64) -> Option<SensorModel> {
+        let (w, h) = (self.width, self.height);
+        if self.points.len() != w * h || self.valid.len() != w * h {
+            return None;
+        }
+        let mut acc = [[0.0f64; 5]; 2];
+        let mut samples = Vec::new();
+        let (mut rmin, mut rmax, mut cmin, mut cmax) = (usize::MAX, 0, usize::MAX, 0);
+        for (i, p) in self.points.iter().enumerate() {
+            if !self.valid[i] || !p.coords.iter().all(|x| x.is_finite()) {
+                continue;
+            }
+            let (r, c) = (i / w, i % w);
+            for (k, (t, y)) in [(c as f64, p.x), (r as f64, p.y)].into_iter().enumerate() {
+                acc[k][0] += t;
+                acc[k][1] += y;
+                acc[k][2] += t * t;
+                acc[k][3] += t * y;
+                acc[k][4] += 1.0;
+            }
+            (rmin, rmax, cmin, cmax) = (rmin.min(r), rmax.max(r), cmin.min(c), cmax.max(c));
+            samples.push((r, c, p.x, p.y));
+        }
+        if samples.len() < 100 || rmax < rmin + 1 || cmax < cmin + 1 {
+            return None;
+        }
+        let line = |s: &[f64; 5]| -> Option<(f64, f64)> {
+            let det = s[4] * s[2] - s[0] * s[0];
+            if det.is_nan() || det == 0.0 {
+                return None;
+            }
+            let slope = (s[4] * s[3] - s[0] * s[1]) / det;
+            Some((slope, (s[1] - slope * s[0]) / s[4]))
+        };
+        let (dx, x0) = line(&acc[0])?;
+        let (dy, y0) = line(&acc[1])?;
+        if !(dx.is_finite() && dy.is_finite()) || dx == 0.0 || dy == 0.0 {
+            return None;
+        }
+        let worst = samples.iter().fold(0.0f64, |m, &(r, c, x, y)| {
+            let du = ((x - x0) / dx - c as f64).abs();
+            let dv = ((y - y0) / dy - r as f64).abs();
+            m.max(du).max(dv)
+        });
+        (worst <= max_residual_px).then_some(SensorModel::Orthographic { x0, y0, dx, dy })
+    }
+
     /// The pinhole intrinsics an organised cloud was made with, recovered from its points:
     /// for a pinhole `x / z = (col - cx) / fx` and `y / z = (row - cy) / fy` exactly, so
     /// two straight-line least-squares fits over the valid pixels give `fx, cx` and
@@ -483,6 +536,18 @@ mod tests {
         assert!(
             o.fit_pinhole(0.05).is_none(),
             "orthographic rays fitted as a pinhole"
+        );
+        match o.fit_orthographic(1e-6) {
+            Some(SensorModel::Orthographic { x0, y0, dx, dy }) => {
+                for (a, b) in [(x0, -0.1), (y0, -0.1), (dx, 0.003), (dy, 0.003)] {
+                    assert!((a - b).abs() < 1e-9, "fitted grid {x0} {y0} {dx} {dy}");
+                }
+            }
+            other => panic!("orthographic grid not recovered: {other:?}"),
+        }
+        assert!(
+            img.fit_orthographic(0.05).is_none(),
+            "a pinhole fitted as orthographic"
         );
         // Too few pixels.
         let tiny = RangeImage::from_depth(8, 8, &[1.0; 64], SensorModel::Pinhole(k)).unwrap();

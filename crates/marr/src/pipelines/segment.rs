@@ -169,6 +169,9 @@ pub struct SegmentReport {
     /// Pinhole intrinsics recovered from an organised cloud that came without them
     /// (`RangeImage::fit_pinhole`), when they were.
     pub fitted_intrinsics: Option<marr_geom::PinholeIntrinsics>,
+    /// The orthographic grid recovered from an organised cloud that came without a sensor
+    /// model and is no pinhole's (`RangeImage::fit_orthographic`), when it was.
+    pub fitted_orthographic: Option<SensorModel>,
     /// Faces written to `model.step`.
     pub step_faces: usize,
     /// Surfaces left out of `model.step` (general quadrics, ellipsoids, broken loops).
@@ -340,8 +343,8 @@ pub fn brep_to_step_shell(brep: &Brep, name: &str) -> (StepShell, usize) {
     (e.shell, e.skipped)
 }
 
-/// Adds a face bounded by its region's own pixel boundary (`pixel_faces`) for every plane
-/// of `export.broken_loop_surfaces` (left out by [`brep_to_step`] for a folded or missing
+/// Adds a face bounded by its region's own pixel boundary (`pixel_faces`) for every
+/// surface of `export.broken_loop_surfaces` (left out by [`brep_to_step`] for a folded or missing
 /// outer loop), when the image has rays (pinhole or orthographic). Returns how many were
 /// added; they move from `skipped` to the shell (`face_surfaces`, `pixel_boundary_faces`).
 /// Their edges are their own, not shared with the neighbouring faces.
@@ -357,16 +360,13 @@ pub fn add_pixel_boundary_faces(
         let Some(s) = brep.surfaces.get(sid) else {
             continue;
         };
-        let Specialised::Plane { normal, d } = &s.surface else {
-            continue;
-        };
-        if let Some(face) = pixel_faces::plane_face(
+        if let Some(face) = pixel_faces::region_face(
             image,
             labels,
             s.label,
-            normal,
-            *d,
+            &s.surface,
             params.min_inner_loop_px,
+            params.max_edge_step_m,
             &mut export.shell,
         ) {
             export.shell.faces.push(face);
@@ -377,6 +377,59 @@ pub fn add_pixel_boundary_faces(
     }
     export.pixel_boundary_faces += added;
     added
+}
+
+/// The AP214 elementary surface of `s` for a face through `rp` whose mean normal is `m`:
+/// cylinders, cones and spheres get their angle origin opposite the face (and a sphere its
+/// poles off it), so the face does not straddle the parametric seam. `None` for general
+/// quadrics and ellipsoids.
+fn step_surface(s: &Specialised, rp: &Point3<f64>, m: &Vector3<f64>) -> Option<StepSurfaceOut> {
+    let away = Some(nalgebra::Unit::new_normalize(-m));
+    Some(match s {
+        Specialised::Plane { normal, d } => StepSurfaceOut::Plane {
+            origin: rp - normal.into_inner() * (normal.dot(&rp.coords) - d),
+            normal: *normal,
+        },
+        Specialised::Cylinder {
+            axis_point,
+            axis,
+            radius,
+        } => StepSurfaceOut::Cylinder {
+            origin: *axis_point,
+            axis: *axis,
+            radius: *radius,
+            ref_direction: away,
+        },
+        Specialised::Cone {
+            apex,
+            axis,
+            half_angle,
+        } => {
+            let h = (rp - apex).dot(axis).max(1e-6);
+            StepSurfaceOut::Cone {
+                origin: apex + axis.into_inner() * h,
+                axis: *axis,
+                radius: h * half_angle.tan(),
+                semi_angle: *half_angle,
+                ref_direction: away,
+            }
+        }
+        Specialised::Sphere { center, radius } => {
+            let a = if m.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let pole = (a - m * a.dot(m)).normalize();
+            StepSurfaceOut::Sphere {
+                center: *center,
+                radius: *radius,
+                axis: Some(nalgebra::Unit::new_normalize(pole)),
+                ref_direction: away,
+            }
+        }
+        _ => return None,
+    })
 }
 
 /// Outer loops enclosing less than this (m^2, a 30 um square) make no face.
@@ -846,55 +899,9 @@ pub fn brep_to_step(brep: &Brep, name: &str, params: &StepExportParams) -> StepE
             out.broken_loop_surfaces.push(s.id);
             continue;
         }
-        let rp = pts[0];
-        let away = Some(nalgebra::Unit::new_normalize(-m));
-        let surface = match &s.surface {
-            Specialised::Plane { normal, d } => StepSurfaceOut::Plane {
-                origin: rp - normal.into_inner() * (normal.dot(&rp.coords) - d),
-                normal: *normal,
-            },
-            Specialised::Cylinder {
-                axis_point,
-                axis,
-                radius,
-            } => StepSurfaceOut::Cylinder {
-                origin: *axis_point,
-                axis: *axis,
-                radius: *radius,
-                ref_direction: away,
-            },
-            Specialised::Cone {
-                apex,
-                axis,
-                half_angle,
-            } => {
-                let h = (rp - apex).dot(axis).max(1e-6);
-                StepSurfaceOut::Cone {
-                    origin: apex + axis.into_inner() * h,
-                    axis: *axis,
-                    radius: h * half_angle.tan(),
-                    semi_angle: *half_angle,
-                    ref_direction: away,
-                }
-            }
-            Specialised::Sphere { center, radius } => {
-                let a = if m.x.abs() < 0.9 {
-                    Vector3::x()
-                } else {
-                    Vector3::y()
-                };
-                let pole = (a - m * a.dot(&m)).normalize();
-                StepSurfaceOut::Sphere {
-                    center: *center,
-                    radius: *radius,
-                    axis: Some(nalgebra::Unit::new_normalize(pole)),
-                    ref_direction: away,
-                }
-            }
-            _ => {
-                out.skipped += 1;
-                continue;
-            }
+        let Some(surface) = step_surface(&s.surface, &pts[0], &m) else {
+            out.skipped += 1;
+            continue;
         };
         let mut bounds = vec![StepBoundOut {
             outer: true,
@@ -1038,13 +1045,15 @@ fn check_outputs(job: &SegmentJob) -> Result<(), SegmentPipelineError> {
     Ok(())
 }
 
-/// Largest pixel residual at which an organised cloud counts as a pinhole's
-/// ([`marr_geom::RangeImage::fit_pinhole`]; PCL's stereo scene fits to 0.02 px).
+/// Largest pixel residual at which an organised cloud counts as a pinhole's or an
+/// orthographic grid's ([`marr_geom::RangeImage::fit_pinhole`],
+/// [`marr_geom::RangeImage::fit_orthographic`]; PCL's stereo scene fits to 0.02 px).
 pub const PINHOLE_FIT_MAX_PX: f64 = 0.05;
 
 /// Runs the whole pipeline (module docs) and returns the report it also writes. An
-/// organised cloud without intrinsics whose points fit a pinhole within
-/// [`PINHOLE_FIT_MAX_PX`] is segmented as that pinhole's image (`fitted_intrinsics`).
+/// organised cloud without intrinsics whose points fit a pinhole (or else an orthographic
+/// grid) within [`PINHOLE_FIT_MAX_PX`] is segmented as that sensor's image
+/// (`fitted_intrinsics`, `fitted_orthographic`).
 ///
 /// # Errors
 /// [`SegmentPipelineError`]: unreadable input or a non-range geometry, bad parameters,
@@ -1105,10 +1114,18 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     // B-rep boundaries are placed along the pixels' rays (projecting the noisy boundary
     // points instead folded 20 of office1's 29 STEP loops).
     let mut image = image;
+    let mut fitted_orthographic = None;
     let fitted_intrinsics = match image.sensor {
-        SensorModel::Scanner { .. } => image.fit_pinhole(PINHOLE_FIT_MAX_PX).inspect(|k| {
-            image.sensor = SensorModel::Pinhole(*k);
-        }),
+        SensorModel::Scanner { .. } => {
+            let k = image.fit_pinhole(PINHOLE_FIT_MAX_PX);
+            if let Some(k) = k {
+                image.sensor = SensorModel::Pinhole(k);
+            } else if let Some(o) = image.fit_orthographic(PINHOLE_FIT_MAX_PX) {
+                image.sensor = o.clone();
+                fitted_orthographic = Some(o);
+            }
+            k
+        }
         _ => None,
     };
     let mut timings = SegmentTimings {
@@ -1223,6 +1240,7 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         vertices: brep.vertices.len(),
         holes: brep.holes.len(),
         fitted_intrinsics,
+        fitted_orthographic,
         step_faces,
         step_skipped_surfaces: skipped,
         step_skipped_reasons: [
@@ -1305,6 +1323,15 @@ mod tests {
         };
         let report = run_segment(&job).unwrap();
         eprintln!("timings {:?}", report.timings);
+        // The PCD has no sensor model: the orthographic grid is recovered from the points.
+        assert!(
+            matches!(
+                report.fitted_orthographic,
+                Some(SensorModel::Orthographic { .. })
+            ) && report.fitted_intrinsics.is_none(),
+            "orthographic grid recovered: {:?}",
+            report.fitted_orthographic
+        );
         for f in [
             "labels.png",
             "overlay.png",

@@ -1,4 +1,4 @@
-//! STEP faces bounded by the region's own pixel boundary, for planes whose B-rep loops
+//! STEP faces bounded by the region's own pixel boundary, for surfaces whose B-rep loops
 //! cannot be written.
 //!
 //! A B-rep loop is assembled from shared curves: intersection lines between neighbouring
@@ -19,9 +19,9 @@
 use marr_geom::RangeImage;
 use marr_io::step_write::{
     StepBoundOut, StepCurveOut, StepEdgeOut, StepFaceOut, StepOrientedEdge, StepShell,
-    StepSurfaceOut,
 };
-use nalgebra::{Point3, Unit, Vector3};
+use marr_segment::specialize::Specialised;
+use nalgebra::{Point3, Vector3};
 
 /// A corner of the pixel lattice: `(row, col)` in `0..=h`, `0..=w`; it sits at image
 /// coordinates `(u, v) = (col - 0.5, row - 0.5)`.
@@ -304,20 +304,85 @@ fn ray_on_plane(
     (t > -1.0 + 1e-9 && p.coords.iter().all(|x| x.is_finite())).then_some(p)
 }
 
-/// A STEP face on the plane `n . x = d` bounded by the pixel boundary of `label`'s largest
-/// component (module docs); its vertices and edges are appended to `shell`. `None` when the
-/// component is too small, a lattice point has no ray onto the plane, or the loops cross.
-pub(super) fn plane_face(
+/// Where the ray through image point `(u, v)` meets the curved `surface` nearest `guess`
+/// (Newton on the signed distance along the ray); `None` without a ray, when Newton does
+/// not converge onto the surface, or lands farther than `reach` (metres) from `guess`.
+fn ray_on_surface(
+    image: &RangeImage,
+    u: f64,
+    v: f64,
+    surface: &Specialised,
+    guess: &Point3<f64>,
+    reach: f64,
+) -> Option<Point3<f64>> {
+    let a = image.sensor.unproject(u, v, 1.0)?;
+    let b = image.sensor.unproject(u, v, 2.0)?;
+    let d = (b - a).try_normalize(1e-300)?;
+    let mut t = (guess - a).dot(&d);
+    for _ in 0..30 {
+        let x = a + d * t;
+        let f = surface.signed_distance(&x);
+        if !f.is_finite() {
+            return None;
+        }
+        if f.abs() < 1e-12 {
+            break;
+        }
+        let g = surface.normal_at(&x)?.dot(&d);
+        if g.abs() < 1e-6 {
+            return None;
+        }
+        t -= f / g;
+    }
+    let x = a + d * t;
+    (surface.distance(&x) < 1e-9 && (x - guess).norm() < reach).then_some(x)
+}
+
+/// The point of a valid pixel labelled `label` nearest image point `(u, v)` (within 3
+/// pixels).
+fn nearest_region_point(
     image: &RangeImage,
     labels: &[u32],
     label: u32,
-    normal: &Unit<Vector3<f64>>,
-    d: f64,
+    u: f64,
+    v: f64,
+) -> Option<Point3<f64>> {
+    let (w, h) = (image.width as isize, image.height as isize);
+    let (r0, c0) = (v.round() as isize, u.round() as isize);
+    let mut best: Option<(f64, Point3<f64>)> = None;
+    for r in (r0 - 3).max(0)..=(r0 + 3).min(h - 1) {
+        for c in (c0 - 3).max(0)..=(c0 + 3).min(w - 1) {
+            let i = (r * w + c) as usize;
+            if labels[i] != label || !image.valid[i] {
+                continue;
+            }
+            let d2 = (r as f64 - v).powi(2) + (c as f64 - u).powi(2);
+            if best.is_none_or(|b| d2 < b.0) {
+                best = Some((d2, image.points[i]));
+            }
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// A STEP face on `surface` bounded by the pixel boundary of `label`'s largest component
+/// (module docs); its vertices and edges are appended to `shell`. Planes take the
+/// simplified lattice loops carried along the rays exactly; curved surfaces every lattice
+/// corner of the boundary (Newton along its ray from the nearest pixel of the region), the
+/// polyline then resampled every `max_edge_step_m` on the surface. `None` when the
+/// component is too small, the surface is not elementary, a boundary point has no ray
+/// onto the surface, or the loops cross.
+pub(super) fn region_face(
+    image: &RangeImage,
+    labels: &[u32],
+    label: u32,
+    surface: &Specialised,
     min_inner_loop_px: f64,
+    max_edge_step_m: f64,
     shell: &mut StepShell,
 ) -> Option<StepFaceOut> {
     let (w, h) = (image.width, image.height);
-    if labels.len() != w * h {
+    if labels.len() != w * h || image.points.len() != w * h {
         return None;
     }
     let mask: Vec<bool> = labels.iter().map(|&l| l == label).collect();
@@ -338,24 +403,85 @@ pub(super) fn plane_face(
         }))
         .collect();
     let raw: Vec<Vec<(f64, f64)>> = kept.iter().map(|l| offset_inward(l, 0.05)).collect();
-    let simplified: Vec<Vec<(f64, f64)>> = raw.iter().map(|l| simplify_closed(l, 0.5)).collect();
-    let loops2d = if simplified.iter().all(|l| l.len() >= 3) && !any_crossing(&simplified) {
-        simplified
-    } else if !any_crossing(&raw) {
-        raw
-    } else {
-        return None;
+    let plane = match surface {
+        Specialised::Plane { normal, d } => Some((normal.into_inner(), *d)),
+        _ => None,
     };
-    let n = normal.into_inner();
+    let loops2d = if plane.is_some() {
+        let simplified: Vec<Vec<(f64, f64)>> =
+            raw.iter().map(|l| simplify_closed(l, 0.5)).collect();
+        if simplified.iter().all(|l| l.len() >= 3) && !any_crossing(&simplified) {
+            simplified
+        } else if !any_crossing(&raw) {
+            raw
+        } else {
+            return None;
+        }
+    } else {
+        if any_crossing(&raw) {
+            return None;
+        }
+        // Every lattice corner along the straight runs, so the boundary follows the surface.
+        raw.iter()
+            .map(|l| {
+                let n = l.len();
+                let mut out = Vec::new();
+                for k in 0..n {
+                    let (a, b) = (l[k], l[(k + 1) % n]);
+                    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).round() as usize).max(1);
+                    for j in 0..steps {
+                        let t = j as f64 / steps as f64;
+                        out.push((a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t));
+                    }
+                }
+                out
+            })
+            .collect()
+    };
+    // How far a boundary point may land from the pixel it starts at: ten pixel footprints
+    // at that pixel's depth, plus three times that pixel's own distance from the surface.
+    let reach = |u: f64, v: f64, g: &Point3<f64>| -> Option<f64> {
+        let a = image.sensor.unproject(u, v, g.z)?;
+        let b = image.sensor.unproject(u + 1.0, v, g.z)?;
+        Some(10.0 * (b - a).norm() + 3.0 * surface.distance(g) + 1e-3)
+    };
     let mut loops3d = Vec::with_capacity(loops2d.len());
     for l in &loops2d {
-        let pts: Option<Vec<Point3<f64>>> = l
-            .iter()
-            .map(|&(u, v)| ray_on_plane(image, u, v, &n, d))
-            .collect();
-        loops3d.push(pts?);
+        let mut pts = Vec::with_capacity(l.len());
+        for &(u, v) in l {
+            let p = match plane {
+                Some((n, d)) => ray_on_plane(image, u, v, &n, d)?,
+                None => {
+                    let g = nearest_region_point(image, labels, label, u, v)?;
+                    ray_on_surface(image, u, v, surface, &g, reach(u, v, &g)?)?
+                }
+            };
+            pts.push(p);
+        }
+        if plane.is_none() {
+            let mut closed = pts.clone();
+            closed.push(pts[0]);
+            let mut dense = super::densify_on(&closed, &[surface], max_edge_step_m);
+            dense.pop();
+            pts = dense;
+        }
+        if pts.len() < 3 {
+            return None;
+        }
+        loops3d.push(pts);
     }
-    let m = n;
+    // Mean surface normal along the outer loop: orientation and the seam's placement.
+    let m = match plane {
+        Some((n, _)) => n,
+        None => {
+            let s = loops3d[0]
+                .iter()
+                .filter_map(|p| surface.normal_at(p))
+                .fold(Vector3::zeros(), |a, n| a + n);
+            s.try_normalize(1e-12)?
+        }
+    };
+    let step_surface = super::step_surface(surface, &loops3d[0][0], &m)?;
     let mut bounds = Vec::with_capacity(loops3d.len());
     let mut outer_sign = 0.0;
     for (k, pts) in loops3d.iter().enumerate() {
@@ -383,12 +509,8 @@ pub(super) fn plane_face(
             edges,
         });
     }
-    let p0 = loops3d[0][0];
     Some(StepFaceOut {
-        surface: StepSurfaceOut::Plane {
-            origin: p0 - n * (n.dot(&p0.coords) - d),
-            normal: *normal,
-        },
+        surface: step_surface,
         bounds,
         same_sense: outer_sign >= 0.0,
     })
