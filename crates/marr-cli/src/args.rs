@@ -206,7 +206,9 @@ pub enum Command {
         input: InputArgs,
     },
     /// Triangulate a range image or height-field cloud so that every point lies within
-    /// TOLERANCE of the mesh (seed 002 §3.2), cutting triangles across depth jumps.
+    /// TOLERANCE of the mesh (seed 002 §3.2), cutting triangles across depth jumps (points
+    /// left with no triangle by those cuts, a few along the jumps, are counted in the
+    /// summary as uncovered).
     Triangulate {
         /// Range image or cloud.
         input_file: PathBuf,

@@ -1127,3 +1127,124 @@ print("FACES", n, bad, int(BRepCheck_Analyzer(sh).IsValid()))
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A `.conf` whose name for a view is misspelt: the view is placed by global alignment,
+/// and `merge` says so (naming the view and what the file lists) before merging.
+#[test]
+fn merge_warns_about_views_the_pose_file_does_not_name() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("cli-merge-typo");
+    let conf = std::fs::read_to_string(d.join("bun.conf")).unwrap();
+    let typo = dir.join("typo.conf");
+    std::fs::write(&typo, conf.replace("bun045.ply", "bun045x.ply")).unwrap();
+    let out = marr(&[
+        "merge",
+        s(&d.join("bun000.ply")),
+        s(&d.join("bun045.ply")),
+        "--poses",
+        s(&typo),
+        "--out",
+        s(&dir.join("m.ply")),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("no pose for bun045.ply") && err.contains("bun045x.ply"),
+        "warns and lists the file's names: {err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--aligned` into a format that cannot hold a point cloud is refused before ICP runs.
+#[test]
+fn register_refuses_an_aligned_output_that_cannot_hold_a_cloud() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("cli-aligned-stl");
+    for ext in ["stl", "vtk", "png"] {
+        let out = dir.join(format!("a.{ext}"));
+        let err = fails(&[
+            "register",
+            s(&d.join("bun045.ply")),
+            s(&d.join("bun000.ply")),
+            "--aligned",
+            s(&out),
+        ]);
+        assert!(
+            err.contains(".ply, .pcd"),
+            "{ext}: names usable formats: {err}"
+        );
+        assert!(!out.exists(), "{ext}: nothing written");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Millimetre clouds: without `--unit` the register command warns that they span hundreds
+/// of "metres"; with `--unit mm` the global path reads them in millimetres too (it used to
+/// ignore `--unit`) and recovers bun045 -> bun000 (about 34 deg) to within 2 deg.
+#[test]
+fn register_reads_millimetre_clouds_with_unit_mm_on_both_paths() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("cli-register-mm");
+    let to_mm_xyz = |name: &str| {
+        let text = std::fs::read_to_string(d.join(name)).unwrap();
+        let body = text.split("end_header").nth(1).unwrap();
+        let n: usize = text
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("element vertex "))
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap();
+        let out: String = body
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .take(n)
+            .map(|l| {
+                let v: Vec<f64> = l
+                    .split_whitespace()
+                    .take(3)
+                    .map(|x| x.parse().unwrap())
+                    .collect();
+                format!("{} {} {}\n", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3)
+            })
+            .collect();
+        let p = dir.join(name.replace(".ply", "_mm.xyz"));
+        std::fs::write(&p, out).unwrap();
+        p
+    };
+    let (src, dst) = (to_mm_xyz("bun045.ply"), to_mm_xyz("bun000.ply"));
+    let out = marr(&["register", s(&src), s(&dst)]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--unit mm"), "hints at the unit: {err}");
+    let v = json(&[
+        "register",
+        s(&src),
+        s(&dst),
+        "--global",
+        "--unit",
+        "mm",
+        "--json",
+    ]);
+    let m = &v["target_from_source"];
+    let r00 = m[0][0].as_f64().unwrap();
+    let (r11, r22) = (m[1][1].as_f64().unwrap(), m[2][2].as_f64().unwrap());
+    let angle = ((r00 + r11 + r22 - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    // bun.conf: bun045 is turned 34.3 deg about y from bun000.
+    assert!(
+        (angle - 34.3).abs() < 2.0,
+        "rotation {angle:.2} deg, bun.conf 34.3: {v}"
+    );
+    let t = m[0][3].as_f64().unwrap().abs() + m[2][3].as_f64().unwrap().abs();
+    assert!(t < 0.2, "translation in metres (read as mm), got {t}: {v}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

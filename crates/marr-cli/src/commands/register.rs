@@ -36,6 +36,7 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
     }
     let source = read_input(&a.source, &a.input, a.json)?;
     let target = read_input(&a.target, &a.input, a.json)?;
+    unit_hint(a, &[&source.geometry, &target.geometry]);
     let mut params = IcpParams {
         method: match a.method {
             MethodArg::PointToPoint => IcpMethod::PointToPoint,
@@ -119,6 +120,18 @@ fn pose_paths(p: &Path) -> (PathBuf, PathBuf) {
 fn check_output_paths(a: &RegisterArgs) -> Result<()> {
     if let Some(p) = &a.aligned {
         check_output(p, a.output_args.force)?;
+        use marr::io::Format;
+        let cloud_format = matches!(
+            Format::from_extension(p),
+            Some(Format::Ply | Format::Pcd | Format::Xyz | Format::Obj | Format::Off)
+        );
+        if !cloud_format {
+            anyhow::bail!(
+                "--aligned {}: the aligned source is a point cloud, which this extension \
+                 cannot hold; use .ply, .pcd, .xyz, .obj or .off",
+                p.display()
+            );
+        }
     }
     if let Some(p) = &a.pose_out {
         let (json, conf) = pose_paths(p);
@@ -162,6 +175,42 @@ fn print_matrix(m: &[[f64; 4]; 4]) -> Result<()> {
 
 /// Prints the warnings to stderr and turns a failure into an error (non-zero exit), after
 /// the report has been printed.
+/// Clouds larger than this (bounding-box diagonal, metres) are probably not in metres.
+const UNIT_HINT_EXTENT_M: f64 = 50.0;
+
+/// Warns when a cloud read as metres spans more than [`UNIT_HINT_EXTENT_M`] and no `--unit`
+/// was given: millimetre files then fail with "too few correspondences" under the
+/// metre-scale default gate, which does not point at the cause.
+fn unit_hint(a: &RegisterArgs, geometries: &[&Geometry]) {
+    if a.input.unit.is_some() {
+        return;
+    }
+    for (g, path) in geometries.iter().zip([&a.source, &a.target]) {
+        let c = g.to_cloud();
+        let (mut lo, mut hi) = (
+            marr::geom::Vector3::repeat(f64::INFINITY),
+            marr::geom::Vector3::repeat(f64::NEG_INFINITY),
+        );
+        for p in c
+            .points
+            .iter()
+            .filter(|p| p.coords.iter().all(|x| x.is_finite()))
+        {
+            lo = lo.inf(&p.coords);
+            hi = hi.sup(&p.coords);
+        }
+        let extent = (hi - lo).norm();
+        if extent.is_finite() && extent > UNIT_HINT_EXTENT_M {
+            eprintln!(
+                "warning: {} spans {extent:.0} m read as metres; if its unit is millimetres \
+                 (or cm, in), add --unit mm (the correspondence gate and voxel sizes are in \
+                 metres)",
+                path.display()
+            );
+        }
+    }
+}
+
 fn report_verdict(failure: Option<&str>, warnings: &[String]) -> Result<()> {
     for w in warnings {
         eprintln!("warning: {w}");
@@ -244,6 +293,7 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
     use marr::pipelines::merge::{register_global_files, GlobalRegisterParams};
     let params = GlobalRegisterParams {
         voxel_size_m: a.voxel,
+        read_options: super::read_options(&a.input)?,
         ..Default::default()
     };
     let stage = Stage::start("global alignment (FPFH + RANSAC) and ICP", a.json);
@@ -317,6 +367,47 @@ pub fn merge(
         read_options: super::read_options(input)?,
         ..Default::default()
     };
+    // Views the pose file does not name are placed by global alignment: say so before the
+    // merge, so a misspelt name in a .conf is not silently a RANSAC start.
+    if let Some(p) = poses {
+        let names: Vec<String> = views
+            .iter()
+            .map(|v| marr::pipelines::merge::view_name(v))
+            .collect();
+        let given = marr::pipelines::merge::read_view_poses(p, &names)?;
+        let missing: Vec<&str> = names
+            .iter()
+            .zip(&given)
+            .filter(|(_, g)| g.is_none())
+            .map(|(n, _)| n.as_str())
+            .collect();
+        if !missing.is_empty() {
+            let listed = marr::io::conf::read_conf(p)
+                .map(|c| {
+                    c.views
+                        .iter()
+                        .map(|v| v.file.clone())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                })
+                .unwrap_or_default();
+            eprintln!(
+                "warning: {} gives no pose for {}; {} placed by global alignment{}",
+                p.display(),
+                missing.join(", "),
+                if missing.len() == 1 {
+                    "it is"
+                } else {
+                    "they are"
+                },
+                if listed.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (the file names: {listed})")
+                }
+            );
+        }
+    }
     let stage = Stage::start(
         &format!(
             "merging {} views (sequential ICP, then joint refinement)",
