@@ -274,8 +274,8 @@ pub enum Command {
         /// Largest allowed distance of any point from the surface (metres).
         #[arg(long, default_value_t = 0.0005)]
         tolerance: f64,
-        /// Range noise of the data (metres, 1 sigma along the rays). Default: measured on a
-        /// range image from second differences, 0 for a cloud.
+        /// Range noise of the data (metres, 1 sigma along the rays). Default: measured, on a
+        /// range image by fourth differences, on a cloud by local quadric fits.
         #[arg(long)]
         noise_sigma: Option<f64>,
         /// Refine wherever a point is beyond the tolerance, even where the residuals are

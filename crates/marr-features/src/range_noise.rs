@@ -5,7 +5,7 @@
 //! tolerance is below the noise). Written by hand: a robust (median) statistic over pixel
 //! triples, no crate does this.
 
-use marr_geom::{RangeImage, SensorModel};
+use marr_geom::{Point3, RangeImage, SensorModel};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -193,6 +193,97 @@ pub fn estimate_detrended_noise(img: &RangeImage, depth_jump_rel: f64) -> Option
     sigma.is_finite().then_some(sigma)
 }
 
+/// Noise of an unorganised cloud sampling a smooth surface (metres, robust standard
+/// deviation along the surface normal): `1.4826 median |r|` over the standardised local
+/// residuals `r` of [`cloud_noise_residuals`]. `None` with fewer than `k + 1` finite points
+/// or fewer than 100 usable fits.
+pub fn estimate_cloud_noise(points: &[Point3<f64>], k: usize) -> Option<f64> {
+    let mut r: Vec<f64> = cloud_noise_residuals(points, k)
+        .into_iter()
+        .filter(|x| x.is_finite())
+        .collect();
+    if r.len() < 100 {
+        return None;
+    }
+    let m = r.len() / 2;
+    Some(1.4826 * *r.select_nth_unstable_by(m, f64::total_cmp).1)
+}
+
+/// Per point of `points`, its standardised prediction error from the surface of its
+/// neighbours (metres; NaN where it cannot be computed): a quadric
+/// `z = a + b x + c y + d x^2 + e x y + f y^2` is fitted by least squares to the point's
+/// `k` nearest neighbours (without it) in their PCA frame, and the point's residual `z - f`
+/// is divided by `sqrt(1 + a^T (A^T A)^-1 a)` (`a` the point's monomials, `A` the
+/// neighbours'), so that under noise of standard deviation `sigma` along the normal it has
+/// standard deviation `sigma`. The quadric keeps the surface's curvature out of it.
+pub fn cloud_noise_residuals(points: &[Point3<f64>], k: usize) -> Vec<f64> {
+    use marr_geom::neighbors::KdIndex;
+    let k = k.max(8);
+    let finite = |p: &Point3<f64>| p.coords.iter().all(|x| x.is_finite());
+    let n_finite = points.iter().filter(|p| finite(p)).count();
+    if n_finite <= k {
+        return vec![f64::NAN; points.len()];
+    }
+    let Ok(index) = KdIndex::build(points) else {
+        return vec![f64::NAN; points.len()];
+    };
+    points
+        .par_iter()
+        .enumerate()
+        .map(|(i, q)| {
+            if !finite(q) {
+                return f64::NAN;
+            }
+            let nb: Vec<Point3<f64>> = index
+                .knn(q, k + 1)
+                .into_iter()
+                .filter(|n| n.index != i)
+                .take(k)
+                .map(|n| points[n.index])
+                .collect();
+            if nb.len() < k {
+                return f64::NAN;
+            }
+            let c = nb.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / nb.len() as f64;
+            let mut cov = nalgebra::Matrix3::zeros();
+            for p in &nb {
+                let d = p.coords - c;
+                cov += d * d.transpose();
+            }
+            let e = crate::eigen::symmetric_eigen3(&cov);
+            let n = e.vectors[0];
+            let t1 = e.vectors[2];
+            let t2 = n.cross(&t1);
+            let row = |d: Vector3<f64>| {
+                let (x, y) = (d.dot(&t1), d.dot(&t2));
+                (
+                    nalgebra::Vector6::new(1.0, x, y, x * x, x * y, y * y),
+                    d.dot(&n),
+                )
+            };
+            let mut ata = nalgebra::Matrix6::<f64>::zeros();
+            let mut atb = nalgebra::Vector6::<f64>::zeros();
+            for p in &nb {
+                let (a, z) = row(p.coords - c);
+                ata += a * a.transpose();
+                atb += a * z;
+            }
+            let Some(chol) = ata.cholesky() else {
+                return f64::NAN;
+            };
+            let coef = chol.solve(&atb);
+            let (a, z) = row(q.coords - c);
+            let lev = a.dot(&chol.solve(&a));
+            let r = (z - a.dot(&coef)) / (1.0 + lev).sqrt();
+            if r.is_finite() {
+                r.abs()
+            } else {
+                f64::NAN
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,6 +321,32 @@ mod tests {
             }
         }
         img
+    }
+
+    #[test]
+    fn cloud_noise_by_local_quadrics() {
+        // Curvature 4 /m, slopes at most 0.2: the noise along z is the noise along the
+        // normal to 2 %.
+        let saddle = |x: f64, y: f64| 2.0 * ((x - 0.05).powi(2) - (y - 0.05).powi(2));
+        let pts = |sigma: f64| -> Vec<Point3<f64>> {
+            let img = image(100, sigma, saddle);
+            // Unorganised: a fixed shuffle of the pixels.
+            let mut v: Vec<Point3<f64>> = img.points.clone();
+            let n = v.len();
+            for i in 0..n {
+                v.swap(i, (i * 7919 + 13) % n);
+            }
+            v
+        };
+        let exact = estimate_cloud_noise(&pts(0.0), 24).expect("enough points");
+        assert!(exact < 1e-7, "exact saddle: {exact:.3e} m");
+        let s = estimate_cloud_noise(&pts(2e-4), 24).expect("enough points");
+        assert!(
+            (s - 2e-4).abs() < 0.15 * 2e-4,
+            "0.2 mm noise measured as {:.4} mm (15 %)",
+            s * 1e3
+        );
+        assert!(estimate_cloud_noise(&pts(0.0)[..10], 24).is_none());
     }
 
     #[test]

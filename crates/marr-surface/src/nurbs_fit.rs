@@ -60,7 +60,7 @@ use crate::SurfaceError;
 use banded::BandMatrix;
 use marr_features::curvature::{curvature_range_image, GridCurvatureParams, GridMethod};
 use marr_features::hk::{classify_hk, HkClass, HkParams};
-use marr_features::range_noise::estimate_detrended_noise;
+use marr_features::range_noise::{cloud_noise_residuals, estimate_detrended_noise};
 use marr_geom::nurbs::basis::{ders_basis, find_span};
 use marr_geom::nurbs::{NurbsSurface, ParametricSurface};
 use marr_geom::{Matrix3, Point3, RangeImage, SensorModel, Vector3};
@@ -118,10 +118,11 @@ pub struct NurbsFitParams {
     /// (0.5: the pixels' footprint). Small, because beyond the last samples the surface is
     /// extrapolated, and at a silhouette a fraction of a pixel is a wide band of surface.
     pub trim_margin_cells: f64,
-    /// Range noise of the samples (metres, one standard deviation along the rays). `None`
-    /// measures it on a range image
-    /// ([`marr_features::range_noise::estimate_detrended_noise`])
-    /// and takes 0 (exact data) for a cloud.
+    /// Range noise of the samples (metres, one standard deviation along the rays, or along
+    /// the surface normal for a cloud). `None` measures it: on a range image by fourth
+    /// differences ([`marr_features::range_noise::estimate_detrended_noise`]), on a cloud
+    /// by local quadric fits ([`marr_features::range_noise::estimate_cloud_noise`], 24
+    /// neighbours).
     pub noise_sigma_m: Option<f64>,
     /// Noise test of the refinement, in standard deviations (`None`: the seed's plain rule,
     /// every sample beyond the tolerance drives refinement). A knot span cell whose
@@ -224,6 +225,9 @@ pub struct NurbsFitResult {
 /// default depth-jump gate).
 const NOISE_DEPTH_JUMP_REL: f64 = 0.01;
 
+/// Neighbours of each local quadric of the cloud noise estimate.
+const CLOUD_NOISE_NEIGHBOURS: usize = 24;
+
 /// Samples with initial parameters and the grid used for HK spans and trimming.
 struct Prepared {
     points: Vec<Point3<f64>>,
@@ -231,8 +235,12 @@ struct Prepared {
     uv: Vec<[f64; 2]>,
     /// Grid for the HK estimate (points, validity, dims): a range image.
     hk_image: RangeImage,
-    /// Range noise measured on the samples' grid (metres; 0 for clouds or too few triples).
+    /// Noise measured on the samples (metres; 0 when too few to measure).
     measured_noise_m: f64,
+    /// Clouds: each sample's standardised local residual (metres, NaN where unknown), so
+    /// the noise test can use each cell's own noise (a pinhole cloud's noise along the
+    /// normal varies with the incidence).
+    local_noise: Option<Vec<f64>>,
     /// Size `(width, height)` of the occupancy grid the trim is traced on.
     occ_w: usize,
     occ_h: usize,
@@ -351,6 +359,7 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
         uv,
         hk_image,
         measured_noise_m,
+        local_noise: None,
         occ_w: ow,
         occ_h: oh,
         to_uv: [0.0, su, 0.0, sv],
@@ -499,13 +508,22 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
         }
     }
     let sample = (la * lb / n as f64).sqrt();
+    let local = cloud_noise_residuals(&points, CLOUD_NOISE_NEIGHBOURS);
+    let mut finite_r: Vec<f64> = local.iter().copied().filter(|r| r.is_finite()).collect();
+    let measured_noise_m = if finite_r.len() >= 100 {
+        let m = finite_r.len() / 2;
+        1.4826 * *finite_r.select_nth_unstable_by(m, f64::total_cmp).1
+    } else {
+        0.0
+    };
     Ok(Prepared {
         extent: diagonal(&points),
         points,
         source_index,
         uv,
         hk_image,
-        measured_noise_m: 0.0,
+        measured_noise_m,
+        local_noise: (measured_noise_m > 0.0).then_some(local),
         occ_w: gw,
         occ_h: gh,
         // Cell (x, y) has centre a0 + (x + 0.5) cell.
@@ -816,8 +834,16 @@ fn modify_controls(
     Ok((out, count))
 }
 
+/// The noise the refinement tests against: a global standard deviation (metres) and, for
+/// clouds, each sample's local residual.
+struct Noise<'a> {
+    sigma: f64,
+    local: Option<&'a [f64]>,
+}
+
 /// For each sample, whether its residual is explained by range noise of standard deviation
-/// `sigma` (metres): its knot span cell's mean squared distance is at most
+/// `sigma` (metres; per cell from the samples' local residuals when `noise.local` has at
+/// least 8 of them there): its knot span cell's mean squared distance is at most
 /// `sigma^2 (1 + k sqrt(2 / n))` over the cell's `n` samples (the `k`-sigma bound of a
 /// chi-square mean), and its own distance at most `sigma (sqrt(2 ln N) + 1)` over all `N`
 /// samples (beyond the largest excursion of `N` Gaussian samples). All false when `sigma`
@@ -826,9 +852,10 @@ fn noise_explained(
     s: &NurbsSurface,
     uv: &[[f64; 2]],
     errors: &[f64],
-    sigma: f64,
+    noise: &Noise,
     k: f64,
 ) -> Vec<bool> {
+    let sigma = noise.sigma;
     if !(sigma > 0.0 && k.is_finite()) {
         return vec![false; errors.len()];
     }
@@ -844,24 +871,43 @@ fn noise_explained(
             su * cells_v + sv
         })
         .collect();
-    let mut sum = vec![(0usize, 0.0f64); (nu - pu) * cells_v];
+    let cells = (nu - pu) * cells_v;
+    let mut sum = vec![(0usize, 0.0f64); cells];
     for (&c, &e) in cell.iter().zip(errors) {
         sum[c].0 += 1;
         sum[c].1 += e * e;
     }
+    // Each cell's noise: its own samples' local residuals when known (at least 8 of them),
+    // the global sigma otherwise.
+    let mut cell_sigma = vec![sigma; cells];
+    if let Some(local) = noise.local {
+        let mut per: Vec<Vec<f64>> = vec![Vec::new(); cells];
+        for (&c, &r) in cell.iter().zip(local) {
+            if r.is_finite() {
+                per[c].push(r);
+            }
+        }
+        for (cs, mut v) in cell_sigma.iter_mut().zip(per) {
+            if v.len() >= 8 {
+                let m = v.len() / 2;
+                *cs = 1.4826 * *v.select_nth_unstable_by(m, f64::total_cmp).1;
+            }
+        }
+    }
     let ok: Vec<bool> = sum
         .iter()
-        .map(|&(n, ss)| {
-            n > 0 && ss / n as f64 <= sigma * sigma * (1.0 + k * (2.0 / n as f64).sqrt())
+        .zip(&cell_sigma)
+        .map(|(&(n, ss), &sc)| {
+            n > 0 && ss / n as f64 <= sc * sc * (1.0 + k * (2.0 / n as f64).sqrt())
         })
         .collect();
     // No single Gaussian sample of n lies much beyond sigma sqrt(2 ln n): one that does is
     // shape (a rim, a crease) even in a cell whose mean the noise explains.
     let n = errors.len().max(2) as f64;
-    let largest = sigma * ((2.0 * n.ln()).sqrt() + 1.0);
+    let excursion = (2.0 * n.ln()).sqrt() + 1.0;
     cell.iter()
         .zip(errors)
-        .map(|(&c, &e)| ok[c] && e <= largest)
+        .map(|(&c, &e)| ok[c] && e <= cell_sigma[c] * excursion)
         .collect()
 }
 
@@ -905,6 +951,14 @@ pub fn fit_nurbs(
     };
     let tol = params.tolerance_m;
     let noise_sigma_m = params.noise_sigma_m.unwrap_or(prep.measured_noise_m);
+    let noise = Noise {
+        sigma: noise_sigma_m,
+        // A given sigma is the user's: per-cell estimates only for a measured one.
+        local: prep
+            .local_noise
+            .as_deref()
+            .filter(|_| params.noise_sigma_m.is_none()),
+    };
     let noise_k = params.noise_test_sigmas.unwrap_or(f64::INFINITY);
     let (pu, pv) = (params.degree_u, params.degree_v);
     let max_spans_u = params.max_controls - pu;
@@ -947,7 +1001,7 @@ pub fn fit_nurbs(
         errors = project(&surface, &points, &mut uv);
         let (mut max, mut rms) = stats(&errors);
         // Samples beyond the tolerance in cells the noise explains drive no refinement.
-        let explained = noise_explained(&surface, &uv, &errors, noise_sigma_m, noise_k);
+        let explained = noise_explained(&surface, &uv, &errors, &noise, noise_k);
         let shape_errors: Vec<f64> = errors
             .iter()
             .zip(&explained)
@@ -961,7 +1015,7 @@ pub fn fit_nurbs(
                 let mut uv2 = uv.clone();
                 let e2 = project(&cand, &points, &mut uv2);
                 let (m2, r2) = stats(&e2);
-                let explained2 = noise_explained(&cand, &uv2, &e2, noise_sigma_m, noise_k);
+                let explained2 = noise_explained(&cand, &uv2, &e2, &noise, noise_k);
                 let shape_max = |e: &[f64], x: &[bool]| {
                     e.iter()
                         .zip(x)
@@ -996,7 +1050,7 @@ pub fn fit_nurbs(
         }
         // Step 5: knots (and control points) where the error exceeds the tolerance and the
         // noise does not explain the cell's residuals.
-        let explained = noise_explained(&surface, &uv, &errors, noise_sigma_m, noise_k);
+        let explained = noise_explained(&surface, &uv, &errors, &noise, noise_k);
         let bad: Vec<usize> = (0..points.len())
             .filter(|&i| errors[i] > tol && !explained[i])
             .collect();

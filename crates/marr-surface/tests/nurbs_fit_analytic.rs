@@ -551,3 +551,59 @@ fn noise_limited_fit_follows_the_shape_not_the_noise() {
         p_rms * 1e3
     );
 }
+
+/// The same noisy paraboloid as an unorganised cloud: its noise is measured by local
+/// quadric fits (no pixel grid), so the fit is again noise-limited instead of following
+/// the noise.
+#[test]
+fn noisy_cloud_is_noise_limited_too() {
+    let par = AnalyticSurface::Paraboloid {
+        center: Point3::new(0.0, 0.0, 1.0),
+        k1: 1.5,
+        k2: 0.8,
+    };
+    let img = scan(par, None, 5e-4);
+    let cloud: Vec<Point3<f64>> = (0..img.points.len())
+        .filter(|&i| img.valid[i])
+        .map(|i| img.points[i])
+        .collect();
+    // The noise is along the rays; the cloud's is measured along the normals: 0.5 mm times
+    // the median cosine between ray and normal.
+    let mut cos: Vec<f64> = cloud
+        .iter()
+        .map(|p| {
+            let g = Vector3::new(1.5 * p.x, 0.8 * p.y, -1.0).normalize();
+            g.dot(&p.coords.normalize()).abs()
+        })
+        .collect();
+    cos.sort_by(f64::total_cmp);
+    let sigma_n = 5e-4 * cos[cos.len() / 2];
+    let fit = fit_nurbs(
+        &FitInput::Cloud(&cloud),
+        &NurbsFitParams {
+            trim: false,
+            ..params(1e-3)
+        },
+    )
+    .expect("fit");
+    eprintln!(
+        "cloud: sigma {:.4} mm (normal {:.4}), controls {}x{}, max {:.3} mm, limited {}",
+        fit.noise_sigma_m * 1e3,
+        sigma_n * 1e3,
+        fit.surface.count_u(),
+        fit.surface.count_v(),
+        fit.max_error_m * 1e3,
+        fit.noise_limited
+    );
+    assert!(
+        (fit.noise_sigma_m - sigma_n).abs() < 0.15 * sigma_n,
+        "cloud noise {:.4} mm, {:.4} mm along the normals (15 %)",
+        fit.noise_sigma_m * 1e3,
+        sigma_n * 1e3
+    );
+    assert!(!fit.converged && fit.noise_limited, "noise-limited");
+    assert!(
+        fit.surface.count_u() <= 16 && fit.surface.count_v() <= 16,
+        "a small control mesh"
+    );
+}
