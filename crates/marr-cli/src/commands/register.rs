@@ -569,15 +569,35 @@ pub fn segment(
         100.0 * r.labelled_pixels as f64 / r.valid_pixels.max(1) as f64,
         r.tau_used_m * 1e3
     );
+    if let Some(k) = &r.fitted_intrinsics {
+        outln!(
+            "sensor: pinhole recovered from the organised points (fx {:.2}, fy {:.2}, cx {:.2}, \
+             cy {:.2} px)",
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy
+        );
+    } else if r.fitted_orthographic.is_some() {
+        outln!("sensor: orthographic grid recovered from the organised points");
+    }
     outln!(
-        "surfaces: {} ({}); curves {}, vertices {}, holes {}; model.step: {} faces ({} surfaces left out)",
+        "surfaces: {} ({}); curves {}, vertices {}, holes {}; model.step: {} faces ({} surfaces left out{})",
         r.surfaces.len(),
         kinds.join(", "),
         r.curves,
         r.vertices,
         r.holes,
         r.step_faces,
-        r.step_skipped_surfaces
+        r.step_skipped_surfaces,
+        if r.step_pixel_boundary_faces > 0 {
+            format!(
+                "; {} bounded by their pixel boundary",
+                r.step_pixel_boundary_faces
+            )
+        } else {
+            String::new()
+        }
     );
     let t = &r.timings;
     outln!(
