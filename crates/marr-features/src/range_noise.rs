@@ -26,27 +26,26 @@ impl RangeNoise {
     }
 }
 
-/// Range noise from second differences of the ray parameter `t` along rows and columns
-/// (`t[i-1] - 2 t[i] + t[i+1]` is zero on a plane seen by an orthographic sensor and nearly
-/// so under perspective, and has standard deviation `sqrt(6) sigma` for white noise):
-/// `sigma = 1.4826 median |d2| / sqrt(6)`, the median discounting creases; triples across
-/// a depth jump (`|dt| > depth_jump_rel t`) or with an invalid pixel are skipped. The
-/// footprint is the median distance across the ray between horizontal neighbours. `None`
-/// with fewer than 100 triples.
-pub fn estimate_range_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<RangeNoise> {
-    let (w, h) = (img.width, img.height);
+/// The ray parameter of pixel `i`: `z` for an orthographic image, the range `|p|`
+/// otherwise.
+fn ray_parameter(img: &RangeImage) -> impl Fn(usize) -> f64 + Sync + '_ {
     let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
-    let t_of = |i: usize| -> f64 {
+    move |i: usize| {
         let p = img.points[i];
         if ortho {
             p.z
         } else {
             p.coords.norm()
         }
-    };
-    // The jump gate never cuts into the noise itself: at least 8 robust sigmas of the
-    // first differences (a relative gate alone truncates the noise of close, noisy scans:
-    // 1 mm noise at 0.15 m range against a 1.5 mm gate measured 0.56 mm).
+    }
+}
+
+/// The depth-jump gate that never cuts into the noise itself: 8 robust sigmas
+/// (`1.4826 median`) of the first differences of `t` between horizontal neighbours. A
+/// relative gate alone truncates the noise of close, noisy scans: 1 mm noise at 0.15 m
+/// range against a 1.5 mm gate measured 0.56 mm. `None` with fewer than 100 pairs.
+fn first_difference_gate(img: &RangeImage, t_of: &(impl Fn(usize) -> f64 + Sync)) -> Option<f64> {
+    let (w, h) = (img.width, img.height);
     let mut d1: Vec<f64> = (0..h)
         .into_par_iter()
         .flat_map_iter(|r| {
@@ -57,12 +56,25 @@ pub fn estimate_range_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<Ran
         })
         .filter(|d| d.is_finite())
         .collect();
-    let gate_abs = if d1.len() >= 100 {
-        let k = d1.len() / 2;
-        8.0 * 1.4826 * *d1.select_nth_unstable_by(k, f64::total_cmp).1
-    } else {
-        0.0
-    };
+    if d1.len() < 100 {
+        return None;
+    }
+    let k = d1.len() / 2;
+    Some(8.0 * 1.4826 * *d1.select_nth_unstable_by(k, f64::total_cmp).1)
+}
+
+/// Range noise from second differences of the ray parameter `t` along rows and columns
+/// (`t[i-1] - 2 t[i] + t[i+1]` is zero on a plane seen by an orthographic sensor and nearly
+/// so under perspective, and has standard deviation `sqrt(6) sigma` for white noise):
+/// `sigma = 1.4826 median |d2| / sqrt(6)`, the median discounting creases; triples across
+/// a depth jump (`|dt| > depth_jump_rel t`) or with an invalid pixel are skipped. The
+/// footprint is the median distance across the ray between horizontal neighbours. `None`
+/// with fewer than 100 triples.
+pub fn estimate_range_noise(img: &RangeImage, depth_jump_rel: f64) -> Option<RangeNoise> {
+    let (w, h) = (img.width, img.height);
+    let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
+    let t_of = ray_parameter(img);
+    let gate_abs = first_difference_gate(img, &t_of).unwrap_or(0.0);
     let per_row: Vec<(Vec<f64>, Vec<f64>)> = (0..h)
         .into_par_iter()
         .map(|r| {
@@ -135,30 +147,9 @@ pub fn estimate_detrended_noise(img: &RangeImage, depth_jump_rel: f64) -> Option
     if img.points.len() != w * h || img.valid.len() != w * h {
         return None;
     }
-    let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
-    let t_of = |i: usize| -> f64 {
-        let p = img.points[i];
-        if ortho {
-            p.z
-        } else {
-            p.coords.norm()
-        }
-    };
+    let t_of = ray_parameter(img);
     let ok = |i: usize| img.valid[i] && t_of(i).is_finite();
-    let mut d1: Vec<f64> = (0..h)
-        .into_par_iter()
-        .flat_map_iter(|r| {
-            (0..w.saturating_sub(1)).filter_map(move |c| {
-                let i = r * w + c;
-                (ok(i) && ok(i + 1)).then(|| (t_of(i + 1) - t_of(i)).abs())
-            })
-        })
-        .collect();
-    if d1.len() < 100 {
-        return None;
-    }
-    let k = d1.len() / 2;
-    let gate_abs = 8.0 * 1.4826 * *d1.select_nth_unstable_by(k, f64::total_cmp).1;
+    let gate_abs = first_difference_gate(img, &t_of)?;
     let run = |idx: [usize; 5]| -> Option<f64> {
         let mut t = [0.0; 5];
         for (s, &i) in t.iter_mut().zip(&idx) {

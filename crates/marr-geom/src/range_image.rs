@@ -133,6 +133,27 @@ fn finite(p: &Point3<f64>) -> bool {
     p.x.is_finite() && p.y.is_finite() && p.z.is_finite()
 }
 
+/// Lines fitted over an organised grid ([`RangeImage::grid_lines`]).
+struct GridLines {
+    /// `(slope, offset)` of the value against the column.
+    col: (f64, f64),
+    /// `(slope, offset)` of the value against the row.
+    row: (f64, f64),
+    /// `(row, col, a, b)` of every pixel fitted.
+    samples: Vec<(usize, usize, f64, f64)>,
+}
+
+impl GridLines {
+    /// The largest distance (pixels) of a pixel from where the lines put it.
+    fn worst_px(&self) -> f64 {
+        let ((su, ou), (sv, ov)) = (self.col, self.row);
+        self.samples.iter().fold(0.0f64, |m, &(r, c, a, b)| {
+            m.max(((a - ou) / su - c as f64).abs())
+                .max(((b - ov) / sv - r as f64).abs())
+        })
+    }
+}
+
 impl RangeImage {
     /// An image of `width x height` invalid pixels.
     pub fn new(width: usize, height: usize, sensor: SensorModel) -> Self {
@@ -374,50 +395,9 @@ impl RangeImage {
     /// valid pixel lies within `max_residual_px` (pixels) of its fitted position. `marr
     /// scan --sensor ortho` writes such PCDs.
     pub fn fit_orthographic(&self, max_residual_px: f64) -> Option<SensorModel> {
-        let (w, h) = (self.width, self.height);
-        if self.points.len() != w * h || self.valid.len() != w * h {
-            return None;
-        }
-        let mut acc = [[0.0f64; 5]; 2];
-        let mut samples = Vec::new();
-        let (mut rmin, mut rmax, mut cmin, mut cmax) = (usize::MAX, 0, usize::MAX, 0);
-        for (i, p) in self.points.iter().enumerate() {
-            if !self.valid[i] || !p.coords.iter().all(|x| x.is_finite()) {
-                continue;
-            }
-            let (r, c) = (i / w, i % w);
-            for (k, (t, y)) in [(c as f64, p.x), (r as f64, p.y)].into_iter().enumerate() {
-                acc[k][0] += t;
-                acc[k][1] += y;
-                acc[k][2] += t * t;
-                acc[k][3] += t * y;
-                acc[k][4] += 1.0;
-            }
-            (rmin, rmax, cmin, cmax) = (rmin.min(r), rmax.max(r), cmin.min(c), cmax.max(c));
-            samples.push((r, c, p.x, p.y));
-        }
-        if samples.len() < 100 || rmax < rmin + 1 || cmax < cmin + 1 {
-            return None;
-        }
-        let line = |s: &[f64; 5]| -> Option<(f64, f64)> {
-            let det = s[4] * s[2] - s[0] * s[0];
-            if det.is_nan() || det == 0.0 {
-                return None;
-            }
-            let slope = (s[4] * s[3] - s[0] * s[1]) / det;
-            Some((slope, (s[1] - slope * s[0]) / s[4]))
-        };
-        let (dx, x0) = line(&acc[0])?;
-        let (dy, y0) = line(&acc[1])?;
-        if !(dx.is_finite() && dy.is_finite()) || dx == 0.0 || dy == 0.0 {
-            return None;
-        }
-        let worst = samples.iter().fold(0.0f64, |m, &(r, c, x, y)| {
-            let du = ((x - x0) / dx - c as f64).abs();
-            let dv = ((y - y0) / dy - r as f64).abs();
-            m.max(du).max(dv)
-        });
-        (worst <= max_residual_px).then_some(SensorModel::Orthographic { x0, y0, dx, dy })
+        let g = self.grid_lines(|p| Some((p.x, p.y)))?;
+        let ((dx, x0), (dy, y0)) = (g.col, g.row);
+        (g.worst_px() <= max_residual_px).then_some(SensorModel::Orthographic { x0, y0, dx, dy })
     }
 
     /// The pinhole intrinsics an organised cloud was made with, recovered from its points:
@@ -430,22 +410,41 @@ impl RangeImage {
     /// Organised PCDs carry no intrinsics; PCL's Kinect frames fit 525 / 320 / 240 to
     /// 0.0002 px, its stereo table scene 964.4 / 319.8 / 223.4 to 0.02 px.
     pub fn fit_pinhole(&self, max_residual_px: f64) -> Option<PinholeIntrinsics> {
+        let g = self.grid_lines(|p| (p.z > 0.0).then(|| (p.x / p.z, p.y / p.z)))?;
+        let (fx, fy) = (1.0 / g.col.0, 1.0 / g.row.0);
+        if !(fx > 0.0 && fy > 0.0) {
+            return None;
+        }
+        let k = PinholeIntrinsics {
+            fx,
+            fy,
+            cx: -g.col.1 * fx,
+            cy: -g.row.1 * fy,
+        };
+        (g.worst_px() <= max_residual_px).then_some(k)
+    }
+
+    /// Straight lines `a = slope col + offset` and `b = slope row + offset` fitted by least
+    /// squares over the valid pixels with finite points, `(a, b) = map(point)` (skipped
+    /// where `map` gives `None`). `None` with fewer than 100 pixels, fewer than 2 rows or
+    /// columns, or a zero or non-finite slope.
+    fn grid_lines(&self, map: impl Fn(&Point3<f64>) -> Option<(f64, f64)>) -> Option<GridLines> {
         let (w, h) = (self.width, self.height);
         if self.points.len() != w * h || self.valid.len() != w * h {
             return None;
         }
-        // Sums for the two lines a = s * t + o (t = col or row, a = x/z or y/z).
+        // Sums (t, y, t^2, t y, 1) of the two lines (t = col or row).
         let mut acc = [[0.0f64; 5]; 2];
-        let mut n = 0usize;
-        let (mut rmin, mut rmax, mut cmin, mut cmax) = (usize::MAX, 0, usize::MAX, 0);
         let mut samples = Vec::new();
+        let (mut rmin, mut rmax, mut cmin, mut cmax) = (usize::MAX, 0, usize::MAX, 0);
         for (i, p) in self.points.iter().enumerate() {
-            if !self.valid[i] || p.z.is_nan() || p.z <= 0.0 || !p.x.is_finite() || !p.y.is_finite()
-            {
+            if !self.valid[i] || !p.coords.iter().all(|x| x.is_finite()) {
                 continue;
             }
+            let Some((a, b)) = map(p).filter(|(a, b)| a.is_finite() && b.is_finite()) else {
+                continue;
+            };
             let (r, c) = (i / w, i % w);
-            let (a, b) = (p.x / p.z, p.y / p.z);
             for (k, (t, y)) in [(c as f64, a), (r as f64, b)].into_iter().enumerate() {
                 acc[k][0] += t;
                 acc[k][1] += y;
@@ -454,10 +453,9 @@ impl RangeImage {
                 acc[k][4] += 1.0;
             }
             (rmin, rmax, cmin, cmax) = (rmin.min(r), rmax.max(r), cmin.min(c), cmax.max(c));
-            n += 1;
             samples.push((r, c, a, b));
         }
-        if n < 100 || rmax < rmin + 1 || cmax < cmin + 1 {
+        if samples.len() < 100 || rmax < rmin + 1 || cmax < cmin + 1 {
             return None;
         }
         let line = |s: &[f64; 5]| -> Option<(f64, f64)> {
@@ -466,27 +464,13 @@ impl RangeImage {
                 return None;
             }
             let slope = (s[4] * s[3] - s[0] * s[1]) / det;
-            let offset = (s[1] - slope * s[0]) / s[4];
-            Some((slope, offset))
+            (slope.is_finite() && slope != 0.0).then(|| (slope, (s[1] - slope * s[0]) / s[4]))
         };
-        let (sx, ox) = line(&acc[0])?;
-        let (sy, oy) = line(&acc[1])?;
-        let (fx, fy) = (1.0 / sx, 1.0 / sy);
-        if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
-            return None;
-        }
-        let k = PinholeIntrinsics {
-            fx,
-            fy,
-            cx: -ox * fx,
-            cy: -oy * fy,
-        };
-        let worst = samples.iter().fold(0.0f64, |m, &(r, c, a, b)| {
-            let du = (fx * a + k.cx - c as f64).abs();
-            let dv = (fy * b + k.cy - r as f64).abs();
-            m.max(du).max(dv)
-        });
-        (worst <= max_residual_px).then_some(k)
+        Some(GridLines {
+            col: line(&acc[0])?,
+            row: line(&acc[1])?,
+            samples,
+        })
     }
 }
 
