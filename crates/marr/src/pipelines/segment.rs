@@ -1530,44 +1530,55 @@ mod tests {
     /// Fails because the B-rep misplaces vertices of small pocket walls (5 px + 2 tau reach),
     /// giving loops far from the region (e.g. 3.9 vs 1948 mm^2) or bow-ties that
     /// OpenCASCADE splits (block-holes: 6 faces for 5 written).
-    /// PCL's `office1.pcd` (an organised Kinect cloud, no intrinsics, tau 128 mm): the
-    /// pinhole is recovered (525 / 320 / 240), and the planes whose B-rep loops fold (the
-    /// shared curves of planes this rough do not fit together) are written with their pixel
-    /// boundary. Measured: 7 STEP faces before either, 13 with the rays, 29 of 29 with the
-    /// pixel boundaries (16 of them), every face valid in OpenCASCADE.
+    /// PCL's `office1.pcd` (an organised Kinect cloud, no intrinsics, tau 128 mm) and stereo
+    /// table scene: the pinhole is recovered (525 / 320 / 240; 964.4 / 319.8 / 223.4), and
+    /// the surfaces whose B-rep loops fold (the shared curves of planes this rough do not
+    /// fit together) are written with their pixel boundary. Measured: office1 7 STEP faces
+    /// before either, 13 with the rays, 29 of 29 with the pixel boundaries (16 of them);
+    /// stereo table 68 -> 102 of 109 (51), one face of a half-metre cylinder left out as
+    /// not front-facing; every face valid in OpenCASCADE.
     #[test]
-    fn organised_kinect_cloud_exports_every_plane_as_a_valid_face() {
-        let Some(input) = marr_testkit::data_path("pcl-test/office1.pcd") else {
-            return;
-        };
-        let dir = marr_testkit::temp_dir("segment-office1");
-        let job = SegmentJob {
-            input,
-            out_dir: dir.join("out"),
-            params_file: None,
-            overwrite: false,
-            read_options: ReadOptions::default(),
-            tau_m: None,
-        };
-        let report = run_segment(&job).unwrap();
-        let k = report.fitted_intrinsics.expect("a pinhole is recovered");
-        for (got, want) in [(k.fx, 525.0), (k.fy, 525.0), (k.cx, 320.0), (k.cy, 240.0)] {
-            assert!((got - want).abs() < 0.01, "intrinsics {k:?}");
-        }
-        let planes = report.surfaces.iter().filter(|s| s.kind == "plane").count();
-        eprintln!(
-            "office1: {} surfaces ({planes} planes), {} STEP faces ({} pixel-bounded), {:?}",
-            report.surfaces.len(),
-            report.step_faces,
-            report.step_pixel_boundary_faces,
-            report.step_skipped_reasons
-        );
-        assert!(
-            report.step_faces + 2 >= planes && report.step_pixel_boundary_faces > 0,
-            "office1: {} STEP faces for {planes} planes (measured 29 of 29; 7 before)",
-            report.step_faces
-        );
-        let script = r#"
+    fn organised_kinect_clouds_export_their_surfaces_as_valid_faces() {
+        for (file, fx, cx, cy, min_faces) in [
+            ("pcl-test/office1.pcd", 525.0, 320.0, 240.0, 27),
+            (
+                "pcl-test/table_scene_mug_stereo_textured.pcd",
+                964.36,
+                319.81,
+                223.36,
+                95,
+            ),
+        ] {
+            let Some(input) = marr_testkit::data_path(file) else {
+                return;
+            };
+            let dir = marr_testkit::temp_dir("segment-kinect-step");
+            let job = SegmentJob {
+                input,
+                out_dir: dir.join("out"),
+                params_file: None,
+                overwrite: false,
+                read_options: ReadOptions::default(),
+                tau_m: None,
+            };
+            let report = run_segment(&job).unwrap();
+            let k = report.fitted_intrinsics.expect("a pinhole is recovered");
+            for (got, want) in [(k.fx, fx), (k.fy, fx), (k.cx, cx), (k.cy, cy)] {
+                assert!((got - want).abs() < 0.01, "{file}: intrinsics {k:?}");
+            }
+            eprintln!(
+                "{file}: {} surfaces, {} STEP faces ({} pixel-bounded), {:?}",
+                report.surfaces.len(),
+                report.step_faces,
+                report.step_pixel_boundary_faces,
+                report.step_skipped_reasons
+            );
+            assert!(
+                report.step_faces >= min_faces && report.step_pixel_boundary_faces > 0,
+                "{file}: {} STEP faces, at least {min_faces}",
+                report.step_faces
+            );
+            let script = r#"
 import sys
 from OCP.STEPControl import STEPControl_Reader
 from OCP.IFSelect import IFSelect_RetDone
@@ -1585,17 +1596,18 @@ while ex.More():
     ex.Next()
 print("FACES", n, bad)
 "#;
-        let step = job.out_dir.join("model.step");
-        if let Some(text) = marr_testkit::run_ocp_script(script, &[&step]) {
-            let line = text
-                .lines()
-                .find_map(|l| l.strip_prefix("FACES "))
-                .unwrap_or_else(|| panic!("no FACES line: {text}"));
-            let v: Vec<usize> = line.split(' ').map(|x| x.parse().unwrap()).collect();
-            assert!(v[0] >= report.step_faces, "OCC faces {line}");
-            assert_eq!(v[1], 0, "every face valid in OpenCASCADE: {line}");
+            let step = job.out_dir.join("model.step");
+            if let Some(text) = marr_testkit::run_ocp_script(script, &[&step]) {
+                let line = text
+                    .lines()
+                    .find_map(|l| l.strip_prefix("FACES "))
+                    .unwrap_or_else(|| panic!("no FACES line: {text}"));
+                let v: Vec<usize> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+                assert!(v[0] >= report.step_faces, "{file}: OCC faces {line}");
+                assert_eq!(v[1], 0, "{file}: every face valid in OpenCASCADE: {line}");
+            }
+            let _ = std::fs::remove_dir_all(&dir);
         }
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

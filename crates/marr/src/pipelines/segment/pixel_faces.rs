@@ -338,6 +338,35 @@ fn ray_on_surface(
     (surface.distance(&x) < 1e-9 && (x - guess).norm() < reach).then_some(x)
 }
 
+/// Whether every point of a curved face's boundary sees the sensor from the same side of
+/// the surface and not at grazing incidence (`|cos| > 0.02`): a range view shows one side
+/// of a surface. A near-flat region specialised as a cylinder of half a metre radius (PCL's
+/// stereo table scene) had its boundary carried round 177 degrees of the cylinder, which
+/// OpenCASCADE rejected.
+fn front_facing(image: &RangeImage, surface: &Specialised, pts: &[Point3<f64>]) -> bool {
+    let ortho = matches!(image.sensor, marr_geom::SensorModel::Orthographic { .. });
+    let mut sign = 0.0f64;
+    for x in pts {
+        let Some(n) = surface.normal_at(x).and_then(|n| n.try_normalize(1e-12)) else {
+            return false;
+        };
+        let to_eye = if ortho {
+            -Vector3::z()
+        } else {
+            match (-x.coords).try_normalize(1e-12) {
+                Some(v) => v,
+                None => return false,
+            }
+        };
+        let c = n.dot(&to_eye);
+        if c.abs() <= 0.02 || (sign != 0.0 && c.signum() != sign) {
+            return false;
+        }
+        sign = c.signum();
+    }
+    true
+}
+
 /// The point of a valid pixel labelled `label` nearest image point `(u, v)` (within 3
 /// pixels).
 fn nearest_region_point(
@@ -457,6 +486,9 @@ pub(super) fn region_face(
                 }
             };
             pts.push(p);
+        }
+        if plane.is_none() && !front_facing(image, surface, &pts) {
+            return None;
         }
         if plane.is_none() {
             let mut closed = pts.clone();
