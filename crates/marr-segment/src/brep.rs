@@ -841,25 +841,8 @@ impl Builder<'_> {
         guess: &Point3<f64>,
     ) -> Option<Point3<f64>> {
         let (o, d) = self.ray(u, v)?;
-        let mut t = (guess - o).dot(&d);
-        for _ in 0..20 {
-            let x = o + d * t;
-            let f = surface.signed_distance(&x);
-            if !f.is_finite() {
-                return None;
-            }
-            if f.abs() < 1e-10 {
-                break;
-            }
-            let g = surface.normal_at(&x)?.dot(&d);
-            if g.abs() < 1e-6 {
-                return None;
-            }
-            t -= f / g;
-        }
-        let x = o + d * t;
-        (surface.distance(&x) < 1e-6 && (x - guess).norm() < 5.0 * self.params.tau_m + 0.01)
-            .then_some(x)
+        let x = surface.ray_hit(&o, &d, guess)?;
+        ((x - guess).norm() < 5.0 * self.params.tau_m + 0.01).then_some(x)
     }
 
     /// A point of the crack midpoint on the inside region's surface.

@@ -184,6 +184,36 @@ impl Specialised {
         (n > 0.0 && n.is_finite()).then(|| g / n)
     }
 
+    /// Where the line `origin + t dir` (`dir` a unit vector) meets the surface nearest the
+    /// foot of `guess` on it: Newton's method on the signed distance along the line, from
+    /// `t = (guess - origin) . dir`. `None` when it meets a non-finite distance, runs along
+    /// the surface (`|n . dir| < 1e-6`) or ends farther than 1 um from the surface.
+    pub fn ray_hit(
+        &self,
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+        guess: &Point3<f64>,
+    ) -> Option<Point3<f64>> {
+        let mut t = (guess - origin).dot(dir);
+        for _ in 0..20 {
+            let x = origin + dir * t;
+            let f = self.signed_distance(&x);
+            if !f.is_finite() {
+                return None;
+            }
+            if f.abs() < 1e-10 {
+                break;
+            }
+            let g = self.normal_at(&x)?.dot(dir);
+            if g.abs() < 1e-6 {
+                return None;
+            }
+            t -= f / g;
+        }
+        let x = origin + dir * t;
+        (self.distance(&x) < 1e-6).then_some(x)
+    }
+
     /// The point on the surface nearest `p`, found by Newton steps along the normal
     /// (exact in one step for planes, cylinders and spheres).
     pub fn project(&self, p: &Point3<f64>) -> Option<Point3<f64>> {

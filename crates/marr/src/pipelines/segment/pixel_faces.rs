@@ -305,8 +305,8 @@ fn ray_on_plane(
 }
 
 /// Where the ray through image point `(u, v)` meets the curved `surface` nearest `guess`
-/// (Newton on the signed distance along the ray); `None` without a ray, when Newton does
-/// not converge onto the surface, or lands farther than `reach` (metres) from `guess`.
+/// ([`Specialised::ray_hit`]); `None` without a ray, when Newton does not converge onto
+/// the surface, or lands farther than `reach` (metres) from `guess`.
 fn ray_on_surface(
     image: &RangeImage,
     u: f64,
@@ -318,24 +318,8 @@ fn ray_on_surface(
     let a = image.sensor.unproject(u, v, 1.0)?;
     let b = image.sensor.unproject(u, v, 2.0)?;
     let d = (b - a).try_normalize(1e-300)?;
-    let mut t = (guess - a).dot(&d);
-    for _ in 0..30 {
-        let x = a + d * t;
-        let f = surface.signed_distance(&x);
-        if !f.is_finite() {
-            return None;
-        }
-        if f.abs() < 1e-12 {
-            break;
-        }
-        let g = surface.normal_at(&x)?.dot(&d);
-        if g.abs() < 1e-6 {
-            return None;
-        }
-        t -= f / g;
-    }
-    let x = a + d * t;
-    (surface.distance(&x) < 1e-9 && (x - guess).norm() < reach).then_some(x)
+    let x = surface.ray_hit(&a, &d, guess)?;
+    ((x - guess).norm() < reach).then_some(x)
 }
 
 /// Whether every point of a curved face's boundary sees the sensor from the same side of
