@@ -1095,34 +1095,10 @@ fn segment_writes_every_elementary_surface_of_an_ortho_scan_as_a_valid_face() {
         "every elementary surface is a face: {}",
         rep["step_skipped_reasons"]
     );
-    let script = r#"
-import sys
-from OCP.STEPControl import STEPControl_Reader
-from OCP.IFSelect import IFSelect_RetDone
-from OCP.TopExp import TopExp_Explorer
-from OCP.TopAbs import TopAbs_FACE
-from OCP.BRepCheck import BRepCheck_Analyzer
-r = STEPControl_Reader()
-assert r.ReadFile(sys.argv[1]) == IFSelect_RetDone
-r.TransferRoots()
-sh = r.OneShape()
-ex = TopExp_Explorer(sh, TopAbs_FACE)
-n = bad = 0
-while ex.More():
-    n += 1
-    bad += 0 if BRepCheck_Analyzer(ex.Current()).IsValid() else 1
-    ex.Next()
-print("FACES", n, bad, int(BRepCheck_Analyzer(sh).IsValid()))
-"#;
-    if let Some(text) = marr_testkit::run_ocp_script(script, &[&out.join("model.step")]) {
-        let line = text
-            .lines()
-            .find_map(|l| l.strip_prefix("FACES "))
-            .unwrap_or_else(|| panic!("no FACES line: {text}"));
-        let v: Vec<u64> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+    if let Some((n, bad, valid)) = marr_testkit::occ_face_validity(&out.join("model.step"), true) {
         assert!(
-            v[0] >= faces && v[1] == 0 && v[2] == 1,
-            "OCC faces/invalid/shape valid: {line}"
+            n >= faces as usize && bad == 0 && valid,
+            "OCC: {n} faces, {bad} invalid, shape valid {valid}"
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

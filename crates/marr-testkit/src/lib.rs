@@ -112,3 +112,25 @@ pub fn occ_face_types(step: &std::path::Path) -> Option<Vec<String>> {
         .unwrap_or("TYPES");
     Some(line.split_whitespace().skip(1).map(String::from).collect())
 }
+
+/// OpenCASCADE's verdict on a STEP file: `(faces, invalid faces, whole shape valid)` by
+/// `BRepCheck_Analyzer`, the whole shape checked only with `whole_shape` (it repeats the
+/// face checks: about 6 s of the 40 s a 100-face Kinect scene takes); `None` as
+/// [`run_ocp_script`].
+pub fn occ_face_validity(
+    step: &std::path::Path,
+    whole_shape: bool,
+) -> Option<(usize, usize, bool)> {
+    const SCRIPT: &str = "import sys\nfrom OCP.STEPControl import STEPControl_Reader\nfrom OCP.TopExp import TopExp_Explorer\nfrom OCP.TopAbs import TopAbs_FACE\nfrom OCP.BRepCheck import BRepCheck_Analyzer\nr = STEPControl_Reader()\nassert int(r.ReadFile(sys.argv[1])) == 1, 'cannot read ' + sys.argv[1]\nr.TransferRoots()\nsh = r.OneShape()\nex = TopExp_Explorer(sh, TopAbs_FACE)\nn = bad = 0\nwhile ex.More():\n    n += 1\n    bad += 0 if BRepCheck_Analyzer(ex.Current()).IsValid() else 1\n    ex.Next()\nwhole = sys.argv[2] == '1'\nprint('FACES', n, bad, int(BRepCheck_Analyzer(sh).IsValid()) if whole else 0)\n";
+    let flag = if whole_shape { "1" } else { "0" };
+    let stdout = run_ocp_script(SCRIPT, &[step.as_os_str(), std::ffi::OsStr::new(flag)])?;
+    let line = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("FACES "))
+        .unwrap_or_else(|| panic!("no FACES line from OpenCASCADE: {stdout}"));
+    let v: Vec<usize> = line
+        .split_whitespace()
+        .map(|x| x.parse().expect("integer"))
+        .collect();
+    Some((v[0], v[1], v[2] == 1))
+}

@@ -1578,33 +1578,13 @@ mod tests {
                 "{file}: {} STEP faces, at least {min_faces}",
                 report.step_faces
             );
-            let script = r#"
-import sys
-from OCP.STEPControl import STEPControl_Reader
-from OCP.IFSelect import IFSelect_RetDone
-from OCP.TopExp import TopExp_Explorer
-from OCP.TopAbs import TopAbs_FACE
-from OCP.BRepCheck import BRepCheck_Analyzer
-r = STEPControl_Reader()
-assert r.ReadFile(sys.argv[1]) == IFSelect_RetDone
-r.TransferRoots()
-ex = TopExp_Explorer(r.OneShape(), TopAbs_FACE)
-n = bad = 0
-while ex.More():
-    n += 1
-    bad += 0 if BRepCheck_Analyzer(ex.Current()).IsValid() else 1
-    ex.Next()
-print("FACES", n, bad)
-"#;
             let step = job.out_dir.join("model.step");
-            if let Some(text) = marr_testkit::run_ocp_script(script, &[&step]) {
-                let line = text
-                    .lines()
-                    .find_map(|l| l.strip_prefix("FACES "))
-                    .unwrap_or_else(|| panic!("no FACES line: {text}"));
-                let v: Vec<usize> = line.split(' ').map(|x| x.parse().unwrap()).collect();
-                assert!(v[0] >= report.step_faces, "{file}: OCC faces {line}");
-                assert_eq!(v[1], 0, "{file}: every face valid in OpenCASCADE: {line}");
+            if let Some((n, bad, _)) = marr_testkit::occ_face_validity(&step, false) {
+                assert!(n >= report.step_faces, "{file}: OCC faces {n}");
+                assert_eq!(
+                    bad, 0,
+                    "{file}: every face valid in OpenCASCADE ({n} faces)"
+                );
             }
             let _ = std::fs::remove_dir_all(&dir);
         }
