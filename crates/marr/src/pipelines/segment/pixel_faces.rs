@@ -27,47 +27,20 @@ use nalgebra::{Point3, Vector3};
 /// coordinates `(u, v) = (col - 0.5, row - 0.5)`.
 type Corner = (usize, usize);
 
-/// The 4-connected component of `mask` (row-major `w x h`) with the most pixels.
+/// The 4-connected component of `mask` (row-major `w x h`) with the most pixels
+/// (`marr_segment::hoover::connected_regions` without gap bridging).
 fn largest_component(mask: &[bool], w: usize, h: usize) -> Vec<bool> {
-    let mut comp = vec![u32::MAX; w * h];
-    let mut best = (0usize, u32::MAX);
-    let mut next = 0u32;
-    let mut stack = Vec::new();
-    for start in 0..w * h {
-        if !mask[start] || comp[start] != u32::MAX {
-            continue;
-        }
-        let mut n = 0;
-        comp[start] = next;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            n += 1;
-            let (r, c) = (i / w, i % w);
-            let mut visit = |j: usize| {
-                if mask[j] && comp[j] == u32::MAX {
-                    comp[j] = next;
-                    stack.push(j);
-                }
-            };
-            if c > 0 {
-                visit(i - 1);
-            }
-            if c + 1 < w {
-                visit(i + 1);
-            }
-            if r > 0 {
-                visit(i - w);
-            }
-            if r + 1 < h {
-                visit(i + w);
-            }
-        }
-        if n > best.0 {
-            best = (n, next);
-        }
-        next += 1;
+    let labels: Vec<u32> = mask.iter().map(|&m| u32::from(m)).collect();
+    let Ok(comp) = marr_segment::hoover::connected_regions(&labels, w, h, 0) else {
+        return vec![false; mask.len()];
+    };
+    let mut size = vec![0usize; comp.iter().copied().max().unwrap_or(0) as usize + 1];
+    for &c in &comp {
+        size[c as usize] += 1;
     }
-    comp.iter().map(|&k| k == best.1).collect()
+    size[0] = 0;
+    let best = (1..size.len()).max_by_key(|&k| size[k]).unwrap_or(0) as u32;
+    comp.iter().map(|&c| c != 0 && c == best).collect()
 }
 
 /// Closed crack loops around `mask` (inside on the right of the direction of travel in
