@@ -69,11 +69,18 @@ fn killed_writer_leaves_every_committed_object_and_no_partial_one() {
     let path = dir.join("models.sqlite");
     let helper = env!("CARGO_BIN_EXE_db_crash_helper");
     let mut rng = 0x5EED_0003u64;
-    let trials = 8;
+    // At least 8 kills, and more (up to 40) until one lands inside a transaction: whether a
+    // kill does depends on the machine's load (CI once saw 8 kills between transactions).
+    let (min_trials, max_trials) = (8, 40);
+    let mut trials = 0;
     let mut reported_total = 0usize;
     let mut mid_write_kills = 0usize;
     let mut all_reported = HashSet::new();
-    for trial in 0..trials {
+    for trial in 0..max_trials {
+        if trial >= min_trials && mid_write_kills >= 1 {
+            break;
+        }
+        trials += 1;
         // The first trial's kill may land during creation and the v1/v2 migrations.
         let delay_ms = if trial == 0 {
             5 + splitmix(&mut rng) % 40
