@@ -202,6 +202,12 @@ pub enum Command {
         /// Print the JSON summary.
         #[arg(long)]
         json: bool,
+        /// World frame of the written poses: `fit-given` moves all poses together onto the
+        /// pose file's in the least-squares sense (the set-up's frame, from every given
+        /// pose); `first-view` keeps the first posed view exactly where its pose put it.
+        /// Relative poses and the model's shape are the same either way.
+        #[arg(long, value_enum, default_value_t = GaugeArg::FitGiven)]
+        gauge: GaugeArg,
         #[command(flatten)]
         input: InputArgs,
     },
@@ -452,6 +458,15 @@ pub enum MethodArg {
     PointToPlane,
     /// Closest point on the target mesh's triangles (needs a mesh target).
     PointToTriangle,
+}
+
+/// World frame of `marr merge`'s poses.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum GaugeArg {
+    /// Fitted to all given poses (least squares over the views' points).
+    FitGiven,
+    /// The first posed view's (or the first view's) frame.
+    FirstView,
 }
 
 /// Known shapes for tau estimation.

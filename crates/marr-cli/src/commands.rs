@@ -189,8 +189,9 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             force,
             json,
+            gauge,
             input,
-        } => register::merge(&views, poses.as_deref(), &out, force, json, &input),
+        } => register::merge(&views, poses.as_deref(), &out, force, json, gauge, &input),
         Command::Triangulate {
             input_file,
             tolerance,

@@ -537,6 +537,41 @@ fn register_triangulate_and_merge_bunny_scans() {
             && out.with_extension("poses.json").exists()
     );
     assert_eq!(v["views"].as_array().map(|x| x.len()), Some(2), "{v}");
+    // The default world frame is fitted to both given poses: each view ends near its
+    // bun.conf pose (the pair's optimum differs from bun.conf by about 0.1 deg), and the
+    // correction from bun000's frame is reported.
+    assert_eq!(v["gauge"], "fit-given", "{v}");
+    assert!(
+        v["gauge_correction_deg_mm"][0].as_f64().unwrap() < 0.3,
+        "{v}"
+    );
+    for view in v["views"].as_array().unwrap() {
+        let from = &view["from_given_deg_mm"];
+        assert!(
+            from[0].as_f64().unwrap() < 0.3 && from[1].as_f64().unwrap() < 0.5,
+            "{v}"
+        );
+    }
+    // `--gauge first-view` keeps the first posed view exactly at its given pose.
+    let first = json(&[
+        "merge",
+        s(&b),
+        s(&a),
+        "--poses",
+        s(&d.join("bun.conf")),
+        "--out",
+        s(&dir.join("merged-first.ply")),
+        "--gauge",
+        "first-view",
+        "--json",
+    ]);
+    assert_eq!(first["gauge"], "first-view", "{first}");
+    assert!(first["gauge_correction_deg_mm"].is_null(), "{first}");
+    let anchor = &first["views"][0]["from_given_deg_mm"];
+    assert!(
+        anchor[0].as_f64().unwrap() < 1e-9 && anchor[1].as_f64().unwrap() < 1e-9,
+        "{first}"
+    );
     let err = fails(&["merge", s(&b), "--out", s(&dir.join("one.ply"))]);
     assert!(err.contains("error") || err.contains("required"), "{err}");
 }

@@ -26,7 +26,11 @@
 //!    degree), and each pair's links are weighted by the inverse of its own robust residual
 //!    variance ([`PairWeighting::InverseVariance`]). [`evaluate_joint`] gives the same
 //!    objective at fixed poses, e.g. to compare a reference alignment with the optimum.
-//! 3. **Merged model**: the union of all views at the final poses, voxel-downsampled, with
+//! 3. **World frame** ([`Gauge`]): registration fixes the views relative to each other and
+//!    view 0 held the frame so far; when two or more views came with poses, all poses are
+//!    then moved together by the rigid motion that best fits them to those given poses, so
+//!    the frame is the sensor set-up's rather than view 0's alone.
+//! 4. **Merged model**: the union of all views at the final poses, voxel-downsampled, with
 //!    the view index of each point as its label (the most frequent view of its voxel).
 //!
 //! Written by hand: the 6N normal equations are a few lines over `nalgebra`'s Cholesky.
@@ -191,7 +195,37 @@ pub struct MultiviewParams {
     pub joint: Option<JointParams>,
     /// Voxel size of the merged model (metres, default 0.0005).
     pub merge_voxel_m: f64,
+    /// Which world frame the final poses are expressed in (default [`Gauge::FitGiven`]).
+    pub gauge: Gauge,
 }
+
+/// The world frame of the result. Registration fixes the views only relative to each
+/// other: any rigid motion applied to every pose fits the scans equally well, so one frame
+/// has to be chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum Gauge {
+    /// The first view keeps the pose it started with (its given pose, or the identity):
+    /// the world frame is that view's, and its start error is in every pose.
+    FirstView,
+    /// When two or more views have given poses, the final poses are moved together by the
+    /// one rigid motion `G` that best fits them to those given poses: the least-squares
+    /// motion over [`GAUGE_POINTS_PER_VIEW`] points of every posed view, `G T_i p ≈ T_i^0 p`
+    /// (Kabsch). The relative poses, the fit and the merged model's shape are unchanged;
+    /// the frame is the sensor set-up's (turntable, tracker), estimated from all its poses
+    /// instead of trusting one view's alone. With one or no given pose this is
+    /// [`Gauge::FirstView`].
+    ///
+    /// Measured on the 8 shared Stanford bunny scans started at `bun.conf`: worst view
+    /// 0.290 deg / 0.434 mm from `bun.conf` in the first-view frame, 0.185 deg / 0.451 mm
+    /// in this one (`tests/multiview_bunny.rs`). From starts 3 deg / 3 mm off each, the
+    /// frame is the average of eight independent start errors (about 1/sqrt(8) of one).
+    #[default]
+    FitGiven,
+}
+
+/// Points per view (evenly strided) in the fit of [`Gauge::FitGiven`].
+pub const GAUGE_POINTS_PER_VIEW: usize = 2000;
 
 impl Default for MultiviewParams {
     fn default() -> Self {
@@ -226,6 +260,7 @@ impl Default for MultiviewParams {
             },
             joint: Some(JointParams::default()),
             merge_voxel_m: 0.0005,
+            gauge: Gauge::FitGiven,
         }
     }
 }
@@ -281,6 +316,10 @@ pub struct MultiviewResult {
     pub views: Vec<ViewReport>,
     /// The joint refinement, when it ran.
     pub joint: Option<JointReport>,
+    /// The motion `G` of [`Gauge::FitGiven`] applied to every pose after registration
+    /// (sequential and final poses alike: both are in the same world frame); `None` when
+    /// the first view's frame was kept.
+    pub gauge_correction: Option<Isometry3<f64>>,
 }
 
 fn transform_cloud(c: &PointCloud, pose: &Isometry3<f64>) -> PointCloud {
@@ -446,11 +485,20 @@ pub fn build_model(
             icp: Some(icp),
         });
     }
-    let sequential = poses.clone();
+    let mut sequential = poses.clone();
     let joint = match &params.joint {
         Some(j) => Some(joint_refine(views, &mut poses, j)?),
         None => None,
     };
+    let gauge_correction = match params.gauge {
+        Gauge::FitGiven => fit_gauge(views, &poses, initial),
+        _ => None,
+    };
+    if let Some(g) = gauge_correction {
+        for p in poses.iter_mut().chain(sequential.iter_mut()) {
+            *p = g * *p;
+        }
+    }
     let merged: Vec<PointCloud> = views
         .iter()
         .enumerate()
@@ -471,7 +519,40 @@ pub fn build_model(
         model,
         views: reports,
         joint,
+        gauge_correction,
     })
+}
+
+/// The motion of [`Gauge::FitGiven`]: `G` minimising `sum |G T_i p - T_i^0 p|^2` over
+/// [`GAUGE_POINTS_PER_VIEW`] finite points of every view `i` with a given pose `T_i^0`
+/// (equal weight per view). `None` with fewer than two given poses or a degenerate fit.
+fn fit_gauge(
+    views: &[PointCloud],
+    poses: &[Isometry3<f64>],
+    initial: &[Option<Isometry3<f64>>],
+) -> Option<Isometry3<f64>> {
+    let given: Vec<(usize, Isometry3<f64>)> = initial
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| p.map(|p| (i, p)))
+        .collect();
+    if given.len() < 2 {
+        return None;
+    }
+    let (mut src, mut dst) = (Vec::new(), Vec::new());
+    for &(i, t0) in &given {
+        let finite: Vec<&Point3<f64>> = views[i]
+            .points
+            .iter()
+            .filter(|p| p.coords.iter().all(|c| c.is_finite()))
+            .collect();
+        let step = finite.len().div_ceil(GAUGE_POINTS_PER_VIEW).max(1);
+        for p in finite.into_iter().step_by(step) {
+            src.push(poses[i] * p);
+            dst.push(t0 * p);
+        }
+    }
+    crate::global::fit_rigid(&src, &dst)
 }
 
 /// A point with its unit normal.

@@ -4,7 +4,7 @@ use marr_features::normals::{estimate_normals, NormalParams, Orientation};
 use marr_geom::transform::pose_difference;
 use marr_geom::{PinholeIntrinsics, PointCloud};
 use marr_register::multiview::{
-    build_model, evaluate_joint, JointParams, MultiviewParams, StartSource,
+    build_model, evaluate_joint, Gauge, JointParams, MultiviewParams, StartSource,
 };
 use marr_sim::scene::Scene;
 use marr_sim::sensor::{NoiseModel, SimSensor};
@@ -296,6 +296,79 @@ fn bunny_eight_views_from_perturbed_poses() {
     for k in 0..SCANS.len() as u32 {
         assert!(labels.contains(&k), "view {k} contributes to the model");
     }
+}
+
+/// `marr merge --poses bun.conf` as a user runs it: every view starts at its bun.conf pose,
+/// and the result is compared with bun.conf directly (no gauge fitted by the test). With
+/// [`Gauge::FitGiven`] the world frame is the one best fitting all eight given poses, so
+/// the comparison is the fitted-gauge one; [`Gauge::FirstView`] keeps bun000 exactly at
+/// its start and puts the whole residual of the eight-view optimum into the other views.
+#[test]
+fn bunny_eight_views_from_bun_conf_stay_in_its_frame() {
+    let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
+        return;
+    };
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
+    let truth: Vec<Isometry3<f64>> = SCANS
+        .iter()
+        .map(|s| conf.view(s).expect("in conf").world_from_scan)
+        .collect();
+    let init: Vec<Option<Isometry3<f64>>> = truth.iter().copied().map(Some).collect();
+    let mp = MultiviewParams::default();
+    assert_eq!(mp.gauge, Gauge::FitGiven, "the default gauge");
+    let r = build_model(&views, &init, &mp).expect("model");
+    let mut table = String::from("view        absolute (deg,mm)  relative to bun000 (deg,mm)\n");
+    let (mut worst, mut worst_rel) = ((0.0f64, 0.0f64), 0.0f64);
+    for k in 0..SCANS.len() {
+        let (a, d) = pose_difference(&r.world_from_view[k], &truth[k]);
+        let (ar, dr) = pose_difference(
+            &(r.world_from_view[0].inverse() * r.world_from_view[k]),
+            &(truth[0].inverse() * truth[k]),
+        );
+        table += &format!(
+            "{:<12} {:6.3} {:6.3}         {:6.3} {:6.3}\n",
+            SCANS[k],
+            a.to_degrees(),
+            d * 1e3,
+            ar.to_degrees(),
+            dr * 1e3
+        );
+        worst = (worst.0.max(a.to_degrees()), worst.1.max(d * 1e3));
+        worst_rel = worst_rel.max(ar.to_degrees());
+    }
+    let g = r.gauge_correction.expect("eight given poses fix the gauge");
+    eprintln!(
+        "{table}gauge correction {:.3} deg / {:.3} mm",
+        g.rotation.angle().to_degrees(),
+        g.translation.vector.norm() * 1e3
+    );
+    // The frame moved off bun000 (bun000 itself is now about 0.1 deg from its start) ...
+    assert!(
+        g.rotation.angle().to_degrees() > 0.02 && g.rotation.angle().to_degrees() < 0.3,
+        "gauge correction {:.3} deg",
+        g.rotation.angle().to_degrees()
+    );
+    // ... and the relative poses are the eight-view optimum's (0.29 deg for bun180 in the
+    // bun000 frame, as in bunny_eight_views_from_perturbed_poses).
+    assert!(
+        worst_rel > 0.2 && worst_rel < 0.33,
+        "relative to bun000 {worst_rel:.3} deg:\n{table}"
+    );
+    // Issue 5's target, 0.2 deg / 0.5 mm per view, met directly against bun.conf.
+    assert!(
+        worst.0 < 0.2 && worst.1 < 0.5,
+        "worst view {:.3} deg / {:.3} mm from bun.conf, bound 0.2 deg / 0.5 mm:\n{table}",
+        worst.0,
+        worst.1
+    );
+    // The sequential poses are in the same frame as the final ones.
+    let (a, _) = pose_difference(&r.sequential_world_from_view[0], &r.world_from_view[0]);
+    assert!(
+        a.to_degrees() < 0.3,
+        "sequential bun000 {:.3} deg from the final one",
+        a.to_degrees()
+    );
 }
 
 #[test]

@@ -355,9 +355,11 @@ pub fn merge(
     out: &Path,
     force: bool,
     json: bool,
+    gauge: crate::args::GaugeArg,
     input: &InputArgs,
 ) -> Result<()> {
     use marr::pipelines::merge::{merge_output_paths, merge_views, write_merge, MergeParams};
+    use marr::register::multiview::{Gauge, MultiviewParams};
     // All three outputs are refused before the (seconds-long) merge, not after it.
     let files = merge_output_paths(out);
     for p in [&files.model, &files.conf, &files.json] {
@@ -365,6 +367,13 @@ pub fn merge(
     }
     let params = MergeParams {
         read_options: super::read_options(input)?,
+        multiview: MultiviewParams {
+            gauge: match gauge {
+                crate::args::GaugeArg::FitGiven => Gauge::FitGiven,
+                crate::args::GaugeArg::FirstView => Gauge::FirstView,
+            },
+            ..Default::default()
+        },
         ..Default::default()
     };
     // Views the pose file does not name are placed by global alignment: say so before the
@@ -464,6 +473,26 @@ pub fn merge(
                 ""
             }
         );
+    }
+    match s.gauge_correction_deg_mm {
+        Some((a, d)) => {
+            let worst = s
+                .views
+                .iter()
+                .filter_map(|v| v.from_given_deg_mm)
+                .fold((0.0f64, 0.0f64), |w, (a, d)| (w.0.max(a), w.1.max(d)));
+            outln!(
+                "world frame fitted to the {} given poses ({a:.3} deg / {d:.3} mm from the \
+                 first view's); farthest view from its given pose {:.3} deg / {:.3} mm",
+                s.views
+                    .iter()
+                    .filter(|v| v.from_given_deg_mm.is_some())
+                    .count(),
+                worst.0,
+                worst.1
+            );
+        }
+        None => outln!("world frame: {}", s.gauge),
     }
     outln!(
         "{} points in {:.1} s; wrote {}, {} and {}",

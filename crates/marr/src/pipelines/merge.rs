@@ -360,6 +360,8 @@ pub struct MergeViewSummary {
     pub world_from_view: [[f64; 4]; 4],
     /// How far the joint refinement moved the view from its sequential pose (degrees, mm).
     pub joint_change_deg_mm: (f64, f64),
+    /// How far the final pose is from the given one (degrees, mm; absent without one).
+    pub from_given_deg_mm: Option<(f64, f64)>,
 }
 
 /// The JSON report of `marr merge`.
@@ -377,6 +379,13 @@ pub struct MergeSummary {
     pub joint_overlapping_pairs: Option<usize>,
     /// Joint refinement: whether the updates fell below the stop threshold.
     pub joint_converged: Option<bool>,
+    /// World frame of the poses: `fit-given` (fitted to the given poses) or `first-view`
+    /// (the first view's; also when fewer than two poses were given).
+    pub gauge: String,
+    /// For `fit-given`: the rotation (degrees) and translation (mm) of the motion that moved
+    /// every pose from the first view's frame onto the given poses' (translation at the
+    /// world origin).
+    pub gauge_correction_deg_mm: Option<(f64, f64)>,
     /// Seconds spent (reading, normals, registration, merging).
     pub seconds: f64,
 }
@@ -401,8 +410,10 @@ pub struct MergeOutput {
 
 /// Merges views into one model (see the module docs and
 /// [`marr_register::multiview::build_model`]). With a pose file, the first view it names
-/// anchors the world frame (its pose is kept up to the joint refinement); without one,
-/// the first view does and the others are placed by global alignment.
+/// anchors the world frame during registration (its pose is kept up to the joint
+/// refinement), and with the default [`marr_register::multiview::Gauge::FitGiven`] the
+/// final poses are then moved together onto all given poses; without one, the first view
+/// anchors the frame and the others are placed by global alignment.
 ///
 /// # Errors
 /// [`MergeError::Request`] for fewer than two views, and the errors of reading, normals,
@@ -471,6 +482,10 @@ pub fn merge_views(
             icp_stop_reason: icp.map(|r| stop_name(&r.stop_reason)),
             world_from_view: pose_matrix(&world_from_view[k]),
             joint_change_deg_mm: (da.to_degrees(), dd * 1e3),
+            from_given_deg_mm: given[k].map(|g| {
+                let (a, d) = pose_difference(&world_from_view[k], &g);
+                (a.to_degrees(), d * 1e3)
+            }),
         });
     }
     let j = result.joint.as_ref();
@@ -481,6 +496,18 @@ pub fn merge_views(
         joint_rmse_m: j.map(|j| (j.rmse_before_m, j.rmse_after_m)),
         joint_overlapping_pairs: j.map(|j| j.overlaps.len()),
         joint_converged: j.map(|j| j.converged),
+        gauge: if result.gauge_correction.is_some() {
+            "fit-given"
+        } else {
+            "first-view"
+        }
+        .into(),
+        gauge_correction_deg_mm: result.gauge_correction.map(|g| {
+            (
+                g.rotation.angle().to_degrees(),
+                g.translation.vector.norm() * 1e3,
+            )
+        }),
         seconds: t.elapsed().as_secs_f64(),
     };
     Ok(MergeOutput {
