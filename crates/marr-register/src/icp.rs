@@ -40,6 +40,12 @@
 //! bit-identical for any thread count; one match buffer serves every pass of a call.
 //! Only the trimming / MAD selection of the kernel scale and the 6 x 6 solve are serial.
 //!
+//! After the loop, the final pairs' geometric stability (Gelfand et al. 2003,
+//! [`stability`]) says which motions the overlap leaves (nearly) free:
+//! [`IcpResult::stability`] flags a pose that sliding surfaces (a plane, a cylinder, a
+//! gently curved patch) do not pin down, whatever the stop reason; `Converged` only means
+//! the iteration settled.
+//!
 //! Failing to converge is a [`StopReason`], never an error, and never reported as
 //! `Converged`. Errors ([`RegisterError`]) are for inputs the loop cannot start on.
 //!
@@ -51,8 +57,10 @@
 pub mod bench;
 mod estimate;
 mod grid;
+pub mod stability;
 
 pub use estimate::{Pair, MIN_CONDITION};
+pub use stability::{Stability, WeakMotion, DEFAULT_WEAK_CONSTRAINT_CONDITION};
 
 use crate::mesh_distance::MeshDistance;
 use crate::RegisterError;
@@ -259,6 +267,16 @@ pub struct IcpParams {
     pub max_source_points: Option<usize>,
     /// Seed of the random subset.
     pub seed: u64,
+    /// After the loop stops (any method, any stop reason), the geometric stability of the
+    /// final pairs is analysed ([`IcpResult::stability`], Gelfand et al. 2003; see
+    /// [`stability`]) and the pose flagged as weakly constrained when the condition
+    /// `λ_min / λ_max` of its normalised 6 x 6 point-to-plane constraint matrix is below this
+    /// (dimensionless, in `[0, 1]`; default [`DEFAULT_WEAK_CONSTRAINT_CONDITION`] = 1e-3,
+    /// calibrated on the Stanford bunny and Open3D fragment pairs versus smooth, planar and
+    /// cylindrical overlaps: see that constant). `None` skips the analysis
+    /// (`stability` is then `None`). Unlike [`MIN_CONDITION`], which refuses a
+    /// point-to-plane step, this only reports.
+    pub weak_constraint_condition: Option<f64>,
 }
 
 impl Default for IcpParams {
@@ -283,6 +301,7 @@ impl Default for IcpParams {
             divergence_window: 3,
             max_source_points: None,
             seed: 0,
+            weak_constraint_condition: Some(DEFAULT_WEAK_CONSTRAINT_CONDITION),
         }
     }
 }
@@ -363,6 +382,9 @@ impl IcpParams {
         }
         if self.divergence_window == 0 {
             return Err(bad("divergence_window", "must be at least 1".into()));
+        }
+        if let Some(t) = self.weak_constraint_condition {
+            stability::validate_min_condition(t)?;
         }
         if self.max_source_points == Some(0) {
             return Err(bad("max_source_points", "must be positive".into()));
@@ -457,6 +479,12 @@ pub struct IcpResult {
     pub normal_test_applied: bool,
     /// Per-iteration diagnostics, in order.
     pub history: Vec<IterationStats>,
+    /// Geometric stability of the pairs within the final gate at the returned pose (target
+    /// frame; the pairs and weights the estimator would use next: normal-compatible, trimmed
+    /// and robustly weighted), with [`Stability::weakly_constrained`] set below
+    /// [`IcpParams::weak_constraint_condition`]. `None` when that is `None` or fewer than
+    /// [`stability::MIN_STABILITY_PAIRS`] pairs remain.
+    pub stability: Option<Stability>,
 }
 
 impl IcpResult {
@@ -1406,6 +1434,11 @@ pub fn register_icp(
     if stop == StopReason::Converged && n_last < params.min_correspondences {
         stop = StopReason::TooFewCorrespondences;
     }
+    // `buf` holds the pairs at the returned pose (the last correspondence pass either ran
+    // at it or ran just above).
+    let stability = params
+        .weak_constraint_condition
+        .and_then(|t| final_stability(&buf, params, &mut scratch, source, &pose, t));
     Ok(IcpResult {
         target_from_source: pose,
         rmse_m,
@@ -1414,7 +1447,38 @@ pub fn register_icp(
         stop_reason: stop,
         normal_test_applied: normal_cos.is_some(),
         history,
+        stability,
     })
+}
+
+/// The stability analysis of the active slots of `buf` (at `pose`), weighted as the
+/// estimator weighs them.
+fn final_stability(
+    buf: &[Match],
+    params: &IcpParams,
+    scratch: &mut Vec<f64>,
+    source: &PointCloud,
+    pose: &Isometry3<f64>,
+    min_condition: f64,
+) -> Option<Stability> {
+    let weights = Weights::new(buf, params, scratch);
+    let pairs: Vec<stability::IcpPair> = buf
+        .iter()
+        .filter(|m| m.state == ACTIVE)
+        .map(|m| stability::IcpPair {
+            p: m.p,
+            n: m.n,
+            w: weights.of(m.r),
+            src: m.src,
+        })
+        .collect();
+    stability::from_icp_pairs(
+        &pairs,
+        &source.points,
+        source.normals.as_deref(),
+        pose,
+        min_condition,
+    )
 }
 
 fn compatible(
