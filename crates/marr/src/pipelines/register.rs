@@ -19,7 +19,9 @@ use marr_features::FeatureError;
 use marr_geom::{PointCloud, RangeImage, TriangleMesh};
 use marr_io::conf::{format_conf, read_conf, ConfView, StanfordConf};
 use marr_io::{Geometry, IoError};
-use marr_register::icp::{register_icp, IcpMethod, IcpParams, IcpResult, IcpTarget, StopReason};
+use marr_register::icp::{
+    register_icp, IcpMethod, IcpParams, IcpResult, IcpTarget, Stability, StopReason,
+};
 use marr_register::RegisterError;
 use marr_surface::triangulate::{triangulate_range_image, TriangulateParams};
 use nalgebra::{Isometry3, Matrix4};
@@ -90,6 +92,14 @@ pub struct RegisterSummary {
     pub failure: Option<String>,
     /// Reasons to doubt a result that is not a failure (see [`icp_verdict`]).
     pub warnings: Vec<String>,
+    /// Geometric stability of the final pairs (Gelfand et al. 2003; `null` when too few
+    /// pairs): `eigenvalues` (6, ascending, largest 1), `eigenvectors` (twists `[ω L; t]`),
+    /// `condition` (`λ_min / λ_max`), `min_condition` (the threshold), `weakly_constrained`,
+    /// `weakest` and `weak_motions` (`{"kind": "translation", "direction": [x, y, z]}` or
+    /// `{"kind": "rotation", "axis": [..], "through": [..] (m), "pitch_m_per_rad": ..}`,
+    /// target frame), `pairs`, `centroid` (m), `radius_m` and `normals` (`target`, `source`,
+    /// `estimated` or `mixed`). See `marr_register::icp::stability`.
+    pub stability: Option<Stability>,
 }
 
 /// Below this share of source points within the final gate, a converged pose is reported
@@ -99,8 +109,51 @@ pub const LOW_INLIER_FRACTION: f64 = 0.3;
 
 /// Failure and warnings for an ICP outcome, for reports and exit codes: diverged, too few
 /// correspondences and degenerate systems are failures; hitting the iteration cap (with the
-/// error still falling or rising) and an inlier fraction below [`LOW_INLIER_FRACTION`] are warnings.
+/// error still falling or rising), an inlier fraction below [`LOW_INLIER_FRACTION`] and a
+/// weakly constrained pose ([`weak_constraint_warning`]) are warnings. The method is not
+/// known here: the advice for a weak pose names point-to-plane conditionally (see
+/// [`icp_verdict_for`]).
 pub fn icp_verdict(result: &IcpResult) -> (Option<String>, Vec<String>) {
+    icp_verdict_for(result, None)
+}
+
+/// The warning for a pose the final pairs leave weakly constrained
+/// ([`Stability::weakly_constrained`]): it names the weak motions in plain words and what
+/// to do (point-to-plane instead of point-to-point when `method` is point-to-point or
+/// unknown, more overlap, a region with more shape). `None` when the pose is well
+/// constrained or was not analysed.
+pub fn weak_constraint_warning(result: &IcpResult, method: Option<IcpMethod>) -> Option<String> {
+    let s = result.stability.as_ref().filter(|s| s.weakly_constrained)?;
+    let advice = match method {
+        Some(IcpMethod::PointToPoint) => {
+            "use point-to-plane ICP (--method point-to-plane), which converges along weak \
+             directions instead of creeping and refuses an overlap that pins nothing, and "
+        }
+        Some(_) => "",
+        None => "use point-to-plane ICP if this was point-to-point, and ",
+    };
+    let many = s.weak_motions.len() > 1;
+    Some(format!(
+        "the pose is weakly constrained by the overlap (geometric stability, Gelfand et al. \
+         2003: eigenvalue ratio {:.1e} < {:.0e} over {} pairs): the surfaces can slide along \
+         each other by {} {} with almost no change of the error, so the pose along {} is set \
+         by noise and the stopping rule, not by the geometry; {advice}register over a larger \
+         overlap or a region with more shape (edges, corners, curvature in several \
+         directions)",
+        s.condition,
+        s.min_condition,
+        s.pairs,
+        if many { "any combination of" } else { "a" },
+        s.describe_weak(),
+        if many { "them" } else { "it" },
+    ))
+}
+
+/// [`icp_verdict`] knowing the method (for the advice of [`weak_constraint_warning`]).
+pub fn icp_verdict_for(
+    result: &IcpResult,
+    method: Option<IcpMethod>,
+) -> (Option<String>, Vec<String>) {
     let mut warnings = Vec::new();
     let failure = match &result.stop_reason {
         StopReason::Converged => None,
@@ -134,6 +187,9 @@ pub fn icp_verdict(result: &IcpResult) -> (Option<String>, Vec<String>) {
              may be too small or the start too far for a reliable pose",
             100.0 * result.inlier_fraction
         ));
+    }
+    if failure.is_none() {
+        warnings.extend(weak_constraint_warning(result, method));
     }
     (failure, warnings)
 }
@@ -249,7 +305,7 @@ pub fn register_geometries(
         src.clone()
     };
     aligned.transform(&result.target_from_source);
-    let (failure, warnings) = icp_verdict(&result);
+    let (failure, warnings) = icp_verdict_for(&result, Some(method));
     let summary = RegisterSummary {
         method: method.name().into(),
         source_points: src
@@ -275,6 +331,7 @@ pub fn register_geometries(
         seconds: t.elapsed().as_secs_f64(),
         failure,
         warnings,
+        stability: result.stability.clone(),
     };
     Ok(RegisterOutcome {
         result,
@@ -531,6 +588,70 @@ mod tests {
         let (a, d) = marr_geom::transform::pose_difference(&out.result.target_from_source, &truth);
         assert_eq!(out.summary.stop_reason, "converged");
         assert!(a < 1e-4 && d < 1e-5, "off by {a} rad {d} m");
+    }
+
+    /// A near-plane (curvature radii 1 and 2 m over 0.2 m, sampled on two offset grids,
+    /// 3 mm / 0.3 deg apart): point-to-point and point-to-plane both end without a failure
+    /// but flagged weakly constrained, with a warning naming the weak motion; only the
+    /// point-to-point one suggests point-to-plane.
+    #[test]
+    fn weakly_constrained_pose_is_a_warning_with_method_specific_advice() {
+        let grid = |n: usize, off: f64| -> Vec<marr_geom::Point3<f64>> {
+            let step = 0.2 / n as f64;
+            (0..n * n)
+                .map(|i| {
+                    let (x, y) = (
+                        ((i % n) as f64 + off) * step - 0.1,
+                        ((i / n) as f64 + off) * step - 0.1,
+                    );
+                    marr_geom::Point3::new(x, y, 1.0 + 0.5 * x * x + 0.25 * y * y)
+                })
+                .collect()
+        };
+        let target = PointCloud::from_points(grid(70, 0.0));
+        let truth = Isometry3::new(
+            Vector3::new(0.002, -0.002, 0.001),
+            Vector3::new(0.0, 0.0, 0.3f64.to_radians()),
+        );
+        let mut source = PointCloud::from_points(grid(50, 0.5));
+        source.transform(&truth.inverse());
+        for method in [IcpMethod::PointToPoint, IcpMethod::PointToPlane] {
+            let req = RegisterRequest {
+                params: IcpParams {
+                    method,
+                    ..Default::default()
+                },
+                init: None,
+            };
+            let out = register_geometries(
+                &Geometry::Cloud(source.clone()),
+                &Geometry::Cloud(target.clone()),
+                &req,
+            )
+            .unwrap();
+            let s = out.summary.stability.as_ref().expect("stability analysed");
+            assert!(
+                s.weakly_constrained,
+                "{method:?}: condition {:.2e}",
+                s.condition
+            );
+            assert!(out.summary.failure.is_none(), "{:?}", out.summary.failure);
+            let w = out
+                .summary
+                .warnings
+                .iter()
+                .find(|w| w.contains("weakly constrained"))
+                .unwrap_or_else(|| panic!("{method:?}: {:?}", out.summary.warnings));
+            assert!(
+                w.contains("translation along") || w.contains("rotation about"),
+                "{w}"
+            );
+            assert_eq!(
+                w.contains("--method point-to-plane"),
+                method == IcpMethod::PointToPoint,
+                "{method:?}: {w}"
+            );
+        }
     }
 
     /// QA (2026-12-14): `marr register bun180.ply bun090.ply --method point-to-triangle
