@@ -184,7 +184,9 @@ pub enum Command {
     },
     /// Merge range views into one model (seed 002 §2.1): sequential registration against the
     /// growing model, then joint refinement over all overlapping pairs. Writes MODEL plus the
-    /// per-view poses as MODEL.conf and MODEL.poses.json.
+    /// per-view poses as MODEL.conf and MODEL.poses.json, and MODEL.png: the views coloured
+    /// by view and by how far each lies from the others (agree_mm: the median distance to
+    /// the nearest other view along the normal, over the overlap).
     Merge {
         /// Views (range scans or clouds).
         #[arg(required = true, num_args = 2..)]

@@ -429,3 +429,68 @@ pub fn normal_colors(normals: &[nalgebra::Vector3<f64>]) -> Vec<Option<[u8; 3]>>
         })
         .collect()
 }
+
+/// The colour of [`ColorMap::Turbo`] at `t` in `[0, 1]` (clamped).
+pub fn turbo_color(t: f64) -> Rgb<u8> {
+    turbo(t)
+}
+
+/// Renders points as square splats of side `2 * radius_px + 1` with a depth buffer (nearest
+/// wins), coloured by `color(i)` (`None`: not drawn) and, when `normals` are given, shaded by
+/// Lambert's law with the light at the viewer; background white.
+pub fn render_points(
+    points: &[nalgebra::Point3<f64>],
+    normals: Option<&[nalgebra::Vector3<f64>]>,
+    view: &MeshView,
+    radius_px: u32,
+    color: impl Fn(usize) -> Option<[u8; 3]>,
+) -> RgbImage {
+    let (w, h) = view.size;
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let mut depth = vec![f64::INFINITY; (w as usize) * (h as usize)];
+    let eye = view.view_from_model.inverse() * nalgebra::Vector3::new(0.0, 0.0, -1.0);
+    let r = radius_px as i64;
+    for (i, p) in points.iter().enumerate() {
+        let (x, y, z) = view.project(p);
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            continue;
+        }
+        let Some(base) = color(i) else { continue };
+        let shade = normals
+            .and_then(|n| n.get(i))
+            .filter(|n| n.iter().all(|c| c.is_finite()))
+            .map_or(1.0, |n| 0.35 + 0.65 * n.dot(&eye).abs());
+        let col = Rgb(base.map(|c| (c as f64 * shade).round().clamp(0.0, 255.0) as u8));
+        let (cx, cy) = (x.floor() as i64, y.floor() as i64);
+        for py in (cy - r).max(0)..=(cy + r).min(h as i64 - 1) {
+            for px in (cx - r).max(0)..=(cx + r).min(w as i64 - 1) {
+                let k = py as usize * w as usize + px as usize;
+                if z < depth[k] {
+                    depth[k] = z;
+                    img.put_pixel(px as u32, py as u32, col);
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Draws `text` with the 8 x 8 pixel `font8x8` glyphs, top-left corner at `(x, y)` (pixels;
+/// characters outside ASCII are blank, pixels outside the picture skipped).
+pub fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, color: [u8; 3]) {
+    let (w, h) = img.dimensions();
+    for (k, ch) in text.chars().enumerate() {
+        let glyph = font8x8::legacy::BASIC_LEGACY
+            .get(ch as usize)
+            .copied()
+            .unwrap_or([0; 8]);
+        for (row, bits) in glyph.iter().enumerate() {
+            for bit in 0..8 {
+                let (px, py) = (x + 8 * k as i64 + bit, y + row as i64);
+                if bits & (1 << bit) != 0 && px >= 0 && py >= 0 && px < w as i64 && py < h as i64 {
+                    img.put_pixel(px as u32, py as u32, Rgb(color));
+                }
+            }
+        }
+    }
+}

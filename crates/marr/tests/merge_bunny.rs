@@ -85,6 +85,45 @@ fn merge_three_scans_from_json_poses() {
         panic!("model is a cloud")
     };
     assert_eq!(c.len(), out.model.len(), "model points written");
+    // The agreement report: measured 0.086-0.109 mm median disagreement per view over
+    // overlaps of 70-100 % on the 8-view merge (the scanner noise), and a 0.5 degree error
+    // in one view shows in it.
+    let pic = image::open(&written.picture).expect("picture").to_rgb8();
+    assert_eq!(pic.dimensions(), out.picture.dimensions());
+    for v in &out.summary.views {
+        let a = v.agreement;
+        assert!(
+            a.overlap_fraction > 0.3 && a.median_abs_m < 0.00013,
+            "{}: {a:?}",
+            v.file
+        );
+    }
+    let views: Vec<marr_geom::PointCloud> = paths
+        .iter()
+        .map(|p| {
+            marr::pipelines::merge::read_view(
+                p,
+                Default::default(),
+                &Default::default(),
+                &Default::default(),
+            )
+            .expect("view")
+        })
+        .collect();
+    let mut off = out.world_from_view.clone();
+    off[1] = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.5f64.to_radians()),
+    ) * off[1];
+    let (good, _) =
+        marr::pipelines::merge::picture::agreement(&views, &out.world_from_view, &files, 64);
+    let (bad, _) = marr::pipelines::merge::picture::agreement(&views, &off, &files, 64);
+    assert!(
+        bad[1].median_abs_m > 1.5 * good[1].median_abs_m,
+        "0.5 deg off: {:?} vs {:?}",
+        bad[1],
+        good[1]
+    );
     let _ = std::fs::remove_dir_all(&tmp);
 }
 

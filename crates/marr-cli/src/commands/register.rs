@@ -362,7 +362,7 @@ pub fn merge(
     use marr::register::multiview::{Gauge, MultiviewParams};
     // All three outputs are refused before the (seconds-long) merge, not after it.
     let files = merge_output_paths(out);
-    for p in [&files.model, &files.conf, &files.json] {
+    for p in [&files.model, &files.conf, &files.json, &files.picture] {
         check_output(p, force)?;
     }
     let params = MergeParams {
@@ -433,18 +433,20 @@ pub fn merge(
         return Ok(());
     }
     outln!(
-        "{:<16} {:>8} {:>7} {:>6} {:>9} {:<24} {:>14}",
+        "{:<16} {:>8} {:>7} {:>6} {:>9} {:<24} {:>14} {:>8} {:>9}",
         "view",
         "points",
         "start",
         "iters",
         "rmse_mm",
         "icp",
-        "joint_deg/mm"
+        "joint_deg/mm",
+        "overlap",
+        "agree_mm"
     );
     for v in &s.views {
         outln!(
-            "{:<16} {:>8} {:>7} {:>6} {:>9} {:<24} {:>6.3}/{:<7.3}",
+            "{:<16} {:>8} {:>7} {:>6} {:>9} {:<24} {:>6.3}/{:<7.3} {:>7.0}% {:>9.3}",
             v.file,
             v.points,
             v.start,
@@ -454,7 +456,9 @@ pub fn merge(
                 .unwrap_or_default(),
             v.icp_stop_reason.clone().unwrap_or_default(),
             v.joint_change_deg_mm.0,
-            v.joint_change_deg_mm.1
+            v.joint_change_deg_mm.1,
+            v.agreement.overlap_fraction * 100.0,
+            v.agreement.median_abs_m * 1e3
         );
     }
     if let (Some(n), Some((before, after)), Some(pairs)) = (
@@ -495,12 +499,13 @@ pub fn merge(
         None => outln!("world frame: {}", s.gauge),
     }
     outln!(
-        "{} points in {:.1} s; wrote {}, {} and {}",
+        "{} points in {:.1} s; wrote {}, {}, {} and {} (views and their agreement)",
         s.model_points,
         s.seconds,
         files.model.display(),
         files.conf.display(),
-        files.json.display()
+        files.json.display(),
+        files.picture.display()
     );
     Ok(())
 }

@@ -26,6 +26,7 @@
 //! `font8x8` (the `plotters` bitmap backend cannot draw text without a TrueType font from the
 //! system, which CI machines need not have).
 
+use crate::render::draw_text;
 use image::{Rgb, RgbImage};
 use marr_io::{Geometry, IoError, ReadOptions};
 use marr_segment::hoover::{
@@ -415,22 +416,6 @@ pub const CURVE_COLORS: [[u8; 3]; 5] = [
     [220, 40, 30],
     [230, 150, 0],
 ];
-
-fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, color: [u8; 3]) {
-    for (k, ch) in text.chars().enumerate() {
-        let glyph = font8x8::legacy::BASIC_LEGACY
-            .get(ch as usize)
-            .copied()
-            .unwrap_or([0; 8]);
-        for (row, bits) in glyph.iter().enumerate() {
-            for bit in 0..8 {
-                if bits & (1 << bit) != 0 {
-                    put(img, x + 8 * k as i64 + bit, y + row as i64, color);
-                }
-            }
-        }
-    }
-}
 
 fn put(img: &mut RgbImage, x: i64, y: i64, color: [u8; 3]) {
     if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {

@@ -40,6 +40,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+pub mod picture;
+pub use picture::ViewAgreement;
+
+/// Width and height (pixels) of each panel of `MODEL.png`.
+pub const PICTURE_PANEL_PX: u32 = 640;
+
 /// Errors of the merge and global-registration pipelines.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -362,6 +368,8 @@ pub struct MergeViewSummary {
     pub joint_change_deg_mm: (f64, f64),
     /// How far the final pose is from the given one (degrees, mm; absent without one).
     pub from_given_deg_mm: Option<(f64, f64)>,
+    /// How well the view agrees with the others at the final poses ([`picture`]).
+    pub agreement: ViewAgreement,
 }
 
 /// The JSON report of `marr merge`.
@@ -406,6 +414,8 @@ pub struct MergeOutput {
     pub order: Vec<usize>,
     /// The report.
     pub summary: MergeSummary,
+    /// The views coloured by view and by disagreement ([`picture`]), written as `MODEL.png`.
+    pub picture: image::RgbImage,
 }
 
 /// Merges views into one model (see the module docs and
@@ -458,6 +468,8 @@ pub fn merge_views(
             }
         }
     }
+    let (agreement, picture) =
+        picture::agreement(&views, &world_from_view, &files, PICTURE_PANEL_PX);
     let mut summary_views: Vec<Option<MergeViewSummary>> = vec![None; paths.len()];
     for (pos, &k) in order.iter().enumerate() {
         let rep = &result.views[pos];
@@ -486,6 +498,7 @@ pub fn merge_views(
                 let (a, d) = pose_difference(&world_from_view[k], &g);
                 (a.to_degrees(), d * 1e3)
             }),
+            agreement: agreement[k],
         });
     }
     let j = result.joint.as_ref();
@@ -517,6 +530,7 @@ pub fn merge_views(
         result,
         order,
         summary,
+        picture,
     })
 }
 
@@ -540,6 +554,8 @@ pub struct MergeFiles {
     pub conf: PathBuf,
     /// The poses as JSON (`MODEL` with extension `.poses.json`).
     pub json: PathBuf,
+    /// The picture of the views and their agreement (`MODEL` with extension `.png`).
+    pub picture: PathBuf,
 }
 
 /// The files [`write_merge`] writes for `model_path`: the model, `<stem>.conf` and
@@ -549,6 +565,7 @@ pub fn merge_output_paths(model_path: &Path) -> MergeFiles {
         model: model_path.to_path_buf(),
         conf: model_path.with_extension("conf"),
         json: model_path.with_extension("poses.json"),
+        picture: model_path.with_extension("png"),
     }
 }
 
@@ -563,7 +580,7 @@ pub fn write_merge(
     overwrite: bool,
 ) -> Result<MergeFiles, MergeError> {
     let files = merge_output_paths(model_path);
-    for p in [&files.conf, &files.json] {
+    for p in [&files.conf, &files.json, &files.picture] {
         if p.exists() && !overwrite {
             return Err(IoError::WouldOverwrite { path: p.clone() }.into());
         }
@@ -585,6 +602,10 @@ pub fn write_merge(
             source,
         })?;
     }
+    crate::render::save_png(&out.picture, &files.picture, true).map_err(|reason| IoError::Io {
+        path: files.picture.clone(),
+        source: std::io::Error::other(reason),
+    })?;
     Ok(files)
 }
 
