@@ -1452,7 +1452,8 @@ pub fn register_icp(
 }
 
 /// The stability analysis of the active slots of `buf` (at `pose`), weighted as the
-/// estimator weighs them.
+/// estimator weighs them, over at most [`stability::MAX_STABILITY_PAIRS`] of them (evenly
+/// strided in scan order).
 fn final_stability(
     buf: &[Match],
     params: &IcpParams,
@@ -1462,9 +1463,12 @@ fn final_stability(
     min_condition: f64,
 ) -> Option<Stability> {
     let weights = Weights::new(buf, params, scratch);
+    let active = buf.iter().filter(|m| m.state == ACTIVE).count();
+    let stride = active.div_ceil(stability::MAX_STABILITY_PAIRS).max(1);
     let pairs: Vec<stability::IcpPair> = buf
         .iter()
         .filter(|m| m.state == ACTIVE)
+        .step_by(stride)
         .map(|m| stability::IcpPair {
             p: m.p,
             n: m.n,

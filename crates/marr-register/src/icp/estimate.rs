@@ -115,6 +115,9 @@ pub fn point_to_plane(pairs: &[Pair]) -> Result<Isometry3<f64>, String> {
     sys.solve()
 }
 
+/// A [`PlaneSystem`] in its centred, scaled frame: `(A, b, centroid, RMS radius)`.
+type Centred = (Matrix6<f64>, Vector6<f64>, Point3<f64>, f64);
+
 /// The point-to-plane normal equations accumulated in one pass, relative to a fixed
 /// `origin` near the points (e.g. the moved source centroid): partial sums over disjoint
 /// chunks of pairs can be [`PlaneSystem::merge`]d (in a fixed order, for results that do
@@ -189,13 +192,10 @@ impl PlaneSystem {
         }
     }
 
-    /// Solves the accumulated system.
-    ///
-    /// # Errors
-    /// A reason string when the weights sum to zero, a normal is not finite, or the normal
-    /// equations are rank deficient (condition below [`MIN_CONDITION`]: planar overlap,
-    /// a cylinder's or sphere's sliding directions, collinear points).
-    pub(crate) fn solve(&self) -> Result<Isometry3<f64>, String> {
+    /// The system moved exactly into the frame centred on the weighted centroid and scaled
+    /// by the RMS radius (`j = M j0`): `(A, b, centroid, radius)`, `A` not yet divided by
+    /// the weight sum.
+    fn centred(&self) -> Result<Centred, String> {
         let sw = self.sw;
         if !(sw > 0.0 && sw.is_finite()) {
             return Err("all correspondence weights are zero".into());
@@ -231,6 +231,27 @@ impl PlaneSystem {
         if !a.iter().all(|v| v.is_finite()) || !b.iter().all(|v| v.is_finite()) {
             return Err("point-to-plane system is not finite (NaN normal?)".into());
         }
+        Ok((a, b, cp, len))
+    }
+
+    /// The normalised constraint matrix of the accumulated pairs (Gelfand et al. 2003):
+    /// `sum w j j^T / sum w` with `j = [(p - c) x n / L; n]` about the weighted centroid `c`
+    /// and scaled by the RMS radius `L`, with `c` and `L`; `None` when the weights sum to
+    /// zero, the points coincide or a value is not finite.
+    pub(crate) fn constraint_matrix(&self) -> Option<(Matrix6<f64>, Point3<f64>, f64)> {
+        let (a, _, cp, len) = self.centred().ok()?;
+        Some((a / self.sw, cp, len))
+    }
+
+    /// Solves the accumulated system.
+    ///
+    /// # Errors
+    /// A reason string when the weights sum to zero, a normal is not finite, or the normal
+    /// equations are rank deficient (condition below [`MIN_CONDITION`]: planar overlap,
+    /// a cylinder's or sphere's sliding directions, collinear points).
+    pub(crate) fn solve(&self) -> Result<Isometry3<f64>, String> {
+        let (a, b, cp, len) = self.centred()?;
+        let sw = self.sw;
         let ev = SymmetricEigen::new(a / sw).eigenvalues;
         let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
         for &e in ev.iter() {
