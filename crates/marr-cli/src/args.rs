@@ -191,8 +191,9 @@ pub enum Command {
         /// Views (range scans or clouds).
         #[arg(required = true, num_args = 2..)]
         views: Vec<PathBuf>,
-        /// Approximate poses: Stanford .conf or JSON of 4x4 world_from_view matrices; views
-        /// without one are placed by global alignment.
+        /// Approximate poses: Stanford .conf, a Redwood/Open3D trajectory .log (record i =
+        /// the i-th view), or JSON of 4x4 world_from_view matrices; views without one are
+        /// placed by global alignment.
         #[arg(long)]
         poses: Option<PathBuf>,
         /// Output model (PLY/PCD/...).

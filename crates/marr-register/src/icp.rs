@@ -81,6 +81,10 @@ pub const MAX_NORMAL_PASSES: usize = 5;
 /// creeps happen at a fixed point as the robust kernel re-weights.
 pub const DIVERGENCE_GROWTH: f64 = 0.01;
 
+/// Relative gain of gated pairs (2 %) above which an iteration's error growth is not
+/// counted towards divergence: the new pairs, not a worse pose, raised the error.
+pub const PAIR_GAIN: f64 = 0.02;
+
 /// Largest Besl-McKay extrapolation, as a multiple of the last increment (their cap, 25).
 pub const MAX_EXTRAPOLATION: f64 = 25.0;
 
@@ -128,9 +132,16 @@ impl IcpMethod {
 pub enum KernelScale {
     /// A fixed scale (metres).
     Fixed(f64),
-    /// `max(factor * 1.4826 * median|r|, min_m)`, re-estimated every iteration from the
-    /// gated residuals (the MAD estimate of their standard deviation, Zhang 1994's adaptive
-    /// threshold in robust form). Tukey's 95%-efficiency constant is `factor = 4.685`.
+    /// `max(factor * 1.4826 * median|r|, min_m, s)`, re-estimated every iteration from the
+    /// non-zero gated residuals (the MAD estimate of their standard deviation, Zhang 1994's
+    /// adaptive threshold in robust form). Tukey's 95%-efficiency constant is
+    /// `factor = 4.685`. `s` is the source's sampling spacing at the level (the median
+    /// nearest-neighbour distance, or the level's voxel): closest-point matching does not
+    /// resolve residuals below it, and without that floor the scale collapsed on depth
+    /// camera frames, where walls give near-zero point-to-plane residuals whatever the
+    /// in-plane motion (Open3D's Redwood frames 0 -> 1: 43 -> 3.9 -> 0.9 -> 0.08 mm in
+    /// four iterations, then "converged" 1 cm short of the reference pose). On the bunny
+    /// scans (0.5-0.7 mm spacing, MAD scale about 0.7 mm) the floor rarely binds.
     Adaptive {
         /// Multiple of the robust standard deviation.
         factor: f64,
@@ -196,11 +207,14 @@ pub enum Multiscale {
     /// One level: all source points, [`IcpParams::max_correspondence_distance_m`] and
     /// [`IcpParams::max_iterations`].
     Off,
-    /// For unorganised sources (no `pixel_of_point`): with `s` the median nearest-neighbour
-    /// spacing of the source, levels at voxels `4 s` (gate `2 d`) and `2 s` (gate `1.5 d`),
-    /// then the full cloud at gate `d` = [`IcpParams::max_correspondence_distance_m`], each
-    /// capped at [`IcpParams::max_iterations`]. Organised sources (range images) run one level,
-    /// as [`Multiscale::Off`].
+    /// With `s` the median nearest-neighbour spacing of the source, levels at voxels `4 s`
+    /// (gate `2 d`) and `2 s` (gate `1.5 d`), then the full cloud at gate
+    /// `d` = [`IcpParams::max_correspondence_distance_m`], each capped at
+    /// [`IcpParams::max_iterations`]; sources under 2,000 points run one level, as
+    /// [`Multiscale::Off`]. Organised sources (range images, depth frames) too: they used
+    /// to run one level, and Open3D's Redwood depth frames 2 -> 0 and 3 -> 0 (47 and 70 mm
+    /// apart) stopped 43 and 68 mm from the reference poses with the 10 mm default gate; with
+    /// the levels they come within 4.6-4.7 mm (Open3D's point-to-plane ICP: 3.8 mm at 10 mm).
     Auto,
     /// Explicit levels, run in order (coarse first); the last one gives the final gate.
     Levels(Vec<ScaleLevel>),
@@ -812,7 +826,37 @@ fn median_spacing(points: &[Point3<f64>], idx: &[usize]) -> Option<f64> {
     Some(d[m]).filter(|v| *v > 0.0)
 }
 
-fn levels_for(source: &PointCloud, idx: &[usize], params: &IcpParams) -> Vec<ScaleLevel> {
+/// Median nearest-neighbour distance of the finite source points `idx` (metres; 0 when
+/// unknown). Above [`SPACING_SAMPLE`] points it is measured on an evenly hashed subset of
+/// that size and scaled by `sqrt(subset / all)`, the spacing of a surface sampled at that
+/// fraction of its density (the bunny scan bun000: 0.52 mm from all 40k points, 0.50 mm
+/// from the subset).
+fn sampling_spacing(points: &[Point3<f64>], idx: &[usize]) -> f64 {
+    let n = idx.len();
+    if n < 3 {
+        return 0.0;
+    }
+    if n <= SPACING_SAMPLE {
+        return median_spacing(points, idx).unwrap_or(0.0);
+    }
+    // A multiplicative hash spreads the subset over scan lines (a plain stride would keep
+    // whole lines of an organised scan).
+    let keep = (SPACING_SAMPLE as f64 / n as f64 * (1u64 << 53) as f64) as u64;
+    let sub: Vec<usize> = idx
+        .iter()
+        .copied()
+        .filter(|&i| ((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11) < keep)
+        .collect();
+    if sub.len() < 3 {
+        return 0.0;
+    }
+    median_spacing(points, &sub).map_or(0.0, |d| d * (sub.len() as f64 / n as f64).sqrt())
+}
+
+/// Subset size of [`sampling_spacing`].
+const SPACING_SAMPLE: usize = 8000;
+
+fn levels_for(idx: &[usize], spacing: f64, params: &IcpParams) -> Vec<ScaleLevel> {
     let d = params.max_correspondence_distance_m;
     let fine = ScaleLevel {
         voxel_m: 0.0,
@@ -823,10 +867,10 @@ fn levels_for(source: &PointCloud, idx: &[usize], params: &IcpParams) -> Vec<Sca
         Multiscale::Off => vec![fine],
         Multiscale::Levels(l) => l.clone(),
         Multiscale::Auto => {
-            if source.pixel_of_point.is_some() || idx.len() < 2000 {
+            if idx.len() < 2000 || spacing <= 0.0 {
                 return vec![fine];
             }
-            match median_spacing(&source.points, idx) {
+            match Some(spacing) {
                 Some(s) => vec![
                     ScaleLevel {
                         voxel_m: 4.0 * s,
@@ -1155,7 +1199,17 @@ pub fn register_icp(
         });
     }
     let n_finite = finite.len();
-    let levels = levels_for(source, &finite, params);
+    // The source's sampling spacing: the automatic levels' voxels and the floor of an
+    // adaptive kernel scale.
+    let spacing = match (&params.multiscale, &params.robust_kernel) {
+        (Multiscale::Auto, _)
+        | (_, RobustKernel::Huber(KernelScale::Adaptive { .. }))
+        | (_, RobustKernel::Tukey(KernelScale::Adaptive { .. })) => {
+            sampling_spacing(&source.points, &finite)
+        }
+        _ => 0.0,
+    };
+    let levels = levels_for(&finite, spacing, params);
     let src_normals = source.normals.as_deref();
     let normal_cos = match (
         params.normal_compatibility_rad,
@@ -1209,6 +1263,7 @@ pub fn register_icp(
             / idx.len().max(1) as f64)
             .sqrt();
         let gate = level.max_correspondence_distance_m;
+        let scale_floor = spacing.max(level.voxel_m);
         // A coarse level only hands its pose to the next one: the rising-error rule below
         // labels the reported (last) level. (Coarse point-to-plane levels were measured
         // rising 0.6 % over 11 iterations on gated pairs as the kernel trades pairs.)
@@ -1221,6 +1276,7 @@ pub fn register_icp(
         let mut prev_rmse: Option<f64> = None;
         let mut last_rmse = f64::NAN;
         let mut first: Option<(f64, usize)> = None;
+        let mut prev_gated: Option<usize> = None;
         let mut growing = 0usize;
         // Consecutive iterations whose error exceeded the previous one, and the error
         // before them.
@@ -1250,10 +1306,18 @@ pub fn register_icp(
             }
             let rmse = (st.gated_sum_sq / gated as f64).sqrt();
             last_rmse = rmse;
-            // Divergence: the error grows above its start, or correspondences are lost.
+            // Divergence: the error grows above its start, or correspondences are lost. An
+            // iteration that gained pairs does not count: its error rises because more of
+            // the overlap came within the gate, which is the alignment improving. (Open3D's
+            // Redwood frames 3 -> 0, 70 mm apart, with a 10 mm gate: the gated RMSE rose
+            // 4.1 -> 5.8 mm over 7 iterations while the pairs grew by half and the pose
+            // closed from 70 to 35 mm, and was reported as diverged.)
             let (e0, c0) = *first.get_or_insert((rmse, gated));
+            let gained =
+                prev_gated.is_some_and(|g: usize| gated as f64 > g as f64 * (1.0 + PAIR_GAIN));
+            prev_gated = Some(gated);
             if let Some(prev) = prev_rmse {
-                if rmse > prev * (1.0 + DIVERGENCE_GROWTH) && rmse > e0 {
+                if rmse > prev * (1.0 + DIVERGENCE_GROWTH) && rmse > e0 && !gained {
                     growing += 1;
                 } else {
                     growing = 0;
@@ -1297,7 +1361,7 @@ pub fn register_icp(
             // The normal-compatibility test with the current pose ran in `correspond`.
             let mut rejected = st.rejected;
             let origin = pose * centroid;
-            let mut weights = Weights::new(&buf, params, &mut scratch);
+            let mut weights = Weights::new(&buf, params, scale_floor, &mut scratch);
             let kernel_scale = weights.k;
             let mut delta;
             let mut used;
@@ -1336,7 +1400,7 @@ pub fn register_icp(
                     break;
                 }
                 rejected += newly;
-                weights = Weights::new(&buf, params, &mut scratch);
+                weights = Weights::new(&buf, params, scale_floor, &mut scratch);
             }
             pose = delta * pose;
             at_pose = None;
@@ -1436,9 +1500,10 @@ pub fn register_icp(
     }
     // `buf` holds the pairs at the returned pose (the last correspondence pass either ran
     // at it or ran just above).
-    let stability = params
-        .weak_constraint_condition
-        .and_then(|t| final_stability(&buf, params, &mut scratch, source, &pose, t));
+    let stability = params.weak_constraint_condition.and_then(|t| {
+        let floor = spacing.max(levels.last().map_or(0.0, |l| l.voxel_m));
+        final_stability(&buf, params, floor, &mut scratch, source, &pose, t)
+    });
     Ok(IcpResult {
         target_from_source: pose,
         rmse_m,
@@ -1457,12 +1522,13 @@ pub fn register_icp(
 fn final_stability(
     buf: &[Match],
     params: &IcpParams,
+    scale_floor: f64,
     scratch: &mut Vec<f64>,
     source: &PointCloud,
     pose: &Isometry3<f64>,
     min_condition: f64,
 ) -> Option<Stability> {
-    let weights = Weights::new(buf, params, scratch);
+    let weights = Weights::new(buf, params, scale_floor, scratch);
     let active = buf.iter().filter(|m| m.state == ACTIVE).count();
     let stride = active.div_ceil(stability::MAX_STABILITY_PAIRS).max(1);
     let pairs: Vec<stability::IcpPair> = buf
@@ -1513,7 +1579,7 @@ struct Weights {
 
 impl Weights {
     /// Trimming cut and kernel scale from the residuals of the active slots.
-    fn new(buf: &[Match], params: &IcpParams, scratch: &mut Vec<f64>) -> Self {
+    fn new(buf: &[Match], params: &IcpParams, floor_m: f64, scratch: &mut Vec<f64>) -> Self {
         let needs_residuals = params.trim_fraction < 1.0
             || matches!(
                 params.robust_kernel,
@@ -1538,7 +1604,26 @@ impl Weights {
         let scale = |ks: &KernelScale, kept: &mut [f64]| match *ks {
             KernelScale::Fixed(v) => v,
             KernelScale::Adaptive { factor, min_m } => {
-                (factor * 1.4826 * median_of(kept)).max(min_m)
+                // The MAD of the non-zero residuals: exact zeros carry no scale. Consecutive
+                // frames of a depth camera repeat the same quantised depth at the same
+                // pixel, which back-projects to the same point: on Open3D's Redwood frames
+                // 0 -> 1 over half the pairs had a zero residual at the identity start, the
+                // MAD was 0, every other pair got weight 0 and ICP stopped "converged" at
+                // the start after one iteration (2.3 cm from the reference pose).
+                let mut n = 0;
+                for i in 0..kept.len() {
+                    if kept[i] > 0.0 {
+                        kept.swap(n, i);
+                        n += 1;
+                    }
+                }
+                if n == 0 {
+                    min_m.max(floor_m)
+                } else {
+                    (factor * 1.4826 * median_of(&mut kept[..n]))
+                        .max(min_m)
+                        .max(floor_m)
+                }
             }
         };
         let (kind, k) = match &params.robust_kernel {

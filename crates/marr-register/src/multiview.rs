@@ -224,6 +224,59 @@ pub enum Gauge {
     FitGiven,
 }
 
+impl MultiviewParams {
+    /// The defaults with every length multiplied by `factor`: the voxels, the ICP levels'
+    /// voxels and gates, the global alignment's voxel, the joint refinement's gate and
+    /// sample voxel (angles, counts and fractions unchanged). The defaults are tuned on the
+    /// Stanford bunny scans (0.5 mm spacing, 0.1 mm noise); data sampled `factor` times
+    /// coarser, such as a depth camera's frames at 1-3 m (3-6 mm spacing), needs them
+    /// scaled: with the bunny's 2 mm gates, 3 mm global voxel and 1 mm ICP voxel, two
+    /// Redwood depth frames gave FPFH matching over 200,000 points a view, which asked for
+    /// 24 GB and was killed.
+    pub fn scaled(factor: f64) -> Self {
+        use crate::icp::Multiscale;
+        let mut p = Self::default();
+        p.register_voxel_m *= factor;
+        p.merge_voxel_m *= factor;
+        p.icp.max_correspondence_distance_m *= factor;
+        if let Multiscale::Levels(levels) = &mut p.icp.multiscale {
+            for l in levels {
+                l.voxel_m *= factor;
+                l.max_correspondence_distance_m *= factor;
+            }
+        }
+        if let crate::icp::RobustKernel::Huber(crate::icp::KernelScale::Adaptive {
+            min_m, ..
+        })
+        | crate::icp::RobustKernel::Tukey(crate::icp::KernelScale::Adaptive {
+            min_m, ..
+        }) = &mut p.icp.robust_kernel
+        {
+            *min_m *= factor;
+        }
+        p.global = GlobalParams {
+            refine: None,
+            ..GlobalParams::for_voxel(BUNNY_GLOBAL_VOXEL_M * factor)
+        };
+        if let Some(j) = &mut p.joint {
+            j.max_correspondence_distance_m *= factor;
+            j.sample_voxel_m *= factor;
+        }
+        p
+    }
+}
+
+/// The sampling spacing the defaults of [`MultiviewParams`] are tuned for (metres: the
+/// Stanford bunny scans' median nearest-neighbour distance, about 0.5 mm).
+pub const BUNNY_SPACING_M: f64 = 0.0005;
+/// The global alignment voxel of the defaults (metres).
+const BUNNY_GLOBAL_VOXEL_M: f64 = 0.003;
+
+/// The start of the error [`joint_refine`] returns when its normal equations are singular;
+/// [`build_model`] then keeps the sequential poses and reports why in
+/// [`MultiviewResult::joint_skipped`].
+pub const JOINT_SINGULAR: &str = "the joint normal equations are singular";
+
 /// Points per view (evenly strided) in the fit of [`Gauge::FitGiven`].
 pub const GAUGE_POINTS_PER_VIEW: usize = 2000;
 
@@ -256,7 +309,7 @@ impl Default for MultiviewParams {
             },
             global: GlobalParams {
                 refine: None,
-                ..GlobalParams::for_voxel(0.003)
+                ..GlobalParams::for_voxel(BUNNY_GLOBAL_VOXEL_M)
             },
             joint: Some(JointParams::default()),
             merge_voxel_m: 0.0005,
@@ -316,6 +369,9 @@ pub struct MultiviewResult {
     pub views: Vec<ViewReport>,
     /// The joint refinement, when it ran.
     pub joint: Option<JointReport>,
+    /// Why the joint refinement was skipped and the sequential poses kept (its normal
+    /// equations were singular), when it was.
+    pub joint_skipped: Option<String>,
     /// The motion `G` of [`Gauge::FitGiven`] applied to every pose after registration
     /// (sequential and final poses alike: both are in the same world frame); `None` when
     /// the first view's frame was kept.
@@ -486,8 +542,19 @@ pub fn build_model(
         });
     }
     let mut sequential = poses.clone();
+    let mut joint_skipped = None;
     let joint = match &params.joint {
-        Some(j) => Some(joint_refine(views, &mut poses, j)?),
+        Some(j) => match joint_refine(views, &mut poses, j) {
+            Ok(r) => Some(r),
+            Err(RegisterError::InvalidParameter { reason, .. })
+                if reason.starts_with(JOINT_SINGULAR) =>
+            {
+                poses.clone_from(&sequential);
+                joint_skipped = Some(reason);
+                None
+            }
+            Err(e) => return Err(e),
+        },
         None => None,
     };
     let gauge_correction = match params.gauge {
@@ -519,6 +586,7 @@ pub fn build_model(
         model,
         views: reports,
         joint,
+        joint_skipped,
         gauge_correction,
     })
 }
@@ -1101,7 +1169,12 @@ pub fn joint_refine(
         let Some(chol) = h.clone().cholesky() else {
             return Err(RegisterError::InvalidParameter {
                 name: "views",
-                reason: "a view overlaps no other view within the joint gate".into(),
+                reason: format!(
+                    "{JOINT_SINGULAR}: a view has no links within the {:.1} mm joint gate \
+                     (after the boundary and normal tests), or its links leave a motion \
+                     unconstrained",
+                    params.max_correspondence_distance_m * 1e3
+                ),
             });
         };
         let delta = chol.solve(&g);

@@ -15,21 +15,24 @@ fn p2p() -> IcpParams {
     }
 }
 
-/// Default point-to-point parameters (10 mm gate, Tukey, 10-degree normal test) from 5 deg /
-/// 5 mm off bun.conf (seeds 100-106, as the point-to-plane test). Measured (degrees / mm
-/// from bun.conf; the same from the truth; between the two results; iterations):
+/// Default point-to-point parameters (10 mm gate, Tukey, 10-degree normal test, the automatic
+/// three levels) from 5 deg / 5 mm off bun.conf (seeds 100-106, as the point-to-plane test).
+/// Measured (degrees / mm from bun.conf; the same from the truth; between the two results;
+/// iterations over the levels):
 /// ```text
-/// bun045->bun000  0.116 0.153 | 0.077 0.094 | 0.038 0.061  19    (before: 0.194 0.202, 21)
-/// bun090->bun045  0.060 0.084 | 0.044 0.063 | 0.019 0.023  17    (before: 1.164 1.170,  5)
-/// bun180->bun090  0.371 0.464 | 0.352 0.437 | 0.027 0.034  23    (before: 1.987 1.527,  6)
-/// bun315->bun000  0.076 0.082 | 0.038 0.072 | 0.047 0.058  14    (before: 0.533 0.609, 12)
-/// chin->bun315    0.115 0.305 | 0.099 0.266 | 0.032 0.041  12    (before: 0.580 1.158, 16)
-/// ear_back->180   0.068 0.095 | 0.068 0.080 | 0.023 0.024  16    (before: 0.349 0.390, 26)
-/// top2->bun180    0.057 0.113 | 0.044 0.090 | 0.017 0.027  21    (before: 0.787 1.396, 18)
+/// bun045->bun000  0.099 0.119 | 0.069 0.081 | 0.033 0.042  18
+/// bun090->bun045  0.062 0.134 | 0.082 0.160 | 0.027 0.033  29
+/// bun180->bun090  0.425 0.561 | 0.366 0.463 | 0.069 0.104  24
+/// bun315->bun000  0.054 0.100 | 0.050 0.083 | 0.020 0.019  16
+/// chin->bun315    0.095 0.265 | 0.098 0.266 | 0.005 0.007  30
+/// ear_back->180   0.088 0.108 | 0.063 0.074 | 0.033 0.044  24
+/// top2->bun180    0.038 0.042 | 0.039 0.065 | 0.026 0.045  24
 /// ```
-/// Every run reaches the fixed point a run started at the truth reaches (within 0.05 deg /
-/// 0.07 mm). bun180->bun090 (31 % overlap) has its point-to-point optimum 0.35 deg off
-/// bun.conf even started there: the pairwise bias, not a convergence failure.
+/// (One level, before the organised scans got the automatic levels: bun180->bun090 0.371 /
+/// 0.464, the others within 0.12 deg.) Every run reaches the fixed point a run started at
+/// the truth reaches (within 0.07 deg / 0.11 mm). bun180->bun090 (31 % overlap) has its
+/// point-to-point optimum 0.37 deg off bun.conf even started there: the pairwise bias, not
+/// a convergence failure.
 #[test]
 fn bunny_pairs_point_to_point_from_5deg_5mm() {
     let Some(dir) = bunny_dir() else { return };
@@ -115,8 +118,11 @@ fn rising_error_is_not_reported_as_converged() {
     let tgt = load_scan(&dir, t);
     let gt = truth(&dir, s, t);
     let target = IcpTarget::from_cloud(&tgt).unwrap();
+    // One level, as the QA run had it (the scans are organised, which then meant one
+    // level; `Multiscale::Auto` now runs three on them too).
     let slow = IcpParams {
         accelerate_point_to_point: false,
+        multiscale: marr_register::icp::Multiscale::Off,
         ..p2p()
     };
     let init = perturb(&gt, &src, 5f64.to_radians(), 0.005, 102);

@@ -116,8 +116,8 @@ fn merge_three_scans_from_json_poses() {
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.5f64.to_radians()),
     ) * off[1];
     let (good, _) =
-        marr::pipelines::merge::picture::agreement(&views, &out.world_from_view, &files, 64);
-    let (bad, _) = marr::pipelines::merge::picture::agreement(&views, &off, &files, 64);
+        marr::pipelines::merge::picture::agreement(&views, &out.world_from_view, &files, 1.0, 64);
+    let (bad, _) = marr::pipelines::merge::picture::agreement(&views, &off, &files, 1.0, 64);
     assert!(
         bad[1].median_abs_m > 1.5 * good[1].median_abs_m,
         "0.5 deg off: {:?} vs {:?}",

@@ -478,6 +478,15 @@ pub fn merge(
             }
         );
     }
+    if let Some(why) = &s.joint_skipped {
+        eprintln!("warning: joint refinement skipped, sequential poses written: {why}");
+    }
+    if s.length_scale != 1.0 {
+        outln!(
+            "registration lengths scaled x{} for the data's sampling (gates, voxels)",
+            s.length_scale
+        );
+    }
     match s.gauge_correction_deg_mm {
         Some((a, d)) => {
             let worst = s

@@ -12,7 +12,8 @@
 //! (`bmesh <file> tx ty tz qx qy qz qw`, matched to the views by file name), or JSON, either
 //! what [`poses_json`] writes — `{"views": [{"file": "bun000.ply", "world_from_view":
 //! [[...], ...]}, ...]}` — an object `{"bun000.ply": [[...], ...], ...}`, or a bare array of
-//! row-major 4 x 4 matrices in view order. Views a file does not name get no starting pose
+//! row-major 4 x 4 matrices in view order; or a Redwood / Open3D trajectory `.log`
+//! ([`parse_poses_log`], record `i` for the `i`-th view). Views a file does not name get no starting pose
 //! and are placed by global alignment ([`marr_register::global`]).
 //!
 //! **Global registration** ([`register_global_files`]): FPFH + RANSAC from no initial
@@ -32,7 +33,9 @@ use marr_register::global::{
     GlobalResult, GlobalStopReason,
 };
 use marr_register::icp::StopReason;
-use marr_register::multiview::{build_model, MultiviewParams, MultiviewResult, StartSource};
+use marr_register::multiview::{
+    build_model, MultiviewParams, MultiviewResult, StartSource, BUNNY_SPACING_M,
+};
 use marr_register::RegisterError;
 use nalgebra::{Isometry3, Matrix4, Point3};
 use serde::Serialize;
@@ -272,7 +275,80 @@ pub fn parse_poses_json(
     Ok(out)
 }
 
-/// Reads `--poses FILE` for the views named `files` (`.conf` by extension, else JSON).
+/// Parses a Redwood / Open3D trajectory `.log` (Choi, Zhou & Koltun 2015): records of a
+/// line `i j n` (frame ids) and four rows of a camera-to-world 4 x 4 matrix. Record `i`
+/// is the pose of the `i`-th view in input order; records whose `i` is not below
+/// `views` are ignored (Open3D's `odometry.log` for the four shared Redwood frames holds
+/// a fifth pose). `path` names the file in errors.
+///
+/// # Errors
+/// [`MergeError::Pose`] with the line number for a malformed header or matrix row, a
+/// matrix that is not a rigid motion, or a file with no record.
+pub fn parse_poses_log(
+    text: &str,
+    path: &Path,
+    views: usize,
+) -> Result<Vec<Option<Isometry3<f64>>>, MergeError> {
+    let mut out = vec![None; views];
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty());
+    let mut records = 0;
+    while let Some((no, header)) = lines.next() {
+        let ids: Vec<i64> = header
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .map_err(|_| {
+                pose_err(
+                    path,
+                    format!("line {no}: expected three frame ids, got {header:?}"),
+                )
+            })?;
+        if ids.len() != 3 || ids[0] < 0 {
+            return Err(pose_err(
+                path,
+                format!("line {no}: expected three frame ids, got {header:?}"),
+            ));
+        }
+        let mut rows = Vec::with_capacity(4);
+        for r in 0..4 {
+            let (rno, row) = lines.next().ok_or_else(|| {
+                pose_err(
+                    path,
+                    format!("record at line {no} ends after {r} matrix rows"),
+                )
+            })?;
+            let v: Vec<f64> = row
+                .split_whitespace()
+                .map(str::parse)
+                .collect::<Result<_, _>>()
+                .map_err(|_| pose_err(path, format!("line {rno}: not four numbers: {row:?}")))?;
+            if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
+                return Err(pose_err(
+                    path,
+                    format!("line {rno}: not four finite numbers: {row:?}"),
+                ));
+            }
+            rows.push(serde_json::json!(v));
+        }
+        let pose = matrix_value(&serde_json::Value::Array(rows), path)
+            .map_err(|e| pose_err(path, format!("record at line {no}: {e}")))?;
+        records += 1;
+        if let Some(slot) = out.get_mut(ids[0] as usize) {
+            *slot = Some(pose);
+        }
+    }
+    if records == 0 {
+        return Err(pose_err(path, "no pose records"));
+    }
+    Ok(out)
+}
+
+/// Reads `--poses FILE` for the views named `files` (`.conf` and `.log` by extension, else
+/// JSON).
 ///
 /// # Errors
 /// [`MergeError::Io`] for unreadable or malformed `.conf` files, [`MergeError::Pose`] for
@@ -284,12 +360,21 @@ pub fn read_view_poses(
     let is_conf = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
+    let is_log = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("log"));
     let poses = if is_conf {
         let conf = read_conf(path)?;
         files
             .iter()
             .map(|f| conf.view(f).map(|v| v.world_from_scan))
             .collect()
+    } else if is_log {
+        let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        parse_poses_log(&text, path, files.len())?
     } else {
         let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
             path: path.to_path_buf(),
@@ -343,6 +428,47 @@ pub struct MergeParams {
     pub viewpoint: ViewpointRule,
     /// How to read the views (unit, depth scale, camera intrinsics for depth images).
     pub read_options: marr_io::ReadOptions,
+    /// Use [`MergeParams::multiview`] as given. By default (`false`) the first view's
+    /// sampling spacing `s` is measured and, unless it is within a factor of about 1.4 of
+    /// the bunny's ([`BUNNY_SPACING_M`]), the lengths are replaced by
+    /// [`MultiviewParams::scaled`] with the power of two nearest `s / 0.5 mm` (the gauge
+    /// is kept). Powers of two keep the tuned defaults exactly on bunny-like data.
+    pub fixed_lengths: bool,
+}
+
+/// The median nearest-neighbour distance of a view's finite points (metres), from up to
+/// 4,000 of them.
+pub fn view_spacing(c: &PointCloud) -> Option<f64> {
+    let pts: Vec<Point3<f64>> = c
+        .points
+        .iter()
+        .copied()
+        .filter(|p| p.coords.iter().all(|v| v.is_finite()))
+        .collect();
+    let index = marr_geom::neighbors::KdIndex::build(&pts).ok()?;
+    let stride = (pts.len() / 4000).max(1);
+    let mut d: Vec<f64> = pts
+        .iter()
+        .step_by(stride)
+        .filter_map(|p| index.knn(p, 2).get(1).map(|n| n.dist_sq.sqrt()))
+        .filter(|d| *d > 0.0)
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    let m = d.len() / 2;
+    d.select_nth_unstable_by(m, f64::total_cmp);
+    Some(d[m])
+}
+
+/// The factor [`MergeParams::fixed_lengths`] applies for a first-view spacing `s`.
+pub fn length_scale_for(spacing_m: f64) -> f64 {
+    let r = (spacing_m / BUNNY_SPACING_M).log2().round();
+    if r.is_finite() {
+        2f64.powi(r.clamp(-20.0, 20.0) as i32)
+    } else {
+        1.0
+    }
 }
 
 /// One view in [`MergeSummary`].
@@ -387,6 +513,8 @@ pub struct MergeSummary {
     pub joint_overlapping_pairs: Option<usize>,
     /// Joint refinement: whether the updates fell below the stop threshold.
     pub joint_converged: Option<bool>,
+    /// Why the joint refinement was skipped (the sequential poses are written), if it was.
+    pub joint_skipped: Option<String>,
     /// World frame of the poses: `fit-given` (fitted to the given poses) or `first-view`
     /// (the first view's; also when fewer than two poses were given).
     pub gauge: String,
@@ -394,6 +522,9 @@ pub struct MergeSummary {
     /// every pose from the first view's frame onto the given poses' (translation at the
     /// world origin).
     pub gauge_correction_deg_mm: Option<(f64, f64)>,
+    /// The factor the registration lengths were scaled by for the data's spacing (1 on
+    /// bunny-like data; see [`MergeParams::fixed_lengths`]).
+    pub length_scale: f64,
     /// Seconds spent (reading, normals, registration, merging).
     pub seconds: f64,
 }
@@ -455,7 +586,23 @@ pub fn merge_views(
         .collect();
     let ordered: Vec<PointCloud> = order.iter().map(|&k| views[k].clone()).collect();
     let init: Vec<Option<Isometry3<f64>>> = order.iter().map(|&k| given[k]).collect();
-    let result = build_model(&ordered, &init, &params.multiview)?;
+    let (length_scale, scaled);
+    let multiview = if params.fixed_lengths {
+        length_scale = 1.0;
+        &params.multiview
+    } else {
+        length_scale = view_spacing(&ordered[0]).map_or(1.0, length_scale_for);
+        if length_scale == 1.0 {
+            &params.multiview
+        } else {
+            scaled = MultiviewParams {
+                gauge: params.multiview.gauge,
+                ..MultiviewParams::scaled(length_scale)
+            };
+            &scaled
+        }
+    };
+    let result = build_model(&ordered, &init, multiview)?;
     let mut world_from_view = vec![Isometry3::identity(); paths.len()];
     for (pos, &k) in order.iter().enumerate() {
         world_from_view[k] = result.world_from_view[pos];
@@ -468,8 +615,13 @@ pub fn merge_views(
             }
         }
     }
-    let (agreement, picture) =
-        picture::agreement(&views, &world_from_view, &files, PICTURE_PANEL_PX);
+    let (agreement, picture) = picture::agreement(
+        &views,
+        &world_from_view,
+        &files,
+        length_scale,
+        PICTURE_PANEL_PX,
+    );
     let mut summary_views: Vec<Option<MergeViewSummary>> = vec![None; paths.len()];
     for (pos, &k) in order.iter().enumerate() {
         let rep = &result.views[pos];
@@ -509,6 +661,7 @@ pub fn merge_views(
         joint_rmse_m: j.map(|j| (j.rmse_before_m, j.rmse_after_m)),
         joint_overlapping_pairs: j.map(|j| j.overlaps.len()),
         joint_converged: j.map(|j| j.converged),
+        joint_skipped: result.joint_skipped.clone(),
         gauge: if result.gauge_correction.is_some() {
             "fit-given"
         } else {
@@ -521,6 +674,7 @@ pub fn merge_views(
                 g.translation.vector.norm() * 1e3,
             )
         }),
+        length_scale,
         seconds: t.elapsed().as_secs_f64(),
     };
     Ok(MergeOutput {

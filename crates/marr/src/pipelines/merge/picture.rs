@@ -66,7 +66,7 @@ struct Sample {
 }
 
 /// The agreement samples of `views` at `world_from_view` (see the module docs).
-fn samples(views: &[PointCloud], world_from_view: &[Isometry3<f64>]) -> Vec<Sample> {
+fn samples(views: &[PointCloud], world_from_view: &[Isometry3<f64>], scale: f64) -> Vec<Sample> {
     let mut out: Vec<Sample> = views
         .par_iter()
         .zip(world_from_view)
@@ -75,7 +75,7 @@ fn samples(views: &[PointCloud], world_from_view: &[Isometry3<f64>]) -> Vec<Samp
             let small = voxel_downsample(
                 v,
                 &VoxelParams {
-                    voxel_size_m: AGREEMENT_VOXEL_M,
+                    voxel_size_m: AGREEMENT_VOXEL_M * scale,
                     ..Default::default()
                 },
             )
@@ -102,7 +102,7 @@ fn samples(views: &[PointCloud], world_from_view: &[Isometry3<f64>]) -> Vec<Samp
     let Ok(index) = KdIndex::build(&points) else {
         return out;
     };
-    let gate2 = AGREEMENT_GATE_M * AGREEMENT_GATE_M;
+    let gate2 = (AGREEMENT_GATE_M * scale).powi(2);
     let min_cos = AGREEMENT_NORMAL_DEG.to_radians().cos();
     let d: Vec<f64> = out
         .par_iter()
@@ -133,7 +133,7 @@ fn samples(views: &[PointCloud], world_from_view: &[Isometry3<f64>]) -> Vec<Samp
                 return f64::NAN;
             }
             let (mut sum, mut n) = (0.0, 0usize);
-            for m in index.radius(&s.p, LOCAL_RADIUS_M) {
+            for m in index.radius(&s.p, LOCAL_RADIUS_M * scale) {
                 let o = &out[m.index];
                 if o.view == s.view && o.d.is_finite() {
                     sum += o.d;
@@ -160,14 +160,16 @@ fn median(v: &mut [f64]) -> f64 {
 
 /// Per-view agreement and the two-panel picture (width `2 * panel`, height `panel` plus a
 /// legend strip naming the views by `names`), for views in the world frame given by
-/// `world_from_view`.
+/// `world_from_view`. Every length of the module docs is multiplied by `scale` (the merge's
+/// length scale: 1 on bunny-like data, 8 on depth-camera frames).
 pub fn agreement(
     views: &[PointCloud],
     world_from_view: &[Isometry3<f64>],
     names: &[String],
+    scale: f64,
     panel: u32,
 ) -> (Vec<ViewAgreement>, RgbImage) {
-    let s = samples(views, world_from_view);
+    let s = samples(views, world_from_view, scale);
     let stats = (0..views.len())
         .map(|k| {
             let mine: Vec<&Sample> = s.iter().filter(|x| x.view == k).collect();
@@ -202,7 +204,7 @@ pub fn agreement(
     let by_agreement = render_points(&points, Some(&normals), &view, 2, |i| {
         let d = s[i].local;
         Some(if d.is_finite() {
-            turbo_color(d.abs() / AGREEMENT_COLOR_M).0
+            turbo_color(d.abs() / (AGREEMENT_COLOR_M * scale)).0
         } else {
             [170, 170, 170]
         })
@@ -238,7 +240,7 @@ pub fn agreement(
             img.put_pixel(x0 + x, y, c);
         }
     }
-    let mm = AGREEMENT_COLOR_M * 1e3;
+    let mm = AGREEMENT_COLOR_M * scale * 1e3;
     for (t, label) in [
         (0.0, "0".to_string()),
         (0.5, format!("{:.2}", mm / 2.0)),
@@ -295,7 +297,7 @@ mod tests {
             Isometry3::from(Translation3::new(0.0, 0.0, 0.0003)),
         ];
         let names = ["a".to_string(), "b".to_string()];
-        let (stats, img) = agreement(&views, &poses, &names, 200);
+        let (stats, img) = agreement(&views, &poses, &names, 1.0, 200);
         assert_eq!(img.dimensions().0, 400);
         for (k, s) in stats.iter().enumerate() {
             // The overlap is half of each patch (within a voxel column at the seam).
@@ -319,7 +321,7 @@ mod tests {
     fn views_without_overlap_have_none() {
         let views = [patch(0.0), patch(0.1)];
         let poses = [Isometry3::identity(); 2];
-        let (stats, _) = agreement(&views, &poses, &["a".into(), "b".into()], 64);
+        let (stats, _) = agreement(&views, &poses, &["a".into(), "b".into()], 1.0, 64);
         assert!(stats
             .iter()
             .all(|s| s.overlap_fraction == 0.0 && s.median_abs_m.is_nan()));
