@@ -4,41 +4,8 @@ mod icp_common;
 
 use icp_common::*;
 use marr_geom::transform::pose_difference;
-use marr_register::icp::{
-    register_icp, IcpMethod, IcpParams, IcpTarget, Multiscale, ScaleLevel, StopReason,
-};
+use marr_register::icp::{register_icp, IcpParams, IcpTarget, Multiscale, StopReason};
 use nalgebra::Isometry3;
-
-/// Coarse-to-fine point-to-plane: 2 mm voxels / 15 mm gate (the start is up to ~14 mm off
-/// at the bunny's extremities), 1 mm / 5 mm, then every point with a 1.5 mm gate, adaptive
-/// Tukey weights and the seed's 10-degree normal test. Final gate measured: 2.0 / 1.5 /
-/// 1.0 mm give 0.252 / 0.248 / 0.244 degrees on the worst pair (180->090); 5 or 7 degree
-/// normal tests are worse there (0.287 / 0.275) as too many pairs are rejected.
-fn accurate_params() -> IcpParams {
-    IcpParams {
-        method: IcpMethod::PointToPlane,
-        max_correspondence_distance_m: 0.0015,
-        relative_error_stop: 1e-4,
-        multiscale: Multiscale::Levels(vec![
-            ScaleLevel {
-                voxel_m: 0.002,
-                max_correspondence_distance_m: 0.015,
-                max_iterations: 30,
-            },
-            ScaleLevel {
-                voxel_m: 0.001,
-                max_correspondence_distance_m: 0.005,
-                max_iterations: 30,
-            },
-            ScaleLevel {
-                voxel_m: 0.0,
-                max_correspondence_distance_m: 0.0015,
-                max_iterations: 50,
-            },
-        ]),
-        ..Default::default()
-    }
-}
 
 /// Measured (seeds 100-106; degrees / mm from bun.conf, from the perturbed start and from
 /// the truth itself):
@@ -54,7 +21,7 @@ fn accurate_params() -> IcpParams {
 #[test]
 fn bunny_pairs_point_to_plane_from_5deg_5mm() {
     let Some(dir) = bunny_dir() else { return };
-    let params = accurate_params();
+    let params = bunny_plane_params();
     println!("pair                      start(deg, mm)  icp(deg, mm)    from truth(deg, mm)  rmse mm  fitness  it  stop");
     let mut failures = Vec::new();
     for (k, (s, t)) in PAIRS.iter().enumerate() {

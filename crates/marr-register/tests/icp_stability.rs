@@ -10,8 +10,7 @@ use marr_geom::transform::pose_difference;
 use marr_geom::PointCloud;
 use marr_register::icp::stability::{WeakMotion, DEFAULT_WEAK_CONSTRAINT_CONDITION};
 use marr_register::icp::{
-    register_icp, IcpMethod, IcpParams, IcpResult, IcpTarget, Multiscale, ScaleLevel, Stability,
-    StopReason,
+    register_icp, IcpMethod, IcpParams, IcpResult, IcpTarget, Multiscale, Stability, StopReason,
 };
 use marr_sim::analytic::{sample_cloud_with, AnalyticSurface, CloudSampleParams};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -288,33 +287,6 @@ fn near_plane_point_to_plane_is_flagged() {
         "near-plane: condition {:.2e} not below {:.0e}",
         s.condition, DEFAULT_WEAK_CONSTRAINT_CONDITION
     );
-}
-
-/// The bunny point-to-plane parameters of `tests/icp_bunny.rs`.
-fn bunny_plane_params() -> IcpParams {
-    IcpParams {
-        method: IcpMethod::PointToPlane,
-        max_correspondence_distance_m: 0.0015,
-        relative_error_stop: 1e-4,
-        multiscale: Multiscale::Levels(vec![
-            ScaleLevel {
-                voxel_m: 0.002,
-                max_correspondence_distance_m: 0.015,
-                max_iterations: 30,
-            },
-            ScaleLevel {
-                voxel_m: 0.001,
-                max_correspondence_distance_m: 0.005,
-                max_iterations: 30,
-            },
-            ScaleLevel {
-                voxel_m: 0.0,
-                max_correspondence_distance_m: 0.0015,
-                max_iterations: 50,
-            },
-        ]),
-        ..Default::default()
-    }
 }
 
 /// The seven neighbouring bunny pairs (5 deg / 5 mm starts, seeds 100-106 as every bunny

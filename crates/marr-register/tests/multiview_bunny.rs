@@ -46,6 +46,17 @@ fn load_scan(dir: &Path, name: &str) -> PointCloud {
 
 /// `pose` moved by `angle` about a seeded random axis through the view's centroid (world
 /// frame) and by `shift` along a seeded random direction.
+/// The eight shared scans and their bun.conf poses (`world_from_scan`).
+fn eight_views(dir: &Path) -> (Vec<PointCloud>, Vec<Isometry3<f64>>) {
+    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
+    let views = SCANS.iter().map(|s| load_scan(dir, s)).collect();
+    let truth = SCANS
+        .iter()
+        .map(|s| conf.view(s).expect("in conf").world_from_scan)
+        .collect();
+    (views, truth)
+}
+
 fn perturb(
     pose: &Isometry3<f64>,
     c: &PointCloud,
@@ -137,12 +148,7 @@ fn bunny_eight_views_from_perturbed_poses() {
     let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
         return;
     };
-    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
-    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
-    let truth: Vec<Isometry3<f64>> = SCANS
-        .iter()
-        .map(|s| conf.view(s).expect("in conf").world_from_scan)
-        .collect();
+    let (views, truth) = eight_views(&dir);
     // Start every view 3 degrees and 3 mm off bun.conf (view 0 too: it anchors the world).
     let init: Vec<Option<Isometry3<f64>>> = truth
         .iter()
@@ -308,12 +314,7 @@ fn bunny_eight_views_from_bun_conf_stay_in_its_frame() {
     let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
         return;
     };
-    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
-    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
-    let truth: Vec<Isometry3<f64>> = SCANS
-        .iter()
-        .map(|s| conf.view(s).expect("in conf").world_from_scan)
-        .collect();
+    let (views, truth) = eight_views(&dir);
     let init: Vec<Option<Isometry3<f64>>> = truth.iter().copied().map(Some).collect();
     let mp = MultiviewParams::default();
     assert_eq!(mp.gauge, Gauge::FitGiven, "the default gauge");
@@ -380,12 +381,7 @@ fn explore_joint_variants() {
     let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
         return;
     };
-    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
-    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
-    let truth: Vec<Isometry3<f64>> = SCANS
-        .iter()
-        .map(|s| conf.view(s).expect("in conf").world_from_scan)
-        .collect();
+    let (views, truth) = eight_views(&dir);
     let base = JointParams::default();
     let which = std::env::var("VARIANTS").unwrap_or_default();
     let variants: Vec<(&str, JointParams)> = vec![
@@ -579,12 +575,7 @@ fn explore_pairwise_optima() {
     let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
         return;
     };
-    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
-    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
-    let truth: Vec<Isometry3<f64>> = SCANS
-        .iter()
-        .map(|s| conf.view(s).expect("in conf").world_from_scan)
-        .collect();
+    let (views, truth) = eight_views(&dir);
     let p = JointParams::default();
     let ev = evaluate_joint(&views, &truth, &p).expect("eval");
     for &(i, j, m, rms) in &ev.pairs {
@@ -963,12 +954,7 @@ fn explore_leave_one_out() {
     let Some(dir) = marr_testkit::data_path("stanford-bunny/data") else {
         return;
     };
-    let conf = marr_io::conf::read_conf(&dir.join("bun.conf")).expect("bun.conf");
-    let views: Vec<PointCloud> = SCANS.iter().map(|s| load_scan(&dir, s)).collect();
-    let truth: Vec<Isometry3<f64>> = SCANS
-        .iter()
-        .map(|s| conf.view(s).expect("in conf").world_from_scan)
-        .collect();
+    let (views, truth) = eight_views(&dir);
     let all: Vec<usize> = (0..SCANS.len()).collect();
     let (r, s) = run_from_perturbed(&views, &truth, &all);
     let full = ViewErrors::new(&views, &r.world_from_view, &truth, &all);

@@ -121,3 +121,35 @@ pub fn run_pair(
         from_truth,
     }
 }
+
+/// Coarse-to-fine point-to-plane: 2 mm voxels / 15 mm gate (the start is up to ~14 mm off
+/// at the bunny's extremities), 1 mm / 5 mm, then every point with a 1.5 mm gate, adaptive
+/// Tukey weights and the seed's 10-degree normal test. Final gate measured: 2.0 / 1.5 /
+/// 1.0 mm give 0.252 / 0.248 / 0.244 degrees on the worst pair (180->090); 5 or 7 degree
+/// normal tests are worse there (0.287 / 0.275) as too many pairs are rejected.
+pub fn bunny_plane_params() -> marr_register::icp::IcpParams {
+    use marr_register::icp::{IcpMethod, IcpParams, Multiscale, ScaleLevel};
+    IcpParams {
+        method: IcpMethod::PointToPlane,
+        max_correspondence_distance_m: 0.0015,
+        relative_error_stop: 1e-4,
+        multiscale: Multiscale::Levels(vec![
+            ScaleLevel {
+                voxel_m: 0.002,
+                max_correspondence_distance_m: 0.015,
+                max_iterations: 30,
+            },
+            ScaleLevel {
+                voxel_m: 0.001,
+                max_correspondence_distance_m: 0.005,
+                max_iterations: 30,
+            },
+            ScaleLevel {
+                voxel_m: 0.0,
+                max_correspondence_distance_m: 0.0015,
+                max_iterations: 50,
+            },
+        ]),
+        ..Default::default()
+    }
+}
