@@ -151,6 +151,39 @@ impl KdIndex {
     }
 }
 
+/// The sampling spacing of a point set: the median distance from a point to its nearest
+/// other point (metres), over about `queries` evenly strided points of the finite ones;
+/// coincident pairs (distance 0) do not count. `None` for fewer than two distinct points.
+///
+/// # Example
+/// ```
+/// use marr_geom::{neighbors::median_spacing, Point3};
+/// let grid: Vec<Point3<f64>> = (0..100)
+///     .map(|i| Point3::new((i % 10) as f64 * 0.002, (i / 10) as f64 * 0.002, 0.0))
+///     .collect();
+/// assert!((median_spacing(&grid, 50).unwrap() - 0.002).abs() < 1e-12);
+/// ```
+pub fn median_spacing(points: &[Point3<f64>], queries: usize) -> Option<f64> {
+    let index = KdIndex::build(points).ok()?;
+    let finite: Vec<&Point3<f64>> = points
+        .iter()
+        .filter(|p| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+        .collect();
+    let stride = (finite.len() / queries.max(1)).max(1);
+    let mut d: Vec<f64> = finite
+        .iter()
+        .step_by(stride)
+        .filter_map(|p| index.knn(p, 2).get(1).map(|n| n.dist_sq.sqrt()))
+        .filter(|d| *d > 0.0)
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    let m = d.len() / 2;
+    d.select_nth_unstable_by(m, f64::total_cmp);
+    Some(d[m])
+}
+
 /// The valid pixels of the `(2 * half + 1)^2` window centred on `(row, col)` of a range
 /// image, as row-major pixel indices (the centre included when valid). Pixels outside the
 /// grid are skipped.

@@ -64,7 +64,6 @@ pub use stability::{Stability, WeakMotion, DEFAULT_WEAK_CONSTRAINT_CONDITION};
 
 use crate::mesh_distance::MeshDistance;
 use crate::RegisterError;
-use marr_geom::neighbors::KdIndex;
 use marr_geom::{PointCloud, TriangleMesh};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::seq::SliceRandom;
@@ -811,19 +810,7 @@ fn voxel_select(points: &[Point3<f64>], idx: &[usize], voxel: f64) -> Vec<usize>
 /// Median nearest-neighbour spacing over up to 2000 evenly strided finite points.
 fn median_spacing(points: &[Point3<f64>], idx: &[usize]) -> Option<f64> {
     let sub: Vec<Point3<f64>> = idx.iter().map(|&i| points[i]).collect();
-    let kd = KdIndex::build(&sub).ok()?;
-    let stride = (sub.len() / 2000).max(1);
-    let mut d: Vec<f64> = sub
-        .iter()
-        .step_by(stride)
-        .filter_map(|p| kd.knn(p, 2).get(1).map(|nb| nb.dist_sq.sqrt()))
-        .collect();
-    if d.is_empty() {
-        return None;
-    }
-    let m = d.len() / 2;
-    d.select_nth_unstable_by(m, f64::total_cmp);
-    Some(d[m]).filter(|v| *v > 0.0)
+    marr_geom::neighbors::median_spacing(&sub, 2000)
 }
 
 /// Median nearest-neighbour distance of the finite source points `idx` (metres; 0 when

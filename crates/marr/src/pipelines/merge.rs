@@ -437,28 +437,9 @@ pub struct MergeParams {
 }
 
 /// The median nearest-neighbour distance of a view's finite points (metres), from up to
-/// 4,000 of them.
+/// 4,000 of them ([`marr_geom::neighbors::median_spacing`]).
 pub fn view_spacing(c: &PointCloud) -> Option<f64> {
-    let pts: Vec<Point3<f64>> = c
-        .points
-        .iter()
-        .copied()
-        .filter(|p| p.coords.iter().all(|v| v.is_finite()))
-        .collect();
-    let index = marr_geom::neighbors::KdIndex::build(&pts).ok()?;
-    let stride = (pts.len() / 4000).max(1);
-    let mut d: Vec<f64> = pts
-        .iter()
-        .step_by(stride)
-        .filter_map(|p| index.knn(p, 2).get(1).map(|n| n.dist_sq.sqrt()))
-        .filter(|d| *d > 0.0)
-        .collect();
-    if d.is_empty() {
-        return None;
-    }
-    let m = d.len() / 2;
-    d.select_nth_unstable_by(m, f64::total_cmp);
-    Some(d[m])
+    marr_geom::neighbors::median_spacing(&c.points, 4000)
 }
 
 /// The factor [`MergeParams::fixed_lengths`] applies for a first-view spacing `s`.
