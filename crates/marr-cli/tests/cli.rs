@@ -541,6 +541,10 @@ fn register_triangulate_and_merge_bunny_scans() {
     // bun.conf pose (the pair's optimum differs from bun.conf by about 0.1 deg), and the
     // correction from bun000's frame is reported.
     assert_eq!(v["gauge"], "fit-given", "{v}");
+    // The second view's ICP is well constrained (measured condition 0.107).
+    let second = &v["views"][1];
+    assert!(second["icp_condition"].as_f64().unwrap() > 0.01, "{v}");
+    assert!(second["icp_weak_motions"].is_null(), "{v}");
     assert!(
         v["gauge_correction_deg_mm"][0].as_f64().unwrap() < 0.3,
         "{v}"

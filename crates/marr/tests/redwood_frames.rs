@@ -39,7 +39,7 @@ fn reference(d: &Path) -> Vec<Isometry3<f64>> {
 
 /// Frames 2 -> 0 and 3 -> 0 (46 and 70 mm, 1.5 and 2.2 degrees apart) from the identity with
 /// the default point-to-plane ICP. Measured: 4.73 mm / 0.160 deg and 4.61 mm / 0.143 deg
-/// from the reference (Open3D 0.19 `registration_icp` point-to-plane, 10 mm gate, normals
+/// from the reference (Open3D 0.20 `registration_icp` point-to-plane, 10 mm gate, normals
 /// from 30 neighbours within 5 cm: 3.8 mm / 0.15 deg on 3 -> 0). Before the kernel-scale
 /// floor and the automatic levels for organised sources, 3 -> 0 stopped at the iteration
 /// cap 68 mm off, and with the MAD taken over all residuals 1 -> 0 "converged" at the

@@ -478,6 +478,16 @@ pub fn merge(
             }
         );
     }
+    for v in &s.views {
+        if let Some(weak) = &v.icp_weak_motions {
+            eprintln!(
+                "warning: {}: its ICP against the model leaves {weak} weakly constrained \
+                 (condition {:.1e}); the joint refinement may still pin it",
+                v.file,
+                v.icp_condition.unwrap_or(f64::NAN)
+            );
+        }
+    }
     if let Some(why) = &s.joint_skipped {
         eprintln!("warning: joint refinement skipped, sequential poses written: {why}");
     }

@@ -469,6 +469,13 @@ pub struct MergeViewSummary {
     pub icp_rmse_m: Option<f64>,
     /// Why the sequential ICP stopped.
     pub icp_stop_reason: Option<String>,
+    /// Geometric stability of the sequential ICP's final pairs (Gelfand et al. 2003): the
+    /// smallest over largest eigenvalue of the point-to-plane constraint (absent for the
+    /// anchor).
+    pub icp_condition: Option<f64>,
+    /// The motions the sequential ICP's pairs leave weakly constrained, in words (absent
+    /// when none are: condition above `IcpParams::weak_constraint_condition`).
+    pub icp_weak_motions: Option<String>,
     /// Final pose, row-major 4 x 4 (`p_in_world = M * p_in_view`).
     pub world_from_view: [[f64; 4]; 4],
     /// How far the joint refinement moved the view from its sequential pose (degrees, mm).
@@ -625,6 +632,11 @@ pub fn merge_views(
             icp_iterations: icp.map(|r| r.iterations),
             icp_rmse_m: icp.map(|r| r.rmse_m),
             icp_stop_reason: icp.map(|r| stop_name(&r.stop_reason)),
+            icp_condition: icp.and_then(|r| r.stability.as_ref()).map(|s| s.condition),
+            icp_weak_motions: icp
+                .and_then(|r| r.stability.as_ref())
+                .filter(|s| s.weakly_constrained)
+                .map(|s| s.describe_weak()),
             world_from_view: pose_matrix(&world_from_view[k]),
             joint_change_deg_mm: (da.to_degrees(), dd * 1e3),
             from_given_deg_mm: given[k].map(|g| {
