@@ -882,7 +882,9 @@ pub fn register_global_files(
     aligned.transform(&r.target_from_source);
     let icp = r.refinement.as_ref();
     let (mut failure, warnings) = match icp {
-        Some(i) => crate::pipelines::register::icp_verdict(i),
+        Some(i) => {
+            crate::pipelines::register::icp_verdict_for(i, gp.refine.as_ref().map(|p| p.method))
+        }
         None => (None, Vec::new()),
     };
     if !found {
