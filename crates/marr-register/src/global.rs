@@ -1020,6 +1020,11 @@ mod tests {
             assert_eq!(st1, st);
             assert!(ts1.is_empty());
         }
+        // Every descriptor the same (planar regions): every pair ties, the lowest index wins
+        // both ways, and each block hands on one candidate per target, not all 128.
+        let flat = vec![[2.5; FPFH_BINS]; 3 * 128 + 7];
+        let (st, ts) = matching::nearest_gemm(&flat, &flat[..300], true).expect("finite");
+        assert!(st.iter().all(|&j| j == 0) && ts.iter().all(|&i| i == 0));
         let mut bad = vec![[1.0; FPFH_BINS]; 3];
         bad[1][4] = f64::NAN;
         assert!(matching::nearest_gemm(&bad, &bad, true).is_none());

@@ -20,9 +20,9 @@ use rayon::prelude::*;
 
 /// Source rows per GEMM block (a block's scores are `targets x ROWS` f32 values).
 const ROWS: usize = 128;
-/// A block's result: nearest target of each row, column candidates `(target, source,
-/// approximate score)`, the block's column minima.
-type BlockOut = (Vec<u32>, Vec<(u32, u32, f32)>, Vec<f32>);
+/// A block's result: nearest target of each row, the block's exact best source per target
+/// `(target, source, approximate score, exact squared distance)`, the block's column minima.
+type BlockOut = (Vec<u32>, Vec<(u32, u32, f32, f64)>, Vec<f32>);
 
 /// Blocks evaluated in parallel before their column candidates are merged (bounds memory).
 const WAVE: usize = 16;
@@ -83,8 +83,13 @@ pub(super) fn nearest_gemm(
 
     let mut s_to_t = vec![0u32; n];
     let mut col_min = vec![f32::INFINITY; m];
-    // (target, source, approximate score) nominated for the column pass.
-    let mut col_cand: Vec<(u32, u32, f32)> = Vec::new();
+    // Per target, the exact best (squared distance, source) among the sources nominated so
+    // far. Nominations are re-scored as each wave is merged, so memory stays O(targets):
+    // keeping them all for one pass at the end grew without bound when many descriptors
+    // tie (two Redwood depth frames, 200,000 mostly planar FPFH each: 5.5 GB asked for).
+    // A nomination that a later, lower column minimum would have filtered out cannot beat
+    // the true minimum in exact distance, so re-scoring it early changes nothing.
+    let mut col_best: Vec<(f64, u32)> = vec![(f64::INFINITY, u32::MAX); if both { m } else { 0 }];
     let blocks: Vec<usize> = (0..n).step_by(ROWS).collect();
     for wave in blocks.chunks(WAVE) {
         let out: Vec<BlockOut> = wave
@@ -125,9 +130,13 @@ pub(super) fn nearest_gemm(
                             *mn = mn.min(a - 2.0 * dot);
                         }
                     }
+                    // The block's exact best nomination per target: at most one candidate
+                    // per target leaves the block, however many descriptors tie.
+                    let mut best = vec![(f64::INFINITY, u32::MAX, f32::INFINITY); m];
                     for r in 0..len {
                         let a = na32[r0 + r];
                         let c = prod.column(r);
+                        let i = (r0 + r) as u32;
                         for (j, (&dot, (&mn, &tol))) in c
                             .as_slice()
                             .iter()
@@ -136,10 +145,20 @@ pub(super) fn nearest_gemm(
                         {
                             let s = a - 2.0 * dot;
                             if s <= mn + tol {
-                                cand.push((j as u32, (r0 + r) as u32, s));
+                                let d = exact(&src[i as usize], &tgt[j]);
+                                let b = &mut best[j];
+                                if d < b.0 || (d == b.0 && i < b.1) {
+                                    *b = (d, i, s);
+                                }
                             }
                         }
                     }
+                    cand.extend(
+                        best.iter()
+                            .enumerate()
+                            .filter(|(_, b)| b.1 != u32::MAX)
+                            .map(|(j, b)| (j as u32, b.1, b.2, b.0)),
+                    );
                 }
                 (rows, cand, bmin)
             })
@@ -149,33 +168,22 @@ pub(super) fn nearest_gemm(
             for (g, b) in col_min.iter_mut().zip(bmin) {
                 *g = g.min(b);
             }
-            col_cand.extend(cand);
-        }
-        // Candidates far above the running column minimum can never be nominated.
-        col_cand.retain(|&(j, _, s)| s <= col_min[j as usize] + col_tol[j as usize]);
-    }
-    let mut t_to_s = Vec::new();
-    if both {
-        // Sources of each target in increasing order, then the exact minimum (strict
-        // improvement keeps the lower index on ties).
-        col_cand.sort_unstable_by_key(|&(j, i, _)| (j, i));
-        t_to_s = vec![0u32; m];
-        let mut k = 0;
-        while k < col_cand.len() {
-            let j = col_cand[k].0;
-            let (mut arg, mut d_best) = (0u32, f64::INFINITY);
-            while k < col_cand.len() && col_cand[k].0 == j {
-                let i = col_cand[k].1;
-                let d = exact(&src[i as usize], &tgt[j as usize]);
-                if d < d_best {
-                    d_best = d;
-                    arg = i;
+            for (j, i, sc, d) in cand {
+                let j = j as usize;
+                if sc <= col_min[j] + col_tol[j] {
+                    let best = &mut col_best[j];
+                    // Ties to the lower source index.
+                    if d < best.0 || (d == best.0 && i < best.1) {
+                        *best = (d, i);
+                    }
                 }
-                k += 1;
             }
-            t_to_s[j as usize] = arg;
         }
     }
+    let t_to_s = col_best
+        .iter()
+        .map(|&(_, i)| if i == u32::MAX { 0 } else { i })
+        .collect();
     Some((s_to_t, t_to_s))
 }
 
