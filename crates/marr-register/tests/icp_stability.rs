@@ -76,6 +76,20 @@ fn stability(r: &IcpResult, what: &str) -> Stability {
 }
 
 /// Eigenvalues as `[1.2e-3, ...]`.
+/// Prints one synthetic case: stop, error from the truth, condition, eigenvalues, weak motions.
+fn report(what: &str, r: &IcpResult, s: &Stability, truth: &Isometry3<f64>) {
+    let (a, d) = pose_difference(&r.target_from_source, truth);
+    println!(
+        "{what}: {:?}, {:.3} deg / {:.3} mm off; condition {:.2e}, eigenvalues {}; weak: {}",
+        r.stop_reason,
+        a.to_degrees(),
+        d * 1e3,
+        s.condition,
+        eig(&s.eigenvalues),
+        s.describe_weak()
+    );
+}
+
 fn eig(l: &[f64; 6]) -> String {
     let v: Vec<String> = l.iter().map(|x| format!("{x:.2e}")).collect();
     format!("[{}]", v.join(", "))
@@ -166,16 +180,7 @@ fn plane_and_cylinder_overlaps_are_flagged_under_point_to_point() {
     let source = moved(&sample(&plane, 3000, 4, 0.1, 0.0, false), &truth.inverse());
     let r = run(&source, &target, &p2p());
     let s = stability(&r, "plane");
-    let (a, d) = pose_difference(&r.target_from_source, &truth);
-    println!(
-        "plane p2p: {:?}, {:.3} deg / {:.3} mm off; condition {:.2e}, eigenvalues {}; weak: {}",
-        r.stop_reason,
-        a.to_degrees(),
-        d * 1e3,
-        s.condition,
-        eig(&s.eigenvalues),
-        s.describe_weak()
-    );
+    report("plane p2p", &r, &s, &truth);
     // PCA normals of an exact plane: zero eigenvalues up to rounding.
     assert!(
         s.weakly_constrained && s.eigenvalues[2] < 1e-9,
@@ -219,16 +224,7 @@ fn plane_and_cylinder_overlaps_are_flagged_under_point_to_point() {
     let source = moved(&cyl(4000, 6), &truth.inverse());
     let r = run(&source, &target, &p2p());
     let s = stability(&r, "cylinder");
-    let (a, d) = pose_difference(&r.target_from_source, &truth);
-    println!(
-        "cylinder p2p: {:?}, {:.3} deg / {:.3} mm off; condition {:.2e}, eigenvalues {}; weak: {}",
-        r.stop_reason,
-        a.to_degrees(),
-        d * 1e3,
-        s.condition,
-        eig(&s.eigenvalues),
-        s.describe_weak()
-    );
+    report("cylinder p2p", &r, &s, &truth);
     // PCA normals of the sampled cylinder: its two free motions measured 2.0e-5 and 8.3e-5
     // (exact normals give rounding-level zeros).
     assert!(
@@ -272,16 +268,7 @@ fn near_plane_point_to_plane_is_flagged() {
     let source = moved(&sample(&surface, 3000, 8, 0.1, 0.0, true), &truth.inverse());
     let r = run(&source, &target, &IcpParams::default());
     let s = stability(&r, "near-plane");
-    let (a, d) = pose_difference(&r.target_from_source, &truth);
-    println!(
-        "near-plane p2plane: {:?}, {:.3} deg / {:.3} mm off; condition {:.2e}, eigenvalues {}; weak: {}",
-        r.stop_reason,
-        a.to_degrees(),
-        d * 1e3,
-        s.condition,
-        eig(&s.eigenvalues),
-        s.describe_weak()
-    );
+    report("near-plane p2plane", &r, &s, &truth);
     assert!(
         s.weakly_constrained,
         "near-plane: condition {:.2e} not below {:.0e}",
