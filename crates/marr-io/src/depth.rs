@@ -8,8 +8,16 @@
 //! intrinsics are `ReadOptions::intrinsics`, or the PrimeSense default (525, 525, 319.5,
 //! 239.5) when none is given — pass the real ones ([`read_intrinsics_json`]) for any other
 //! camera. Anything but 16-bit grey (8-bit PNG, RGB, float TIFF) is an error that says what
-//! the file holds; the decoders' own memory limits (64 MiB for PNG, 256 MiB for TIFF) bound
-//! what a lying header can make them allocate.
+//! the file holds.
+//!
+//! **Memory.** A header alone cannot make the reader allocate: before the image buffer is
+//! allocated, the claimed `width x height` is checked against what the file can hold (a
+//! PNG's deflate data expands at most 1032-fold, so a 94-byte file cannot hold 10^12
+//! pixels) and against [`ReadOptions::max_memory_bytes`] at [`READ_BYTES_PER_PIXEL`] bytes
+//! per pixel (the default 4 GiB admits 130 M pixels; a 20,000 x 20,000 deflate bomb is
+//! refused). Either failure is [`IoError::TooLarge`] naming the file, the claimed size and
+//! the memory it would need. The decoders' own buffers are bounded by their limits (64 MiB
+//! for the PNG decoder's rows; the TIFF decoder's image buffer by the same budget).
 //!
 //! **Writing.** A range image whose sensor is pinhole or orthographic is written as 16-bit
 //! grey PNG ([`Format::DepthPng`]) or uncompressed TIFF ([`Format::DepthTiff`]) holding
@@ -57,13 +65,103 @@ fn invalid_option(name: &'static str, reason: String, path: &Path) -> IoError {
     }
 }
 
-fn decode_png(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
+/// Bytes [`read`] allocates per pixel at its peak: the `f64` depth map (8) while the range
+/// image's `Point3<f64>` (24) and validity flag (1) are filled. The 16-bit samples (2 + 2
+/// while decoding) are freed by then.
+pub const READ_BYTES_PER_PIXEL: u64 = 33;
+
+/// Bytes [`decode_depth_pixels`] allocates per pixel: the decoded buffer and the samples.
+const DECODE_BYTES_PER_PIXEL: u64 = 4;
+
+/// The most bytes deflate can expand one compressed byte to: a length/distance pair of at
+/// least 2 bits yields at most 258 bytes (RFC 1951), 258 * 8 / 2 = 1032.
+const DEFLATE_MAX_EXPANSION: u64 = 1032;
+
+/// The PNG decoder's limit for its own buffers (rows being unfiltered, chunk data).
+const PNG_DECODER_LIMIT_BYTES: usize = 64 << 20;
+
+/// Refuses an image of `w x h` pixels before its buffers are allocated: `stored_bytes` (the
+/// 16-bit samples) must fit in what `payload_bytes` of compressed data can expand to (`None`:
+/// no such bound), and `w * h * bytes_per_pixel` in `max_memory_bytes`.
+fn check_image_size(
+    format: &'static str,
+    path: &Path,
+    (w, h): (u64, u64),
+    payload_bytes: Option<(u64, u64)>,
+    bytes_per_pixel: u64,
+    max_memory_bytes: u64,
+) -> Result<(), IoError> {
+    let pixels = w.saturating_mul(h);
+    let needed_bytes = pixels.saturating_mul(bytes_per_pixel);
+    let stored = pixels.saturating_mul(2);
+    let too_large = |reason: String| IoError::TooLarge {
+        format,
+        path: path.to_path_buf(),
+        location: Location::File,
+        declared: format!("{w} x {h} 16-bit pixels"),
+        needed_bytes,
+        reason,
+    };
+    if let Some((payload, ratio)) = payload_bytes {
+        let most = payload.saturating_mul(ratio);
+        if stored > most {
+            return Err(too_large(format!(
+                "the header lies: the file's {payload} bytes can expand to at most {} ({ratio}-fold), not the {} its samples take",
+                crate::error::human_bytes(most),
+                crate::error::human_bytes(stored)
+            )));
+        }
+    }
+    if needed_bytes > max_memory_bytes {
+        return Err(too_large(format!(
+            "more than the {} limit ({} pixels at {bytes_per_pixel} bytes each; raise ReadOptions::max_memory_bytes to read it)",
+            crate::error::human_bytes(max_memory_bytes),
+            max_memory_bytes / bytes_per_pixel
+        )));
+    }
+    Ok(())
+}
+
+/// Width and height from a PNG's `IHDR` (the first chunk), for error messages.
+fn png_ihdr_size(bytes: &[u8]) -> Option<(u32, u32)> {
+    if bytes.get(12..16)? != b"IHDR" {
+        return None;
+    }
+    let w = u32::from_be_bytes(bytes.get(16..20)?.try_into().ok()?);
+    let h = u32::from_be_bytes(bytes.get(20..24)?.try_into().ok()?);
+    Some((w, h))
+}
+
+fn decode_png(
+    bytes: &[u8],
+    path: &Path,
+    bytes_per_pixel: u64,
+    max_memory_bytes: u64,
+) -> Result<DepthPixels, IoError> {
     let err = |m: String| IoError::parse("depth PNG", path, Location::File, m);
-    let mut dec = png::Decoder::new(Cursor::new(bytes));
+    let limits = png::Limits {
+        bytes: PNG_DECODER_LIMIT_BYTES.min(usize::try_from(max_memory_bytes).unwrap_or(usize::MAX)),
+    };
+    let mut dec = png::Decoder::new_with_limits(Cursor::new(bytes), limits);
     dec.set_transformations(png::Transformations::IDENTITY);
     let mut reader = dec
         .read_info()
-        .map_err(|e| err(format!("cannot decode: {e}")))?;
+        .map_err(|e| match (e, png_ihdr_size(bytes)) {
+            (png::DecodingError::LimitsExceeded, Some((w, h))) => IoError::TooLarge {
+                format: "depth PNG",
+                path: path.to_path_buf(),
+                location: Location::File,
+                declared: format!("{w} x {h} pixels"),
+                needed_bytes: u64::from(w)
+                    .saturating_mul(u64::from(h))
+                    .saturating_mul(bytes_per_pixel),
+                reason: format!(
+                    "the PNG decoder's buffers alone exceed its {} limit",
+                    crate::error::human_bytes(limits.bytes as u64)
+                ),
+            },
+            (e, _) => err(format!("cannot decode: {e}")),
+        })?;
     let info = reader.info();
     let (w, h, color, depth) = (info.width, info.height, info.color_type, info.bit_depth);
     if color != png::ColorType::Grayscale || depth != png::BitDepth::Sixteen {
@@ -76,6 +174,14 @@ fn decode_png(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
             ),
         });
     }
+    check_image_size(
+        "depth PNG",
+        path,
+        (u64::from(w), u64::from(h)),
+        Some((bytes.len() as u64, DEFLATE_MAX_EXPANSION)),
+        bytes_per_pixel,
+        max_memory_bytes,
+    )?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| err(format!("{w} x {h} pixels is too large")))?;
@@ -102,11 +208,21 @@ fn decode_png(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
     })
 }
 
-fn decode_tiff(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
-    use tiff::decoder::{Decoder, DecodingResult};
+fn decode_tiff(
+    bytes: &[u8],
+    path: &Path,
+    bytes_per_pixel: u64,
+    max_memory_bytes: u64,
+) -> Result<DepthPixels, IoError> {
+    use tiff::decoder::{Decoder, DecodingResult, Limits};
     let err = |m: String| IoError::parse("depth TIFF", path, Location::File, m);
-    let mut dec =
-        Decoder::new(Cursor::new(bytes)).map_err(|e| err(format!("cannot decode: {e}")))?;
+    // The decoded image (2 bytes per pixel) gets the share of the budget its pixels do.
+    let mut limits = Limits::default();
+    limits.decoding_buffer_size =
+        usize::try_from(max_memory_bytes / bytes_per_pixel * 2).unwrap_or(usize::MAX);
+    let mut dec = Decoder::new(Cursor::new(bytes))
+        .map_err(|e| err(format!("cannot decode: {e}")))?
+        .with_limits(limits);
     let (w, h) = dec
         .dimensions()
         .map_err(|e| err(format!("cannot decode: {e}")))?;
@@ -120,6 +236,14 @@ fn decode_tiff(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
             what: format!("depth TIFF must be 16-bit grey, got {color:?}"),
         });
     }
+    check_image_size(
+        "depth TIFF",
+        path,
+        (u64::from(w), u64::from(h)),
+        None,
+        bytes_per_pixel,
+        max_memory_bytes,
+    )?;
     let img = dec
         .read_image()
         .map_err(|e| err(format!("cannot decode: {e}")))?;
@@ -144,13 +268,33 @@ fn decode_tiff(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
 
 /// Decodes a 16-bit grey PNG or TIFF (detected from the magic bytes) without converting units.
 ///
+/// Images whose samples (4 bytes per pixel while decoding) would need more than
+/// [`crate::DEFAULT_MAX_MEMORY_BYTES`], or more than a PNG's data can expand to, are refused
+/// before allocating (see the module doc).
+///
 /// # Errors
-/// [`IoError::Unsupported`] for anything but 16-bit grey; [`IoError::Parse`] when decoding fails.
+/// [`IoError::Unsupported`] for anything but 16-bit grey; [`IoError::TooLarge`] for a
+/// claimed size the file cannot hold or the memory limit refuses; [`IoError::Parse`] when
+/// decoding fails.
 pub fn decode_depth_pixels(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoError> {
+    decode_pixels(
+        bytes,
+        path,
+        DECODE_BYTES_PER_PIXEL,
+        crate::DEFAULT_MAX_MEMORY_BYTES,
+    )
+}
+
+fn decode_pixels(
+    bytes: &[u8],
+    path: &Path,
+    bytes_per_pixel: u64,
+    max_memory_bytes: u64,
+) -> Result<DepthPixels, IoError> {
     if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
-        decode_png(bytes, path)
+        decode_png(bytes, path, bytes_per_pixel, max_memory_bytes)
     } else if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
-        decode_tiff(bytes, path)
+        decode_tiff(bytes, path, bytes_per_pixel, max_memory_bytes)
     } else {
         Err(IoError::UnknownFormat {
             path: path.to_path_buf(),
@@ -163,8 +307,10 @@ pub fn decode_depth_pixels(bytes: &[u8], path: &Path) -> Result<DepthPixels, IoE
 ///
 /// # Errors
 /// [`IoError::Unsupported`] for anything but 16-bit grey ("depth PNG must be 16-bit grey, got
-/// 8-bit Grayscale"); [`IoError::Parse`] when decoding fails; [`IoError::Geometry`] for
-/// `depth_units_per_m <= 0` or non-positive focal lengths.
+/// 8-bit Grayscale"); [`IoError::TooLarge`] for a claimed size the file's data cannot hold
+/// or that needs more than `opts.max_memory_bytes` ([`READ_BYTES_PER_PIXEL`] per pixel);
+/// [`IoError::Parse`] when decoding fails; [`IoError::Geometry`] for `depth_units_per_m <= 0`
+/// or non-positive focal lengths.
 pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
     let units = opts.depth_units_per_m;
     if !(units.is_finite() && units > 0.0) {
@@ -182,7 +328,7 @@ pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, I
             path,
         ));
     }
-    let px = decode_depth_pixels(bytes, path)?;
+    let px = decode_pixels(bytes, path, READ_BYTES_PER_PIXEL, opts.max_memory_bytes)?;
     let max = opts.max_depth_m;
     let depth: Vec<f64> = px
         .values
@@ -196,11 +342,14 @@ pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, I
             }
         })
         .collect();
-    let img = RangeImage::from_depth(px.width, px.height, &depth, SensorModel::Pinhole(k))
-        .map_err(|source| IoError::Geometry {
+    let (width, height) = (px.width, px.height);
+    drop(px); // the samples are not needed while the range image is built
+    let img = RangeImage::from_depth(width, height, &depth, SensorModel::Pinhole(k)).map_err(
+        |source| IoError::Geometry {
             path: path.to_path_buf(),
             source,
-        })?;
+        },
+    )?;
     let meta = Meta {
         comments: vec![format!("depth_units_per_m {units}")],
         ..Default::default()

@@ -88,6 +88,35 @@ pub enum IoError {
         /// The file.
         path: PathBuf,
     },
+    /// The file declares more data than marr will decode from it: more than its own bytes
+    /// can hold (a lying header), or more memory than [`crate::ReadOptions::max_memory_bytes`]
+    /// allows (a decompression bomb). Raised before the memory is allocated.
+    #[error("{}: {format} {location}: {declared} would need {} of memory; {reason}", path.display(), human_bytes(*needed_bytes))]
+    TooLarge {
+        /// Format name.
+        format: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// Where the size is declared.
+        location: Location,
+        /// What the file declares (`1000000 x 1000000 16-bit pixels`).
+        declared: String,
+        /// Bytes the reader would allocate for it.
+        needed_bytes: u64,
+        /// Why that is refused (the limit, or what the compressed data can expand to).
+        reason: String,
+    },
+    /// An input that is not a regular file (a pipe, a device such as `/dev/zero`) did not end
+    /// within the read limit.
+    #[error("{}: not a regular file ({kind}) and longer than the {} read limit (ReadOptions::max_memory_bytes)", path.display(), human_bytes(*limit_bytes))]
+    StreamTooLong {
+        /// The path.
+        path: PathBuf,
+        /// What the path is (`character device`, `FIFO`, `socket`, ...).
+        kind: &'static str,
+        /// The limit that was reached, in bytes.
+        limit_bytes: u64,
+    },
     /// The geometry itself is invalid.
     #[error("{}: {source}", path.display())]
     Geometry {
@@ -113,5 +142,34 @@ impl IoError {
             location,
             message: message.into(),
         }
+    }
+}
+
+/// `n` bytes with a binary unit (`2.0 TiB`, `512 MiB`, `94 B`) for error messages.
+pub fn human_bytes(n: u64) -> String {
+    const UNITS: [&str; 6] = ["B", "KiB", "MiB", "GiB", "TiB", "PiB"];
+    let mut v = n as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < UNITS.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{n} B")
+    } else {
+        format!("{v:.1} {}", UNITS[u])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::human_bytes;
+
+    #[test]
+    fn human_bytes_uses_binary_units() {
+        assert_eq!(human_bytes(94), "94 B");
+        assert_eq!(human_bytes(1536), "1.5 KiB");
+        assert_eq!(human_bytes(4 << 30), "4.0 GiB");
+        assert_eq!(human_bytes(2_000_000_000_000), "1.8 TiB");
     }
 }

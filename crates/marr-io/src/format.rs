@@ -253,7 +253,22 @@ pub struct ReadOptions {
     pub intrinsics: Option<PinholeIntrinsics>,
     /// Depth images: values at or beyond this depth (metres) are treated as no return.
     pub max_depth_m: f64,
+    /// The most memory (bytes) a reader may allocate for data the file declares but does
+    /// not hold byte for byte, and the most bytes read from an input that is not a regular
+    /// file. Default [`DEFAULT_MAX_MEMORY_BYTES`] (4 GiB).
+    ///
+    /// It applies where a small file can ask for a lot: depth PNG / TIFF (about 33 bytes per
+    /// pixel on the way to a range image, so 4 GiB admits 130 M pixels, e.g. 13,000 x
+    /// 10,000), PCD `binary_compressed` (the decompressed block plus 8 bytes per value and
+    /// 24 per point), and pipes or devices (`/dev/stdin`, `/dev/zero`). A file that needs
+    /// more is refused with [`IoError::TooLarge`] or [`IoError::StreamTooLong`] before the
+    /// memory is allocated; raise the limit to read it. Uncompressed formats are bounded by
+    /// the file's own size and ignore it.
+    pub max_memory_bytes: u64,
 }
+
+/// Default of [`ReadOptions::max_memory_bytes`]: 4 GiB.
+pub const DEFAULT_MAX_MEMORY_BYTES: u64 = 4 << 30;
 
 impl Default for ReadOptions {
     fn default() -> Self {
@@ -262,6 +277,7 @@ impl Default for ReadOptions {
             depth_units_per_m: 1000.0,
             intrinsics: None,
             max_depth_m: f64::INFINITY,
+            max_memory_bytes: DEFAULT_MAX_MEMORY_BYTES,
         }
     }
 }

@@ -45,5 +45,5 @@ pub mod xyz;
 pub use error::{IoError, Location};
 pub use format::{
     detect_format, read_bytes, read_path, write_path, Document, Encoding, Format, Geometry,
-    LengthUnit, Meta, ReadOptions, WriteOptions,
+    LengthUnit, Meta, ReadOptions, WriteOptions, DEFAULT_MAX_MEMORY_BYTES,
 };

@@ -148,8 +148,8 @@ fn garbage_truncation_and_bad_options() {
         &ReadOptions::default()
     )
     .is_err());
-    // A PNG header claiming 10^5 x 10^5 16-bit pixels: the decoder's limit refuses it
-    // before allocating 20 GB.
+    // A PNG header patched to 10^5 x 10^5 without fixing its CRC: a decode error (the
+    // lying header with a valid CRC is `lying_png_dimensions_are_refused_before_allocating`).
     let mut b = encode(&r, Format::DepthPng, None);
     b[16..20].copy_from_slice(&100_000u32.to_be_bytes());
     b[20..24].copy_from_slice(&100_000u32.to_be_bytes());
@@ -180,6 +180,207 @@ fn garbage_truncation_and_bad_options() {
     )
     .unwrap_err();
     assert!(matches!(e, IoError::CannotWrite { .. }));
+}
+
+/// CRC-32 (ISO-HDLC, as PNG chunks use it), bitwise.
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in data {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+fn png_chunk(out: &mut Vec<u8>, ty: &[u8; 4], data: &[u8]) {
+    out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+    let start = out.len();
+    out.extend_from_slice(ty);
+    out.extend_from_slice(data);
+    let crc = crc32(&out[start..]);
+    out.extend_from_slice(&crc.to_be_bytes());
+}
+
+/// A zlib stream of `n` zero bytes: one fixed-Huffman deflate block of a literal 0 and
+/// back-references (length 258, distance 1), 13 bits per 258 bytes (159-fold expansion).
+fn zlib_zeros(n: u64) -> Vec<u8> {
+    struct Bits {
+        out: Vec<u8>,
+        acc: u64,
+        used: u32,
+    }
+    impl Bits {
+        fn put(&mut self, v: u32, n: u32) {
+            self.acc |= u64::from(v) << self.used;
+            self.used += n;
+            while self.used >= 8 {
+                self.out.push(self.acc as u8);
+                self.acc >>= 8;
+                self.used -= 8;
+            }
+        }
+        /// Huffman codes go most significant bit first.
+        fn code(&mut self, code: u32, n: u32) {
+            self.put(code.reverse_bits() >> (32 - n), n);
+        }
+    }
+    let mut b = Bits {
+        out: vec![0x78, 0x01],
+        acc: 0,
+        used: 0,
+    };
+    b.put(1, 1); // BFINAL
+    b.put(1, 2); // BTYPE = fixed Huffman
+    let mut left = n;
+    if left > 0 {
+        b.code(0x30, 8); // literal 0
+        left -= 1;
+    }
+    while left >= 258 {
+        b.code(0xC5, 8); // length code 285 = 258 bytes
+        b.code(0, 5); // distance code 0 = 1 byte back
+        left -= 258;
+    }
+    for _ in 0..left {
+        b.code(0x30, 8);
+    }
+    b.code(0, 7); // end of block
+    if b.used > 0 {
+        b.out.push(b.acc as u8);
+    }
+    let adler = (((n % 65521) as u32) << 16) | 1;
+    b.out.extend_from_slice(&adler.to_be_bytes());
+    b.out
+}
+
+/// A 16-bit grey PNG that claims `w x h` pixels and holds `zlib` as its image data.
+fn png16(w: u32, h: u32, zlib: &[u8]) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[16, 0, 0, 0, 0]);
+    png_chunk(&mut out, b"IHDR", &ihdr);
+    png_chunk(&mut out, b"IDAT", zlib);
+    png_chunk(&mut out, b"IEND", &[]);
+    out
+}
+
+/// Raw (filtered) bytes of a non-interlaced 16-bit grey image: a filter byte per row.
+fn raw_len(w: u64, h: u64) -> u64 {
+    h * (1 + 2 * w)
+}
+
+#[test]
+fn zero_png_generator_makes_valid_files() {
+    let b = png16(30, 20, &zlib_zeros(raw_len(30, 20)));
+    let r = decode(&b, 1000.0);
+    assert_eq!((r.width, r.height), (30, 20));
+    assert_eq!(r.valid_count(), 0, "all-zero depth is no return");
+}
+
+#[test]
+fn lying_png_dimensions_are_refused_before_allocating() {
+    // 68 bytes whose (CRC-correct) IHDR claims 10^6 x 10^6 16-bit pixels: 2 TB of samples.
+    // Before the fix the reader allocated them and the process aborted.
+    let b = png16(1_000_000, 1_000_000, &zlib_zeros(3));
+    assert!(b.len() < 100, "{} bytes", b.len());
+    let e = depth::read(&b, Path::new("lying.png"), &ReadOptions::default()).unwrap_err();
+    let msg = e.to_string();
+    match &e {
+        IoError::TooLarge {
+            needed_bytes,
+            reason,
+            ..
+        } => {
+            assert_eq!(*needed_bytes, 33 * 1_000_000_000_000, "{msg}");
+            assert!(reason.contains("header lies"), "{msg}");
+        }
+        other => panic!("expected TooLarge, got {other:?}"),
+    }
+    assert!(
+        msg.contains("lying.png") && msg.contains("1000000 x 1000000"),
+        "names the file and the claimed size: {msg}"
+    );
+    // decode_depth_pixels refuses it the same way.
+    assert!(matches!(
+        depth::decode_depth_pixels(&b, Path::new("lying.png")),
+        Err(IoError::TooLarge { .. })
+    ));
+}
+
+#[test]
+fn png_deflate_bomb_is_refused_by_the_memory_limit() {
+    // 5 MB of deflate that really expands to 20,000 x 20,000 zero pixels (800 MB of
+    // samples, 13 GB as a range image). Before the fix: 4 GB resident, then an abort
+    // allocating 9.6 GB.
+    let b = png16(20_000, 20_000, &zlib_zeros(raw_len(20_000, 20_000)));
+    let e = depth::read(&b, Path::new("bomb.png"), &ReadOptions::default()).unwrap_err();
+    let msg = e.to_string();
+    let IoError::TooLarge {
+        needed_bytes,
+        reason,
+        ..
+    } = &e
+    else {
+        panic!("expected TooLarge, got {e:?}")
+    };
+    assert_eq!(*needed_bytes, 33 * 400_000_000, "{msg}");
+    assert!(
+        reason.contains("4.0 GiB limit") && msg.contains("bomb.png") && msg.contains("12.3 GiB"),
+        "{msg}"
+    );
+    // The limit is the caller's: a small one refuses a small image, a large one admits it.
+    let small = png16(300, 200, &zlib_zeros(raw_len(300, 200)));
+    let tight = ReadOptions {
+        max_memory_bytes: 33 * 300 * 200 - 1,
+        ..Default::default()
+    };
+    assert!(matches!(
+        depth::read(&small, Path::new("s.png"), &tight),
+        Err(IoError::TooLarge { .. })
+    ));
+    let enough = ReadOptions {
+        max_memory_bytes: 33 * 300 * 200,
+        ..Default::default()
+    };
+    assert!(depth::read(&small, Path::new("s.png"), &enough).is_ok());
+}
+
+#[test]
+fn lying_tiff_dimensions_are_a_typed_error() {
+    let r = image(3, 2, &[1.0; 6]);
+    let mut b = encode(&r, Format::DepthTiff, None);
+    assert_eq!(&b[..4], b"II*\0", "little-endian TIFF");
+    let ifd = u32::from_le_bytes(b[4..8].try_into().unwrap()) as usize;
+    let n = u16::from_le_bytes(b[ifd..ifd + 2].try_into().unwrap()) as usize;
+    let mut patched = 0;
+    for k in 0..n {
+        let e = ifd + 2 + 12 * k;
+        let tag = u16::from_le_bytes(b[e..e + 2].try_into().unwrap());
+        let ty = u16::from_le_bytes(b[e + 2..e + 4].try_into().unwrap());
+        if tag == 256 || tag == 257 {
+            // ImageWidth / ImageLength, SHORT (3) or LONG (4)
+            match ty {
+                3 => b[e + 8..e + 10].copy_from_slice(&60_000u16.to_le_bytes()),
+                4 => b[e + 8..e + 12].copy_from_slice(&60_000u32.to_le_bytes()),
+                _ => panic!("type {ty}"),
+            }
+            patched += 1;
+        }
+    }
+    assert_eq!(patched, 2);
+    let e = depth::read(&b, Path::new("lying.tif"), &ReadOptions::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(e, IoError::TooLarge { .. }) && msg.contains("60000 x 60000"),
+        "{msg}"
+    );
 }
 
 #[test]
