@@ -33,7 +33,11 @@
 //!   Kinect frames hold optical-frame points (z > 0) with `VIEWPOINT 0 0 0 0 1 0 0`.
 //! - **Safety.** Counts are checked against the bytes present before anything is allocated
 //!   (a header claiming 10^12 points is an error at once); an LZF block may expand at most
-//!   88-fold; every error names the header line or the byte offset.
+//!   88-fold (a 3-byte back-reference yields at most 264 bytes), and a `binary_compressed`
+//!   body whose points would need more than [`ReadOptions::max_memory_bytes`] (default
+//!   4 GiB: the decompressed block plus 8 bytes per value and 24 per point) is refused as
+//!   [`IoError::TooLarge`] before decompressing (a 15 MB LZF bomb declaring 110 M points
+//!   would need 5.3 GB); every error names the header line or the byte offset.
 //!
 //! ## Writing
 //! [`WriteOptions::encoding`] `Ascii`, `BinaryLittleEndian` or `BinaryCompressed`
@@ -215,12 +219,26 @@ fn read_binary(
         .collect())
 }
 
+/// Peak bytes reading a `binary_compressed` body allocates: the decompressed block and the
+/// `f64` value columns, then the columns and the `Point3<f64>` positions (and normals) built
+/// from them. Measured: 110 M `x y z` points peak at 5.17 GB resident, this says 5.28 GB.
+fn compressed_read_memory(h: &PcdHeader, n: usize, columns: usize, uncompressed: u64) -> u64 {
+    let n = n as u64;
+    let values = n.saturating_mul(8).saturating_mul(columns as u64);
+    let has_normals = h.fields.iter().any(|f| f.name == "normal_x") && !h.is_organised();
+    let vectors = n.saturating_mul(if has_normals { 48 } else { 24 });
+    uncompressed
+        .saturating_add(values)
+        .max(values.saturating_add(vectors))
+}
+
 fn read_compressed(
     bytes: &[u8],
     h: &PcdHeader,
     n: usize,
     cols: &[Column],
     path: &Path,
+    max_memory_bytes: u64,
 ) -> Result<Vec<Vec<f64>>, IoError> {
     let at = h.data_offset;
     let word = |o: usize| -> Result<u32, IoError> {
@@ -256,12 +274,30 @@ fn read_compressed(
             format!("file ends early: compressed size {compressed} larger than the {avail} bytes after byte {start}"),
         ));
     }
-    if uncompressed > (compressed as u64).saturating_mul(lzf::MAX_EXPANSION) {
-        return Err(parse_err(
-            path,
-            Location::Byte(at as u64 + 4),
-            format!("uncompressed size {uncompressed} impossible from {compressed} LZF bytes"),
-        ));
+    let needed_bytes = compressed_read_memory(h, n, cols.len(), uncompressed);
+    let too_large = |reason: String| IoError::TooLarge {
+        format: FORMAT,
+        path: path.to_path_buf(),
+        location: Location::Byte(at as u64 + 4),
+        declared: format!(
+            "{n} points of {rs} bytes ({} decompressed)",
+            crate::error::human_bytes(uncompressed)
+        ),
+        needed_bytes,
+        reason,
+    };
+    let most = (compressed as u64).saturating_mul(lzf::MAX_EXPANSION);
+    if uncompressed > most {
+        return Err(too_large(format!(
+            "the header lies: {compressed} LZF bytes expand to at most {most} ({}-fold)",
+            lzf::MAX_EXPANSION
+        )));
+    }
+    if needed_bytes > max_memory_bytes {
+        return Err(too_large(format!(
+            "more than the {} limit (raise ReadOptions::max_memory_bytes to read it)",
+            crate::error::human_bytes(max_memory_bytes)
+        )));
     }
     let block = bytes.get(start..start + compressed).unwrap_or_default();
     let raw = lzf::decompress(block, need as usize).map_err(|e| {
@@ -560,8 +596,10 @@ fn assemble(
 ///
 /// # Errors
 /// [`IoError::Parse`] naming the header line, the body line (ascii) or the byte offset
-/// (binary) of the problem; [`IoError::Unsupported`] for a file without `x y z`.
-pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, IoError> {
+/// (binary) of the problem; [`IoError::Unsupported`] for a file without `x y z`;
+/// [`IoError::TooLarge`] for a `binary_compressed` block that claims more than its LZF
+/// bytes can expand to, or whose points need more than `opts.max_memory_bytes`.
+pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
     let h = read_header(bytes, path)?;
     let n = usize::try_from(h.points).map_err(|_| {
         parse_err(
@@ -578,7 +616,7 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
             Encoding::BinaryLittleEndian,
         ),
         PcdData::BinaryCompressed => (
-            read_compressed(bytes, &h, n, &cols, path)?,
+            read_compressed(bytes, &h, n, &cols, path, opts.max_memory_bytes)?,
             Encoding::BinaryCompressed,
         ),
     };

@@ -118,6 +118,95 @@ fn compressed(stream: &[u8], compressed_size: u32, uncompressed: u32, points: us
     f
 }
 
+/// An LZF stream of `len` zero bytes: a literal 0, then back-references of distance 1 and
+/// the longest length, 264 bytes per 3 (the format's 88-fold maximum).
+fn lzf_zeros(len: u64) -> Vec<u8> {
+    let mut s = vec![0u8, 0];
+    let mut left = len - 1;
+    while left > 0 {
+        let take = left.min(264);
+        match take {
+            9..=264 => s.extend_from_slice(&[0xE0, (take - 9) as u8, 0]),
+            3..=8 => s.extend_from_slice(&[((take - 2) << 5) as u8, 0]),
+            _ => {
+                s.push((take - 1) as u8);
+                s.extend(std::iter::repeat_n(0u8, take as usize));
+            }
+        }
+        left -= take;
+    }
+    s
+}
+
+#[test]
+fn lzf_zero_generator_makes_valid_files() {
+    let n = 1000;
+    let s = lzf_zeros(12 * n as u64);
+    let doc = read(&compressed(&s, s.len() as u32, 12 * n as u32, n)).unwrap();
+    let Geometry::Cloud(c) = doc.geometry else {
+        panic!()
+    };
+    assert_eq!(c.points, vec![Point3::origin(); n]);
+}
+
+#[test]
+fn lzf_bomb_is_refused_before_decompressing() {
+    // 15 MB of back-references declared as 110 M x y z points (1.3 GB decompressed). Before
+    // the fix it read, peaking at 5.17 GB resident (24.6 s).
+    let n = 110_000_000usize;
+    let s = lzf_zeros(12 * n as u64);
+    let f = compressed(&s, s.len() as u32, 12 * n as u32, n);
+    let e = read(&f).unwrap_err();
+    let msg = e.to_string();
+    let IoError::TooLarge {
+        needed_bytes,
+        location,
+        reason,
+        ..
+    } = &e
+    else {
+        panic!("expected TooLarge, got {e:?}")
+    };
+    // max(1.32 GB block + 2.64 GB columns, 2.64 GB columns + 2.64 GB points)
+    assert_eq!(*needed_bytes, 5_280_000_000, "{msg}");
+    assert_eq!(
+        *location,
+        Location::Byte(data_start(&f) as u64 + 4),
+        "{msg}"
+    );
+    assert!(reason.contains("4.0 GiB limit"), "{msg}");
+    assert!(
+        msg.contains("t.pcd") && msg.contains("110000000 points") && msg.contains("4.9 GiB"),
+        "names the file, the claim and the memory: {msg}"
+    );
+    // The limit is the caller's.
+    let small = lzf_zeros(12 * 1000);
+    let f = compressed(&small, small.len() as u32, 12 * 1000, 1000);
+    let tight = ReadOptions {
+        max_memory_bytes: 1000 * 48 - 1,
+        ..Default::default()
+    };
+    let e = pcd::read(&f, p(), &tight).unwrap_err();
+    assert!(matches!(e, IoError::TooLarge { .. }), "{e}");
+    let enough = ReadOptions {
+        max_memory_bytes: 1000 * 48,
+        ..Default::default()
+    };
+    assert!(pcd::read(&f, p(), &enough).is_ok());
+}
+
+#[test]
+fn lzf_size_beyond_the_format_expansion_is_a_lying_header() {
+    // 12 literal bytes cannot expand to 12 * 89 bytes.
+    let lit: Vec<u8> = std::iter::once(11u8).chain([0u8; 12]).collect();
+    let e = read(&compressed(&lit, 13, 12 * 96, 96)).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(&e, IoError::TooLarge { reason, .. } if reason.contains("at most 1144 (88-fold)")),
+        "{msg}"
+    );
+}
+
 #[test]
 fn compressed_size_larger_than_file() {
     let f = compressed(&[11, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], 5000, 12, 1);

@@ -12,9 +12,12 @@
 /// Longest literal run LZF encodes in one token.
 const MAX_LITERAL: usize = 32;
 
-/// Upper bound of decompressed bytes per compressed byte (a 3-byte back-reference yields at
-/// most 264 bytes), used to refuse absurd size claims before allocating.
-pub(crate) const MAX_EXPANSION: u64 = 88;
+/// Upper bound of decompressed bytes per compressed byte, used to refuse absurd size claims
+/// before allocating: the longest token is a 3-byte back-reference (control byte with length
+/// field 7, an extra length byte of up to 255, the low distance byte) copying 7 + 255 + 2 =
+/// 264 bytes, so 88 per byte; literals (1 + k bytes for k) and 2-byte references (at most 8)
+/// expand less.
+pub(crate) const MAX_EXPANSION: u64 = 264 / 3;
 
 /// A malformed LZF stream: the offset (in the compressed stream) of the token and what is
 /// wrong with it.
