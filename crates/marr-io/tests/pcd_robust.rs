@@ -207,6 +207,45 @@ fn lzf_size_beyond_the_format_expansion_is_a_lying_header() {
     );
 }
 
+/// An ascii PCD with one point whose `FIELDS` line lists `names` (all `F 4`, value 0).
+fn many_fields(names: &[String]) -> Vec<u8> {
+    let rep = |v: &str| vec![v; names.len()].join(" ");
+    format!(
+        "VERSION 0.7\nFIELDS {}\nSIZE {}\nTYPE {}\nCOUNT {}\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n{}\n",
+        names.join(" "),
+        rep("4"),
+        rep("F"),
+        rep("1"),
+        rep("0")
+    )
+    .into_bytes()
+}
+
+#[test]
+fn two_hundred_thousand_fields_parse_and_duplicates_are_still_found() {
+    // The duplicate-name check scanned every earlier field: 80,000 fields took 18.4 s,
+    // 200,000 would take about two minutes. Speed is the bench's to check; this checks
+    // that such a header reads, and that a duplicate among them is still refused.
+    let mut names: Vec<String> = ["x", "y", "z", "_", "_"].map(String::from).to_vec();
+    names.extend((5..200_000).map(|i| format!("f{i}")));
+    let doc = read(&many_fields(&names)).unwrap();
+    let Geometry::Cloud(c) = doc.geometry else {
+        panic!()
+    };
+    assert_eq!(c.len(), 1);
+    assert_eq!(
+        c.scalars.len(),
+        200_000 - 5,
+        "every field but x y z and padding"
+    );
+    assert_eq!(c.scalars[0].name, "f5");
+    assert_eq!(c.scalars.last().unwrap().name, "f199999");
+    names.push("f7".into());
+    let e = read(&many_fields(&names)).unwrap_err();
+    assert_eq!(location(&e), Location::Line(2), "the FIELDS line: {e}");
+    assert!(e.to_string().contains("\"f7\" appears twice"), "{e}");
+}
+
 #[test]
 fn compressed_size_larger_than_file() {
     let f = compressed(&[11, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], 5000, 12, 1);

@@ -3,6 +3,7 @@
 //! `DATA`.
 
 use crate::{IoError, Location};
+use std::collections::HashSet;
 use std::path::Path;
 
 pub(crate) const FORMAT: &str = "PCD";
@@ -311,7 +312,9 @@ pub fn read_header(bytes: &[u8], path: &Path) -> Result<PcdHeader, IoError> {
         None => (data_line, vec![1; n]),
     };
     let mut fields = Vec::with_capacity(n);
-    for (i, name) in names.into_iter().enumerate() {
+    // Names seen so far: one hash look-up per field keeps 200,000-field headers linear.
+    let mut seen: HashSet<&str> = HashSet::with_capacity(n);
+    for (i, name) in names.iter().enumerate() {
         let (size, ty, count) = (sizes.1[i], &types.1[i], counts.1[i]);
         let letter = match ty.as_str() {
             "F" | "f" => 'F',
@@ -333,7 +336,7 @@ pub fn read_header(bytes: &[u8], path: &Path) -> Result<PcdHeader, IoError> {
                 format!("field {name:?}: COUNT {count} out of range 1..=1048576"),
             ));
         }
-        if name != "_" && fields.iter().any(|f: &PcdField| f.name == name) {
+        if name != "_" && !seen.insert(name) {
             return Err(perr(
                 path,
                 fields_line,
@@ -341,10 +344,14 @@ pub fn read_header(bytes: &[u8], path: &Path) -> Result<PcdHeader, IoError> {
             ));
         }
         fields.push(PcdField {
-            name,
+            name: String::new(), // moved in below, once `seen` no longer borrows `names`
             ty: vt,
             count,
         });
+    }
+    drop(seen);
+    for (f, name) in fields.iter_mut().zip(names) {
+        f.name = name;
     }
     let height = height.unwrap_or(1);
     let (points_line, points) = match (points, width) {
