@@ -313,7 +313,9 @@ pub fn read_features(bytes: &[u8], path: &Path) -> Result<AbcFeatures, IoError> 
 /// Reads an ABC `*_features_*.yml` file.
 ///
 /// # Errors
-/// [`IoError::Io`] when the file cannot be read, else as [`read_features`].
+/// [`IoError::Io`] when the file cannot be read; [`IoError::UnknownFormat`] or
+/// [`IoError::StreamTooLong`] for a pipe or device that holds binary data or does not end
+/// within the default read limit (4 GiB); else as [`read_features`].
 ///
 /// # Example
 /// ```no_run
@@ -321,9 +323,7 @@ pub fn read_features(bytes: &[u8], path: &Path) -> Result<AbcFeatures, IoError> 
 /// println!("{} surfaces, {} curves", f.surfaces.len(), f.curves.len());
 /// ```
 pub fn read_features_path(path: &Path) -> Result<AbcFeatures, IoError> {
-    let bytes = std::fs::read(path).map_err(|source| IoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = crate::format::read_text_input(path, crate::DEFAULT_MAX_MEMORY_BYTES)
+        .map_err(|e| e.into_io_error(path))?;
     read_features(&bytes, path)
 }

@@ -52,17 +52,13 @@ impl StanfordConf {
 /// Reads a `.conf` file.
 ///
 /// # Errors
-/// [`IoError::Io`] if the file cannot be read, [`IoError::Parse`] (with the line) otherwise.
+/// [`IoError::Io`] if the file cannot be read, [`IoError::IsDirectory`];
+/// [`IoError::UnknownFormat`] or [`IoError::StreamTooLong`] for a pipe or device that holds
+/// binary data or does not end within the default read limit (4 GiB); [`IoError::Parse`]
+/// (with the line) otherwise.
 pub fn read_conf(path: &Path) -> Result<StanfordConf, IoError> {
-    if path.is_dir() {
-        return Err(IoError::IsDirectory {
-            path: path.to_path_buf(),
-        });
-    }
-    let bytes = std::fs::read(path).map_err(|source| IoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = crate::format::read_text_input(path, crate::DEFAULT_MAX_MEMORY_BYTES)
+        .map_err(|e| e.into_io_error(path))?;
     let text = std::str::from_utf8(&bytes)
         .map_err(|_| IoError::parse(FORMAT, path, Location::File, "not a text file (UTF-8)"))?;
     parse_conf(text, path)

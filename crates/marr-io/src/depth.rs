@@ -534,11 +534,18 @@ pub fn parse_intrinsics_json(text: &str, path: &Path) -> Result<CameraIntrinsics
 /// cy = 239.5, 640 x 480).
 ///
 /// # Errors
-/// [`IoError::Io`] when the file cannot be read, else as [`parse_intrinsics_json`].
+/// [`IoError::Io`] when the file cannot be read; [`IoError::UnknownFormat`] or
+/// [`IoError::StreamTooLong`] for a pipe or device that holds binary data or does not end
+/// within the default read limit (4 GiB); else as [`parse_intrinsics_json`].
 pub fn read_intrinsics_json(path: &Path) -> Result<CameraIntrinsics, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
+    let bytes = crate::format::read_text_input(path, crate::DEFAULT_MAX_MEMORY_BYTES)
+        .map_err(|e| e.into_io_error(path))?;
+    let text = String::from_utf8(bytes).map_err(|_| IoError::Io {
         path: path.to_path_buf(),
-        source,
+        source: std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "stream did not contain valid UTF-8",
+        ),
     })?;
     parse_intrinsics_json(&text, path)
 }

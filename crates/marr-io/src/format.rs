@@ -303,6 +303,41 @@ pub struct WriteOptions {
 /// # Errors
 /// [`IoError::UnknownFormat`] when nothing matches.
 pub fn detect_format(bytes: &[u8], path: &Path) -> Result<Format, IoError> {
+    detect(bytes, path, Content::Whole)
+}
+
+/// Whether [`detect`] sees a whole file or only the first bytes of a stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Content {
+    Whole,
+    Prefix,
+}
+
+/// Whether `prefix` can begin a binary STL: the triangle count at bytes 80..84 announces a
+/// file at least as long as the prefix (`/dev/zero` announces 0 triangles), and the
+/// triangles in the prefix hold finite numbers below 10^10 (random bytes do not: about a
+/// third of random `f32` are larger).
+fn may_begin_binary_stl(prefix: &[u8]) -> bool {
+    let Some(c) = prefix.get(80..84) else {
+        return false;
+    };
+    let n = u64::from(u32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+    if n == 0 || 84 + 50 * n < prefix.len() as u64 {
+        return false;
+    }
+    prefix
+        .get(84..)
+        .unwrap_or_default()
+        .chunks_exact(50)
+        .all(|t| {
+            t[..48].chunks_exact(4).all(|v| {
+                let x = f32::from_le_bytes([v[0], v[1], v[2], v[3]]);
+                x.is_finite() && x.abs() < 1e10
+            })
+        })
+}
+
+fn detect(bytes: &[u8], path: &Path, content: Content) -> Result<Format, IoError> {
     if bytes.is_empty() {
         return Err(IoError::UnknownFormat {
             path: path.to_path_buf(),
@@ -324,7 +359,9 @@ pub fn detect_format(bytes: &[u8], path: &Path) -> Result<Format, IoError> {
     if trimmed.starts_with("# vtk DataFile") {
         return Ok(Format::Vtk);
     }
-    if stl::is_binary_stl(bytes) {
+    // A binary STL is told by its length, which a stream's prefix does not have: for a
+    // prefix it is the last guess (below), after every text format.
+    if content == Content::Whole && stl::is_binary_stl(bytes) {
         return Ok(Format::Stl);
     }
     if trimmed.starts_with("solid") {
@@ -365,10 +402,19 @@ pub fn detect_format(bytes: &[u8], path: &Path) -> Result<Format, IoError> {
     if let Some(f) = Format::from_extension(path).filter(|f| *f == Format::Xyz) {
         return Ok(f);
     }
+    if content == Content::Prefix && may_begin_binary_stl(bytes) {
+        return Ok(Format::Stl);
+    }
     let hint: String = text.chars().take(40).filter(|c| !c.is_control()).collect();
+    let hint = if hint.is_empty() {
+        let hex: Vec<String> = head.iter().take(8).map(|b| format!("{b:02x}")).collect();
+        format!("starts with the bytes {}", hex.join(" "))
+    } else {
+        format!("starts with {hint:?}")
+    };
     Err(IoError::UnknownFormat {
         path: path.to_path_buf(),
-        hint: format!("starts with {hint:?}"),
+        hint,
     })
 }
 
@@ -414,9 +460,15 @@ fn validate(doc: &Document, path: &Path) -> Result<(), IoError> {
 
 /// Reads a file, detecting its format from the content.
 ///
+/// A regular file is read whole. Anything else (a pipe, `/dev/stdin`, a device) is read as
+/// a stream: its first 64 KiB must look like a format marr reads (so `/dev/zero` or
+/// `/dev/urandom` fail at once with [`IoError::UnknownFormat`]), and the whole stream must
+/// end within [`ReadOptions::max_memory_bytes`].
+///
 /// # Errors
-/// [`IoError::Io`] for a missing or unreadable file, [`IoError::IsDirectory`], or the
-/// reader's error.
+/// [`IoError::Io`] for a missing or unreadable file, [`IoError::IsDirectory`],
+/// [`IoError::UnknownFormat`], [`IoError::StreamTooLong`] for a stream that does not end
+/// within the limit, or the reader's error.
 ///
 /// # Example
 /// ```no_run
@@ -424,16 +476,159 @@ fn validate(doc: &Document, path: &Path) -> Result<(), IoError> {
 /// println!("{} holds a {}", "scan.pcd", doc.geometry.kind());
 /// ```
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
-    if path.is_dir() {
-        return Err(IoError::IsDirectory {
-            path: path.to_path_buf(),
-        });
-    }
-    let bytes = std::fs::read(path).map_err(|source| IoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = read_input_checked(path, opts.max_memory_bytes, |prefix, kind| {
+        detect(prefix, path, Content::Prefix)
+            .map(|_| ())
+            .map_err(|e| match e {
+                IoError::UnknownFormat { path, hint } => IoError::UnknownFormat {
+                    path,
+                    hint: format!(
+                        "{hint}; not a regular file ({kind}), judged by its first {} KiB",
+                        STREAM_PREFIX_BYTES >> 10
+                    ),
+                },
+                other => other,
+            })
+    })
+    .map_err(|e| e.into_io_error(path))?;
     read_bytes(&bytes, path, opts)
+}
+
+/// Bytes of a stream looked at before reading on ([`read_path`]).
+const STREAM_PREFIX_BYTES: usize = 64 << 10;
+
+/// Why [`read_input`] returned no bytes.
+#[derive(Debug)]
+pub(crate) enum InputError {
+    /// The operating system's error.
+    Os(std::io::Error),
+    /// The path is a directory.
+    IsDirectory,
+    /// A stream longer than the limit.
+    TooLong {
+        kind: &'static str,
+        limit_bytes: u64,
+    },
+    /// The stream's first bytes were refused.
+    Rejected(IoError),
+}
+
+impl InputError {
+    /// The error as marr-io's [`IoError`].
+    pub(crate) fn into_io_error(self, path: &Path) -> IoError {
+        let path = path.to_path_buf();
+        match self {
+            InputError::Os(source) => IoError::Io { path, source },
+            InputError::IsDirectory => IoError::IsDirectory { path },
+            InputError::TooLong { kind, limit_bytes } => IoError::StreamTooLong {
+                path,
+                kind,
+                limit_bytes,
+            },
+            InputError::Rejected(e) => e,
+        }
+    }
+
+    /// The error as a `std::io::Error` (for error types that hold one), without the path.
+    pub(crate) fn into_std(self) -> std::io::Error {
+        use std::io::{Error, ErrorKind};
+        match self {
+            InputError::Os(e) => e,
+            InputError::IsDirectory => Error::new(ErrorKind::IsADirectory, "is a directory"),
+            InputError::TooLong { kind, limit_bytes } => Error::new(
+                ErrorKind::FileTooLarge,
+                format!(
+                    "not a regular file ({kind}) and longer than the {} read limit",
+                    crate::error::human_bytes(limit_bytes)
+                ),
+            ),
+            InputError::Rejected(e) => Error::other(e.to_string()),
+        }
+    }
+}
+
+/// What a non-regular file is, for messages.
+fn file_kind(ft: std::fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if ft.is_char_device() {
+            return "character device";
+        }
+        if ft.is_block_device() {
+            return "block device";
+        }
+        if ft.is_fifo() {
+            return "FIFO";
+        }
+        if ft.is_socket() {
+            return "socket";
+        }
+    }
+    let _ = ft;
+    "special file"
+}
+
+/// The bytes of a text file at `path`: a regular file whole, anything else (a pipe, a
+/// device) as a stream of at most `limit_bytes` whose first 64 KiB hold no NUL byte (so
+/// `/dev/zero` is refused at once).
+pub(crate) fn read_text_input(path: &Path, limit_bytes: u64) -> Result<Vec<u8>, InputError> {
+    read_input_checked(path, limit_bytes, |prefix, kind| {
+        if prefix.contains(&0) {
+            Err(IoError::UnknownFormat {
+                path: path.to_path_buf(),
+                hint: format!(
+                    "not a regular file ({kind}) and its first {} KiB hold NUL bytes, not text",
+                    STREAM_PREFIX_BYTES >> 10
+                ),
+            })
+        } else {
+            Ok(())
+        }
+    })
+}
+
+/// [`read_input`], with `check_prefix` judging the first [`STREAM_PREFIX_BYTES`] of a
+/// stream (with what the file is) before the rest is read.
+fn read_input_checked(
+    path: &Path,
+    limit_bytes: u64,
+    check_prefix: impl FnOnce(&[u8], &'static str) -> Result<(), IoError>,
+) -> Result<Vec<u8>, InputError> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path).map_err(InputError::Os)?;
+    let meta = file.metadata().map_err(InputError::Os)?;
+    if meta.is_dir() {
+        return Err(InputError::IsDirectory);
+    }
+    let mut bytes = Vec::new();
+    if meta.is_file() {
+        bytes.reserve(usize::try_from(meta.len()).unwrap_or(0));
+        file.read_to_end(&mut bytes).map_err(InputError::Os)?;
+        return Ok(bytes);
+    }
+    let kind = file_kind(meta.file_type());
+    let too_long = || InputError::TooLong { kind, limit_bytes };
+    let prefix = (STREAM_PREFIX_BYTES as u64).min(limit_bytes.saturating_add(1));
+    (&mut file)
+        .take(prefix)
+        .read_to_end(&mut bytes)
+        .map_err(InputError::Os)?;
+    if (bytes.len() as u64) < prefix {
+        return Ok(bytes); // the stream ended within the prefix
+    }
+    if bytes.len() as u64 > limit_bytes {
+        return Err(too_long());
+    }
+    check_prefix(&bytes, kind).map_err(InputError::Rejected)?;
+    let rest = limit_bytes.saturating_add(1) - bytes.len() as u64;
+    file.take(rest)
+        .read_to_end(&mut bytes)
+        .map_err(InputError::Os)?;
+    if bytes.len() as u64 > limit_bytes {
+        return Err(too_long());
+    }
+    Ok(bytes)
 }
 
 /// Writes a document in `opts.format` (default: from the extension of `path`).

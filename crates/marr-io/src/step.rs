@@ -474,11 +474,16 @@ pub fn read_step(bytes: &[u8], path: &Path) -> Result<StepModel, StepError> {
 /// Reads the B-rep faces of a STEP file on disk.
 ///
 /// # Errors
-/// [`StepError::Io`] when the file cannot be read, else as [`read_step`].
+/// [`StepError::Io`] when the file cannot be read (also for a pipe or device that holds
+/// binary data or does not end within the default read limit, 4 GiB), else as
+/// [`read_step`].
 pub fn read_step_path(path: &Path) -> Result<StepModel, StepError> {
-    let bytes = std::fs::read(path).map_err(|source| StepError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes =
+        crate::format::read_text_input(path, crate::DEFAULT_MAX_MEMORY_BYTES).map_err(|e| {
+            StepError::Io {
+                path: path.to_path_buf(),
+                source: e.into_std(),
+            }
+        })?;
     read_step(&bytes, path)
 }
