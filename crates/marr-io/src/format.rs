@@ -220,6 +220,11 @@ pub struct Meta {
     pub obj_info: Vec<String>,
     /// The unit the coordinates were converted from, if known or given.
     pub unit: Option<LengthUnit>,
+    /// What the reader dropped or repaired to read a slightly malformed file, one sentence
+    /// each with the line it was first seen on (OBJ faces with fewer than 3 corners, OBJ
+    /// normal indices with no `vn`, PLY ascii rows with surplus values). Empty for a clean
+    /// file; callers should show them.
+    pub warnings: Vec<String>,
 }
 
 /// A file's geometry and metadata.

@@ -11,6 +11,11 @@
 //! points) a [`Geometry::Cloud`] of all `v`, with normals when there are exactly as many
 //! `vn` as `v` (the order of a point export).
 //!
+//! **Lenient reading.** A face with fewer than 3 corners is dropped, and a face corner whose
+//! normal index names no `vn` (`f 1//1 2//2 3//3` in a file without `vn`) loses its normal
+//! index, keeping the vertex; each kind is reported once in [`crate::Meta::warnings`] with
+//! its count and first line. Vertex indices out of range stay an error.
+//!
 //! **Vertex normals** come from `vn` only when the faces map them one per vertex: every face
 //! corner names a `vn`, and every corner of the same vertex names the same normal (same index,
 //! or an identical vector). Otherwise (faceted `vn` per face corner, missing ones) the mesh
@@ -33,8 +38,16 @@ const FORMAT: &str = "OBJ";
 
 const NO_NORMAL: u32 = u32::MAX;
 
-/// Resolves an OBJ index (1-based, or negative = relative) against `count` elements.
-fn resolve(tok: &str, count: usize, what: &str, path: &Path, no: usize) -> Result<u32, IoError> {
+/// An OBJ index looked up against the elements defined so far.
+enum Index {
+    /// 0-based index of a defined element.
+    Found(u32),
+    /// A well-formed index (as written) naming no defined element.
+    Dangling(i64),
+}
+
+/// Looks up an OBJ index (1-based, or negative = relative) among `count` elements.
+fn lookup(tok: &str, count: usize, what: &str, path: &Path, no: usize) -> Result<Index, IoError> {
     let err = |m: String| IoError::parse(FORMAT, path, Location::Line(no), m);
     let i: i64 = tok
         .parse()
@@ -49,18 +62,45 @@ fn resolve(tok: &str, count: usize, what: &str, path: &Path, no: usize) -> Resul
         )));
     };
     if r < 0 || r as usize >= count || r >= i64::from(u32::MAX) {
-        return Err(err(format!(
-            "{what} index {i} out of range ({count} defined so far)"
-        )));
+        return Ok(Index::Dangling(i));
     }
-    Ok(r as u32)
+    Ok(Index::Found(r as u32))
+}
+
+/// Resolves an OBJ index that must name a defined element.
+fn resolve(tok: &str, count: usize, what: &str, path: &Path, no: usize) -> Result<u32, IoError> {
+    match lookup(tok, count, what, path, no)? {
+        Index::Found(r) => Ok(r),
+        Index::Dangling(i) => Err(IoError::parse(
+            FORMAT,
+            path,
+            Location::Line(no),
+            format!("{what} index {i} out of range ({count} defined so far)"),
+        )),
+    }
+}
+
+/// Occurrences of one kind of repair: how many, and the first line and detail.
+#[derive(Default)]
+struct Repairs {
+    count: usize,
+    first: Option<(usize, String)>,
+}
+
+impl Repairs {
+    fn note(&mut self, line: usize, detail: impl FnOnce() -> String) {
+        self.count += 1;
+        if self.first.is_none() {
+            self.first = Some((line, detail()));
+        }
+    }
 }
 
 /// Reads an OBJ file from memory.
 ///
 /// # Errors
-/// [`IoError::Parse`] with the line for a malformed number, a face with fewer than 3
-/// corners, or an index that is 0 or refers past the elements defined so far; an empty file.
+/// [`IoError::Parse`] with the line for a malformed number or index, an index that is 0, or
+/// a vertex index that refers past the vertices defined so far; an empty file.
 ///
 /// # Example
 /// ```
@@ -86,6 +126,8 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
     let mut poly: Vec<(u32, u32)> = Vec::with_capacity(8);
     let mut pending = String::new();
     let mut pending_no = 0usize;
+    let mut short_faces = Repairs::default();
+    let mut dangling_normals = Repairs::default();
     for (no, raw) in lines(bytes) {
         let s = line_str(FORMAT, path, no, raw)?;
         if let Some(head) = s.trim_end().strip_suffix('\\') {
@@ -153,16 +195,26 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
                     )?;
                     let _vt = parts.next();
                     let n = match parts.next() {
-                        Some(n) if !n.is_empty() => resolve(n, normals.len(), "normal", path, no)?,
+                        Some(n) if !n.is_empty() => {
+                            match lookup(n, normals.len(), "normal", path, no)? {
+                                Index::Found(n) => n,
+                                Index::Dangling(i) => {
+                                    let defined = normals.len();
+                                    dangling_normals.note(no, || {
+                                        format!("normal index {i}, {defined} `vn` defined so far")
+                                    });
+                                    NO_NORMAL
+                                }
+                            }
+                        }
                         _ => NO_NORMAL,
                     };
                     poly.push((v, n));
                 }
                 if poly.len() < 3 {
-                    return Err(err(format!(
-                        "a face needs at least 3 corners, got {}",
-                        poly.len()
-                    )));
+                    let corners = poly.len();
+                    short_faces.note(no, || format!("{corners} corner(s)"));
+                    continue;
                 }
                 for &(v, n) in &poly {
                     if n == NO_NORMAL {
@@ -185,6 +237,18 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
     }
     if !any_statement {
         return Err(empty_file(FORMAT, path));
+    }
+    if let Some((line, detail)) = &short_faces.first {
+        meta.warnings.push(format!(
+            "line {line}: {} face(s) with fewer than 3 corners dropped (the first has {detail})",
+            short_faces.count
+        ));
+    }
+    if let Some((line, detail)) = &dangling_normals.first {
+        meta.warnings.push(format!(
+            "line {line}: {} face corner(s) name a normal that is not defined ({detail}); their normal indices were dropped, the geometry kept",
+            dangling_normals.count
+        ));
     }
     let colors = (all_colored && !vertices.is_empty()).then_some(colors);
     if faces.is_empty() {

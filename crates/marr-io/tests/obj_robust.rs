@@ -94,8 +94,8 @@ fn bad_indices_name_the_line() {
         ("f 1 2 9", "9"),
         ("f 0 1 2", "0"),
         ("f 1 2 -9", "-9"),
-        ("f 1//3 2//1 3//1", "3"),
-        ("f 1 2", "at least 3 corners"),
+        ("f 1//x 2//1 3//1", "x"),
+        ("f 1//0 2//1 3//1", "0"),
         ("f 1 x 2", "x"),
     ] {
         match read(format!("{V4}vn 0 0 1\n{face}\n").as_bytes()).unwrap_err() {
@@ -118,6 +118,52 @@ fn bad_indices_name_the_line() {
     assert!(read(b"").is_err());
     assert!(read(b"# only a comment\n").is_err());
     assert!(read(b"\xff\xfe garbage\x00").is_err());
+}
+
+#[test]
+fn normal_indices_without_vn_are_dropped_with_a_warning() {
+    // Before the fix: "normal index 1 out of range (0 defined so far)".
+    let doc = read(format!("{V4}f 1//1 2//2 4//4\nf 2//2 3//3 4//4\n").as_bytes()).unwrap();
+    assert_eq!(doc.meta.warnings.len(), 1, "{:?}", doc.meta.warnings);
+    assert_eq!(
+        doc.meta.warnings[0],
+        "line 5: 6 face corner(s) name a normal that is not defined (normal index 1, 0 `vn` defined so far); their normal indices were dropped, the geometry kept"
+    );
+    let Geometry::Mesh(m) = doc.geometry else {
+        panic!()
+    };
+    assert_eq!(m.faces, vec![[0, 1, 3], [1, 2, 3]]);
+    assert!(m.vertex_normals.is_none());
+    // Past the `vn` that exist: the same.
+    let doc = read(format!("{V4}vn 0 0 1\nf 1//3 2//1 3//1\n").as_bytes()).unwrap();
+    assert!(
+        doc.meta.warnings[0].starts_with("line 6: 1 face corner(s)"),
+        "{:?}",
+        doc.meta.warnings
+    );
+}
+
+#[test]
+fn faces_with_fewer_than_three_corners_are_dropped_with_a_warning() {
+    // Before the fix: "a face needs at least 3 corners, got 2" refused the whole file.
+    let doc = read(format!("{V4}f 1 2 3\nf 1 2\nf 1 3 4\nf 4\n").as_bytes()).unwrap();
+    assert_eq!(
+        doc.meta.warnings,
+        vec!["line 6: 2 face(s) with fewer than 3 corners dropped (the first has 2 corner(s))"]
+    );
+    let Geometry::Mesh(m) = doc.geometry else {
+        panic!()
+    };
+    assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
+    // A vertex index out of range in such a face is still an error.
+    let e = read(format!("{V4}f 1 2 3\nf 1 9\n").as_bytes()).unwrap_err();
+    assert!(e.to_string().contains("vertex index 9 out of range"), "{e}");
+    // A clean file has no warning.
+    assert!(read(format!("{V4}f 1 2 3\n").as_bytes())
+        .unwrap()
+        .meta
+        .warnings
+        .is_empty());
 }
 
 #[test]

@@ -66,6 +66,7 @@ pub(crate) fn read_document(bytes: &[u8], path: &Path) -> Result<Document, IoErr
         comments: header.comments.clone(),
         obj_info: header.obj_info.clone(),
         unit: None,
+        warnings: Vec::new(),
     };
     Ok(Document { geometry, meta })
 }
