@@ -284,3 +284,33 @@ fn writer_refuses_inconsistent_or_unnamable_geometry() {
         assert!(matches!(e, IoError::CannotWrite { .. }), "{bad}: {e}");
     }
 }
+
+#[test]
+fn ascii_rows_with_surplus_values_read_the_declared_properties_with_a_warning() {
+    // Before the fix the token stream misread it silently: the vertex row's surplus 0.5
+    // shifted every later value (vertex 2 became (0.5, 1, 1), one face survived).
+    let text = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0 0.5\n1 1 0\n0 1 0\n3 0 1 2 7 7\n3 0 2 3\n";
+    let doc = read(text.as_bytes()).expect("surplus values are dropped");
+    let Geometry::Mesh(m) = doc.geometry else {
+        panic!("mesh expected")
+    };
+    assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
+    assert_eq!(m.vertices[1], Point3::new(1.0, 0.0, 0.0));
+    assert_eq!(doc.meta.warnings.len(), 2, "{:?}", doc.meta.warnings);
+    assert!(
+        doc.meta.warnings[0].starts_with("line 11: 1 vertex row(s) hold 1 value(s)"),
+        "{:?}",
+        doc.meta.warnings
+    );
+    assert!(
+        doc.meta.warnings[1]
+            .starts_with("line 14: 1 face row(s) hold 2 value(s) beyond the 1 properties"),
+        "{:?}",
+        doc.meta.warnings
+    );
+    // A clean file has no warning; an index out of range in the declared list stays an error.
+    let clean = text.replace(" 7 7", "").replace(" 0.5", "");
+    assert!(read(clean.as_bytes()).unwrap().meta.warnings.is_empty());
+    let e = read(text.replace("3 0 2 3", "3 0 2 9").as_bytes()).unwrap_err();
+    assert!(e.to_string().contains("vertex index 9 out of range"), "{e}");
+}

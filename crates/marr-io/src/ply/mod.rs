@@ -11,6 +11,12 @@
 //!   polygons are fan-triangulated, a face `label` becomes `face_labels`, other face
 //!   properties (colours, ...) are skipped. Unknown elements and list properties are skipped
 //!   in every encoding. `comment` and `obj_info` lines go to [`crate::Meta`]. LF and CRLF.
+//! - ASCII records are read as a token stream (they may share or span lines). When that
+//!   fails or leaves values over, the body is re-read one record per line, and values a row
+//!   holds beyond the declared properties are dropped, reported in
+//!   [`crate::Meta::warnings`] (count and first line per element). If that fails too, the
+//!   token stream's error stands (or the per-line one, when the stream read but left values
+//!   over, a sign it misread them).
 //! - Geometry: a Stanford raw scan (`element range_grid`, one list of 0 or 1 vertex indices
 //!   per pixel, with `obj_info num_cols` / `num_rows`) becomes a [`marr_geom::RangeImage`]
 //!   with [`marr_geom::SensorModel::Scanner`] whose description holds the `obj_info` lines.

@@ -35,16 +35,30 @@ struct Grid {
 pub(crate) fn read_document(bytes: &[u8], path: &Path) -> Result<Document, IoError> {
     let header = parse_header(bytes, path)?;
     let body = bytes.get(header.body_offset..).unwrap_or_default();
-    let (vertex, faces, grid) = match header.encoding {
+    let (vertex, faces, grid, warnings) = match header.encoding {
         Encoding::Ascii => {
-            let mut src = Ascii {
+            let source = |lines| Ascii {
                 data: body,
                 pos: 0,
                 line: header.body_line,
                 last_line: header.body_line,
                 path,
+                lines,
             };
-            read_elements(&header, &mut src)?
+            // Records as a token stream (they may share or span lines). When that fails or
+            // leaves values over (it misread something), re-read one record per line,
+            // dropping what a row holds beyond the declared properties (with a warning). If
+            // that fails too, the stream's error stands, or the per-line one when the stream
+            // only left values over.
+            let mut stream = source(false);
+            match read_elements(&header, &mut stream) {
+                Ok(parts) if stream.rest_is_blank() => parts,
+                first => match (read_elements(&header, &mut source(true)), first) {
+                    (Ok(parts), _) => parts,
+                    (Err(_), Err(first)) => return Err(first),
+                    (Err(per_line), Ok(_)) => return Err(per_line),
+                },
+            }
         }
         enc => {
             let big = enc == Encoding::BinaryBigEndian;
@@ -66,7 +80,7 @@ pub(crate) fn read_document(bytes: &[u8], path: &Path) -> Result<Document, IoErr
         comments: header.comments.clone(),
         obj_info: header.obj_info.clone(),
         unit: None,
-        warnings: Vec::new(),
+        warnings,
     };
     Ok(Document { geometry, meta })
 }
@@ -92,12 +106,52 @@ fn is_vertex_indices(name: &str) -> bool {
     name == "vertex_indices" || name == "vertex_index"
 }
 
-type Parts = (Option<VertexTable>, Option<Faces>, Option<Grid>);
+type Parts = (
+    Option<VertexTable>,
+    Option<Faces>,
+    Option<Grid>,
+    Vec<String>,
+);
+
+/// ASCII rows of one element holding values beyond the header's properties (dropped).
+#[derive(Default)]
+struct Surplus {
+    rows: usize,
+    values: usize,
+    first_line: usize,
+}
+
+impl Surplus {
+    /// Ends a record: skips the rest of its line and counts what was there.
+    fn end_record<S: Source>(&mut self, src: &mut S) {
+        if let Some((values, line)) = src.end_record() {
+            if self.rows == 0 {
+                self.first_line = line;
+            }
+            self.rows += 1;
+            self.values += values;
+        }
+    }
+
+    fn warning(&self, el: &Element) -> Option<String> {
+        (self.rows > 0).then(|| {
+            format!(
+                "line {}: {} {} row(s) hold {} value(s) beyond the {} properties the header declares; the surplus was dropped",
+                self.first_line,
+                self.rows,
+                el.name,
+                self.values,
+                el.props.len()
+            )
+        })
+    }
+}
 
 fn read_elements<S: Source>(h: &Header, src: &mut S) -> Result<Parts, IoError> {
     let mut vertex: Option<VertexTable> = None;
     let mut faces: Option<Faces> = None;
     let mut grid: Option<Grid> = None;
+    let mut warnings = Vec::new();
     for el in &h.elements {
         if el.props.is_empty() {
             // records without properties occupy no bytes: nothing to read or allocate
@@ -105,24 +159,31 @@ fn read_elements<S: Source>(h: &Header, src: &mut S) -> Result<Parts, IoError> {
         }
         src.check_fits(el)?;
         let n = el.count as usize; // fits: count <= bytes left
+        let mut surplus = Surplus::default();
         match el.name.as_str() {
             "vertex" if vertex.is_none() => {
-                vertex = Some(read_vertex(el, n, src)?);
+                vertex = Some(read_vertex(el, n, src, &mut surplus)?);
             }
             "face" if faces.is_none() => {
                 let nv = vertex.as_ref().map(|v| v.el.count);
-                faces = Some(read_faces(el, n, src, nv)?);
+                faces = Some(read_faces(el, n, src, nv, &mut surplus)?);
             }
             "range_grid" if grid.is_none() => {
-                grid = Some(read_grid(el, n, src)?);
+                grid = Some(read_grid(el, n, src, &mut surplus)?);
             }
-            _ => skip_element(el, n, src)?,
+            _ => skip_element(el, n, src, &mut surplus)?,
         }
+        warnings.extend(surplus.warning(el));
     }
-    Ok((vertex, faces, grid))
+    Ok((vertex, faces, grid, warnings))
 }
 
-fn skip_element<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<(), IoError> {
+fn skip_element<S: Source>(
+    el: &Element,
+    n: usize,
+    src: &mut S,
+    surplus: &mut Surplus,
+) -> Result<(), IoError> {
     if let (Some(rec), Some(_)) = (el.fixed_record(), src.big_endian()) {
         let what = || format!("element {}", el.name);
         return src.block(n.saturating_mul(rec), &what).map(|_| ());
@@ -132,11 +193,17 @@ fn skip_element<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<(), Io
             let what = || format!("{} {r}, property {}", el.name, p.name());
             src.skip_property(p, &what)?;
         }
+        surplus.end_record(src);
     }
     Ok(())
 }
 
-fn read_vertex<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<VertexTable, IoError> {
+fn read_vertex<S: Source>(
+    el: &Element,
+    n: usize,
+    src: &mut S,
+    surplus: &mut Surplus,
+) -> Result<VertexTable, IoError> {
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); el.props.len()];
     if let (Some(rec), Some(big)) = (el.fixed_record(), src.big_endian()) {
         // fast path: fixed-layout records, decoded column by column
@@ -204,6 +271,7 @@ fn read_vertex<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<VertexT
                 list => src.skip_property(list, &what)?,
             }
         }
+        surplus.end_record(src);
     }
     Ok(VertexTable {
         el: el.clone(),
@@ -305,6 +373,7 @@ fn read_faces<S: Source>(
     n: usize,
     src: &mut S,
     n_vertices: Option<u64>,
+    surplus: &mut Surplus,
 ) -> Result<Faces, IoError> {
     let idx_prop = el
         .props
@@ -363,6 +432,7 @@ fn read_faces<S: Source>(
                 src.skip_property(p, &what)?;
             }
         }
+        surplus.end_record(src);
         if let Some(&m) = poly.iter().max() {
             max_index = Some(max_index.map_or(m, |o: u32| o.max(m)));
         }
@@ -383,7 +453,12 @@ fn read_faces<S: Source>(
     })
 }
 
-fn read_grid<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<Grid, IoError> {
+fn read_grid<S: Source>(
+    el: &Element,
+    n: usize,
+    src: &mut S,
+    surplus: &mut Surplus,
+) -> Result<Grid, IoError> {
     let list = el
         .props
         .iter()
@@ -417,6 +492,7 @@ fn read_grid<S: Source>(el: &Element, n: usize, src: &mut S) -> Result<Grid, IoE
                 other => src.skip_property(other, &what)?,
             }
         }
+        surplus.end_record(src);
         pixels.push(px);
     }
     Ok(Grid {

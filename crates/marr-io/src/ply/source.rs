@@ -46,6 +46,12 @@ pub(crate) trait Source {
     fn big_endian(&self) -> Option<bool> {
         None
     }
+    /// ASCII sources: skips the rest of the line a record ended on and returns how many
+    /// values it held beyond the header's properties, with the line (`None` when none).
+    /// Binary sources have no lines: `None`.
+    fn end_record(&mut self) -> Option<(usize, usize)> {
+        None
+    }
     /// Binary sources: the next `len` bytes as one block. ASCII sources return an empty slice.
     fn block(&mut self, _len: usize, _what: &dyn Fn() -> String) -> Result<&[u8], IoError> {
         Ok(&[])
@@ -179,6 +185,21 @@ pub(crate) struct Ascii<'a> {
     /// Line of the last token read (where a file that ends early ends).
     pub last_line: usize,
     pub path: &'a Path,
+    /// One record per line: values after a record's last on its line are surplus
+    /// ([`Source::end_record`] skips them). Off: records are a token stream that may share
+    /// or span lines.
+    pub lines: bool,
+}
+
+impl Ascii<'_> {
+    /// Whether only whitespace is left.
+    pub fn rest_is_blank(&self) -> bool {
+        self.data
+            .get(self.pos..)
+            .unwrap_or_default()
+            .iter()
+            .all(u8::is_ascii_whitespace)
+    }
 }
 
 impl<'a> Ascii<'a> {
@@ -282,5 +303,31 @@ impl Source for Ascii<'_> {
 
     fn path(&self) -> &Path {
         self.path
+    }
+
+    fn end_record(&mut self) -> Option<(usize, usize)> {
+        if !self.lines {
+            return None;
+        }
+        let data = self.data;
+        let mut i = self.pos;
+        let mut surplus = 0usize;
+        loop {
+            while data
+                .get(i)
+                .is_some_and(|b| matches!(b, b' ' | b'\t' | b'\r' | b'\x0c' | b'\x0b'))
+            {
+                i += 1;
+            }
+            if matches!(data.get(i), None | Some(b'\n')) {
+                break;
+            }
+            surplus += 1;
+            while data.get(i).is_some_and(|b| !b.is_ascii_whitespace()) {
+                i += 1;
+            }
+        }
+        self.pos = i;
+        (surplus > 0).then_some((surplus, self.line))
     }
 }
