@@ -8,7 +8,11 @@
 //! The format is detected from the content ([`detect_format`]), never trusted from the file
 //! extension alone. Every reader checks counts in headers against the bytes actually present
 //! before allocating, and reports errors as [`IoError`] with the file and the line or byte
-//! offset.
+//! offset. Where a small input can ask for much more memory (compressed depth images, PCD
+//! `binary_compressed`, pipes and devices), what it would need is checked against
+//! [`ReadOptions::max_memory_bytes`] (default 4 GiB) first ([`IoError::TooLarge`],
+//! [`IoError::StreamTooLong`]). Repairs a reader makes to read a slightly malformed file are
+//! listed in [`Meta::warnings`].
 //!
 //! | format | read | write | notes |
 //! |---|---|---|---|
