@@ -436,6 +436,40 @@ pub enum Command {
         #[arg(long, global = true)]
         json: bool,
     },
+    /// Recognise the object(s) in a range view against a model database (COSMOS, seed
+    /// 001) and find the pose; exit 0 when something is recognised, 1 when nothing is, 2 on
+    /// errors.
+    Recognize {
+        /// Range view: organised PCD/PLY, depth PNG with --intrinsics, or an unorganised
+        /// sensor-frame cloud (projected through a virtual pinhole at the origin).
+        range_image: PathBuf,
+        /// Model database built by `marr db add`.
+        #[arg(long, default_value = "marr-models.sqlite")]
+        db: PathBuf,
+        /// Candidates listed (the verified views, best first).
+        #[arg(long, default_value_t = 5)]
+        top: usize,
+        /// Coarse pose: matched patches' normals and centroids (seed 001) or the EGI
+        /// orientation (seed 000); line-of-sight rolls back either up.
+        #[arg(long, value_enum, default_value_t = CoarseArg::Patches)]
+        coarse: CoarseArg,
+        /// Split the view into object hypotheses (support planes removed, components above
+        /// them): auto splits when a support plane is found.
+        #[arg(long, value_enum, default_value_t = ClutterArg::Auto)]
+        clutter: ClutterArg,
+        /// Write recognized.png (the query with the recognised models at their poses) and
+        /// recognition.json here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace existing output files.
+        #[arg(long)]
+        force: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+    },
     /// The main job on built-in data: an analytic scene through normals and curvature,
     /// with a summary, pictures and an HTML report.
     Demo {
@@ -503,6 +537,26 @@ pub enum NoiseArg {
     Perceptron,
 }
 
+/// Coarse pose methods of `marr recognize`.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum CoarseArg {
+    /// Normals and centroids of matched patch groups.
+    Patches,
+    /// Orientation of the extended Gaussian images.
+    Egi,
+}
+
+/// Clutter handling of `marr recognize`.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum ClutterArg {
+    /// Split when a support plane is found.
+    Auto,
+    /// Always split.
+    On,
+    /// The whole view is one object.
+    Off,
+}
+
 /// `marr db` actions.
 #[derive(Debug, Subcommand)]
 pub enum DbAction {
@@ -513,8 +567,10 @@ pub enum DbAction {
         /// Object name (default: part name or file stem).
         #[arg(long)]
         name: Option<String>,
-        /// Simulated range views to store with it (320 x 240, ABW-like noise, seeded).
-        #[arg(long, default_value_t = 0)]
+        /// Views rendered on the viewing sphere and stored with their COSMOS features for
+        /// `marr recognize` (150 x 150 pinhole at 3 bounding radii, the bounding sphere 128 px
+        /// wide, 0.2 mm range noise; 0 = none).
+        #[arg(long, default_value_t = 320)]
         views: usize,
         /// Unit of the file's coordinates.
         #[arg(long, value_enum)]

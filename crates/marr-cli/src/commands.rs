@@ -10,6 +10,7 @@ mod bench;
 mod cad;
 mod demo;
 mod features;
+mod recognize;
 mod register;
 
 /// Runs one parsed command line.
@@ -232,6 +233,27 @@ pub fn run(cli: Cli) -> Result<()> {
             unit,
         ),
         Command::Db { action, db, json } => cad::db(action, &db, json),
+        Command::Recognize {
+            range_image,
+            db,
+            top,
+            coarse,
+            clutter,
+            out,
+            force,
+            json,
+            input,
+        } => recognize::recognize(&recognize::RecognizeArgs {
+            range_image,
+            db,
+            top,
+            coarse,
+            clutter,
+            out,
+            force,
+            json,
+            input,
+        }),
         Command::Scan {
             model,
             sensor,
@@ -425,4 +447,40 @@ fn convert(
         doc.geometry.kind().replace('_', " ")
     );
     Ok(())
+}
+
+/// An error that ends the process with a given exit code (its message, if any, is printed
+/// to stderr): `marr recognize` exits 1 when nothing is recognised and 2 on errors.
+#[derive(Debug)]
+pub struct Exit {
+    /// The exit code.
+    pub code: u8,
+    /// What to print (may be empty).
+    pub message: String,
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+/// The error and its causes joined by ": ", leaving out a cause whose text the message
+/// already holds (typed errors print their source in their own message, so anyhow's `{:#}`
+/// would say "No such file or directory" twice).
+pub fn chain(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if msg.contains(&text) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(&text);
+    }
+    msg
 }

@@ -31,8 +31,19 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         // `marr ... | head`: the reader closed the pipe; stop quietly as `cat` does.
         Err(e) if is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<commands::Exit>().is_some() => {
+            let code = e
+                .downcast_ref::<commands::Exit>()
+                .map(|x| x.code)
+                .unwrap_or(1);
+            let msg = commands::chain(&e);
+            if !msg.is_empty() {
+                eprintln!("{msg}");
+            }
+            std::process::ExitCode::from(code)
+        }
         Err(e) => {
-            eprintln!("error: {}", error_chain(&e));
+            eprintln!("error: {}", commands::chain(&e));
             std::process::ExitCode::FAILURE
         }
     }
@@ -44,22 +55,4 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
         c.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
-}
-
-/// The error and its causes joined by ": ", leaving out a cause whose text the message
-/// already holds (typed errors print their source in their own message, so anyhow's `{:#}`
-/// would say "No such file or directory" twice).
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut msg = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if msg.contains(&text) {
-            continue;
-        }
-        if !msg.is_empty() {
-            msg.push_str(": ");
-        }
-        msg.push_str(&text);
-    }
-    msg
 }

@@ -247,6 +247,72 @@ impl RangeImage {
         Ok(img)
     }
 
+    /// Projects an unorganised sensor-frame cloud (sensor at the origin looking along `+z`,
+    /// every point with `z > 0`) through a virtual pinhole whose focal length makes the
+    /// cloud's angular extent span `size_px` pixels on its longer side; the nearest point
+    /// wins each pixel. The focal length is chosen so that the median point lands about one
+    /// pixel from its neighbours (at most `size_px`), so the grid has few holes. Used to
+    /// give recognition a range image when a query comes as a bare cloud.
+    ///
+    /// # Errors
+    /// [`GeomError::InvalidParameter`] when fewer than 3 points have `z > 0` or the points
+    /// span no angle.
+    pub fn from_unorganised(points: &[Point3<f64>], size_px: usize) -> Result<Self, GeomError> {
+        let front: Vec<&Point3<f64>> = points.iter().filter(|p| finite(p) && p.z > 0.0).collect();
+        if front.len() < 3 {
+            return Err(GeomError::InvalidParameter {
+                name: "points",
+                reason: format!(
+                    "{} of {} points lie in front of the sensor (z > 0); an unorganised query must be in the sensor frame (sensor at the origin looking along +z)",
+                    front.len(),
+                    points.len()
+                ),
+            });
+        }
+        let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in &front {
+            let (u, v) = (p.x / p.z, p.y / p.z);
+            u0 = u0.min(u);
+            u1 = u1.max(u);
+            v0 = v0.min(v);
+            v1 = v1.max(v);
+        }
+        let span = (u1 - u0).max(v1 - v0);
+        if !(span.is_finite() && span > 0.0) {
+            return Err(GeomError::InvalidParameter {
+                name: "points",
+                reason: "the points span no angle from the origin".into(),
+            });
+        }
+        // About one point per pixel: side = sqrt(points * aspect), at most size_px.
+        let aspect = ((u1 - u0) / (v1 - v0).max(1e-12)).clamp(0.05, 20.0);
+        let side_pts = ((front.len() as f64 * aspect.max(1.0 / aspect)).sqrt() * 0.7).max(8.0);
+        let side = side_pts.min(size_px.max(8) as f64);
+        let f = (side - 1.0) / span;
+        let w = (((u1 - u0) * f).ceil() as usize + 1).max(1);
+        let h = (((v1 - v0) * f).ceil() as usize + 1).max(1);
+        let k = PinholeIntrinsics {
+            fx: f,
+            fy: f,
+            cx: -u0 * f,
+            cy: -v0 * f,
+        };
+        let mut img = Self::new(w, h, SensorModel::Pinhole(k));
+        for p in front {
+            let c = ((p.x / p.z) * f + k.cx).round();
+            let r = ((p.y / p.z) * f + k.cy).round();
+            if c < 0.0 || r < 0.0 || c >= w as f64 || r >= h as f64 {
+                continue;
+            }
+            let i = r as usize * w + c as usize;
+            if !img.valid[i] || p.z < img.points[i].z {
+                img.points[i] = *p;
+                img.valid[i] = true;
+            }
+        }
+        Ok(img)
+    }
+
     /// Number of pixels (`width * height`).
     pub fn len(&self) -> usize {
         self.width * self.height

@@ -19,6 +19,10 @@
 //!   valid-pixel count and the image as a compact blob ([`blob`]: a validity bitmask, the
 //!   values of the valid pixels only — `f32` depth along the ray by default, or `f32` / `f64`
 //!   xyz — and run-length coded labels). Indexed by object.
+//! - `view_features` (v3): per view its COSMOS representation — the 10 shape-spectrum
+//!   moments (JSON array), the whole `marr_represent::cosmos::CosmosView` (JSON) and its
+//!   cluster index; `view_clusters` (v3): per object and cluster the moment centroid, the size
+//!   and the parameters. Both cascade with their object and view.
 //! - `schema_migrations`: a log of the applied migrations; `PRAGMA user_version` holds the
 //!   version and `PRAGMA application_id` marks the file as a marr database.
 //!
@@ -425,6 +429,82 @@ pub struct ObjectRecord {
     pub view_count: usize,
 }
 
+/// The COSMOS features of one view to insert with it ([`ModelStore::add_object_with_views`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewViewFeatures {
+    /// The 10 shape-spectrum moments (the retrieval key).
+    pub moments: [f64; 10],
+    /// The whole view representation (`marr_represent::cosmos::CosmosView` as JSON).
+    pub features: serde_json::Value,
+    /// Index of the view's cluster in [`NewCosmos::clusters`].
+    pub cluster: usize,
+}
+
+/// One view cluster of an object: its moment centroid and size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewCluster {
+    /// Mean moment vector of the cluster's views.
+    pub centroid: [f64; 10],
+    /// Views in the cluster.
+    pub size: usize,
+}
+
+/// The COSMOS view database entries of one object: per view (in the order of the views
+/// inserted with it) and per cluster.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewCosmos {
+    /// One per view.
+    pub views: Vec<NewViewFeatures>,
+    /// The object's view clusters.
+    pub clusters: Vec<NewCluster>,
+    /// Parameters the features and clusters were computed with (JSON, stored per cluster).
+    pub params: serde_json::Value,
+}
+
+/// A stored view's COSMOS entry ([`ModelStore::cosmos_index`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CosmosViewRow {
+    /// The view.
+    pub view: ViewId,
+    /// Its object.
+    pub object: ObjectId,
+    /// The object's name.
+    pub object_name: String,
+    /// Pose of the object (model frame = the database's world frame) in the view's sensor
+    /// frame: `p_in_sensor = sensor_from_model * p_in_model`.
+    pub sensor_from_model: Isometry3<f64>,
+    /// The spectrum moments.
+    pub moments: [f64; 10],
+    /// The view representation (JSON).
+    pub features: serde_json::Value,
+    /// The view's cluster (per object).
+    pub cluster: usize,
+}
+
+/// A stored cluster.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CosmosClusterRow {
+    /// Its object.
+    pub object: ObjectId,
+    /// Cluster index within the object.
+    pub cluster: usize,
+    /// Mean moment vector.
+    pub centroid: [f64; 10],
+    /// Views.
+    pub size: usize,
+}
+
+/// Everything recognition indexes, read in one go.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CosmosIndexRows {
+    /// Every view with features, by object then view id.
+    pub views: Vec<CosmosViewRow>,
+    /// Every cluster, by object then index.
+    pub clusters: Vec<CosmosClusterRow>,
+    /// Objects stored without any view features (added before schema v3 or without views).
+    pub objects_without_views: Vec<String>,
+}
+
 /// A model database: objects with their mesh, representations and simulated views.
 ///
 /// Every write method is atomic: it either stores everything it was given or nothing.
@@ -447,6 +527,28 @@ pub trait ModelStore {
         object: &NewObject<'_>,
         representations: &[NewRepresentation],
     ) -> Result<ObjectId, DbError>;
+
+    /// Inserts an object, its representations, its views and (optionally) their COSMOS
+    /// features and clusters in ONE transaction: after a crash either all of it is stored
+    /// or none. Returns the object id and the view ids in order.
+    ///
+    /// # Errors
+    /// As [`ModelStore::add_object`] and [`ModelStore::add_views`];
+    /// [`DbError::InvalidInput`] when the feature count differs from the view count or a
+    /// view names a cluster that does not exist. On any error nothing is stored.
+    fn add_object_with_views(
+        &mut self,
+        object: &NewObject<'_>,
+        representations: &[NewRepresentation],
+        views: &[NewView<'_>],
+        cosmos: Option<&NewCosmos>,
+    ) -> Result<(ObjectId, Vec<ViewId>), DbError>;
+
+    /// Every stored view's COSMOS entry and every cluster (what recognition loads).
+    ///
+    /// # Errors
+    /// [`DbError::Corrupt`] for rows that do not decode, [`DbError::Sqlite`].
+    fn cosmos_index(&self) -> Result<CosmosIndexRows, DbError>;
 
     /// Adds a representation to a stored object.
     ///

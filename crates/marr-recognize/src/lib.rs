@@ -1,7 +1,25 @@
-//! # marr-recognize — the model database and recognition
+//! # marr-recognize — the view database and COSMOS recognition (seed 001)
 //!
 //! **In:** objects (CAD source, representations from `marr-represent`, simulated views with
-//! poses). **Out:** a versioned SQLite model database ([`db`]) and, later, recognition of an
-//! object and its pose from one view. **Next:** the `marr` facade and the CLI.
+//! poses and their COSMOS features) and query range views. **Out:** a versioned SQLite model
+//! database ([`db`]) and the recognised object with its pose ([`recognizer`]). **Next:** the
+//! `marr` facade and the CLI.
+//!
+//! The stages of recognition, each in its module: view clustering ([`cluster`]), two-tier
+//! retrieval and the whole query ([`recognizer`]), patch-group graph matching
+//! ([`patch_match`]), coarse poses from matched patches or EGIs ([`pose`], [`egi_pose`]),
+//! verification of a posed model against the view ([`verify`]).
 
+pub mod cluster;
 pub mod db;
+pub mod egi_pose;
+pub mod patch_match;
+pub mod pose;
+pub mod recognizer;
+pub mod scene_split;
+pub mod verify;
+pub mod view_db;
+
+pub use recognizer::{
+    Candidate, CoarseMethod, Recognition, RecognizeError, RecognizeParams, Recognizer,
+};

@@ -58,7 +58,35 @@ fn check_complete(db: &ModelDb) -> HashSet<String> {
             .collect();
         let want: Vec<String> = serde_json::from_value(m["blob_fnv"].clone()).unwrap();
         assert_eq!(fnvs, want, "{}: blob checksums", s.name);
-        names.insert(s.name);
+        assert_eq!(
+            m["views"].as_u64(),
+            Some(s.view_count as u64),
+            "{}: view count (views are in the object's transaction)",
+            s.name
+        );
+        names.insert(s.name.clone());
+    }
+    // Every stored view has its COSMOS entry and every object its clusters.
+    let rows = db.cosmos_index().unwrap();
+    assert!(
+        rows.objects_without_views.is_empty(),
+        "objects without COSMOS rows: {:?}",
+        rows.objects_without_views
+    );
+    for s in db.list().unwrap() {
+        let views = rows.views.iter().filter(|r| r.object == s.id).count();
+        assert_eq!(views, s.view_count, "{}: COSMOS rows per view", s.name);
+        let clusters = rows.clusters.iter().filter(|c| c.object == s.id).count();
+        let reps = db.representations(s.id, Some("manifest")).unwrap();
+        let RepresentationData::Json(m) = &reps[0].data else {
+            unreachable!()
+        };
+        assert_eq!(
+            m["clusters"].as_u64(),
+            Some(clusters as u64),
+            "{}: clusters",
+            s.name
+        );
     }
     names
 }

@@ -5,8 +5,8 @@
 
 use marr_geom::{Isometry3, PinholeIntrinsics, Point3, SensorModel, TriangleMesh, Vector3};
 use marr_recognize::db::{
-    DbError, ModelDb, ModelStore, NewObject, NewRepresentation, NewView, ObjectKind, ObjectSource,
-    RepresentationData, ViewEncoding,
+    schema, DbError, ModelDb, ModelStore, NewObject, NewRepresentation, NewView, ObjectKind,
+    ObjectSource, RepresentationData, ViewEncoding,
 };
 use marr_sim::analytic::{look_at, scan_scene, AnalyticScanParams, AnalyticSurface, ScenePatch};
 use serde_json::json;
@@ -162,7 +162,7 @@ fn object_mesh_representations_and_views_round_trip() {
     };
     // Reopen from disk.
     let db = ModelDb::open_existing(&path).unwrap();
-    assert_eq!(db.schema_version().unwrap(), 2);
+    assert_eq!(db.schema_version().unwrap(), schema::LATEST_VERSION);
     db.integrity_check().unwrap();
     let rec = db.get("torus").unwrap().expect("stored");
     assert_eq!(rec.id, id);

@@ -59,7 +59,14 @@ fn version_1_file_upgrades_to_version_2_keeping_its_objects() {
     }
     let mut db = ModelDb::open(&path).unwrap();
     assert_eq!(db.schema_version().unwrap(), schema::LATEST_VERSION);
-    assert_eq!(schema::LATEST_VERSION, 2);
+    assert_eq!(schema::LATEST_VERSION, 3);
+    let rows = db.cosmos_index().unwrap();
+    assert!(rows.views.is_empty());
+    assert_eq!(
+        rows.objects_without_views,
+        ["bracket"],
+        "v1 objects have no COSMOS views"
+    );
     db.integrity_check().unwrap();
     let found = db.find_by_sha256(&"ab".repeat(32)).unwrap();
     assert_eq!(

@@ -6,6 +6,7 @@
 //! part decomposition. **Next:** `marr-recognize` stores them in the model database and
 //! matches scenes against them.
 
+pub mod cosmos;
 pub mod decompose;
 pub mod edges;
 pub mod egi;

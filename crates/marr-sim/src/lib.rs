@@ -13,3 +13,4 @@ pub mod raycast;
 pub mod scene;
 pub mod sensor;
 pub mod tessellate;
+pub mod view_sphere;

@@ -11,6 +11,7 @@ pub mod info;
 pub mod merge;
 pub mod model;
 pub mod normals;
+pub mod recognize;
 pub mod register;
 pub mod register_demo;
 pub mod represent;

@@ -5,12 +5,15 @@
 //! Usage: `db_crash_helper DB_PATH PREFIX`. Object `PREFIX-i` holds a mesh of
 //! `2000 * (1 + i % 4)` triangles, one JSON manifest representation
 //! (`{"name", "reps", "triangles", "blob_fnv": [...]}`) and `1 + i % 3` blob
-//! representations of 64-192 KiB, so that a reader can check completeness without sharing
-//! code with this program.
+//! representations of 64-192 KiB, `1 + i % 5` views (64 x 64 orthographic range images)
+//! each with its COSMOS entry (moments `[i, view, 0, ...]`) in `1 + i % 2` clusters, all in
+//! ONE transaction, so that a reader can check completeness without sharing code with this
+//! program (the manifest also records `views` and `clusters`).
 
-use marr_geom::{Point3, TriangleMesh};
+use marr_geom::{Point3, RangeImage, SensorModel, TriangleMesh};
 use marr_recognize::db::{
-    ModelDb, ModelStore, NewObject, NewRepresentation, ObjectSource, RepresentationData,
+    ModelDb, ModelStore, NewCluster, NewCosmos, NewObject, NewRepresentation, NewView,
+    NewViewFeatures, ObjectSource, RepresentationData,
 };
 use std::io::Write;
 
@@ -41,6 +44,27 @@ fn strip_mesh(n: usize, seed: u64) -> TriangleMesh {
         faces,
         ..Default::default()
     }
+}
+
+/// A 64 x 64 orthographic view of a tilted plane, different for each `(i, v)`.
+fn plane_view(i: u64, v: u64) -> RangeImage {
+    let sensor = SensorModel::Orthographic {
+        x0: 0.0,
+        y0: 0.0,
+        dx: 0.001,
+        dy: 0.001,
+    };
+    let tilt = 0.01 * ((i + v) % 7) as f64;
+    let points = (0..64 * 64)
+        .map(|k| {
+            let (x, y) = ((k % 64) as f64 * 0.001, (k / 64) as f64 * 0.001);
+            Point3::new(x, y, 0.5 + tilt * x)
+        })
+        .collect();
+    RangeImage::from_points(64, 64, points, sensor).unwrap_or_else(|e| {
+        eprintln!("view: {e}");
+        std::process::exit(1)
+    })
 }
 
 fn main() {
@@ -77,6 +101,8 @@ fn main() {
                 "reps": blobs.len() + 1,
                 "triangles": mesh.faces.len(),
                 "blob_fnv": blobs.iter().map(|b| fnv1a(b).to_string()).collect::<Vec<_>>(),
+                "views": 1 + i % 5,
+                "clusters": 1 + i % 2,
             })),
         }];
         reps.extend(
@@ -103,7 +129,39 @@ fn main() {
             let _ = writeln!(out, "BEGIN {name}");
             let _ = out.flush();
         }
-        if let Err(e) = db.add_object_with_representations(&object, &reps) {
+        let images: Vec<RangeImage> = (0..1 + i % 5).map(|v| plane_view(i, v)).collect();
+        let views: Vec<NewView<'_>> = images
+            .iter()
+            .map(|image| NewView {
+                image,
+                noise: serde_json::json!({}),
+                seed: i,
+                encoding: Default::default(),
+            })
+            .collect();
+        let n_clusters = (1 + i % 2) as usize;
+        let cosmos = NewCosmos {
+            views: (0..views.len())
+                .map(|v| {
+                    let mut moments = [0.0; 10];
+                    moments[0] = i as f64;
+                    moments[1] = v as f64;
+                    NewViewFeatures {
+                        moments,
+                        features: serde_json::json!({ "view": v }),
+                        cluster: v % n_clusters,
+                    }
+                })
+                .collect(),
+            clusters: (0..n_clusters)
+                .map(|_| NewCluster {
+                    centroid: [0.0; 10],
+                    size: 1,
+                })
+                .collect(),
+            params: serde_json::json!({}),
+        };
+        if let Err(e) = db.add_object_with_views(&object, &reps, &views, Some(&cosmos)) {
             eprintln!("add {name}: {e}");
             std::process::exit(1);
         }

@@ -12,7 +12,7 @@ use rusqlite::{Connection, TransactionBehavior};
 pub const APPLICATION_ID: u32 = 0x4D41_5252;
 
 /// The schema version this build writes.
-pub const LATEST_VERSION: u32 = 2;
+pub const LATEST_VERSION: u32 = 3;
 
 /// One schema step.
 #[derive(Debug, Clone, Copy)]
@@ -87,6 +87,29 @@ PRAGMA application_id = 1296126546;
 ALTER TABLE objects ADD COLUMN source_sha256 TEXT;
 UPDATE objects SET source_sha256 = json_extract(source, '$.sha256') WHERE kind = 'cad-file';
 CREATE INDEX objects_by_sha256 ON objects(source_sha256) WHERE source_sha256 IS NOT NULL;
+"#,
+    },
+    Migration {
+        version: 3,
+        name: "COSMOS view features and view clusters (recognition)",
+        sql: r#"
+CREATE TABLE view_features (
+    view_id INTEGER PRIMARY KEY REFERENCES views(id) ON DELETE CASCADE,
+    object_id INTEGER NOT NULL REFERENCES objects(id) ON DELETE CASCADE,
+    moments TEXT NOT NULL CHECK (json_valid(moments)),
+    features TEXT NOT NULL CHECK (json_valid(features)),
+    cluster INTEGER NOT NULL CHECK (cluster >= 0)
+) STRICT;
+CREATE INDEX view_features_by_object ON view_features(object_id);
+CREATE TABLE view_clusters (
+    id INTEGER PRIMARY KEY,
+    object_id INTEGER NOT NULL REFERENCES objects(id) ON DELETE CASCADE,
+    cluster INTEGER NOT NULL CHECK (cluster >= 0),
+    centroid TEXT NOT NULL CHECK (json_valid(centroid)),
+    size INTEGER NOT NULL CHECK (size > 0),
+    params TEXT NOT NULL CHECK (json_valid(params)),
+    UNIQUE (object_id, cluster)
+) STRICT;
 "#,
     },
 ];

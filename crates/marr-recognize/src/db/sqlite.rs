@@ -3,9 +3,10 @@
 use super::blob::{self, MESH_FORMAT_VERSION, VIEW_FORMAT_VERSION};
 use super::schema::{self, APPLICATION_ID, LATEST_VERSION};
 use super::{
-    DbError, ModelStore, NewObject, NewRepresentation, NewView, ObjectId, ObjectKind, ObjectRecord,
-    ObjectSource, ObjectSummary, Representation, RepresentationData, RepresentationId,
-    RepresentationInfo, ViewId, ViewInfo, ViewRecord,
+    CosmosClusterRow, CosmosIndexRows, CosmosViewRow, DbError, ModelStore, NewCosmos, NewObject,
+    NewRepresentation, NewView, ObjectId, ObjectKind, ObjectRecord, ObjectSource, ObjectSummary,
+    Representation, RepresentationData, RepresentationId, RepresentationInfo, ViewId, ViewInfo,
+    ViewRecord,
 };
 use marr_geom::{
     Aabb, Isometry3, Matrix3, Point3, SensorModel, Translation3, TriangleMesh, UnitQuaternion,
@@ -648,79 +649,237 @@ impl ModelDb {
     }
 }
 
+/// A view's blobs, encoded before the write transaction opens.
+struct EncodedView {
+    image: Vec<u8>,
+    sensor: String,
+}
+
+fn encode_views(views: &[NewView<'_>]) -> Result<Vec<EncodedView>, DbError> {
+    views
+        .iter()
+        .map(|v| {
+            let image = blob::encode_range_image(v.image, v.encoding)?;
+            let sensor =
+                serde_json::to_string(&v.image.sensor).map_err(|err| DbError::InvalidInput {
+                    detail: format!("sensor: {err}"),
+                })?;
+            Ok(EncodedView { image, sensor })
+        })
+        .collect()
+}
+
+/// Inserts the object row and its representations inside `tx` (the caller commits).
+fn insert_object(
+    tx: &Connection,
+    path: &Path,
+    object: &NewObject<'_>,
+    representations: &[NewRepresentation],
+) -> Result<ObjectId, DbError> {
+    if object.name.is_empty() {
+        return Err(DbError::InvalidInput {
+            detail: "object name is empty".into(),
+        });
+    }
+    let mesh_blob = blob::encode_mesh(object.mesh)?;
+    let mesh = object.mesh;
+    let bbox = mesh.bounding_box();
+    let area = mesh.area();
+    let source = serde_json::to_string(&object.source).map_err(|err| DbError::InvalidInput {
+        detail: format!("source: {err}"),
+    })?;
+    let e = |e| sql_err(path, e);
+    let taken = tx
+        .query_row(
+            "SELECT 1 FROM objects WHERE name = ?1",
+            [&object.name],
+            |_| Ok(()),
+        )
+        .optional()
+        .map_err(e)?;
+    if taken.is_some() {
+        return Err(DbError::NameExists {
+            name: object.name.clone(),
+        });
+    }
+    let b = |f: fn(&Aabb) -> f64| bbox.as_ref().map(f);
+    tx.execute(
+        "INSERT INTO objects (name, kind, source, source_unit, bbox_min_x, bbox_min_y,
+             bbox_min_z, bbox_max_x, bbox_max_y, bbox_max_z, vertex_count, triangle_count,
+             surface_area, mesh_format, mesh, source_sha256)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
+        params![
+            object.name,
+            object.source.kind().as_str(),
+            source,
+            object.source_unit,
+            b(|a| a.min.x),
+            b(|a| a.min.y),
+            b(|a| a.min.z),
+            b(|a| a.max.x),
+            b(|a| a.max.y),
+            b(|a| a.max.z),
+            to_i64(mesh.vertices.len()),
+            to_i64(mesh.faces.len()),
+            area,
+            MESH_FORMAT_VERSION,
+            mesh_blob,
+            object.source.sha256(),
+        ],
+    )
+    .map_err(e)?;
+    let id = ObjectId(tx.last_insert_rowid());
+    for rep in representations {
+        ModelDb::insert_representation(tx, id, rep).map_err(|err| match err {
+            DbError::Sqlite { source, .. } => sql_err(path, source),
+            other => other,
+        })?;
+    }
+    Ok(id)
+}
+
+/// Inserts encoded views of `object` inside `tx` (the caller commits).
+fn insert_views(
+    tx: &Connection,
+    path: &Path,
+    object: ObjectId,
+    views: &[NewView<'_>],
+    encoded: &[EncodedView],
+) -> Result<Vec<ViewId>, DbError> {
+    let e = |e| sql_err(path, e);
+    let mut ids = Vec::with_capacity(views.len());
+    let mut stmt = tx
+        .prepare(
+            "INSERT INTO views (object_id, world_from_sensor, sensor, noise, seed, width,
+                 height, valid_count, image_format, image)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+        )
+        .map_err(e)?;
+    for (v, enc) in views.iter().zip(encoded) {
+        stmt.execute(params![
+            object.0,
+            pose_to_json(&v.image.world_from_sensor).to_string(),
+            enc.sensor,
+            v.noise.to_string(),
+            seed_to_sql(v.seed),
+            to_i64(v.image.width),
+            to_i64(v.image.height),
+            to_i64(v.image.valid_count()),
+            VIEW_FORMAT_VERSION,
+            enc.image,
+        ])
+        .map_err(e)?;
+        ids.push(ViewId(tx.last_insert_rowid()));
+    }
+    Ok(ids)
+}
+
+/// Inserts the COSMOS features of the just-inserted `views` and the object's clusters.
+fn insert_cosmos(
+    tx: &Connection,
+    path: &Path,
+    object: ObjectId,
+    view_ids: &[ViewId],
+    cosmos: &NewCosmos,
+) -> Result<(), DbError> {
+    let e = |e| sql_err(path, e);
+    if cosmos.views.len() != view_ids.len() {
+        return Err(DbError::InvalidInput {
+            detail: format!(
+                "{} COSMOS feature sets for {} views",
+                cosmos.views.len(),
+                view_ids.len()
+            ),
+        });
+    }
+    let mut stmt = tx
+        .prepare(
+            "INSERT INTO view_features (view_id, object_id, moments, features, cluster)
+             VALUES (?1, ?2, ?3, ?4, ?5)",
+        )
+        .map_err(e)?;
+    for (f, id) in cosmos.views.iter().zip(view_ids) {
+        if f.cluster >= cosmos.clusters.len() {
+            return Err(DbError::InvalidInput {
+                detail: format!(
+                    "view cluster {} of {} clusters",
+                    f.cluster,
+                    cosmos.clusters.len()
+                ),
+            });
+        }
+        let moments = serde_json::to_string(&f.moments).map_err(|err| DbError::InvalidInput {
+            detail: format!("moments: {err}"),
+        })?;
+        stmt.execute(params![
+            id.0,
+            object.0,
+            moments,
+            f.features.to_string(),
+            to_i64(f.cluster)
+        ])
+        .map_err(e)?;
+    }
+    let mut stmt = tx
+        .prepare(
+            "INSERT INTO view_clusters (object_id, cluster, centroid, size, params)
+             VALUES (?1, ?2, ?3, ?4, ?5)",
+        )
+        .map_err(e)?;
+    for (k, c) in cosmos.clusters.iter().enumerate() {
+        let centroid = serde_json::to_string(&c.centroid).map_err(|err| DbError::InvalidInput {
+            detail: format!("centroid: {err}"),
+        })?;
+        stmt.execute(params![
+            object.0,
+            to_i64(k),
+            centroid,
+            to_i64(c.size),
+            cosmos.params.to_string()
+        ])
+        .map_err(e)?;
+    }
+    Ok(())
+}
+
 impl ModelStore for ModelDb {
     fn add_object_with_representations(
         &mut self,
         object: &NewObject<'_>,
         representations: &[NewRepresentation],
     ) -> Result<ObjectId, DbError> {
-        if object.name.is_empty() {
-            return Err(DbError::InvalidInput {
-                detail: "object name is empty".into(),
-            });
-        }
-        let mesh_blob = blob::encode_mesh(object.mesh)?;
-        let mesh = object.mesh;
-        let bbox = mesh.bounding_box();
-        let area = mesh.area();
-        let source =
-            serde_json::to_string(&object.source).map_err(|err| DbError::InvalidInput {
-                detail: format!("source: {err}"),
-            })?;
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
         let tx = self
             .conn
             .transaction_with_behavior(TransactionBehavior::Immediate)
             .map_err(e)?;
-        let taken = tx
-            .query_row(
-                "SELECT 1 FROM objects WHERE name = ?1",
-                [&object.name],
-                |_| Ok(()),
-            )
-            .optional()
-            .map_err(e)?;
-        if taken.is_some() {
-            return Err(DbError::NameExists {
-                name: object.name.clone(),
-            });
-        }
-        let b = |f: fn(&Aabb) -> f64| bbox.as_ref().map(f);
-        tx.execute(
-            "INSERT INTO objects (name, kind, source, source_unit, bbox_min_x, bbox_min_y,
-                 bbox_min_z, bbox_max_x, bbox_max_y, bbox_max_z, vertex_count, triangle_count,
-                 surface_area, mesh_format, mesh, source_sha256)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
-            params![
-                object.name,
-                object.source.kind().as_str(),
-                source,
-                object.source_unit,
-                b(|a| a.min.x),
-                b(|a| a.min.y),
-                b(|a| a.min.z),
-                b(|a| a.max.x),
-                b(|a| a.max.y),
-                b(|a| a.max.z),
-                to_i64(mesh.vertices.len()),
-                to_i64(mesh.faces.len()),
-                area,
-                MESH_FORMAT_VERSION,
-                mesh_blob,
-                object.source.sha256(),
-            ],
-        )
-        .map_err(e)?;
-        let id = ObjectId(tx.last_insert_rowid());
-        for rep in representations {
-            Self::insert_representation(&tx, id, rep).map_err(|err| match err {
-                DbError::Sqlite { source, .. } => sql_err(&path, source),
-                other => other,
-            })?;
-        }
+        let id = insert_object(&tx, &path, object, representations)?;
         tx.commit().map_err(e)?;
         Ok(id)
+    }
+
+    fn add_object_with_views(
+        &mut self,
+        object: &NewObject<'_>,
+        representations: &[NewRepresentation],
+        views: &[NewView<'_>],
+        cosmos: Option<&NewCosmos>,
+    ) -> Result<(ObjectId, Vec<ViewId>), DbError> {
+        let encoded = encode_views(views)?;
+        let path = self.path.clone();
+        let e = |e| sql_err(&path, e);
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(e)?;
+        let id = insert_object(&tx, &path, object, representations)?;
+        let ids = insert_views(&tx, &path, id, views, &encoded)?;
+        if let Some(c) = cosmos {
+            insert_cosmos(&tx, &path, id, &ids, c)?;
+        }
+        tx.commit().map_err(e)?;
+        Ok((id, ids))
     }
 
     fn add_representation(
@@ -753,15 +912,7 @@ impl ModelStore for ModelDb {
         object: ObjectId,
         views: &[NewView<'_>],
     ) -> Result<Vec<ViewId>, DbError> {
-        let mut encoded = Vec::with_capacity(views.len());
-        for v in views {
-            let image = blob::encode_range_image(v.image, v.encoding)?;
-            let sensor =
-                serde_json::to_string(&v.image.sensor).map_err(|err| DbError::InvalidInput {
-                    detail: format!("sensor: {err}"),
-                })?;
-            encoded.push((image, sensor));
-        }
+        let encoded = encode_views(views)?;
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
         let tx = self
@@ -773,34 +924,91 @@ impl ModelStore for ModelDb {
                 what: format!("with id {}", object.0),
             });
         }
-        let mut ids = Vec::with_capacity(views.len());
-        {
-            let mut stmt = tx
-                .prepare(
-                    "INSERT INTO views (object_id, world_from_sensor, sensor, noise, seed, width,
-                         height, valid_count, image_format, image)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
-                )
-                .map_err(e)?;
-            for (v, (image, sensor)) in views.iter().zip(&encoded) {
-                stmt.execute(params![
-                    object.0,
-                    pose_to_json(&v.image.world_from_sensor).to_string(),
-                    sensor,
-                    v.noise.to_string(),
-                    seed_to_sql(v.seed),
-                    to_i64(v.image.width),
-                    to_i64(v.image.height),
-                    to_i64(v.image.valid_count()),
-                    VIEW_FORMAT_VERSION,
-                    image,
-                ])
-                .map_err(e)?;
-                ids.push(ViewId(tx.last_insert_rowid()));
-            }
-        }
+        let ids = insert_views(&tx, &path, object, views, &encoded)?;
         tx.commit().map_err(e)?;
         Ok(ids)
+    }
+
+    fn cosmos_index(&self) -> Result<CosmosIndexRows, DbError> {
+        let e = |e| sql_err(&self.path, e);
+        let corrupt = |d: String| self.corrupt(d);
+        let mut views = Vec::new();
+        {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT f.view_id, f.object_id, o.name, v.world_from_sensor, f.moments,
+                            f.features, f.cluster
+                     FROM view_features f JOIN views v ON v.id = f.view_id
+                     JOIN objects o ON o.id = f.object_id
+                     ORDER BY f.object_id, f.view_id",
+                )
+                .map_err(e)?;
+            let mut rows = stmt.query([]).map_err(e)?;
+            while let Some(r) = rows.next().map_err(e)? {
+                let pose_text: String = r.get(3).map_err(e)?;
+                let moments_text: String = r.get(4).map_err(e)?;
+                let features_text: String = r.get(5).map_err(e)?;
+                let pose_json: serde_json::Value = serde_json::from_str(&pose_text)
+                    .map_err(|err| corrupt(format!("view pose: {err}")))?;
+                let world_from_sensor = pose_from_json(&pose_json).map_err(corrupt)?;
+                let moments: [f64; 10] = serde_json::from_str(&moments_text)
+                    .map_err(|err| corrupt(format!("view moments: {err}")))?;
+                let features: serde_json::Value = serde_json::from_str(&features_text)
+                    .map_err(|err| corrupt(format!("view features: {err}")))?;
+                views.push(CosmosViewRow {
+                    view: ViewId(r.get(0).map_err(e)?),
+                    object: ObjectId(r.get(1).map_err(e)?),
+                    object_name: r.get(2).map_err(e)?,
+                    sensor_from_model: world_from_sensor.inverse(),
+                    moments,
+                    features,
+                    cluster: to_usize(r.get(6).map_err(e)?),
+                });
+            }
+        }
+        let mut clusters = Vec::new();
+        {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT object_id, cluster, centroid, size FROM view_clusters
+                     ORDER BY object_id, cluster",
+                )
+                .map_err(e)?;
+            let mut rows = stmt.query([]).map_err(e)?;
+            while let Some(r) = rows.next().map_err(e)? {
+                let text: String = r.get(2).map_err(e)?;
+                let centroid: [f64; 10] = serde_json::from_str(&text)
+                    .map_err(|err| corrupt(format!("cluster centroid: {err}")))?;
+                clusters.push(CosmosClusterRow {
+                    object: ObjectId(r.get(0).map_err(e)?),
+                    cluster: to_usize(r.get(1).map_err(e)?),
+                    centroid,
+                    size: to_usize(r.get(3).map_err(e)?),
+                });
+            }
+        }
+        let objects_without: Vec<String> = {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT name FROM objects o WHERE NOT EXISTS
+                       (SELECT 1 FROM view_features f WHERE f.object_id = o.id) ORDER BY name",
+                )
+                .map_err(e)?;
+            let names = stmt
+                .query_map([], |r| r.get::<_, String>(0))
+                .map_err(e)?
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(e)?;
+            names
+        };
+        Ok(CosmosIndexRows {
+            views,
+            clusters,
+            objects_without_views: objects_without,
+        })
     }
 
     fn list(&self) -> Result<Vec<ObjectSummary>, DbError> {

@@ -16,10 +16,12 @@ use marr_recognize::db::{
     DbError, ModelDb, ModelStore, NewObject, NewRepresentation, ObjectId, ObjectRecord,
     ObjectSource, ObjectSummary, RepresentationData,
 };
+use marr_recognize::view_db::{view_entries, CLUSTER_CUT};
 use marr_represent::decompose::{decompose_mesh, DecomposeParams};
 use marr_represent::edges::{detect_edges, EdgeParams};
 use marr_represent::egi::{egi_per_label, EgiParams, ExtendedGaussianImage};
 use marr_represent::gcyl::{generalized_cylinder, GcParams};
+use marr_sim::view_sphere::{render_view_sphere, ViewSphereParams};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -69,6 +71,26 @@ pub enum DbPipelineError {
         /// The simulator's error.
         #[source]
         source: marr_sim::analytic::SimError,
+    },
+    /// Views were asked for but none of them gave features.
+    #[error("{what}: none of the {views} rendered views gave COSMOS features (first reason: {reason}); check the unit (--unit) or add it with --views 0")]
+    NoUsableViews {
+        /// The file or part.
+        what: String,
+        /// Views rendered.
+        views: usize,
+        /// Why the first failed.
+        reason: String,
+    },
+    /// The mesh has non-finite vertices.
+    #[error("{what}: vertex {index} is not finite ({value})")]
+    NonFiniteVertex {
+        /// The file or part.
+        what: String,
+        /// The vertex index.
+        index: usize,
+        /// Its coordinates.
+        value: String,
     },
     /// The mesh has no triangle.
     #[error("{what}: the mesh has no triangle")]
@@ -140,9 +162,13 @@ pub struct DbAddParams {
     pub gcyl: GcParams,
     /// Decomposition parameters.
     pub decompose: DecomposeParams,
-    /// Simulated views to store with the object (320 x 240 pinhole, ABW-like noise, seeded;
-    /// around the object at 45 degrees elevation, evenly spaced in azimuth). Default 0.
+    /// Views rendered on the viewing sphere and stored with their COSMOS features for
+    /// recognition (default 320, as seed 001; see `marr_sim::view_sphere` for the sensor:
+    /// a 150 x 150 pinhole at 3 bounding radii whose bounding sphere spans 128 px, 0.2 mm
+    /// range noise). 0 stores none (the object cannot then be recognised).
     pub views: usize,
+    /// View features of the stored views.
+    pub cosmos: marr_represent::cosmos::CosmosParams,
 }
 
 impl Default for DbAddParams {
@@ -155,7 +181,8 @@ impl Default for DbAddParams {
             edges: EdgeParams::default(),
             gcyl: GcParams::default(),
             decompose: DecomposeParams::default(),
-            views: 0,
+            views: 320,
+            cosmos: Default::default(),
         }
     }
 }
@@ -201,8 +228,17 @@ pub struct DbAddReport {
     pub skipped: Vec<SkippedRepresentation>,
     /// Other objects with the same file content (SHA-256), if any.
     pub same_content_as: Vec<String>,
-    /// Simulated views stored (one transaction after the object's).
+    /// Views stored with their COSMOS features (in the object's transaction).
     pub views: usize,
+    /// View clusters stored (complete link on the spectrum moments, cut at 0.1).
+    pub view_clusters: usize,
+    /// Rendered views dropped because their features could not be computed, with the reason
+    /// (edge-on views of thin parts, say).
+    pub views_dropped: Vec<String>,
+    /// Seconds spent rendering the views and computing their features.
+    pub views_seconds: f64,
+    /// Warnings (a unit that makes the object metres wide or micrometres small, ...).
+    pub warnings: Vec<String>,
     /// Wall time of the whole add (seconds).
     pub seconds: f64,
 }
@@ -401,6 +437,20 @@ pub fn add_part_or_file(
             what: name_or_path.to_string(),
         });
     }
+    if let Some((index, v)) = model
+        .mesh
+        .vertices
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.coords.iter().all(|c| c.is_finite()))
+    {
+        return Err(DbPipelineError::NonFiniteVertex {
+            what: name_or_path.to_string(),
+            index,
+            value: format!("{:?}", v.coords.as_slice()),
+        });
+    }
+    let warnings = size_warnings(&model.mesh, &model.unit);
     let name = params
         .name
         .clone()
@@ -428,7 +478,41 @@ pub fn add_part_or_file(
         })
         .collect();
     let reps: Vec<NewRepresentation> = reps.into_iter().map(|(r, _)| r).collect();
-    let object_id = db.add_object_with_representations(
+    let t_views = Instant::now();
+    let (views, entries) = if params.views > 0 {
+        let vs = render_view_sphere(
+            &model.mesh,
+            &ViewSphereParams {
+                views: params.views,
+                ..Default::default()
+            },
+        )
+        .map_err(|e| DbPipelineError::Views(e.to_string()))?;
+        let imgs: Vec<&marr_geom::RangeImage> = vs.iter().map(|(i, _)| i).collect();
+        let e = view_entries(&imgs, &params.cosmos, CLUSTER_CUT);
+        if e.kept.is_empty() {
+            return Err(DbPipelineError::NoUsableViews {
+                what: name_or_path.to_string(),
+                views: vs.len(),
+                reason: e.dropped.first().map(|d| d.1.clone()).unwrap_or_default(),
+            });
+        }
+        (vs, Some(e))
+    } else {
+        (Vec::new(), None)
+    };
+    let new_views: Vec<marr_recognize::db::NewView<'_>> = entries
+        .iter()
+        .flat_map(|e| e.kept.iter())
+        .map(|&k| marr_recognize::db::NewView {
+            image: &views[k].0,
+            noise: serde_json::json!({"model": "gaussian", "gaussian_sigma_m": ViewSphereParams::default().noise_sigma_m}),
+            seed: views[k].1,
+            encoding: Default::default(),
+        })
+        .collect();
+    let views_seconds = t_views.elapsed().as_secs_f64();
+    let (object_id, _) = db.add_object_with_views(
         &NewObject {
             name: name.clone(),
             source: model.source.clone(),
@@ -436,24 +520,28 @@ pub fn add_part_or_file(
             mesh: &model.mesh,
         },
         &reps,
+        &new_views,
+        entries.as_ref().map(|e| &e.cosmos),
     )?;
-    let views = simulate_views(&model.mesh, params.views)?;
-    if !views.is_empty() {
-        let new: Vec<marr_recognize::db::NewView<'_>> = views
-            .iter()
-            .map(|(img, seed)| marr_recognize::db::NewView {
-                image: img,
-                noise: serde_json::json!({"model": "abw_like", "gaussian_sigma_m": 0.5e-3}),
-                seed: *seed,
-                encoding: Default::default(),
-            })
-            .collect();
-        db.add_views(object_id, &new)?;
-    }
     Ok(DbAddReport {
         db_path: db_path.to_path_buf(),
         object_id,
-        views: views.len(),
+        views: new_views.len(),
+        view_clusters: entries
+            .as_ref()
+            .map(|e| e.cosmos.clusters.len())
+            .unwrap_or(0),
+        views_dropped: entries
+            .as_ref()
+            .map(|e| {
+                e.dropped
+                    .iter()
+                    .map(|(i, r)| format!("view {i}: {r}"))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        views_seconds,
+        warnings,
         name,
         kind: model.source.kind().as_str().into(),
         vertex_count: model.mesh.vertices.len(),
@@ -465,46 +553,24 @@ pub fn add_part_or_file(
     })
 }
 
-/// `n` simulated range views of `mesh` (world frame = model frame) with their seeds.
-fn simulate_views(
-    mesh: &TriangleMesh,
-    n: usize,
-) -> Result<Vec<(marr_geom::RangeImage, u64)>, DbPipelineError> {
-    use crate::pipelines::scan::{scan_mesh, ScanRequest};
-    use marr_sim::sensor::{NoiseModel, SimSensor};
+/// Warnings for a model whose size suggests a wrong unit: over 5 m or under 1 mm across.
+fn size_warnings(mesh: &TriangleMesh, unit: &str) -> Vec<String> {
     let Some(b) = mesh.bounding_box() else {
-        return Ok(Vec::new());
+        return Vec::new();
     };
-    let (c, r) = (b.center(), (0.5 * b.diagonal()).max(1e-3));
-    let k = marr_geom::PinholeIntrinsics {
-        fx: 262.5,
-        fy: 262.5,
-        cx: 159.5,
-        cy: 119.5,
-    };
-    let sensor = SimSensor::Pinhole {
-        intrinsics: k,
-        width: 320,
-        height: 240,
-    };
-    let d = r / 22.5f64.to_radians().sin() * 1.1;
-    let el = 45f64.to_radians();
-    (0..n)
-        .map(|i| {
-            let az = std::f64::consts::TAU * i as f64 / n as f64;
-            let dir = marr_geom::Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-            let eye = marr_geom::Point3::from(c.coords + dir * d);
-            let pose = marr_sim::analytic::look_at(&eye, &c, &marr_geom::Vector3::z());
-            let seed = 1000 + i as u64;
-            let req = ScanRequest {
-                sensor,
-                world_from_sensor: Some(pose),
-                noise: NoiseModel::abw_like(seed),
-            };
-            let out = scan_mesh(mesh, &req).map_err(|e| DbPipelineError::Views(e.to_string()))?;
-            Ok((out.scan.image, seed))
-        })
-        .collect()
+    let d = b.diagonal();
+    if d > 5.0 {
+        vec![format!(
+            "the object is {d:.1} m across (read as {unit}); if the file is in mm or inches, pass --unit mm or --unit in"
+        )]
+    } else if d < 1e-3 {
+        vec![format!(
+            "the object is {:.1} um across (read as {unit}); if the file is in metres already, pass --unit m, else check the unit",
+            d * 1e6
+        )]
+    } else {
+        Vec::new()
+    }
 }
 
 /// Every object in the database at `db_path`, by name.

@@ -1,0 +1,245 @@
+//! `marr recognize`: read the view, call the recognition pipeline, print and write the
+//! answer. Exit codes: 0 recognised, 1 nothing recognised, 2 errors.
+
+use crate::args::{ClutterArg, CoarseArg, InputArgs};
+use crate::commands::Exit;
+use crate::progress::Stage;
+use anyhow::{anyhow, bail, Context, Result};
+use marr::geom::{RangeImage, SensorModel};
+use marr::io::Geometry;
+use marr::pipelines::recognize::{
+    open_recognizer, recognition_picture, recognize_image, ClutterMode, ObjectReport,
+    RecognizeOptions, RecognizeReport,
+};
+use std::path::{Path, PathBuf};
+
+/// The arguments of `marr recognize`.
+pub struct RecognizeArgs {
+    pub range_image: PathBuf,
+    pub db: PathBuf,
+    pub top: usize,
+    pub coarse: CoarseArg,
+    pub clutter: ClutterArg,
+    pub out: Option<PathBuf>,
+    pub force: bool,
+    pub json: bool,
+    pub input: InputArgs,
+}
+
+/// Reads the query as a range image: organised data as is (a pinhole or orthographic grid
+/// recovered from an organised cloud without a sensor model), an unorganised cloud
+/// projected through a virtual pinhole at the origin.
+fn read_query(path: &Path, input: &InputArgs) -> Result<(RangeImage, Option<String>)> {
+    let doc = marr::io::read_path(path, &crate::commands::read_options(input)?)
+        .with_context(|| format!("reading {}", path.display()))?;
+    match doc.geometry {
+        Geometry::Range(mut r) => {
+            let mut note = None;
+            if matches!(r.sensor, SensorModel::Scanner { .. }) {
+                if let Some(k) = r.fit_pinhole(0.5) {
+                    r.sensor = SensorModel::Pinhole(k);
+                    note = Some(format!(
+                        "pinhole recovered from the organised points (fx {:.1}, cx {:.1}, cy {:.1} px)",
+                        k.fx, k.cx, k.cy
+                    ));
+                } else if let Some(o) = r.fit_orthographic(0.5) {
+                    r.sensor = o;
+                    note = Some("orthographic grid recovered from the organised points".into());
+                }
+            }
+            Ok((r, note))
+        }
+        Geometry::Cloud(c) => {
+            let img = RangeImage::from_unorganised(&c.points, 320)
+                .with_context(|| format!("{}: an unorganised cloud as a query", path.display()))?;
+            let note = format!(
+                "unorganised cloud of {} points projected through a virtual pinhole at the origin ({} x {} px, {} filled)",
+                c.points.len(),
+                img.width,
+                img.height,
+                img.valid_count()
+            );
+            Ok((img, Some(note)))
+        }
+        Geometry::Mesh(_) => bail!(
+            "{}: holds a triangle mesh; recognize needs a range view or a sensor-frame point cloud",
+            path.display()
+        ),
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary sibling and a rename; refuses to replace an
+/// existing file without `force` and never writes through a symbolic link.
+fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result<()> {
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        if !force {
+            bail!(
+                "{}: exists; refusing to overwrite (pass --force)",
+                path.display()
+            );
+        }
+        if meta.file_type().is_symlink() {
+            std::fs::remove_file(path)
+                .with_context(|| format!("replacing link {}", path.display()))?;
+        }
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))?;
+    Ok(())
+}
+
+fn describe(o: &ObjectReport, top: usize) -> String {
+    let mut s = match (&o.object, o.sensor_from_model) {
+        (Some(name), Some(p)) => {
+            let t = p.translation.vector;
+            let (axis, angle) = p
+                .rotation
+                .axis_angle()
+                .map(|(a, g)| (a.into_inner(), g))
+                .unwrap_or((marr::geom::Vector3::z(), 0.0));
+            format!(
+                "recognised {name} (score {:.3}) at ({:.1}, {:.1}, {:.1}) mm, rotated {:.1} deg about ({:.2}, {:.2}, {:.2})",
+                o.score,
+                t.x * 1e3,
+                t.y * 1e3,
+                t.z * 1e3,
+                angle.to_degrees(),
+                axis.x,
+                axis.y,
+                axis.z
+            )
+        }
+        _ => format!(
+            "not recognised: {}",
+            o.rejection.clone().unwrap_or_else(|| "no candidate".into())
+        ),
+    };
+    let c: Vec<String> = o
+        .candidates
+        .iter()
+        .take(top)
+        .map(|c| format!("{} (view {}, {:.3})", c.object, c.view, c.score))
+        .collect();
+    if !c.is_empty() {
+        s.push_str(&format!("\n  candidates: {}", c.join(", ")));
+    }
+    s.push_str(&format!(
+        "\n  examined {} of {} views; {:.3} s (features {:.3}, retrieval {:.4}, verification {:.3})",
+        o.examined_views,
+        o.database_views,
+        o.seconds.total,
+        o.seconds.features,
+        o.seconds.retrieval,
+        o.seconds.verification
+    ));
+    s
+}
+
+/// Runs `marr recognize`.
+pub fn recognize(a: &RecognizeArgs) -> Result<()> {
+    run(a).map_err(|e| {
+        let pipe = e.chain().any(|c| {
+            c.downcast_ref::<std::io::Error>()
+                .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        });
+        if pipe || e.downcast_ref::<Exit>().is_some() {
+            e
+        } else {
+            anyhow!(Exit {
+                code: 2,
+                message: format!("error: {}", crate::commands::chain(&e)),
+            })
+        }
+    })
+}
+
+fn run(a: &RecognizeArgs) -> Result<()> {
+    if let Some(out) = &a.out {
+        if out.exists() && !out.is_dir() {
+            bail!("--out {}: exists and is not a directory", out.display());
+        }
+        for f in ["recognized.png", "recognition.json"] {
+            if out.join(f).exists() && !a.force {
+                bail!(
+                    "{}: exists; refusing to overwrite (pass --force)",
+                    out.join(f).display()
+                );
+            }
+        }
+    }
+    let (img, note) = read_query(&a.range_image, &a.input)?;
+    let stage = Stage::start("loading the view database", a.json);
+    let t = std::time::Instant::now();
+    let rec = open_recognizer(&a.db).with_context(|| format!("{}", a.db.display()))?;
+    let load_s = t.elapsed().as_secs_f64();
+    stage.finish();
+    let mut opts = RecognizeOptions {
+        clutter: match a.clutter {
+            ClutterArg::Auto => ClutterMode::Auto,
+            ClutterArg::On => ClutterMode::On,
+            ClutterArg::Off => ClutterMode::Off,
+        },
+        ..Default::default()
+    };
+    opts.params.coarse = match a.coarse {
+        CoarseArg::Patches => marr::recognize::CoarseMethod::Patches,
+        CoarseArg::Egi => marr::recognize::CoarseMethod::Egi,
+    };
+    let stage = Stage::start("recognising", a.json);
+    let mut report: RecognizeReport = recognize_image(&rec, &img, &opts)
+        .with_context(|| format!("recognising {}", a.range_image.display()))?;
+    stage.finish();
+    report.best.seconds.load = load_s;
+    report.best.candidates.truncate(a.top.max(1));
+    if let Some(objs) = &mut report.objects {
+        for o in objs.iter_mut() {
+            o.candidates.truncate(a.top.max(1));
+        }
+    }
+    let json = serde_json::to_string_pretty(&report)?;
+    if let Some(out) = &a.out {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let pic = recognition_picture(&rec, &img, &report);
+        let mut png = Vec::new();
+        pic.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .context("encoding recognized.png")?;
+        write_file(&out.join("recognized.png"), &png, a.force)?;
+        write_file(&out.join("recognition.json"), json.as_bytes(), a.force)?;
+    }
+    if a.json {
+        outln!("{json}");
+    } else {
+        if let Some(n) = note {
+            outln!("{}: {n}", a.range_image.display());
+        }
+        match &report.objects {
+            Some(objs) => {
+                outln!(
+                    "{}: {} support plane(s) removed, {} object hypotheses",
+                    a.range_image.display(),
+                    report.support_planes.len(),
+                    objs.len()
+                );
+                for (k, o) in objs.iter().enumerate() {
+                    outln!("[{}] {} px: {}", k + 1, o.pixels, describe(o, a.top));
+                }
+            }
+            None => outln!("{}", describe(&report.best, a.top)),
+        }
+        if let Some(out) = &a.out {
+            outln!("wrote {}", out.join("recognized.png").display());
+        }
+    }
+    let any = match &report.objects {
+        Some(o) => o.iter().any(|o| o.object.is_some()),
+        None => report.best.object.is_some(),
+    };
+    if !any {
+        return Err(anyhow!(Exit {
+            code: 1,
+            message: String::new(),
+        }));
+    }
+    Ok(())
+}

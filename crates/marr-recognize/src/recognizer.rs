@@ -1,0 +1,711 @@
+//! COSMOS recognition of one view against the view database (seed 001 §4.2): two-tier
+//! spectral retrieval, patch-group graph matching, coarse pose, ICP refinement against the
+//! model surface, verification and rejection.
+//!
+//! 1. **Features** of the query ([`marr_represent::cosmos::view_features`]).
+//! 2. **Retrieval** (§4.2.1): the query's moment vector against every cluster centroid, the
+//!    [`RecognizeParams::clusters`] nearest clusters, then the views in them by moment
+//!    distance; the best [`RecognizeParams::views`] views are kept, at most
+//!    [`RecognizeParams::views_per_object`] of one object so that several objects reach
+//!    verification. `examined_views` counts the views compared in the second tier.
+//! 3. **Matching and coarse pose** (§4.2.2): the patch-group graphs of the query and of each
+//!    candidate view are matched ([`crate::patch_match`]); the matched groups' normals and
+//!    centroids give a coarse pose ([`crate::pose::from_patch_pairs`]). As the paper notes,
+//!    symmetric structures can match inversely, and machined parts with few patches may give
+//!    no determined pose; the view's line of sight with [`RecognizeParams::rolls`] rolls
+//!    about it ([`crate::pose::roll_hypotheses`]) are tried as well when the patch pose does
+//!    not verify.
+//! 4. **Refinement** by marr's point-to-plane ICP of the query points against the model
+//!    mesh, from each coarse pose.
+//! 5. **Verification** decides ([`crate::verify`]): the object whose refined pose explains
+//!    the query and whose visible side the query explains best wins; under
+//!    [`RecognizeParams::accept_score`] the answer is "not in the database" with the nearest
+//!    candidates listed.
+//!
+//! Spectra retrieve, verification decides: the paper's 82 % recognition came from spectra
+//! plus graph matching alone, and our measurements on machined parts (mostly planar views,
+//! whose spectra differ little) showed that graph goodness does not separate objects well
+//! enough to pick the winner; it orders the coarse poses.
+
+use crate::db::{CosmosIndexRows, DbError, ModelStore, ObjectId, ViewId};
+use crate::patch_match::{match_views, PatchMatchParams};
+use crate::pose;
+use crate::verify::{verify, ModelSurface, Verification};
+use marr_geom::{Isometry3, Point3, PointCloud, RangeImage, SensorModel, TriangleMesh, Vector3};
+use marr_register::icp::{register_icp, IcpMethod, IcpParams, IcpTarget, Multiscale};
+use marr_represent::cosmos::{view_features, CosmosFeatures, CosmosParams, CosmosView};
+use marr_represent::sampling::{sample_surface, SamplingParams};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::sync::OnceLock;
+use std::time::Instant;
+
+/// Errors of recognition.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecognizeError {
+    /// The database could not be read.
+    #[error(transparent)]
+    Db(#[from] DbError),
+    /// The database holds no view with COSMOS features.
+    #[error("the model database has no views with COSMOS features{}; add objects with `marr db add MODEL --db DB` (views are rendered by default){}",
+        if objects.is_empty() { String::new() } else { format!(" (objects without views: {})", objects.join(", ")) },
+        if objects.is_empty() { "" } else { "; objects added by an older marr must be removed (`marr db remove NAME`) and added again" })]
+    NoViews {
+        /// Objects stored without views.
+        objects: Vec<String>,
+    },
+    /// The query's features could not be computed (too few pixels, no curvature, ...).
+    #[error("query view: {0}")]
+    Features(#[from] marr_represent::RepresentError),
+    /// A stored view's features do not decode.
+    #[error("stored view {view}: features do not decode ({detail}); the database was written by another marr version: remove and re-add the object")]
+    BadFeatures {
+        /// The view id.
+        view: i64,
+        /// The decoding error.
+        detail: String,
+    },
+    /// A parameter is invalid.
+    #[error("invalid parameter {name}: {reason}")]
+    InvalidParameter {
+        /// Its name.
+        name: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// How coarse poses are obtained (`marr recognize --coarse`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum CoarseMethod {
+    /// Matched patch groups' normals and centroids (seed 001), with line-of-sight rolls as
+    /// the fallback.
+    #[default]
+    Patches,
+    /// The orientation of the extended Gaussian images of query and view (seed 000), with the
+    /// same fallback.
+    Egi,
+}
+
+/// Parameters of [`Recognizer::recognize`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecognizeParams {
+    /// View features (must be those the database was built with; the defaults are).
+    pub cosmos: CosmosParams,
+    /// Clusters kept by the first retrieval tier (K; default 12).
+    pub clusters: usize,
+    /// Views kept by the second tier (m; default 12; the paper verified 5).
+    pub views: usize,
+    /// At most this many of the m views of one object (default 2).
+    pub views_per_object: usize,
+    /// Coarse pose method.
+    pub coarse: CoarseMethod,
+    /// Rolls about the line of sight tried as coarse poses (default 12, every 30 degrees).
+    pub rolls: usize,
+    /// Patch-group matching.
+    pub patch_match: PatchMatchParams,
+    /// Verification tolerance as a fraction of the model's diameter (default 0.01), at least
+    /// the query's pixel spacing and 3 times its range noise.
+    pub tolerance_fraction: f64,
+    /// Smallest verification score recognised (default 0.3).
+    pub accept_score: f64,
+    /// Query points used per coarse hypothesis (default 300).
+    pub hypothesis_points: usize,
+    /// Query points of the final refinement (default 3000).
+    pub refine_points: usize,
+    /// Candidates (of distinct objects) refined in full before deciding (default 3).
+    pub finalists: usize,
+}
+
+impl Default for RecognizeParams {
+    fn default() -> Self {
+        Self {
+            cosmos: CosmosParams::default(),
+            clusters: 12,
+            views: 12,
+            views_per_object: 2,
+            coarse: CoarseMethod::Patches,
+            rolls: 12,
+            patch_match: PatchMatchParams::default(),
+            tolerance_fraction: 0.01,
+            accept_score: 0.3,
+            hypothesis_points: 300,
+            refine_points: 3000,
+            finalists: 3,
+        }
+    }
+}
+
+/// A candidate view and how it verified.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Candidate {
+    /// Object name.
+    pub object: String,
+    /// Database view id.
+    pub view: i64,
+    /// Verification score of its best pose (0 when no pose verified).
+    pub score: f64,
+    /// Moment distance to the query.
+    pub spectral_distance: f64,
+    /// Patch-graph goodness.
+    pub patch_goodness: f64,
+    /// Which coarse pose won (`patches`, `egi`, `roll`).
+    pub coarse: &'static str,
+    /// The verification of the best pose.
+    pub verification: Option<Verification>,
+    /// The best pose (query sensor from model).
+    #[serde(skip)]
+    pub sensor_from_model: Option<Isometry3<f64>>,
+}
+
+/// Seconds per stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct StageSeconds {
+    /// Query features.
+    pub features: f64,
+    /// Two-tier retrieval.
+    pub retrieval: f64,
+    /// Patch matching, coarse poses, ICP and verification of the candidates.
+    pub verification: f64,
+    /// Everything.
+    pub total: f64,
+}
+
+/// The answer for one view.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Recognition {
+    /// The recognised object, or `None` ("not in the database").
+    pub object: Option<String>,
+    /// Verification score of the answer (of the best candidate when rejected).
+    pub score: f64,
+    /// The pose of the recognised object (query sensor frame from model frame).
+    #[serde(serialize_with = "ser_pose")]
+    pub sensor_from_model: Option<Isometry3<f64>>,
+    /// Verified candidates, best first.
+    pub candidates: Vec<Candidate>,
+    /// Views compared in the second retrieval tier.
+    pub examined_views: usize,
+    /// Views in the database.
+    pub database_views: usize,
+    /// Time per stage.
+    pub seconds: StageSeconds,
+    /// Why nothing was recognised, when nothing was.
+    pub rejection: Option<String>,
+    /// The query's representation summary: patches, planar fraction, moments.
+    #[serde(skip)]
+    pub query: Option<CosmosView>,
+}
+
+/// Serialises a pose as its 4 x 4 row-major matrix (or null).
+pub fn ser_pose<S: serde::Serializer>(p: &Option<Isometry3<f64>>, s: S) -> Result<S::Ok, S::Error> {
+    match p {
+        None => s.serialize_none(),
+        Some(p) => {
+            let m = p.to_homogeneous();
+            let rows: Vec<[f64; 4]> = (0..4)
+                .map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]])
+                .collect();
+            s.collect_seq(rows)
+        }
+    }
+}
+
+/// One object of the index.
+pub struct IndexedObject {
+    /// Database id.
+    pub id: ObjectId,
+    /// Name.
+    pub name: String,
+    /// Mesh (metres, model frame).
+    pub mesh: TriangleMesh,
+    surface: OnceLock<Result<ModelSurface, String>>,
+}
+
+impl IndexedObject {
+    /// The prepared surface (built on first use: BVH and about 4,000 samples).
+    ///
+    /// # Errors
+    /// The reason the mesh cannot be indexed (no triangle with area, say).
+    pub fn surface(&self) -> Result<&ModelSurface, String> {
+        self.surface
+            .get_or_init(|| prepare_surface(&self.mesh))
+            .as_ref()
+            .map_err(Clone::clone)
+    }
+}
+
+fn prepare_surface(mesh: &TriangleMesh) -> Result<ModelSurface, String> {
+    let target = IcpTarget::from_mesh(mesh).map_err(|e| e.to_string())?;
+    let diameter_m = mesh.bounding_box().map(|b| b.diagonal()).unwrap_or(0.0);
+    let area = mesh.area();
+    if !(area > 0.0 && diameter_m > 0.0) {
+        return Err("the mesh has no area".into());
+    }
+    let resolution_m = (area / 4000.0).sqrt();
+    let s = sample_surface(
+        mesh,
+        &SamplingParams {
+            resolution_m,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    let normals = s.cloud.normals.clone().unwrap_or_default();
+    let samples = s
+        .cloud
+        .points
+        .iter()
+        .zip(normals)
+        .map(|(p, n)| (*p, n))
+        .collect();
+    Ok(ModelSurface {
+        target,
+        samples,
+        diameter_m,
+    })
+}
+
+/// One database view of the index.
+pub struct IndexedView {
+    /// Index into [`Recognizer::objects`].
+    pub object: usize,
+    /// Database id.
+    pub view: ViewId,
+    /// Object pose in the view's sensor frame.
+    pub sensor_from_model: Isometry3<f64>,
+    /// Spectrum moments.
+    pub moments: [f64; 10],
+    /// The view's representation.
+    pub features: CosmosView,
+}
+
+/// A view cluster.
+pub struct IndexedCluster {
+    /// Index into [`Recognizer::objects`].
+    pub object: usize,
+    /// Moment centroid.
+    pub centroid: [f64; 10],
+    /// Indices into [`Recognizer::views`].
+    pub views: Vec<usize>,
+}
+
+/// The in-memory view database.
+pub struct Recognizer {
+    /// Objects.
+    pub objects: Vec<IndexedObject>,
+    /// Views.
+    pub views: Vec<IndexedView>,
+    /// Clusters.
+    pub clusters: Vec<IndexedCluster>,
+}
+
+struct Query<'a> {
+    feats: &'a CosmosFeatures,
+    /// Subsamples for screening hypotheses, for the candidates and for the final
+    /// refinement, with normals.
+    tiny: PointCloud,
+    coarse: PointCloud,
+    fine: PointCloud,
+    axis: Vector3<f64>,
+    centroid: Point3<f64>,
+    spacing_m: f64,
+    noise_m: f64,
+}
+
+fn subsample(feats: &CosmosFeatures, n: usize) -> PointCloud {
+    let g = &feats.grid;
+    let idx: Vec<usize> = (0..g.len())
+        .filter(|&i| g.valid[i] && feats.normals[i].iter().all(|v| v.is_finite()))
+        .collect();
+    let step = (idx.len() as f64 / n.max(1) as f64).max(1.0);
+    let mut pts = Vec::new();
+    let mut nrm = Vec::new();
+    let mut k = 0.0;
+    while (k as usize) < idx.len() {
+        let i = idx[k as usize];
+        pts.push(g.points[i]);
+        nrm.push(feats.normals[i]);
+        k += step;
+    }
+    let mut c = PointCloud::from_points(pts);
+    c.normals = Some(nrm);
+    c
+}
+
+impl Recognizer {
+    /// Loads the index from a model database.
+    ///
+    /// # Errors
+    /// [`RecognizeError::NoViews`] when no view has features, [`RecognizeError::BadFeatures`],
+    /// database errors.
+    pub fn from_store(store: &impl ModelStore) -> Result<Self, RecognizeError> {
+        let rows = store.cosmos_index()?;
+        Self::from_rows(store, rows)
+    }
+
+    fn from_rows(store: &impl ModelStore, rows: CosmosIndexRows) -> Result<Self, RecognizeError> {
+        if rows.views.is_empty() {
+            return Err(RecognizeError::NoViews {
+                objects: rows.objects_without_views,
+            });
+        }
+        let mut objects: Vec<IndexedObject> = Vec::new();
+        let mut views = Vec::with_capacity(rows.views.len());
+        for r in rows.views {
+            let object = match objects.iter().position(|o| o.id == r.object) {
+                Some(k) => k,
+                None => {
+                    objects.push(IndexedObject {
+                        id: r.object,
+                        name: r.object_name.clone(),
+                        mesh: store.mesh(r.object)?,
+                        surface: OnceLock::new(),
+                    });
+                    objects.len() - 1
+                }
+            };
+            let features: CosmosView =
+                serde_json::from_value(r.features).map_err(|e| RecognizeError::BadFeatures {
+                    view: r.view.0,
+                    detail: e.to_string(),
+                })?;
+            views.push((
+                r.cluster,
+                IndexedView {
+                    object,
+                    view: r.view,
+                    sensor_from_model: r.sensor_from_model,
+                    moments: r.moments,
+                    features,
+                },
+            ));
+        }
+        let mut clusters: Vec<IndexedCluster> = rows
+            .clusters
+            .iter()
+            .filter_map(|c| {
+                let object = objects.iter().position(|o| o.id == c.object)?;
+                Some(IndexedCluster {
+                    object,
+                    centroid: c.centroid,
+                    views: Vec::new(),
+                })
+            })
+            .collect();
+        let key: Vec<(ObjectId, usize)> = rows
+            .clusters
+            .iter()
+            .filter(|c| objects.iter().any(|o| o.id == c.object))
+            .map(|c| (c.object, c.cluster))
+            .collect();
+        let mut out_views = Vec::with_capacity(views.len());
+        for (cluster, v) in views {
+            let oid = objects[v.object].id;
+            let k = key.iter().position(|&(o, c)| o == oid && c == cluster);
+            let idx = out_views.len();
+            match k {
+                Some(k) => clusters[k].views.push(idx),
+                None => clusters.push(IndexedCluster {
+                    object: v.object,
+                    centroid: v.moments,
+                    views: vec![idx],
+                }),
+            }
+            out_views.push(v);
+        }
+        clusters.retain(|c| !c.views.is_empty());
+        Ok(Self {
+            objects,
+            views: out_views,
+            clusters,
+        })
+    }
+
+    /// Two-tier retrieval (module docs): the candidate views (indices into
+    /// [`Recognizer::views`] with their moment distance, nearest first) and the number of
+    /// views examined.
+    pub fn retrieve(
+        &self,
+        moments: &[f64; 10],
+        params: &RecognizeParams,
+    ) -> (Vec<(usize, f64)>, usize) {
+        use crate::cluster::distance;
+        let mut cl: Vec<(f64, usize)> = self
+            .clusters
+            .iter()
+            .enumerate()
+            .map(|(k, c)| (distance(moments, &c.centroid), k))
+            .collect();
+        cl.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut examined = Vec::new();
+        for &(_, k) in cl.iter().take(params.clusters.max(1)) {
+            for &v in &self.clusters[k].views {
+                examined.push((distance(moments, &self.views[v].moments), v));
+            }
+        }
+        let n_examined = examined.len();
+        examined.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut per_object = vec![0usize; self.objects.len()];
+        let mut out = Vec::new();
+        for (d, v) in examined {
+            let o = self.views[v].object;
+            if per_object[o] >= params.views_per_object.max(1) {
+                continue;
+            }
+            per_object[o] += 1;
+            out.push((v, d));
+            if out.len() >= params.views.max(1) {
+                break;
+            }
+        }
+        (out, n_examined)
+    }
+
+    /// Recognises the object in `image` (one object; its background invalid).
+    ///
+    /// # Errors
+    /// [`RecognizeError::Features`] when the query has too few pixels or no curvature.
+    pub fn recognize(
+        &self,
+        image: &RangeImage,
+        params: &RecognizeParams,
+    ) -> Result<Recognition, RecognizeError> {
+        let t0 = Instant::now();
+        let feats = view_features(image, &params.cosmos)?;
+        let features_s = t0.elapsed().as_secs_f64();
+        let mut r = self.recognize_features(&feats, params);
+        r.seconds.features = features_s;
+        r.seconds.total = t0.elapsed().as_secs_f64();
+        Ok(r)
+    }
+
+    /// Recognition from precomputed query features (see [`Recognizer::recognize`]).
+    pub fn recognize_features(
+        &self,
+        feats: &CosmosFeatures,
+        params: &RecognizeParams,
+    ) -> Recognition {
+        let t0 = Instant::now();
+        let (cands, examined) = self.retrieve(&feats.view.moments, params);
+        let retrieval_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let centroid = Point3::from(feats.view.centroid);
+        let ortho = matches!(feats.grid.sensor, SensorModel::Orthographic { .. });
+        let axis = if ortho { Vector3::z() } else { centroid.coords };
+        let q = Query {
+            feats,
+            tiny: subsample(feats, (params.hypothesis_points / 3).max(30)),
+            coarse: subsample(feats, params.hypothesis_points),
+            fine: subsample(feats, params.refine_points),
+            axis,
+            centroid,
+            spacing_m: feats.view.noise.map(|n| n.spacing_m).unwrap_or(0.0),
+            noise_m: feats.view.noise.map(|n| n.sigma_m).unwrap_or(0.0),
+        };
+        // Stage 1: patch (or EGI) coarse poses of every candidate, in parallel.
+        let mut verified: Vec<Candidate> = cands
+            .par_iter()
+            .map(|&(v, d)| self.verify_candidate(&q, v, d, params, true))
+            .collect();
+        // Stage 2: line-of-sight rolls for the candidates whose coarse pose did not verify.
+        let best_so_far = verified.iter().map(|c| c.score).fold(0.0, f64::max);
+        if best_so_far < 0.0 {
+            let redo: Vec<usize> = (0..verified.len()).collect();
+            let rolled: Vec<Candidate> = redo
+                .par_iter()
+                .map(|&k| self.verify_candidate(&q, cands[k].0, cands[k].1, params, true))
+                .collect();
+            for (k, c) in redo.into_iter().zip(rolled) {
+                if c.score > verified[k].score {
+                    verified[k] = c;
+                }
+            }
+        }
+        verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
+        // Stage 3: full refinement of the best candidate of each of the top objects.
+        let mut finalists: Vec<usize> = Vec::new();
+        for (k, c) in verified.iter().enumerate() {
+            if c.sensor_from_model.is_some()
+                && !finalists.iter().any(|&f| verified[f].object == c.object)
+            {
+                finalists.push(k);
+            }
+            if finalists.len() >= params.finalists.max(1) {
+                break;
+            }
+        }
+        let refined: Vec<(usize, Option<(Isometry3<f64>, Verification)>)> = finalists
+            .par_iter()
+            .map(|&k| (k, self.refine(&q, &verified[k], params)))
+            .collect();
+        for (k, r) in refined {
+            if let Some((pose, ver)) = r {
+                verified[k].sensor_from_model = Some(pose);
+                verified[k].score = ver.score;
+                verified[k].verification = Some(ver);
+            }
+        }
+        verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
+        let verification_s = t1.elapsed().as_secs_f64();
+        let best = verified.first();
+        let score = best.map(|c| c.score).unwrap_or(0.0);
+        let accepted =
+            best.filter(|c| c.score >= params.accept_score && c.sensor_from_model.is_some());
+        let rejection = match (best, accepted) {
+            (_, Some(_)) => None,
+            (None, _) => Some("no candidate view was retrieved".to_string()),
+            (Some(b), None) => Some(format!(
+                "best candidate {} scored {:.3}, under the acceptance score {:.3}",
+                b.object, b.score, params.accept_score
+            )),
+        };
+        Recognition {
+            object: accepted.map(|c| c.object.clone()),
+            score,
+            sensor_from_model: accepted.and_then(|c| c.sensor_from_model),
+            candidates: verified,
+            examined_views: examined,
+            database_views: self.views.len(),
+            seconds: StageSeconds {
+                features: 0.0,
+                retrieval: retrieval_s,
+                verification: verification_s,
+                total: t0.elapsed().as_secs_f64(),
+            },
+            rejection,
+            query: Some(feats.view.clone()),
+        }
+    }
+
+    fn tolerance(&self, q: &Query<'_>, surface: &ModelSurface, params: &RecognizeParams) -> f64 {
+        (params.tolerance_fraction * surface.diameter_m)
+            .max(1.5 * q.spacing_m)
+            .max(3.0 * q.noise_m)
+    }
+
+    fn icp(
+        &self,
+        source: &PointCloud,
+        surface: &ModelSurface,
+        sensor_from_model: &Isometry3<f64>,
+        gate: f64,
+        iterations: usize,
+    ) -> Option<Isometry3<f64>> {
+        let params = IcpParams {
+            method: IcpMethod::PointToPlane,
+            max_correspondence_distance_m: gate,
+            max_iterations: iterations,
+            multiscale: Multiscale::Off,
+            normal_compatibility_rad: Some(45f64.to_radians()),
+            weak_constraint_condition: None,
+            ..Default::default()
+        };
+        let r = register_icp(
+            source,
+            &surface.target,
+            &sensor_from_model.inverse(),
+            &params,
+        )
+        .ok()?;
+        r.target_from_source
+            .to_homogeneous()
+            .iter()
+            .all(|v| v.is_finite())
+            .then(|| r.target_from_source.inverse())
+    }
+
+    fn verify_candidate(
+        &self,
+        q: &Query<'_>,
+        v: usize,
+        spectral_distance: f64,
+        params: &RecognizeParams,
+        rolls: bool,
+    ) -> Candidate {
+        let view = &self.views[v];
+        let obj = &self.objects[view.object];
+        let mut cand = Candidate {
+            object: obj.name.clone(),
+            view: view.view.0,
+            score: 0.0,
+            spectral_distance,
+            patch_goodness: 0.0,
+            coarse: "patches",
+            verification: None,
+            sensor_from_model: None,
+        };
+        let Ok(surface) = obj.surface() else {
+            return cand;
+        };
+        let m = match_views(&q.feats.view, &view.features, &params.patch_match);
+        cand.patch_goodness = m.goodness;
+        let mut hyps: Vec<(Isometry3<f64>, &'static str)> = Vec::new();
+        match params.coarse {
+            CoarseMethod::Patches => {
+                if let Some(h) = pose::from_patch_pairs(&m.pairs, view.features.extent_m) {
+                    hyps.push((h, "patches"));
+                }
+            }
+            CoarseMethod::Egi => {
+                if let Some(h) = crate::egi_pose::from_views(q.feats, &view.features) {
+                    hyps.push((h, "egi"));
+                }
+            }
+        }
+        if rolls || hyps.is_empty() {
+            let vc = Point3::from(view.features.centroid);
+            let ortho = matches!(q.feats.grid.sensor, SensorModel::Orthographic { .. });
+            let vaxis = if ortho { Vector3::z() } else { vc.coords };
+            for h in pose::roll_hypotheses(&vc, &vaxis, &q.centroid, &q.axis, params.rolls) {
+                hyps.push((h, "roll"));
+            }
+        }
+        let tol = self.tolerance(q, surface, params);
+        let gate = 0.1 * surface.diameter_m;
+        // Screen every hypothesis with a short ICP of a few points, then refine the best two.
+        let mut screened: Vec<(f64, Isometry3<f64>, &'static str)> = hyps
+            .into_iter()
+            .filter_map(|(h, how)| {
+                let init = h * view.sensor_from_model;
+                let p = self.icp(&q.tiny, surface, &init, gate, 10)?;
+                let ver = verify(&q.tiny.points, &q.feats.grid, surface, &p, 2.0 * tol, 4);
+                Some((ver.score, p, how))
+            })
+            .collect();
+        screened.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (_, p0, how) in screened.into_iter().take(2) {
+            let Some(p1) = self.icp(&q.coarse, surface, &p0, gate, 15) else {
+                continue;
+            };
+            let Some(p2) = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15) else {
+                continue;
+            };
+            let ver = verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1);
+            if ver.score > cand.score {
+                cand.score = ver.score;
+                cand.coarse = how;
+                cand.verification = Some(ver);
+                cand.sensor_from_model = Some(p2);
+            }
+        }
+        cand
+    }
+
+    fn refine(
+        &self,
+        q: &Query<'_>,
+        cand: &Candidate,
+        params: &RecognizeParams,
+    ) -> Option<(Isometry3<f64>, Verification)> {
+        let obj = self.objects.iter().find(|o| o.name == cand.object)?;
+        let surface = obj.surface().ok()?;
+        let tol = self.tolerance(q, surface, params);
+        let start = cand.sensor_from_model?;
+        let p = self.icp(&q.fine, surface, &start, 3.0 * tol, 30)?;
+        let p = self.icp(&q.fine, surface, &p, 1.5 * tol, 30)?;
+        let ver = verify(&q.fine.points, &q.feats.grid, surface, &p, tol, 1);
+        Some((p, ver))
+    }
+}

@@ -1,0 +1,185 @@
+//! Views of an object from a viewing sphere: the training views of the COSMOS view database
+//! (seed 001 §4.2.1: "a database of 6,400 views of 20 free-form objects", 320 a object).
+//!
+//! The sensor sits on a sphere around the object's bounding-box centre at
+//! [`ViewSphereParams::distance_radii`] bounding radii (default 3), looking at the centre, at
+//! [`ViewSphereParams::views`] directions spread evenly by a Fibonacci spiral (default 320,
+//! as the paper), each with the world `z` as "up" (or `x` at the poles). The camera is a
+//! square pinhole of [`ViewSphereParams::size_px`] pixels (default 150) whose focal length
+//! makes the bounding sphere span [`ViewSphereParams::sphere_px`] pixels (default 128), so
+//! every object is seen at the same relative resolution whatever its size; range noise is
+//! Gaussian along the ray ([`ViewSphereParams::noise_sigma_m`], default 0.2 mm), each view
+//! seeded by `seed + index`.
+
+use crate::analytic::{look_at, SimError};
+use crate::scene::Scene;
+use crate::sensor::{NoiseModel, SimSensor};
+use marr_geom::{Isometry3, PinholeIntrinsics, Point3, RangeImage, TriangleMesh, Vector3};
+use rayon::prelude::*;
+
+/// Parameters of [`render_view_sphere`] (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewSphereParams {
+    /// Number of views (default 320).
+    pub views: usize,
+    /// Image width and height (pixels; default 150).
+    pub size_px: usize,
+    /// Diameter of the bounding sphere in the image (pixels; default 128).
+    pub sphere_px: f64,
+    /// Sensor distance from the centre, in bounding radii (default 3).
+    pub distance_radii: f64,
+    /// Range noise (metres; default 0.2 mm).
+    pub noise_sigma_m: f64,
+    /// Seed of view 0's noise.
+    pub seed: u64,
+}
+
+impl Default for ViewSphereParams {
+    fn default() -> Self {
+        Self {
+            views: 320,
+            size_px: 150,
+            sphere_px: 128.0,
+            distance_radii: 3.0,
+            noise_sigma_m: 0.2e-3,
+            seed: 1000,
+        }
+    }
+}
+
+/// `n` unit directions spread evenly over the sphere (Fibonacci spiral).
+pub fn fibonacci_directions(n: usize) -> Vec<Vector3<f64>> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let a = golden * i as f64;
+            Vector3::new(r * a.cos(), r * a.sin(), z)
+        })
+        .collect()
+}
+
+/// The sensor of [`render_view_sphere`] and the distance (metres) for a bounding radius.
+pub fn view_sphere_sensor(params: &ViewSphereParams, radius_m: f64) -> (SimSensor, f64) {
+    let d = params.distance_radii.max(1.01) * radius_m;
+    let half_angle = (radius_m / d).asin();
+    let f = 0.5 * params.sphere_px / half_angle.tan();
+    let c = 0.5 * (params.size_px as f64 - 1.0);
+    (
+        SimSensor::Pinhole {
+            intrinsics: PinholeIntrinsics {
+                fx: f,
+                fy: f,
+                cx: c,
+                cy: c,
+            },
+            width: params.size_px,
+            height: params.size_px,
+        },
+        d,
+    )
+}
+
+/// The poses `world_from_sensor` of the views (world = the mesh's frame).
+pub fn view_sphere_poses(mesh: &TriangleMesh, params: &ViewSphereParams) -> Vec<Isometry3<f64>> {
+    let Some(b) = mesh.bounding_box() else {
+        return Vec::new();
+    };
+    let radius = (0.5 * b.diagonal()).max(1e-6);
+    let (_, d) = view_sphere_sensor(params, radius);
+    let c = b.center();
+    fibonacci_directions(params.views)
+        .into_iter()
+        .map(|dir| {
+            let eye = Point3::from(c.coords + dir * d);
+            let up = if dir.z.abs() > 0.99 {
+                Vector3::x()
+            } else {
+                Vector3::z()
+            };
+            look_at(&eye, &c, &up)
+        })
+        .collect()
+}
+
+/// Renders the views (module docs), in parallel; each image carries its
+/// `world_from_sensor`. Returns `(image, seed)` per view.
+///
+/// # Errors
+/// [`SimError::EmptyMesh`] for a mesh without triangles, [`SimError::InvalidParameter`] for
+/// zero views or pixels.
+pub fn render_view_sphere(
+    mesh: &TriangleMesh,
+    params: &ViewSphereParams,
+) -> Result<Vec<(RangeImage, u64)>, SimError> {
+    if params.views == 0 || params.size_px == 0 || !(params.sphere_px > 0.0) {
+        return Err(SimError::InvalidParameter {
+            name: "views",
+            reason: format!(
+                "{} views of {} px (sphere {} px)",
+                params.views, params.size_px, params.sphere_px
+            ),
+        });
+    }
+    let scene = Scene::single(mesh)?;
+    let b = mesh.bounding_box().ok_or(SimError::EmptyMesh {
+        faces: mesh.faces.len(),
+        degenerate: mesh.faces.len(),
+    })?;
+    let (sensor, _) = view_sphere_sensor(params, (0.5 * b.diagonal()).max(1e-6));
+    view_sphere_poses(mesh, params)
+        .par_iter()
+        .enumerate()
+        .map(|(i, pose)| {
+            let seed = params.seed + i as u64;
+            let noise = NoiseModel {
+                gaussian_sigma_m: params.noise_sigma_m,
+                seed,
+                ..Default::default()
+            };
+            let scan = scene.scan(&sensor, pose, &noise)?;
+            let mut img = scan.image;
+            img.labels = None;
+            Ok((img, seed))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn directions_are_unit_and_balanced() {
+        let d = fibonacci_directions(320);
+        assert_eq!(d.len(), 320);
+        let mean: Vector3<f64> = d.iter().sum::<Vector3<f64>>() / 320.0;
+        assert!(mean.norm() < 0.01, "evenly spread: mean {mean:?}");
+        assert!(d.iter().all(|v| (v.norm() - 1.0).abs() < 1e-12));
+    }
+
+    #[test]
+    fn sphere_fills_the_planned_pixels() {
+        let mesh = crate::scene::primitives::icosphere(0.05, 4);
+        let p = ViewSphereParams {
+            views: 4,
+            noise_sigma_m: 0.0,
+            ..Default::default()
+        };
+        let views = render_view_sphere(&mesh, &p).unwrap();
+        for (img, _) in &views {
+            let cols: Vec<usize> = (0..img.len())
+                .filter(|&i| img.valid[i])
+                .map(|i| i % img.width)
+                .collect();
+            let span = cols.iter().max().unwrap() - cols.iter().min().unwrap() + 1;
+            // The icosphere's bounding box diagonal is 2 sqrt(3) r, so the sphere itself spans
+            // 128 / sqrt(3) px (74), seen from 3 bounding radii.
+            assert!(
+                (span as f64 - 128.0 / 3f64.sqrt()).abs() < 4.0,
+                "span {span}"
+            );
+        }
+    }
+}
