@@ -116,7 +116,8 @@ pub enum Command {
         #[command(flatten)]
         output_args: OutputArgs,
     },
-    /// Benchmarks against peer tools (Open3D from PyPI when importable), same run, same data.
+    /// Benchmarks against peer tools (Open3D from PyPI when importable; recognize: OpenCV
+    /// PPF and FPFH + RANSAC), same run, same data.
     Bench {
         /// What to benchmark.
         #[arg(value_enum)]
@@ -131,14 +132,35 @@ pub enum Command {
         #[arg(long, default_value_t = 3)]
         repeat: usize,
         /// Skip the peer measurement.
-        #[arg(long)]
+        #[arg(long, alias = "no-peers")]
         no_peer: bool,
-        /// Python interpreter used for the peer (needs `open3d` importable).
+        /// Python interpreter used for the peer (needs `open3d` importable; recognize:
+        /// `cv2` from opencv-contrib-python-headless).
         #[arg(long, default_value = "python3")]
         python: String,
-        /// Data folder holding stanford-bunny/data (icp).
+        /// Data folder holding stanford-bunny/data (icp) and the shared meshes (recognize;
+        /// `MARR_DATA_DIR` wins when set).
         #[arg(long, default_value = "../shared/data")]
         data: PathBuf,
+        /// recognize: objects in the database.
+        #[arg(long, default_value_t = 20)]
+        objects: usize,
+        /// recognize: views rendered per database object.
+        #[arg(long, default_value_t = 320)]
+        views: usize,
+        /// recognize: query views per object.
+        #[arg(long, default_value_t = 5)]
+        queries: usize,
+        /// recognize: objects left out of the database (their views must be rejected).
+        #[arg(long, default_value_t = 2)]
+        unknown: usize,
+        /// recognize: seed of the query viewpoints and noise.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// recognize: folder for the JSON report (bench-recognize.json) and the work files
+        /// (database, peer PLYs), kept after the run.
+        #[arg(long)]
+        out: Option<PathBuf>,
         /// Print a JSON summary.
         #[arg(long)]
         json: bool,
@@ -436,8 +458,8 @@ pub enum Command {
         #[arg(long, global = true)]
         json: bool,
     },
-    /// Recognise the object(s) in a range view against a model database (COSMOS, seed
-    /// 001) and find the pose; exit 0 when something is recognised, 1 when nothing is, 2 on
+    /// Recognise the object(s) in a range view against a model database (COSMOS, seed 001)
+    /// and find the pose; exit 0 when something is recognised, 1 when nothing is, 2 on
     /// errors.
     Recognize {
         /// Range view: organised PCD/PLY, depth PNG with --intrinsics, or an unorganised
@@ -605,6 +627,11 @@ pub enum BenchWhat {
     /// Point-to-plane ICP on the Stanford bunny pair bun000 -> bun045 from 5 deg / 5 mm off
     /// (vs Open3D `registration_icp`; needs ../shared/data or --data).
     Icp,
+    /// COSMOS recognition on a database of built-in parts and shared CAD meshes, queried
+    /// with unseen simulated views (vs OpenCV point-pair features, one detector per model,
+    /// and FPFH + RANSAC against every model); top-1, ADD-S pose accuracy, rejection of
+    /// objects left out, seconds per stage.
+    Recognize,
 }
 
 /// Curvature estimators.

@@ -7,6 +7,7 @@ use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
 use std::path::Path;
 
 mod bench;
+mod bench_recognize;
 mod cad;
 mod demo;
 mod features;
@@ -76,6 +77,31 @@ pub fn run(cli: Cli) -> Result<()> {
             input,
             output_args,
         } => features::downsample(&input_file, &output, voxel, json, &input, &output_args),
+        Command::Bench {
+            what: crate::args::BenchWhat::Recognize,
+            no_peer,
+            python,
+            json,
+            data,
+            objects,
+            views,
+            queries,
+            unknown,
+            seed,
+            out,
+            ..
+        } => bench_recognize::run(&bench_recognize::BenchRecognizeArgs {
+            objects,
+            views,
+            queries,
+            unknown,
+            seed,
+            peers: !no_peer,
+            python,
+            data,
+            out,
+            json,
+        }),
         Command::Bench {
             what: crate::args::BenchWhat::Icp,
             repeat,

@@ -144,8 +144,8 @@ pub fn run(
             let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
             ("ply-read", secs, PEER_PLY_READ, None)
         }
-        BenchWhat::Icp | BenchWhat::Global => {
-            anyhow::bail!("benchmarked on real data by `icp()` / `global()`")
+        BenchWhat::Icp | BenchWhat::Global | BenchWhat::Recognize => {
+            anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }
     };
     let (peer_name, peer_seconds, note) = if peer {
