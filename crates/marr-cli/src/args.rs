@@ -590,7 +590,7 @@ pub enum DbAction {
         #[arg(long)]
         name: Option<String>,
         /// Views rendered on the viewing sphere and stored with their COSMOS features for
-        /// `marr recognize` (150 x 150 pinhole at 3 bounding radii, the bounding sphere 128 px
+        /// `marr recognize` (224 x 224 pinhole at 3 bounding radii, the bounding sphere 200 px
         /// wide, 0.2 mm range noise; 0 = none).
         #[arg(long, default_value_t = 320)]
         views: usize,

@@ -404,6 +404,8 @@ fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
         s(&stl),
         "--unit",
         "in",
+        "--views",
+        "20",
         "--db",
         s(&db),
         "--json",
@@ -1262,4 +1264,71 @@ fn register_reads_millimetre_clouds_with_unit_mm_on_both_paths() {
     let t = m[0][3].as_f64().unwrap().abs() + m[2][3].as_f64().unwrap().abs();
     assert!(t < 0.2, "translation in metres (read as mm), got {t}: {v}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `marr recognize` end to end: a database of two parts, a scan of one of them recognised
+/// (exit 0) with its pose, a part not in the database rejected (exit 1, "object": null),
+/// and bad input refused (exit 2).
+#[test]
+fn recognize_names_a_scanned_part_and_rejects_an_unknown_one() {
+    let dir = temp_dir("cli-recognize");
+    let db = dir.join("r.sqlite");
+    for part in ["l-bracket", "stepped-shaft"] {
+        ok(&["db", "add", part, "--views", "60", "--db", s(&db)]);
+    }
+    let q = dir.join("q.pcd");
+    ok(&[
+        "scan",
+        "l-bracket",
+        "--sensor",
+        "pinhole",
+        "--pose",
+        "30,40,0.25",
+        "--out",
+        s(&q),
+    ]);
+    let out = marr(&[
+        "recognize",
+        s(&q),
+        "--db",
+        s(&db),
+        "--json",
+        "--out",
+        s(&dir.join("rec")),
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    assert_eq!(v["object"], "l-bracket", "{v}");
+    assert_eq!(v["sensor_from_model"].as_array().map(|a| a.len()), Some(4));
+    assert!(v["examined_views"].as_u64().unwrap() <= v["database_views"].as_u64().unwrap());
+    assert!(v["candidates"][0]["score"].as_f64().unwrap() > 0.5, "{v}");
+    assert!(dir.join("rec/recognized.png").exists());
+    // Not in the database: exit 1 and a null object with the nearest candidates.
+    let t = dir.join("t.pcd");
+    ok(&[
+        "scan",
+        "block-round-pocket",
+        "--sensor",
+        "pinhole",
+        "--pose",
+        "30,40,0.25",
+        "--out",
+        s(&t),
+    ]);
+    let out = marr(&["recognize", s(&t), "--db", s(&db), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(out.status.code(), Some(1), "{v}");
+    assert!(v["object"].is_null(), "{v}");
+    // Errors: exit 2.
+    let out = marr(&["recognize", s(&q), "--db", s(&dir.join("missing.sqlite"))]);
+    assert_eq!(out.status.code(), Some(2));
+    let mesh = dir.join("m.stl");
+    std::fs::write(
+        &mesh,
+        "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n",
+    )
+    .unwrap();
+    let out = marr(&["recognize", s(&mesh), "--db", s(&db)]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("mesh"));
 }

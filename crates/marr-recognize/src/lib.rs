@@ -13,6 +13,7 @@
 pub mod cluster;
 pub mod db;
 pub mod egi_pose;
+pub mod metrics;
 pub mod patch_match;
 pub mod pose;
 pub mod recognizer;

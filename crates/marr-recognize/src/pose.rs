@@ -19,7 +19,7 @@ fn kabsch(h: &Matrix3<f64>) -> Option<Rotation3<f64>> {
     let sv = svd.singular_values;
     let mut sorted = [sv[0], sv[1], sv[2]];
     sorted.sort_by(|a, b| b.total_cmp(a));
-    if !(sorted[0] > 0.0) || sorted[1] < 1e-3 * sorted[0] {
+    if sorted[0].is_nan() || sorted[0] <= 0.0 || sorted[1] < 1e-3 * sorted[0] {
         return None;
     }
     let mut d = Matrix3::identity();
@@ -101,6 +101,45 @@ pub fn roll_hypotheses(
             let q = roll * align;
             let t = query_centroid.coords - q * view_centroid.coords;
             Isometry3::from_parts(Translation3::from(t), q)
+        })
+        .collect()
+}
+
+/// Coarse poses aligning the principal axes of the view's visible surface with the
+/// query's: the four proper rotations that map axis `k` of the view onto `±` axis `k` of
+/// the query, each moving the view's centroid onto the query's. Empty when either frame is
+/// not finite.
+pub fn principal_axes_hypotheses(
+    view_axes: &[[f64; 3]; 3],
+    view_centroid: &Point3<f64>,
+    query_axes: &[[f64; 3]; 3],
+    query_centroid: &Point3<f64>,
+) -> Vec<Isometry3<f64>> {
+    let mv = Matrix3::from_columns(&view_axes.map(Vector3::from));
+    let mq = Matrix3::from_columns(&query_axes.map(Vector3::from));
+    if !(mv.iter().chain(mq.iter()).all(|v| v.is_finite()))
+        || mv.determinant().abs() < 0.5
+        || mq.determinant().abs() < 0.5
+    {
+        return Vec::new();
+    }
+    [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+        .iter()
+        .filter_map(|&(s0, s1)| {
+            let mut q = mq;
+            q.set_column(0, &(mq.column(0) * s0));
+            q.set_column(1, &(mq.column(1) * s1));
+            let c2 = q.column(0).cross(&q.column(1));
+            q.set_column(2, &c2);
+            let mut v = mv;
+            let v2 = v.column(0).cross(&v.column(1));
+            v.set_column(2, &v2);
+            let r = q * v.transpose();
+            let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+            let t = query_centroid.coords - rot * view_centroid.coords;
+            t.iter()
+                .all(|x| x.is_finite())
+                .then(|| Isometry3::from_parts(Translation3::from(t), rot))
         })
         .collect()
 }

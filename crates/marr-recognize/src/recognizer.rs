@@ -94,9 +94,15 @@ pub enum CoarseMethod {
 pub struct RecognizeParams {
     /// View features (must be those the database was built with; the defaults are).
     pub cosmos: CosmosParams,
-    /// Clusters kept by the first retrieval tier (K; default 12).
+    /// Clusters kept by the first retrieval tier (K; default 24).
     pub clusters: usize,
-    /// Views kept by the second tier (m; default 12; the paper verified 5).
+    /// At most this many of the K clusters of one object (default 2), so that the K
+    /// clusters reach K/2 objects at least: the spectra of machined parts (mostly planar
+    /// views) differ little, and the nearest clusters of a view often belong to other parts
+    /// (measured: the right part missing from the 12 nearest clusters in a third of the
+    /// views of the built-in parts).
+    pub clusters_per_object: usize,
+    /// Views kept by the second tier (m; default 16; the paper verified 5).
     pub views: usize,
     /// At most this many of the m views of one object (default 2).
     pub views_per_object: usize,
@@ -123,8 +129,9 @@ impl Default for RecognizeParams {
     fn default() -> Self {
         Self {
             cosmos: CosmosParams::default(),
-            clusters: 12,
-            views: 12,
+            clusters: 24,
+            clusters_per_object: 2,
+            views: 16,
             views_per_object: 2,
             coarse: CoarseMethod::Patches,
             rolls: 12,
@@ -151,7 +158,7 @@ pub struct Candidate {
     pub spectral_distance: f64,
     /// Patch-graph goodness.
     pub patch_goodness: f64,
-    /// Which coarse pose won (`patches`, `egi`, `roll`).
+    /// Which coarse pose won (`patches`, `egi`, `roll`, `axes`).
     pub coarse: &'static str,
     /// The verification of the best pose.
     pub verification: Option<Verification>,
@@ -212,6 +219,9 @@ pub fn ser_pose<S: serde::Serializer>(p: &Option<Isometry3<f64>>, s: S) -> Resul
     }
 }
 
+/// A refined pose and its verification.
+type Refined = (Isometry3<f64>, Verification);
+
 /// One object of the index.
 pub struct IndexedObject {
     /// Database id.
@@ -252,6 +262,15 @@ fn prepare_surface(mesh: &TriangleMesh) -> Result<ModelSurface, String> {
         },
     )
     .map_err(|e| e.to_string())?;
+    let dense = sample_surface(
+        mesh,
+        &SamplingParams {
+            resolution_m: (area / 20000.0).sqrt(),
+            ..Default::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    let icp_target = IcpTarget::from_cloud(&dense.cloud).map_err(|e| e.to_string())?;
     let normals = s.cloud.normals.clone().unwrap_or_default();
     let samples = s
         .cloud
@@ -262,6 +281,7 @@ fn prepare_surface(mesh: &TriangleMesh) -> Result<ModelSurface, String> {
         .collect();
     Ok(ModelSurface {
         target,
+        icp_target,
         samples,
         diameter_m,
     })
@@ -439,8 +459,23 @@ impl Recognizer {
             .map(|(k, c)| (distance(moments, &c.centroid), k))
             .collect();
         cl.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // Tier 1: the nearest clusters, at most `clusters_per_object` of one object, until
+        // `clusters` are taken.
+        let mut taken = vec![0usize; self.objects.len()];
+        let mut chosen = Vec::new();
+        for &(_, k) in &cl {
+            let o = self.clusters[k].object;
+            if taken[o] >= params.clusters_per_object.max(1) {
+                continue;
+            }
+            taken[o] += 1;
+            chosen.push(k);
+            if chosen.len() >= params.clusters.max(1) {
+                break;
+            }
+        }
         let mut examined = Vec::new();
-        for &(_, k) in cl.iter().take(params.clusters.max(1)) {
+        for k in chosen {
             for &v in &self.clusters[k].views {
                 examined.push((distance(moments, &self.views[v].moments), v));
             }
@@ -491,19 +526,7 @@ impl Recognizer {
         let (cands, examined) = self.retrieve(&feats.view.moments, params);
         let retrieval_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let centroid = Point3::from(feats.view.centroid);
-        let ortho = matches!(feats.grid.sensor, SensorModel::Orthographic { .. });
-        let axis = if ortho { Vector3::z() } else { centroid.coords };
-        let q = Query {
-            feats,
-            tiny: subsample(feats, (params.hypothesis_points / 3).max(30)),
-            coarse: subsample(feats, params.hypothesis_points),
-            fine: subsample(feats, params.refine_points),
-            axis,
-            centroid,
-            spacing_m: feats.view.noise.map(|n| n.spacing_m).unwrap_or(0.0),
-            noise_m: feats.view.noise.map(|n| n.sigma_m).unwrap_or(0.0),
-        };
+        let q = self.query(feats, params);
         // Stage 1: patch (or EGI) coarse poses of every candidate, in parallel.
         let mut verified: Vec<Candidate> = cands
             .par_iter()
@@ -536,7 +559,7 @@ impl Recognizer {
                 break;
             }
         }
-        let refined: Vec<(usize, Option<(Isometry3<f64>, Verification)>)> = finalists
+        let refined: Vec<(usize, Option<Refined>)> = finalists
             .par_iter()
             .map(|&k| (k, self.refine(&q, &verified[k], params)))
             .collect();
@@ -579,6 +602,91 @@ impl Recognizer {
         }
     }
 
+    /// Verifies a given pose of a named object against a view, exactly as a candidate is
+    /// verified (for diagnostics: the score of the true pose of a simulated view, say).
+    ///
+    /// # Errors
+    /// As [`Recognizer::recognize`]; `Ok(None)` for an unknown object.
+    pub fn score_pose(
+        &self,
+        image: &RangeImage,
+        object: &str,
+        sensor_from_model: &Isometry3<f64>,
+        params: &RecognizeParams,
+    ) -> Result<Option<Verification>, RecognizeError> {
+        let feats = view_features(image, &params.cosmos)?;
+        let Some(obj) = self.objects.iter().find(|o| o.name == object) else {
+            return Ok(None);
+        };
+        let Ok(surface) = obj.surface() else {
+            return Ok(None);
+        };
+        let q = self.query(&feats, params);
+        let tol = self.tolerance(&q, surface, params);
+        Ok(Some(verify(
+            &q.fine.points,
+            &q.feats.grid,
+            surface,
+            sensor_from_model,
+            tol,
+            1,
+        )))
+    }
+
+    /// Refines `init` (a coarse `sensor_from_model` of a named object) exactly as a
+    /// candidate's coarse pose is refined, and verifies the result (diagnostics: how far a
+    /// coarse pose may be off and still converge).
+    ///
+    /// # Errors
+    /// As [`Recognizer::recognize`]; `Ok(None)` for an unknown object or a failed ICP.
+    pub fn refine_from(
+        &self,
+        image: &RangeImage,
+        object: &str,
+        init: &Isometry3<f64>,
+        params: &RecognizeParams,
+    ) -> Result<Option<(Isometry3<f64>, Verification)>, RecognizeError> {
+        let feats = view_features(image, &params.cosmos)?;
+        let Some(obj) = self.objects.iter().find(|o| o.name == object) else {
+            return Ok(None);
+        };
+        let Ok(surface) = obj.surface() else {
+            return Ok(None);
+        };
+        let q = self.query(&feats, params);
+        let tol = self.tolerance(&q, surface, params);
+        let gate = 0.1 * surface.diameter_m;
+        let Some(p0) = self.icp(&q.tiny, surface, init, gate, 10) else {
+            return Ok(None);
+        };
+        let Some(p1) = self.icp(&q.coarse, surface, &p0, gate, 15) else {
+            return Ok(None);
+        };
+        let Some(p2) = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15) else {
+            return Ok(None);
+        };
+        Ok(Some((
+            p2,
+            verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1),
+        )))
+    }
+
+    fn query<'a>(&self, feats: &'a CosmosFeatures, params: &RecognizeParams) -> Query<'a> {
+        let centroid = Point3::from(feats.view.centroid);
+        let ortho = matches!(feats.grid.sensor, SensorModel::Orthographic { .. });
+        let axis = if ortho { Vector3::z() } else { centroid.coords };
+        Query {
+            feats,
+            tiny: subsample(feats, (params.hypothesis_points / 3).max(30)),
+            coarse: subsample(feats, params.hypothesis_points),
+            fine: subsample(feats, params.refine_points),
+            axis,
+            centroid,
+            spacing_m: feats.view.noise.map(|n| n.spacing_m).unwrap_or(0.0),
+            noise_m: feats.view.noise.map(|n| n.sigma_m).unwrap_or(0.0),
+        }
+    }
+
     fn tolerance(&self, q: &Query<'_>, surface: &ModelSurface, params: &RecognizeParams) -> f64 {
         (params.tolerance_fraction * surface.diameter_m)
             .max(1.5 * q.spacing_m)
@@ -598,17 +706,36 @@ impl Recognizer {
             max_correspondence_distance_m: gate,
             max_iterations: iterations,
             multiscale: Multiscale::Off,
-            normal_compatibility_rad: Some(45f64.to_radians()),
+            // The normal-compatibility test off: with it, marr's ICP rejected every pair whose
+            // normals were known (source normals from the view's curvature fit, target normals
+            // of the model samples, both facing the sensor at the true pose) and stopped at
+            // the start with rank-deficient normal equations; without it a 30 degree roll
+            // error converges on the built-in boxes (measured; to be investigated in
+            // marr-register).
+            normal_compatibility_rad: None,
             weak_constraint_condition: None,
             ..Default::default()
         };
         let r = register_icp(
             source,
-            &surface.target,
+            &surface.icp_target,
             &sensor_from_model.inverse(),
             &params,
-        )
-        .ok()?;
+        );
+        if std::env::var("MARR_DEBUG_ICP").is_ok() {
+            match &r {
+                Ok(r) => eprintln!(
+                    "icp: {} pts gate {gate:.4}: {:?} after {} it, rmse {:.5}, inliers {:.2}",
+                    source.len(),
+                    r.stop_reason,
+                    r.iterations,
+                    r.rmse_m,
+                    r.inlier_fraction
+                ),
+                Err(e) => eprintln!("icp error: {e}"),
+            }
+        }
+        let r = r.ok()?;
         r.target_from_source
             .to_homogeneous()
             .iter()
@@ -661,6 +788,14 @@ impl Recognizer {
             for h in pose::roll_hypotheses(&vc, &vaxis, &q.centroid, &q.axis, params.rolls) {
                 hyps.push((h, "roll"));
             }
+            for h in pose::principal_axes_hypotheses(
+                &view.features.principal_axes,
+                &vc,
+                &q.feats.view.principal_axes,
+                &q.centroid,
+            ) {
+                hyps.push((h, "axes"));
+            }
         }
         let tol = self.tolerance(q, surface, params);
         let gate = 0.1 * surface.diameter_m;
@@ -675,7 +810,7 @@ impl Recognizer {
             })
             .collect();
         screened.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (_, p0, how) in screened.into_iter().take(2) {
+        for (_, p0, how) in screened.into_iter().take(3) {
             let Some(p1) = self.icp(&q.coarse, surface, &p0, gate, 15) else {
                 continue;
             };

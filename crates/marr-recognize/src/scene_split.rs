@@ -6,7 +6,8 @@
 //!    [`SplitParams::min_support_fraction`] of the pixels and at least half of the other
 //!    pixels lie on the sensor's side of it (a face of the object itself has the rest of the
 //!    object behind it) and it reaches the image border (a table or floor does; the face of
-//!    an object seen against an empty background does not). Up to [`SplitParams::max_planes`] planes are removed in turn (a table and a
+//!    an object seen against an empty background does not) or, seen whole, it surrounds the
+//!    rest (its pixel box holds 90 % of it) and is at least twice as large. Up to [`SplitParams::max_planes`] planes are removed in turn (a table and a
 //!    wall), each refitted by least squares on its inliers.
 //! 2. **Components**: 4-connected components of the remaining pixels, neighbours joined when
 //!    their depths differ by less than [`SplitParams::depth_step_rel`] of the depth; points
@@ -183,9 +184,24 @@ pub fn split_scene(img: &RangeImage, params: &SplitParams) -> SceneSplit {
             })
             .count();
         let border_px = 4 * (w + h);
+        // Or, seen whole within the frame, it surrounds what it carries: its pixel box holds
+        // 90 % of the rest, and it is at least twice as large.
+        let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+        for &i in &on {
+            let (r, c) = (i / w, i % w);
+            (r0, r1, c0, c1) = (r0.min(r), r1.max(r), c0.min(c), c1.max(c));
+        }
+        let inside = rest
+            .iter()
+            .filter(|&&i| {
+                let (r, c) = (i / w, i % w);
+                (r0..=r1).contains(&r) && (c0..=c1).contains(&c)
+            })
+            .count();
+        let surrounds = on.len() >= 2 * rest.len() && inside as f64 >= 0.9 * rest.len() as f64;
         if rest.is_empty()
             || (in_front as f64) < 0.5 * rest.len() as f64
-            || (on_border as f64) < 0.02 * border_px as f64
+            || ((on_border as f64) < 0.02 * border_px as f64 && !surrounds)
         {
             break;
         }

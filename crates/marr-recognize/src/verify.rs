@@ -28,8 +28,12 @@ pub const FACING_COS: f64 = 0.2;
 
 /// The model's surface prepared for verification and ICP (model frame, metres).
 pub struct ModelSurface {
-    /// Closest-point target over the mesh triangles.
+    /// Closest-point target over the mesh triangles (verification).
     pub target: IcpTarget,
+    /// Dense surface samples with normals as a cloud target (point-to-plane ICP: on a mesh
+    /// target marr's point-to-plane ICP found its normal equations rank deficient at every
+    /// pose, measured on the built-in parts).
+    pub icp_target: IcpTarget,
     /// Uniform surface samples with outward unit normals.
     pub samples: Vec<(Point3<f64>, Vector3<f64>)>,
     /// Diagonal of the mesh's bounding box (metres).

@@ -71,7 +71,7 @@ pub fn view_entries(views: &[&RangeImage], params: &CosmosParams, cut: f64) -> V
         params: serde_json::json!({
             "shape_diameter": params.shape_diameter,
             "spectrum_bin": params.spectrum_bin,
-            "max_extent_px": params.max_extent_px,
+            "grid_px_per_radius": params.grid_px_per_radius,
             "planar_curvedness": params.planar_curvedness,
             "noise_curvedness": params.noise_curvedness,
             "min_patch_fraction": params.min_patch_fraction,

@@ -124,16 +124,21 @@ fn built_in_parts_recognised_from_unseen_views() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(4);
     let mut db = ModelDb::open_in_memory().unwrap();
+    // Two parts stay out of the database: their views must be rejected.
+    let unknown = ["sphere", "torus"];
     let mut meshes = Vec::new();
     for entry in marr_sim::parts::library() {
         let part = entry.spec.build().unwrap();
-        add(&mut db, entry.name, &part.mesh, views);
+        if !unknown.contains(&entry.name) {
+            add(&mut db, entry.name, &part.mesh, views);
+        }
         meshes.push((entry.name, part.mesh));
     }
     let rec = Recognizer::from_store(&db).unwrap();
     let params = RecognizeParams::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let (mut right, mut total, mut pose_ok) = (0, 0, 0);
+    let (mut rejected, mut unknown_total) = (0, 0);
     let mut secs = 0.0;
     for (name, mesh) in &meshes {
         for k in 0..queries {
@@ -142,19 +147,84 @@ fn built_in_parts_recognised_from_unseen_views() {
                 continue;
             }
             let r = rec.recognize(&img, &params).unwrap();
+            if unknown.contains(name) {
+                unknown_total += 1;
+                rejected += usize::from(r.object.is_none());
+                eprintln!(
+                    "unknown {name} q{k}: -> {:?} score {:.3}",
+                    r.object, r.score
+                );
+                continue;
+            }
+            if std::env::var("MARR_TEST_MOMENTS").is_ok() {
+                let f = marr_represent::cosmos::view_features(&img, &params.cosmos).unwrap();
+                let oi = rec.objects.iter().position(|o| o.name == *name).unwrap();
+                let cl: Vec<String> = rec
+                    .clusters
+                    .iter()
+                    .filter(|c| c.object == oi)
+                    .map(|c| format!("{:.3}/{:.4}", c.centroid[0], c.centroid[1]))
+                    .collect();
+                eprintln!("moments {name} q{k}: query {:.3}/{:.4} planar {:.2} step {:.2} patches {} | clusters {}", f.view.moments[0], f.view.moments[1], f.view.planar_fraction, f.view.decimation, f.view.patches.len(), cl.join(" "));
+            }
+            let at_truth = rec
+                .score_pose(&img, name, &truth, &params)
+                .unwrap()
+                .unwrap_or(marr_recognize::verify::Verification {
+                    score: f64::NAN,
+                    query_explained: f64::NAN,
+                    model_explained: f64::NAN,
+                    model_visible: 0,
+                    tolerance_m: 0.0,
+                });
+            if std::env::var("MARR_TEST_BASIN").is_ok() {
+                let c = truth * mesh.bounding_box().unwrap().center();
+                let mut line = String::new();
+                for deg in [5.0f64, 10.0, 15.0, 20.0, 30.0] {
+                    let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians());
+                    let about = Isometry3::from_parts(marr_geom::Translation3::from(c.coords), rot)
+                        * Isometry3::from_parts(
+                            marr_geom::Translation3::from(-c.coords),
+                            UnitQuaternion::identity(),
+                        );
+                    let init = about * truth;
+                    let r = rec.refine_from(&img, name, &init, &params).unwrap();
+                    let s = r.map(|(p, v)| {
+                        (
+                            v.score,
+                            marr_geom::transform::pose_difference(&p, &truth)
+                                .0
+                                .to_degrees(),
+                        )
+                    });
+                    line.push_str(&format!(" {deg}deg->{s:.2?}"));
+                }
+                eprintln!("basin {name} q{k}:{line}");
+            }
             total += 1;
             secs += r.seconds.total;
             let ok = r.object.as_deref() == Some(*name);
+            let own = r
+                .candidates
+                .iter()
+                .find(|c| c.object == *name)
+                .map(|c| c.score);
             let mut err = (f64::NAN, f64::NAN);
             if ok {
                 right += 1;
-                err = marr_geom::transform::pose_difference(&r.sensor_from_model.unwrap(), &truth);
-                if err.0.to_degrees() < 5.0 {
+                let found = r.sensor_from_model.unwrap();
+                err = marr_geom::transform::pose_difference(&found, &truth);
+                let pts = marr_recognize::metrics::stride_subset(&mesh.vertices, 1000);
+                let adds = marr_recognize::metrics::add_s(&pts, &found, &truth);
+                if adds < 0.02 * mesh.bounding_box().unwrap().diagonal() {
                     pose_ok += 1;
                 }
             }
             eprintln!(
-                "{name} q{k}: -> {:?} score {:.3} (cands: {}) pose err {:.2} deg {:.2} mm, examined {}/{} {:.3}s",
+                "{name} q{k}: truth {:.3} ({:.2}/{:.2}) own {own:?} -> {:?} score {:.3} (cands: {}) pose err {:.2} deg {:.2} mm, examined {}/{} {:.3}s",
+                at_truth.score,
+                at_truth.query_explained,
+                at_truth.model_explained,
                 r.object,
                 r.score,
                 r.candidates.iter().take(4).map(|c| format!("{}:{:.2}/{}", c.object, c.score, c.coarse)).collect::<Vec<_>>().join(" "),
@@ -167,7 +237,22 @@ fn built_in_parts_recognised_from_unseen_views() {
         }
     }
     eprintln!(
-        "top-1 {right}/{total}, pose < 5 deg {pose_ok}/{right}, mean {:.3} s",
+        "top-1 {right}/{total}, ADD-S < 2 % of the diameter {pose_ok}/{right}, unknown rejected {rejected}/{unknown_total}, mean {:.3} s",
         secs / total as f64
+    );
+    // Measured with these settings (80 views a part, 4 queries each, seed 7): see the
+    // README's Recognition table. The blocks (block, block-holes, block-pocket) differ only
+    // in features that many views do not show, which bounds top-1 here.
+    assert!(
+        right as f64 >= 0.7 * total as f64,
+        "top-1 {right}/{total} under 70 %"
+    );
+    assert!(
+        pose_ok as f64 >= 0.7 * right as f64,
+        "ADD-S < 2 % for {pose_ok} of {right} correct answers (under 70 %)"
+    );
+    assert!(
+        rejected as f64 >= 0.75 * unknown_total as f64,
+        "parts not in the database rejected in {rejected} of {unknown_total} views (under 75 %)"
     );
 }

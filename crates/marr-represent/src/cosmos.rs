@@ -18,10 +18,14 @@
 //! - **Feature grid.** The paper's scanner saw every object at about the same pixel
 //!   footprint. Views reaching marr come from any sensor and distance, and a fixed 5 x 5
 //!   window at another footprint measures curvature at another scale (and with another noise
-//!   level: the curvature noise of a fixed-window fit grows as `sigma / h^2`). The view is
-//!   therefore first subsampled by the integer factor that brings the object's extent in the
-//!   image to at most [`CosmosParams::max_extent_px`] pixels (default 128); database views and
-//!   queries then see the object at the same relative scale, and the feature time is bounded.
+//!   level: the curvature noise of a fixed-window fit grows as `sigma / h^2`; the share of a
+//!   view's area that the window smears across an edge grows as `h`). The view is therefore
+//!   first subsampled (nearest pixel on a grid of real step) to the footprint `rg /
+//!   `[`CosmosParams::grid_px_per_radius`] where `rg` is the view's radius of gyration (RMS
+//!   distance of the valid points from their centroid, which does not change with the roll or
+//!   the sensor's distance); database views are rendered finer than that, so database views
+//!   and queries see an object at the same relative scale, and the feature time is bounded.
+//!   A view coarser than the target is used as it is.
 //! - **Planarity.** The paper labels a pixel planar when both curvatures are (near) zero
 //!   without saying how near. Here a pixel is planar when its curvedness is below the larger
 //!   of [`CosmosParams::planar_curvedness`] over the view's extent (a surface bending less
@@ -59,18 +63,19 @@ pub struct CosmosParams {
     pub shape_diameter: f64,
     /// Width of a shape-spectrum bin (paper: 0.005).
     pub spectrum_bin: f64,
-    /// The view is subsampled so the object spans at most this many pixels (module docs;
-    /// default 128; `0` keeps the image as it is).
-    pub max_extent_px: usize,
-    /// Planar when curvedness times the view's extent (the diagonal of its bounding box) is
-    /// below this (dimensionless; default 0.5: a cylinder is curved when its radius is under
+    /// The view is subsampled to a footprint of its radius of gyration over this many pixels
+    /// (module docs; default 24: a disc then spans about 68 pixels; `0` keeps the image as it
+    /// is).
+    pub grid_px_per_radius: f64,
+    /// Planar when curvedness times the view's extent (4 radii of gyration) is below this (dimensionless; default 0.5: a cylinder is curved when its radius is under
     /// about 1.4 view extents).
     pub planar_curvedness: f64,
     /// Planar when curvedness is below this times the range noise's curvature scale
-    /// `sigma / h^2` (dimensionless; default 0.04). Calibrated on noisy planes (test
+    /// `sigma / h^2` (dimensionless; default 0.025). Calibrated on noisy planes (test
     /// `calibration::print_plane_curvedness_percentiles`): after the 15 smoothing iterations
     /// the curvedness of a plane is at most 0.018-0.022 `sigma / h^2` at 95 % of its pixels
-    /// and 0.035-0.039 at 99 %, for `sigma / h` from 0.05 to 0.4.
+    /// and 0.035-0.039 at 99 %, for `sigma / h` from 0.05 to 0.4; 0.04 made the built-in
+    /// 40 mm sphere read planar at the database's footprint.
     pub noise_curvedness: f64,
     /// Patches smaller than this fraction of the view's labelled pixels are absorbed into a
     /// neighbour (default 0.004).
@@ -85,9 +90,9 @@ impl Default for CosmosParams {
             curvature: GridCurvatureParams::default(),
             shape_diameter: 0.25,
             spectrum_bin: 0.005,
-            max_extent_px: 128,
+            grid_px_per_radius: 24.0,
             planar_curvedness: 0.5,
-            noise_curvedness: 0.04,
+            noise_curvedness: 0.025,
             min_patch_fraction: 0.004,
             min_valid_pixels: 200,
         }
@@ -177,16 +182,25 @@ pub struct Adjacency {
 /// The COSMOS representation of one view (what the view database stores).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CosmosView {
-    /// Subsampling factor applied before the features (1 = none).
-    pub decimation: usize,
+    /// Subsampling step applied before the features (pixels of the input per grid pixel; 1 =
+    /// none).
+    pub decimation: f64,
     /// Pixels with a shape index (planar or curved).
     pub labelled_pixels: usize,
     /// Visible area: the summed area of those pixels (m^2).
     pub visible_area_m2: f64,
-    /// Diagonal of the bounding box of the valid points (metres).
+    /// Extent of the view: 4 times the radius of gyration of its valid points (metres).
     pub extent_m: f64,
     /// Area-weighted centroid of the valid points (metres, sensor frame).
     pub centroid: [f64; 3],
+    /// Principal axes of the valid points (area-weighted covariance; unit columns, largest
+    /// variance first, sensor frame) and their variances (m^2): a frame of the visible
+    /// surface that recognition aligns as one of its coarse poses.
+    #[serde(default)]
+    pub principal_axes: [[f64; 3]; 3],
+    /// Variances along [`CosmosView::principal_axes`] (m^2).
+    #[serde(default)]
+    pub principal_variances: [f64; 3],
     /// The planarity threshold used (curvedness, 1/m) and why ([`PlanarRule`]).
     pub planar_threshold: f64,
     /// Which rule set [`CosmosView::planar_threshold`].
@@ -235,49 +249,90 @@ pub struct CosmosFeatures {
     pub normals: Vec<Vector3<f64>>,
 }
 
-/// Subsamples `img` by the integer factor that brings the valid pixels' bounding box to at
-/// most `max_extent_px` pixels (the centre pixel of each block; the sensor model follows).
-/// Returns the image and the factor (1 when nothing is done).
-pub fn feature_grid(img: &RangeImage, max_extent_px: usize) -> (RangeImage, usize) {
+/// Radius of gyration of the valid points (metres) and their median 4-neighbour spacing
+/// across continuous depth (metres), or `None` without valid neighbours.
+fn size_and_spacing(img: &RangeImage) -> Option<(f64, f64)> {
     let (w, h) = (img.width, img.height);
-    let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
-    for (i, _) in img.valid.iter().enumerate().filter(|(_, v)| **v) {
-        let (r, c) = (i / w.max(1), i % w.max(1));
-        r0 = r0.min(r);
-        r1 = r1.max(r);
-        c0 = c0.min(c);
-        c1 = c1.max(c);
+    let idx: Vec<usize> = (0..img.len()).filter(|&i| img.valid[i]).collect();
+    if idx.len() < 3 {
+        return None;
     }
-    if max_extent_px == 0 || r0 == usize::MAX {
-        return (img.clone(), 1);
+    let c = idx
+        .iter()
+        .fold(Vector3::zeros(), |a, &i| a + img.points[i].coords)
+        / idx.len() as f64;
+    let rg = (idx
+        .iter()
+        .map(|&i| (img.points[i].coords - c).norm_squared())
+        .sum::<f64>()
+        / idx.len() as f64)
+        .sqrt();
+    let mut d = Vec::new();
+    for &i in &idx {
+        let p = img.points[i];
+        for j in [
+            (i % w + 1 < w).then(|| i + 1),
+            (i / w + 1 < h).then(|| i + w),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            if img.valid[j] && (img.points[j].z - p.z).abs() <= 0.02 * p.z.abs() {
+                d.push((img.points[j] - p).norm());
+            }
+        }
     }
-    let extent = (r1 - r0 + 1).max(c1 - c0 + 1);
-    let s = extent.div_ceil(max_extent_px).max(1);
-    if s == 1 {
-        return (img.clone(), 1);
+    if d.is_empty() {
+        return None;
     }
-    let o = s / 2;
-    let (nw, nh) = ((w - o).div_ceil(s), (h - o).div_ceil(s));
+    let mid = d.len() / 2;
+    let med = *d.select_nth_unstable_by(mid, f64::total_cmp).1;
+    (rg > 0.0 && med > 0.0).then_some((rg, med))
+}
+
+/// Subsamples `img` to the footprint `rg / px_per_radius` (module docs): grid pixel
+/// `(r, c)` takes the input pixel nearest to `(o + r s, o + c s)` with step `s >= 1`; the
+/// sensor model follows (to within half an input pixel). Returns the grid and `s` (1 when
+/// nothing is done).
+pub fn feature_grid(img: &RangeImage, px_per_radius: f64) -> (RangeImage, f64) {
+    let Some((rg, spacing)) = size_and_spacing(img) else {
+        return (img.clone(), 1.0);
+    };
+    if px_per_radius.is_nan() || px_per_radius <= 0.0 {
+        return (img.clone(), 1.0);
+    }
+    let s = rg / px_per_radius / spacing;
+    if !(s.is_finite() && s > 1.05) {
+        return (img.clone(), 1.0);
+    }
+    let (w, h) = (img.width, img.height);
+    let o = 0.5 * (s - 1.0);
+    let (nw, nh) = (
+        (((w as f64) - o) / s).floor() as usize,
+        (((h as f64) - o) / s).floor() as usize,
+    );
     let sensor = match &img.sensor {
         SensorModel::Pinhole(k) => SensorModel::Pinhole(PinholeIntrinsics {
-            fx: k.fx / s as f64,
-            fy: k.fy / s as f64,
-            cx: (k.cx - o as f64) / s as f64,
-            cy: (k.cy - o as f64) / s as f64,
+            fx: k.fx / s,
+            fy: k.fy / s,
+            cx: (k.cx - o) / s,
+            cy: (k.cy - o) / s,
         }),
         SensorModel::Orthographic { x0, y0, dx, dy } => SensorModel::Orthographic {
-            x0: x0 + o as f64 * dx,
-            y0: y0 + o as f64 * dy,
-            dx: dx * s as f64,
-            dy: dy * s as f64,
+            x0: x0 + o * dx,
+            y0: y0 + o * dy,
+            dx: dx * s,
+            dy: dy * s,
         },
         other => other.clone(),
     };
-    let mut out = RangeImage::new(nw, nh, sensor);
+    let mut out = RangeImage::new(nw.max(1), nh.max(1), sensor);
     out.world_from_sensor = img.world_from_sensor;
     for r in 0..nh {
+        let rr = ((o + r as f64 * s).round() as usize).min(h - 1);
         for c in 0..nw {
-            let j = (r * s + o) * w + (c * s + o);
+            let cc = ((o + c as f64 * s).round() as usize).min(w - 1);
+            let j = rr * w + cc;
             if img.valid[j] {
                 out.points[r * nw + c] = img.points[j];
                 out.valid[r * nw + c] = true;
@@ -355,13 +410,13 @@ pub fn view_features(
 ) -> Result<CosmosFeatures, RepresentError> {
     params.validate()?;
     img.validate()?;
-    let (grid, decimation) = feature_grid(img, params.max_extent_px);
+    let (grid, decimation) = feature_grid(img, params.grid_px_per_radius);
     let valid = grid.valid_count();
     if valid < params.min_valid_pixels {
         return Err(RepresentError::Degenerate {
             what: "COSMOS view features",
             reason: format!(
-                "{valid} valid pixels after subsampling by {decimation} (need at least {}); \
+                "{valid} valid pixels after subsampling by {decimation:.2} (need at least {}); \
                  the view shows too little of the object",
                 params.min_valid_pixels
             ),
@@ -370,11 +425,17 @@ pub fn view_features(
     let field = curvature_range_image(&grid, &params.curvature)?;
     let step = params.curvature.max_depth_step_rel;
     let area = pixel_areas(&grid, step);
-    let bbox = grid.bounding_box();
-    let extent_m = bbox.map(|b| b.diagonal()).unwrap_or(0.0);
+    let extent_m = 4.0 * size_and_spacing(&grid).map(|(rg, _)| rg).unwrap_or(0.0);
+    // The range noise is measured on the input's regular grid (the subsampled grid's
+    // irregular steps read a curved surface's shape as noise: a 40 mm sphere with 0.2 mm noise
+    // measured 0.3 mm there, and read planar); the footprint is the grid's.
     let noise = estimate_range_noise(&grid, step).map(|n| RangeNoise {
-        sigma_m: estimate_detrended_noise(&grid, step).unwrap_or(n.sigma_m),
-        ..n
+        sigma_m: estimate_detrended_noise(img, step)
+            .or_else(|| estimate_detrended_noise(&grid, step))
+            .unwrap_or(n.sigma_m),
+        spacing_m: size_and_spacing(&grid)
+            .map(|(_, h)| h)
+            .unwrap_or(n.spacing_m),
     });
     let extent_threshold = params.planar_curvedness / extent_m.max(1e-12);
     let noise_threshold = noise
@@ -391,7 +452,7 @@ pub fn view_features(
     let mut cv = vec![f64::NAN; n];
     for i in 0..n {
         let (k1, k2) = (field.k1[i], field.k2[i]);
-        if !grid.valid[i] || !(k1.is_finite() && k2.is_finite()) {
+        if !(grid.valid[i] && k1.is_finite() && k2.is_finite()) {
             continue;
         }
         let r = curvedness(k1, k2);
@@ -429,12 +490,29 @@ pub fn view_features(
         wsum += area[i];
     }
     let centroid = if wsum > 0.0 { c / wsum } else { c };
+    let mut cov = marr_geom::Matrix3::zeros();
+    for i in (0..n).filter(|&i| grid.valid[i]) {
+        let d = grid.points[i].coords - centroid;
+        cov += d * d.transpose() * area[i];
+    }
+    if wsum > 0.0 {
+        cov /= wsum;
+    }
+    let eig = marr_features::eigen::symmetric_eigen3(&cov);
+    // symmetric_eigen3 sorts ascending: largest first here, right-handed.
+    let a0 = eig.vectors[2];
+    let a1 = eig.vectors[1];
+    let a2 = a0.cross(&a1);
+    let principal_axes = [a0.into(), a1.into(), a2.into()];
+    let principal_variances = [eig.values[2], eig.values[1], eig.values[0]];
     let view = CosmosView {
         decimation,
         labelled_pixels: labelled,
         visible_area_m2,
         extent_m,
         centroid: centroid.into(),
+        principal_axes,
+        principal_variances,
         planar_threshold,
         planar_rule,
         noise,
@@ -523,17 +601,23 @@ mod tests {
     }
 
     #[test]
-    fn feature_grid_subsamples_to_the_extent() {
+    fn feature_grid_reaches_the_target_footprint() {
         let img = sphere_view(0.05, 400, 0.0);
-        let (g, s) = feature_grid(&img, 128);
-        assert_eq!(
-            s, 4,
-            "the sphere fills all 400 px: ceil(400 / 128) = 4, got {s}"
+        let (g, s) = feature_grid(&img, 32.0);
+        let (rg, h) = size_and_spacing(&img).unwrap();
+        assert!((s - rg / 32.0 / h).abs() < 1e-9 && s > 2.0, "step {s}");
+        let (_, h2) = size_and_spacing(&g).unwrap();
+        assert!(
+            (h2 / (rg / 32.0) - 1.0).abs() < 0.1,
+            "grid spacing {h2} vs target {}",
+            rg / 32.0
         );
-        assert!(g.width <= 134 && g.valid_count() > 0);
         // Subsampled points are points of the input.
         let i = g.valid.iter().position(|v| *v).unwrap();
         assert!(img.points.contains(&g.points[i]));
+        // A coarse view is left alone.
+        let (_, s1) = feature_grid(&sphere_view(0.05, 40, 0.0), 32.0);
+        assert_eq!(s1, 1.0);
     }
 }
 
@@ -606,5 +690,39 @@ mod calibration {
                 c[c.len() / 2] / scale, c[c.len() * 95 / 100] / scale, c[c.len() * 99 / 100] / scale
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod normal_sign {
+    use super::*;
+
+    #[test]
+    fn grid_normals_face_the_sensor() {
+        // A tilted plane seen by a pinhole.
+        let k = PinholeIntrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 49.5,
+            cy: 49.5,
+        };
+        let mut img = RangeImage::new(100, 100, SensorModel::Pinhole(k));
+        for r in 0..100 {
+            for c in 0..100 {
+                let (u, v) = ((c as f64 - 49.5) / 100.0, (r as f64 - 49.5) / 100.0);
+                // z = 1 + 0.2 x on the ray (u, v, 1) * z: z = 1 / (1 - 0.2 u)
+                let z = 1.0 / (1.0 - 0.2 * u);
+                img.points[r * 100 + c] = Point3::new(u * z, v * z, z);
+                img.valid[r * 100 + c] = true;
+            }
+        }
+        let f = view_features(&img, &CosmosParams::default()).unwrap();
+        let i = 50 * f.grid.width + 50;
+        let n = f.normals[i];
+        let toward = -f.grid.points[i].coords.normalize();
+        assert!(
+            n.dot(&toward) > 0.5,
+            "normal {n:?} should face the sensor {toward:?}"
+        );
     }
 }

@@ -5,8 +5,8 @@
 //! [`ViewSphereParams::distance_radii`] bounding radii (default 3), looking at the centre, at
 //! [`ViewSphereParams::views`] directions spread evenly by a Fibonacci spiral (default 320,
 //! as the paper), each with the world `z` as "up" (or `x` at the poles). The camera is a
-//! square pinhole of [`ViewSphereParams::size_px`] pixels (default 150) whose focal length
-//! makes the bounding sphere span [`ViewSphereParams::sphere_px`] pixels (default 128), so
+//! square pinhole of [`ViewSphereParams::size_px`] pixels (default 224) whose focal length
+//! makes the bounding sphere span [`ViewSphereParams::sphere_px`] pixels (default 200), so
 //! every object is seen at the same relative resolution whatever its size; range noise is
 //! Gaussian along the ray ([`ViewSphereParams::noise_sigma_m`], default 0.2 mm), each view
 //! seeded by `seed + index`.
@@ -22,9 +22,9 @@ use rayon::prelude::*;
 pub struct ViewSphereParams {
     /// Number of views (default 320).
     pub views: usize,
-    /// Image width and height (pixels; default 150).
+    /// Image width and height (pixels; default 224).
     pub size_px: usize,
-    /// Diameter of the bounding sphere in the image (pixels; default 128).
+    /// Diameter of the bounding sphere in the image (pixels; default 200).
     pub sphere_px: f64,
     /// Sensor distance from the centre, in bounding radii (default 3).
     pub distance_radii: f64,
@@ -38,8 +38,8 @@ impl Default for ViewSphereParams {
     fn default() -> Self {
         Self {
             views: 320,
-            size_px: 150,
-            sphere_px: 128.0,
+            size_px: 224,
+            sphere_px: 200.0,
             distance_radii: 3.0,
             noise_sigma_m: 0.2e-3,
             seed: 1000,
@@ -113,7 +113,7 @@ pub fn render_view_sphere(
     mesh: &TriangleMesh,
     params: &ViewSphereParams,
 ) -> Result<Vec<(RangeImage, u64)>, SimError> {
-    if params.views == 0 || params.size_px == 0 || !(params.sphere_px > 0.0) {
+    if params.views == 0 || params.size_px == 0 || params.sphere_px.is_nan() || params.sphere_px <= 0.0 {
         return Err(SimError::InvalidParameter {
             name: "views",
             reason: format!(
@@ -175,10 +175,13 @@ mod tests {
                 .collect();
             let span = cols.iter().max().unwrap() - cols.iter().min().unwrap() + 1;
             // The icosphere's bounding box diagonal is 2 sqrt(3) r, so the sphere itself spans
-            // 128 / sqrt(3) px (74), seen from 3 bounding radii.
+            // tan(asin(1 / (3 sqrt 3))) / tan(asin(1 / 3)) of the 200 px: 110 px in
+            // perspective, seen from 3 bounding radii.
+            let a = (1.0 / (3.0 * 3f64.sqrt())).asin().tan() / (1.0f64 / 3.0).asin().tan();
             assert!(
-                (span as f64 - 128.0 / 3f64.sqrt()).abs() < 4.0,
-                "span {span}"
+                (span as f64 - 200.0 * a).abs() < 3.0,
+                "span {span} vs {}",
+                200.0 * a
             );
         }
     }

@@ -55,9 +55,14 @@ impl Regions {
 }
 
 /// Orders `f64` keys in the heap (they are finite here).
-#[derive(PartialEq, PartialOrd)]
+#[derive(PartialEq)]
 struct Key(f64);
 impl Eq for Key {}
+impl PartialOrd for Key {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
 impl Ord for Key {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         self.0.total_cmp(&other.0)
@@ -322,17 +327,29 @@ mod tests {
         let labels = merge_patches(&img, &si, &vec![1.0; si.len()], 0.25, 1, 0.02);
         let count = *labels.iter().max().unwrap();
         assert!(
-            (4..=5).contains(&count),
-            "a 0..1 ramp at diameter 0.25 gives 4-5 patches, got {count}"
+            (4..=7).contains(&count),
+            "a 0..1 ramp at diameter 0.25 gives 4-7 patches, got {count}"
         );
-        for l in 1..=count {
-            let v: Vec<f64> = (0..si.len())
-                .filter(|&i| labels[i] == l)
-                .map(|i| si[i])
-                .collect();
-            let d = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
-                - v.iter().cloned().fold(f64::INFINITY, f64::min);
-            assert!(d <= 0.25 + 1e-12, "patch {l} diameter {d}");
+        let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); count as usize + 1];
+        for i in 0..si.len() {
+            let r = &mut range[labels[i] as usize];
+            r.0 = r.0.min(si[i]);
+            r.1 = r.1.max(si[i]);
+        }
+        for l in 1..=count as usize {
+            assert!(
+                range[l].1 - range[l].0 <= 0.25 + 1e-12,
+                "patch {l}: {:?}",
+                range[l]
+            );
+        }
+        // Maximal: no two patches that touch could merge under the limit.
+        for (a, b) in pixel_edges(&img, &si, 0.02) {
+            let (la, lb) = (labels[a] as usize, labels[b] as usize);
+            if la != lb {
+                let d = range[la].1.max(range[lb].1) - range[la].0.min(range[lb].0);
+                assert!(d > 0.25, "patches {la} and {lb} touch and merge to {d}");
+            }
         }
     }
 

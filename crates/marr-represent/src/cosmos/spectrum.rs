@@ -29,7 +29,7 @@ pub fn shape_spectrum(si: &[f64], area: &[f64], bin: f64) -> Spectrum {
     let mut bins = vec![0.0; nb];
     let (mut planar, mut total) = (0.0, 0.0);
     for (&s, &a) in si.iter().zip(area) {
-        if !s.is_finite() || !(a > 0.0) {
+        if !s.is_finite() || a.is_nan() || a <= 0.0 {
             continue;
         }
         total += a;

@@ -29,6 +29,8 @@ pub struct CadDemoParams {
     pub seed: u64,
     /// Camera elevation above the table (radians).
     pub elevation_rad: f64,
+    /// Views per part in the database (for the recognition section; default 60).
+    pub views: usize,
 }
 
 impl Default for CadDemoParams {
@@ -50,6 +52,7 @@ impl Default for CadDemoParams {
             placed: 6,
             seed: 3,
             elevation_rad: 55f64.to_radians(),
+            views: 60,
         }
     }
 }
@@ -99,6 +102,31 @@ pub struct CadDemoReport {
     pub timings: Vec<(String, f64)>,
     /// Representation summaries of two parts shown in pictures.
     pub representations: Vec<RepresentSummary>,
+    /// Recognition of each object hypothesis of the cluttered scan against the database.
+    pub recognition: Vec<RecognisedPart>,
+}
+
+/// One object hypothesis of the cluttered scan, recognised and scored against the truth.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RecognisedPart {
+    /// Pixels of the hypothesis.
+    pub pixels: usize,
+    /// The placed part most of its pixels belong to (ground truth).
+    pub truth: Option<String>,
+    /// What recognition answered.
+    pub recognised: Option<String>,
+    /// Verification score.
+    pub score: f64,
+    /// ADD-S of the found pose against the true one (metres), when the object is right.
+    pub add_s_m: Option<f64>,
+    /// ADD-S as a fraction of the part's diameter.
+    pub add_s_fraction: Option<f64>,
+    /// Rotation error (degrees; symmetric parts have several right answers: see ADD-S).
+    pub rotation_error_deg: Option<f64>,
+    /// Translation error (metres).
+    pub translation_error_m: Option<f64>,
+    /// Seconds for this hypothesis.
+    pub seconds: f64,
 }
 
 /// Everything the CAD demo produced.
@@ -155,7 +183,7 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
             db_path,
             name,
             &DbAddParams {
-                views: 2,
+                views: params.views,
                 ..Default::default()
             },
         )
@@ -365,6 +393,17 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
         .cloned()
         .collect();
     let _ = HkClass::Unknown;
+    let t = Instant::now();
+    let (recognition, rec_picture) = recognise_clutter(db_path, &scan, &clutter, &meshes, params)
+        .map_err(stage("recognition"))?;
+    timings.push((
+        format!(
+            "recognition of the cluttered scan ({} views in the database)",
+            params.views * params.parts.len()
+        ),
+        t.elapsed().as_secs_f64(),
+    ));
+    pics.push(rec_picture);
     let report = CadDemoReport {
         database,
         placed: clutter
@@ -380,12 +419,79 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
         correctly_detected: correct,
         timings,
         representations,
+        recognition,
     };
     Ok(CadDemoOutput {
         report,
         scan: scan.image,
         pictures: pics,
     })
+}
+
+/// Recognises every object hypothesis of the cluttered scan and scores it against the
+/// placed parts (object, ADD-S, rotation and translation error).
+fn recognise_clutter(
+    db_path: &Path,
+    scan: &marr_sim::scene::SimScan,
+    clutter: &marr_sim::scene::ClutteredScene,
+    meshes: &[TriangleMesh],
+    params: &CadDemoParams,
+) -> Result<(Vec<RecognisedPart>, Picture), String> {
+    use crate::pipelines::recognize::{
+        open_recognizer, recognition_picture, recognize_image, ClutterMode, RecognizeOptions,
+    };
+    let rec = open_recognizer(db_path).map_err(|e| e.to_string())?;
+    let opts = RecognizeOptions {
+        clutter: ClutterMode::On,
+        ..Default::default()
+    };
+    let report = recognize_image(&rec, &scan.image, &opts).map_err(|e| e.to_string())?;
+    let sensor_from_world = scan.world_from_sensor.inverse();
+    let mut out = Vec::new();
+    let objects = report.objects.clone().unwrap_or_default();
+    for (o, pixels) in objects.iter().zip(&report.hypothesis_pixels) {
+        // The placed part most of the hypothesis' pixels hit.
+        let mut count: HashMap<u32, usize> = HashMap::new();
+        for &i in pixels {
+            *count.entry(scan.part[i]).or_default() += 1;
+        }
+        let placed = count
+            .iter()
+            .filter(|(&p, _)| p != 0)
+            .max_by_key(|(&p, &n)| (n, std::cmp::Reverse(p)))
+            .and_then(|(&p, _)| clutter.placed.iter().find(|x| x.part_id == p));
+        let truth = placed.map(|p| params.parts[p.model_index].clone());
+        let mut r = RecognisedPart {
+            pixels: o.pixels,
+            truth: truth.clone(),
+            recognised: o.object.clone(),
+            score: o.score,
+            add_s_m: None,
+            add_s_fraction: None,
+            rotation_error_deg: None,
+            translation_error_m: None,
+            seconds: o.seconds.total,
+        };
+        if let (Some(p), Some(found), true) = (placed, o.sensor_from_model, truth == o.object) {
+            let mesh = &meshes[p.model_index];
+            let true_pose = sensor_from_world * p.world_from_part;
+            let pts = marr_recognize::metrics::stride_subset(&mesh.vertices, 1000);
+            let d = marr_recognize::metrics::add_s(&pts, &found, &true_pose);
+            let diameter = mesh.bounding_box().map(|b| b.diagonal()).unwrap_or(1.0);
+            let (ang, dist) = marr_geom::transform::pose_difference(&found, &true_pose);
+            r.add_s_m = Some(d);
+            r.add_s_fraction = Some(d / diameter);
+            r.rotation_error_deg = Some(ang.to_degrees());
+            r.translation_error_m = Some(dist);
+        }
+        out.push(r);
+    }
+    let picture = Picture {
+        file: "clutter_recognised.png".into(),
+        caption: "recognised parts drawn at their found poses".into(),
+        image: recognition_picture(&rec, &scan.image, &report),
+    };
+    Ok((out, picture))
 }
 
 /// Appends the CAD section to the demo page.
@@ -436,4 +542,38 @@ pub fn append_html(page: &mut crate::report::HtmlReport, cad: &CadDemoOutput) {
         .map(|(n, k)| vec![n.clone(), k.join(", ")])
         .collect();
     page.table(&["object", "representations stored"], &rows);
+    page.paragraph("Recognition (COSMOS, seed 001) of each object hypothesis of the cluttered scan (table removed, components above it) against the database's views, scored against the placed parts. ADD-S is the mean distance from the model at the found pose to the model at the true pose (symmetric parts have several right poses: their rotation error can be large at ADD-S near 0).");
+    let fmt = |v: Option<f64>, k: f64, d: usize| {
+        v.map(|x| format!("{:.*}", d, x * k))
+            .unwrap_or_else(|| "-".into())
+    };
+    let rows: Vec<Vec<String>> = r
+        .recognition
+        .iter()
+        .map(|x| {
+            vec![
+                x.pixels.to_string(),
+                x.truth.clone().unwrap_or_else(|| "-".into()),
+                x.recognised.clone().unwrap_or_else(|| "(none)".into()),
+                format!("{:.3}", x.score),
+                fmt(x.add_s_m, 1e3, 2),
+                fmt(x.add_s_fraction, 100.0, 2),
+                fmt(x.rotation_error_deg, 1.0, 2),
+                fmt(x.translation_error_m, 1e3, 2),
+            ]
+        })
+        .collect();
+    page.table(
+        &[
+            "pixels",
+            "truth",
+            "recognised",
+            "score",
+            "ADD-S (mm)",
+            "ADD-S (% diameter)",
+            "rotation error (deg)",
+            "translation error (mm)",
+        ],
+        &rows,
+    );
 }

@@ -164,7 +164,7 @@ pub struct DbAddParams {
     pub decompose: DecomposeParams,
     /// Views rendered on the viewing sphere and stored with their COSMOS features for
     /// recognition (default 320, as seed 001; see `marr_sim::view_sphere` for the sensor:
-    /// a 150 x 150 pinhole at 3 bounding radii whose bounding sphere spans 128 px, 0.2 mm
+    /// a 224 x 224 pinhole at 3 bounding radii whose bounding sphere spans 200 px, 0.2 mm
     /// range noise). 0 stores none (the object cannot then be recognised).
     pub views: usize,
     /// View features of the stored views.
@@ -623,7 +623,13 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let db = dir.join("models.sqlite");
         let part = "cylinder";
-        let rep = add_part_or_file(&db, part, &DbAddParams::default()).unwrap();
+        let few_views = DbAddParams {
+            views: 8,
+            ..Default::default()
+        };
+        let rep = add_part_or_file(&db, part, &few_views).unwrap();
+        assert_eq!(rep.views, 8, "every view of a cylinder gives features");
+        assert!(rep.view_clusters >= 1 && rep.warnings.is_empty(), "{rep:?}");
         eprintln!(
             "{part}: {} triangles, stored {:?}, skipped {:?}",
             rep.triangle_count,
@@ -668,7 +674,7 @@ mod tests {
         );
         drop(mdb);
         // Same name again: typed error, database unchanged.
-        let err = add_part_or_file(&db, part, &DbAddParams::default()).unwrap_err();
+        let err = add_part_or_file(&db, part, &few_views).unwrap_err();
         assert!(
             matches!(err, DbPipelineError::Db(DbError::NameExists { .. })),
             "{err}"
@@ -680,9 +686,26 @@ mod tests {
             "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n",
         )
         .unwrap();
+        // One 1 mm triangle: its views give no features; a typed error, nothing stored.
+        let err = add_part_or_file(
+            &db,
+            stl.to_str().unwrap(),
+            &DbAddParams {
+                unit: Some(LengthUnit::Millimetre),
+                views: 4,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(err, DbPipelineError::NoUsableViews { .. }),
+            "{err}"
+        );
+        assert!(show(&db, "tri").is_err(), "nothing half written");
         let only_curv = DbAddParams {
             unit: Some(LengthUnit::Millimetre),
             representations: vec![RepresentationKind::Curvature],
+            views: 0,
             ..Default::default()
         };
         let a = add_part_or_file(&db, stl.to_str().unwrap(), &only_curv).unwrap();
