@@ -5,15 +5,12 @@
 
 #![allow(clippy::unwrap_used)]
 
-use marr_geom::{Isometry3, PinholeIntrinsics, Point3, TriangleMesh, UnitQuaternion, Vector3};
+use marr_geom::{Isometry3, TriangleMesh, UnitQuaternion, Vector3};
 use marr_recognize::db::{ModelDb, ModelStore, NewObject, NewView, ObjectSource};
 use marr_recognize::view_db::{view_entries, CLUSTER_CUT};
 use marr_recognize::{RecognizeParams, Recognizer};
 use marr_represent::cosmos::CosmosParams;
-use marr_sim::analytic::look_at;
-use marr_sim::scene::Scene;
-use marr_sim::sensor::{NoiseModel, SimSensor};
-use marr_sim::view_sphere::{render_view_sphere, ViewSphereParams};
+use marr_sim::view_sphere::{random_view, render_view_sphere, RandomViewParams, ViewSphereParams};
 use rand::{Rng, SeedableRng};
 
 fn add(db: &mut ModelDb, name: &str, mesh: &TriangleMesh, views: usize) {
@@ -60,59 +57,6 @@ fn add(db: &mut ModelDb, name: &str, mesh: &TriangleMesh, views: usize) {
     );
 }
 
-/// A random view: 320 x 320 pinhole with a 40 deg field of view, 2.5-4 bounding radii away,
-/// random direction and roll, 0.2 mm noise. Returns the image and the true sensor_from_model.
-fn query(
-    mesh: &TriangleMesh,
-    rng: &mut impl Rng,
-    seed: u64,
-) -> (marr_geom::RangeImage, Isometry3<f64>) {
-    let b = mesh.bounding_box().unwrap();
-    let r = 0.5 * b.diagonal();
-    let f = 160.0 / 20f64.to_radians().tan();
-    let sensor = SimSensor::Pinhole {
-        intrinsics: PinholeIntrinsics {
-            fx: f,
-            fy: f,
-            cx: 159.5,
-            cy: 159.5,
-        },
-        width: 320,
-        height: 320,
-    };
-    let dir = loop {
-        let v = Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        if v.norm() > 0.1 && v.norm() < 1.0 {
-            break v.normalize();
-        }
-    };
-    let d = rng.random_range(2.5..4.0) * r;
-    let eye = Point3::from(b.center().coords + dir * d);
-    let up = if dir.z.abs() > 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::z()
-    };
-    let base = look_at(&eye, &b.center(), &up);
-    let roll = UnitQuaternion::from_axis_angle(
-        &Vector3::z_axis(),
-        rng.random_range(0.0..std::f64::consts::TAU),
-    );
-    let world_from_sensor = base * Isometry3::from_parts(Default::default(), roll);
-    let scene = Scene::single(mesh).unwrap();
-    let noise = NoiseModel {
-        gaussian_sigma_m: 0.2e-3,
-        seed,
-        ..Default::default()
-    };
-    let scan = scene.scan(&sensor, &world_from_sensor, &noise).unwrap();
-    (scan.image, world_from_sensor.inverse())
-}
-
 #[test]
 fn built_in_parts_recognised_from_unseen_views() {
     let views: usize = std::env::var("MARR_TEST_VIEWS")
@@ -142,7 +86,8 @@ fn built_in_parts_recognised_from_unseen_views() {
     let mut secs = 0.0;
     for (name, mesh) in &meshes {
         for k in 0..queries {
-            let (img, truth) = query(mesh, &mut rng, 100 + k as u64);
+            let seed = rng.random::<u64>();
+            let (img, truth) = random_view(mesh, &RandomViewParams::default(), seed).unwrap();
             if img.valid_count() < 500 {
                 continue;
             }

@@ -113,7 +113,11 @@ pub fn render_view_sphere(
     mesh: &TriangleMesh,
     params: &ViewSphereParams,
 ) -> Result<Vec<(RangeImage, u64)>, SimError> {
-    if params.views == 0 || params.size_px == 0 || params.sphere_px.is_nan() || params.sphere_px <= 0.0 {
+    if params.views == 0
+        || params.size_px == 0
+        || params.sphere_px.is_nan()
+        || params.sphere_px <= 0.0
+    {
         return Err(SimError::InvalidParameter {
             name: "views",
             reason: format!(
@@ -144,6 +148,93 @@ pub fn render_view_sphere(
             Ok((img, seed))
         })
         .collect()
+}
+
+/// The camera of [`random_view`]: another sensor than the view sphere's, for queries that
+/// recognition has not seen (the recognition test and `marr bench recognize`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RandomViewParams {
+    /// Image width and height (pixels; default 320).
+    pub size_px: usize,
+    /// Full field of view (radians; default 40 degrees).
+    pub fov_rad: f64,
+    /// Distance range from the centre in bounding radii (default 2.5 to 4).
+    pub distance_radii: (f64, f64),
+    /// Range noise (metres; default 0.2 mm).
+    pub noise_sigma_m: f64,
+}
+
+impl Default for RandomViewParams {
+    fn default() -> Self {
+        Self {
+            size_px: 320,
+            fov_rad: 40f64.to_radians(),
+            distance_radii: (2.5, 4.0),
+            noise_sigma_m: 0.2e-3,
+        }
+    }
+}
+
+/// A view of `mesh` from a random direction, distance and roll about the optical axis, all
+/// drawn from `seed`; returns the image and the true `sensor_from_model`.
+///
+/// # Errors
+/// [`SimError::EmptyMesh`] for a mesh without triangles.
+pub fn random_view(
+    mesh: &TriangleMesh,
+    params: &RandomViewParams,
+    seed: u64,
+) -> Result<(RangeImage, Isometry3<f64>), SimError> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let b = mesh.bounding_box().ok_or(SimError::EmptyMesh {
+        faces: mesh.faces.len(),
+        degenerate: mesh.faces.len(),
+    })?;
+    let r = (0.5 * b.diagonal()).max(1e-6);
+    let half = 0.5 * params.size_px as f64;
+    let f = half / (0.5 * params.fov_rad).tan();
+    let sensor = SimSensor::Pinhole {
+        intrinsics: PinholeIntrinsics {
+            fx: f,
+            fy: f,
+            cx: half - 0.5,
+            cy: half - 0.5,
+        },
+        width: params.size_px,
+        height: params.size_px,
+    };
+    let dir = loop {
+        let v = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if v.norm() > 0.1 && v.norm() < 1.0 {
+            break v.normalize();
+        }
+    };
+    let (d0, d1) = params.distance_radii;
+    let d = rng.random_range(d0..d1.max(d0 + 1e-9)) * r;
+    let eye = Point3::from(b.center().coords + dir * d);
+    let up = if dir.z.abs() > 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::z()
+    };
+    let base = look_at(&eye, &b.center(), &up);
+    let roll = marr_geom::UnitQuaternion::from_axis_angle(
+        &Vector3::z_axis(),
+        rng.random_range(0.0..std::f64::consts::TAU),
+    );
+    let world_from_sensor = base * Isometry3::from_parts(Default::default(), roll);
+    let noise = NoiseModel {
+        gaussian_sigma_m: params.noise_sigma_m,
+        seed,
+        ..Default::default()
+    };
+    let scan = Scene::single(mesh)?.scan(&sensor, &world_from_sensor, &noise)?;
+    Ok((scan.image, world_from_sensor.inverse()))
 }
 
 #[cfg(test)]

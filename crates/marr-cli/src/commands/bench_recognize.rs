@@ -27,10 +27,7 @@
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use marr::features::normals::{estimate_normals, Neighborhood, NormalParams, Orientation};
-use marr::geom::{
-    Isometry3, PinholeIntrinsics, Point3, PointCloud, RangeImage, TriangleMesh, UnitQuaternion,
-    Vector3,
-};
+use marr::geom::{Isometry3, Point3, PointCloud, RangeImage, TriangleMesh, Vector3};
 use marr::io::{self, Document, Encoding, Geometry, LengthUnit, WriteOptions};
 use marr::pipelines::db::{add_part_or_file, DbAddParams};
 use marr::recognize::recognizer::ser_pose;
@@ -38,8 +35,6 @@ use marr::recognize::{RecognizeParams, Recognizer};
 use marr::register::global::{register_global, GlobalParams, GlobalStopReason};
 use marr::register::mesh_distance::MeshDistance;
 use marr::represent::sampling::{sample_surface, SamplingParams};
-use marr::sim::scene::Scene;
-use marr::sim::sensor::{NoiseModel, SimSensor};
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -206,11 +201,6 @@ impl SplitMix {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
-
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        let u = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        lo + (hi - lo) * u
-    }
 }
 
 /// An object of the benchmark with what the evaluation needs.
@@ -287,56 +277,20 @@ struct QueryView {
     truth: Isometry3<f64>,
 }
 
-/// A random view of `mesh` by the query camera; the true sensor_from_model with it.
+/// A random view of `mesh` by the query camera (`marr_sim::view_sphere::random_view`: 320 x
+/// 320 pinhole, 40 deg field of view, 2.5-4 bounding radii, random roll, 0.2 mm noise); the
+/// true sensor_from_model with it.
 fn render_query(
     mesh: &TriangleMesh,
     rng: &mut SplitMix,
     noise_seed: u64,
 ) -> Result<(RangeImage, Isometry3<f64>)> {
-    let b = mesh.bounding_box().context("empty mesh")?;
-    let r = 0.5 * b.diagonal();
-    let f = 160.0 / 20f64.to_radians().tan();
-    let sensor = SimSensor::Pinhole {
-        intrinsics: PinholeIntrinsics {
-            fx: f,
-            fy: f,
-            cx: 159.5,
-            cy: 159.5,
-        },
-        width: 320,
-        height: 320,
-    };
-    let dir = loop {
-        let v = Vector3::new(
-            rng.uniform(-1.0, 1.0),
-            rng.uniform(-1.0, 1.0),
-            rng.uniform(-1.0, 1.0),
-        );
-        if v.norm() > 0.1 && v.norm() < 1.0 {
-            break v.normalize();
-        }
-    };
-    let d = rng.uniform(2.5, 4.0) * r;
-    let eye = Point3::from(b.center().coords + dir * d);
-    let up = if dir.z.abs() > 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::z()
-    };
-    let base = marr::sim::analytic::look_at(&eye, &b.center(), &up);
-    let roll = UnitQuaternion::from_axis_angle(
-        &Vector3::z_axis(),
-        rng.uniform(0.0, std::f64::consts::TAU),
-    );
-    let world_from_sensor = base * Isometry3::from_parts(Default::default(), roll);
-    let scene = Scene::single(mesh)?;
-    let noise = NoiseModel {
-        gaussian_sigma_m: QUERY_SIGMA_M,
-        seed: noise_seed,
+    let params = marr::sim::view_sphere::RandomViewParams {
+        noise_sigma_m: QUERY_SIGMA_M,
         ..Default::default()
     };
-    let scan = scene.scan(&sensor, &world_from_sensor, &noise)?;
-    Ok((scan.image, world_from_sensor.inverse()))
+    let seed = rng.next_u64() ^ noise_seed.rotate_left(32);
+    Ok(marr::sim::view_sphere::random_view(mesh, &params, seed)?)
 }
 
 /// The query's points in the sensor frame (the sensor at the origin).
