@@ -42,7 +42,7 @@ mod tests {
                 Point3::new(a.cos(), a.sin(), 0.0)
             })
             .collect();
-        let turn = Isometry3::new(Vector3::zeros(), Vector3::new(0.0, 0.0, 1.0));
+        let turn = Isometry3::new(Vector3::zeros(), Vector3::new(0.0, 0.0, 10f64.to_radians()));
         assert!(add_s(&pts, &turn, &Isometry3::identity()) < 1e-3);
         let shift = Isometry3::new(Vector3::new(0.0, 0.0, 0.01), Vector3::zeros());
         assert!((add_s(&pts, &shift, &Isometry3::identity()) - 0.01).abs() < 1e-9);

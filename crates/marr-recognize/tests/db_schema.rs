@@ -31,7 +31,7 @@ fn snapshot(path: &Path) -> (Vec<u8>, Vec<PathBuf>) {
 }
 
 #[test]
-fn version_1_file_upgrades_to_version_2_keeping_its_objects() {
+fn version_1_file_upgrades_to_the_latest_keeping_its_objects() {
     let dir = marr_testkit::temp_dir("db-migrate");
     let path = dir.join("v1.sqlite");
     let mesh = tri();
@@ -100,7 +100,7 @@ fn version_1_file_upgrades_to_version_2_keeping_its_objects() {
         .unwrap()
         .collect::<Result<_, _>>()
         .unwrap();
-    assert_eq!(log.iter().map(|l| l.0).collect::<Vec<_>>(), [1, 2]);
+    assert_eq!(log.iter().map(|l| l.0).collect::<Vec<_>>(), [1, 2, 3]);
     let plan: String = conn
         .query_row(
             "EXPLAIN QUERY PLAN SELECT id FROM objects WHERE source_sha256 = 'x'",
@@ -144,7 +144,7 @@ fn a_newer_schema_is_refused_and_left_untouched() {
     assert!(
         matches!(
             &err,
-            DbError::SchemaTooNew { found: 7, supported: 2, path: p } if p == &path
+            DbError::SchemaTooNew { found: 7, supported: 3, path: p } if p == &path
         ),
         "{err}"
     );
