@@ -461,37 +461,7 @@ pub enum Command {
     /// Recognise the object(s) in a range view against a model database (COSMOS, seed 001)
     /// and find the pose; exit 0 when something is recognised, 1 when nothing is, 2 on
     /// errors.
-    Recognize {
-        /// Range view: organised PCD/PLY, depth PNG with --intrinsics, or an unorganised
-        /// sensor-frame cloud (projected through a virtual pinhole at the origin).
-        range_image: PathBuf,
-        /// Model database built by `marr db add`.
-        #[arg(long, default_value = "marr-models.sqlite")]
-        db: PathBuf,
-        /// Candidates listed (the verified views, best first).
-        #[arg(long, default_value_t = 5)]
-        top: usize,
-        /// Coarse pose: matched patches' normals and centroids (seed 001) or the EGI
-        /// orientation (seed 000); line-of-sight rolls back either up.
-        #[arg(long, value_enum, default_value_t = CoarseArg::Patches)]
-        coarse: CoarseArg,
-        /// Split the view into object hypotheses (support planes removed, components above
-        /// them): auto splits when a support plane is found.
-        #[arg(long, value_enum, default_value_t = ClutterArg::Auto)]
-        clutter: ClutterArg,
-        /// Write recognized.png (the query with the recognised models at their poses) and
-        /// recognition.json here.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Replace existing output files.
-        #[arg(long)]
-        force: bool,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-        #[command(flatten)]
-        input: InputArgs,
-    },
+    Recognize(RecognizeArgs),
     /// The main job on built-in data: an analytic scene through normals and curvature,
     /// with a summary, pictures and an HTML report.
     Demo {
@@ -557,6 +527,40 @@ pub enum NoiseArg {
     Abw,
     /// Perceptron-like time of flight (2 mm, mixed pixels).
     Perceptron,
+}
+
+/// The arguments of `marr recognize`.
+#[derive(Debug, Args)]
+pub struct RecognizeArgs {
+    /// Range view: organised PCD/PLY, depth PNG with --intrinsics, or an unorganised
+    /// sensor-frame cloud (projected through a virtual pinhole at the origin).
+    pub range_image: PathBuf,
+    /// Model database built by `marr db add`.
+    #[arg(long, default_value = "marr-models.sqlite")]
+    pub db: PathBuf,
+    /// Candidates listed (the verified views, best first).
+    #[arg(long, default_value_t = 5)]
+    pub top: usize,
+    /// Coarse pose: matched patches' normals and centroids (seed 001) or the EGI
+    /// orientation (seed 000); line-of-sight rolls back either up.
+    #[arg(long, value_enum, default_value_t = CoarseArg::Patches)]
+    pub coarse: CoarseArg,
+    /// Split the view into object hypotheses (support planes removed, components above
+    /// them): auto splits when a support plane is found.
+    #[arg(long, value_enum, default_value_t = ClutterArg::Auto)]
+    pub clutter: ClutterArg,
+    /// Write recognized.png (the query with the recognised models at their poses) and
+    /// recognition.json here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Replace existing output files.
+    #[arg(long)]
+    pub force: bool,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub input: InputArgs,
 }
 
 /// Coarse pose methods of `marr recognize`.

@@ -1,7 +1,7 @@
 //! `marr recognize`: read the view, call the recognition pipeline, print and write the
 //! answer. Exit codes: 0 recognised, 1 nothing recognised, 2 errors.
 
-use crate::args::{ClutterArg, CoarseArg, InputArgs};
+use crate::args::{ClutterArg, CoarseArg, InputArgs, RecognizeArgs};
 use crate::commands::Exit;
 use crate::progress::Stage;
 use anyhow::{anyhow, bail, Context, Result};
@@ -11,20 +11,7 @@ use marr::pipelines::recognize::{
     open_recognizer, recognition_picture, recognize_image, ClutterMode, ObjectReport,
     RecognizeOptions, RecognizeReport,
 };
-use std::path::{Path, PathBuf};
-
-/// The arguments of `marr recognize`.
-pub struct RecognizeArgs {
-    pub range_image: PathBuf,
-    pub db: PathBuf,
-    pub top: usize,
-    pub coarse: CoarseArg,
-    pub clutter: ClutterArg,
-    pub out: Option<PathBuf>,
-    pub force: bool,
-    pub json: bool,
-    pub input: InputArgs,
-}
+use std::path::Path;
 
 /// Reads the query as a range image: organised data as is (a pinhole or orthographic grid
 /// recovered from an organised cloud without a sensor model), an unorganised cloud
