@@ -602,6 +602,15 @@ impl Recognizer {
         }
     }
 
+    /// The prepared surface of the object named `object`, if it exists and can be indexed.
+    fn surface_of(&self, object: &str) -> Option<&ModelSurface> {
+        self.objects
+            .iter()
+            .find(|o| o.name == object)?
+            .surface()
+            .ok()
+    }
+
     /// Verifies a given pose of a named object against a view, exactly as a candidate is
     /// verified (for diagnostics: the score of the true pose of a simulated view, say).
     ///
@@ -615,10 +624,7 @@ impl Recognizer {
         params: &RecognizeParams,
     ) -> Result<Option<Verification>, RecognizeError> {
         let feats = view_features(image, &params.cosmos)?;
-        let Some(obj) = self.objects.iter().find(|o| o.name == object) else {
-            return Ok(None);
-        };
-        let Ok(surface) = obj.surface() else {
+        let Some(surface) = self.surface_of(object) else {
             return Ok(None);
         };
         let q = self.query(&feats, params);
@@ -647,10 +653,7 @@ impl Recognizer {
         params: &RecognizeParams,
     ) -> Result<Option<(Isometry3<f64>, Verification)>, RecognizeError> {
         let feats = view_features(image, &params.cosmos)?;
-        let Some(obj) = self.objects.iter().find(|o| o.name == object) else {
-            return Ok(None);
-        };
-        let Ok(surface) = obj.surface() else {
+        let Some(surface) = self.surface_of(object) else {
             return Ok(None);
         };
         let q = self.query(&feats, params);
@@ -834,8 +837,7 @@ impl Recognizer {
         cand: &Candidate,
         params: &RecognizeParams,
     ) -> Option<(Isometry3<f64>, Verification)> {
-        let obj = self.objects.iter().find(|o| o.name == cand.object)?;
-        let surface = obj.surface().ok()?;
+        let surface = self.surface_of(&cand.object)?;
         let tol = self.tolerance(q, surface, params);
         let start = cand.sensor_from_model?;
         let p = self.icp(&q.fine, surface, &start, 3.0 * tol, 30)?;
