@@ -12,9 +12,10 @@
 //!    candidate view are matched ([`crate::patch_match`]); the matched groups' normals and
 //!    centroids give a coarse pose ([`crate::pose::from_patch_pairs`]). As the paper notes,
 //!    symmetric structures can match inversely, and machined parts with few patches may give
-//!    no determined pose; the view's line of sight with [`RecognizeParams::rolls`] rolls
-//!    about it ([`crate::pose::roll_hypotheses`]) are tried as well when the patch pose does
-//!    not verify.
+//!    no determined pose; the view's principal axes ([`crate::pose::principal_axes_hypotheses`])
+//!    and [`RecognizeParams::rolls`] rolls about its line of sight
+//!    ([`crate::pose::roll_hypotheses`]) are always tried as well; every hypothesis is
+//!    screened by a short ICP and the best three refined.
 //! 4. **Refinement** by marr's point-to-plane ICP of the query points against the model
 //!    mesh, from each coarse pose.
 //! 5. **Verification** decides ([`crate::verify`]): the object whose refined pose explains
@@ -527,27 +528,14 @@ impl Recognizer {
         let retrieval_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let q = self.query(feats, params);
-        // Stage 1: patch (or EGI) coarse poses of every candidate, in parallel.
+        // Stage 1: every candidate's coarse poses (patches or EGI, principal axes, rolls),
+        // screened, refined and verified, in parallel.
         let mut verified: Vec<Candidate> = cands
             .par_iter()
-            .map(|&(v, d)| self.verify_candidate(&q, v, d, params, true))
+            .map(|&(v, d)| self.verify_candidate(&q, v, d, params))
             .collect();
-        // Stage 2: line-of-sight rolls for the candidates whose coarse pose did not verify.
-        let best_so_far = verified.iter().map(|c| c.score).fold(0.0, f64::max);
-        if best_so_far < 0.0 {
-            let redo: Vec<usize> = (0..verified.len()).collect();
-            let rolled: Vec<Candidate> = redo
-                .par_iter()
-                .map(|&k| self.verify_candidate(&q, cands[k].0, cands[k].1, params, true))
-                .collect();
-            for (k, c) in redo.into_iter().zip(rolled) {
-                if c.score > verified[k].score {
-                    verified[k] = c;
-                }
-            }
-        }
         verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
-        // Stage 3: full refinement of the best candidate of each of the top objects.
+        // Stage 2: full refinement of the best candidate of each of the top objects.
         let mut finalists: Vec<usize> = Vec::new();
         for (k, c) in verified.iter().enumerate() {
             if c.sensor_from_model.is_some()
@@ -724,21 +712,8 @@ impl Recognizer {
             &surface.icp_target,
             &sensor_from_model.inverse(),
             &params,
-        );
-        if std::env::var("MARR_DEBUG_ICP").is_ok() {
-            match &r {
-                Ok(r) => eprintln!(
-                    "icp: {} pts gate {gate:.4}: {:?} after {} it, rmse {:.5}, inliers {:.2}",
-                    source.len(),
-                    r.stop_reason,
-                    r.iterations,
-                    r.rmse_m,
-                    r.inlier_fraction
-                ),
-                Err(e) => eprintln!("icp error: {e}"),
-            }
-        }
-        let r = r.ok()?;
+        )
+        .ok()?;
         r.target_from_source
             .to_homogeneous()
             .iter()
@@ -752,7 +727,6 @@ impl Recognizer {
         v: usize,
         spectral_distance: f64,
         params: &RecognizeParams,
-        rolls: bool,
     ) -> Candidate {
         let view = &self.views[v];
         let obj = &self.objects[view.object];
@@ -784,25 +758,23 @@ impl Recognizer {
                 }
             }
         }
-        if rolls || hyps.is_empty() {
-            let vc = Point3::from(view.features.centroid);
-            let ortho = matches!(q.feats.grid.sensor, SensorModel::Orthographic { .. });
-            let vaxis = if ortho { Vector3::z() } else { vc.coords };
-            for h in pose::roll_hypotheses(&vc, &vaxis, &q.centroid, &q.axis, params.rolls) {
-                hyps.push((h, "roll"));
-            }
-            for h in pose::principal_axes_hypotheses(
-                &view.features.principal_axes,
-                &vc,
-                &q.feats.view.principal_axes,
-                &q.centroid,
-            ) {
-                hyps.push((h, "axes"));
-            }
+        let vc = Point3::from(view.features.centroid);
+        let ortho = matches!(q.feats.grid.sensor, SensorModel::Orthographic { .. });
+        let vaxis = if ortho { Vector3::z() } else { vc.coords };
+        for h in pose::roll_hypotheses(&vc, &vaxis, &q.centroid, &q.axis, params.rolls) {
+            hyps.push((h, "roll"));
+        }
+        for h in pose::principal_axes_hypotheses(
+            &view.features.principal_axes,
+            &vc,
+            &q.feats.view.principal_axes,
+            &q.centroid,
+        ) {
+            hyps.push((h, "axes"));
         }
         let tol = self.tolerance(q, surface, params);
         let gate = 0.1 * surface.diameter_m;
-        // Screen every hypothesis with a short ICP of a few points, then refine the best two.
+        // Screen every hypothesis with a short ICP of a few points, then refine the best three.
         let mut screened: Vec<(f64, Isometry3<f64>, &'static str)> = hyps
             .into_iter()
             .filter_map(|(h, how)| {

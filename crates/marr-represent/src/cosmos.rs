@@ -71,11 +71,13 @@ pub struct CosmosParams {
     /// about 1.4 view extents).
     pub planar_curvedness: f64,
     /// Planar when curvedness is below this times the range noise's curvature scale
-    /// `sigma / h^2` (dimensionless; default 0.025). Calibrated on noisy planes (test
-    /// `calibration::print_plane_curvedness_percentiles`): after the 15 smoothing iterations
-    /// the curvedness of a plane is at most 0.018-0.022 `sigma / h^2` at 95 % of its pixels
-    /// and 0.035-0.039 at 99 %, for `sigma / h` from 0.05 to 0.4; 0.04 made the built-in
-    /// 40 mm sphere read planar at the database's footprint.
+    /// `sigma / h^2` (dimensionless; default 0.025; `h` the feature grid's footprint). On
+    /// the feature grid a smoothed noisy plane's curvedness is 0.02-0.04 `sigma / h^2` at its
+    /// median pixel and 0.05-0.08 at the 95th percentile; with the extent rule as well, 77-100
+    /// % of a noisy plane reads planar for `sigma / h` up to 0.4 (test
+    /// `calibration::print_plane_curvedness_percentiles`, which asserts 70 %). A larger factor
+    /// made the built-in 40 mm sphere read planar at the database's footprint (0.04 did), so
+    /// this is a compromise, not the 95 % point.
     pub noise_curvedness: f64,
     /// Patches smaller than this fraction of the view's labelled pixels are absorbed into a
     /// neighbour (default 0.004).
@@ -658,8 +660,10 @@ mod calibration {
         img
     }
 
+    /// The calibration behind [`CosmosParams::noise_curvedness`]: with the default rules, at
+    /// least 70 % of a noisy plane's pixels read planar wherever `sigma / h <= 0.4`
+    /// (measured 77-100 %).
     #[test]
-    #[ignore]
     fn print_plane_curvedness_percentiles() {
         for &(h, sigma) in &[
             (1e-3, 0.2e-3),
@@ -689,6 +693,18 @@ mod calibration {
                 n.sigma_m, n.spacing_m, c[c.len() / 2], c[c.len() * 95 / 100], c[c.len() * 99 / 100],
                 c[c.len() / 2] / scale, c[c.len() * 95 / 100] / scale, c[c.len() * 99 / 100] / scale
             );
+            let planar = view_features(&img, &CosmosParams::default())
+                .unwrap()
+                .view
+                .planar_fraction;
+            eprintln!("  with the default rules: {:.1} % planar", 100.0 * planar);
+            if sigma <= 0.4 * h {
+                assert!(
+                    planar >= 0.7,
+                    "h {h} sigma {sigma}: only {:.1} % of a noisy plane reads planar",
+                    100.0 * planar
+                );
+            }
         }
     }
 }
