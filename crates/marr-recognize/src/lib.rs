@@ -20,6 +20,7 @@ pub mod recognizer;
 pub mod scene_split;
 pub mod verify;
 pub mod view_db;
+pub mod viewpoint;
 
 pub use recognizer::{
     Candidate, CoarseMethod, Recognition, RecognizeError, RecognizeParams, Recognizer,

@@ -32,6 +32,7 @@ use crate::db::{CosmosIndexRows, DbError, ModelStore, ObjectId, ViewId};
 use crate::patch_match::{match_views, PatchMatchParams};
 use crate::pose;
 use crate::verify::{verify, ModelSurface, Verification};
+use crate::viewpoint::ViewSignature;
 use marr_geom::{Isometry3, Point3, PointCloud, RangeImage, SensorModel, TriangleMesh, Vector3};
 use marr_register::icp::{register_icp, IcpMethod, IcpParams, IcpTarget, Multiscale};
 use marr_represent::cosmos::{view_features, CosmosFeatures, CosmosParams, CosmosView};
@@ -107,16 +108,25 @@ pub struct RecognizeParams {
     pub views: usize,
     /// At most this many of the m views of one object (default 2).
     pub views_per_object: usize,
+    /// Views added per candidate object by viewpoint similarity (default 2; see
+    /// [`Recognizer::retrieve`]).
+    pub signature_views: usize,
     /// Coarse pose method.
     pub coarse: CoarseMethod,
     /// Rolls about the line of sight tried as coarse poses (default 12, every 30 degrees).
     pub rolls: usize,
+    /// Rolls from the alignment of the patches' Gauss maps about the line of sight
+    /// ([`crate::viewpoint`]) tried as coarse poses besides the uniform ones (default 3).
+    pub aligned_rolls: usize,
     /// Patch-group matching.
     pub patch_match: PatchMatchParams,
     /// Verification tolerance as a fraction of the model's diameter (default 0.01), at least
     /// the query's pixel spacing and 3 times its range noise.
     pub tolerance_fraction: f64,
-    /// Smallest verification score recognised (default 0.3).
+    /// Smallest verification score recognised (default 0.4). Measured: correct answers on
+    /// simulated views score 0.63-1.0 (most above 0.9), the real featuretype scan 0.55;
+    /// objects left out of the database score 0.1-0.3 unless a stored object looks the same
+    /// from that side (an L-bracket seen from its back as a block: 0.96).
     pub accept_score: f64,
     /// Query points used per coarse hypothesis (default 300).
     pub hypothesis_points: usize,
@@ -124,6 +134,8 @@ pub struct RecognizeParams {
     pub refine_points: usize,
     /// Candidates (of distinct objects) refined in full before deciding (default 3).
     pub finalists: usize,
+    /// Screened coarse poses of each candidate view refined and verified (default 2; 1 measured as good on the built-in parts, 3 no better and half again as slow).
+    pub refined_hypotheses: usize,
 }
 
 impl Default for RecognizeParams {
@@ -134,16 +146,30 @@ impl Default for RecognizeParams {
             clusters_per_object: 2,
             views: 16,
             views_per_object: 2,
+            signature_views: 2,
             coarse: CoarseMethod::Patches,
             rolls: 12,
+            aligned_rolls: 3,
             patch_match: PatchMatchParams::default(),
             tolerance_fraction: 0.01,
-            accept_score: 0.3,
+            accept_score: 0.4,
             hypothesis_points: 300,
             refine_points: 3000,
             finalists: 3,
+            refined_hypotheses: 2,
         }
     }
+}
+
+/// A view retrieved for verification.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Retrieved {
+    /// Index into [`Recognizer::views`].
+    pub view: usize,
+    /// Moment distance to the query.
+    pub spectral_distance: f64,
+    /// Retrieved for its viewpoint similarity rather than its spectrum.
+    pub by_viewpoint: bool,
 }
 
 /// A candidate view and how it verified.
@@ -159,7 +185,7 @@ pub struct Candidate {
     pub spectral_distance: f64,
     /// Patch-graph goodness.
     pub patch_goodness: f64,
-    /// Which coarse pose won (`patches`, `egi`, `roll`, `axes`).
+    /// Which coarse pose won (`patches`, `egi`, `roll`, `aligned`, `axes`).
     pub coarse: &'static str,
     /// The verification of the best pose.
     pub verification: Option<Verification>,
@@ -300,6 +326,8 @@ pub struct IndexedView {
     pub moments: [f64; 10],
     /// The view's representation.
     pub features: CosmosView,
+    /// Its viewpoint signature (polar histogram, roll alignment), `None` without patches.
+    pub signature: Option<ViewSignature>,
 }
 
 /// A view cluster.
@@ -331,6 +359,7 @@ struct Query<'a> {
     fine: PointCloud,
     axis: Vector3<f64>,
     centroid: Point3<f64>,
+    signature: Option<ViewSignature>,
     spacing_m: f64,
     noise_m: f64,
 }
@@ -392,6 +421,8 @@ impl Recognizer {
                     view: r.view.0,
                     detail: e.to_string(),
                 })?;
+            // Stored views come from a pinhole: the line of sight runs to the centroid.
+            let signature = ViewSignature::new(&features, &Vector3::from(features.centroid));
             views.push((
                 r.cluster,
                 IndexedView {
@@ -400,6 +431,7 @@ impl Recognizer {
                     sensor_from_model: r.sensor_from_model,
                     moments: r.moments,
                     features,
+                    signature,
                 },
             ));
         }
@@ -445,13 +477,20 @@ impl Recognizer {
     }
 
     /// Two-tier retrieval (module docs): the candidate views (indices into
-    /// [`Recognizer::views`] with their moment distance, nearest first) and the number of
-    /// views examined.
+    /// [`Recognizer::views`] with their moment distance, nearest first by object) and the
+    /// number of views examined.
+    ///
+    /// Tier 2 ranks the views of the chosen clusters by moment distance; with a query
+    /// `signature`, each object that reaches the candidates also brings its
+    /// [`RecognizeParams::signature_views`] examined views most similar in viewpoint
+    /// ([`ViewSignature::similarity`]): the spectrum says little about the side a machined
+    /// part is seen from, and a coarse pose only converges from a view near the query's.
     pub fn retrieve(
         &self,
         moments: &[f64; 10],
+        signature: Option<&ViewSignature>,
         params: &RecognizeParams,
-    ) -> (Vec<(usize, f64)>, usize) {
+    ) -> (Vec<Retrieved>, usize) {
         use crate::cluster::distance;
         let mut cl: Vec<(f64, usize)> = self
             .clusters
@@ -485,15 +524,44 @@ impl Recognizer {
         examined.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let mut per_object = vec![0usize; self.objects.len()];
         let mut out = Vec::new();
-        for (d, v) in examined {
+        for &(d, v) in &examined {
             let o = self.views[v].object;
             if per_object[o] >= params.views_per_object.max(1) {
                 continue;
             }
             per_object[o] += 1;
-            out.push((v, d));
+            out.push(Retrieved {
+                view: v,
+                spectral_distance: d,
+                by_viewpoint: false,
+            });
             if out.len() >= params.views.max(1) {
                 break;
+            }
+        }
+        if let Some(sq) = signature.filter(|_| params.signature_views > 0) {
+            let mut similar: Vec<(f64, f64, usize)> = examined
+                .par_iter()
+                .filter(|&&(_, v)| {
+                    per_object[self.views[v].object] > 0 && !out.iter().any(|u| u.view == v)
+                })
+                .filter_map(|&(d, v)| {
+                    let sv = self.views[v].signature.as_ref()?;
+                    Some((sq.similarity(sv), d, v))
+                })
+                .collect();
+            similar.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)));
+            let mut extra = vec![0usize; self.objects.len()];
+            for (_, d, v) in similar {
+                let o = self.views[v].object;
+                if extra[o] < params.signature_views {
+                    extra[o] += 1;
+                    out.push(Retrieved {
+                        view: v,
+                        spectral_distance: d,
+                        by_viewpoint: true,
+                    });
+                }
             }
         }
         (out, n_examined)
@@ -524,7 +592,13 @@ impl Recognizer {
         params: &RecognizeParams,
     ) -> Recognition {
         let t0 = Instant::now();
-        let (cands, examined) = self.retrieve(&feats.view.moments, params);
+        let axis = if matches!(feats.grid.sensor, SensorModel::Orthographic { .. }) {
+            Vector3::z()
+        } else {
+            Vector3::from(feats.view.centroid)
+        };
+        let signature = ViewSignature::new(&feats.view, &axis);
+        let (cands, examined) = self.retrieve(&feats.view.moments, signature.as_ref(), params);
         let retrieval_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let q = self.query(feats, params);
@@ -532,7 +606,7 @@ impl Recognizer {
         // screened, refined and verified, in parallel.
         let mut verified: Vec<Candidate> = cands
             .par_iter()
-            .map(|&(v, d)| self.verify_candidate(&q, v, d, params))
+            .map(|c| self.verify_candidate(&q, c, params))
             .collect();
         verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
         // Stage 2: full refinement of the best candidate of each of the top objects.
@@ -671,6 +745,7 @@ impl Recognizer {
             tiny: subsample(feats, (params.hypothesis_points / 3).max(30)),
             coarse: subsample(feats, params.hypothesis_points),
             fine: subsample(feats, params.refine_points),
+            signature: ViewSignature::new(&feats.view, &axis),
             axis,
             centroid,
             spacing_m: feats.view.noise.map(|n| n.spacing_m).unwrap_or(0.0),
@@ -724,11 +799,11 @@ impl Recognizer {
     fn verify_candidate(
         &self,
         q: &Query<'_>,
-        v: usize,
-        spectral_distance: f64,
+        retrieved: &Retrieved,
         params: &RecognizeParams,
     ) -> Candidate {
-        let view = &self.views[v];
+        let spectral_distance = retrieved.spectral_distance;
+        let view = &self.views[retrieved.view];
         let obj = &self.objects[view.object];
         let mut cand = Candidate {
             object: obj.name.clone(),
@@ -761,8 +836,17 @@ impl Recognizer {
         let vc = Point3::from(view.features.centroid);
         let ortho = matches!(q.feats.grid.sensor, SensorModel::Orthographic { .. });
         let vaxis = if ortho { Vector3::z() } else { vc.coords };
-        for h in pose::roll_hypotheses(&vc, &vaxis, &q.centroid, &q.axis, params.rolls) {
-            hyps.push((h, "roll"));
+        // A view retrieved for its viewpoint brings its aligned rolls; the uniform ones are
+        // for the spectral candidates, whose viewpoint may be anywhere.
+        if !retrieved.by_viewpoint {
+            for h in pose::roll_hypotheses(&vc, &vaxis, &q.centroid, &q.axis, params.rolls) {
+                hyps.push((h, "roll"));
+            }
+        }
+        if let (Some(sq), Some(sv)) = (&q.signature, &view.signature) {
+            for roll in sq.best_rolls(sv, params.aligned_rolls) {
+                hyps.push((sq.rolled(sv, roll), "aligned"));
+            }
         }
         for h in pose::principal_axes_hypotheses(
             &view.features.principal_axes,
@@ -774,7 +858,7 @@ impl Recognizer {
         }
         let tol = self.tolerance(q, surface, params);
         let gate = 0.1 * surface.diameter_m;
-        // Screen every hypothesis with a short ICP of a few points, then refine the best three.
+        // Screen every hypothesis with a short ICP of a few points, then refine the best few.
         let mut screened: Vec<(f64, Isometry3<f64>, &'static str)> = hyps
             .into_iter()
             .filter_map(|(h, how)| {
@@ -785,7 +869,7 @@ impl Recognizer {
             })
             .collect();
         screened.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (_, p0, how) in screened.into_iter().take(3) {
+        for (_, p0, how) in screened.into_iter().take(params.refined_hypotheses.max(1)) {
             let Some(p1) = self.icp(&q.coarse, surface, &p0, gate, 15) else {
                 continue;
             };

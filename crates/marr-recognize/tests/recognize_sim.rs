@@ -79,7 +79,27 @@ fn built_in_parts_recognised_from_unseen_views() {
         meshes.push((entry.name, part.mesh));
     }
     let rec = Recognizer::from_store(&db).unwrap();
-    let params = RecognizeParams::default();
+    let mut params = RecognizeParams::default();
+    // Tuning runs: MARR_TEST_PARAMS="rolls=6,views=12" overrides the defaults.
+    for kv in std::env::var("MARR_TEST_PARAMS")
+        .unwrap_or_default()
+        .split(',')
+    {
+        let Some((k, v)) = kv.split_once('=') else {
+            continue;
+        };
+        let n: usize = v.parse().unwrap();
+        match k {
+            "rolls" => params.rolls = n,
+            "aligned" => params.aligned_rolls = n,
+            "views" => params.views = n,
+            "per_object" => params.views_per_object = n,
+            "signature" => params.signature_views = n,
+            "clusters" => params.clusters = n,
+            "refined" => params.refined_hypotheses = n,
+            _ => panic!("unknown parameter {k}"),
+        }
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let (mut right, mut total, mut pose_ok) = (0, 0, 0);
     let (mut rejected, mut unknown_total) = (0, 0);
@@ -122,6 +142,85 @@ fn built_in_parts_recognised_from_unseen_views() {
                     model_visible: 0,
                     tolerance_m: 0.0,
                 });
+            if std::env::var("MARR_TEST_VIEWPOINT").is_ok() {
+                // Angle between the query's line of sight and each retrieved view's (model
+                // frame), for the true object; and the best any stored view offers.
+                let f = marr_represent::cosmos::view_features(&img, &params.cosmos).unwrap();
+                let dir = |pose: &Isometry3<f64>, c: [f64; 3]| {
+                    (pose.inverse().rotation * Vector3::from(c)).normalize()
+                };
+                let qd = dir(&truth, f.view.centroid);
+                let oi = rec.objects.iter().position(|o| o.name == *name).unwrap();
+                let sq0 = marr_recognize::viewpoint::ViewSignature::new(
+                    &f.view,
+                    &Vector3::from(f.view.centroid),
+                );
+                let (cands, _) = rec.retrieve(&f.view.moments, sq0.as_ref(), &params);
+                let got: Vec<String> = cands
+                    .iter()
+                    .filter(|c| rec.views[c.view].object == oi)
+                    .map(|c| {
+                        let (w, d) = (&rec.views[c.view], c.spectral_distance);
+                        format!(
+                            "{:.0}deg/{d:.3}",
+                            dir(&w.sensor_from_model, w.features.centroid)
+                                .angle(&qd)
+                                .to_degrees()
+                        )
+                    })
+                    .collect();
+                let best = rec
+                    .views
+                    .iter()
+                    .filter(|w| w.object == oi)
+                    .map(|w| {
+                        dir(&w.sensor_from_model, w.features.centroid)
+                            .angle(&qd)
+                            .to_degrees()
+                    })
+                    .fold(f64::MAX, f64::min);
+                let sq = marr_recognize::viewpoint::ViewSignature::new(
+                    &f.view,
+                    &Vector3::from(f.view.centroid),
+                )
+                .unwrap();
+                let mut by_polar: Vec<(f64, f64)> = rec
+                    .views
+                    .iter()
+                    .filter(|w| w.object == oi && w.signature.is_some())
+                    .map(|w| {
+                        (
+                            sq.polar_distance(w.signature.as_ref().unwrap()),
+                            dir(&w.sensor_from_model, w.features.centroid)
+                                .angle(&qd)
+                                .to_degrees(),
+                        )
+                    })
+                    .collect();
+                by_polar.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let mut by_sim: Vec<(f64, f64)> = rec
+                    .views
+                    .iter()
+                    .filter(|w| w.object == oi && w.signature.is_some())
+                    .map(|w| {
+                        (
+                            -sq.similarity(w.signature.as_ref().unwrap()),
+                            dir(&w.sensor_from_model, w.features.centroid)
+                                .angle(&qd)
+                                .to_degrees(),
+                        )
+                    })
+                    .collect();
+                by_sim.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let show = |v: &[(f64, f64)]| {
+                    v.iter()
+                        .take(4)
+                        .map(|(d, a)| format!("{a:.0}/{d:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                };
+                eprintln!("viewpoint {name} q{k}: retrieved {} (nearest stored {best:.0}deg) polar {} sim {}", got.join(" "), show(&by_polar), show(&by_sim));
+            }
             if std::env::var("MARR_TEST_BASIN").is_ok() {
                 let c = truth * mesh.bounding_box().unwrap().center();
                 let mut line = String::new();
@@ -185,16 +284,17 @@ fn built_in_parts_recognised_from_unseen_views() {
         "top-1 {right}/{total}, ADD-S < 2 % of the diameter {pose_ok}/{right}, unknown rejected {rejected}/{unknown_total}, mean {:.3} s",
         secs / total as f64
     );
-    // Measured with these settings (80 views a part, 4 queries each, seed 7): see the
-    // README's Recognition table. The blocks (block, block-holes, block-pocket) differ only
-    // in features that many views do not show, which bounds top-1 here.
+    // Measured with these settings (80 views a part, 4 queries each, seed 7): top-1 30/36,
+    // ADD-S < 2 % 29/30, unknown rejected 8/8. Every wrong answer is one of the blocks
+    // (block, block-holes, block-pocket, block-round-pocket, l-bracket from its back),
+    // which differ only in features those views do not show.
     assert!(
-        right as f64 >= 0.7 * total as f64,
-        "top-1 {right}/{total} under 70 %"
+        right as f64 >= 0.8 * total as f64,
+        "top-1 {right}/{total} under 80 %"
     );
     assert!(
-        pose_ok as f64 >= 0.7 * right as f64,
-        "ADD-S < 2 % for {pose_ok} of {right} correct answers (under 70 %)"
+        pose_ok as f64 >= 0.9 * right as f64,
+        "ADD-S < 2 % for {pose_ok} of {right} correct answers (under 90 %)"
     );
     assert!(
         rejected as f64 >= 0.75 * unknown_total as f64,
