@@ -247,6 +247,65 @@ impl RangeImage {
         Ok(img)
     }
 
+    /// Resamples points seen by a sensor with parallel rays along `+z` (sensor at `z = -∞`)
+    /// on a regular orthographic grid of `spacing_m` (metres): the nearest point (smallest
+    /// `z`) wins each cell. For range grids whose rows and columns are not straight lines in
+    /// `x` and `y` (a line-scanning triangulation scanner such as the Cyberware of the
+    /// Stanford scans: `x` follows the column, `y` bends with the depth), so that the view
+    /// gets an exact projection. The spacing grows (and the grid shrinks) so that neither
+    /// side exceeds `max_side_px`.
+    ///
+    /// # Errors
+    /// [`GeomError::InvalidParameter`] for a spacing that is not positive and finite or when
+    /// fewer than 3 points are finite.
+    pub fn resample_orthographic(
+        points: &[Point3<f64>],
+        spacing_m: f64,
+        max_side_px: usize,
+    ) -> Result<Self, GeomError> {
+        if !(spacing_m.is_finite() && spacing_m > 0.0) {
+            return Err(GeomError::InvalidParameter {
+                name: "spacing_m",
+                reason: format!("{spacing_m} is not a positive length"),
+            });
+        }
+        let pts: Vec<&Point3<f64>> = points.iter().filter(|p| finite(p)).collect();
+        if pts.len() < 3 {
+            return Err(GeomError::InvalidParameter {
+                name: "points",
+                reason: format!("{} finite points; at least 3 are needed", pts.len()),
+            });
+        }
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in &pts {
+            (x0, x1, y0, y1) = (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y));
+        }
+        let side = max_side_px.max(8) as f64;
+        let d = spacing_m.max((x1 - x0).max(y1 - y0) / (side - 1.0));
+        let w = ((x1 - x0) / d).floor() as usize + 1;
+        let h = ((y1 - y0) / d).floor() as usize + 1;
+        let mut img = Self::new(
+            w,
+            h,
+            SensorModel::Orthographic {
+                x0,
+                y0,
+                dx: d,
+                dy: d,
+            },
+        );
+        for p in pts {
+            let c = (((p.x - x0) / d).round() as usize).min(w - 1);
+            let r = (((p.y - y0) / d).round() as usize).min(h - 1);
+            let i = r * w + c;
+            if !img.valid[i] || p.z < img.points[i].z {
+                img.points[i] = *p;
+                img.valid[i] = true;
+            }
+        }
+        Ok(img)
+    }
+
     /// Projects an unorganised sensor-frame cloud (sensor at the origin looking along `+z`,
     /// every point with `z > 0`) through a virtual pinhole whose focal length makes the
     /// cloud's angular extent span `size_px` pixels on its longer side; the nearest point
@@ -543,6 +602,37 @@ impl RangeImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bent grid (y not linear in the row, as a line scanner's) with a nearer and a farther
+    /// layer: the resampled image keeps the nearer points, and every valid pixel projects
+    /// back within half a pixel of itself.
+    #[test]
+    fn orthographic_resampling_keeps_the_nearest_point_and_projects_exactly() {
+        let mut pts = Vec::new();
+        for r in 0..60 {
+            for c in 0..80 {
+                let (x, y) = (c as f64 * 0.0005, (r as f64 * 0.0007).powf(1.1));
+                pts.push(Point3::new(x, y, 0.3 + 0.1 * x));
+                pts.push(Point3::new(x, y, 0.5));
+            }
+        }
+        pts.push(Point3::new(f64::NAN, 0.0, 0.0));
+        let img = RangeImage::resample_orthographic(&pts, 0.0007, 4096).unwrap();
+        assert!(img.valid_count() > 1000);
+        for (i, p) in img.points.iter().enumerate() {
+            if !img.valid[i] {
+                continue;
+            }
+            assert!(p.z < 0.4, "the nearer layer wins");
+            let uv = img.sensor.project(p).unwrap();
+            let (c, r) = ((i % img.width) as f64, (i / img.width) as f64);
+            assert!((uv.x - c).abs() <= 0.5 + 1e-9 && (uv.y - r).abs() <= 0.5 + 1e-9);
+        }
+        let small = RangeImage::resample_orthographic(&pts, 1e-6, 64).unwrap();
+        assert!(small.width <= 64 && small.height <= 64, "side capped");
+        assert!(RangeImage::resample_orthographic(&pts, 0.0, 64).is_err());
+        assert!(RangeImage::resample_orthographic(&pts[..2], 0.001, 64).is_err());
+    }
 
     #[test]
     fn pinhole_intrinsics_are_recovered_from_an_organised_cloud() {

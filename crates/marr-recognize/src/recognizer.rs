@@ -123,10 +123,12 @@ pub struct RecognizeParams {
     /// Verification tolerance as a fraction of the model's diameter (default 0.01), at least
     /// the query's pixel spacing and 3 times its range noise.
     pub tolerance_fraction: f64,
-    /// Smallest verification score recognised (default 0.4). Measured: correct answers on
-    /// simulated views score 0.63-1.0 (most above 0.9), the real featuretype scan 0.55;
-    /// objects left out of the database score 0.1-0.3 unless a stored object looks the same
-    /// from that side (an L-bracket seen from its back as a block: 0.96).
+    /// Smallest verification score recognised (default 0.5). Measured: correct answers on
+    /// simulated views score 0.63-1.0 (most above 0.9), the real Stanford scans 0.77-0.99,
+    /// the real featuretype scan 0.55; objects left out of the database score 0.1-0.45
+    /// (the pose sweep finds better wrong poses: a block-round-pocket view posed as an
+    /// L-bracket at 0.43) unless a stored object looks the same from that side (an L-bracket
+    /// seen from its back as a block: 0.96).
     pub accept_score: f64,
     /// Query points used per coarse hypothesis (default 300).
     pub hypothesis_points: usize,
@@ -134,6 +136,12 @@ pub struct RecognizeParams {
     pub refine_points: usize,
     /// Candidates (of distinct objects) refined in full before deciding (default 3).
     pub finalists: usize,
+    /// Objects (the best after the candidates are verified) whose every stored view seeds
+    /// coarse poses when their best pose scores under [`RecognizeParams::sweep_below`]
+    /// (default 2; see [`Recognizer::recognize_features`]).
+    pub sweep_objects: usize,
+    /// Score under which an object's poses are swept (default 0.9).
+    pub sweep_below: f64,
     /// Screened coarse poses of each candidate view refined and verified (default 2; 1 measured as good on the built-in parts, 3 no better and half again as slow).
     pub refined_hypotheses: usize,
 }
@@ -152,14 +160,22 @@ impl Default for RecognizeParams {
             aligned_rolls: 3,
             patch_match: PatchMatchParams::default(),
             tolerance_fraction: 0.01,
-            accept_score: 0.4,
+            accept_score: 0.5,
             hypothesis_points: 300,
             refine_points: 3000,
             finalists: 3,
             refined_hypotheses: 2,
+            sweep_objects: 2,
+            sweep_below: 0.9,
         }
     }
 }
+
+/// A refined pose of the sweep: its verification, the pose, how it was seeded, the view.
+type SweptPose = (Verification, Isometry3<f64>, &'static str, usize);
+
+/// Coarse poses of the pose sweep screened by ICP (the best by their raw verification).
+const SWEEP_SCREENED: usize = 48;
 
 /// A view retrieved for verification.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -221,6 +237,8 @@ pub struct Recognition {
     pub candidates: Vec<Candidate>,
     /// Views compared in the second retrieval tier.
     pub examined_views: usize,
+    /// Stored views that seeded coarse poses in the pose sweep (0 when no sweep ran).
+    pub swept_views: usize,
     /// Views in the database.
     pub database_views: usize,
     /// Time per stage.
@@ -609,6 +627,34 @@ impl Recognizer {
             .map(|c| self.verify_candidate(&q, c, params))
             .collect();
         verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
+        // Stage 1b: the pose sweep. Real scans' spectra differ from the stored renders'
+        // (the Stanford scans: mean shape index 0.81-0.90 against 0.65-0.83 for the stored
+        // view nearest in viewpoint, less noise, shadows), so the views they retrieve can be
+        // from any side, and an object that verifies only weakly may be the right one at
+        // the wrong pose: its every stored view seeds coarse poses.
+        let mut swept_views = 0;
+        let mut swept: Vec<usize> = Vec::new();
+        let mut extra = Vec::new();
+        for c in &verified {
+            if swept.len() >= params.sweep_objects {
+                break;
+            }
+            let Some(oi) = self.objects.iter().position(|o| o.name == c.object) else {
+                continue;
+            };
+            if swept.contains(&oi) {
+                continue;
+            }
+            swept.push(oi);
+            if c.score >= params.sweep_below {
+                continue;
+            }
+            let (cand, n) = self.sweep(&q, oi, params);
+            swept_views += n;
+            extra.extend(cand);
+        }
+        verified.extend(extra);
+        verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
         // Stage 2: full refinement of the best candidate of each of the top objects.
         let mut finalists: Vec<usize> = Vec::new();
         for (k, c) in verified.iter().enumerate() {
@@ -652,6 +698,7 @@ impl Recognizer {
             sensor_from_model: accepted.and_then(|c| c.sensor_from_model),
             candidates: verified,
             examined_views: examined,
+            swept_views,
             database_views: self.views.len(),
             seconds: StageSeconds {
                 features: 0.0,
@@ -885,6 +932,103 @@ impl Recognizer {
             }
         }
         cand
+    }
+
+    /// The pose sweep of object `oi` (stage 1b): every stored view's aligned rolls and
+    /// principal-axes poses, screened; the best refined as a candidate's. Returns the
+    /// candidate (its `view` the view whose pose won) and the views swept.
+    fn sweep(
+        &self,
+        q: &Query<'_>,
+        oi: usize,
+        params: &RecognizeParams,
+    ) -> (Option<Candidate>, usize) {
+        let obj = &self.objects[oi];
+        let Ok(surface) = obj.surface() else {
+            return (None, 0);
+        };
+        let views: Vec<usize> = (0..self.views.len())
+            .filter(|&v| self.views[v].object == oi)
+            .collect();
+        let tol = self.tolerance(q, surface, params);
+        let gate = 0.1 * surface.diameter_m;
+        // Every hypothesis verified as it stands (loose tolerance, few points), the best
+        // SWEEP_SCREENED screened by a short ICP, the best of those refined: a verification
+        // costs a fraction of an ICP.
+        let mut raw: Vec<(f64, Isometry3<f64>, &'static str, usize)> = views
+            .par_iter()
+            .flat_map_iter(|&v| {
+                let view = &self.views[v];
+                let vc = Point3::from(view.features.centroid);
+                let mut hyps: Vec<(Isometry3<f64>, &'static str)> = Vec::new();
+                if let (Some(sq), Some(sv)) = (&q.signature, &view.signature) {
+                    for roll in sq.best_rolls(sv, params.aligned_rolls.min(2)) {
+                        hyps.push((sq.rolled(sv, roll), "sweep-aligned"));
+                    }
+                }
+                for h in pose::principal_axes_hypotheses(
+                    &view.features.principal_axes,
+                    &vc,
+                    &q.feats.view.principal_axes,
+                    &q.centroid,
+                ) {
+                    hyps.push((h, "sweep-axes"));
+                }
+                hyps.into_iter()
+                    .map(|(h, how)| {
+                        let init = h * view.sensor_from_model;
+                        let ver = verify(
+                            &q.tiny.points,
+                            &q.feats.grid,
+                            surface,
+                            &init,
+                            0.03 * surface.diameter_m,
+                            8,
+                        );
+                        (ver.score, init, how, v)
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        raw.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.3.cmp(&b.3)));
+        raw.truncate(SWEEP_SCREENED);
+        let mut screened: Vec<(f64, Isometry3<f64>, &'static str, usize)> = raw
+            .par_iter()
+            .filter_map(|&(_, init, how, v)| {
+                let p = self.icp(&q.tiny, surface, &init, gate, 10)?;
+                let ver = verify(&q.tiny.points, &q.feats.grid, surface, &p, 2.0 * tol, 4);
+                Some((ver.score, p, how, v))
+            })
+            .collect();
+        screened.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.3.cmp(&b.3)));
+        screened.truncate(2 * params.refined_hypotheses.max(1));
+        let refined: Vec<Option<SweptPose>> = screened
+            .par_iter()
+            .map(|&(_, p0, how, v)| {
+                let p1 = self.icp(&q.coarse, surface, &p0, gate, 15)?;
+                let p2 = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15)?;
+                let ver = verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1);
+                Some((ver, p2, how, v))
+            })
+            .collect();
+        let best = refined
+            .into_iter()
+            .flatten()
+            .max_by(|a, b| a.0.score.total_cmp(&b.0.score).then(b.3.cmp(&a.3)));
+        let cand = best.map(|(ver, pose, how, v)| Candidate {
+            object: obj.name.clone(),
+            view: self.views[v].view.0,
+            score: ver.score,
+            spectral_distance: crate::cluster::distance(
+                &q.feats.view.moments,
+                &self.views[v].moments,
+            ),
+            patch_goodness: 0.0,
+            coarse: how,
+            verification: Some(ver),
+            sensor_from_model: Some(pose),
+        });
+        (cand, views.len())
     }
 
     fn refine(

@@ -5,54 +5,19 @@ use crate::args::{ClutterArg, CoarseArg, InputArgs, RecognizeArgs};
 use crate::commands::Exit;
 use crate::progress::Stage;
 use anyhow::{anyhow, bail, Context, Result};
-use marr::geom::{RangeImage, SensorModel};
-use marr::io::Geometry;
 use marr::pipelines::recognize::{
-    open_recognizer, recognition_picture, recognize_image, ClutterMode, ObjectReport,
-    RecognizeOptions, RecognizeReport,
+    open_recognizer, query_view, recognition_picture, recognize_image, ClutterMode, ObjectReport,
+    QueryView, RecognizeOptions, RecognizeReport,
 };
 use std::path::Path;
 
-/// Reads the query as a range image: organised data as is (a pinhole or orthographic grid
-/// recovered from an organised cloud without a sensor model), an unorganised cloud
-/// projected through a virtual pinhole at the origin.
-fn read_query(path: &Path, input: &InputArgs) -> Result<(RangeImage, Option<String>)> {
+/// Reads the query and makes it a range view ([`query_view`]: organised data as is, a
+/// sensor model recovered from the points where there is none, Cyberware grids turned and
+/// resampled, clouds projected).
+fn read_query(path: &Path, input: &InputArgs) -> Result<QueryView> {
     let doc = marr::io::read_path(path, &crate::commands::read_options(input)?)
         .with_context(|| format!("reading {}", path.display()))?;
-    match doc.geometry {
-        Geometry::Range(mut r) => {
-            let mut note = None;
-            if matches!(r.sensor, SensorModel::Scanner { .. }) {
-                if let Some(k) = r.fit_pinhole(0.5) {
-                    r.sensor = SensorModel::Pinhole(k);
-                    note = Some(format!(
-                        "pinhole recovered from the organised points (fx {:.1}, cx {:.1}, cy {:.1} px)",
-                        k.fx, k.cx, k.cy
-                    ));
-                } else if let Some(o) = r.fit_orthographic(0.5) {
-                    r.sensor = o;
-                    note = Some("orthographic grid recovered from the organised points".into());
-                }
-            }
-            Ok((r, note))
-        }
-        Geometry::Cloud(c) => {
-            let img = RangeImage::from_unorganised(&c.points, 320)
-                .with_context(|| format!("{}: an unorganised cloud as a query", path.display()))?;
-            let note = format!(
-                "unorganised cloud of {} points projected through a virtual pinhole at the origin ({} x {} px, {} filled)",
-                c.points.len(),
-                img.width,
-                img.height,
-                img.valid_count()
-            );
-            Ok((img, Some(note)))
-        }
-        Geometry::Mesh(_) => bail!(
-            "{}: holds a triangle mesh; recognize needs a range view or a sensor-frame point cloud",
-            path.display()
-        ),
-    }
+    query_view(doc.geometry).with_context(|| format!("{}: as a query", path.display()))
 }
 
 /// Writes `bytes` to `path` through a temporary sibling and a rename; refuses to replace an
@@ -155,7 +120,11 @@ fn run(a: &RecognizeArgs) -> Result<()> {
             }
         }
     }
-    let (img, note) = read_query(&a.range_image, &a.input)?;
+    let QueryView {
+        image: img,
+        file_from_query,
+        note,
+    } = read_query(&a.range_image, &a.input)?;
     let stage = Stage::start("loading the view database", a.json);
     let t = std::time::Instant::now();
     let rec = open_recognizer(&a.db).with_context(|| format!("{}", a.db.display()))?;
@@ -184,7 +153,9 @@ fn run(a: &RecognizeArgs) -> Result<()> {
             o.candidates.truncate(a.top.max(1));
         }
     }
-    let json = serde_json::to_string_pretty(&report)?;
+    // Poses in the input's frame for the user; the picture draws in the view's own.
+    let in_file = report.in_input_frame(&file_from_query);
+    let json = serde_json::to_string_pretty(&in_file)?;
     if let Some(out) = &a.out {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let pic = recognition_picture(&rec, &img, &report);
@@ -200,19 +171,19 @@ fn run(a: &RecognizeArgs) -> Result<()> {
         if let Some(n) = note {
             outln!("{}: {n}", a.range_image.display());
         }
-        match &report.objects {
+        match &in_file.objects {
             Some(objs) => {
                 outln!(
                     "{}: {} support plane(s) removed, {} object hypotheses",
                     a.range_image.display(),
-                    report.support_planes.len(),
+                    in_file.support_planes.len(),
                     objs.len()
                 );
                 for (k, o) in objs.iter().enumerate() {
                     outln!("[{}] {} px: {}", k + 1, o.pixels, describe(o, a.top));
                 }
             }
-            None => outln!("{}", describe(&report.best, a.top)),
+            None => outln!("{}", describe(&in_file.best, a.top)),
         }
         if let Some(out) = &a.out {
             outln!("wrote {}", out.join("recognized.png").display());

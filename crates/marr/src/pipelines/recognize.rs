@@ -3,7 +3,10 @@
 //! [`marr_recognize::recognizer`]). A cluttered view (a table and several objects) is first
 //! split into object hypotheses ([`marr_recognize::scene_split`]), each recognised in turn.
 
-use marr_geom::{Isometry3, RangeImage};
+use marr_geom::{
+    Isometry3, Point3, RangeImage, SensorModel, Translation3, UnitQuaternion, Vector3,
+};
+use marr_io::Geometry;
 use marr_recognize::db::ModelDb;
 use marr_recognize::recognizer::ser_pose;
 use marr_recognize::scene_split::{split_scene, SplitParams, SupportPlane};
@@ -22,6 +25,201 @@ pub enum RecognizePipelineError {
     /// The query has no valid pixel.
     #[error("the query has no valid pixel (no range data)")]
     EmptyQuery,
+    /// The query cannot be made a range view.
+    #[error("{0}")]
+    BadQuery(String),
+}
+
+/// A query made a range view for recognition ([`query_view`]).
+#[derive(Debug, Clone)]
+pub struct QueryView {
+    /// The range view recognition works on (its own sensor frame).
+    pub image: RangeImage,
+    /// Maps points of that frame into the input's frame (identity unless the input was
+    /// turned to put its sensor on the `-z` side, as for the Stanford scans).
+    pub file_from_query: Isometry3<f64>,
+    /// What was done to the input, for the user.
+    pub note: Option<String>,
+}
+
+/// Whether a scanner description names a Cyberware range grid (the Stanford PLYs'
+/// `obj_info is_cyberware_data 1`).
+fn is_cyberware(sensor: &SensorModel) -> bool {
+    matches!(sensor, SensorModel::Scanner { description } if description.contains("is_cyberware_data 1"))
+}
+
+/// Median distance between horizontally and between vertically adjacent valid pixels (the
+/// larger of the two; metres).
+fn grid_spacing(img: &RangeImage) -> Option<f64> {
+    let (w, h) = (img.width, img.height);
+    let med = |dr: usize, dc: usize| -> Option<f64> {
+        let mut d: Vec<f64> = Vec::new();
+        for r in 0..h.saturating_sub(dr) {
+            for c in 0..w.saturating_sub(dc) {
+                let (i, j) = (r * w + c, (r + dr) * w + c + dc);
+                if img.valid[i] && img.valid[j] {
+                    let v = (img.points[i] - img.points[j]).norm();
+                    if v.is_finite() && v > 0.0 {
+                        d.push(v);
+                    }
+                }
+            }
+        }
+        if d.is_empty() {
+            return None;
+        }
+        let k = d.len() / 2;
+        Some(*d.select_nth_unstable_by(k, f64::total_cmp).1)
+    };
+    let (a, b) = (med(0, 1), med(1, 0));
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Makes the input a range view with a sensor model recognition can project through:
+///
+/// - a range view with a pinhole or orthographic sensor is used as is;
+/// - an organised grid without a sensor model gets the pinhole or orthographic grid its
+///   points fit (within half a pixel), if any;
+/// - a Cyberware range grid (the Stanford scans; the scanner looks along `-z`, measured:
+///   the bunny's outward normals at the points of `bun000.ply` average `+z`) is turned half
+///   a turn about `x` and resampled on an orthographic grid at its pixel spacing: its rows
+///   are not straight lines (`y` bends with depth, 5 px off a line on `bun000.ply`), so no
+///   grid fits, and a view without a projection can only be verified on the query side
+///   (which misrecognised `bun000.ply`);
+/// - any other grid that fits no sensor, and an unorganised cloud, are projected through a
+///   virtual pinhole at the origin when the points lie in front of it (`z > 0`), else
+///   resampled orthographically along `+z`.
+///
+/// Poses found in [`QueryView::image`]'s frame map into the input's frame by
+/// [`QueryView::file_from_query`] ([`RecognizeReport::in_input_frame`]).
+///
+/// # Errors
+/// [`RecognizePipelineError::BadQuery`] for a mesh or a cloud with too few usable points.
+pub fn query_view(geometry: Geometry) -> Result<QueryView, RecognizePipelineError> {
+    let bad = |e: marr_geom::GeomError| RecognizePipelineError::BadQuery(e.to_string());
+    let (points, organised) = match geometry {
+        Geometry::Range(mut r) => {
+            if !matches!(r.sensor, SensorModel::Scanner { .. }) {
+                return Ok(QueryView {
+                    image: r,
+                    file_from_query: Isometry3::identity(),
+                    note: None,
+                });
+            }
+            if let Some(k) = r.fit_pinhole(0.5) {
+                r.sensor = SensorModel::Pinhole(k);
+                let note = format!(
+                    "pinhole recovered from the organised points (fx {:.1}, cx {:.1}, cy {:.1} px)",
+                    k.fx, k.cx, k.cy
+                );
+                return Ok(QueryView {
+                    image: r,
+                    file_from_query: Isometry3::identity(),
+                    note: Some(note),
+                });
+            }
+            if let Some(o) = r.fit_orthographic(0.5) {
+                r.sensor = o;
+                return Ok(QueryView {
+                    image: r,
+                    file_from_query: Isometry3::identity(),
+                    note: Some("orthographic grid recovered from the organised points".into()),
+                });
+            }
+            if is_cyberware(&r.sensor) {
+                let spacing = grid_spacing(&r).ok_or_else(|| {
+                    RecognizePipelineError::BadQuery(
+                        "the range grid has no two adjacent valid pixels".into(),
+                    )
+                })?;
+                let flip = Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+                );
+                let pts: Vec<Point3<f64>> = r
+                    .points
+                    .iter()
+                    .zip(&r.valid)
+                    .filter(|(_, v)| **v)
+                    .map(|(p, _)| flip * p)
+                    .collect();
+                let image = RangeImage::resample_orthographic(&pts, spacing, 1024).map_err(bad)?;
+                let note = format!(
+                    "Cyberware range grid (scanner looking along -z): turned about x and resampled orthographically at {:.2} mm ({} x {} px)",
+                    spacing * 1e3,
+                    image.width,
+                    image.height
+                );
+                return Ok(QueryView {
+                    image,
+                    file_from_query: flip.inverse(),
+                    note: Some(note),
+                });
+            }
+            let spacing = grid_spacing(&r);
+            let pts: Vec<Point3<f64>> = r
+                .points
+                .iter()
+                .zip(&r.valid)
+                .filter(|(_, v)| **v)
+                .map(|(p, _)| *p)
+                .collect();
+            (pts, spacing)
+        }
+        Geometry::Cloud(c) => (c.points, None),
+        Geometry::Mesh(_) => {
+            return Err(RecognizePipelineError::BadQuery(
+                "the file holds a triangle mesh; recognize needs a range view or a sensor-frame point cloud".into(),
+            ))
+        }
+    };
+    let finite: Vec<&Point3<f64>> = points
+        .iter()
+        .filter(|p| p.coords.iter().all(|v| v.is_finite()))
+        .collect();
+    let in_front = finite.iter().filter(|p| p.z > 0.0).count();
+    if in_front * 10 >= finite.len() * 9 && in_front >= 3 {
+        let image = RangeImage::from_unorganised(&points, 320).map_err(bad)?;
+        let note = format!(
+            "{} points without a sensor model projected through a virtual pinhole at the origin ({} x {} px, {} filled)",
+            finite.len(),
+            image.width,
+            image.height,
+            image.valid_count()
+        );
+        return Ok(QueryView {
+            image,
+            file_from_query: Isometry3::identity(),
+            note: Some(note),
+        });
+    }
+    // Not in front of an origin sensor: parallel rays along +z, at the grid's spacing or
+    // at about 320 px across.
+    let spacing = organised.unwrap_or_else(|| {
+        let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+        for p in &finite {
+            lo = lo.inf(&p.coords);
+            hi = hi.sup(&p.coords);
+        }
+        let span = (hi.x - lo.x).max(hi.y - lo.y);
+        (span / (finite.len() as f64).sqrt().clamp(8.0, 320.0)).max(1e-9)
+    });
+    let image = RangeImage::resample_orthographic(&points, spacing, 1024).map_err(bad)?;
+    let note = format!(
+        "{} points without a sensor model, not all in front of the origin: resampled orthographically along +z (sensor on the -z side) at {:.3} mm ({} x {} px)",
+        finite.len(),
+        spacing * 1e3,
+        image.width,
+        image.height
+    );
+    Ok(QueryView {
+        image,
+        file_from_query: Isometry3::identity(),
+        note: Some(note),
+    })
 }
 
 /// Whether the query is split into object hypotheses.
@@ -132,6 +330,28 @@ pub struct RecognizeReport {
     /// Pixel indices of each hypothesis (for pictures; not serialised).
     #[serde(skip)]
     pub hypothesis_pixels: Vec<Vec<usize>>,
+}
+
+impl RecognizeReport {
+    /// The report with every pose and support plane mapped by `file_from_query` (the poses
+    /// found in a [`QueryView`]'s frame, expressed in the input's frame).
+    pub fn in_input_frame(&self, file_from_query: &Isometry3<f64>) -> Self {
+        let mut r = self.clone();
+        let map = |o: &mut ObjectReport| {
+            o.sensor_from_model = o.sensor_from_model.map(|p| file_from_query * p);
+        };
+        map(&mut r.best);
+        if let Some(objs) = &mut r.objects {
+            objs.iter_mut().for_each(map);
+        }
+        for p in &mut r.support_planes {
+            // n . x = d in the query frame; x = F^-1 y gives (R n) . y = d + (R n) . t.
+            let n = file_from_query.rotation * Vector3::from(p.normal);
+            p.offset_m += n.dot(&file_from_query.translation.vector);
+            p.normal = [n.x, n.y, n.z];
+        }
+        r
+    }
 }
 
 /// Loads the view database at `db_path`.
