@@ -90,8 +90,9 @@ fn grid_spacing(img: &RangeImage) -> Option<f64> {
 ///   grid fits, and a view without a projection can only be verified on the query side
 ///   (which misrecognised `bun000.ply`);
 /// - any other grid that fits no sensor, and an unorganised cloud, are projected through a
-///   virtual pinhole at the origin when the points lie in front of it (`z > 0`), else
-///   resampled orthographically along `+z`.
+///   virtual pinhole at the origin when 90 % of the points lie in front of it (`z > 0`) or
+///   behind it (`z < 0`, a camera looking along `-z` as OpenGL's; turned half a turn about
+///   `x` first), else resampled orthographically along `+z`.
 ///
 /// Poses found in [`QueryView::image`]'s frame map into the input's frame by
 /// [`QueryView::file_from_query`] ([`RecognizeReport::in_input_frame`]).
@@ -181,18 +182,34 @@ pub fn query_view(geometry: Geometry) -> Result<QueryView, RecognizePipelineErro
         .filter(|p| p.coords.iter().all(|v| v.is_finite()))
         .collect();
     let in_front = finite.iter().filter(|p| p.z > 0.0).count();
-    if in_front * 10 >= finite.len() * 9 && in_front >= 3 {
-        let image = RangeImage::from_unorganised(&points, 320).map_err(bad)?;
+    let behind = finite.iter().filter(|p| p.z < 0.0).count();
+    // In front of the origin (+z, the vision convention) or all behind it (-z, the OpenGL
+    // camera convention, turned half a turn about x): a pinhole at the origin.
+    for (count, turned) in [(in_front, false), (behind, true)] {
+        if count * 10 < finite.len() * 9 || count < 3 {
+            continue;
+        }
+        let flip = if turned {
+            Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+            )
+        } else {
+            Isometry3::identity()
+        };
+        let pts: Vec<Point3<f64>> = points.iter().map(|p| flip * p).collect();
+        let image = RangeImage::from_unorganised(&pts, 320).map_err(bad)?;
         let note = format!(
-            "{} points without a sensor model projected through a virtual pinhole at the origin ({} x {} px, {} filled)",
+            "{} points without a sensor model{} projected through a virtual pinhole at the origin ({} x {} px, {} filled)",
             finite.len(),
+            if turned { " (all at z < 0: a camera looking along -z, turned about x)" } else { "" },
             image.width,
             image.height,
             image.valid_count()
         );
         return Ok(QueryView {
             image,
-            file_from_query: Isometry3::identity(),
+            file_from_query: flip.inverse(),
             note: Some(note),
         });
     }
@@ -573,4 +590,67 @@ pub fn recognition_picture(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marr_geom::PointCloud;
+
+    fn cloud(turn: bool) -> Vec<Point3<f64>> {
+        let mut pts = Vec::new();
+        for r in 0..40 {
+            for c in 0..40 {
+                let p = Point3::new(c as f64 * 0.002 - 0.04, r as f64 * 0.002 - 0.04, 0.5);
+                pts.push(if turn {
+                    Point3::new(p.x, -p.y, -p.z)
+                } else {
+                    p
+                });
+            }
+        }
+        pts
+    }
+
+    /// A camera-frame cloud in front of the origin is used as it is; the same cloud in the
+    /// OpenGL convention (all at z < 0) is turned about x, and `file_from_query` maps the
+    /// query's points back onto the file's.
+    #[test]
+    fn clouds_behind_the_origin_are_turned_and_mapped_back() {
+        let front = query_view(Geometry::Cloud(PointCloud::from_points(cloud(false)))).unwrap();
+        assert_eq!(front.file_from_query, Isometry3::identity());
+        let behind = query_view(Geometry::Cloud(PointCloud::from_points(cloud(true)))).unwrap();
+        assert!(behind
+            .note
+            .as_deref()
+            .unwrap_or("")
+            .contains("turned about x"));
+        let file = cloud(true);
+        for (p, v) in behind.image.points.iter().zip(&behind.image.valid) {
+            if *v {
+                let back = behind.file_from_query * p;
+                assert!(file.iter().any(|f| (f - back).norm() < 1e-12), "{back:?}");
+            }
+        }
+        assert!(
+            behind.image.valid_count() > 500,
+            "{}",
+            behind.image.valid_count()
+        );
+    }
+
+    /// A cloud straddling z = 0 (a world-frame scan) is resampled orthographically, and a
+    /// mesh is refused with a message that says what a query must be.
+    #[test]
+    fn straddling_clouds_are_resampled_and_meshes_refused() {
+        let mut pts = cloud(false);
+        for p in &mut pts {
+            p.z -= 0.5 + 0.01 * p.x.signum();
+        }
+        let q = query_view(Geometry::Cloud(PointCloud::from_points(pts))).unwrap();
+        assert!(matches!(q.image.sensor, SensorModel::Orthographic { .. }));
+        let mesh = marr_geom::TriangleMesh::default();
+        let e = query_view(Geometry::Mesh(mesh)).unwrap_err().to_string();
+        assert!(e.contains("range view"), "{e}");
+    }
 }
