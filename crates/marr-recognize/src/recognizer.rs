@@ -7,7 +7,9 @@
 //!    [`RecognizeParams::clusters`] nearest clusters, then the views in them by moment
 //!    distance; the best [`RecognizeParams::views`] views are kept, at most
 //!    [`RecognizeParams::views_per_object`] of one object so that several objects reach
-//!    verification. `examined_views` counts the views compared in the second tier.
+//!    verification. `examined_views` counts the views compared in the second tier. Each
+//!    object that reaches the candidates also brings its examined views most similar in
+//!    viewpoint ([`crate::viewpoint`]), which the spectrum cannot tell apart.
 //! 3. **Matching and coarse pose** (§4.2.2): the patch-group graphs of the query and of each
 //!    candidate view are matched ([`crate::patch_match`]); the matched groups' normals and
 //!    centroids give a coarse pose ([`crate::pose::from_patch_pairs`]). As the paper notes,
@@ -15,7 +17,10 @@
 //!    no determined pose; the view's principal axes ([`crate::pose::principal_axes_hypotheses`])
 //!    and [`RecognizeParams::rolls`] rolls about its line of sight
 //!    ([`crate::pose::roll_hypotheses`]) are always tried as well; every hypothesis is
-//!    screened by a short ICP and the best three refined.
+//!    screened by a short ICP and the best two refined. Views retrieved for their viewpoint
+//!    bring the rolls that align their Gauss maps with the query's instead of the uniform
+//!    ones. When the best pose of one of the two best objects is weak, every stored view
+//!    of that object seeds coarse poses (the pose sweep, [`RecognizeParams::sweep_objects`]).
 //! 4. **Refinement** by marr's point-to-plane ICP of the query points against the model
 //!    mesh, from each coarse pose.
 //! 5. **Verification** decides ([`crate::verify`]): the object whose refined pose explains
