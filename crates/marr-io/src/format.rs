@@ -3,7 +3,7 @@
 use crate::{IoError, Location};
 use marr_geom::{PinholeIntrinsics, PointCloud, RangeImage, TriangleMesh};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A file format marr reads or writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -639,17 +639,15 @@ fn read_input_checked(
 /// Writes a document in `opts.format` (default: from the extension of `path`).
 ///
 /// The file is written to a temporary sibling and renamed into place, so a crash never
-/// leaves a half-written output; an existing file is replaced only with `opts.overwrite`.
+/// leaves a half-written output; an existing file (or link: the link is replaced, never
+/// followed) is replaced only with `opts.overwrite`; the directory must exist
+/// ([`crate::output::write_file`]).
 ///
 /// # Errors
-/// [`IoError::WouldOverwrite`], [`IoError::CannotWrite`], [`IoError::UnknownFormat`] or
-/// [`IoError::Io`].
+/// [`IoError::WouldOverwrite`], [`IoError::CannotWrite`], [`IoError::UnknownFormat`],
+/// [`IoError::IsDirectory`] or [`IoError::Io`].
 pub fn write_path(doc: &Document, path: &Path, opts: &WriteOptions) -> Result<(), IoError> {
-    if path.exists() && !opts.overwrite {
-        return Err(IoError::WouldOverwrite {
-            path: path.to_path_buf(),
-        });
-    }
+    crate::output::check_output_file(path, opts.overwrite)?;
     let format = opts
         .format
         .or_else(|| Format::from_extension(path))
@@ -657,29 +655,9 @@ pub fn write_path(doc: &Document, path: &Path, opts: &WriteOptions) -> Result<()
             path: path.to_path_buf(),
             hint: "cannot tell the output format from the extension".into(),
         })?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        if !dir.is_dir() {
-            return Err(IoError::Io {
-                path: path.to_path_buf(),
-                source: std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    format!("the output directory {} does not exist", dir.display()),
-                ),
-            });
-        }
-    }
     let mut buf: Vec<u8> = Vec::new();
     write_to(doc, format, opts, &mut buf, path)?;
-    let tmp = tmp_sibling(path);
-    let io = |source| IoError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    std::fs::write(&tmp, &buf).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
-    })
+    crate::output::write_file(path, &buf, opts.overwrite)
 }
 
 /// Serialises a document in `format` into `out`; `path` names the target in errors.
@@ -707,14 +685,6 @@ pub fn write_to(
             what: "anything (VTK is read-only in marr)".into(),
         }),
     }
-}
-
-fn tmp_sibling(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.marr-tmp-{}", std::process::id()))
 }
 
 /// Maps a `std::io::Error` raised while writing to `path`.

@@ -38,6 +38,7 @@ pub mod format;
 pub mod iges;
 pub mod obj;
 pub mod off;
+pub mod output;
 pub mod pcd;
 pub mod ply;
 pub mod step;
