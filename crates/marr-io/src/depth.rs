@@ -309,8 +309,9 @@ fn decode_pixels(
 /// [`IoError::Unsupported`] for anything but 16-bit grey ("depth PNG must be 16-bit grey, got
 /// 8-bit Grayscale"); [`IoError::TooLarge`] for a claimed size the file's data cannot hold
 /// or that needs more than `opts.max_memory_bytes` ([`READ_BYTES_PER_PIXEL`] per pixel);
-/// [`IoError::Parse`] when decoding fails; [`IoError::Geometry`] for `depth_units_per_m <= 0`
-/// or non-positive focal lengths.
+/// [`IoError::Parse`] when decoding fails or the image's size differs from
+/// `opts.intrinsics_size`; [`IoError::Geometry`] for `depth_units_per_m <= 0` or
+/// non-positive focal lengths.
 pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, IoError> {
     let units = opts.depth_units_per_m;
     if !(units.is_finite() && units > 0.0) {
@@ -329,6 +330,20 @@ pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, I
         ));
     }
     let px = decode_pixels(bytes, path, READ_BYTES_PER_PIXEL, opts.max_memory_bytes)?;
+    if let Some((w, h)) = opts.intrinsics_size {
+        if (w, h) != (px.width, px.height) {
+            return Err(IoError::parse(
+                "depth image",
+                path,
+                Location::File,
+                format!(
+                    "the image is {} x {} pixels but the intrinsics are for {w} x {h}: they \
+                     belong to another camera or resolution",
+                    px.width, px.height
+                ),
+            ));
+        }
+    }
     let max = opts.max_depth_m;
     let depth: Vec<f64> = px
         .values

@@ -256,6 +256,11 @@ pub struct ReadOptions {
     pub depth_units_per_m: f64,
     /// Depth images: pinhole intrinsics. Default: PrimeSense (525, 525, 319.5, 239.5).
     pub intrinsics: Option<PinholeIntrinsics>,
+    /// Depth images: the `(width, height)` in pixels the intrinsics were calibrated for (an
+    /// Open3D camera JSON's `width` and `height`); an image of another size is refused
+    /// ([`IoError::Parse`]) instead of being back-projected with the wrong camera. `None`
+    /// (the default) checks nothing.
+    pub intrinsics_size: Option<(usize, usize)>,
     /// Depth images: values at or beyond this depth (metres) are treated as no return.
     pub max_depth_m: f64,
     /// The most memory (bytes) a reader may allocate for data the file declares but does
@@ -281,6 +286,7 @@ impl Default for ReadOptions {
             unit: None,
             depth_units_per_m: 1000.0,
             intrinsics: None,
+            intrinsics_size: None,
             max_depth_m: f64::INFINITY,
             max_memory_bytes: DEFAULT_MAX_MEMORY_BYTES,
         }

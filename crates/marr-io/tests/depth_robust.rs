@@ -446,3 +446,23 @@ proptest! {
         let _ = depth::read(&b, Path::new("d"), &ReadOptions::default());
     }
 }
+
+/// Intrinsics calibrated for another image size are an error, not silently applied
+/// (issue 19); the matching size reads as before.
+#[test]
+fn intrinsics_for_another_image_size_are_refused() {
+    let r = image(4, 2, &[1.0; 8]);
+    let png = encode(&r, Format::DepthPng, None);
+    let opts = |size| ReadOptions {
+        intrinsics: Some(K),
+        intrinsics_size: Some(size),
+        ..Default::default()
+    };
+    let e = depth::read(&png, Path::new("d.png"), &opts((640, 480))).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(e, IoError::Parse { .. }) && msg.contains("4 x 2") && msg.contains("640 x 480"),
+        "{msg}"
+    );
+    assert!(depth::read(&png, Path::new("d.png"), &opts((4, 2))).is_ok());
+}
