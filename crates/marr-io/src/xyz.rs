@@ -227,6 +227,8 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
     let mut ncols = 0usize;
     let mut rows: Vec<f64> = Vec::new();
     let mut tmp: Vec<f64> = Vec::with_capacity(16);
+    // Rows of one whole number, read as .pts point counts: (first line, how many).
+    let mut count_lines: Option<(usize, usize)> = None;
     for (no, raw) in lines(bytes) {
         let s = line_str(FORMAT, path, no, raw)?.trim();
         if s.is_empty() || s.starts_with("//") {
@@ -241,6 +243,8 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
             tmp.push(parse_f64(FORMAT, path, no, tok, "a column")?);
         }
         if tmp.len() == 1 && tmp[0].fract() == 0.0 && tmp[0] >= 0.0 {
+            let c = count_lines.get_or_insert((no, 0));
+            c.1 += 1;
             continue; // a .pts point-count line
         }
         if ncols == 0 {
@@ -267,6 +271,18 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
         rows.extend_from_slice(&tmp);
     }
     if ncols == 0 {
+        if let Some((first, n)) = count_lines {
+            return Err(IoError::parse(
+                FORMAT,
+                path,
+                Location::Line(first),
+                format!(
+                    "the rows have 1 column ({n} row{} of one number from this line, read as \
+                     .pts point counts) and no point: expected at least 3 columns (x y z)",
+                    if n == 1 { "" } else { "s" }
+                ),
+            ));
+        }
         return Err(empty_file(FORMAT, path));
     }
     let layout = choose_layout(&rows, ncols);

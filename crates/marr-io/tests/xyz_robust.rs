@@ -90,6 +90,21 @@ fn errors_name_the_line() {
         "a count line and no point"
     );
     assert!(read(b"\x00\xff\xfe").is_err());
+    // A 1-column file says so instead of "empty file" (issue 19).
+    let e = read(b"3\n17\n42\n").unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(
+            e,
+            IoError::Parse {
+                location: Location::Line(1),
+                ..
+            }
+        ) && msg.contains("1 column")
+            && msg.contains("3 rows")
+            && !msg.contains("empty"),
+        "{msg}"
+    );
     let c = read(b"nan inf -inf\n").unwrap();
     assert!(c.points[0].x.is_nan() && c.points[0].y.is_infinite());
 }
