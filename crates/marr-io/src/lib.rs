@@ -18,7 +18,7 @@
 //! |---|---|---|---|
 //! | PLY | ascii, binary LE/BE, any scalar type | same | Stanford `range_grid` -> range image |
 //! | PCD v0.5/v0.7 | ascii, binary, binary_compressed (LZF) | same | organised -> range image, VIEWPOINT |
-//! | OBJ | v, vn, f (polygons fan-triangulated) | yes | |
+//! | OBJ | v, vn, f (polygons cut as zig-zag strips) | yes | |
 //! | STL | ascii, binary (even starting with `solid`) | both | |
 //! | OFF | OFF, COFF, NOFF | yes | |
 //! | XYZ / PTS | whitespace columns | yes | |
@@ -41,6 +41,7 @@ pub mod off;
 pub mod output;
 pub mod pcd;
 pub mod ply;
+mod polygon;
 pub mod step;
 pub mod step_write;
 pub mod stl;

@@ -3,7 +3,8 @@
 //! **Read:** `v x y z [w]` and `v x y z r g b` (colours as floats 0..=1, kept only if every
 //! vertex has them), `vn`, and `f` with corners `v`, `v/vt`, `v//vn` or `v/vt/vn`; indices
 //! are 1-based, negative ones count back from the last element defined so far. Polygons are
-//! fan-triangulated from their first corner. `vt`, `o`, `g`, `s`, `usemtl`, `mtllib` and other
+//! cut into triangles as zig-zag strips (triangles and quads as a fan from the first corner; big
+//! polygons with every corner in at most 4 triangles, not slivers on one corner). `vt`, `o`, `g`, `s`, `usemtl`, `mtllib` and other
 //! statements are ignored; `l` (lines) and `p` (points) only mark the file as holding no
 //! surface. `#` lines are kept in [`crate::Meta::comments`]; a trailing `\` continues a line.
 //!
@@ -124,6 +125,7 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
     let mut normals_ok = true;
     let mut any_statement = false;
     let mut poly: Vec<(u32, u32)> = Vec::with_capacity(8);
+    let mut corner_ids: Vec<u32> = Vec::with_capacity(8);
     let mut pending = String::new();
     let mut pending_no = 0usize;
     let mut short_faces = Repairs::default();
@@ -228,9 +230,9 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
                         normals_ok = false;
                     }
                 }
-                for j in 1..poly.len() - 1 {
-                    faces.push([poly[0].0, poly[j].0, poly[j + 1].0]);
-                }
+                corner_ids.clear();
+                corner_ids.extend(poly.iter().map(|&(v, _)| v));
+                crate::polygon::triangulate_polygon(&corner_ids, &mut faces);
             }
             _ => {} // vt, l, p, o, g, s, usemtl, mtllib, ...: no geometry marr keeps.
         }

@@ -6,7 +6,7 @@
 //! ModelNet's `OFF490 518 0` (no space) is accepted. Each vertex and each face must be on
 //! its own line (the Geomview convention): a vertex line is `x y z [nx ny nz] [r g b [a]]
 //! [s t]`, a face line `n i_1 .. i_n [colour]` (face colours are ignored). Polygons are
-//! fan-triangulated from their first corner. A file with no face is a point cloud.
+//! cut into triangles as zig-zag strips (as OBJ polygons). A file with no face is a point cloud.
 //!
 //! Colours are integers 0..=255 unless some colour token of the file holds a `.` or an
 //! exponent, in which case all are floats in 0..=1.
@@ -232,9 +232,7 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
             }
             poly.push(i as u32);
         }
-        for j in 1..k - 1 {
-            faces.push([poly[0], poly[j], poly[j + 1]]);
-        }
+        crate::polygon::triangulate_polygon(&poly, &mut faces);
     }
     let mesh = TriangleMesh {
         vertices: points,

@@ -5,7 +5,7 @@
 //! - `POINTS n float|double|int|...` — `3n` numbers;
 //! - `VERTICES`, `LINES`, `POLYGONS`, `TRIANGLE_STRIPS` `ncells size` — `size` integers,
 //!   each cell `k i_1 .. i_k`; or the version 5 layout `OFFSETS <type>` then `ncells`
-//!   offsets, `CONNECTIVITY <type>` then `size` indices. Polygons are fan-triangulated,
+//!   offsets, `CONNECTIVITY <type>` then `size` indices. Polygons are cut as zig-zag strips,
 //!   strips unrolled with alternating orientation; lines and vertices carry no surface;
 //! - `POINT_DATA n` followed by `NORMALS name type` (kept as normals) and `SCALARS name type
 //!   [k]` + `LOOKUP_TABLE name` (single-component scalars kept as named scalars); other
@@ -308,10 +308,11 @@ pub fn read(bytes: &[u8], path: &Path, _opts: &ReadOptions) -> Result<Document, 
         match *kw {
             "POLYGONS" => {
                 has_surface = true;
+                let mut corners = Vec::new();
                 for c in polys.filter(|c| c.len() >= 3) {
-                    for j in 1..c.len() - 1 {
-                        faces.push([c[0] as u32, c[j] as u32, c[j + 1] as u32]);
-                    }
+                    corners.clear();
+                    corners.extend(c.iter().map(|&i| i as u32));
+                    crate::polygon::triangulate_polygon(&corners, &mut faces);
                 }
             }
             "TRIANGLE_STRIPS" => {

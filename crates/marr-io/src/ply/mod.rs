@@ -8,7 +8,7 @@
 //!   Normals are made unit (files such as the UWA models store |n| ~ 4-6); normals already
 //!   unit to 1e-12 in squared norm are kept bit for bit; zero normals become NaN.
 //! - `face` with a `vertex_indices` / `vertex_index` list of any count and index types;
-//!   polygons are fan-triangulated, a face `label` becomes `face_labels`, other face
+//!   polygons are cut as zig-zag strips (as OBJ polygons), a face `label` becomes `face_labels`, other face
 //!   properties (colours, ...) are skipped. Unknown elements and list properties are skipped
 //!   in every encoding. `comment` and `obj_info` lines go to [`crate::Meta`]. LF and CRLF.
 //! - ASCII records are read as a token stream (they may share or span lines). When that

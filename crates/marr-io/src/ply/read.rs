@@ -436,14 +436,10 @@ fn read_faces<S: Source>(
         if let Some(&m) = poly.iter().max() {
             max_index = Some(max_index.map_or(m, |o: u32| o.max(m)));
         }
-        // fan triangulation of polygons; fewer than 3 corners yields nothing
-        if let Some((&first, rest)) = poly.split_first() {
-            for w in rest.windows(2) {
-                tris.push([first, w[0], w[1]]);
-                if let Some(l) = &mut labels {
-                    l.push(label);
-                }
-            }
+        // polygons cut as zig-zag strips; fewer than 3 corners yields nothing
+        let added = crate::polygon::triangulate_polygon(&poly, &mut tris);
+        if let Some(l) = &mut labels {
+            l.extend(std::iter::repeat_n(label, added));
         }
     }
     Ok(Faces {
