@@ -45,10 +45,11 @@ pub enum SurfaceError {
         /// The triangulator's message.
         reason: String,
     },
-    /// The points have no best-fit plane to triangulate over.
+    /// The points have no best-fit plane to triangulate or fit a surface over: they are
+    /// collinear or coincident ([`crate::MIN_PLANAR_EXTENT_RATIO`]).
     #[error(
         "the {points} points are collinear or coincident: no best-fit plane to triangulate \
-         over"
+         or fit a surface over"
     )]
     NoPlane {
         /// Finite points examined.

@@ -332,6 +332,10 @@ fn prepare_image(image: &RangeImage, mask: Option<&[bool]>) -> Result<Prepared, 
             got: count,
         });
     }
+    let used = || (0..n).filter(|&i| use_px[i]).map(|i| &image.points[i]);
+    if !crate::spans_plane(used()) {
+        return Err(SurfaceError::NoPlane { points: count });
+    }
     let (su, sv) = (1.0 / (c1 - c0) as f64, 1.0 / (r1 - r0) as f64);
     let mut points = Vec::with_capacity(count);
     let mut source_index = Vec::with_capacity(count);
@@ -391,6 +395,9 @@ fn prepare_cloud(cloud: &[Point3<f64>]) -> Result<Prepared, SurfaceError> {
             need: 16,
             got: n,
         });
+    }
+    if !crate::spans_plane(points.iter()) {
+        return Err(SurfaceError::NoPlane { points: n });
     }
     let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n as f64;
     let mut cov = Matrix3::zeros();
@@ -921,8 +928,10 @@ fn noise_explained(
 /// # Errors
 /// [`SurfaceError::InvalidParameter`] for bad parameters or a mask of the wrong length,
 /// [`SurfaceError::NotEnoughPoints`] for fewer than 16 usable samples, samples without 2-D
-/// extent, or singular normal equations (`smoothing == 0` with empty spans), and
-/// [`SurfaceError::Feature`] from the curvature estimate.
+/// extent, or singular normal equations (`smoothing == 0` with empty spans),
+/// [`SurfaceError::NoPlane`] for collinear or coincident samples (no surface, only a
+/// degenerate sliver, could be fitted), and [`SurfaceError::Feature`] from the curvature
+/// estimate.
 ///
 /// # Example
 /// ```

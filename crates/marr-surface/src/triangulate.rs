@@ -994,7 +994,7 @@ fn run<D: Domain>(
 /// # Errors
 /// [`SurfaceError::InvalidParameter`] for bad parameters, [`SurfaceError::Geom`] for an
 /// inconsistent image, [`SurfaceError::NotEnoughPoints`] when the valid pixels do not span
-/// a triangle.
+/// a triangle, [`SurfaceError::NoPlane`] when their points are identical or collinear.
 ///
 /// # Example
 /// ```
@@ -1017,6 +1017,18 @@ pub fn triangulate_range_image(
         return Err(SurfaceError::InvalidParameter {
             name: "image",
             reason: format!("{} x {} pixels is too large", img.width, img.height),
+        });
+    }
+    // A grid of identical (or collinear) points would give zero-area triangles.
+    let valid_points = img
+        .points
+        .iter()
+        .zip(&img.valid)
+        .filter(|(_, v)| **v)
+        .map(|(p, _)| p);
+    if img.valid_count() >= 3 && !crate::spans_plane(valid_points) {
+        return Err(SurfaceError::NoPlane {
+            points: img.valid_count(),
         });
     }
     let d = GridDomain::new(img, params.jump);
