@@ -226,6 +226,23 @@ fn files_that_are_not_model_databases_are_refused_and_untouched() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `/dev/null` (a character device) is refused before SQLite opens it, so no
+/// `/dev/null-journal` is created beside it (issue 19).
+#[cfg(unix)]
+#[test]
+fn a_device_is_not_a_database() {
+    let journal = std::path::Path::new("/dev/null-journal");
+    let had_journal = journal.exists();
+    let err = ModelDb::open("/dev/null").unwrap_err();
+    assert!(
+        matches!(&err, DbError::NotADatabase { reason, .. } if reason.contains("character device")),
+        "{err}"
+    );
+    if !had_journal {
+        assert!(!journal.exists(), "/dev/null-journal created");
+    }
+}
+
 #[test]
 fn corrupt_mesh_blob_is_a_typed_error() {
     let dir = marr_testkit::temp_dir("db-badblob");

@@ -153,6 +153,14 @@ fn precheck_file(path: &Path) -> Result<bool, DbError> {
             reason: "it is a directory".into(),
         });
     }
+    // A device or a pipe (`/dev/null`) is no database, and SQLite would create its journal
+    // beside it (`/dev/null-journal`).
+    if !meta.is_file() {
+        return Err(DbError::NotADatabase {
+            path: path.to_path_buf(),
+            reason: format!("it is not a regular file ({})", special_kind(&meta)),
+        });
+    }
     if meta.len() == 0 {
         return Ok(true);
     }
@@ -176,6 +184,29 @@ fn precheck_file(path: &Path) -> Result<bool, DbError> {
         });
     }
     Ok(true)
+}
+
+/// What a file that is neither a regular file nor a directory is, for messages.
+fn special_kind(meta: &std::fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        if t.is_char_device() {
+            return "a character device";
+        }
+        if t.is_block_device() {
+            return "a block device";
+        }
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    let _ = meta;
+    "a special file"
 }
 
 fn to_i64(n: usize) -> i64 {
