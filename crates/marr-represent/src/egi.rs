@@ -770,5 +770,110 @@ pub fn egi_per_label(mesh: &TriangleMesh, params: &EgiParams) -> Result<Vec<Part
         .collect()
 }
 
+/// Bounds of [`egi_per_label_bounded`]: how many part EGIs at most, and how small a part
+/// may be to get one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PartEgiLimits {
+    /// Most part EGIs built (default 64): the largest parts by area get them. A mesh of
+    /// thousands of separate triangles would otherwise store thousands of EGIs (one per
+    /// connected part: 125 MB for a 200 KB STL of 4,000 triangles).
+    pub max_parts: usize,
+    /// Parts with less than this fraction of the mesh area get no EGI (default 0.001): a
+    /// sliver's EGI is a few cells of noise.
+    pub min_area_rel: f64,
+}
+
+impl Default for PartEgiLimits {
+    fn default() -> Self {
+        Self {
+            max_parts: 64,
+            min_area_rel: 1e-3,
+        }
+    }
+}
+
+/// What [`egi_per_label_bounded`] built and what it left out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BoundedPartEgis {
+    /// The part EGIs built, sorted by label.
+    pub parts: Vec<PartEgi>,
+    /// Labels (parts) in the mesh.
+    pub total_parts: usize,
+    /// Parts left out for being too small ([`PartEgiLimits::min_area_rel`]).
+    pub skipped_small: usize,
+    /// Parts left out beyond [`PartEgiLimits::max_parts`].
+    pub skipped_over_cap: usize,
+    /// Fraction of the mesh area in the parts left out.
+    pub skipped_area_rel: f64,
+}
+
+/// [`egi_per_label`] with bounded output: only parts of at least `limits.min_area_rel` of the
+/// mesh area, and at most `limits.max_parts` of them (the largest), get an EGI; the rest are
+/// counted in the result. Memory and time are then bounded by the cap, not by the number of
+/// connected parts.
+///
+/// # Errors
+/// As [`ExtendedGaussianImage::from_mesh`]; [`EgiError::Malformed`] is never raised for the
+/// limits (a `max_parts` of 0 builds nothing).
+pub fn egi_per_label_bounded(
+    mesh: &TriangleMesh,
+    params: &EgiParams,
+    limits: &PartEgiLimits,
+) -> Result<BoundedPartEgis, EgiError> {
+    params.validate()?;
+    mesh.validate()?;
+    let mut parts: BTreeMap<u32, (Vec<usize>, f64)> = BTreeMap::new();
+    let mut total_area = 0.0;
+    for f in 0..mesh.faces.len() {
+        let label = mesh.face_labels.as_ref().map_or(0, |l| l[f]);
+        let a = 0.5 * mesh.face_cross(f).norm();
+        let a = if a.is_finite() { a } else { 0.0 };
+        total_area += a;
+        let e = parts.entry(label).or_default();
+        e.0.push(f);
+        e.1 += a;
+    }
+    let total_parts = parts.len();
+    let min_area = limits.min_area_rel.max(0.0) * total_area;
+    let mut by_area: Vec<(u32, f64)> = parts.iter().map(|(l, (_, a))| (*l, *a)).collect();
+    by_area.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut keep = std::collections::BTreeSet::new();
+    let (mut skipped_small, mut skipped_over_cap, mut skipped_area) = (0, 0, 0.0);
+    for (label, area) in by_area {
+        if area < min_area || area <= 0.0 {
+            skipped_small += 1;
+            skipped_area += area;
+        } else if keep.len() >= limits.max_parts {
+            skipped_over_cap += 1;
+            skipped_area += area;
+        } else {
+            keep.insert(label);
+        }
+    }
+    let ico = Icosphere::new(params.level)?;
+    let built = parts
+        .into_iter()
+        .filter(|(label, _)| keep.contains(label))
+        .map(|(label, (faces, _))| {
+            Ok(PartEgi {
+                label,
+                face_count: faces.len(),
+                egi: ExtendedGaussianImage::from_mesh_faces(&ico, mesh, &faces, params.level)?,
+            })
+        })
+        .collect::<Result<Vec<_>, EgiError>>()?;
+    Ok(BoundedPartEgis {
+        parts: built,
+        total_parts,
+        skipped_small,
+        skipped_over_cap,
+        skipped_area_rel: if total_area > 0.0 {
+            skipped_area / total_area
+        } else {
+            0.0
+        },
+    })
+}
+
 pub mod align;
 pub use align::{estimate_rotation, EgiAlignParams, EgiAlignment};

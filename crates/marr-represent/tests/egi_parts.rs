@@ -86,3 +86,45 @@ fn representations_of_every_library_part() {
         );
     }
 }
+
+/// 4,000 separate triangles (4,000 connected parts) give at most `max_parts` part EGIs, the
+/// rest counted (issue 19: one EGI per part took 2 GB and a 125 MB database).
+#[test]
+fn part_egis_are_bounded_by_the_cap_not_the_part_count() {
+    use marr_geom::{Point3, TriangleMesh};
+    use marr_represent::egi::{egi_per_label_bounded, PartEgiLimits};
+    let n = 4000u32;
+    let mut vertices = Vec::new();
+    let mut faces = Vec::new();
+    let mut labels = Vec::new();
+    for i in 0..n {
+        let x = f64::from(i) * 0.01;
+        // One big triangle first, then 3,999 small ones.
+        let s = if i == 0 { 1.0 } else { 0.001 };
+        vertices.extend([
+            Point3::new(x, 0.0, 0.0),
+            Point3::new(x + s, 0.0, 0.0),
+            Point3::new(x, s, 0.0),
+        ]);
+        faces.push([3 * i, 3 * i + 1, 3 * i + 2]);
+        labels.push(i);
+    }
+    let mut m = TriangleMesh::try_new(vertices, faces).unwrap();
+    m.face_labels = Some(labels);
+    let limits = PartEgiLimits {
+        max_parts: 10,
+        min_area_rel: 0.0,
+    };
+    let t = std::time::Instant::now();
+    let r = egi_per_label_bounded(&m, &EgiParams::default(), &limits).unwrap();
+    assert_eq!(r.parts.len(), 10);
+    assert_eq!(r.total_parts, 4000);
+    assert_eq!(r.skipped_over_cap, 3990);
+    assert_eq!(r.parts[0].label, 0, "the largest part is kept");
+    assert!(t.elapsed().as_secs_f64() < 5.0, "{:?}", t.elapsed());
+    // With the default area floor (0.1 % of the area) only the big triangle is kept.
+    let r = egi_per_label_bounded(&m, &EgiParams::default(), &PartEgiLimits::default()).unwrap();
+    assert_eq!(r.parts.len(), 1);
+    assert_eq!(r.skipped_small, 3999);
+    assert!(r.skipped_area_rel > 0.0 && r.skipped_area_rel < 0.01);
+}
