@@ -232,3 +232,39 @@ proptest! {
         let _ = read(&b);
     }
 }
+
+/// One 10,000-corner face (issue 19): 9,998 triangles in linear time, each corner in at
+/// most 4 of them (a fan put all 9,998 slivers on the first corner), and the triangles
+/// cover the disc once (their areas add up, all facing +z).
+#[test]
+fn a_10000_corner_face_is_cut_into_well_spread_triangles() {
+    let n = 10_000usize;
+    let mut s = String::new();
+    for k in 0..n {
+        let a = std::f64::consts::TAU * k as f64 / n as f64;
+        s.push_str(&format!("v {} {} 0\n", a.cos(), a.sin()));
+    }
+    s.push('f');
+    for k in 1..=n {
+        s.push_str(&format!(" {k}"));
+    }
+    s.push('\n');
+    let t = std::time::Instant::now();
+    let m = mesh(&s);
+    assert!(t.elapsed().as_secs_f64() < 2.0, "{:?}", t.elapsed());
+    assert_eq!(m.faces.len(), n - 2);
+    let mut valence = vec![0usize; n];
+    let mut area = 0.0;
+    for (f, tri) in m.faces.iter().enumerate() {
+        for &v in tri {
+            valence[v as usize] += 1;
+        }
+        let z = m.face_cross(f).z;
+        assert!(z > 0.0, "face {f} {tri:?} faces +z");
+        area += 0.5 * z;
+    }
+    let exact = 0.5 * n as f64 * (std::f64::consts::TAU / n as f64).sin();
+    assert!((area - exact).abs() < 1e-9, "area {area} vs {exact}");
+    let max = valence.iter().max().copied().unwrap_or(0);
+    assert!(max <= 4, "a corner is in {max} triangles");
+}
