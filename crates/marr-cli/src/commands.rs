@@ -340,20 +340,12 @@ pub fn read_input(path: &Path, input: &InputArgs, quiet: bool) -> Result<Documen
     Ok(doc)
 }
 
-/// Refuses to replace `path` unless `force`.
+/// Checks an output file before any work, by marr's one rule
+/// ([`marr::io::output::check_output_file`]): its directory must exist (marr does not create
+/// it), it must not be a directory, and an existing file or link is replaced only with
+/// `force` (a link itself, never its target).
 pub fn check_output(path: &Path, force: bool) -> Result<()> {
-    if path.exists() && !force {
-        bail!(
-            "{}: exists; refusing to overwrite (pass --force)",
-            path.display()
-        );
-    }
-    if path.is_dir() {
-        bail!(
-            "{}: is a directory, expected an output file",
-            path.display()
-        );
-    }
+    io::output::check_output_file(path, force)?;
     Ok(())
 }
 

@@ -576,8 +576,8 @@ pub fn intrinsics_json(cam: &CameraIntrinsics) -> String {
     serde_json::to_string_pretty(&j).unwrap_or_default()
 }
 
-/// Writes Open3D's camera JSON to `path` (replacing an existing file only with
-/// `opts.overwrite`).
+/// Writes Open3D's camera JSON to `path`, whole ([`crate::output::write_file`]: an existing
+/// file or link is replaced only with `opts.overwrite`, a link never followed).
 ///
 /// # Errors
 /// [`IoError::WouldOverwrite`] or [`IoError::Io`].
@@ -586,13 +586,5 @@ pub fn write_intrinsics_json(
     path: &Path,
     opts: &WriteOptions,
 ) -> Result<(), IoError> {
-    if path.exists() && !opts.overwrite {
-        return Err(IoError::WouldOverwrite {
-            path: path.to_path_buf(),
-        });
-    }
-    std::fs::write(path, intrinsics_json(cam)).map_err(|source| IoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    crate::output::write_file(path, intrinsics_json(cam).as_bytes(), opts.overwrite)
 }

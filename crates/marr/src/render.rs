@@ -150,19 +150,17 @@ pub fn palette_image(colors: &[Option<[u8; 3]>], width: usize, height: usize) ->
     img
 }
 
-/// Saves a picture as PNG, refusing to replace an existing file unless `overwrite`.
+/// Saves a picture as PNG, whole (`marr_io::output::write_file`: temporary sibling, then
+/// rename; a link is replaced, never followed), refusing to replace an existing file unless
+/// `overwrite`.
 ///
 /// # Errors
 /// A message naming the file when it exists (and `overwrite` is false) or cannot be written.
 pub fn save_png(img: &RgbImage, path: &Path, overwrite: bool) -> Result<(), String> {
-    if path.exists() && !overwrite {
-        return Err(format!(
-            "{}: exists; refusing to overwrite (pass --force)",
-            path.display()
-        ));
-    }
-    img.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| format!("{}: {e}", path.display()))
+    let mut buf = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut buf, image::ImageFormat::Png)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    marr_io::output::write_file(path, buf.get_ref(), overwrite).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

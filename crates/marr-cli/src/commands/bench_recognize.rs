@@ -958,7 +958,10 @@ pub fn run(a: &BenchRecognizeArgs) -> Result<()> {
             false,
         ),
     };
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    // marr creates the output directory it is given, never the directories above it.
+    if !work.is_dir() {
+        std::fs::create_dir(&work).with_context(|| format!("creating {}", work.display()))?;
+    }
     let db_path = work.join("bench-recognize.sqlite");
     for ext in ["", "-wal", "-shm", "-journal"] {
         let _ = std::fs::remove_file(format!("{}{ext}", db_path.display()));

@@ -38,14 +38,29 @@ pub fn represent(
             ..Default::default()
         }
     };
-    if out.exists() && !out.is_dir() {
-        bail!("{}: exists and is not a directory", out.display());
-    }
+    // Every file this may write, checked before the work and put in place together.
+    let names: Vec<String> = [
+        "summary.json",
+        "egi.json",
+        "egi_parts.json",
+        "edges.json",
+        "gc.json",
+        "parts.json",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain(
+        marr::pipelines::represent::PICTURE_FILES
+            .iter()
+            .map(|s| s.to_string()),
+    )
+    .collect();
+    let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let set = marr::io::output::OutputDir::begin(out, &name_refs, force)?;
     let loaded = load_model(model, unit.map(|u| u.unit()))?;
     let stage = Stage::start(&format!("representing {}", loaded.name), json);
     let r = build(&loaded.name, &loaded.mesh, &req);
     stage.finish();
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut files: Vec<(String, String)> = vec![(
         "summary.json".into(),
         serde_json::to_string_pretty(&r.summary)?,
@@ -68,25 +83,13 @@ pub fn represent(
     if let Some(p) = &r.parts {
         files.push(("parts.json".into(), serde_json::to_string(p)?));
     }
-    let all: Vec<std::path::PathBuf> = files
-        .iter()
-        .map(|(f, _)| out.join(f))
-        .chain(r.pictures.iter().map(|p| out.join(&p.file)))
-        .collect();
-    if !force {
-        if let Some(p) = all.iter().find(|p| p.exists()) {
-            bail!(
-                "{}: exists; refusing to overwrite (pass --force)",
-                p.display()
-            );
-        }
-    }
     for (f, text) in &files {
-        std::fs::write(out.join(f), text).with_context(|| format!("writing {f}"))?;
+        std::fs::write(set.path(f), text).with_context(|| format!("writing {f}"))?;
     }
     for p in &r.pictures {
-        marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
+        marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
     }
+    set.commit()?;
     let s = &r.summary;
     if json {
         outln!("{}", serde_json::to_string_pretty(s)?);

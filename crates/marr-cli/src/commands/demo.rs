@@ -1,56 +1,48 @@
 //! `marr demo`: the main job on built-in data, written to a directory.
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use marr::io::{self, Document, Encoding, Geometry, WriteOptions};
 use marr::pipelines::demo::{run_demo, DemoParams};
 use std::path::Path;
 
 /// Runs the demo and writes pictures, PLY/PCD, JSON and `index.html` into `out`.
 pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
-    if out.exists() && !out.is_dir() {
-        bail!("{}: exists and is not a directory", out.display());
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let files = [
+    // Every file the demo may write, checked before the work; all are written into a
+    // staging directory that replaces `out` whole at the end.
+    let pictures = marr::pipelines::demo::PICTURE_FILES
+        .iter()
+        .chain(marr::pipelines::cad_demo::PICTURE_FILES.iter());
+    let files: Vec<&str> = [
         "index.html",
         "summary.json",
         "scene.pcd",
         "curvature.ply",
         "models.sqlite",
+        "models.sqlite-wal",
+        "models.sqlite-shm",
+        "models.sqlite-journal",
         "clutter.pcd",
-    ];
-    if !force {
-        for f in files {
-            if out.join(f).exists() {
-                bail!(
-                    "{}: exists; refusing to overwrite (pass --force)",
-                    out.join(f).display()
-                );
-            }
-        }
-    }
+    ]
+    .into_iter()
+    .chain(pictures.copied())
+    .collect();
+    let set = io::output::OutputDir::begin(out, &files, force)?;
     let stage = crate::progress::Stage::start("simulating and analysing the demo scene", json);
     let result = run_demo(&DemoParams::default())?;
     stage.finish();
-    let db = out.join("models.sqlite");
-    for suffix in ["", "-wal", "-shm"] {
-        let p = out.join(format!("models.sqlite{suffix}"));
-        if p.exists() {
-            std::fs::remove_file(&p).with_context(|| format!("replacing {}", p.display()))?;
-        }
-    }
+    let db = set.path("models.sqlite");
     let stage =
         crate::progress::Stage::start("building the model database and the cluttered scan", json);
     let cad = marr::pipelines::cad_demo::run_cad_demo(&db, &Default::default())?;
     stage.finish();
     for p in &cad.pictures {
-        marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
+        marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
     }
     io::write_path(
         &Document::new(Geometry::Range(cad.scan.clone())),
-        &out.join("clutter.pcd"),
+        &set.path("clutter.pcd"),
         &WriteOptions {
-            overwrite: force,
+            overwrite: false,
             ..Default::default()
         },
     )?;
@@ -61,16 +53,16 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     let html =
         marr::pipelines::demo::demo_html(&result.report, &result.pictures, Some(&cad), Some(&reg));
     for p in &result.pictures {
-        marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
+        marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
     }
     let wo = WriteOptions {
-        overwrite: force,
+        overwrite: false,
         ..Default::default()
     };
     let scan = Document::new(Geometry::Range(result.scan.clone()));
     io::write_path(
         &scan,
-        &out.join("scene.pcd"),
+        &set.path("scene.pcd"),
         &WriteOptions {
             encoding: Encoding::BinaryLittleEndian,
             ..wo.clone()
@@ -78,7 +70,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     )?;
     io::write_path(
         &Document::new(Geometry::Cloud(result.cloud.clone())),
-        &out.join("curvature.ply"),
+        &set.path("curvature.ply"),
         &wo,
     )?;
     let summary = serde_json::to_string_pretty(&serde_json::json!({
@@ -86,8 +78,9 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         "cad": &cad.report,
         "registration": &reg,
     }))?;
-    std::fs::write(out.join("summary.json"), &summary)?;
-    std::fs::write(out.join("index.html"), &html)?;
+    std::fs::write(set.path("summary.json"), &summary)?;
+    std::fs::write(set.path("index.html"), &html)?;
+    set.commit()?;
     if json {
         outln!("{summary}");
         return Ok(());

@@ -6,6 +6,7 @@ use crate::commands::Exit;
 use crate::progress::Stage;
 use anyhow::{anyhow, bail, Context, Result};
 use marr::geom::{RangeImage, SensorModel};
+use marr::io::output::{write_file, OutputDir};
 use marr::io::Geometry;
 use marr::pipelines::recognize::{
     open_recognizer, recognition_picture, recognize_image, ClutterMode, ObjectReport,
@@ -53,27 +54,6 @@ fn read_query(path: &Path, input: &InputArgs) -> Result<(RangeImage, Option<Stri
             path.display()
         ),
     }
-}
-
-/// Writes `bytes` to `path` through a temporary sibling and a rename; refuses to replace an
-/// existing file without `force` and never writes through a symbolic link.
-fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result<()> {
-    if let Ok(meta) = std::fs::symlink_metadata(path) {
-        if !force {
-            bail!(
-                "{}: exists; refusing to overwrite (pass --force)",
-                path.display()
-            );
-        }
-        if meta.file_type().is_symlink() {
-            std::fs::remove_file(path)
-                .with_context(|| format!("replacing link {}", path.display()))?;
-        }
-    }
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))?;
-    Ok(())
 }
 
 fn describe(o: &ObjectReport, top: usize) -> String {
@@ -142,19 +122,12 @@ pub fn recognize(a: &RecognizeArgs) -> Result<()> {
 }
 
 fn run(a: &RecognizeArgs) -> Result<()> {
-    if let Some(out) = &a.out {
-        if out.exists() && !out.is_dir() {
-            bail!("--out {}: exists and is not a directory", out.display());
-        }
-        for f in ["recognized.png", "recognition.json"] {
-            if out.join(f).exists() && !a.force {
-                bail!(
-                    "{}: exists; refusing to overwrite (pass --force)",
-                    out.join(f).display()
-                );
-            }
-        }
-    }
+    // The two outputs are checked before the work and put in place together.
+    let set = a
+        .out
+        .as_deref()
+        .map(|out| OutputDir::begin(out, &["recognized.png", "recognition.json"], a.force))
+        .transpose()?;
     let (img, note) = read_query(&a.range_image, &a.input)?;
     let stage = Stage::start("loading the view database", a.json);
     let t = std::time::Instant::now();
@@ -185,14 +158,14 @@ fn run(a: &RecognizeArgs) -> Result<()> {
         }
     }
     let json = serde_json::to_string_pretty(&report)?;
-    if let Some(out) = &a.out {
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if let Some(set) = set {
         let pic = recognition_picture(&rec, &img, &report);
         let mut png = Vec::new();
         pic.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .context("encoding recognized.png")?;
-        write_file(&out.join("recognized.png"), &png, a.force)?;
-        write_file(&out.join("recognition.json"), json.as_bytes(), a.force)?;
+        write_file(&set.path("recognized.png"), &png, false)?;
+        write_file(&set.path("recognition.json"), json.as_bytes(), false)?;
+        set.commit()?;
     }
     if a.json {
         outln!("{json}");

@@ -152,10 +152,9 @@ fn write_pose(a: &RegisterArgs, pose: &marr::geom::Isometry3<f64>) -> Result<()>
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    std::fs::write(&json, pose_json(pose))
-        .with_context(|| format!("writing {}", json.display()))?;
-    std::fs::write(&conf, pose_conf(pose, &name))
-        .with_context(|| format!("writing {}", conf.display()))?;
+    let force = a.output_args.force;
+    io::output::write_file(&json, pose_json(pose).as_bytes(), force)?;
+    io::output::write_file(&conf, pose_conf(pose, &name).as_bytes(), force)?;
     Ok(())
 }
 

@@ -170,6 +170,22 @@ pub fn correct_detections(gt: &[u32], seg: &[u32], min_px: usize, t: f64) -> (us
     (correct, big)
 }
 
+/// The file names of the pictures [`run_cad_demo`] draws (`marr demo` checks them before
+/// the work).
+pub const PICTURE_FILES: [&str; 11] = [
+    "stepped-shaft_egi.png",
+    "stepped-shaft_gc.png",
+    "block-pocket_edges.png",
+    "block-pocket_model.png",
+    "clutter_depth.png",
+    "clutter_truth.png",
+    "clutter_normals.png",
+    "clutter_shape_index.png",
+    "clutter_hk.png",
+    "clutter_segments.png",
+    "clutter_recognised.png",
+];
+
 /// Runs the CAD demo; the database is written at `db_path` (which must not exist yet).
 ///
 /// # Errors

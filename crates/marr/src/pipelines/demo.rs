@@ -148,6 +148,19 @@ fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     a.dot(b).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
+/// The file names of the pictures [`run_demo`] draws (`marr demo` checks them before the
+/// work).
+pub const PICTURE_FILES: [&str; 8] = [
+    "depth.png",
+    "labels_truth.png",
+    "normals.png",
+    "hk_truth.png",
+    "mean_curvature.png",
+    "gaussian_curvature.png",
+    "shape_index.png",
+    "hk_classes.png",
+];
+
 /// Runs the demo pipeline in memory.
 ///
 /// # Errors

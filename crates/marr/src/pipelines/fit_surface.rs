@@ -284,7 +284,9 @@ fn output_format(path: &Path) -> Option<&'static str> {
 ///
 /// # Errors
 /// [`FitSurfaceError::UnknownOutput`] for another extension, [`IoError::WouldOverwrite`]
-/// when `output` exists and `overwrite` is false, read, fit and write errors.
+/// when `output` exists and `overwrite` is false, [`IoError::Io`] when its directory does
+/// not exist (both checked before reading), read, fit (collinear or coincident points:
+/// [`SurfaceError::NoPlane`]) and write errors.
 pub fn fit_surface_file(
     input: &Path,
     output: &Path,
@@ -294,12 +296,8 @@ pub fn fit_surface_file(
     let format = output_format(output).ok_or_else(|| FitSurfaceError::UnknownOutput {
         path: output.to_path_buf(),
     })?;
-    if output.exists() && !req.overwrite {
-        return Err(IoError::WouldOverwrite {
-            path: output.to_path_buf(),
-        }
-        .into());
-    }
+    // Refuse an output that cannot be written before the work, not after it.
+    marr_io::output::check_output_file(output, req.overwrite)?;
     let doc = read_path(input, &req.read_options)?;
     let fit = fit_geometry(&doc.geometry, &req.params)?;
     let mut buf: Vec<u8> = Vec::new();
@@ -328,10 +326,7 @@ pub fn fit_surface_file(
             )?;
         }
     }
-    std::fs::write(output, &buf).map_err(|e| IoError::Io {
-        path: output.to_path_buf(),
-        source: e,
-    })?;
+    marr_io::output::write_file(output, &buf, req.overwrite)?;
     Ok(FitSurfaceSummary {
         input: input.display().to_string(),
         output: output.display().to_string(),

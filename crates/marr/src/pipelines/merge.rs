@@ -727,10 +727,8 @@ pub fn write_merge(
     overwrite: bool,
 ) -> Result<MergeFiles, MergeError> {
     let files = merge_output_paths(model_path);
-    for p in [&files.conf, &files.json, &files.picture] {
-        if p.exists() && !overwrite {
-            return Err(IoError::WouldOverwrite { path: p.clone() }.into());
-        }
+    for p in [&files.model, &files.conf, &files.json, &files.picture] {
+        marr_io::output::check_output_file(p, overwrite)?;
     }
     marr_io::write_path(
         &Document::new(Geometry::Cloud(out.model.clone())),
@@ -744,14 +742,13 @@ pub fn write_merge(
         (&files.conf, poses_conf(&out.files, &out.world_from_view)),
         (&files.json, poses_json(&out.files, &out.world_from_view)),
     ] {
-        std::fs::write(p, text).map_err(|source| IoError::Io {
-            path: p.clone(),
-            source,
-        })?;
+        marr_io::output::write_file(p, text.as_bytes(), overwrite)?;
     }
-    crate::render::save_png(&out.picture, &files.picture, true).map_err(|reason| IoError::Io {
-        path: files.picture.clone(),
-        source: std::io::Error::other(reason),
+    crate::render::save_png(&out.picture, &files.picture, overwrite).map_err(|reason| {
+        IoError::Io {
+            path: files.picture.clone(),
+            source: std::io::Error::other(reason),
+        }
     })?;
     Ok(files)
 }

@@ -144,6 +144,10 @@ pub struct RepresentOutput {
     pub pictures: Vec<Picture>,
 }
 
+/// The file names of every picture [`represent`] may draw (`marr represent` checks them all
+/// before the work).
+pub const PICTURE_FILES: [&str; 5] = ["model.png", "egi.png", "edges.png", "gc.png", "parts.png"];
+
 fn picture(file: &str, caption: &str, image: image::RgbImage) -> Picture {
     Picture {
         file: file.into(),

@@ -257,11 +257,10 @@ pub fn write_scan(
     overwrite: bool,
 ) -> Result<(), ScanError> {
     for p in [pcd_path, png_path] {
-        if p.exists() && !overwrite {
-            return Err(ScanError::WouldOverwrite {
-                path: p.to_path_buf(),
-            });
-        }
+        marr_io::output::check_output_file(p, overwrite).map_err(|e| match e {
+            marr_io::IoError::WouldOverwrite { path } => ScanError::WouldOverwrite { path },
+            other => other.into(),
+        })?;
     }
     let doc = Document::new(Geometry::Range(out.scan.image.clone()));
     let opts = WriteOptions {
@@ -276,10 +275,12 @@ pub fn write_scan(
         out.scan.image.width,
         out.scan.image.height,
         png_path,
+        overwrite,
     )
 }
 
-/// Writes `range.pcd` and `labels.png` into `dir` (created if missing); returns both paths.
+/// Writes `range.pcd` and `labels.png` into `dir` (created if missing; its parent must
+/// exist); returns both paths.
 ///
 /// # Errors
 /// As [`write_scan`]; [`ScanError::Png`] if the directory cannot be created.
@@ -288,18 +289,26 @@ pub fn write_scan_dir(
     dir: &Path,
     overwrite: bool,
 ) -> Result<(PathBuf, PathBuf), ScanError> {
-    std::fs::create_dir_all(dir).map_err(|e| ScanError::Png {
-        path: dir.to_path_buf(),
-        reason: format!("cannot create directory: {e}"),
-    })?;
+    if !dir.is_dir() {
+        std::fs::create_dir(dir).map_err(|e| ScanError::Png {
+            path: dir.to_path_buf(),
+            reason: format!("cannot create directory: {e}"),
+        })?;
+    }
     let pcd = dir.join("range.pcd");
     let png = dir.join("labels.png");
     write_scan(out, &pcd, &png, overwrite)?;
     Ok((pcd, png))
 }
 
-/// Writes a row-major 16-bit grey image as PNG (temporary sibling, then rename).
-fn write_label_png(labels: &[u16], w: usize, h: usize, path: &Path) -> Result<(), ScanError> {
+/// Writes a row-major 16-bit grey image as PNG (whole: `marr_io::output::write_file`).
+fn write_label_png(
+    labels: &[u16],
+    w: usize,
+    h: usize,
+    path: &Path,
+    overwrite: bool,
+) -> Result<(), ScanError> {
     let err = |reason: String| ScanError::Png {
         path: path.to_path_buf(),
         reason,
@@ -326,16 +335,7 @@ fn write_label_png(labels: &[u16], w: usize, h: usize, path: &Path) -> Result<()
             .map_err(|e| err(e.to_string()))?;
         writer.finish().map_err(|e| err(e.to_string()))?;
     }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "labels.png".into());
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, &buf).map_err(|e| err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e.to_string())
-    })
+    Ok(marr_io::output::write_file(path, &buf, overwrite)?)
 }
 
 #[cfg(test)]

@@ -23,6 +23,11 @@
 //!   `step_pixel_boundary_faces` counts them);
 //! - `report.json`: [`SegmentReport`] (timings per stage, per-surface residuals, counts).
 //!
+//! The set is whole or absent: the files are written into a staging directory beside `DIR`
+//! that replaces it in one step once all are written ([`marr_io::output::OutputDir`]), so a
+//! reader, a crash or a failed `--force` rerun sees the whole old set or the whole new one,
+//! and a failed run leaves no directory behind. `DIR`'s parent must exist.
+//!
 //! **Parameters** (`--params FILE`): a JSON object `{"segment": {...}, "brep": {...}}`
 //! whose members are any subset of the fields of [`SegmentParams`] and [`BrepParams`]
 //! (missing fields keep their defaults; nested structs merge field by field); a flat object
@@ -31,6 +36,7 @@
 
 use crate::render::label_color;
 use marr_geom::{PointCloud, RangeImage, SensorModel};
+use marr_io::output::OutputDir;
 use marr_io::step_write::{
     step_shell_to_string, StepBoundOut, StepCurveOut, StepEdgeOut, StepFaceOut, StepOrientedEdge,
     StepShell, StepSurfaceOut, StepWriteOptions,
@@ -89,7 +95,7 @@ pub enum SegmentPipelineError {
 pub struct SegmentJob {
     /// The range image.
     pub input: PathBuf,
-    /// Output directory (created if missing).
+    /// Output directory (created if missing; its parent must exist), replaced whole.
     pub out_dir: PathBuf,
     /// Optional JSON parameter file (module docs).
     pub params_file: Option<PathBuf>,
@@ -928,16 +934,6 @@ fn write_err(path: &Path, reason: impl Into<String>) -> SegmentPipelineError {
     }
 }
 
-fn write_bytes(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), SegmentPipelineError> {
-    if path.exists() && !overwrite {
-        return Err(IoError::WouldOverwrite {
-            path: path.to_path_buf(),
-        }
-        .into());
-    }
-    std::fs::write(path, bytes).map_err(|e| write_err(path, e.to_string()))
-}
-
 /// 16-bit grey PNG of the labels (labels above 65535 are clamped; the segmentation numbers
 /// regions from 1).
 fn label_png(
@@ -1029,20 +1025,16 @@ pub const SEGMENT_OUTPUTS: [&str; 6] = [
     "report.json",
 ];
 
-/// Creates the output directory and checks that no output exists (unless `overwrite`)
-/// and that none is a directory.
-fn check_outputs(job: &SegmentJob) -> Result<(), SegmentPipelineError> {
-    std::fs::create_dir_all(&job.out_dir).map_err(|e| write_err(&job.out_dir, e.to_string()))?;
-    for name in SEGMENT_OUTPUTS {
-        let p = job.out_dir.join(name);
-        if p.is_dir() {
-            return Err(write_err(&p, "is a directory"));
-        }
-        if p.exists() && !job.overwrite {
-            return Err(IoError::WouldOverwrite { path: p }.into());
-        }
-    }
-    Ok(())
+/// Checks the output directory (its parent must exist; no output may exist unless
+/// `overwrite`; none may be a directory) and opens the staging directory the outputs are
+/// written into, to be put in place whole once all are written
+/// ([`marr_io::output::OutputDir`]).
+fn check_outputs(job: &SegmentJob) -> Result<OutputDir, SegmentPipelineError> {
+    Ok(OutputDir::begin(
+        &job.out_dir,
+        &SEGMENT_OUTPUTS,
+        job.overwrite,
+    )?)
 }
 
 /// Largest pixel residual at which an organised cloud counts as a pinhole's or an
@@ -1091,8 +1083,9 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         }
         None => (seg_params, brep_params),
     };
-    // Refuse before the work, not after it: every output must be writable.
-    check_outputs(job)?;
+    // Refuse before the work, not after it: every output must be writable. The outputs go
+    // into a staging directory and replace the old set whole at the end (or not at all).
+    let set = check_outputs(job)?;
     let t = Instant::now();
     let doc = marr_io::read_path(&job.input, &job.read_options)?;
     let image = match doc.geometry {
@@ -1149,19 +1142,23 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     timings.image_to_brep_s = timings.segment_s + timings.brep_s;
 
     let t = Instant::now();
-    std::fs::create_dir_all(&job.out_dir).map_err(|e| write_err(&job.out_dir, e.to_string()))?;
     let (w, h) = (image.width, image.height);
     let labels = &seg.partition.labels;
     let mut outputs = Vec::new();
+    // Files are written into the staging directory; paths in the report and in errors are
+    // where they end up.
     let out = |name: &str| job.out_dir.join(name);
+    let write = |name: &str, bytes: &[u8]| -> Result<(), SegmentPipelineError> {
+        std::fs::write(set.path(name), bytes).map_err(|e| write_err(&out(name), e.to_string()))
+    };
     // labels.png
     let p = out("labels.png");
     if w > 0 && h > 0 {
-        write_bytes(&p, &label_png(labels, w, h, &p)?, job.overwrite)?;
+        write("labels.png", &label_png(labels, w, h, &p)?)?;
         outputs.push(p.display().to_string());
         // overlay.png
         let p = out("overlay.png");
-        crate::render::save_png(&overlay(&image, labels), &p, job.overwrite)
+        crate::render::save_png(&overlay(&image, labels), &set.path("overlay.png"), false)
             .map_err(|e| write_err(&p, e))?;
         outputs.push(p.display().to_string());
     }
@@ -1183,17 +1180,14 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     let p = out("segments.ply");
     marr_io::write_path(
         &Document::new(Geometry::Cloud(cloud)),
-        &p,
-        &WriteOptions {
-            overwrite: job.overwrite,
-            ..Default::default()
-        },
+        &set.path("segments.ply"),
+        &WriteOptions::default(),
     )?;
     outputs.push(p.display().to_string());
     // brep.json
     let p = out("brep.json");
     let json = serde_json::to_vec_pretty(&brep).map_err(|e| write_err(&p, e.to_string()))?;
-    write_bytes(&p, &json, job.overwrite)?;
+    write("brep.json", &json)?;
     outputs.push(p.display().to_string());
     // model.step
     let name = job
@@ -1209,7 +1203,7 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     let step_faces = export.shell.faces.len();
     if step_faces > 0 {
         let text = step_shell_to_string(&export.shell, &StepWriteOptions::default(), &p)?;
-        write_bytes(&p, text.as_bytes(), job.overwrite)?;
+        write("model.step", text.as_bytes())?;
         outputs.push(p.display().to_string());
     }
     let p = out("report.json");
@@ -1258,7 +1252,8 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         outputs,
     };
     let json = serde_json::to_vec_pretty(&report).map_err(|e| write_err(&p, e.to_string()))?;
-    write_bytes(&p, &json, job.overwrite)?;
+    write("report.json", &json)?;
+    set.commit()?;
     Ok(report)
 }
 

@@ -158,6 +158,7 @@ pub fn triangulate_file(
     output: &Path,
     req: &TriangulateRequest,
 ) -> Result<TriangulateSummary, TriangulatePipelineError> {
+    marr_io::output::check_output_file(output, req.overwrite)?;
     let doc = read_path(input, &req.read_options)?;
     let (mesh, summary) = triangulate_geometry(&doc.geometry, req)?;
     let opts = WriteOptions {
