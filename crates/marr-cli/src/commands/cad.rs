@@ -323,23 +323,9 @@ fn parse_pose(s: &str, bounds: &marr::geom::Aabb) -> Result<marr::geom::Isometry
     use marr::geom::{Point3, Vector3};
     let p = Path::new(s);
     if p.exists() {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        let v: serde_json::Value =
-            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
-        let rows = v.get("world_from_sensor").unwrap_or(&v);
-        let m: Vec<Vec<f64>> = serde_json::from_value(rows.clone())
-            .with_context(|| format!("{}: expected a 4x4 matrix (list of 4 rows)", p.display()))?;
-        if m.len() != 4 || m.iter().any(|r| r.len() != 4) {
-            bail!("{}: expected a 4x4 matrix", p.display());
-        }
-        let mat = marr::geom::transform::matrix4_from_rows(&m);
-        return marr::geom::transform::isometry_from_matrix(&mat).with_context(|| {
-            format!(
-                "{}: not a rigid transform (last row 0 0 0 1, proper rotation)",
-                p.display()
-            )
-        });
+        // The one pose reader (`register --init` uses it too): a scale or a shear is an
+        // error, not silently replaced by the nearest rotation.
+        return Ok(marr::pipelines::register::read_pose(p)?);
     }
     let v: Vec<f64> = s
         .split(',')

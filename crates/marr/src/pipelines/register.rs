@@ -355,8 +355,10 @@ fn pose_err(path: &Path, reason: impl Into<String>) -> RegisterPipelineError {
     }
 }
 
-/// Parses a pose from JSON text (a bare 4 x 4 array or `{"target_from_source": ...}`);
-/// `path` names it in errors.
+/// Parses a pose from JSON text: a bare 4 x 4 array, or an object holding it under
+/// `target_from_source` (`marr register --pose-out`), `world_from_sensor` (`marr scan
+/// --pose`) or `world_from_view`; `path` names it in errors. This is marr's one pose
+/// reader, with one rule for what a pose is.
 ///
 /// # Errors
 /// [`RegisterPipelineError::Pose`] for malformed JSON, a wrong shape, or a matrix that is
@@ -364,7 +366,10 @@ fn pose_err(path: &Path, reason: impl Into<String>) -> RegisterPipelineError {
 pub fn parse_pose_json(text: &str, path: &Path) -> Result<Isometry3<f64>, RegisterPipelineError> {
     let v: serde_json::Value =
         serde_json::from_str(text).map_err(|e| pose_err(path, format!("not JSON: {e}")))?;
-    let m = v.get("target_from_source").unwrap_or(&v);
+    let m = ["target_from_source", "world_from_sensor", "world_from_view"]
+        .iter()
+        .find_map(|k| v.get(k))
+        .unwrap_or(&v);
     let rows = m
         .as_array()
         .filter(|r| r.len() == 4)
@@ -383,14 +388,15 @@ pub fn parse_pose_json(text: &str, path: &Path) -> Result<Isometry3<f64>, Regist
     }
     // Text matrices carry 6-8 digits: accept rotation blocks orthonormal to 1e-5, then
     // re-orthonormalise; anything farther (a scale, a shear) is not a pose.
-    let r = mat.fixed_view::<3, 3>(0, 0).into_owned();
-    let off = (r.transpose() * r - nalgebra::Matrix3::identity())
-        .abs()
-        .max();
-    if off.is_nan() || off > 1e-5 {
+    let off = marr_geom::transform::rotation_block_error(&mat);
+    let tol = marr_geom::transform::RIGID_ORTHONORMAL_TOL;
+    if off.is_nan() || off > tol {
         return Err(pose_err(
             path,
-            format!("the rotation block is not orthonormal (|R^T R - I| = {off:.1e} > 1e-5)"),
+            format!(
+                "the rotation block is not orthonormal (|R^T R - I| = {off:.1e} > {tol:.0e}): \
+                 a scale or a shear is not a rigid motion"
+            ),
         ));
     }
     marr_geom::transform::isometry_from_matrix(&mat)
