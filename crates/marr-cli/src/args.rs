@@ -370,7 +370,7 @@ pub enum Command {
     /// generalized cylinders, part decomposition; pictures and JSON into a directory.
     Represent {
         /// A mesh file (OBJ, STL, PLY, OFF) or a built-in part name (`marr db parts`).
-        model: String,
+        model: std::ffi::OsString,
         /// EGI finest level: 20 * 4^LEVEL cells (0-7).
         #[arg(long)]
         egi: Option<usize>,
@@ -404,7 +404,7 @@ pub enum Command {
     /// as a 16-bit PNG beside it (`<OUT stem>_labels.png`).
     Scan {
         /// A mesh file or a built-in part name.
-        model: String,
+        model: std::ffi::OsString,
         /// Sensor model.
         #[arg(long, value_enum, default_value_t = SensorArg::Pinhole)]
         sensor: SensorArg,
@@ -589,7 +589,7 @@ pub enum DbAction {
     /// Add a CAD file or built-in part with all its representations (one transaction).
     Add {
         /// A mesh file or a built-in part name.
-        model: String,
+        model: std::ffi::OsString,
         /// Object name (default: part name or file stem).
         #[arg(long)]
         name: Option<String>,

@@ -10,7 +10,7 @@ use std::path::Path;
 
 /// `marr represent`.
 pub fn represent(
-    model: &str,
+    model: &std::ffi::OsStr,
     egi: Option<usize>,
     egi_per_part: bool,
     gc: bool,
@@ -172,7 +172,7 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
                 views,
                 ..Default::default()
             };
-            let stage = Stage::start(&format!("adding {model}"), json);
+            let stage = Stage::start(&format!("adding {}", model.to_string_lossy()), json);
             let r = add_part_or_file(db, &model, &params)?;
             stage.finish();
             if json {
@@ -193,6 +193,9 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
                 for s in &r.skipped {
                     outln!("  skipped {}: {}", s.kind, s.reason);
                 }
+            }
+            for w in &r.warnings {
+                eprintln!("warning: {w}");
             }
         }
         DbAction::List => {
@@ -293,7 +296,7 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
 
 /// The flags of `marr scan`.
 pub struct ScanArgs {
-    pub model: String,
+    pub model: std::ffi::OsString,
     pub sensor: crate::args::SensorArg,
     pub pose: Option<String>,
     pub size: Option<String>,

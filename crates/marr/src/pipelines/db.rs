@@ -19,7 +19,7 @@ use marr_recognize::db::{
 use marr_recognize::view_db::{view_entries, CLUSTER_CUT};
 use marr_represent::decompose::{decompose_mesh, DecomposeParams};
 use marr_represent::edges::{detect_edges, EdgeParams};
-use marr_represent::egi::{egi_per_label, EgiParams, ExtendedGaussianImage};
+use marr_represent::egi::{egi_per_label_bounded, EgiParams, ExtendedGaussianImage, PartEgiLimits};
 use marr_represent::gcyl::{generalized_cylinder, GcParams};
 use marr_sim::view_sphere::{render_view_sphere, ViewSphereParams};
 use serde::Serialize;
@@ -162,6 +162,9 @@ pub struct DbAddParams {
     pub gcyl: GcParams,
     /// Decomposition parameters.
     pub decompose: DecomposeParams,
+    /// Bounds of the `egi-parts` representation: at most 64 part EGIs, none for parts under
+    /// 0.1 % of the area (what is left out is said in [`DbAddReport::warnings`]).
+    pub part_egi_limits: PartEgiLimits,
     /// Views rendered on the viewing sphere and stored with their COSMOS features for
     /// recognition (default 320, as seed 001; see `marr_sim::view_sphere` for the sensor:
     /// a 224 x 224 pinhole at 3 bounding radii whose bounding sphere spans 200 px, 0.2 mm
@@ -181,6 +184,7 @@ impl Default for DbAddParams {
             edges: EdgeParams::default(),
             gcyl: GcParams::default(),
             decompose: DecomposeParams::default(),
+            part_egi_limits: PartEgiLimits::default(),
             views: 320,
             cosmos: Default::default(),
         }
@@ -262,7 +266,10 @@ struct Model {
     default_name: String,
 }
 
-fn load_model(name_or_path: &str, params: &DbAddParams) -> Result<Model, DbPipelineError> {
+fn load_model(
+    name_or_path: &std::ffi::OsStr,
+    params: &DbAddParams,
+) -> Result<Model, DbPipelineError> {
     use crate::pipelines::model::{self, ModelError, ModelSource};
     let loaded = model::load_model(name_or_path, params.unit).map_err(|e| match e {
         ModelError::Io(e) => DbPipelineError::Io(e),
@@ -350,10 +357,12 @@ fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, String> {
     serde_json::to_value(v).map_err(|e| format!("serialising: {e}"))
 }
 
-/// Computes the requested representations; returns (stored, skipped, timings).
+/// Computes the requested representations; returns (stored with their seconds, skipped);
+/// what a representation left out goes to `warnings`.
 fn compute_representations(
     mesh: &TriangleMesh,
     params: &DbAddParams,
+    warnings: &mut Vec<String>,
 ) -> (Vec<(NewRepresentation, f64)>, Vec<SkippedRepresentation>) {
     let mut out = Vec::new();
     let mut skipped = Vec::new();
@@ -388,12 +397,34 @@ fn compute_representations(
                 Some(labels) => {
                     let mut labelled = mesh.clone();
                     labelled.face_labels = Some(labels.clone());
-                    egi_per_label(&labelled, &params.egi)
+                    egi_per_label_bounded(&labelled, &params.egi, &params.part_egi_limits)
                         .map_err(|e| e.to_string())
                         .and_then(|p| {
+                            let left_out = p.skipped_small + p.skipped_over_cap;
+                            if left_out > 0 {
+                                warnings.push(format!(
+                                    "egi-parts: {} of {} parts have an EGI; {} smaller than \
+                                     {:.1} % of the area and {} beyond the cap of {} left \
+                                     out ({:.2} % of the area)",
+                                    p.parts.len(),
+                                    p.total_parts,
+                                    p.skipped_small,
+                                    100.0 * params.part_egi_limits.min_area_rel,
+                                    p.skipped_over_cap,
+                                    params.part_egi_limits.max_parts,
+                                    100.0 * p.skipped_area_rel
+                                ));
+                            }
                             Ok((
-                                serde_json::json!({"egi": to_json(&params.egi)?, "labels": "parts"}),
-                                to_json(&p)?,
+                                serde_json::json!({
+                                    "egi": to_json(&params.egi)?,
+                                    "labels": "parts",
+                                    "limits": to_json(&params.part_egi_limits)?,
+                                    "total_parts": p.total_parts,
+                                    "skipped_small": p.skipped_small,
+                                    "skipped_over_cap": p.skipped_over_cap,
+                                }),
+                                to_json(&p.parts)?,
                             ))
                         })
                 }
@@ -425,13 +456,16 @@ fn compute_representations(
 /// [`DbPipelineError::UnknownPart`], [`DbPipelineError::Io`], [`DbPipelineError::NotAMesh`],
 /// [`DbPipelineError::EmptyMesh`], and [`DbPipelineError::Db`] (`NameExists` when the name
 /// is taken; the database is unchanged on every error).
-pub fn add_part_or_file(
+pub fn add_part_or_file<S: AsRef<std::ffi::OsStr> + ?Sized>(
     db_path: &Path,
-    name_or_path: &str,
+    name_or_path: &S,
     params: &DbAddParams,
 ) -> Result<DbAddReport, DbPipelineError> {
     let start = Instant::now();
-    let model = load_model(name_or_path, params)?;
+    let raw = name_or_path.as_ref();
+    let model = load_model(raw, params)?;
+    let lossy = raw.to_string_lossy();
+    let name_or_path: &str = &lossy;
     if model.mesh.faces.is_empty() {
         return Err(DbPipelineError::EmptyMesh {
             what: name_or_path.to_string(),
@@ -468,7 +502,8 @@ pub fn add_part_or_file(
             .collect(),
         None => Vec::new(),
     };
-    let (reps, skipped) = compute_representations(&model.mesh, params);
+    let mut warnings = warnings;
+    let (reps, skipped) = compute_representations(&model.mesh, params, &mut warnings);
     let stored: Vec<StoredRepresentation> = reps
         .iter()
         .map(|(r, s)| StoredRepresentation {

@@ -223,13 +223,21 @@ pub fn label_by_cad_file(
     })
 }
 
-/// Loads `name_or_path`: an existing file is read as a mesh (in `unit`, default metres);
-/// otherwise the name is looked up in the built-in part library.
+/// Loads `name_or_path`: an existing file (any file name, UTF-8 or not) is read as a mesh
+/// (in `unit`, default metres); otherwise the name is looked up in the built-in part
+/// library.
 ///
 /// # Errors
 /// [`ModelError`] naming the file or the unknown part.
-pub fn load_model(name_or_path: &str, unit: Option<LengthUnit>) -> Result<LoadedModel, ModelError> {
-    let path = Path::new(name_or_path);
+pub fn load_model<S: AsRef<std::ffi::OsStr> + ?Sized>(
+    name_or_path: &S,
+    unit: Option<LengthUnit>,
+) -> Result<LoadedModel, ModelError> {
+    let raw = name_or_path.as_ref();
+    let path = Path::new(raw);
+    // File names need not be UTF-8; part names are.
+    let lossy = raw.to_string_lossy();
+    let name_or_path: &str = &lossy;
     if path.exists() {
         if path.is_dir() {
             return Err(IoError::IsDirectory {
@@ -275,7 +283,7 @@ pub fn load_model(name_or_path: &str, unit: Option<LengthUnit>) -> Result<Loaded
             welded_vertices,
         });
     }
-    match marr_sim::parts::by_name(name_or_path) {
+    match raw.to_str().and_then(marr_sim::parts::by_name) {
         Some(spec) => {
             let part = spec.build().map_err(|source| ModelError::Part {
                 name: name_or_path.to_string(),
