@@ -313,6 +313,7 @@ pub fn read_options(input: &InputArgs) -> Result<ReadOptions> {
     if let Some(path) = &input.intrinsics {
         let cam = io::depth::read_intrinsics_json(path)?;
         o.intrinsics = Some(cam.intrinsics);
+        o.intrinsics_size = Some((cam.width, cam.height));
     }
     Ok(o)
 }
