@@ -671,6 +671,16 @@ fn errs(rows: &[(String, Meas)], scale: f64, min_px: usize) -> (Vec<f64>, Vec<f6
 
 #[test]
 fn cylinder_radii_and_plane_angles_over_viewpoints() {
+    // The counts asserted below (15 holes, 16 cylinders, ...) were measured with the ABC
+    // plate among the parts: without the shared data the whole test is skipped (the
+    // built-in parts alone have 14 holes), loudly, and fails under MARR_REQUIRE_DATA=1.
+    let Some(abc) = abc_gt_part() else {
+        eprintln!(
+            "SKIP: cylinder_radii_and_plane_angles_over_viewpoints needs the ABC plate of \
+             the shared data"
+        );
+        return;
+    };
     let fine = Resolution::ChordalTolerance(1e-5);
     let mut parts = vec![
         builtin("block-holes", fine),
@@ -679,7 +689,7 @@ fn cylinder_radii_and_plane_angles_over_viewpoints() {
         builtin("block", fine),
         builtin("l-bracket", fine),
     ];
-    parts.extend(abc_gt_part());
+    parts.push(abc);
     let rows = survey(&parts, 300);
     println!(
         "measure                    n  median   mean    max   (geometric refit -> along rays)"
