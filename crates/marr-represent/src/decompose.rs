@@ -405,31 +405,51 @@ pub fn decompose_mesh(
         x
     }
     let min_area = params.min_part_area_rel * total;
+    // Each root region's faces (in increasing order when used) and area, kept up to date as
+    // regions merge, so each merge costs the small region's faces, not the whole mesh (a
+    // mesh of 8,000 separate triangles took 14 s when every step rescanned every face).
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); nreg as usize];
+    let mut area = vec![0.0f64; nreg as usize];
+    for f in 0..nf {
+        if region[f] != NONE {
+            members[region[f] as usize].push(f);
+            area[region[f] as usize] += face_area[f];
+        }
+    }
+    let mut roots = nreg as usize;
+    // Candidates smallest first (area, then id), as the rule says; entries whose region has
+    // merged away or grown since are stale and skipped.
+    #[derive(PartialEq)]
+    struct Candidate(f64, u32);
+    impl Eq for Candidate {}
+    impl PartialOrd for Candidate {
+        fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+            Some(self.cmp(o))
+        }
+    }
+    impl Ord for Candidate {
+        // Reversed: BinaryHeap pops the largest, we want the smallest.
+        fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+            o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
+        }
+    }
+    let mut heap: std::collections::BinaryHeap<Candidate> = (0..nreg)
+        .filter(|&r| area[r as usize] < min_area)
+        .map(|r| Candidate(area[r as usize], r))
+        .collect();
     // Small regions with no neighbour at all (a separate small component) stay as they are.
     let mut stuck = std::collections::BTreeSet::new();
-    loop {
-        let mut area: BTreeMap<u32, f64> = BTreeMap::new();
-        for f in 0..nf {
-            if region[f] != NONE {
-                let r = find(&mut parent, region[f]);
-                *area.entry(r).or_default() += face_area[f];
-            }
+    while let Some(Candidate(a, small)) = heap.pop() {
+        let is_current = parent[small as usize] == small && area[small as usize] == a;
+        if !is_current || stuck.contains(&small) || a >= min_area {
+            continue;
         }
-        let Some((&small, _)) = area
-            .iter()
-            .filter(|(r, &a)| a < min_area && !stuck.contains(*r))
-            .min_by(|a, b| a.1.total_cmp(b.1).then(a.0.cmp(b.0)))
-        else {
-            break;
-        };
-        if area.len() <= 1 {
+        if roots <= 1 {
             break;
         }
+        members[small as usize].sort_unstable();
         let mut shared: BTreeMap<u32, f64> = BTreeMap::new();
-        for f in 0..nf {
-            if region[f] == NONE || find(&mut parent, region[f]) != small {
-                continue;
-            }
+        for &f in &members[small as usize] {
             for (i, g) in adj[f].iter().enumerate() {
                 let Some(g) = g else { continue };
                 let rg = region[*g as usize];
@@ -447,9 +467,27 @@ pub fn decompose_mesh(
             .iter()
             .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(a.0)))
             .map(|(&r, _)| r)
-            .or_else(|| nearest_region_through_band(&adj, &region, &mut parent, small, find));
+            .or_else(|| {
+                nearest_region_through_band(
+                    &adj,
+                    &region,
+                    &mut parent,
+                    small,
+                    &members[small as usize],
+                    find,
+                )
+            });
         match target {
-            Some(t) => parent[small as usize] = t,
+            Some(t) => {
+                parent[small as usize] = t;
+                roots -= 1;
+                let moved = std::mem::take(&mut members[small as usize]);
+                members[t as usize].extend(moved);
+                area[t as usize] += area[small as usize];
+                if area[t as usize] < min_area {
+                    heap.push(Candidate(area[t as usize], t));
+                }
+            }
             None => {
                 stuck.insert(small);
             }
@@ -601,25 +639,19 @@ fn nearest_region_through_band(
     region: &[u32],
     parent: &mut [u32],
     small: u32,
+    small_faces: &[usize],
     find: fn(&mut [u32], u32) -> u32,
 ) -> Option<u32> {
     const NONE: u32 = u32::MAX;
-    let nf = region.len();
-    let mut seen = vec![false; nf];
-    let mut q = VecDeque::new();
-    for f in 0..nf {
-        if region[f] != NONE && find(parent, region[f]) == small {
-            seen[f] = true;
-            q.push_back(f);
-        }
-    }
+    // Only the faces reached are touched: the search costs the band around the region.
+    let mut seen: std::collections::HashSet<usize> = small_faces.iter().copied().collect();
+    let mut q: VecDeque<usize> = small_faces.iter().copied().collect();
     while let Some(f) = q.pop_front() {
         for g in adj[f].iter().flatten() {
             let g = *g as usize;
-            if seen[g] {
+            if !seen.insert(g) {
                 continue;
             }
-            seen[g] = true;
             if region[g] != NONE {
                 let r = find(parent, region[g]);
                 if r != small {

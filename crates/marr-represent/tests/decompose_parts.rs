@@ -223,3 +223,30 @@ fn bad_input_is_a_typed_error() {
     let g = decompose_mesh(&open, &DecomposeParams::default()).unwrap();
     assert_eq!(g.labels.len(), open.faces.len());
 }
+
+/// 8,000 separate small triangles (issue 19: `db add` of such an STL): every one is its own
+/// part (no neighbour to merge into), found in time linear in the faces; merging small
+/// regions used to rescan the whole mesh for each of them (14 s for 8,000, 3 s for 4,000).
+#[test]
+fn thousands_of_separate_small_parts_decompose_in_linear_time() {
+    let time = |n: u32| {
+        let mut vertices = Vec::new();
+        let mut faces = Vec::new();
+        for i in 0..n {
+            let (x, y) = (f64::from(i % 90) * 0.01, f64::from(i / 90) * 0.01);
+            vertices.extend([
+                Point3::new(x, y, 0.0),
+                Point3::new(x + 0.005, y, 0.0),
+                Point3::new(x, y + 0.005, 0.0),
+            ]);
+            faces.push([3 * i, 3 * i + 1, 3 * i + 2]);
+        }
+        let m = TriangleMesh::try_new(vertices, faces).unwrap();
+        let t = std::time::Instant::now();
+        let g = decompose_mesh(&m, &DecomposeParams::default()).unwrap();
+        (t.elapsed().as_secs_f64(), g.parts.len())
+    };
+    let (t8, parts) = time(8000);
+    assert_eq!(parts, 8000);
+    assert!(t8 < 3.0, "8,000 separate triangles took {t8:.2} s");
+}
