@@ -10,7 +10,7 @@ use std::path::Path;
 
 /// `marr represent`.
 pub fn represent(
-    model: &str,
+    model: &std::ffi::OsStr,
     egi: Option<usize>,
     egi_per_part: bool,
     gc: bool,
@@ -38,14 +38,29 @@ pub fn represent(
             ..Default::default()
         }
     };
-    if out.exists() && !out.is_dir() {
-        bail!("{}: exists and is not a directory", out.display());
-    }
+    // Every file this may write, checked before the work and put in place together.
+    let names: Vec<String> = [
+        "summary.json",
+        "egi.json",
+        "egi_parts.json",
+        "edges.json",
+        "gc.json",
+        "parts.json",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain(
+        marr::pipelines::represent::PICTURE_FILES
+            .iter()
+            .map(|s| s.to_string()),
+    )
+    .collect();
+    let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let set = marr::io::output::OutputDir::begin(out, &name_refs, force)?;
     let loaded = load_model(model, unit.map(|u| u.unit()))?;
     let stage = Stage::start(&format!("representing {}", loaded.name), json);
     let r = build(&loaded.name, &loaded.mesh, &req);
     stage.finish();
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut files: Vec<(String, String)> = vec![(
         "summary.json".into(),
         serde_json::to_string_pretty(&r.summary)?,
@@ -68,25 +83,13 @@ pub fn represent(
     if let Some(p) = &r.parts {
         files.push(("parts.json".into(), serde_json::to_string(p)?));
     }
-    let all: Vec<std::path::PathBuf> = files
-        .iter()
-        .map(|(f, _)| out.join(f))
-        .chain(r.pictures.iter().map(|p| out.join(&p.file)))
-        .collect();
-    if !force {
-        if let Some(p) = all.iter().find(|p| p.exists()) {
-            bail!(
-                "{}: exists; refusing to overwrite (pass --force)",
-                p.display()
-            );
-        }
-    }
     for (f, text) in &files {
-        std::fs::write(out.join(f), text).with_context(|| format!("writing {f}"))?;
+        std::fs::write(set.path(f), text).with_context(|| format!("writing {f}"))?;
     }
     for p in &r.pictures {
-        marr::render::save_png(&p.image, &out.join(&p.file), force).map_err(anyhow::Error::msg)?;
+        marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
     }
+    set.commit()?;
     let s = &r.summary;
     if json {
         outln!("{}", serde_json::to_string_pretty(s)?);
@@ -169,7 +172,7 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
                 views,
                 ..Default::default()
             };
-            let stage = Stage::start(&format!("adding {model}"), json);
+            let stage = Stage::start(&format!("adding {}", model.to_string_lossy()), json);
             let r = add_part_or_file(db, &model, &params)?;
             stage.finish();
             if json {
@@ -190,6 +193,9 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
                 for s in &r.skipped {
                     outln!("  skipped {}: {}", s.kind, s.reason);
                 }
+            }
+            for w in &r.warnings {
+                eprintln!("warning: {w}");
             }
         }
         DbAction::List => {
@@ -290,7 +296,7 @@ pub fn db(action: DbAction, db: &Path, json: bool) -> Result<()> {
 
 /// The flags of `marr scan`.
 pub struct ScanArgs {
-    pub model: String,
+    pub model: std::ffi::OsString,
     pub sensor: crate::args::SensorArg,
     pub pose: Option<String>,
     pub size: Option<String>,
@@ -320,23 +326,9 @@ fn parse_pose(s: &str, bounds: &marr::geom::Aabb) -> Result<marr::geom::Isometry
     use marr::geom::{Point3, Vector3};
     let p = Path::new(s);
     if p.exists() {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        let v: serde_json::Value =
-            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
-        let rows = v.get("world_from_sensor").unwrap_or(&v);
-        let m: Vec<Vec<f64>> = serde_json::from_value(rows.clone())
-            .with_context(|| format!("{}: expected a 4x4 matrix (list of 4 rows)", p.display()))?;
-        if m.len() != 4 || m.iter().any(|r| r.len() != 4) {
-            bail!("{}: expected a 4x4 matrix", p.display());
-        }
-        let mat = marr::geom::transform::matrix4_from_rows(&m);
-        return marr::geom::transform::isometry_from_matrix(&mat).with_context(|| {
-            format!(
-                "{}: not a rigid transform (last row 0 0 0 1, proper rotation)",
-                p.display()
-            )
-        });
+        // The one pose reader (`register --init` uses it too): a scale or a shear is an
+        // error, not silently replaced by the nearest rotation.
+        return Ok(marr::pipelines::register::read_pose(p)?);
     }
     let v: Vec<f64> = s
         .split(',')
