@@ -2,6 +2,8 @@
 //! header, the PCD whose compressed block claims 1.3 GB, an endless stream. Each must end
 //! in a typed error (exit 1 or 2), not an abort (exit 134) or an out-of-memory kill.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
