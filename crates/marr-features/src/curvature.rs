@@ -239,13 +239,10 @@ impl Default for GridCurvatureParams {
     }
 }
 
-/// Orientation reference for an image pixel: from the point toward the sensor's ray origin
-/// (`-p` for a pinhole, `-z` for orthographic and scanner models).
+/// Orientation reference for an image pixel: from the point toward the sensor
+/// ([`marr_geom::SensorModel::toward_sensor`]).
 pub(crate) fn toward_sensor(img: &RangeImage, p: &Point3<f64>) -> Vector3<f64> {
-    match img.sensor {
-        marr_geom::SensorModel::Pinhole(_) => -p.coords,
-        _ => -Vector3::z(),
-    }
+    img.sensor.toward_sensor(p)
 }
 
 /// Least-squares fit of `w = Σ c_j basis_j(u, v)`; returns the coefficients.

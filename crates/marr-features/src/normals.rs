@@ -35,7 +35,7 @@ use crate::orient::{
 use crate::FeatureError;
 use grid::{knn_grid, spread, CellGrid, GridIndex, GridScratch};
 use marr_geom::neighbors::{window_into, KdIndex, Neighbor};
-use marr_geom::{PointCloud, RangeImage, SensorModel};
+use marr_geom::{PointCloud, RangeImage};
 use mcd::{mcd_fit, McdConfig, McdScratch, Moments, SplitMix64};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
@@ -650,7 +650,6 @@ pub fn estimate_normals_range_image(
     let mut normals = vec![NAN3; n];
     let mut sv = vec![f64::NAN; n];
     let mut counts = vec![0u32; n];
-    let ortho = matches!(img.sensor, SensorModel::Orthographic { .. });
     let half = params.half_window;
     let estimator = params.estimator;
     normals
@@ -675,12 +674,7 @@ pub fn estimate_normals_range_image(
                 }
             }
             if let Some((mut nv, v, c)) = tangent(s, &estimator, i) {
-                let facing_away = if ortho {
-                    nv.z > 0.0
-                } else {
-                    nv.dot(&q.coords) > 0.0
-                };
-                if facing_away {
+                if nv.dot(&img.sensor.toward_sensor(&q)) < 0.0 {
                     nv = -nv;
                 }
                 *n_out = nv;

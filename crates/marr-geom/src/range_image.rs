@@ -1,7 +1,7 @@
 //! Organised range images: an H x W grid of 3D points with validity and a sensor model.
 
 use crate::{Aabb, GeomError, PointCloud, Rgba, ScalarField};
-use nalgebra::{Isometry3, Point2, Point3};
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Pinhole camera intrinsics in pixels (OpenCV convention: pixel centres at integer
@@ -56,6 +56,27 @@ pub enum SensorModel {
 }
 
 impl SensorModel {
+    /// Whether this is a Cyberware range grid (a scanner description with
+    /// `is_cyberware_data 1`, as the Stanford range PLYs): such a scanner looks along `-z`
+    /// from far away (measured on `bun000.ply`: the reconstructed bunny's outward normals at
+    /// the scan's points average `+z`).
+    pub fn is_cyberware(&self) -> bool {
+        matches!(self, SensorModel::Scanner { description } if description.contains("is_cyberware_data 1"))
+    }
+
+    /// The direction from the sensor-frame point `p` toward the sensor (not normalised;
+    /// zero only for a pinhole point at the origin): the one rule every normal orientation
+    /// follows. `-p` for a pinhole and for a scanner at the origin (the default for scanner
+    /// grids: PCD viewpoints, lidar), `-z` for parallel rays along `+z` (orthographic),
+    /// `+z` for a Cyberware grid ([`SensorModel::is_cyberware`]).
+    pub fn toward_sensor(&self, p: &Point3<f64>) -> Vector3<f64> {
+        match self {
+            SensorModel::Orthographic { .. } => -Vector3::z(),
+            s if s.is_cyberware() => Vector3::z(),
+            _ => -p.coords,
+        }
+    }
+
     /// The pixel coordinates `(u = column, v = row)` of a sensor-frame point, if the model is
     /// invertible and the point is in front of the sensor.
     pub fn project(&self, p_in_sensor: &Point3<f64>) -> Option<Point2<f64>> {

@@ -64,10 +64,8 @@ fn range_of(sensor: &SensorModel, p: &Point3<f64>) -> f64 {
 }
 
 fn toward_sensor(sensor: &SensorModel, p: &Point3<f64>) -> Vector3<f64> {
-    match sensor {
-        SensorModel::Orthographic { .. } => -Vector3::z(),
-        _ => -p.coords.try_normalize(1e-300).unwrap_or(Vector3::z()),
-    }
+    let t = sensor.toward_sensor(p);
+    t.try_normalize(1e-300).unwrap_or(Vector3::z())
 }
 
 /// Scores `sensor_from_model` (module docs). `query` are sensor-frame query points (a

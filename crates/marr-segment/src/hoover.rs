@@ -626,18 +626,14 @@ pub fn hoover_scores(
         .classify(params.tolerance, normals)
 }
 
-/// Turns `normal` toward the sensor that sees `centroid` (sensor frame): against `+z` for an
-/// orthographic sensor, against the ray to the centroid otherwise.
+/// Turns `normal` toward the sensor that sees `centroid` (sensor frame;
+/// [`SensorModel::toward_sensor`]).
 pub fn orient_toward_sensor(
     normal: Vector3<f64>,
     centroid: &Point3<f64>,
     sensor: &SensorModel,
 ) -> Vector3<f64> {
-    let view = match sensor {
-        SensorModel::Orthographic { .. } => Vector3::z(),
-        _ => centroid.coords,
-    };
-    if normal.dot(&view) > 0.0 {
+    if normal.dot(&sensor.toward_sensor(centroid)) < 0.0 {
         -normal
     } else {
         normal

@@ -20,10 +20,7 @@ use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
 fn toward_sensor(sensor: &SensorModel, p: &Point3<f64>) -> Vector3<f64> {
-    match sensor {
-        SensorModel::Orthographic { .. } => -Vector3::z(),
-        _ => -p.coords,
-    }
+    sensor.toward_sensor(p)
 }
 
 /// Tangent plane `(n, d)` of `s` at the closest point to `p`, `n` toward the sensor.

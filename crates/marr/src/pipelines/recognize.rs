@@ -42,12 +42,6 @@ pub struct QueryView {
     pub note: Option<String>,
 }
 
-/// Whether a scanner description names a Cyberware range grid (the Stanford PLYs'
-/// `obj_info is_cyberware_data 1`).
-fn is_cyberware(sensor: &SensorModel) -> bool {
-    matches!(sensor, SensorModel::Scanner { description } if description.contains("is_cyberware_data 1"))
-}
-
 /// Median distance between horizontally and between vertically adjacent valid pixels (the
 /// larger of the two; metres).
 fn grid_spacing(img: &RangeImage) -> Option<f64> {
@@ -130,7 +124,7 @@ pub fn query_view(geometry: Geometry) -> Result<QueryView, RecognizePipelineErro
                     note: Some("orthographic grid recovered from the organised points".into()),
                 });
             }
-            if is_cyberware(&r.sensor) {
+            if r.sensor.is_cyberware() {
                 let spacing = grid_spacing(&r).ok_or_else(|| {
                     RecognizePipelineError::BadQuery(
                         "the range grid has no two adjacent valid pixels".into(),
