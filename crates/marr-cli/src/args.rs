@@ -79,8 +79,9 @@ pub enum Command {
         /// Estimator (default: bicubic for range images, quadric for clouds, mesh for meshes).
         #[arg(long, value_enum)]
         estimator: Option<EstimatorArg>,
-        /// Curvature-consistency smoothing iterations (seed 001 §4.1.2 uses 15; 0 = off).
-        #[arg(long, default_value_t = 0)]
+        /// Curvature-consistency smoothing iterations for range images (default 15, seed 001
+        /// §4.1.2; 0 = off). Unsmoothed 5 x 5 fits on a noisy 80 mm sphere err by 30 %.
+        #[arg(long, default_value_t = 15)]
         smooth: usize,
         /// Neighbours for the cloud estimator.
         #[arg(long, default_value_t = 20)]

@@ -134,8 +134,13 @@ pub fn curvature(
         outln!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         outln!(
-            "{}: curvature at {} of {} samples in {:.2} s; median |H| {:.4} 1/m, median |K| {:.4} 1/m^2, {:.1}% planar",
+            "{}{}: curvature at {} of {} samples in {:.2} s; median |H| {:.4} 1/m, median |K| {:.4} 1/m^2, {:.1}% planar",
             s.estimator,
+            if s.smoothing_iterations > 0 {
+                format!(" + {} curvature-consistency iterations", s.smoothing_iterations)
+            } else {
+                String::new()
+            },
             s.estimated,
             s.samples,
             s.seconds,

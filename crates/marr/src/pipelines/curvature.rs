@@ -49,7 +49,9 @@ impl Estimator {
 pub struct CurvatureRequest {
     /// Estimator (`None`: bicubic for range images, cloud quadric for clouds, mesh for meshes).
     pub estimator: Option<Estimator>,
-    /// Curvature-consistency smoothing iterations (range images; 0 = off, paper 15).
+    /// Curvature-consistency smoothing iterations (range images; 0 = off; default 15, seed
+    /// 001's). Measured on a 240 x 240 view of an 80 mm sphere, 1.5 mm pixels, 0.08 mm range
+    /// noise: median k1/k2 error 30 % without smoothing, about 1 % with it.
     pub smooth_iterations: usize,
     /// Neighbours of the cloud estimator.
     pub k: usize,
@@ -63,7 +65,7 @@ impl Default for CurvatureRequest {
     fn default() -> Self {
         Self {
             estimator: None,
-            smooth_iterations: 0,
+            smooth_iterations: 15,
             k: 20,
             planar_threshold: marr_features::shape::ShapeClassParams::default().planar_threshold,
             hk: HkParams::default(),
@@ -101,6 +103,9 @@ pub struct CurvatureSummary {
     pub planar_fraction: f64,
     /// HK class counts (range images), as (class name, pixels).
     pub hk_counts: Vec<(String, usize)>,
+    /// Curvature-consistency smoothing iterations applied (range images; 0 for clouds and
+    /// meshes).
+    pub smoothing_iterations: usize,
     /// Seconds spent.
     pub seconds: f64,
 }
@@ -363,6 +368,13 @@ pub fn curvature_for(
             planar_n as f64 / est_idx.len() as f64
         },
         hk_counts,
+        smoothing_iterations: match (geometry, est) {
+            (
+                Geometry::Range(_),
+                Estimator::Bicubic | Estimator::Quadric | Estimator::FiniteDifference,
+            ) => req.smooth_iterations,
+            _ => 0,
+        },
         seconds: t.elapsed().as_secs_f64(),
     };
     Ok(CurvatureOutput {
@@ -372,4 +384,85 @@ pub fn curvature_for(
         pictures,
         summary,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marr_geom::{Point3, RangeImage, SensorModel};
+
+    /// Issue 14 item 4: a 240 x 240 orthographic view of an 80 mm sphere, 1.5 mm pixels,
+    /// 0.08 mm Gaussian range noise (fixed seed). At the defaults the median k1 and k2 are
+    /// within 5 % of 1/r (measured about 1 %), and the summary says the smoothing used.
+    #[test]
+    fn default_curvature_of_a_noisy_sphere_view_is_within_5_percent() {
+        let (w, px, r) = (240usize, 0.0015, 0.08);
+        let mut img = RangeImage::new(
+            w,
+            w,
+            SensorModel::Orthographic {
+                x0: -(w as f64 - 1.0) * px / 2.0,
+                y0: -(w as f64 - 1.0) * px / 2.0,
+                dx: px,
+                dy: px,
+            },
+        );
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut uniform = || {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for row in 0..w {
+            for col in 0..w {
+                let x = -(w as f64 - 1.0) * px / 2.0 + col as f64 * px;
+                let y = -(w as f64 - 1.0) * px / 2.0 + row as f64 * px;
+                let rr = x * x + y * y;
+                if rr >= 0.95 * r * r {
+                    continue;
+                }
+                // Box-Muller: a Gaussian sample of 0.08 mm.
+                let (u1, u2) = (uniform().max(1e-300), uniform());
+                let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos() * 8e-5;
+                let i = row * w + col;
+                img.points[i] = Point3::new(x, y, 0.5 - (r * r - rr).sqrt() + n);
+                img.valid[i] = true;
+            }
+        }
+        let out =
+            curvature_for(&Geometry::Range(img.clone()), &CurvatureRequest::default()).unwrap();
+        assert_eq!(out.summary.smoothing_iterations, 15);
+        let inner: Vec<usize> = (0..img.len())
+            .filter(|&i| {
+                let p = img.points[i];
+                img.valid[i] && p.x * p.x + p.y * p.y < 0.6 * r * r
+            })
+            .collect();
+        let rel = |v: &[f64]| {
+            let mut e: Vec<f64> = inner
+                .iter()
+                .map(|&i| v[i])
+                .filter(|v| v.is_finite())
+                .map(|k| (k.abs() * r - 1.0).abs())
+                .collect();
+            e.sort_by(f64::total_cmp);
+            e[e.len() / 2]
+        };
+        let (e1, e2) = (rel(&out.field.k1), rel(&out.field.k2));
+        assert!(
+            e1 < 0.05 && e2 < 0.05,
+            "median k1 error {e1:.3}, k2 {e2:.3}"
+        );
+        let raw = curvature_for(
+            &Geometry::Range(img),
+            &CurvatureRequest {
+                smooth_iterations: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(rel(&raw.field.k1) > e1, "smoothing helps");
+    }
 }
