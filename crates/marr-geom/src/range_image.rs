@@ -268,6 +268,36 @@ impl RangeImage {
         Ok(img)
     }
 
+    /// The median distance between horizontally adjacent and between vertically adjacent
+    /// valid pixels, the larger of the two (metres): the grid's pixel footprint. `None`
+    /// without two adjacent valid pixels.
+    pub fn neighbour_spacing(&self) -> Option<f64> {
+        let (w, h) = (self.width, self.height);
+        let med = |dr: usize, dc: usize| -> Option<f64> {
+            let mut d: Vec<f64> = Vec::new();
+            for r in 0..h.saturating_sub(dr) {
+                for c in 0..w.saturating_sub(dc) {
+                    let (i, j) = (r * w + c, (r + dr) * w + c + dc);
+                    if self.valid[i] && self.valid[j] {
+                        let v = (self.points[i] - self.points[j]).norm();
+                        if v.is_finite() && v > 0.0 {
+                            d.push(v);
+                        }
+                    }
+                }
+            }
+            if d.is_empty() {
+                return None;
+            }
+            let k = d.len() / 2;
+            Some(*d.select_nth_unstable_by(k, f64::total_cmp).1)
+        };
+        match (med(0, 1), med(1, 0)) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
     /// Resamples points seen by a sensor with parallel rays along `+z` (sensor at `z = -∞`)
     /// on a regular orthographic grid of `spacing_m` (metres): the nearest point (smallest
     /// `z`) wins each cell. For range grids whose rows and columns are not straight lines in
@@ -649,6 +679,9 @@ mod tests {
             let (c, r) = ((i % img.width) as f64, (i / img.width) as f64);
             assert!((uv.x - c).abs() <= 0.5 + 1e-9 && (uv.y - r).abs() <= 0.5 + 1e-9);
         }
+        let grid = RangeImage::resample_orthographic(&pts, 0.0007, 4096).unwrap();
+        let sp = grid.neighbour_spacing().unwrap();
+        assert!((sp - 0.0007).abs() < 0.0002, "footprint {sp}");
         let small = RangeImage::resample_orthographic(&pts, 1e-6, 64).unwrap();
         assert!(small.width <= 64 && small.height <= 64, "side capped");
         assert!(RangeImage::resample_orthographic(&pts, 0.0, 64).is_err());

@@ -776,16 +776,7 @@ impl Recognizer {
         let Some(p0) = self.icp(&q.tiny, surface, init, gate, 10) else {
             return Ok(None);
         };
-        let Some(p1) = self.icp(&q.coarse, surface, &p0, gate, 15) else {
-            return Ok(None);
-        };
-        let Some(p2) = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15) else {
-            return Ok(None);
-        };
-        Ok(Some((
-            p2,
-            verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1),
-        )))
+        Ok(self.refine_coarse(&q, surface, &p0, gate, tol))
     }
 
     fn query<'a>(&self, feats: &'a CosmosFeatures, params: &RecognizeParams) -> Query<'a> {
@@ -848,6 +839,65 @@ impl Recognizer {
             .then(|| r.target_from_source.inverse())
     }
 
+    /// The coarse poses every view offers (query sensor from view sensor): its `aligned`
+    /// rolls ([`crate::viewpoint`]) and its principal axes, labelled `aligned_label` and
+    /// `axes_label`.
+    fn view_hypotheses(
+        &self,
+        q: &Query<'_>,
+        view: &IndexedView,
+        aligned: usize,
+        labels: (&'static str, &'static str),
+    ) -> Vec<(Isometry3<f64>, &'static str)> {
+        let mut hyps = Vec::new();
+        if let (Some(sq), Some(sv)) = (&q.signature, &view.signature) {
+            for roll in sq.best_rolls(sv, aligned) {
+                hyps.push((sq.rolled(sv, roll), labels.0));
+            }
+        }
+        let vc = Point3::from(view.features.centroid);
+        for h in pose::principal_axes_hypotheses(
+            &view.features.principal_axes,
+            &vc,
+            &q.feats.view.principal_axes,
+            &q.centroid,
+        ) {
+            hyps.push((h, labels.1));
+        }
+        hyps
+    }
+
+    /// A short ICP of the screening points from `init`, scored loosely (twice the
+    /// tolerance, every 4th model sample).
+    fn screen(
+        &self,
+        q: &Query<'_>,
+        surface: &ModelSurface,
+        init: &Isometry3<f64>,
+        gate: f64,
+        tol: f64,
+    ) -> Option<(f64, Isometry3<f64>)> {
+        let p = self.icp(&q.tiny, surface, init, gate, 10)?;
+        let ver = verify(&q.tiny.points, &q.feats.grid, surface, &p, 2.0 * tol, 4);
+        Some((ver.score, p))
+    }
+
+    /// A screened pose refined on the coarse points, first within `gate`, then within 3
+    /// tolerances, and verified.
+    fn refine_coarse(
+        &self,
+        q: &Query<'_>,
+        surface: &ModelSurface,
+        p0: &Isometry3<f64>,
+        gate: f64,
+        tol: f64,
+    ) -> Option<(Isometry3<f64>, Verification)> {
+        let p1 = self.icp(&q.coarse, surface, p0, gate, 15)?;
+        let p2 = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15)?;
+        let ver = verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1);
+        Some((p2, ver))
+    }
+
     fn verify_candidate(
         &self,
         q: &Query<'_>,
@@ -895,40 +945,23 @@ impl Recognizer {
                 hyps.push((h, "roll"));
             }
         }
-        if let (Some(sq), Some(sv)) = (&q.signature, &view.signature) {
-            for roll in sq.best_rolls(sv, params.aligned_rolls) {
-                hyps.push((sq.rolled(sv, roll), "aligned"));
-            }
-        }
-        for h in pose::principal_axes_hypotheses(
-            &view.features.principal_axes,
-            &vc,
-            &q.feats.view.principal_axes,
-            &q.centroid,
-        ) {
-            hyps.push((h, "axes"));
-        }
+        hyps.extend(self.view_hypotheses(q, view, params.aligned_rolls, ("aligned", "axes")));
         let tol = self.tolerance(q, surface, params);
         let gate = 0.1 * surface.diameter_m;
         // Screen every hypothesis with a short ICP of a few points, then refine the best few.
         let mut screened: Vec<(f64, Isometry3<f64>, &'static str)> = hyps
             .into_iter()
             .filter_map(|(h, how)| {
-                let init = h * view.sensor_from_model;
-                let p = self.icp(&q.tiny, surface, &init, gate, 10)?;
-                let ver = verify(&q.tiny.points, &q.feats.grid, surface, &p, 2.0 * tol, 4);
-                Some((ver.score, p, how))
+                let (score, p) =
+                    self.screen(q, surface, &(h * view.sensor_from_model), gate, tol)?;
+                Some((score, p, how))
             })
             .collect();
         screened.sort_by(|a, b| b.0.total_cmp(&a.0));
         for (_, p0, how) in screened.into_iter().take(params.refined_hypotheses.max(1)) {
-            let Some(p1) = self.icp(&q.coarse, surface, &p0, gate, 15) else {
+            let Some((p2, ver)) = self.refine_coarse(q, surface, &p0, gate, tol) else {
                 continue;
             };
-            let Some(p2) = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15) else {
-                continue;
-            };
-            let ver = verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1);
             if ver.score > cand.score {
                 cand.score = ver.score;
                 cand.coarse = how;
@@ -964,21 +997,12 @@ impl Recognizer {
             .par_iter()
             .flat_map_iter(|&v| {
                 let view = &self.views[v];
-                let vc = Point3::from(view.features.centroid);
-                let mut hyps: Vec<(Isometry3<f64>, &'static str)> = Vec::new();
-                if let (Some(sq), Some(sv)) = (&q.signature, &view.signature) {
-                    for roll in sq.best_rolls(sv, params.aligned_rolls.min(2)) {
-                        hyps.push((sq.rolled(sv, roll), "sweep-aligned"));
-                    }
-                }
-                for h in pose::principal_axes_hypotheses(
-                    &view.features.principal_axes,
-                    &vc,
-                    &q.feats.view.principal_axes,
-                    &q.centroid,
-                ) {
-                    hyps.push((h, "sweep-axes"));
-                }
+                let hyps = self.view_hypotheses(
+                    q,
+                    view,
+                    params.aligned_rolls.min(2),
+                    ("sweep-aligned", "sweep-axes"),
+                );
                 hyps.into_iter()
                     .map(|(h, how)| {
                         let init = h * view.sensor_from_model;
@@ -1000,9 +1024,8 @@ impl Recognizer {
         let mut screened: Vec<(f64, Isometry3<f64>, &'static str, usize)> = raw
             .par_iter()
             .filter_map(|&(_, init, how, v)| {
-                let p = self.icp(&q.tiny, surface, &init, gate, 10)?;
-                let ver = verify(&q.tiny.points, &q.feats.grid, surface, &p, 2.0 * tol, 4);
-                Some((ver.score, p, how, v))
+                let (score, p) = self.screen(q, surface, &init, gate, tol)?;
+                Some((score, p, how, v))
             })
             .collect();
         screened.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.3.cmp(&b.3)));
@@ -1010,9 +1033,7 @@ impl Recognizer {
         let refined: Vec<Option<SweptPose>> = screened
             .par_iter()
             .map(|&(_, p0, how, v)| {
-                let p1 = self.icp(&q.coarse, surface, &p0, gate, 15)?;
-                let p2 = self.icp(&q.coarse, surface, &p1, 3.0 * tol, 15)?;
-                let ver = verify(&q.coarse.points, &q.feats.grid, surface, &p2, tol, 1);
+                let (p2, ver) = self.refine_coarse(q, surface, &p0, gate, tol)?;
                 Some((ver, p2, how, v))
             })
             .collect();

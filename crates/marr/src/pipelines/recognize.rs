@@ -42,36 +42,6 @@ pub struct QueryView {
     pub note: Option<String>,
 }
 
-/// Median distance between horizontally and between vertically adjacent valid pixels (the
-/// larger of the two; metres).
-fn grid_spacing(img: &RangeImage) -> Option<f64> {
-    let (w, h) = (img.width, img.height);
-    let med = |dr: usize, dc: usize| -> Option<f64> {
-        let mut d: Vec<f64> = Vec::new();
-        for r in 0..h.saturating_sub(dr) {
-            for c in 0..w.saturating_sub(dc) {
-                let (i, j) = (r * w + c, (r + dr) * w + c + dc);
-                if img.valid[i] && img.valid[j] {
-                    let v = (img.points[i] - img.points[j]).norm();
-                    if v.is_finite() && v > 0.0 {
-                        d.push(v);
-                    }
-                }
-            }
-        }
-        if d.is_empty() {
-            return None;
-        }
-        let k = d.len() / 2;
-        Some(*d.select_nth_unstable_by(k, f64::total_cmp).1)
-    };
-    let (a, b) = (med(0, 1), med(1, 0));
-    match (a, b) {
-        (Some(a), Some(b)) => Some(a.max(b)),
-        (a, b) => a.or(b),
-    }
-}
-
 /// Makes the input a range view with a sensor model recognition can project through:
 ///
 /// - a range view with a pinhole or orthographic sensor is used as is;
@@ -125,7 +95,7 @@ pub fn query_view(geometry: Geometry) -> Result<QueryView, RecognizePipelineErro
                 });
             }
             if r.sensor.is_cyberware() {
-                let spacing = grid_spacing(&r).ok_or_else(|| {
+                let spacing = r.neighbour_spacing().ok_or_else(|| {
                     RecognizePipelineError::BadQuery(
                         "the range grid has no two adjacent valid pixels".into(),
                     )
@@ -154,7 +124,7 @@ pub fn query_view(geometry: Geometry) -> Result<QueryView, RecognizePipelineErro
                     note: Some(note),
                 });
             }
-            let spacing = grid_spacing(&r);
+            let spacing = r.neighbour_spacing();
             let pts: Vec<Point3<f64>> = r
                 .points
                 .iter()
