@@ -475,8 +475,9 @@ pub struct CosmosViewRow {
     pub sensor_from_model: Isometry3<f64>,
     /// The spectrum moments.
     pub moments: [f64; 10],
-    /// The view representation (JSON).
-    pub features: serde_json::Value,
+    /// The view representation as stored (JSON text; the recognizer parses it, in
+    /// parallel, into a `CosmosView`).
+    pub features: String,
     /// The view's cluster (per object).
     pub cluster: usize,
 }

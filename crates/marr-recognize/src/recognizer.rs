@@ -349,8 +349,20 @@ pub struct IndexedView {
     pub moments: [f64; 10],
     /// The view's representation.
     pub features: CosmosView,
-    /// Its viewpoint signature (polar histogram, roll alignment), `None` without patches.
-    pub signature: Option<ViewSignature>,
+    signature: OnceLock<Option<ViewSignature>>,
+}
+
+impl IndexedView {
+    /// Its viewpoint signature (polar histogram, roll alignment; built on first use),
+    /// `None` without patches.
+    pub fn signature(&self) -> Option<&ViewSignature> {
+        self.signature
+            .get_or_init(|| {
+                // Stored views come from a pinhole: the line of sight runs to the centroid.
+                ViewSignature::new(&self.features, &Vector3::from(self.features.centroid))
+            })
+            .as_ref()
+    }
 }
 
 /// A view cluster.
@@ -425,8 +437,8 @@ impl Recognizer {
             });
         }
         let mut objects: Vec<IndexedObject> = Vec::new();
-        let mut views = Vec::with_capacity(rows.views.len());
-        for r in rows.views {
+        let mut object_of = Vec::with_capacity(rows.views.len());
+        for r in &rows.views {
             let object = match objects.iter().position(|o| o.id == r.object) {
                 Some(k) => k,
                 None => {
@@ -439,25 +451,34 @@ impl Recognizer {
                     objects.len() - 1
                 }
             };
-            let features: CosmosView =
-                serde_json::from_value(r.features).map_err(|e| RecognizeError::BadFeatures {
-                    view: r.view.0,
-                    detail: e.to_string(),
-                })?;
-            // Stored views come from a pinhole: the line of sight runs to the centroid.
-            let signature = ViewSignature::new(&features, &Vector3::from(features.centroid));
-            views.push((
-                r.cluster,
-                IndexedView {
-                    object,
-                    view: r.view,
-                    sensor_from_model: r.sensor_from_model,
-                    moments: r.moments,
-                    features,
-                    signature,
-                },
-            ));
+            object_of.push(object);
         }
+        // Parsing the stored features is most of the load time (3,739 views: 0.4 s serially
+        // through `serde_json::Value`), so it runs in parallel straight from the stored text;
+        // viewpoint signatures are built when a view is first examined.
+        let views: Vec<(usize, IndexedView)> = rows
+            .views
+            .into_par_iter()
+            .zip(object_of)
+            .map(|(r, object)| {
+                let features: CosmosView =
+                    serde_json::from_str(&r.features).map_err(|e| RecognizeError::BadFeatures {
+                        view: r.view.0,
+                        detail: e.to_string(),
+                    })?;
+                Ok((
+                    r.cluster,
+                    IndexedView {
+                        object,
+                        view: r.view,
+                        sensor_from_model: r.sensor_from_model,
+                        moments: r.moments,
+                        features,
+                        signature: OnceLock::new(),
+                    },
+                ))
+            })
+            .collect::<Result<_, RecognizeError>>()?;
         let mut clusters: Vec<IndexedCluster> = rows
             .clusters
             .iter()
@@ -569,7 +590,7 @@ impl Recognizer {
                     per_object[self.views[v].object] > 0 && !out.iter().any(|u| u.view == v)
                 })
                 .filter_map(|&(d, v)| {
-                    let sv = self.views[v].signature.as_ref()?;
+                    let sv = self.views[v].signature()?;
                     Some((sq.similarity(sv), d, v))
                 })
                 .collect();
@@ -850,7 +871,7 @@ impl Recognizer {
         labels: (&'static str, &'static str),
     ) -> Vec<(Isometry3<f64>, &'static str)> {
         let mut hyps = Vec::new();
-        if let (Some(sq), Some(sv)) = (&q.signature, &view.signature) {
+        if let (Some(sq), Some(sv)) = (&q.signature, view.signature()) {
             for roll in sq.best_rolls(sv, aligned) {
                 hyps.push((sq.rolled(sv, roll), labels.0));
             }

@@ -187,10 +187,10 @@ fn built_in_parts_recognised_from_unseen_views() {
                 let mut by_polar: Vec<(f64, f64)> = rec
                     .views
                     .iter()
-                    .filter(|w| w.object == oi && w.signature.is_some())
+                    .filter(|w| w.object == oi && w.signature().is_some())
                     .map(|w| {
                         (
-                            sq.polar_distance(w.signature.as_ref().unwrap()),
+                            sq.polar_distance(w.signature().unwrap()),
                             dir(&w.sensor_from_model, w.features.centroid)
                                 .angle(&qd)
                                 .to_degrees(),
@@ -201,10 +201,10 @@ fn built_in_parts_recognised_from_unseen_views() {
                 let mut by_sim: Vec<(f64, f64)> = rec
                     .views
                     .iter()
-                    .filter(|w| w.object == oi && w.signature.is_some())
+                    .filter(|w| w.object == oi && w.signature().is_some())
                     .map(|w| {
                         (
-                            -sq.similarity(w.signature.as_ref().unwrap()),
+                            -sq.similarity(w.signature().unwrap()),
                             dir(&w.sensor_from_model, w.features.centroid)
                                 .angle(&qd)
                                 .to_degrees(),

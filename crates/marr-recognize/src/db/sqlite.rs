@@ -985,8 +985,7 @@ impl ModelStore for ModelDb {
                 let world_from_sensor = pose_from_json(&pose_json).map_err(corrupt)?;
                 let moments: [f64; 10] = serde_json::from_str(&moments_text)
                     .map_err(|err| corrupt(format!("view moments: {err}")))?;
-                let features: serde_json::Value = serde_json::from_str(&features_text)
-                    .map_err(|err| corrupt(format!("view features: {err}")))?;
+                let features = features_text;
                 views.push(CosmosViewRow {
                     view: ViewId(r.get(0).map_err(e)?),
                     object: ObjectId(r.get(1).map_err(e)?),
