@@ -451,6 +451,30 @@ pub fn recognize_image(
     for o in &mut objects {
         o.seconds.split = split_s;
     }
+    // `auto` took a plane for a support; a large face of a single object passes the same
+    // tests (an idler bracket's plate, measured on Open3D renders: the plate removed, the
+    // ring left alone scored 0.16). The whole view is recognised too, and kept as one
+    // object when it is recognised and scores above every hypothesis: a real support is
+    // not explained by any model, which keeps the whole view of a table scene low.
+    if opts.clutter == ClutterMode::Auto {
+        let split_best = objects
+            .iter()
+            .filter(|o| o.object.is_some())
+            .map(|o| o.score)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if let Ok(mut whole) = object_report(rec, img, &opts.params) {
+            if whole.object.is_some() && whole.score > split_best {
+                whole.seconds.split = split_s;
+                whole.seconds.total = t0.elapsed().as_secs_f64();
+                return Ok(RecognizeReport {
+                    best: whole,
+                    objects: None,
+                    support_planes: Vec::new(),
+                    hypothesis_pixels: Vec::new(),
+                });
+            }
+        }
+    }
     let best = objects
         .iter()
         .filter(|o| o.object.is_some())
