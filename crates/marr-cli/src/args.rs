@@ -158,6 +158,10 @@ pub enum Command {
         /// recognize: seed of the query viewpoints and noise.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// recognize: who renders the queries (open3d: Open3D's ray caster via
+        /// crates/marr/scripts/render_open3d.py, needs `open3d` importable by --python).
+        #[arg(long, value_enum, default_value_t = crate::commands::bench_recognize::QueryRenderer::Marr)]
+        renderer: crate::commands::bench_recognize::QueryRenderer,
         /// recognize: folder for the JSON report (bench-recognize.json) and the work files
         /// (database, peer PLYs), kept after the run.
         #[arg(long)]

@@ -7,7 +7,7 @@ use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
 use std::path::Path;
 
 mod bench;
-mod bench_recognize;
+pub(crate) mod bench_recognize;
 mod cad;
 mod demo;
 mod features;
@@ -89,6 +89,7 @@ pub fn run(cli: Cli) -> Result<()> {
             unknown,
             seed,
             out,
+            renderer,
             ..
         } => bench_recognize::run(&bench_recognize::BenchRecognizeArgs {
             objects,
@@ -101,6 +102,7 @@ pub fn run(cli: Cli) -> Result<()> {
             data,
             out,
             json,
+            renderer,
         }),
         Command::Bench {
             what: crate::args::BenchWhat::Icp,

@@ -64,6 +64,21 @@ pub struct BenchRecognizeArgs {
     pub out: Option<PathBuf>,
     /// JSON on stdout.
     pub json: bool,
+    /// Who renders the queries.
+    pub renderer: QueryRenderer,
+}
+
+/// The renderer of the query views.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QueryRenderer {
+    /// marr's simulator (`marr_sim::view_sphere::random_view`, another camera than the
+    /// database's).
+    #[default]
+    Marr,
+    /// Open3D's ray caster (`crates/marr/scripts/render_open3d.py`): views marr's code never
+    /// touched, read back from PCD files as a user's would be.
+    Open3d,
 }
 
 /// Valid pixels a query needs.
@@ -435,6 +450,7 @@ struct Report {
     accept_score: f64,
     adds_threshold: f64,
     query_camera: &'static str,
+    renderer: QueryRenderer,
     seed: u64,
     threads: usize,
     marr: MethodSummary,
@@ -579,18 +595,111 @@ fn write_cloud(path: &Path, points: Vec<Point3<f64>>, normals: Vec<Vector3<f64>>
 
 /// The PPF script: `$MARR_PPF_SCRIPT`, else the workspace's `crates/marr/scripts`.
 fn ppf_script() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("MARR_PPF_SCRIPT") {
+    script("MARR_PPF_SCRIPT", "ppf_peer.py")
+}
+
+/// `$env` when set, else `name` in the workspace's `crates/marr/scripts`.
+fn script(env: &str, name: &str) -> Option<PathBuf> {
+    if let Ok(p) = std::env::var(env) {
         return Some(PathBuf::from(p));
     }
-    let mut candidates =
-        vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../marr/scripts/ppf_peer.py")];
+    let mut candidates = vec![PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../marr/scripts")
+        .join(name)];
     if let Ok(exe) = std::env::current_exe() {
         // target/release/marr -> the workspace root.
         if let Some(root) = exe.parent().and_then(Path::parent).and_then(Path::parent) {
-            candidates.push(root.join("crates/marr/scripts/ppf_peer.py"));
+            candidates.push(root.join("crates/marr/scripts").join(name));
         }
     }
     candidates.into_iter().find(|p| p.is_file())
+}
+
+/// Install line printed when Open3D is missing.
+const OPEN3D_INSTALL: &str =
+    "pip install open3d numpy scipy (Debian also: apt-get install libusb-1.0-0)";
+
+/// `--queries` views of every object by Open3D's ray caster (`render_open3d.py`: a 320 x 320
+/// pinhole with a 45 deg field of view, the bounding sphere 45-85 % of the width, random
+/// rotation, 0.2 mm range noise), read back from the PCDs it writes through the same
+/// path as `marr recognize` ([`marr::pipelines::recognize::query_view`]).
+fn render_queries_open3d(
+    a: &BenchRecognizeArgs,
+    objects: &[Object],
+    work: &Path,
+    quiet: bool,
+) -> Result<Vec<QueryView>> {
+    let script = script("MARR_RENDER_SCRIPT", "render_open3d.py")
+        .context("crates/marr/scripts/render_open3d.py not found (set MARR_RENDER_SCRIPT)")?;
+    let dir = work.join("open3d-queries");
+    if !dir.is_dir() {
+        std::fs::create_dir(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut meshes = Vec::new();
+    for (oi, o) in objects.iter().enumerate() {
+        let path = dir.join(format!("model{oi:03}.ply"));
+        io::write_path(
+            &Document::new(Geometry::Mesh(o.mesh.clone())),
+            &path,
+            &WriteOptions {
+                encoding: Encoding::BinaryLittleEndian,
+                overwrite: true,
+                ..Default::default()
+            },
+        )?;
+        meshes.push(serde_json::json!({
+            "name": format!("o{oi:03}"), "path": path, "views": a.queries,
+        }));
+    }
+    let jobs = dir.join("jobs.json");
+    let spec = serde_json::json!({
+        "meshes": meshes, "seed": a.seed, "size": 320, "fov_deg": 45.0,
+        "noise_m": QUERY_SIGMA_M, "span": [0.45, 0.85], "min_pixels": MIN_PIXELS,
+    });
+    std::fs::write(&jobs, serde_json::to_vec_pretty(&spec)?)?;
+    let pb = bar(1, quiet);
+    pb.set_message("rendering queries with Open3D");
+    let out = Command::new(&a.python)
+        .arg(&script)
+        .arg(&jobs)
+        .arg(&dir)
+        .stdin(Stdio::null())
+        .output()
+        .with_context(|| format!("could not start {}", a.python))?;
+    pb.finish_and_clear();
+    if !out.status.success() {
+        bail!(
+            "render_open3d.py failed ({}): {}\nInstall: {OPEN3D_INSTALL}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let truth: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.join("truth.json")).context("render_open3d.py wrote no truth.json")?,
+    )?;
+    let mut queries = Vec::new();
+    for v in truth["views"].as_array().context("truth.json: no views")? {
+        let file = v["file"]
+            .as_str()
+            .context("truth.json: a view without a file")?;
+        let name = v["object"].as_str().unwrap_or_default();
+        let oi: usize = name
+            .strip_prefix('o')
+            .and_then(|n| n.parse().ok())
+            .filter(|&k| k < objects.len())
+            .with_context(|| format!("truth.json: unknown object {name}"))?;
+        let truth_file = pose_from_json(&v["sensor_from_model"])
+            .with_context(|| format!("truth.json: {file}: no rigid sensor_from_model"))?;
+        let doc = io::read_path(&dir.join(file), &Default::default())?;
+        let qv = marr::pipelines::recognize::query_view(doc.geometry)?;
+        queries.push(QueryView {
+            id: format!("q{:04}", queries.len()),
+            object: oi,
+            image: qv.image,
+            truth: qv.file_from_query.inverse() * truth_file,
+        });
+    }
+    Ok(queries)
 }
 
 /// Runs the OpenCV PPF peer; answers in query order, and the training seconds.
@@ -979,7 +1088,10 @@ pub fn run(a: &BenchRecognizeArgs) -> Result<()> {
     let load_seconds = t_load.elapsed().as_secs_f64();
     let params = RecognizeParams::default();
 
-    let (queries, redrawn) = render_queries(a, &objects, quiet, &mut notes)?;
+    let (queries, redrawn) = match a.renderer {
+        QueryRenderer::Marr => render_queries(a, &objects, quiet, &mut notes)?,
+        QueryRenderer::Open3d => (render_queries_open3d(a, &objects, &work, quiet)?, 0),
+    };
 
     // marr.
     let pb = bar(queries.len() as u64, quiet);
@@ -1187,8 +1299,18 @@ pub fn run(a: &BenchRecognizeArgs) -> Result<()> {
         load_seconds,
         accept_score: params.accept_score,
         adds_threshold: ADDS_OK,
-        query_camera: "320 x 320 pinhole, 40 deg field of view, 2.5-4 bounding radii, random \
-                       direction and roll, 0.2 mm Gaussian range noise",
+        query_camera: match a.renderer {
+            QueryRenderer::Marr => {
+                "marr's simulator: 320 x 320 pinhole, 40 deg field of view, 2.5-4 bounding \
+                 radii, random direction and roll, 0.2 mm Gaussian range noise"
+            }
+            QueryRenderer::Open3d => {
+                "Open3D RaycastingScene (render_open3d.py): 320 x 320 pinhole, 45 deg field \
+                 of view, bounding sphere 45-85 % of the width, random rotation, 0.2 mm \
+                 Gaussian range noise, read back from PCD files"
+            }
+        },
+        renderer: a.renderer,
         seed: a.seed,
         threads: rayon::current_num_threads(),
         marr: marr_summary,
