@@ -177,7 +177,7 @@ pub enum Command {
         source: PathBuf,
         /// The fixed cloud, range image or mesh.
         target: PathBuf,
-        /// Error metric.
+        /// Error metric (with --global: of the ICP refinement).
         #[arg(long, value_enum, default_value_t = MethodArg::PointToPlane)]
         method: MethodArg,
         /// Starting target_from_source: a 4x4 JSON matrix or a Stanford .conf file.
@@ -189,10 +189,11 @@ pub enum Command {
         /// Global alignment voxel (metres; default 1/70 of the target's bounding-box diagonal).
         #[arg(long, requires = "global")]
         voxel: Option<f64>,
-        /// Largest correspondence distance at the finest level (metres).
+        /// Largest correspondence distance at the finest level (metres; with --global: of
+        /// the ICP refinement, default 1.5 voxels).
         #[arg(long)]
         max_distance: Option<f64>,
-        /// Iteration limit.
+        /// Iteration limit (with --global: of the ICP refinement).
         #[arg(long)]
         iterations: Option<usize>,
         /// Write the moved source here (PLY/PCD/...).

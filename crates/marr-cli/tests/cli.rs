@@ -465,6 +465,23 @@ fn register_triangulate_and_merge_bunny_scans() {
         "global alignment + ICP finds the turn: {angle}"
     );
     assert!(dir.join("al.ply").exists());
+    let default_iterations = v["icp_iterations"].as_u64().unwrap();
+    // --global passes --iterations and --max-distance on to its ICP refinement (they were
+    // ignored): one iteration at each of the multiscale ICP's 3 levels.
+    let v1 = json(&[
+        "register",
+        s(&a),
+        s(&b),
+        "--global",
+        "--iterations",
+        "1",
+        "--max-distance",
+        "0.002",
+        "--json",
+    ]);
+    assert_eq!(v1["icp_stop_reason"], "max-iterations", "{v1}");
+    let one = v1["icp_iterations"].as_u64().unwrap();
+    assert!(one <= 3 && one < default_iterations, "{v1}");
     // --init with the whole bun.conf picks the two scans' lines by file name.
     let v = json(&[
         "register",

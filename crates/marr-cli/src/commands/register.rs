@@ -38,11 +38,7 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
     let target = read_input(&a.target, &a.input, a.json)?;
     unit_hint(a, &[&source.geometry, &target.geometry]);
     let mut params = IcpParams {
-        method: match a.method {
-            MethodArg::PointToPoint => IcpMethod::PointToPoint,
-            MethodArg::PointToPlane => IcpMethod::PointToPlane,
-            MethodArg::PointToTriangle => IcpMethod::PointToTriangle,
-        },
+        method: icp_method(a.method),
         ..Default::default()
     };
     if let Some(d) = a.max_distance {
@@ -288,11 +284,26 @@ pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs
     Ok(())
 }
 
+fn icp_method(m: MethodArg) -> IcpMethod {
+    match m {
+        MethodArg::PointToPoint => IcpMethod::PointToPoint,
+        MethodArg::PointToPlane => IcpMethod::PointToPlane,
+        MethodArg::PointToTriangle => IcpMethod::PointToTriangle,
+    }
+}
+
+/// `--global`: FPFH + RANSAC, then ICP refined with `--method`, `--max-distance` and
+/// `--iterations` (each keeps the voxel-derived default when not given).
 fn run_global(a: &RegisterArgs) -> Result<()> {
     use marr::pipelines::merge::{register_global_files, GlobalRegisterParams};
     let params = GlobalRegisterParams {
         voxel_size_m: a.voxel,
         read_options: super::read_options(&a.input)?,
+        refine: marr::pipelines::merge::RefineOverrides {
+            method: Some(icp_method(a.method)),
+            max_correspondence_distance_m: a.max_distance,
+            max_iterations: a.iterations,
+        },
         ..Default::default()
     };
     let stage = Stage::start("global alignment (FPFH + RANSAC) and ICP", a.json);

@@ -768,6 +768,35 @@ pub struct GlobalRegisterParams {
     pub normals: NormalParams,
     /// How to read both files (unit, depth scale, camera intrinsics for depth images).
     pub read_options: marr_io::ReadOptions,
+    /// Changes to the ICP refinement after RANSAC (`marr register --global --method
+    /// --max-distance --iterations`); unset fields keep [`GlobalParams::for_voxel`]'s.
+    pub refine: RefineOverrides,
+}
+
+/// Overrides of the ICP refinement of a global registration (`None` keeps the default).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RefineOverrides {
+    /// Error metric.
+    pub method: Option<marr_register::icp::IcpMethod>,
+    /// Largest correspondence distance (metres).
+    pub max_correspondence_distance_m: Option<f64>,
+    /// Iteration limit.
+    pub max_iterations: Option<usize>,
+}
+
+impl RefineOverrides {
+    /// `icp` with the set fields replaced.
+    pub fn apply(&self, icp: &mut marr_register::icp::IcpParams) {
+        if let Some(m) = self.method {
+            icp.method = m;
+        }
+        if let Some(d) = self.max_correspondence_distance_m {
+            icp.max_correspondence_distance_m = d;
+        }
+        if let Some(n) = self.max_iterations {
+            icp.max_iterations = n;
+        }
+    }
 }
 
 /// The JSON of `marr register --global`.
@@ -863,13 +892,16 @@ pub fn register_global_files(
         &params.normals,
         &params.read_options,
     )?;
-    let gp = match (&params.global, params.voxel_size_m) {
+    let mut gp = match (&params.global, params.voxel_size_m) {
         (Some(g), _) => g.clone(),
         (None, Some(v)) => GlobalParams::for_voxel(v),
         (None, None) => GlobalParams::for_voxel(auto_voxel(&tgt).ok_or_else(|| {
             MergeError::Request(format!("{}: no finite point", target.display()))
         })?),
     };
+    if let Some(icp) = gp.refine.as_mut() {
+        params.refine.apply(icp);
+    }
     let r = register_global(&src, &tgt, &gp)?;
     let found = matches!(
         r.stop_reason,
