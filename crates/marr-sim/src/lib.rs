@@ -5,6 +5,7 @@
 //! the demo and benchmarks feed these to `marr-features` and later stages.
 
 pub mod analytic;
+pub mod appearance;
 pub mod bspline_parts;
 pub mod cad_labels;
 pub mod clouds;
