@@ -117,6 +117,33 @@ pub enum IoError {
         /// The limit that was reached, in bytes.
         limit_bytes: u64,
     },
+    /// Two images that must be registered pixel for pixel (colour and depth) differ in size.
+    #[error("{}: {what} is {got_width} x {got_height} but must be {expected_width} x {expected_height} (registered pixel for pixel to {})", path.display(), other.display())]
+    SizeMismatch {
+        /// The file whose size is wrong.
+        path: PathBuf,
+        /// What it holds (`colour image`).
+        what: &'static str,
+        /// Its columns.
+        got_width: usize,
+        /// Its rows.
+        got_height: usize,
+        /// The columns it must have.
+        expected_width: usize,
+        /// The rows it must have.
+        expected_height: usize,
+        /// The file it must match.
+        other: PathBuf,
+    },
+    /// An association file (`rgbd.match`, TUM `associations.txt`) exists beside a frame but
+    /// does not list it.
+    #[error("{}: no entry for {}", path.display(), entry.display())]
+    MissingAssociation {
+        /// The association file.
+        path: PathBuf,
+        /// The frame it should list.
+        entry: PathBuf,
+    },
     /// The geometry itself is invalid.
     #[error("{}: {source}", path.display())]
     Geometry {
