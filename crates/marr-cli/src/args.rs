@@ -353,6 +353,32 @@ pub enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
+    /// The RGB-D surface hierarchy of one frame (seed 004): 2D and 3D texlets, surflings,
+    /// surfaces. Writes texlets.ply, surflings.ply, surfaces.json, report.json and pictures
+    /// of each level over the colour image into --out. Exit code 2 on errors.
+    Ecv {
+        /// Depth image (PNG/TIFF with --intrinsics and --depth-preset), organised PCD (XYZ or
+        /// XYZRGB) or range-grid PLY. Colour: --color, else the entry of an association file
+        /// (rgbd.match, associations.txt) beside the frame, else the frame's own.
+        frame: PathBuf,
+        /// Colour image registered to the depth pixel for pixel (PNG, JPEG, TIFF).
+        #[arg(long)]
+        color: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after this level.
+        #[arg(long, value_enum, default_value_t = EcvLevelArg::Surfaces)]
+        level: EcvLevelArg,
+        /// Replace existing outputs.
+        #[arg(long)]
+        force: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+    },
     /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
     /// sensor, seed 003) from a range image of a known plane or sphere.
     EstimateTau {
@@ -637,6 +663,21 @@ pub enum BenchWhat {
     /// and FPFH + RANSAC against every model); top-1, ADD-S pose accuracy, rejection of
     /// objects left out, seconds per stage.
     Recognize,
+    /// The ECV surface hierarchy (seed 004) on Open3D's four Redwood RGB-D frames (needs
+    /// ../shared/data or --data): texlet-level rate and hierarchy seconds per 640 x 480
+    /// frame, best of --repeat (targets: texlets >= 30 Hz, hierarchy <= 0.3 s).
+    Ecv,
+}
+
+/// Levels of the ECV hierarchy (`marr ecv --level`).
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum EcvLevelArg {
+    /// 2D and 3D texlets.
+    Texlets,
+    /// Up to surflings.
+    Surflings,
+    /// Up to surfaces.
+    Surfaces,
 }
 
 /// Curvature estimators.

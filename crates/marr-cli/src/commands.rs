@@ -10,6 +10,7 @@ mod bench;
 mod bench_recognize;
 mod cad;
 mod demo;
+mod ecv;
 mod features;
 mod recognize;
 mod register;
@@ -120,6 +121,13 @@ pub fn run(cli: Cli) -> Result<()> {
             data,
             ..
         } => bench::global(&data, repeat, !no_peer, &python, json),
+        Command::Bench {
+            what: crate::args::BenchWhat::Ecv,
+            repeat,
+            data,
+            json,
+            ..
+        } => ecv::bench(&data, repeat, json),
         Command::Bench {
             what,
             points,
@@ -235,6 +243,23 @@ pub fn run(cli: Cli) -> Result<()> {
             input,
         } => register::estimate_tau(&image, shape, json, &input),
         Command::Demo { out, force, json } => demo::run(&out, force, json),
+        Command::Ecv {
+            frame,
+            color,
+            out,
+            level,
+            force,
+            json,
+            input,
+        } => ecv::ecv(&ecv::EcvArgs {
+            frame,
+            color,
+            out,
+            level,
+            force,
+            json,
+            input,
+        }),
         Command::Represent {
             model,
             egi,

@@ -15,7 +15,9 @@
 //! | [`represent`] | `marr-represent` | EGI, edges, generalized cylinders, part decomposition |
 //! | [`register`] | `marr-register` | ICP family, global alignment, multi-view merging |
 //! | [`recognize`] | `marr-recognize` | the SQLite model database |
+//! | [`ecv`] | `marr-ecv` | the RGB-D surface hierarchy: texlets, surflings, surfaces, relations (seed 004) |
 
+pub use marr_ecv as ecv;
 pub use marr_features as features;
 pub use marr_geom as geom;
 pub use marr_io as io;

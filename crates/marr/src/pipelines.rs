@@ -5,6 +5,7 @@ pub mod cad_demo;
 pub mod curvature;
 pub mod db;
 pub mod demo;
+pub mod ecv;
 pub mod eval_seg;
 pub mod fit_surface;
 pub mod info;

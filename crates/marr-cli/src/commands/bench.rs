@@ -144,7 +144,7 @@ pub fn run(
             let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
             ("ply-read", secs, PEER_PLY_READ, None)
         }
-        BenchWhat::Icp | BenchWhat::Global | BenchWhat::Recognize => {
+        BenchWhat::Icp | BenchWhat::Global | BenchWhat::Recognize | BenchWhat::Ecv => {
             anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }
     };
