@@ -727,6 +727,8 @@ pub enum DepthPreset {
     Redwood,
     /// TUM RGB-D: 5000 per metre.
     Tum,
+    /// SUN RGB-D: millimetres with the 16 bits rotated (`((v >> 3) | (v << 13)) & 0xFFFF`).
+    Sun,
 }
 
 /// Options for reading inputs.

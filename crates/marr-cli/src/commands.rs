@@ -327,7 +327,11 @@ pub fn read_options(input: &InputArgs) -> Result<ReadOptions> {
         o.depth_units_per_m = match p {
             crate::args::DepthPreset::Redwood => 1000.0,
             crate::args::DepthPreset::Tum => 5000.0,
+            crate::args::DepthPreset::Sun => 1000.0,
         };
+        if p == crate::args::DepthPreset::Sun {
+            o.depth_encoding = io::DepthEncoding::SunBitRotated;
+        }
     }
     if let Some(s) = input.depth_scale {
         if !(s.is_finite() && s > 0.0) {

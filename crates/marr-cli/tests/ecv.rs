@@ -77,6 +77,11 @@ fn redwood_frame_writes_every_level_and_the_report() {
         "colour from rgbd.match: {rep}"
     );
     assert!(rep["timings"]["texlets_s"].as_f64().is_some());
+    assert!(
+        rep["counts"]["edge_primitives"].as_u64().unwrap_or(0) > 100,
+        "{rep}"
+    );
+    assert!(rep["counts"]["contours"].as_u64().unwrap_or(0) > 5, "{rep}");
     for f in [
         "report.json",
         "texlets.ply",
@@ -85,6 +90,9 @@ fn redwood_frame_writes_every_level_and_the_report() {
         "surflings.png",
         "surfaces.json",
         "surfaces.png",
+        "edges.ply",
+        "contours.json",
+        "edges.png",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }

@@ -18,10 +18,11 @@
 //! | [`relations`] | §4.1.3, §4.2.2 | distance, angle, normal distance, coplanarity, co-colority, with uncertainties |
 //! | [`surfling`] | §4.2.1 | links S1, transitive sets S2, k-means split S3, PCA rectangles S4 |
 //! | [`surface`] | §4.3 | surfling links, quadratic fit and principal curvatures, boundary surflings |
+//! | [`edge`] | §3 | 2D edge primitives (position, direction, phase, colours), 3D edge primitives (occluding / surface), contours |
 //! | [`color`] | §4.1.3 | HSV, CIE L*a*b*, ΔE*94 |
 //! | [`grouping`] | §4.2.1 | union-find, k-means |
 //!
-//! Not here yet: the edge domain (§3: 2D/3D edge primitives, contours) and the pose
+//! Not here yet: the relations between edge primitives and contours, and the pose
 //! estimation of §5.3.
 //!
 //! Everything is written by hand from the paper: no crate implements ECV texlets or
@@ -31,6 +32,7 @@
 //! seed and give the same result on any number of threads.
 
 pub mod color;
+pub mod edge;
 pub mod error;
 pub mod grouping;
 pub mod hexgrid;
@@ -40,6 +42,7 @@ pub mod surface;
 pub mod surfling;
 pub mod texlet;
 
+pub use edge::{extract_edges, Contour, EdgeKind, EdgeLevel, EdgeParams, EdgePrimitive};
 pub use error::EcvError;
 pub use hexgrid::HexGrid;
 pub use noise::KinectNoise;
@@ -106,6 +109,8 @@ pub struct EcvParams {
     pub surflings: SurflingParams,
     /// Surfaces (§4.3).
     pub surfaces: SurfaceParams,
+    /// Edge primitives and contours (§3).
+    pub edges: EdgeParams,
 }
 
 impl EcvParams {
@@ -116,7 +121,8 @@ impl EcvParams {
     pub fn validate(&self) -> Result<(), EcvError> {
         self.texlets.validate()?;
         self.surflings.validate()?;
-        self.surfaces.validate()
+        self.surfaces.validate()?;
+        self.edges.validate()
     }
 }
 
@@ -129,6 +135,8 @@ pub struct StageTimings {
     pub surflings_s: f64,
     /// Surfaces.
     pub surfaces_s: f64,
+    /// Edge primitives and contours.
+    pub edges_s: f64,
     /// All stages.
     pub total_s: f64,
 }
@@ -151,6 +159,8 @@ pub struct Hierarchy {
     pub surflings: Option<SurflingLevel>,
     /// Surfaces (`None` when not requested).
     pub surfaces: Option<SurfaceLevel>,
+    /// The edge domain: primitives and contours (empty without colour).
+    pub edges: EdgeLevel,
     /// Whether the frame had colour.
     pub has_color: bool,
     /// Seconds per stage.
@@ -256,15 +266,30 @@ pub fn build_hierarchy(
         _ => None,
     };
     let surfaces_s = t2.elapsed().as_secs_f64();
+    let t3 = Instant::now();
+    let edges = extract_edges(img, &texlets, &params.edges)?;
+    let edges_s = t3.elapsed().as_secs_f64();
+    if edges.primitives.is_empty() {
+        empty_levels.push(EmptyLevel {
+            level: "edges",
+            reason: if img.colors.is_none() {
+                "no colour: edge primitives come from the colour image".to_string()
+            } else {
+                "no grid cell is edge-like (texture test)".to_string()
+            },
+        });
+    }
     Ok(Hierarchy {
         texlets,
         surflings,
         surfaces,
+        edges,
         has_color: img.colors.is_some(),
         timings: StageTimings {
             texlets_s,
             surflings_s,
             surfaces_s,
+            edges_s,
             total_s: t0.elapsed().as_secs_f64(),
         },
         empty_levels,
@@ -284,6 +309,20 @@ impl Hierarchy {
             boundary_surflings: surflings
                 .map(|s| s.surflings.iter().filter(|x| x.boundary).count()),
             surfaces: self.surfaces.as_ref().map(|s| s.surfaces.len()),
+            edge_primitives: self.edges.primitives.len(),
+            edge_primitives_3d: self
+                .edges
+                .primitives
+                .iter()
+                .filter(|e| e.position.is_some())
+                .count(),
+            occluding_edges: self
+                .edges
+                .primitives
+                .iter()
+                .filter(|e| e.kind == Some(EdgeKind::Occluding))
+                .count(),
+            contours: self.edges.contours.len(),
         }
     }
 }
@@ -305,4 +344,12 @@ pub struct LevelCounts {
     pub boundary_surflings: Option<usize>,
     /// Surfaces.
     pub surfaces: Option<usize>,
+    /// 2D edge primitives.
+    pub edge_primitives: usize,
+    /// Edge primitives with a 3D position.
+    pub edge_primitives_3d: usize,
+    /// Occluding 3D edge primitives.
+    pub occluding_edges: usize,
+    /// Contours.
+    pub contours: usize,
 }

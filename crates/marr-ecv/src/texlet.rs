@@ -267,6 +267,8 @@ pub struct TexletLevel {
     pub texlet_of_cell: Vec<Option<usize>>,
     /// What each grid cell holds.
     pub cell_status: Vec<CellStatus>,
+    /// The i1D (edge) confidence of each edge-like cell (0 elsewhere).
+    pub edge_confidence: Vec<f64>,
     /// Counts of cells without a texlet, by reason.
     pub rejections: TexletRejections,
 }
@@ -459,7 +461,7 @@ fn radius_of(sensor: &SensorModel, x: f64, y: f64) -> f64 {
 }
 
 enum CellOutcome {
-    EdgeLike(usize),
+    EdgeLike(usize, f64),
     Texlet2dOnly(Texlet2d, Rejection),
     Full(Texlet2d, Box<Texlet>),
 }
@@ -527,7 +529,7 @@ pub fn extract_texlets(img: &RangeImage, params: &TexletParams) -> Result<Texlet
             };
             if let Some(s) = &structure {
                 if s.i1d > s.i0d && s.i1d > s.i2d {
-                    return CellOutcome::EdgeLike(cell);
+                    return CellOutcome::EdgeLike(cell, s.i1d);
                 }
             }
             let t2 = Texlet2d {
@@ -549,6 +551,7 @@ pub fn extract_texlets(img: &RangeImage, params: &TexletParams) -> Result<Texlet
     let mut level = TexletLevel {
         texlet_of_cell: vec![None; grid.len()],
         cell_status: vec![CellStatus::NoDepth; grid.len()],
+        edge_confidence: vec![0.0; grid.len()],
         grid,
         texlets2d: Vec::new(),
         texlets: Vec::new(),
@@ -556,9 +559,10 @@ pub fn extract_texlets(img: &RangeImage, params: &TexletParams) -> Result<Texlet
     };
     for o in outcomes {
         match o {
-            CellOutcome::EdgeLike(cell) => {
+            CellOutcome::EdgeLike(cell, i1d) => {
                 level.rejections.edge_like += 1;
                 level.cell_status[cell] = CellStatus::EdgeLike;
+                level.edge_confidence[cell] = i1d;
             }
             CellOutcome::Texlet2dOnly(t2, rej) => {
                 match rej {

@@ -345,10 +345,12 @@ pub fn read(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<Document, I
         }
     }
     let max = opts.max_depth_m;
+    let sun = opts.depth_encoding == crate::DepthEncoding::SunBitRotated;
     let depth: Vec<f64> = px
         .values
         .iter()
         .map(|&v| {
+            let v = if sun { v.rotate_right(3) } else { v };
             let z = f64::from(v) / units;
             if v == 0 || z >= max {
                 0.0
@@ -587,4 +589,46 @@ pub fn write_intrinsics_json(
     opts: &WriteOptions,
 ) -> Result<(), IoError> {
     crate::output::write_file(path, intrinsics_json(cam).as_bytes(), opts.overwrite)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sun_bit_rotated_depth_is_undone() {
+        // SUN RGB-D stores v rotated left by 3 bits; 1234 mm -> 9872 | (1234 >> 13) = 9872.
+        let stored = [1234u16.rotate_left(3), 0, 40000u16.rotate_left(3)];
+        let mut bytes = Vec::new();
+        {
+            let mut e = png::Encoder::new(&mut bytes, 3, 1);
+            e.set_color(png::ColorType::Grayscale);
+            e.set_depth(png::BitDepth::Sixteen);
+            let mut w = e.write_header().unwrap();
+            let data: Vec<u8> = stored.iter().flat_map(|v| v.to_be_bytes()).collect();
+            w.write_image_data(&data).unwrap();
+        }
+        let opts = ReadOptions {
+            depth_encoding: crate::DepthEncoding::SunBitRotated,
+            ..Default::default()
+        };
+        let doc = read(&bytes, Path::new("sun.png"), &opts).unwrap();
+        let Geometry::Range(r) = doc.geometry else {
+            panic!("a range image")
+        };
+        assert!((r.points[0].z - 1.234).abs() < 1e-12, "{}", r.points[0].z);
+        assert!(!r.valid[1], "0 stays no return");
+        assert!(
+            (r.points[2].z - 40.0).abs() < 1e-12,
+            "values above 8191 mm survive the rotation"
+        );
+        let lin = read(&bytes, Path::new("sun.png"), &ReadOptions::default()).unwrap();
+        let Geometry::Range(l) = lin.geometry else {
+            panic!("a range image")
+        };
+        assert!(
+            (l.points[0].z - 9.872).abs() < 1e-12,
+            "read linearly it is 8x too far"
+        );
+    }
 }

@@ -263,6 +263,8 @@ pub struct ReadOptions {
     pub intrinsics_size: Option<(usize, usize)>,
     /// Depth images: values at or beyond this depth (metres) are treated as no return.
     pub max_depth_m: f64,
+    /// Depth images: how the stored 16-bit value encodes the depth (default linear).
+    pub depth_encoding: DepthEncoding,
     /// The most memory (bytes) a reader may allocate for data the file declares but does
     /// not hold byte for byte, and the most bytes read from an input that is not a regular
     /// file. Default [`DEFAULT_MAX_MEMORY_BYTES`] (4 GiB).
@@ -277,6 +279,18 @@ pub struct ReadOptions {
     pub max_memory_bytes: u64,
 }
 
+/// How a depth image's 16-bit samples encode depth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum DepthEncoding {
+    /// `depth = value / depth_units_per_m` (Redwood, TUM, Kinect).
+    #[default]
+    Linear,
+    /// SUN RGB-D: the bits are rotated, `stored = (v << 3) | (v >> 13)`; the reader undoes it
+    /// (`v = (stored >> 3) | (stored << 13)` in 16 bits, millimetres) before scaling.
+    SunBitRotated,
+}
+
 /// Default of [`ReadOptions::max_memory_bytes`]: 4 GiB.
 pub const DEFAULT_MAX_MEMORY_BYTES: u64 = 4 << 30;
 
@@ -288,6 +302,7 @@ impl Default for ReadOptions {
             intrinsics: None,
             intrinsics_size: None,
             max_depth_m: f64::INFINITY,
+            depth_encoding: DepthEncoding::Linear,
             max_memory_bytes: DEFAULT_MAX_MEMORY_BYTES,
         }
     }

@@ -52,6 +52,6 @@ pub mod xyz;
 
 pub use error::{IoError, Location};
 pub use format::{
-    detect_format, read_bytes, read_path, write_path, Document, Encoding, Format, Geometry,
-    LengthUnit, Meta, ReadOptions, WriteOptions, DEFAULT_MAX_MEMORY_BYTES,
+    detect_format, read_bytes, read_path, write_path, DepthEncoding, Document, Encoding, Format,
+    Geometry, LengthUnit, Meta, ReadOptions, WriteOptions, DEFAULT_MAX_MEMORY_BYTES,
 };

@@ -96,6 +96,12 @@ fn run(a: &EcvArgs) -> Result<()> {
     if let Some(j) = &out.surfaces_json {
         write_file(&set.path("surfaces.json"), j.as_bytes(), false)?;
     }
+    write_file(&set.path("edges.ply"), &out.edges_ply, false)?;
+    write_file(
+        &set.path("contours.json"),
+        out.contours_json.as_bytes(),
+        false,
+    )?;
     for p in &out.pictures {
         let mut png = Vec::new();
         p.image
@@ -135,6 +141,14 @@ fn run(a: &EcvArgs) -> Result<()> {
     if let Some(s) = c.surfaces {
         outln!("  {s} surfaces in {:.3} s", r.timings.surfaces_s);
     }
+    outln!(
+        "  {} edge primitives ({} in 3D, {} occluding) -> {} contours in {:.3} s",
+        c.edge_primitives,
+        c.edge_primitives_3d,
+        c.occluding_edges,
+        c.contours,
+        r.timings.edges_s
+    );
     for e in &r.empty_levels {
         outln!("  empty {}: {}", e.level, e.reason);
     }

@@ -6,7 +6,9 @@
 //! `x y z nx ny nz red green blue length width boundary surface`), `surfaces.json` (the
 //! schema below), `report.json` ([`EcvReport`]) and pictures of each level over the colour
 //! image (`texlets.png`, `surflings.png`, `surfaces.png`; over a grey depth shading without
-//! colour). Sensor frame, metres, in every file.
+//! colour), `edges.ply` (one vertex per 3D edge primitive: `x y z dx dy dz red green blue`
+//! (the mean of its side colours) `occluding contour`), `contours.json` and `edges.png`.
+//! Sensor frame, metres, in every file.
 //!
 //! `surfaces.json`: `{"surfaces": [{"id", "surflings": [ids], "texlet_count", "centroid",
 //! "normal", "u_axis", "v_axis", "quadratic": [a, b, c, d, e, f] | null, "rms_residual_m",
@@ -78,7 +80,11 @@ pub struct EcvOutputs {
     pub surflings_ply: Option<Vec<u8>>,
     /// `surfaces.json` (when surfaces were built).
     pub surfaces_json: Option<String>,
-    /// `texlets.png`, `surflings.png`, `surfaces.png` as built.
+    /// `edges.ply`.
+    pub edges_ply: Vec<u8>,
+    /// `contours.json`.
+    pub contours_json: String,
+    /// `texlets.png`, `surflings.png`, `surfaces.png` as built, and `edges.png`.
     pub pictures: Vec<Picture>,
 }
 
@@ -91,6 +97,7 @@ pub fn output_files(level: EcvLevel) -> Vec<&'static str> {
     if level >= EcvLevel::Surfaces {
         v.extend(["surfaces.json", "surfaces.png"]);
     }
+    v.extend(["edges.ply", "contours.json", "edges.png"]);
     v
 }
 
@@ -134,7 +141,14 @@ pub fn run_ecv(img: &RangeImage, color: &str, opts: &EcvOptions) -> Result<EcvOu
             image: surfaces_picture(img, &h),
         });
     }
+    pictures.push(Picture {
+        file: "edges.png".into(),
+        caption: "edge primitives: occluding in red, surface edges in yellow, 2D only in grey; contours in their own colours".into(),
+        image: edges_picture(img, &h),
+    });
     Ok(EcvOutputs {
+        edges_ply: edges_ply(&h),
+        contours_json: contours_json(&h),
         texlets_ply: texlets_ply(&h),
         surflings_ply: h.surflings.as_ref().map(|_| surflings_ply(&h)),
         surfaces_json: h.surfaces.as_ref().map(|_| surfaces_json(&h)),
@@ -230,6 +244,119 @@ pub fn surflings_ply(h: &Hierarchy) -> Vec<u8> {
         out.extend((x.size_m[1] as f32).to_le_bytes());
         out.push(u8::from(x.boundary));
         out.extend(x.surface.map_or(-1i32, |v| v as i32).to_le_bytes());
+    }
+    out
+}
+
+/// `edges.ply` bytes: the 3D edge primitives (`contour` -1 for none).
+pub fn edges_ply(h: &Hierarchy) -> Vec<u8> {
+    let e: Vec<_> = h
+        .edges
+        .primitives
+        .iter()
+        .filter_map(|e| Some((e, e.position?, e.direction?)))
+        .collect();
+    let props = [
+        ("float", "x"),
+        ("float", "y"),
+        ("float", "z"),
+        ("float", "dx"),
+        ("float", "dy"),
+        ("float", "dz"),
+        ("uchar", "red"),
+        ("uchar", "green"),
+        ("uchar", "blue"),
+        ("uchar", "occluding"),
+        ("int", "contour"),
+    ];
+    let mut out = ply_header(e.len(), &props);
+    for (x, p, d) in e {
+        for v in [p.x, p.y, p.z, d.x, d.y, d.z] {
+            out.extend((v as f32).to_le_bytes());
+        }
+        for q in 0..3 {
+            out.push(
+                (0.5 * (x.color_left[q] + x.color_right[q]))
+                    .round()
+                    .clamp(0.0, 255.0) as u8,
+            );
+        }
+        out.push(u8::from(x.kind == Some(marr_ecv::EdgeKind::Occluding)));
+        out.extend(x.contour.map_or(-1i32, |v| v as i32).to_le_bytes());
+    }
+    out
+}
+
+/// `contours.json`: `{"contours": [{"id", "primitives": [ids], "position", "direction",
+/// "length_m", "colors": [left, middle, right], "phase", "occluding"}], "primitives": [{"id",
+/// "pixel", "direction_2d", "phase", "color_left", "color_middle", "color_right",
+/// "confidence", "position", "direction", "kind", "depth_jump_m", "contour"}]}`.
+pub fn contours_json(h: &Hierarchy) -> String {
+    let contours: Vec<_> = h
+        .edges
+        .contours
+        .iter()
+        .enumerate()
+        .map(|(id, c)| {
+            json!({
+                "id": id,
+                "primitives": c.primitives,
+                "position": p3(&c.position),
+                "direction": v3(&c.direction),
+                "length_m": round6(c.length_m),
+                "colors": c.colors,
+                "phase": c.phase,
+                "occluding": c.occluding,
+            })
+        })
+        .collect();
+    let prims: Vec<_> = h
+        .edges
+        .primitives
+        .iter()
+        .enumerate()
+        .map(|(id, e)| {
+            json!({
+                "id": id,
+                "pixel": e.pixel,
+                "direction_2d": e.direction_2d,
+                "phase": e.phase,
+                "color_left": e.color_left,
+                "color_middle": e.color_middle,
+                "color_right": e.color_right,
+                "confidence": e.confidence,
+                "position": e.position.map(|p| p3(&p)),
+                "direction": e.direction.map(|d| v3(&d)),
+                "kind": e.kind,
+                "depth_jump_m": e.depth_jump_m,
+                "contour": e.contour,
+            })
+        })
+        .collect();
+    serde_json::to_string_pretty(&json!({
+        "frame": "sensor (x right, y down, z forward), metres; pixels (x, y)",
+        "contours": contours,
+        "primitives": prims,
+    }))
+    .unwrap_or_default()
+}
+
+fn edges_picture(img: &RangeImage, h: &Hierarchy) -> RgbImage {
+    let mut out = background(img);
+    let half = h.texlets.grid.spacing_px * 0.45;
+    for e in &h.edges.primitives {
+        let col = match (e.contour, e.kind) {
+            (Some(c), _) => label_color(c as u32 + 1).0,
+            (None, Some(marr_ecv::EdgeKind::Occluding)) => [255, 40, 40],
+            (None, Some(marr_ecv::EdgeKind::Surface)) => [255, 230, 0],
+            (None, None) => [160, 160, 160],
+        };
+        let (x, y) = (e.pixel[0], e.pixel[1]);
+        let (dx, dy) = (e.direction_2d[0] * half, e.direction_2d[1] * half);
+        line(&mut out, (x - dx, y - dy), (x + dx, y + dy), col);
+        if e.kind == Some(marr_ecv::EdgeKind::Occluding) {
+            circle(&mut out, (x, y), 1.5, [255, 40, 40], true);
+        }
     }
     out
 }
@@ -529,10 +656,20 @@ mod tests {
         assert_eq!(json["surfaces"].as_array().unwrap().len(), 1);
         let rep = serde_json::to_value(&out.report).unwrap();
         assert_eq!(rep["counts"]["texlets"].as_u64().unwrap() as usize, n);
-        assert_eq!(out.pictures.len(), 3);
+        assert_eq!(out.pictures.len(), 4);
         assert_eq!(
             output_files(EcvLevel::Texlets),
-            ["report.json", "texlets.ply", "texlets.png"]
+            [
+                "report.json",
+                "texlets.ply",
+                "texlets.png",
+                "edges.ply",
+                "contours.json",
+                "edges.png"
+            ]
         );
+        // Depth only: no edge primitives, and the report says why.
+        assert!(out.hierarchy.edges.primitives.is_empty());
+        assert!(out.report.empty_levels.iter().any(|e| e.level == "edges"));
     }
 }
