@@ -17,8 +17,9 @@
 //! beyond both. The confidence `B^e` is the i1D confidence. The 4 x 4 covariance is not
 //! computed (absent).
 //!
-//! **3D edge primitives** `Π^E`: the median depth of the valid pixels 1-4 px to each side of
-//! the line. When the sides differ by more than `jump_sigmas` standard deviations of the depth
+//! **3D edge primitives** `Π^E`: each side's depth at the line, from the median depths at
+//! 1.5-4.5 px beside it extrapolated linearly to the line (so that slanted surfaces show no
+//! jump). When the sides differ by more than `jump_sigmas` standard deviations of the depth
 //! noise (and at least `min_jump_m`), the edge is **occluding**: it lies on the nearer side's
 //! surface. Otherwise it is a **surface** edge (texture or orientation change) at the mean
 //! depth. The direction is that of the back-projected points 3 px along the line on either
@@ -308,18 +309,39 @@ fn lift(img: &RangeImage, e: &mut EdgePrimitive, params: &EdgeParams) {
         let p = img.points[i];
         (img.valid[i] && p.z.is_finite() && p.z > 0.0).then_some(p.z)
     };
+    // Each side's depth at the line: the median depth per offset, extrapolated to offset 0
+    // by a straight line (a slanted surface has no jump; a floor seen at 2 m changes by
+    // ~45 mm over these 6 px, which a plain median took for an occlusion).
     let side = |sign: f64| {
-        let mut v = Vec::new();
-        for along in [-3.0, -1.5, 0.0, 1.5, 3.0] {
-            for off in [1.5, 2.5, 3.5, 4.5] {
+        let mut prof: Vec<(f64, f64)> = Vec::new();
+        for off in [1.5, 2.5, 3.5, 4.5] {
+            let mut v = Vec::new();
+            for along in [-3.0, -1.5, 0.0, 1.5, 3.0] {
                 let x = e.pixel[0] + along * e.direction_2d[0] + sign * off * n[0];
                 let y = e.pixel[1] + along * e.direction_2d[1] + sign * off * n[1];
                 if let Some(z) = depth_at(x, y) {
                     v.push(z);
                 }
             }
+            if let Some(m) = median(v) {
+                prof.push((off, m));
+            }
         }
-        median(v)
+        match prof.len() {
+            0 => None,
+            1 => Some(prof[0].1),
+            _ => {
+                let k = prof.len() as f64;
+                let (mo, mz) = (
+                    prof.iter().map(|p| p.0).sum::<f64>() / k,
+                    prof.iter().map(|p| p.1).sum::<f64>() / k,
+                );
+                let sxx: f64 = prof.iter().map(|p| (p.0 - mo).powi(2)).sum();
+                let sxz: f64 = prof.iter().map(|p| (p.0 - mo) * (p.1 - mz)).sum();
+                let slope = if sxx > 0.0 { sxz / sxx } else { 0.0 };
+                Some(mz - slope * mo)
+            }
+        }
     };
     // Left is -n (dark side), right is +n (bright side).
     let (zl, zr) = (side(-1.0), side(1.0));
