@@ -191,6 +191,8 @@ pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
         let f = marr::io::rgbd::read_rgbd_frame(&depth, None, &opts)
             .with_context(|| format!("reading {}", depth.display()))?;
         let params = marr::ecv::EcvParams::default();
+        // One untimed run: the thread pool and the pages of a fresh frame warm up.
+        let _ = marr::ecv::build_hierarchy(&f.image, &params, EcvLevel::Surfaces)?;
         let (mut tex, mut all) = (f64::INFINITY, f64::INFINITY);
         let mut counts = None;
         for _ in 0..repeat {
