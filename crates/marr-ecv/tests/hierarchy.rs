@@ -447,3 +447,81 @@ fn results_do_not_depend_on_the_thread_count() {
     assert_eq!(a.surflings, b.surflings);
     assert_eq!(a.surfaces, b.surfaces);
 }
+
+#[test]
+fn boundary_surflings_of_a_plate_lie_on_its_rim_with_outward_normals() {
+    // A 0.4 m x 0.3 m plate at 1 m in front of a wall at 2 m (seed 6). The plate's boundary
+    // surflings must lie near its rim and their boundary normals point out across it.
+    let plate = ScenePatch {
+        surface: AnalyticSurface::Plane {
+            point: Point3::new(0.0, 0.0, 1.0),
+            normal: -Vector3::z(),
+        },
+        clip: Some(marr_geom::Aabb {
+            min: Point3::new(-0.2, -0.15, 0.5),
+            max: Point3::new(0.2, 0.15, 1.5),
+        }),
+        label: 1,
+    };
+    let s = scan(
+        &[plate, plane(Point3::new(0.0, 0.0, 2.0), -Vector3::z(), 2)],
+        kinect_sigma(1.0),
+        6,
+    );
+    let h = build_hierarchy(&s.image, &EcvParams::default(), EcvLevel::Surfaces).unwrap();
+    let sl = &h.surflings.as_ref().unwrap().surflings;
+    let surfaces = &h.surfaces.as_ref().unwrap().surfaces;
+    // The plate's surface: the one whose centroid is nearest (0, 0, 1).
+    let (k, plate_surface) = surfaces
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            (a.1.centroid - Point3::new(0.0, 0.0, 1.0))
+                .norm()
+                .total_cmp(&(b.1.centroid - Point3::new(0.0, 0.0, 1.0)).norm())
+        })
+        .unwrap();
+    assert!((plate_surface.centroid.z - 1.0).abs() < 0.01);
+    let boundary = &plate_surface.boundary_surflings;
+    assert!(
+        boundary.len() >= 10,
+        "boundary surflings of the plate: {}",
+        boundary.len()
+    );
+    let mut angles = Vec::new();
+    for &b in boundary {
+        let s = &sl[b];
+        assert_eq!(s.surface, Some(k));
+        let p = s.position;
+        // Distance to the rim and the rim's outward normal at the nearest side.
+        let sides = [
+            (0.2 - p.x, Vector3::x()),
+            (p.x + 0.2, -Vector3::x()),
+            (0.15 - p.y, Vector3::y()),
+            (p.y + 0.15, -Vector3::y()),
+        ];
+        let (d, out) = sides.iter().min_by(|a, b| a.0.total_cmp(&b.0)).unwrap();
+        // A surfling of ~7 texlets 19 mm apart reaches ~40 mm in from the rim.
+        assert!(
+            *d < 0.06,
+            "boundary surfling {:.3} m from the rim at {p:?}",
+            d
+        );
+        let n = s.boundary_normal.unwrap();
+        angles.push(n.dot(out).clamp(-1.0, 1.0).acos().to_degrees());
+    }
+    let med = median(angles.clone());
+    eprintln!(
+        "plate: {} boundary surflings, median boundary-normal error {med:.1} deg",
+        boundary.len()
+    );
+    // Measured 7.3 deg (23 boundary surflings); 15 deg bounds it.
+    assert!(
+        med < 15.0,
+        "median angle between boundary normal and the rim's outward normal: {med} deg"
+    );
+    assert!(
+        angles.iter().filter(|&&a| a < 90.0).count() as f64 > 0.9 * angles.len() as f64,
+        "pointing out"
+    );
+}
