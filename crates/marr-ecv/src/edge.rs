@@ -101,6 +101,7 @@ impl EdgeParams {
 
 /// What a 3D edge primitive separates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum EdgeKind {
     /// The depth jumps across it: the nearer surface occludes the farther one.
     Occluding,

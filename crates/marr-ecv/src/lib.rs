@@ -91,6 +91,7 @@ impl SurfaceElement for Surfling {
 
 /// How far up the hierarchy to go.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum EcvLevel {
     /// 2D and 3D texlets only.
     Texlets,

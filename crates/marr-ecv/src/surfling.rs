@@ -35,6 +35,7 @@ use serde::Serialize;
 
 /// The colour difference used for co-colority links.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum CoColority {
     /// CIE 1994 ΔE*94 of the mean colours (threshold in ΔE units).
     DeltaE94,

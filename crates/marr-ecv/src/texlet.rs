@@ -46,6 +46,7 @@ use serde::Serialize;
 
 /// The texture test of 2D texlets.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
 #[non_exhaustive]
 pub enum TextureTest {
     /// Intrinsic dimensionality from the structure tensor (module docs); `contrast_scale` is
