@@ -10,6 +10,7 @@ mod bench;
 pub(crate) mod bench_recognize;
 mod cad;
 mod demo;
+mod ecv;
 mod features;
 mod recognize;
 mod register;
@@ -122,6 +123,13 @@ pub fn run(cli: Cli) -> Result<()> {
             data,
             ..
         } => bench::global(&data, repeat, !no_peer, &python, json),
+        Command::Bench {
+            what: crate::args::BenchWhat::Ecv,
+            repeat,
+            data,
+            json,
+            ..
+        } => ecv::bench(&data, repeat, json),
         Command::Bench {
             what,
             points,
@@ -237,6 +245,23 @@ pub fn run(cli: Cli) -> Result<()> {
             input,
         } => register::estimate_tau(&image, shape, json, &input),
         Command::Demo { out, force, json } => demo::run(&out, force, json),
+        Command::Ecv {
+            frame,
+            color,
+            out,
+            level,
+            force,
+            json,
+            input,
+        } => ecv::ecv(&ecv::EcvArgs {
+            frame,
+            color,
+            out,
+            level,
+            force,
+            json,
+            input,
+        }),
         Command::Represent {
             model,
             egi,
@@ -304,7 +329,11 @@ pub fn read_options(input: &InputArgs) -> Result<ReadOptions> {
         o.depth_units_per_m = match p {
             crate::args::DepthPreset::Redwood => 1000.0,
             crate::args::DepthPreset::Tum => 5000.0,
+            crate::args::DepthPreset::Sun => 1000.0,
         };
+        if p == crate::args::DepthPreset::Sun {
+            o.depth_encoding = io::DepthEncoding::SunBitRotated;
+        }
     }
     if let Some(s) = input.depth_scale {
         if !(s.is_finite() && s > 0.0) {
