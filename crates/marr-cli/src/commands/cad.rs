@@ -148,6 +148,9 @@ pub fn represent(
     for (what, why) in &s.failures {
         outln!("  {what}: not built ({why})");
     }
+    for w in &s.warnings {
+        eprintln!("warning: {w}");
+    }
     outln!(
         "wrote {} files and {} pictures to {}",
         files.len(),

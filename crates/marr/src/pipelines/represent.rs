@@ -9,7 +9,9 @@ use crate::render::{draw_polyline, egi_image, label_color, render_mesh, MeshView
 use marr_geom::{Point3, TriangleMesh};
 use marr_represent::decompose::{decompose_mesh, DecomposeParams, PartGraph};
 use marr_represent::edges::{detect_edges, EdgeParams, EdgeSet};
-use marr_represent::egi::{egi_per_label, EgiParams, ExtendedGaussianImage, Icosphere, PartEgi};
+use marr_represent::egi::{
+    egi_per_label_bounded, EgiParams, ExtendedGaussianImage, Icosphere, PartEgi, PartEgiLimits,
+};
 use marr_represent::gcyl::{generalized_cylinder, GcParams, GeneralizedCylinder};
 use serde::Serialize;
 use std::time::Instant;
@@ -69,6 +71,8 @@ pub struct RepresentSummary {
     pub timings: Vec<(String, f64)>,
     /// Representations that failed, with the reason (the others are still produced).
     pub failures: Vec<(String, String)>,
+    /// What was built only in part (per-part EGIs beyond the cap, say).
+    pub warnings: Vec<String>,
 }
 
 /// EGI summary.
@@ -162,6 +166,7 @@ fn picture(file: &str, caption: &str, image: image::RgbImage) -> Picture {
 pub fn represent(name: &str, mesh: &TriangleMesh, req: &RepresentRequest) -> RepresentOutput {
     let mut timings = Vec::new();
     let mut failures = Vec::new();
+    let mut warnings = Vec::new();
     let px = req.picture_px.max(64);
     let view = MeshView::fit(&mesh.vertices, (px, px));
     let label_of = |f: usize| {
@@ -189,8 +194,28 @@ pub fn represent(name: &str, mesh: &TriangleMesh, req: &RepresentRequest) -> Rep
         ) {
             (Ok(e), Ok(ico)) => {
                 if req.egi_per_part {
-                    match egi_per_label(mesh, &params) {
-                        Ok(p) => part_egis = p,
+                    // Bounded as `db add` is: one EGI per label of a file with thousands of
+                    // labels (or separate triangles) was thousands of EGIs.
+                    let limits = PartEgiLimits::default();
+                    match egi_per_label_bounded(mesh, &params, &limits) {
+                        Ok(p) => {
+                            let left_out = p.skipped_small + p.skipped_over_cap;
+                            if left_out > 0 {
+                                warnings.push(format!(
+                                    "egi per part: {} of {} parts have an EGI; {} smaller than \
+                                     {:.1} % of the area and {} beyond the cap of {} left out \
+                                     ({:.2} % of the area)",
+                                    p.parts.len(),
+                                    p.total_parts,
+                                    p.skipped_small,
+                                    100.0 * limits.min_area_rel,
+                                    p.skipped_over_cap,
+                                    limits.max_parts,
+                                    100.0 * p.skipped_area_rel
+                                ));
+                            }
+                            part_egis = p.parts;
+                        }
                         Err(err) => failures.push(("egi per part".to_string(), err.to_string())),
                     }
                 }
@@ -354,6 +379,7 @@ pub fn represent(name: &str, mesh: &TriangleMesh, req: &RepresentRequest) -> Rep
         }),
         timings,
         failures,
+        warnings,
     };
     RepresentOutput {
         summary,
@@ -363,5 +389,52 @@ pub fn represent(name: &str, mesh: &TriangleMesh, req: &RepresentRequest) -> Rep
         gc,
         parts,
         pictures,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marr_geom::Point3;
+
+    /// 200 separate triangles of equal area, each its own label: per-part EGIs stop at the
+    /// cap (64) and the summary says what was left out.
+    #[test]
+    fn per_part_egis_are_capped_and_reported() {
+        let mut mesh = TriangleMesh::default();
+        for i in 0..200u32 {
+            let x = f64::from(i) * 0.02;
+            let k = mesh.vertices.len() as u32;
+            mesh.vertices.extend([
+                Point3::new(x, 0.0, 0.0),
+                Point3::new(x + 0.01, 0.0, 0.0),
+                Point3::new(x, 0.01, 0.0),
+            ]);
+            mesh.faces.push([k, k + 1, k + 2]);
+        }
+        mesh.face_labels = Some((0..200).collect());
+        let req = RepresentRequest {
+            egi_per_part: true,
+            edges: false,
+            gc: false,
+            picture_px: 64,
+            ..Default::default()
+        };
+        let out = represent("slivers", &mesh, &req);
+        assert!(
+            out.summary.failures.is_empty(),
+            "{:?}",
+            out.summary.failures
+        );
+        let egi = out.summary.egi.as_ref().expect("egi");
+        assert_eq!(egi.per_part, 64, "capped at 64 of 200");
+        assert!(
+            out.summary
+                .warnings
+                .iter()
+                .any(|w| w.contains("64 of 200 parts") && w.contains("136 beyond the cap")),
+            "{:?}",
+            out.summary.warnings
+        );
     }
 }
