@@ -290,3 +290,33 @@ fn bun000_round_trips_through_binary() {
         }
     }
 }
+
+/// Labels are written as `int` (Open3D reads `int` label properties and drops `uint`
+/// ones), and as `uint` only when one is beyond `i32::MAX`; both read back exactly.
+#[test]
+fn labels_are_written_as_int_unless_they_do_not_fit() {
+    let cloud = |labels: Vec<u32>| {
+        Document::new(Geometry::Cloud(PointCloud {
+            points: vec![Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.0, 1.0)],
+            labels: Some(labels),
+            ..Default::default()
+        }))
+    };
+    for (labels, kind) in [
+        (vec![0, 7], "property int label"),
+        (vec![1, u32::MAX], "property uint label"),
+    ] {
+        let bytes = write(&cloud(labels.clone()), Encoding::BinaryLittleEndian);
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(
+            text.contains(kind),
+            "{kind}: {}",
+            &text[..200.min(text.len())]
+        );
+        let back = read(&bytes).expect("reads");
+        let Geometry::Cloud(c) = back.geometry else {
+            panic!("not a cloud")
+        };
+        assert_eq!(c.labels, Some(labels));
+    }
+}

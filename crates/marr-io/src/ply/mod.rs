@@ -35,8 +35,8 @@
 //! ## Writing
 //! Positions and normals are written as `float` when every value is exactly representable in
 //! f32 (so files read from float PLYs go back as float, losslessly), otherwise as `double`.
-//! Colours as `uchar` RGBA, labels as `uint label`, scalar fields with their kind, mesh faces
-//! as `list uchar int vertex_indices` (plus `uint label` from `face_labels`), range images as a
+//! Colours as `uchar` RGBA, labels as `int label` (`uint` beyond `i32::MAX`; Open3D drops `uint` labels), scalar fields with their kind, mesh faces
+//! as `list uchar int vertex_indices` (plus `int label` from `face_labels`), range images as a
 //! cloud of their valid pixels plus a `range_grid` element and `num_cols` / `num_rows`
 //! obj_info, so they read back as the same image (pose and invalid-pixel attributes are not
 //! stored: PLY has no place for them). `comment` and `obj_info` lines are written back.

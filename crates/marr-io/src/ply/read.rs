@@ -629,7 +629,12 @@ fn attributes(
     let mut labels = None;
     if let Some(i) = find(&["label"]) {
         let k = kind_of(i);
-        if matches!(k, ScalarKind::U8 | ScalarKind::U16 | ScalarKind::U32) {
+        let unsigned = matches!(k, ScalarKind::U8 | ScalarKind::U16 | ScalarKind::U32);
+        // `int label` (what marr and Open3D write) is a label array when no value is
+        // negative; with negatives (say -1 for "unlabelled") it stays a scalar field.
+        let signed_non_negative = matches!(k, ScalarKind::I8 | ScalarKind::I16 | ScalarKind::I32)
+            && cols[i].iter().all(|&v| v >= 0.0);
+        if unsigned || signed_non_negative {
             let vals = take(i, &mut cols, &mut used);
             labels = Some((k, vals.into_iter().map(|v| v as u32).collect()));
         }

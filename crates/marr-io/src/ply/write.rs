@@ -103,10 +103,17 @@ fn color_cols(colors: &[[u8; 4]]) -> Vec<Col> {
         .collect()
 }
 
+/// Labels as `int` when every label fits (Open3D reads `int` label properties and drops
+/// `uint` ones), else `uint`.
 fn label_col(labels: &[u32]) -> Col {
+    let fits = labels.iter().all(|&l| l <= i32::MAX as u32);
     Col {
         name: "label".into(),
-        kind: ScalarKind::U32,
+        kind: if fits {
+            ScalarKind::I32
+        } else {
+            ScalarKind::U32
+        },
         values: labels.iter().map(|&l| f64::from(l)).collect(),
     }
 }
