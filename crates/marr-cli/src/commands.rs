@@ -500,6 +500,23 @@ impl std::error::Error for Exit {}
 /// The error and its causes joined by ": ", leaving out a cause whose text the message
 /// already holds (typed errors print their source in their own message, so anyhow's `{:#}`
 /// would say "No such file or directory" twice).
+/// Errors of the commands whose errors end with exit code 2 (`recognize`, `ecv`), a broken
+/// pipe and an [`Exit`] left as they are.
+pub(crate) fn exit2(e: anyhow::Error) -> anyhow::Error {
+    let pipe = e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    });
+    if pipe || e.downcast_ref::<Exit>().is_some() {
+        e
+    } else {
+        anyhow::anyhow!(Exit {
+            code: 2,
+            message: format!("error: {}", chain(&e)),
+        })
+    }
+}
+
 pub fn chain(e: &anyhow::Error) -> String {
     let mut msg = String::new();
     for cause in e.chain() {

@@ -2,8 +2,7 @@
 //! outputs into one directory (all or none). Exit codes: 0 done, 2 errors.
 
 use crate::args::{EcvLevelArg, InputArgs};
-use crate::commands::Exit;
-use anyhow::{anyhow, Context, Result};
+use anyhow::{Context, Result};
 use marr::ecv::EcvLevel;
 use marr::io::output::{write_file, OutputDir};
 use marr::pipelines::ecv::{output_files, run_ecv, EcvOptions};
@@ -35,22 +34,6 @@ fn level(l: EcvLevelArg) -> EcvLevel {
     }
 }
 
-/// Errors end with exit code 2.
-fn exit2(e: anyhow::Error) -> anyhow::Error {
-    let pipe = e.chain().any(|c| {
-        c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-    });
-    if pipe || e.downcast_ref::<Exit>().is_some() {
-        e
-    } else {
-        anyhow!(Exit {
-            code: 2,
-            message: format!("error: {}", crate::commands::chain(&e)),
-        })
-    }
-}
-
 fn color_source(s: &marr::io::rgbd::ColorSource) -> String {
     use marr::io::rgbd::ColorSource as C;
     match s {
@@ -63,7 +46,7 @@ fn color_source(s: &marr::io::rgbd::ColorSource) -> String {
 
 /// Runs `marr ecv`.
 pub fn ecv(a: &EcvArgs) -> Result<()> {
-    run(a).map_err(exit2)
+    run(a).map_err(crate::commands::exit2)
 }
 
 fn run(a: &EcvArgs) -> Result<()> {

@@ -70,20 +70,7 @@ fn describe(o: &ObjectReport, top: usize) -> String {
 
 /// Runs `marr recognize`.
 pub fn recognize(a: &RecognizeArgs) -> Result<()> {
-    run(a).map_err(|e| {
-        let pipe = e.chain().any(|c| {
-            c.downcast_ref::<std::io::Error>()
-                .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-        });
-        if pipe || e.downcast_ref::<Exit>().is_some() {
-            e
-        } else {
-            anyhow!(Exit {
-                code: 2,
-                message: format!("error: {}", crate::commands::chain(&e)),
-            })
-        }
-    })
+    run(a).map_err(crate::commands::exit2)
 }
 
 fn run(a: &RecognizeArgs) -> Result<()> {

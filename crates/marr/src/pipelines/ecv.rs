@@ -158,6 +158,10 @@ pub fn run_ecv(img: &RangeImage, color: &str, opts: &EcvOptions) -> Result<EcvOu
     })
 }
 
+/// The PLY header of the ECV files. Written here rather than by marr-io's PLY writer,
+/// which always adds `alpha` to colours: the issue names `texlets.ply`'s properties
+/// exactly (`x y z nx ny nz red green blue size confidence`, test
+/// `texlet_ply_has_exactly_the_documented_properties`).
 fn ply_header(count: usize, props: &[(&str, &str)]) -> Vec<u8> {
     let mut s = format!(
         "ply\nformat binary_little_endian 1.0\ncomment marr ecv (seed 004), sensor frame, metres\nelement vertex {count}\n"
