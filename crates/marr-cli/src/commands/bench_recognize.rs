@@ -161,7 +161,7 @@ const FILES: &[(&str, &str, LengthUnit)] = &[
 
 /// `$MARR_DATA_DIR`, else `--data` when it exists, else `../shared/data` beside the
 /// workspace this binary was built from.
-fn data_root(data: &Path) -> PathBuf {
+pub(crate) fn data_root(data: &Path) -> PathBuf {
     if let Ok(d) = std::env::var("MARR_DATA_DIR") {
         return PathBuf::from(d);
     }

@@ -145,21 +145,9 @@ fn run(a: &EcvArgs) -> Result<()> {
     Ok(())
 }
 
-/// `$MARR_DATA_DIR`, else `--data` when it exists, else `../shared/data` beside the
-/// workspace this binary was built from.
-fn data_root(data: &Path) -> PathBuf {
-    if let Ok(d) = std::env::var("MARR_DATA_DIR") {
-        return PathBuf::from(d);
-    }
-    if data.is_dir() {
-        return data.to_path_buf();
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
-}
-
 /// Runs `marr bench ecv`: the hierarchy on Open3D's four Redwood frames, best of `repeat`.
 pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
-    let root = data_root(data).join("open3d-testdata");
+    let root = crate::commands::bench_recognize::data_root(data).join("open3d-testdata");
     let cam = marr::io::depth::read_intrinsics_json(&root.join("camera_primesense.json"))
         .context("marr bench ecv needs open3d-testdata (pass --data or set MARR_DATA_DIR)")?;
     let opts = marr::io::ReadOptions {
