@@ -332,6 +332,7 @@ mod tests {
             moments: [0.0; 10],
             patches,
             adjacency: Vec::new(),
+            depth_step_rel: 0.02,
         }
     }
 

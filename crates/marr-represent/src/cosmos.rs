@@ -37,6 +37,19 @@
 //!   the neighbour that widens their shape diameter least (the paper suggests adapting the
 //!   diameter to the smallest CSMP; absorbing keeps the 0.25 diameter for every large patch).
 //!
+//! - **Steep views.** The curvature fit skips windows that cross a depth step
+//!   ([`GridCurvatureParams::max_depth_step_rel`], 2 % of the depth per pixel). On the
+//!   subsampled grid a surface seen at grazing incidence steps that much between every pair of
+//!   neighbours: an Open3D render of the 1002 tray seen almost edge-on (5,766 valid pixels,
+//!   neighbouring depths 2.4 % apart at the median on the full-resolution image) got no
+//!   curvature at all, and recognition stopped with an error. Subsampling also thins such a
+//!   view: a plane at 85 degrees, 18 input rows tall, is 4 grid rows tall, where no 5 x 5
+//!   window fits. When fewer than a quarter of the valid grid pixels get a curvature, the
+//!   features are computed once more on the input's own pixels (no subsampling) with the gate
+//!   doubled, and the result that labels the larger share of its pixels is kept;
+//!   [`CosmosView::depth_step_rel`] and [`CosmosView::decimation`] report what was used.
+//!   Views that pass at the paper's gate are untouched.
+//!
 //! Written by hand (no crate computes COSMOS): the merging, the spectrum and its moments.
 
 pub mod csmp;
@@ -220,6 +233,10 @@ pub struct CosmosView {
     pub patches: Vec<Patch>,
     /// The connectivity list.
     pub adjacency: Vec<Adjacency>,
+    /// The depth-step gate the features were computed with (relative depth step per pixel;
+    /// module docs, "Steep views"); 0 in databases written before it was recorded.
+    #[serde(default)]
+    pub depth_step_rel: f64,
 }
 
 /// What set the planarity threshold of a view.
@@ -424,8 +441,41 @@ pub fn view_features(
             ),
         });
     }
-    let field = curvature_range_image(&grid, &params.curvature)?;
     let step = params.curvature.max_depth_step_rel;
+    let first = features_on_grid(img, &grid, decimation, params, step);
+    let sparse = match &first {
+        Ok(f) => 4 * f.view.labelled_pixels < valid,
+        Err(RepresentError::Degenerate { .. }) => true,
+        Err(_) => false,
+    };
+    if !sparse {
+        return first;
+    }
+    // Module docs, "Steep views": a second try on the input's own pixels with the gate
+    // doubled, kept only when it labels a larger share of its pixels.
+    let retry = features_on_grid(img, img, 1.0, params, 2.0 * step);
+    let share = |f: &CosmosFeatures| f.view.labelled_pixels as f64 / f.grid.valid_count() as f64;
+    match (first, retry) {
+        (Ok(a), Ok(b)) if share(&b) > share(&a) => Ok(b),
+        (Ok(a), _) => Ok(a),
+        (Err(_), Ok(b)) => Ok(b),
+        (Err(e), Err(_)) => Err(e),
+    }
+}
+
+/// [`view_features`] on the subsampled `grid` of `img` with the depth-step gate `step`.
+fn features_on_grid(
+    img: &RangeImage,
+    grid: &RangeImage,
+    decimation: f64,
+    params: &CosmosParams,
+    step: f64,
+) -> Result<CosmosFeatures, RepresentError> {
+    let grid = grid.clone();
+    let valid = grid.valid_count();
+    let mut curvature = params.curvature;
+    curvature.max_depth_step_rel = step;
+    let field = curvature_range_image(&grid, &curvature)?;
     let area = pixel_areas(&grid, step);
     let extent_m = 4.0 * size_and_spacing(&grid).map(|(rg, _)| rg).unwrap_or(0.0);
     // The range noise is measured on the input's regular grid (the subsampled grid's
@@ -475,7 +525,8 @@ pub fn view_features(
             what: "COSMOS view features",
             reason: format!(
                 "no pixel of the {valid} valid ones has a curvature (every 5 x 5 window meets \
-                 an invalid pixel or a depth step)"
+                 an invalid pixel or a depth step of {:.1} % of the depth per pixel)",
+                100.0 * step
             ),
         });
     }
@@ -523,6 +574,7 @@ pub fn view_features(
         spectrum: spec.bins,
         patches,
         adjacency,
+        depth_step_rel: step,
     };
     Ok(CosmosFeatures {
         view,
@@ -593,6 +645,64 @@ mod tests {
             "m1 {}",
             f.view.moments[0]
         );
+    }
+
+    /// A plane seen by a 320 px, 45 degree pinhole camera at `incidence` degrees between its
+    /// normal and the line of sight through the image centre, 0.5 m away; pixels whose depth
+    /// falls outside 0.45-0.6 m are invalid.
+    fn grazing_plane_view(incidence_deg: f64) -> RangeImage {
+        let size = 320;
+        let f = 160.0 / (22.5f64).to_radians().tan();
+        let k = PinholeIntrinsics {
+            fx: f,
+            fy: f,
+            cx: 159.5,
+            cy: 159.5,
+        };
+        let mut img = RangeImage::new(size, size, SensorModel::Pinhole(k));
+        let a = incidence_deg.to_radians();
+        let n = Vector3::new(0.0, a.sin(), -a.cos());
+        let p0 = Vector3::new(0.0, 0.0, 0.5);
+        for r in 0..size {
+            for c in 0..size {
+                let d = Vector3::new((c as f64 - k.cx) / f, (r as f64 - k.cy) / f, 1.0);
+                let t = n.dot(&p0) / n.dot(&d);
+                let p = d * t;
+                if t > 0.0 && (0.45..0.6).contains(&p.z) {
+                    img.points[r * size + c] = Point3::from(p);
+                    img.valid[r * size + c] = true;
+                }
+            }
+        }
+        img
+    }
+
+    /// Module docs, "Steep views": a plane at 85 degrees steps more than the 2 % gate between
+    /// neighbouring pixels everywhere, and still comes out a plane (with the wider gate
+    /// reported); a plane at 40 degrees keeps the paper's gate.
+    #[test]
+    fn a_plane_seen_at_grazing_incidence_still_gets_features() {
+        let steep = grazing_plane_view(85.0);
+        let f = view_features(&steep, &CosmosParams::default()).unwrap();
+        assert!(
+            f.view.depth_step_rel > 0.02,
+            "gate {}",
+            f.view.depth_step_rel
+        );
+        assert!(
+            4 * f.view.labelled_pixels >= f.grid.valid_count(),
+            "{} of {} labelled",
+            f.view.labelled_pixels,
+            f.grid.valid_count()
+        );
+        assert!(
+            f.view.planar_fraction > 0.9,
+            "planar {}",
+            f.view.planar_fraction
+        );
+        let oblique = view_features(&grazing_plane_view(40.0), &CosmosParams::default()).unwrap();
+        assert_eq!(oblique.view.depth_step_rel, 0.02);
+        assert!(oblique.view.planar_fraction > 0.9);
     }
 
     #[test]
