@@ -210,6 +210,75 @@ fn normals_curvature_downsample_on_real_data() {
     assert!(err.contains("voxel"), "{err}");
 }
 
+/// Issue 14 item 6: `normals` keeps an organised input's grid (so its output feeds
+/// `curvature` and `segment`) and a mesh's faces.
+#[test]
+fn normals_keep_the_grid_of_a_range_image_and_the_faces_of_a_mesh() {
+    let dir = temp_dir("cli-normals-kept");
+    let scan = dir.join("block.pcd");
+    ok(&["scan", "block", "--size", "160x120", "--out", s(&scan)]);
+    let valid = json(&["info", s(&scan), "--json"])["points"]
+        .as_u64()
+        .unwrap();
+    for (name, extra) in [("grid.pcd", vec![]), ("knn.ply", vec!["--k", "12"])] {
+        let n = dir.join(name);
+        let mut args = vec!["normals", s(&scan), s(&n), "--json"];
+        args.extend(extra);
+        let v = json(&args);
+        assert_eq!(v["points"].as_u64(), Some(valid), "{name}");
+        let info = json(&["info", s(&n), "--json"]);
+        assert_eq!(info["kind"], "range_image", "{name}: {info}");
+        assert_eq!(
+            (info["width"].as_u64(), info["height"].as_u64()),
+            (Some(160), Some(120)),
+            "{name}"
+        );
+        let doc = marr::io::read_path(&n, &Default::default()).unwrap();
+        let cloud = doc.geometry.to_cloud();
+        let normals = cloud.normals.as_ref().expect("normals read back");
+        let (mut toward, mut total) = (0, 0);
+        for (p, nv) in cloud.points.iter().zip(normals) {
+            if nv.iter().all(|x| x.is_finite()) {
+                total += 1;
+                assert!((nv.norm() - 1.0).abs() < 1e-3, "{name}: unit normals");
+                toward += usize::from(nv.dot(&p.coords) < 0.0);
+            }
+        }
+        assert!(total as u64 > valid * 9 / 10, "{name}: {total} of {valid}");
+        assert!(
+            toward * 100 > total * 99,
+            "{name}: {toward}/{total} face the sensor"
+        );
+        ok(&["curvature", s(&n), s(&dir.join(format!("{name}.k.pcd")))]);
+        ok(&[
+            "segment",
+            s(&n),
+            "--out",
+            s(&dir.join(format!("{name}.seg"))),
+        ]);
+    }
+    let Some(stl) = data_path("trimesh-cad-parts/box.STL") else {
+        return;
+    };
+    let faces = json(&["info", s(&stl), "--json"])["faces"]
+        .as_u64()
+        .unwrap();
+    let n = dir.join("box.ply");
+    ok(&["normals", s(&stl), s(&n)]);
+    let info = json(&["info", s(&n), "--json"]);
+    assert_eq!(info["faces"].as_u64(), Some(faces), "{info}");
+    assert!(info["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f == "normals"));
+    // A format without faces gets the vertices with their normals.
+    let xyz = dir.join("box.pcd");
+    ok(&["normals", s(&stl), s(&xyz)]);
+    let info = json(&["info", s(&xyz), "--json"]);
+    assert_eq!(info["kind"], "cloud");
+}
+
 #[test]
 fn curvature_of_a_range_image_writes_pictures() {
     let dir = temp_dir("cli-range");

@@ -34,7 +34,7 @@ pub use aabb::Aabb;
 pub use cloud::PointCloud;
 pub use error::GeomError;
 pub use mesh::{TriangleMesh, WatertightReport};
-pub use range_image::{PinholeIntrinsics, RangeImage, SensorModel};
+pub use range_image::{PinholeIntrinsics, RangeImage, SensorModel, NORMAL_FIELD_NAMES};
 pub use scalar::{Rgba, ScalarField, ScalarKind};
 
 pub use nalgebra::{

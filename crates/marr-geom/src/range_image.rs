@@ -4,6 +4,11 @@ use crate::{Aabb, GeomError, PointCloud, Rgba, ScalarField};
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+/// Scalar-field names that hold a range image's normals, per axis: PCD's `normal_x` and
+/// PLY's `nx` ([`RangeImage::normal_field_indices`]).
+pub const NORMAL_FIELD_NAMES: [[&str; 3]; 2] =
+    [["normal_x", "normal_y", "normal_z"], ["nx", "ny", "nz"]];
+
 /// Pinhole camera intrinsics in pixels (OpenCV convention: pixel centres at integer
 /// coordinates, `u = fx * x / z + cx`, `v = fy * y / z + cy`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -499,13 +504,15 @@ impl RangeImage {
     }
 
     /// Flattens the valid pixels into a cloud in the sensor frame, keeping colours, labels,
-    /// scalars and each point's pixel index (`pixel_of_point`); `viewpoint` is set to
-    /// `world_from_sensor`.
+    /// scalars and each point's pixel index (`pixel_of_point`); normal fields
+    /// ([`RangeImage::normal_field_indices`]) become the cloud's normals; `viewpoint` is set
+    /// to `world_from_sensor`.
     pub fn to_cloud(&self) -> PointCloud {
         let idx: Vec<usize> = (0..self.len()).filter(|&i| self.valid[i]).collect();
+        let normal_fields = self.normal_field_indices();
         PointCloud {
             points: idx.iter().map(|&i| self.points[i]).collect(),
-            normals: None,
+            normals: self.normals().map(|n| idx.iter().map(|&i| n[i]).collect()),
             colors: self
                 .colors
                 .as_ref()
@@ -517,7 +524,9 @@ impl RangeImage {
             scalars: self
                 .scalars
                 .iter()
-                .map(|s| ScalarField {
+                .enumerate()
+                .filter(|(k, _)| !normal_fields.is_some_and(|f| f.contains(k)))
+                .map(|(_, s)| ScalarField {
                     name: s.name.clone(),
                     kind: s.kind,
                     values: idx.iter().map(|&i| s.values[i]).collect(),
@@ -526,6 +535,65 @@ impl RangeImage {
             viewpoint: Some(self.world_from_sensor),
             pixel_of_point: Some(idx.iter().map(|&i| i as u32).collect()),
         }
+    }
+
+    /// Indices into [`RangeImage::scalars`] of the three fields that hold per-pixel normals:
+    /// [`NORMAL_FIELD_NAMES`] (`normal_x/y/z` as PCD writes them, or PLY's `nx/ny/nz`). A
+    /// range image has no normal array; readers and [`RangeImage::set_normals`] keep normals
+    /// in these fields so the grid survives a round trip.
+    pub fn normal_field_indices(&self) -> Option<[usize; 3]> {
+        let find = |axis: usize| {
+            self.scalars.iter().position(|s| {
+                NORMAL_FIELD_NAMES.iter().any(|names| names[axis] == s.name)
+                    && s.values.len() == self.len()
+            })
+        };
+        Some([find(0)?, find(1)?, find(2)?])
+    }
+
+    /// Per-pixel normals (sensor frame, unit; NaN where a pixel has none), read from the
+    /// normal fields ([`RangeImage::normal_field_indices`]); `None` when there are none.
+    pub fn normals(&self) -> Option<Vec<Vector3<f64>>> {
+        let [a, b, c] = self.normal_field_indices()?;
+        let (x, y, z) = (
+            &self.scalars[a].values,
+            &self.scalars[b].values,
+            &self.scalars[c].values,
+        );
+        Some(
+            (0..self.len())
+                .map(|i| Vector3::new(x[i], y[i], z[i]))
+                .collect(),
+        )
+    }
+
+    /// Stores per-pixel normals (one per pixel, sensor frame; NaN for none) as the `f32`
+    /// fields `normal_x`, `normal_y`, `normal_z`, replacing normal fields already present.
+    ///
+    /// # Errors
+    /// [`GeomError::LengthMismatch`] unless there is one normal per pixel.
+    pub fn set_normals(&mut self, normals: &[Vector3<f64>]) -> Result<(), GeomError> {
+        if normals.len() != self.len() {
+            return Err(GeomError::LengthMismatch {
+                what: "normals".into(),
+                expected: self.len(),
+                got: normals.len(),
+            });
+        }
+        while let Some(f) = self.normal_field_indices() {
+            let mut f = f;
+            f.sort_unstable();
+            for k in f.into_iter().rev() {
+                self.scalars.remove(k);
+            }
+        }
+        for (axis, name) in ["normal_x", "normal_y", "normal_z"].into_iter().enumerate() {
+            self.scalars.push(ScalarField::new(
+                name,
+                normals.iter().map(|n| n[axis]).collect(),
+            ));
+        }
+        Ok(())
     }
 
     /// Checks array lengths and that invalid pixels hold NaN and valid ones finite points.
@@ -768,5 +836,31 @@ mod tests {
         let c = img.to_cloud();
         assert_eq!(c.pixel_of_point.unwrap(), vec![0, 2, 4, 5]);
         assert_eq!(c.points[2], Point3::new(0.1, 0.1, 2.0));
+    }
+
+    /// Normal fields (PLY's `nx/ny/nz` or `normal_x/y/z`) become the cloud's normals, not
+    /// scalars; `set_normals` replaces whichever were there.
+    #[test]
+    fn normal_fields_become_cloud_normals_and_are_replaced() {
+        let s = SensorModel::Orthographic {
+            x0: 0.0,
+            y0: 0.0,
+            dx: 0.1,
+            dy: 0.1,
+        };
+        let mut img = RangeImage::from_depth(2, 1, &[1.0, f64::NAN], s).unwrap();
+        assert!(img.normals().is_none() && img.to_cloud().normals.is_none());
+        for (name, v) in [("nx", 0.0), ("ny", 0.0), ("nz", -1.0), ("intensity", 7.0)] {
+            img.scalars.push(ScalarField::new(name, vec![v, f64::NAN]));
+        }
+        let c = img.to_cloud();
+        assert_eq!(c.normals.unwrap(), vec![Vector3::new(0.0, 0.0, -1.0)]);
+        assert_eq!(c.scalars.len(), 1, "only intensity stays a scalar");
+        img.set_normals(&[Vector3::x(), Vector3::repeat(f64::NAN)])
+            .unwrap();
+        let names: Vec<&str> = img.scalars.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["intensity", "normal_x", "normal_y", "normal_z"]);
+        assert_eq!(img.to_cloud().normals.unwrap(), vec![Vector3::x()]);
+        assert!(img.set_normals(&[Vector3::x()]).is_err());
     }
 }

@@ -31,7 +31,9 @@ fn default_normals_of_the_stanford_scans_point_out_of_the_bunny() {
         "top2.ply",
     ] {
         let doc = marr::io::read_path(&scans.join(n), &Default::default()).expect("scan");
-        let (cloud, _) = normals_for(&doc.geometry, &NormalsRequest::default()).expect("normals");
+        let (out, _) = normals_for(&doc.geometry, &NormalsRequest::default()).expect("normals");
+        assert_eq!(out.kind(), "range_image", "{n}: the scan's grid is kept");
+        let cloud = out.to_cloud();
         let pose = conf.view(n).expect("listed").world_from_scan;
         let normals = cloud.normals.as_ref().expect("normals");
         let (mut out, mut total) = (0usize, 0usize);

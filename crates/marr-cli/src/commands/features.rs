@@ -20,6 +20,30 @@ fn write_cloud(cloud: marr::geom::PointCloud, output: &Path, out: &OutputArgs) -
     Ok(())
 }
 
+/// Writes what `normals` made, keeping a grid or faces where the output format holds them:
+/// a mesh goes to PCD or XYZ as its vertices with their normals; a range image to a format
+/// without a grid as its valid pixels.
+fn write_normals(geometry: Geometry, output: &Path, out: &OutputArgs) -> Result<()> {
+    let holds_faces = matches!(
+        io::Format::from_extension(output),
+        Some(io::Format::Ply | io::Format::Obj | io::Format::Off | io::Format::Stl)
+    );
+    let holds_grid = matches!(
+        io::Format::from_extension(output),
+        Some(io::Format::Ply | io::Format::Pcd)
+    );
+    let geometry = match geometry {
+        Geometry::Mesh(m) if !holds_faces => Geometry::Cloud(m.to_cloud()),
+        Geometry::Range(r) if !holds_grid => Geometry::Cloud(r.to_cloud()),
+        g => g,
+    };
+    let doc = Document::new(geometry);
+    let stage = Stage::start(&format!("writing {}", output.display()), false);
+    io::write_path(&doc, output, &write_options(out))?;
+    stage.finish();
+    Ok(())
+}
+
 /// `marr normals`.
 pub fn normals(
     input_path: &Path,
@@ -41,10 +65,10 @@ pub fn normals(
         viewpoint: viewpoint.map(|[x, y, z]| Point3::new(x, y, z)),
     };
     let stage = Stage::start("estimating normals", json);
-    let (cloud, summary) = normals_for(&doc.geometry, &req)
+    let (geometry, summary) = normals_for(&doc.geometry, &req)
         .with_context(|| format!("normals of {}", input_path.display()))?;
     stage.finish();
-    write_cloud(cloud, output, out)?;
+    write_normals(geometry, output, out)?;
     if json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
