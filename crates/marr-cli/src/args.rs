@@ -655,6 +655,10 @@ pub enum DbAction {
 pub enum BenchWhat {
     /// Normal estimation, k-NN PCA (vs Open3D `estimate_normals` with KDTreeSearchParamKNN).
     Normals,
+    /// Normals with consistent orientation and no viewpoint: k-NN PCA, then propagation over
+    /// the minimum spanning tree of the 10-NN graph (vs Open3D `estimate_normals` then
+    /// `orient_normals_consistent_tangent_plane(10)`).
+    Orient,
     /// Binary PLY read throughput (vs Open3D `read_point_cloud`).
     PlyRead,
     /// FPFH + RANSAC global alignment of bun045 onto bun000 (vs Open3D

@@ -294,7 +294,7 @@ pub fn fit_plane_pca(points: &[Point3<f64>]) -> Option<PlaneFit> {
 /// Indices of the finite points of `points` sorted along a Morton (z-order) curve over
 /// the cube over their bounding box (21 bits per axis), ties by index; with the box corner
 /// and the quantisation scale (cells per metre) used.
-fn morton_order(points: &[Point3<f64>]) -> (Vec<u32>, Vector3<f64>, f64) {
+pub(crate) fn morton_order(points: &[Point3<f64>]) -> (Vec<u32>, Vector3<f64>, f64) {
     let (mut lo, mut hi) = (
         Vector3::repeat(f64::INFINITY),
         Vector3::repeat(f64::NEG_INFINITY),
@@ -388,6 +388,56 @@ fn knn_cell_grid(
     let r = kth[kth.len() / 2];
     let grid = CellGrid::new(lo, scale, r)?;
     Some(GridIndex::build(grid, sorted))
+}
+
+/// The `k` nearest neighbours of every point (itself excluded; all points finite), flat in
+/// input order, `u32::MAX` in missing slots: the graph of [`crate::orient`]. Queries run in
+/// Morton order over the exact cell grid, as [`estimate_normals`] does (on 1M points 5x
+/// faster than k-d tree queries in input order).
+pub(crate) fn knn_graph(points: &[Point3<f64>], k: usize) -> Result<Vec<u32>, FeatureError> {
+    let n = points.len();
+    let mut out = vec![u32::MAX; n * k];
+    if k == 0 || n == 0 {
+        return Ok(out);
+    }
+    let (order, lo, scale) = morton_order(points);
+    let sorted: Vec<Point3<f64>> = order.iter().map(|&i| points[i as usize]).collect();
+    let tree = KdIndex::build(&sorted)?;
+    let grid = if use_grid() {
+        knn_cell_grid(&tree, &sorted, lo, scale, k + 1)
+    } else {
+        None
+    };
+    let mut rows = vec![u32::MAX; n * k];
+    rows.par_chunks_mut(k)
+        .enumerate()
+        .with_min_len(256)
+        .for_each_init(
+            || {
+                (
+                    GridScratch::default(),
+                    Vec::<Neighbor>::with_capacity(k + 1),
+                )
+            },
+            |(gs, buf), (si, row)| {
+                match &grid {
+                    Some(g) => knn_grid(g, &tree, &sorted, si, k + 1, gs, buf),
+                    None => tree.knn_into(&sorted[si], k + 1, buf),
+                }
+                let mut w = 0;
+                for nb in buf.iter() {
+                    if nb.index != si && w < k {
+                        row[w] = order[nb.index];
+                        w += 1;
+                    }
+                }
+            },
+        );
+    for (si, row) in rows.chunks(k).enumerate() {
+        let i = order[si] as usize;
+        out[i * k..(i + 1) * k].copy_from_slice(row);
+    }
+    Ok(out)
 }
 
 /// Tangent plane of the offsets `s.offsets` (from the query point): normal, surface

@@ -7,9 +7,15 @@
 //! Without one, [`orient_by_propagation`] follows H. Hoppe, T. DeRose, T. Duchamp,
 //! J. McDonald, W. Stuetzle, *Surface reconstruction from unorganized points*, SIGGRAPH 1992,
 //! §3.3: build the (symmetrised) k-nearest-neighbour graph, weight the edge `(i, j)` by
-//! `1 - |n_i · n_j|` (low cost between nearly parallel normals), grow a minimum spanning tree
-//! with Prim's algorithm (binary heap) and flip each newly reached normal to agree with its
-//! tree parent. Each connected component gets its own seed.
+//! `1 - |n_i · n_j|` (low cost between nearly parallel normals), take its minimum spanning
+//! tree and flip each normal to agree with its tree parent, walking down from a seed. Each
+//! connected component gets its own seed.
+//!
+//! The weight does not depend on the normals' signs, so the tree is built first, by
+//! Kruskal's algorithm (a parallel sort of the edges, then a union-find pass), and walked
+//! afterwards. Prim's algorithm with a binary heap, which this replaced (issue 14 item 9),
+//! gives the same tree up to ties and took 8.5 s of the 9.8 s of `marr normals` on 1M
+//! points; see `marr bench orient` for the time now and Open3D's.
 //!
 //! **Seed rule (differs from Hoppe's "largest z gets n_z > 0"):** the seed of a component is
 //! its point farthest from the component's centroid, and its normal is flipped to point away
@@ -18,15 +24,13 @@
 //! outward normals independently of the coordinate frame. For an open surface the global sign
 //! is deterministic but arbitrary; give a viewpoint when there is one.
 //!
-//! Written by hand (Prim over a CSR graph, ~100 lines): no maintained crate offers MST normal
-//! propagation over a kiddo graph without copying the graph into its own types.
+//! Written by hand (Kruskal with a union-find over the k-NN lists, ~100 lines): no maintained
+//! crate offers MST normal propagation over a kiddo graph without copying the graph into its
+//! own types.
 
 use crate::FeatureError;
-use marr_geom::neighbors::{KdIndex, Neighbor};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
 
 /// Parameters of [`orient_by_propagation`].
 #[derive(Debug, Clone, PartialEq)]
@@ -144,10 +148,16 @@ pub fn orient_by_propagation(
             reason: format!("{} normals for {} points", normals.len(), points.len()),
         });
     }
-    // Vertices: points with finite position and normal.
-    let vertex_of: Vec<usize> = (0..points.len())
+    // Vertices: points with finite position and normal, in Morton (z-curve) order so that
+    // neighbours are near in memory (the graph's edge weights and walk then stay in cache).
+    let finite: Vec<usize> = (0..points.len())
         .filter(|&i| finite_point(&points[i]) && finite_vector(&normals[i]))
         .collect();
+    let finite_pts: Vec<Point3<f64>> = finite.iter().map(|&i| points[i]).collect();
+    let (morton, _, _) = crate::normals::morton_order(&finite_pts);
+    drop(finite_pts);
+    let vertex_of: Vec<usize> = morton.iter().map(|&m| finite[m as usize]).collect();
+    drop(finite);
     let skipped = points.len() - vertex_of.len();
     let mut report = PropagationReport {
         components: 0,
@@ -161,76 +171,80 @@ pub fn orient_by_propagation(
     let n = vertex_of.len();
     let pts: Vec<Point3<f64>> = vertex_of.iter().map(|&i| points[i]).collect();
     let nrm: Vec<Vector3<f64>> = vertex_of.iter().map(|&i| normals[i]).collect();
-    let index = KdIndex::build(&pts)?;
     let k = params.k.min(n.saturating_sub(1));
-
     // k-NN lists (self excluded), flat, u32::MAX for missing slots.
-    let mut knn = vec![u32::MAX; n * k];
-    if k > 0 {
-        knn.par_chunks_mut(k).enumerate().for_each_init(
-            || Vec::<Neighbor>::with_capacity(k + 1),
-            |buf, (i, row)| {
-                index.knn_into(&pts[i], k + 1, buf);
-                let mut w = 0;
-                for nb in buf.iter() {
-                    if nb.index != i && w < k {
-                        row[w] = nb.index as u32;
-                        w += 1;
-                    }
-                }
-            },
-        );
-    }
-    // Symmetrised adjacency in CSR form.
-    let mut start = vec![0usize; n + 1];
-    for (i, row) in knn.chunks(k.max(1)).enumerate() {
-        for &j in row.iter().filter(|&&j| j != u32::MAX) {
-            start[i + 1] += 1;
-            start[j as usize + 1] += 1;
+    let knn = crate::normals::knn_graph(&pts, k)?;
+    // Edges (a < b) of the k-NN graph weighted by 1 - |n_a . n_b| (the weight does not
+    // depend on the signs, so the tree can be built before anything is flipped). The f32 bit
+    // patterns of non-negative weights sort like the values; (weight, a, b) is unique per
+    // edge, so the sort, and with it the tree, is deterministic.
+    let mut edges: Vec<(u32, u32, u32)> = knn
+        .par_chunks(k.max(1))
+        .enumerate()
+        .flat_map_iter(|(i, row)| {
+            let nrm = &nrm;
+            row.iter().filter(|&&j| j != u32::MAX).map(move |&j| {
+                let (a, b) = if (i as u32) < j {
+                    (i as u32, j)
+                } else {
+                    (j, i as u32)
+                };
+                let w = (1.0 - nrm[a as usize].dot(&nrm[b as usize]).abs()).max(0.0) as f32;
+                (w.to_bits(), a, b)
+            })
+        })
+        .collect();
+    drop(knn);
+    edges.par_sort_unstable();
+    edges.dedup();
+    // Kruskal: the minimum spanning forest, one tree per connected component.
+    let mut sets = DisjointSets::new(n);
+    let mut tree_edges: Vec<(u32, u32)> = Vec::with_capacity(n.saturating_sub(1));
+    for &(_, a, b) in &edges {
+        if sets.union(a, b) {
+            tree_edges.push((a, b));
+            if tree_edges.len() + 1 == n {
+                break;
+            }
         }
+    }
+    drop(edges);
+    // The forest in CSR form.
+    let mut start = vec![0usize; n + 1];
+    for &(a, b) in &tree_edges {
+        start[a as usize + 1] += 1;
+        start[b as usize + 1] += 1;
     }
     for i in 0..n {
         start[i + 1] += start[i];
     }
     let mut fill = start.clone();
     let mut adj = vec![0u32; start[n]];
-    for (i, row) in knn.chunks(k.max(1)).enumerate() {
-        for &j in row.iter().filter(|&&j| j != u32::MAX) {
-            adj[fill[i]] = j;
-            fill[i] += 1;
-            adj[fill[j as usize]] = i as u32;
-            fill[j as usize] += 1;
-        }
+    for &(a, b) in &tree_edges {
+        adj[fill[a as usize]] = b;
+        fill[a as usize] += 1;
+        adj[fill[b as usize]] = a;
+        fill[b as usize] += 1;
     }
-    drop(knn);
+    drop(tree_edges);
 
-    // Connected components (iterative DFS), in order of their lowest vertex.
-    let mut comp = vec![u32::MAX; n];
-    let mut stack = Vec::new();
+    // Components in order of their lowest point index (of the input).
+    let mut by_input: Vec<u32> = (0..n as u32).collect();
+    by_input.par_sort_unstable_by_key(|&u| vertex_of[u as usize]);
+    let mut comp_of_root = vec![u32::MAX; n];
     let mut members: Vec<Vec<u32>> = Vec::new();
-    for s in 0..n {
-        if comp[s] != u32::MAX {
-            continue;
+    for &u in &by_input {
+        let r = sets.find(u) as usize;
+        if comp_of_root[r] == u32::MAX {
+            comp_of_root[r] = members.len() as u32;
+            members.push(Vec::new());
         }
-        let c = members.len() as u32;
-        let mut list = Vec::new();
-        comp[s] = c;
-        stack.push(s as u32);
-        while let Some(u) = stack.pop() {
-            list.push(u);
-            for &v in &adj[start[u as usize]..start[u as usize + 1]] {
-                if comp[v as usize] == u32::MAX {
-                    comp[v as usize] = c;
-                    stack.push(v);
-                }
-            }
-        }
-        members.push(list);
+        members[comp_of_root[r] as usize].push(u);
     }
 
     let mut oriented = nrm.clone();
     let mut visited = vec![false; n];
-    let mut heap: BinaryHeap<Reverse<(u64, u32, u32)>> = BinaryHeap::new();
+    let mut queue = std::collections::VecDeque::new();
     for list in &members {
         // Seed: farthest point from the component centroid, normal pointing away from it.
         let centroid = list
@@ -241,7 +255,7 @@ pub fn orient_by_propagation(
         let mut best = -1.0;
         for &u in list {
             let d = (pts[u as usize].coords - centroid).norm_squared();
-            if d > best || (d == best && (u as usize) < seed) {
+            if d > best || (d == best && vertex_of[u as usize] < vertex_of[seed]) {
                 best = d;
                 seed = u as usize;
             }
@@ -250,29 +264,21 @@ pub fn orient_by_propagation(
             oriented[seed] = -oriented[seed];
         }
         report.seeds.push(vertex_of[seed]);
-        // Prim from the seed; edge keys are (weight bits, target, source): non-negative f64
-        // bit patterns sort like the values, and the index tie-break keeps it deterministic.
+        // Down the tree from the seed: each normal agrees with its parent's.
         visited[seed] = true;
-        let push_edges =
-            |u: usize, heap: &mut BinaryHeap<_>, visited: &[bool], o: &[Vector3<f64>]| {
-                for &v in &adj[start[u]..start[u + 1]] {
-                    if !visited[v as usize] {
-                        let w = (1.0 - o[u].dot(&nrm[v as usize]).abs()).max(0.0);
-                        heap.push(Reverse((w.to_bits(), v, u as u32)));
+        queue.push_back(seed as u32);
+        while let Some(u) = queue.pop_front() {
+            let u = u as usize;
+            for &v in &adj[start[u]..start[u + 1]] {
+                let v = v as usize;
+                if !visited[v] {
+                    visited[v] = true;
+                    if oriented[u].dot(&oriented[v]) < 0.0 {
+                        oriented[v] = -oriented[v];
                     }
+                    queue.push_back(v as u32);
                 }
-            };
-        push_edges(seed, &mut heap, &visited, &oriented);
-        while let Some(Reverse((_, v, u))) = heap.pop() {
-            let (v, u) = (v as usize, u as usize);
-            if visited[v] {
-                continue;
             }
-            visited[v] = true;
-            if oriented[u].dot(&oriented[v]) < 0.0 {
-                oriented[v] = -oriented[v];
-            }
-            push_edges(v, &mut heap, &visited, &oriented);
         }
     }
     report.components = members.len();
@@ -283,4 +289,42 @@ pub fn orient_by_propagation(
         normals[i] = oriented[vi];
     }
     Ok(report)
+}
+
+/// Union-find with path halving and union by size (Kruskal's forest).
+struct DisjointSets {
+    parent: Vec<u32>,
+    size: Vec<u32>,
+}
+
+impl DisjointSets {
+    fn new(n: usize) -> Self {
+        Self {
+            parent: (0..n as u32).collect(),
+            size: vec![1; n],
+        }
+    }
+
+    fn find(&mut self, mut x: u32) -> u32 {
+        while self.parent[x as usize] != x {
+            let gp = self.parent[self.parent[x as usize] as usize];
+            self.parent[x as usize] = gp;
+            x = gp;
+        }
+        x
+    }
+
+    /// Joins the sets of `a` and `b`; false when they were one set already.
+    fn union(&mut self, a: u32, b: u32) -> bool {
+        let (mut ra, mut rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return false;
+        }
+        if self.size[ra as usize] < self.size[rb as usize] {
+            std::mem::swap(&mut ra, &mut rb);
+        }
+        self.parent[rb as usize] = ra;
+        self.size[ra as usize] += self.size[rb as usize];
+        true
+    }
 }

@@ -182,32 +182,6 @@ type SweptPose = (Verification, Isometry3<f64>, &'static str, usize);
 /// Coarse poses of the pose sweep screened by ICP (the best by their raw verification).
 const SWEEP_SCREENED: usize = 48;
 
-/// Refined candidates of different objects whose verification scores differ by less than
-/// this are a tie, which the spectra break ([`break_score_tie`]).
-pub const SCORE_TIE: f64 = 0.01;
-
-/// When verification cannot tell the best refined candidates apart (scores within
-/// [`SCORE_TIE`]), the one whose stored view is spectrally nearest the query goes first: the
-/// retrieval's evidence is all that is left. Measured on an Open3D render of idler_riser
-/// seen from close (cropped, 34 % planar): cycloidal verified at 1.000 and idler_riser at
-/// 0.996 (both explain the whole query; the model side counts only what falls in the
-/// image), at moment distances 0.038 and 0.023.
-fn break_score_tie(sorted: &mut [Candidate]) {
-    let Some(top) = sorted.first().map(|c| c.score) else {
-        return;
-    };
-    let pick = sorted
-        .iter()
-        .enumerate()
-        .take_while(|(_, c)| c.score > top - SCORE_TIE)
-        .filter(|(_, c)| c.sensor_from_model.is_some() && c.verification.is_some())
-        .min_by(|a, b| a.1.spectral_distance.total_cmp(&b.1.spectral_distance))
-        .map(|(k, _)| k);
-    if let Some(k) = pick {
-        sorted[..=k].rotate_right(1);
-    }
-}
-
 /// A view retrieved for verification.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Retrieved {
@@ -731,7 +705,6 @@ impl Recognizer {
             }
         }
         verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
-        break_score_tie(&mut verified);
         let verification_s = t1.elapsed().as_secs_f64();
         let best = verified.first();
         let score = best.map(|c| c.score).unwrap_or(0.0);
@@ -1118,50 +1091,5 @@ impl Recognizer {
         let p = self.icp(&q.fine, surface, &p, 1.5 * tol, 30)?;
         let ver = verify(&q.fine.points, &q.feats.grid, surface, &p, tol, 1);
         Some((p, ver))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn cand(object: &str, view: i64, score: f64, spectral_distance: f64) -> Candidate {
-        Candidate {
-            object: object.into(),
-            view,
-            score,
-            spectral_distance,
-            patch_goodness: 0.0,
-            coarse: "axes",
-            verification: Some(Verification {
-                score,
-                query_explained: 1.0,
-                model_explained: score,
-                model_visible: 100,
-                tolerance_m: 0.001,
-            }),
-            sensor_from_model: Some(Isometry3::identity()),
-        }
-    }
-
-    /// The measured tie (module `break_score_tie` docs): the spectrally nearer of two tied
-    /// candidates goes first; outside the tie the score decides.
-    #[test]
-    fn a_score_tie_goes_to_the_spectrally_nearer_candidate() {
-        let mut c = vec![
-            cand("cycloidal", 1, 1.0, 0.038),
-            cand("idler_riser", 2, 0.9956, 0.023),
-            cand("box", 3, 0.95, 0.001),
-        ];
-        break_score_tie(&mut c);
-        let order: Vec<&str> = c.iter().map(|c| c.object.as_str()).collect();
-        assert_eq!(order, ["idler_riser", "cycloidal", "box"]);
-        let mut c = vec![
-            cand("cycloidal", 1, 1.0, 0.038),
-            cand("box", 3, 0.95, 0.001),
-        ];
-        break_score_tie(&mut c);
-        assert_eq!(c[0].object, "cycloidal");
-        break_score_tie(&mut []);
     }
 }

@@ -41,6 +41,21 @@ for _ in range(repeat):
 print(json.dumps({"seconds": best, "points": len(pcd.points), "version": o3d.__version__}))
 "#;
 
+const PEER_ORIENT: &str = r#"
+import sys, time, json
+import open3d as o3d
+path, k, repeat = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+pcd = o3d.io.read_point_cloud(path)
+best = float("inf")
+for _ in range(repeat):
+    pcd.normals = o3d.utility.Vector3dVector()
+    t = time.perf_counter()
+    pcd.estimate_normals(search_param=o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    pcd.orient_normals_consistent_tangent_plane(10)
+    best = min(best, time.perf_counter() - t)
+print(json.dumps({"seconds": best, "points": len(pcd.points), "version": o3d.__version__}))
+"#;
+
 const PEER_PLY_READ: &str = r#"
 import sys, time, json
 import open3d as o3d
@@ -138,6 +153,15 @@ pub fn run(
             };
             let (secs, _) = best_of(repeat, || Ok(estimate_normals(&cloud, &params)?))?;
             ("normals", secs, PEER_NORMALS, Some(k))
+        }
+        BenchWhat::Orient => {
+            let params = NormalParams {
+                neighborhood: marr::features::normals::Neighborhood::Knn(k),
+                orientation: marr::features::normals::Orientation::Propagate { k: 10 },
+                ..Default::default()
+            };
+            let (secs, _) = best_of(repeat, || Ok(estimate_normals(&cloud, &params)?))?;
+            ("orient", secs, PEER_ORIENT, Some(k))
         }
         BenchWhat::PlyRead => {
             let opts = io::ReadOptions::default();
