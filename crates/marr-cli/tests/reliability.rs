@@ -484,3 +484,103 @@ fn db_add_of_a_10000_corner_polygon_is_bounded() {
     assert!(secs < 60.0, "{secs:.1} s for a 10,000-corner face");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A directory's files as `(name, bytes)`, sorted, with the run-dependent `timings` of
+/// `summary.json` removed.
+fn represent_set(dir: &Path) -> SetFiles {
+    let mut v: SetFiles = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let mut bytes = std::fs::read(e.path()).unwrap();
+            if name == "summary.json" {
+                let mut v: serde_json::Value = serde_json::from_slice(&bytes)
+                    .unwrap_or_else(|e| panic!("summary.json does not parse: {e}"));
+                if let Some(m) = v.as_object_mut() {
+                    m.remove("timings");
+                }
+                bytes = v.to_string().into_bytes();
+            }
+            (name, bytes)
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// `represent --out` writes ten files as one set: killed at any moment of a run (a first run
+/// or a `--force` rerun on another part), the directory is absent or holds exactly one
+/// earlier run's whole set.
+#[test]
+fn represent_outputs_are_whole_or_absent_even_when_killed() {
+    let dir = temp_dir("rel-represent-kill");
+    let parts = ["stepped-shaft", "block-holes"];
+    let args = |part: &str, out: &Path| {
+        vec![
+            "represent".to_string(),
+            part.to_string(),
+            "--egi".into(),
+            "3".into(),
+            "--gc".into(),
+            "--edges".into(),
+            "--decompose".into(),
+            "--out".into(),
+            s(out).to_string(),
+            "--force".into(),
+        ]
+    };
+    let mut refs = Vec::new();
+    let mut run_s: f64 = 0.0;
+    for (k, part) in parts.iter().enumerate() {
+        let r = dir.join(format!("ref{k}"));
+        let t = std::time::Instant::now();
+        ok(&args(part, &r));
+        run_s = run_s.max(t.elapsed().as_secs_f64());
+        let set = represent_set(&r);
+        assert_eq!(
+            set.len(),
+            10,
+            "{part}: {:?}",
+            set.iter().map(|f| &f.0).collect::<Vec<_>>()
+        );
+        refs.push(set);
+    }
+    assert!(refs[0] != refs[1], "the two parts give different sets");
+    let out = dir.join("rep");
+    let fresh = dir.join("fresh");
+    let mut interrupted = 0;
+    for k in 0..12 {
+        let part = parts[k % 2];
+        let target = if k < 4 { &fresh } else { &out };
+        let mut child = Command::new(env!("CARGO_BIN_EXE_marr"))
+            .args(args(part, target))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let wait = run_s * (0.2 + 0.08 * (k % 10) as f64);
+        std::thread::sleep(std::time::Duration::from_secs_f64(wait));
+        interrupted += usize::from(child.try_wait().unwrap().is_none());
+        let _ = child.kill();
+        let _ = child.wait();
+        if target.exists() {
+            let got = represent_set(target);
+            assert!(
+                refs.contains(&got),
+                "killed after {wait:.2} s: {} holds {:?}, not one whole set",
+                target.display(),
+                got.iter().map(|f| &f.0).collect::<Vec<_>>()
+            );
+        }
+    }
+    assert!(
+        interrupted >= 4,
+        "only {interrupted} of 12 kills hit a running process"
+    );
+    ok(&args(parts[0], &out));
+    assert!(represent_set(&out) == refs[0], "after the kills");
+    assert_no_temporaries(&dir);
+    assert_no_temporaries(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
