@@ -198,6 +198,98 @@ pub fn write_file_with(
     })
 }
 
+/// Writes several files that belong together but live beside each other (`register
+/// --pose-out`'s JSON and `.conf`) as nearly one set as sibling files can be: every output
+/// is checked first ([`check_output_file`]), every content is written to its temporary, and
+/// only then are the temporaries renamed into place, back to back. A failure while writing
+/// leaves every old file as it was; when a rename fails, the files already renamed get
+/// their old content back (kept as a hard link until the set is in place) or are removed if
+/// they are new. What remains is the microseconds between two renames: a kill -9 there
+/// leaves one new file beside one old one. A set that must be atomic goes in a directory
+/// ([`OutputDir`]).
+///
+/// # Errors
+/// As [`check_output_file`]; [`IoError::Io`] when writing or renaming fails.
+pub fn write_sibling_files(files: &[(&Path, &[u8])], overwrite: bool) -> Result<(), IoError> {
+    for (path, _) in files {
+        check_output_file(path, overwrite)?;
+    }
+    for (path, _) in files {
+        clean_stale_temps(parent_dir(path));
+    }
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| IoError::Io { path, source }
+    };
+    // 1. Every content into its temporary.
+    let mut temps: Vec<PathBuf> = Vec::with_capacity(files.len());
+    let remove_all = |v: &[PathBuf]| {
+        for t in v {
+            let _ = std::fs::remove_file(t);
+        }
+    };
+    for (path, bytes) in files {
+        let tmp = temp_sibling(path);
+        let written = (|| {
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&tmp)?;
+            f.write_all(bytes)?;
+            f.sync_all()
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_file(&tmp);
+            remove_all(&temps);
+            return Err(io(path)(e));
+        }
+        temps.push(tmp);
+    }
+    // 2. The old entries kept (a hard link to each; a link itself, never its target).
+    let mut backups: Vec<Option<PathBuf>> = Vec::with_capacity(files.len());
+    for (path, _) in files {
+        let b = if std::fs::symlink_metadata(path).is_ok() {
+            let b = temp_sibling(path);
+            if let Err(e) = std::fs::hard_link(path, &b) {
+                remove_all(&temps);
+                remove_all(&backups.iter().flatten().cloned().collect::<Vec<_>>());
+                return Err(io(path)(e));
+            }
+            Some(b)
+        } else {
+            None
+        };
+        backups.push(b);
+    }
+    // 3. Every temporary into place; on failure, the ones already placed are undone.
+    for (k, ((path, _), tmp)) in files.iter().zip(&temps).enumerate() {
+        if let Err(e) = std::fs::rename(tmp, path) {
+            for ((p, _), b) in files.iter().zip(&backups).take(k) {
+                match b {
+                    Some(b) => {
+                        let _ = std::fs::rename(b, p);
+                    }
+                    None => {
+                        let _ = std::fs::remove_file(p);
+                    }
+                }
+            }
+            remove_all(&temps[k..]);
+            remove_all(
+                &backups
+                    .iter()
+                    .skip(k)
+                    .flatten()
+                    .cloned()
+                    .collect::<Vec<_>>(),
+            );
+            return Err(io(path)(e));
+        }
+    }
+    remove_all(&backups.into_iter().flatten().collect::<Vec<_>>());
+    Ok(())
+}
+
 /// A set of output files written into a staging directory beside the target directory
 /// and put in place whole by [`OutputDir::commit`] (see the module docs).
 ///
@@ -451,6 +543,39 @@ mod tests {
             .collect();
         v.sort();
         v
+    }
+
+    /// Sibling files: all refused when one exists (nothing written), all replaced with
+    /// `overwrite`, a link replaced and its target untouched, no temporary or backup left.
+    #[test]
+    fn sibling_files_are_checked_first_and_replaced_together() {
+        let d = base("siblings");
+        let (a, b) = (d.join("pose.json"), d.join("pose.conf"));
+        std::fs::write(&b, "old conf").unwrap();
+        let e = write_sibling_files(&[(&a, b"new json"), (&b, b"new conf")], false).unwrap_err();
+        assert!(matches!(e, IoError::WouldOverwrite { .. }), "{e}");
+        assert!(!a.exists(), "nothing is written when one output is refused");
+        assert_eq!(std::fs::read(&b).unwrap(), b"old conf");
+        write_sibling_files(&[(&a, b"new json"), (&b, b"new conf")], true).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), b"new json");
+        assert_eq!(std::fs::read(&b).unwrap(), b"new conf");
+        assert_eq!(ls(&d), ["pose.conf", "pose.json"]);
+        #[cfg(unix)]
+        {
+            let outside = d.join("outside");
+            std::fs::write(&outside, "precious").unwrap();
+            std::fs::remove_file(&a).unwrap();
+            std::os::unix::fs::symlink(&outside, &a).unwrap();
+            write_sibling_files(&[(&a, b"json 2"), (&b, b"conf 2")], true).unwrap();
+            assert_eq!(std::fs::read(&outside).unwrap(), b"precious");
+            assert!(!std::fs::symlink_metadata(&a)
+                .unwrap()
+                .file_type()
+                .is_symlink());
+            assert_eq!(std::fs::read(&a).unwrap(), b"json 2");
+            assert_eq!(ls(&d), ["outside", "pose.conf", "pose.json"]);
+        }
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]

@@ -149,8 +149,8 @@ fn write_pose(a: &RegisterArgs, pose: &marr::geom::Isometry3<f64>) -> Result<()>
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let force = a.output_args.force;
-    io::output::write_file(&json, pose_json(pose).as_bytes(), force)?;
-    io::output::write_file(&conf, pose_conf(pose, &name).as_bytes(), force)?;
+    let (j, c) = (pose_json(pose), pose_conf(pose, &name));
+    io::output::write_sibling_files(&[(&json, j.as_bytes()), (&conf, c.as_bytes())], force)?;
     Ok(())
 }
 
