@@ -25,8 +25,9 @@
 //!    mesh, from each coarse pose.
 //! 5. **Verification** decides ([`crate::verify`]): the object whose refined pose explains
 //!    the query and whose visible side the query explains best wins; under
-//!    [`RecognizeParams::accept_score`] the answer is "not in the database" with the nearest
-//!    candidates listed.
+//!    [`RecognizeParams::accept_score`], or explaining less than
+//!    [`RecognizeParams::min_query_explained`] of the query, the answer is "not in the
+//!    database" with the nearest candidates listed.
 //!
 //! Spectra retrieve, verification decides: the paper's 82 % recognition came from spectra
 //! plus graph matching alone, and our measurements on machined parts (mostly planar views,
@@ -135,6 +136,14 @@ pub struct RecognizeParams {
     /// L-bracket at 0.43) unless a stored object looks the same from that side (an L-bracket
     /// seen from its back as a block: 0.96).
     pub accept_score: f64,
+    /// Smallest fraction of the query the posed model must explain to be recognised
+    /// (default 0.9; [`RecognizeParams::accepts`]). A view holds one object (clutter is
+    /// split first), so the right model at the right pose explains nearly all of it: on
+    /// Open3D renders of the 12 shared meshes (94 correct answers of 96) the least was
+    /// 0.975, on the eight Stanford bunny scans 1.0; the ABC part (left out) was named the
+    /// idler riser at scores 0.61-0.62 with 0.84 of the query explained (the ring matches,
+    /// the arm does not).
+    pub min_query_explained: f64,
     /// Query points used per coarse hypothesis (default 300).
     pub hypothesis_points: usize,
     /// Query points of the final refinement (default 3000).
@@ -149,6 +158,16 @@ pub struct RecognizeParams {
     pub sweep_below: f64,
     /// Screened coarse poses of each candidate view refined and verified (default 2; 1 measured as good on the built-in parts, 3 no better and half again as slow).
     pub refined_hypotheses: usize,
+}
+
+impl RecognizeParams {
+    /// Whether a verified pose is recognised: its score reaches
+    /// [`RecognizeParams::accept_score`] and it explains at least
+    /// [`RecognizeParams::min_query_explained`] of the query.
+    pub fn accepts(&self, v: &Verification) -> bool {
+        v.score >= self.accept_score
+            && (v.query_explained.is_nan() || v.query_explained >= self.min_query_explained)
+    }
 }
 
 impl Default for RecognizeParams {
@@ -166,6 +185,7 @@ impl Default for RecognizeParams {
             patch_match: PatchMatchParams::default(),
             tolerance_fraction: 0.01,
             accept_score: 0.5,
+            min_query_explained: 0.9,
             hypothesis_points: 300,
             refine_points: 3000,
             finalists: 3,
@@ -708,15 +728,26 @@ impl Recognizer {
         let verification_s = t1.elapsed().as_secs_f64();
         let best = verified.first();
         let score = best.map(|c| c.score).unwrap_or(0.0);
-        let accepted =
-            best.filter(|c| c.score >= params.accept_score && c.sensor_from_model.is_some());
+        let accepted = best.filter(|c| {
+            c.sensor_from_model.is_some() && c.verification.is_some_and(|v| params.accepts(&v))
+        });
         let rejection = match (best, accepted) {
             (_, Some(_)) => None,
             (None, _) => Some("no candidate view was retrieved".to_string()),
-            (Some(b), None) => Some(format!(
-                "best candidate {} scored {:.3}, under the acceptance score {:.3}",
-                b.object, b.score, params.accept_score
-            )),
+            (Some(b), None) => match b.verification {
+                Some(v) if v.score >= params.accept_score => Some(format!(
+                    "best candidate {} explains {:.0} % of the query, under the {:.0} % a \
+                     recognised object must explain (score {:.3})",
+                    b.object,
+                    100.0 * v.query_explained,
+                    100.0 * params.min_query_explained,
+                    b.score
+                )),
+                _ => Some(format!(
+                    "best candidate {} scored {:.3}, under the acceptance score {:.3}",
+                    b.object, b.score, params.accept_score
+                )),
+            },
         };
         Recognition {
             object: accepted.map(|c| c.object.clone()),
@@ -1091,5 +1122,34 @@ impl Recognizer {
         let p = self.icp(&q.fine, surface, &p, 1.5 * tol, 30)?;
         let ver = verify(&q.fine.points, &q.feats.grid, surface, &p, tol, 1);
         Some((p, ver))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ver(score: f64, query_explained: f64) -> Verification {
+        Verification {
+            score,
+            query_explained,
+            model_explained: score / query_explained,
+            model_visible: 100,
+            tolerance_m: 1e-3,
+        }
+    }
+
+    /// The measured cases of [`RecognizeParams::min_query_explained`]: the ABC part posed as
+    /// the idler riser (0.62, 84 % of the query) is rejected; the lowest correct answers on
+    /// the Open3D renders (0.75 at 99.7 %) and a low score that explains everything pass.
+    #[test]
+    fn acceptance_needs_the_score_and_most_of_the_query_explained() {
+        let p = RecognizeParams::default();
+        assert!(!p.accepts(&ver(0.624, 0.84)));
+        assert!(p.accepts(&ver(0.750, 0.997)));
+        assert!(p.accepts(&ver(0.52, 1.0)));
+        assert!(!p.accepts(&ver(0.45, 1.0)));
+        // Sensors without a projection: the query side is the score.
+        assert!(p.accepts(&ver(0.95, f64::NAN)));
     }
 }

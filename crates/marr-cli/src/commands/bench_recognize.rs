@@ -864,7 +864,7 @@ fn fpfh_query(
 ) -> Answer {
     let cloud = query_cloud(&q.image);
     let mut secs = 0.0;
-    let mut best: Option<(f64, &str, Isometry3<f64>)> = None;
+    let mut best: Option<(f64, &str, Isometry3<f64>, bool)> = None;
     let mut errors = Vec::new();
     for (o, model) in models {
         let t = Instant::now();
@@ -888,8 +888,8 @@ fn fpfh_query(
             continue;
         }
         let pose = r.target_from_source.inverse();
-        let score = match rec.score_pose(&q.image, &o.name, &pose, params) {
-            Ok(Some(v)) => v.score,
+        let (score, accepted) = match rec.score_pose(&q.image, &o.name, &pose, params) {
+            Ok(Some(v)) => (v.score, params.accepts(&v)),
             Ok(None) => continue,
             Err(e) => {
                 errors.push(format!("{}: scoring: {e}", o.name));
@@ -897,11 +897,12 @@ fn fpfh_query(
             }
         };
         if best.as_ref().is_none_or(|b| score > b.0) {
-            best = Some((score, o.name.as_str(), pose));
+            best = Some((score, o.name.as_str(), pose, accepted));
         }
     }
     let score = best.as_ref().map(|b| b.0).unwrap_or(0.0);
-    let accepted = best.filter(|b| b.0 >= params.accept_score);
+    // The same acceptance rule as marr's answers (score and share of the query explained).
+    let accepted = best.filter(|b| b.3);
     Answer {
         object: accepted.map(|b| b.1.to_string()),
         score,
