@@ -16,6 +16,7 @@
 //! | [`register`] | `marr-register` | ICP family, global alignment, multi-view merging |
 //! | [`recognize`] | `marr-recognize` | the SQLite model database |
 //! | [`ecv`] | `marr-ecv` | the RGB-D surface hierarchy: texlets, surflings, surfaces, relations (seed 004) |
+//! | [`render`] | `marr-viz` | pictures: colour maps, label previews, colour bars, legends, a mesh and point rasteriser, text; plus `save_png` |
 
 pub use marr_ecv as ecv;
 pub use marr_features as features;

@@ -22,9 +22,9 @@
 //! its total-least-squares plane is at most [`EvalSegRequest::plane_max_rms_m`], and its
 //! normal is that plane's, turned toward the sensor.
 //!
-//! **The plot** is drawn by hand with `image` and the public-domain 8 x 8 bitmap font of
-//! `font8x8` (the `plotters` bitmap backend cannot draw text without a TrueType font from the
-//! system, which CI machines need not have).
+//! **The plot** is drawn by hand with `image` and `marr-viz`'s text (the public-domain 8 x 8
+//! font of `font8x8`; the `plotters` bitmap backend cannot draw text without a TrueType font
+//! from the system, which CI machines need not have).
 
 use crate::render::draw_text;
 use image::{Rgb, RgbImage};

@@ -1,0 +1,17 @@
+//! The errors of marr-viz.
+
+/// What can go wrong making picture files.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum VizError {
+    /// The PNG encoder rejected the picture.
+    #[error("cannot encode a {width} x {height} picture as PNG: {reason}")]
+    Encode {
+        /// Picture width (pixels).
+        width: u32,
+        /// Picture height (pixels).
+        height: u32,
+        /// The encoder's message.
+        reason: String,
+    },
+}

@@ -1,0 +1,91 @@
+//! Label pictures: one colour per label.
+
+use crate::colormap::INVALID;
+use image::{Rgb, RgbImage};
+
+/// A distinct colour for label `l` (0 = black: no label), from a golden-ratio hue walk.
+///
+/// Labels 1 to 422 all get different colours, none darker than 70 % value; the walk comes
+/// back after that (measured: 423 repeats 46's colour), so pictures of more labels may show
+/// two far-apart labels alike.
+pub fn label_color(l: u32) -> Rgb<u8> {
+    if l == 0 {
+        return INVALID;
+    }
+    let h = (l as f64 * 0.618_033_988_75).fract() * 6.0;
+    let (s, v) = (
+        0.65 + 0.35 * ((l / 7) % 2) as f64,
+        0.95 - 0.25 * ((l / 3) % 2) as f64,
+    );
+    let c = v * s;
+    let x = c * (1.0 - ((h % 2.0) - 1.0).abs());
+    let (r, g, b) = match h as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    let q = |t: f64| ((t + m) * 255.0).round() as u8;
+    Rgb([q(r), q(g), q(b)])
+}
+
+/// A picture of a row-major label image in [`label_color`]s (0 = black).
+///
+/// # Example
+/// ```
+/// use marr_viz::{label_color, label_image};
+/// let img = label_image(&[0, 1, 2, 2], 2, 2);
+/// assert_eq!(*img.get_pixel(0, 0), image::Rgb([0, 0, 0]));
+/// assert_eq!(*img.get_pixel(1, 1), label_color(2));
+/// ```
+pub fn label_image(labels: &[u32], width: usize, height: usize) -> RgbImage {
+    let mut img = RgbImage::new(width as u32, height as u32);
+    for (i, px) in img.pixels_mut().enumerate() {
+        *px = label_color(labels.get(i).copied().unwrap_or(0));
+    }
+    img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn label_zero_is_black_and_small_labels_are_distinct_and_visible() {
+        assert_eq!(label_color(0), INVALID);
+        assert_eq!(
+            label_color(423),
+            label_color(46),
+            "the measured first repeat"
+        );
+        // The labels a segmentation or a scan of one part produce (a labelled CAD part has
+        // at most a few hundred faces): 1..=422 all get different colours, none dark; 423
+        // is the first to repeat one (46's).
+        let mut seen = std::collections::HashMap::new();
+        for l in 1..=422u32 {
+            let c = label_color(l).0;
+            assert!(
+                seen.insert(c, l).is_none(),
+                "label {l} repeats colour {c:?}"
+            );
+            assert!(
+                c.iter().copied().max().unwrap_or(0) >= 150,
+                "label {l} is bright enough to see: {c:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_label_image_is_the_palette_pixel_by_pixel() {
+        let labels = [0, 3, 3, 2001, 7, 0];
+        let img = label_image(&labels, 3, 2);
+        assert_eq!(img.dimensions(), (3, 2));
+        for (i, &l) in labels.iter().enumerate() {
+            let (x, y) = ((i % 3) as u32, (i / 3) as u32);
+            assert_eq!(*img.get_pixel(x, y), label_color(l));
+        }
+    }
+}

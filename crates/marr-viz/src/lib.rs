@@ -1,0 +1,43 @@
+//! # marr-viz — pictures of range data and its analyses
+//!
+//! The "outputs" stage of the architecture, for pictures: **in**, per-pixel scalars, labels
+//! and colours on an image grid, `marr-geom` meshes and points with an orthographic view;
+//! **out**, [`image::RgbImage`]s and their PNG bytes. It depends on `marr-geom` only; the
+//! facade (`marr::render`) re-exports it and writes the PNG bytes whole through `marr-io`.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`colormap`] | [`ColorMap`] (turbo, diverging), [`scalar_image`], [`palette_image`], [`normal_colors`] |
+//! | [`labels`] | [`label_color`] (the label palette), [`label_image`] |
+//! | [`raster`] | [`MeshView`], a depth-buffered triangle and point-splat rasteriser, 3D polylines |
+//! | [`egi`] | the two hemispheres of an extended Gaussian image |
+//! | [`text`] | 8 x 8 bitmap text ([`draw_text`]) |
+//! | [`png`] | PNG encoding of a picture ([`encode_png`]) |
+//!
+//! ## Written by hand, and why
+//! Everything here is a few dozen lines over `image`'s pixel buffer, kept in-house on
+//! purpose: `plotters`' bitmap backend cannot draw text without a TrueType font from the
+//! system (none on a headless CI machine), the mesh renderers of the Rust ecosystem
+//! (`wgpu`, `three-d`, `kiss3d`) need a GPU or a window, and no crate offers a tiny
+//! software rasteriser with a depth buffer, flat Lambert shading and 8 x 8 bitmap text
+//! (`font8x8`'s public-domain glyphs) that writes a PNG on a machine without a display. The
+//! colour maps are the published ones: Turbo as Mikhailov's (2019) polynomial fit, the
+//! diverging map a blue - white - red ramp symmetric about zero.
+
+pub mod colormap;
+pub mod egi;
+pub mod error;
+pub mod labels;
+pub mod png;
+pub mod raster;
+pub mod text;
+
+pub use colormap::{
+    normal_colors, palette_image, robust_range, scalar_image, turbo_color, ColorMap, INVALID,
+};
+pub use egi::egi_image;
+pub use error::VizError;
+pub use labels::{label_color, label_image};
+pub use png::encode_png;
+pub use raster::{draw_polyline, render_mesh, render_points, MeshView};
+pub use text::{draw_text, text_width, GLYPH_PX};
