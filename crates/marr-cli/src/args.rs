@@ -70,7 +70,8 @@ pub enum Command {
     /// Estimate principal curvatures, H, K, shape index and curvedness.
     ///
     /// Writes a PLY with per-point k1 k2 H K shape_index curvedness (1/m); for range images
-    /// also false-colour PNGs of H, K, shape index and the HK class map next to OUT.
+    /// also false-colour PNGs of H, K and shape index (each with a colour bar: values and
+    /// unit) and the HK class map (with a legend of the classes present) next to OUT.
     Curvature {
         /// Input file.
         input_file: PathBuf,

@@ -106,7 +106,8 @@ pub fn robust_range(values: &[f64], map: ColorMap) -> (f64, f64) {
 
 /// A false-colour picture of a row-major per-pixel scalar; non-finite values are black.
 ///
-/// `range` defaults to [`robust_range`].
+/// `range` defaults to [`robust_range`]. [`crate::scalar_image_with_bar`] draws the same
+/// picture with its colour bar.
 ///
 /// # Example
 /// ```

@@ -9,6 +9,8 @@
 //! |---|---|
 //! | [`colormap`] | [`ColorMap`] (turbo, diverging), [`scalar_image`], [`palette_image`], [`normal_colors`] |
 //! | [`labels`] | [`label_color`] (the label palette), [`label_image`] |
+//! | [`colorbar`] | a colour bar with min / middle / max values and the unit, drawn right of a scalar picture |
+//! | [`legend`] | colour swatch + name per class, drawn right of a categorical picture |
 //! | [`raster`] | [`MeshView`], a depth-buffered triangle and point-splat rasteriser, 3D polylines |
 //! | [`egi`] | the two hemispheres of an extended Gaussian image |
 //! | [`text`] | 8 x 8 bitmap text ([`draw_text`]) |
@@ -23,21 +25,30 @@
 //! (`font8x8`'s public-domain glyphs) that writes a PNG on a machine without a display. The
 //! colour maps are the published ones: Turbo as Mikhailov's (2019) polynomial fit, the
 //! diverging map a blue - white - red ramp symmetric about zero.
+//!
+//! ## Layout of annotated pictures
+//! A colour bar ([`add_color_bar`]) or a legend ([`add_legend`]) only adds columns on the
+//! right (and, for a picture too short for them, rows at the bottom): the original picture
+//! stays pixel-identical at the top left, so comparisons of pictures remain valid.
 
+pub mod colorbar;
 pub mod colormap;
 pub mod egi;
 pub mod error;
 pub mod labels;
+pub mod legend;
 pub mod png;
 pub mod raster;
 pub mod text;
 
+pub use colorbar::{add_color_bar, format_value, scalar_image_with_bar, ColorBar};
 pub use colormap::{
     normal_colors, palette_image, robust_range, scalar_image, turbo_color, ColorMap, INVALID,
 };
 pub use egi::egi_image;
 pub use error::VizError;
 pub use labels::{label_color, label_image};
+pub use legend::{add_legend, LegendEntry};
 pub use png::encode_png;
 pub use raster::{draw_polyline, render_mesh, render_points, MeshView};
 pub use text::{draw_text, text_width, GLYPH_PX};

@@ -6,7 +6,7 @@ use crate::pipelines::curvature::{curvature_for, CurvatureRequest, Estimator};
 use crate::pipelines::db::{add_part_or_file, DbAddParams};
 use crate::pipelines::demo::Picture;
 use crate::pipelines::represent::{represent, RepresentRequest, RepresentSummary};
-use crate::render::{label_image, palette_image, scalar_image, ColorMap};
+use crate::render::{label_image, palette_image, scalar_image_with_bar, ColorMap};
 use marr_features::hk::{HkClass, HkParams};
 use marr_features::normals::{estimate_normals_range_image, RangeNormalParams};
 use marr_geom::TriangleMesh;
@@ -369,7 +369,7 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
         Picture {
             file: "clutter_depth.png".into(),
             caption: "cluttered scan: depth (m)".into(),
-            image: scalar_image(&depth, w, h, ColorMap::Turbo, None),
+            image: scalar_image_with_bar(&depth, w, h, ColorMap::Turbo, None, "depth", "m"),
         },
         Picture {
             file: "clutter_truth.png".into(),

@@ -1,7 +1,10 @@
 //! `marr curvature`: principal curvatures, H, K, shape index and curvedness for whatever a
 //! file holds, plus the pictures a person would rather look at.
 
-use crate::render::{palette_image, scalar_image, ColorMap};
+use crate::render::{
+    add_color_bar, add_legend, palette_image, scalar_image, scalar_image_with_bar, ColorBar,
+    ColorMap, LegendEntry,
+};
 use marr_features::curvature::cloud::{curvature_cloud, CloudCurvatureParams, CloudNeighborhood};
 use marr_features::curvature::mesh::curvature_mesh;
 use marr_features::curvature::smooth::SmoothingParams;
@@ -73,17 +76,57 @@ impl Default for CurvatureRequest {
     }
 }
 
-/// Pictures of a range image's curvature (row-major, image size).
+/// Pictures of a range image's curvature: the image grid (row-major, one pixel per range
+/// pixel) at the top left, and on its right a colour bar (scalars) or a legend (classes),
+/// which only add columns (and rows for an image shorter than the bar; `marr_viz`'s layout).
 #[derive(Debug, Clone)]
 pub struct CurvaturePictures {
-    /// Mean curvature, diverging colours.
+    /// Mean curvature H, diverging colours, with a colour bar in 1/m.
     pub mean: image::RgbImage,
-    /// Gaussian curvature, diverging colours.
+    /// Gaussian curvature K, diverging colours, with a colour bar in 1/m^2.
     pub gaussian: image::RgbImage,
-    /// Koenderink shape index on [-1, 1] (turbo); planar pixels grey.
+    /// Koenderink shape index on [-1, 1] (turbo); planar pixels grey; with a colour bar and a
+    /// `planar` swatch.
     pub shape_index: image::RgbImage,
-    /// HK class map.
+    /// HK class map, with a legend of the classes present ([`hk_legend`]).
     pub hk: image::RgbImage,
+}
+
+/// The order HK classes are listed in (reports and legends).
+pub const HK_CLASSES: [HkClass; 9] = [
+    HkClass::Peak,
+    HkClass::Pit,
+    HkClass::Ridge,
+    HkClass::Valley,
+    HkClass::Flat,
+    HkClass::SaddleRidge,
+    HkClass::SaddleValley,
+    HkClass::Minimal,
+    HkClass::Unknown,
+];
+
+/// Colour of planar pixels in the shape-index picture.
+pub const PLANAR_COLOR: [u8; 3] = [128, 128, 128];
+
+/// The legend of an HK class picture: one entry ([`HkClass::color`], [`hk_name`]) per class
+/// that at least one pixel has, in [`HK_CLASSES`] order. `unknown` (black, also where there
+/// is no return) is listed when present.
+pub fn hk_legend(classes: &[HkClass]) -> Vec<LegendEntry> {
+    HK_CLASSES
+        .iter()
+        .filter(|c| classes.contains(c))
+        .map(|c| LegendEntry::new(c.color(), hk_name(*c)))
+        .collect()
+}
+
+/// The picture of an HK class map over a `width x height` grid, with its legend
+/// ([`hk_legend`]).
+pub fn hk_picture(classes: &[HkClass], width: usize, height: usize) -> image::RgbImage {
+    let colors: Vec<Option<[u8; 3]>> = classes
+        .iter()
+        .map(|c| (*c != HkClass::Unknown).then(|| c.color()))
+        .collect();
+    add_legend(&palette_image(&colors, width, height), &hk_legend(classes))
 }
 
 /// Summary of a curvature run (the JSON of `marr curvature --json`).
@@ -196,21 +239,36 @@ pub fn curvature_pictures(
                     let p = scalar_image(&[v], 1, 1, ColorMap::Turbo, Some((-1.0, 1.0)));
                     Some(p.get_pixel(0, 0).0)
                 }
-                ShapeIndex::Planar => Some([128, 128, 128]),
+                ShapeIndex::Planar => Some(PLANAR_COLOR),
                 ShapeIndex::Undefined => None,
             },
         )
         .collect();
-    let hk_colors: Vec<Option<[u8; 3]>> = hk
-        .classes
-        .iter()
-        .map(|c| (*c != HkClass::Unknown).then(|| c.color()))
-        .collect();
+    let mut si_bar = ColorBar::new(ColorMap::Turbo, (-1.0, 1.0), "shape index", "");
+    si_bar
+        .swatches
+        .push(LegendEntry::new(PLANAR_COLOR, "planar"));
     CurvaturePictures {
-        mean: scalar_image(&field.mean, width, height, ColorMap::Diverging, None),
-        gaussian: scalar_image(&field.gaussian, width, height, ColorMap::Diverging, None),
-        shape_index: palette_image(&si, width, height),
-        hk: palette_image(&hk_colors, width, height),
+        mean: scalar_image_with_bar(
+            &field.mean,
+            width,
+            height,
+            ColorMap::Diverging,
+            None,
+            "H",
+            "1/m",
+        ),
+        gaussian: scalar_image_with_bar(
+            &field.gaussian,
+            width,
+            height,
+            ColorMap::Diverging,
+            None,
+            "K",
+            "1/m^2",
+        ),
+        shape_index: add_color_bar(&palette_image(&si, width, height), &si_bar),
+        hk: hk_picture(&hk.classes, width, height),
     }
 }
 
@@ -331,17 +389,7 @@ pub fn curvature_for(
         .as_ref()
         .map(|m| {
             let mut counts: Vec<(String, usize)> = Vec::new();
-            for c in [
-                HkClass::Peak,
-                HkClass::Pit,
-                HkClass::Ridge,
-                HkClass::Valley,
-                HkClass::Flat,
-                HkClass::SaddleRidge,
-                HkClass::SaddleValley,
-                HkClass::Minimal,
-                HkClass::Unknown,
-            ] {
+            for c in HK_CLASSES {
                 counts.push((
                     hk_name(c).into(),
                     m.classes.iter().filter(|&&x| x == c).count(),
@@ -390,6 +438,45 @@ pub fn curvature_for(
 mod tests {
     use super::*;
     use marr_geom::{Point3, RangeImage, SensorModel};
+
+    /// The HK legend lists exactly the classes that have pixels, in report order, with
+    /// their colours; the picture keeps the class map at the top left.
+    #[test]
+    fn hk_legend_lists_exactly_the_classes_present() {
+        let classes = [
+            HkClass::Ridge,
+            HkClass::Peak,
+            HkClass::Unknown,
+            HkClass::Ridge,
+            HkClass::SaddleValley,
+            HkClass::Peak,
+        ];
+        let legend = hk_legend(&classes);
+        let names: Vec<&str> = legend.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, ["peak", "ridge", "saddle valley", "unknown"]);
+        for e in &legend {
+            let c = HK_CLASSES.iter().find(|c| hk_name(**c) == e.name).unwrap();
+            assert_eq!(e.color, c.color());
+        }
+        let img = hk_picture(&classes, 3, 2);
+        assert!(img.width() > 3);
+        assert_eq!(img.get_pixel(0, 0).0, HkClass::Ridge.color());
+        assert_eq!(img.get_pixel(2, 0).0, [0, 0, 0], "unknown stays black");
+        assert_eq!(img.get_pixel(2, 1).0, HkClass::Peak.color());
+        for c in [
+            HkClass::Pit,
+            HkClass::Flat,
+            HkClass::Minimal,
+            HkClass::Valley,
+        ] {
+            assert!(
+                !img.pixels().any(|p| p.0 == c.color()),
+                "{} absent, not drawn",
+                hk_name(c)
+            );
+        }
+        assert!(hk_legend(&[]).is_empty());
+    }
 
     /// Issue 14 item 4: a 240 x 240 orthographic view of an 80 mm sphere, 1.5 mm pixels,
     /// 0.08 mm Gaussian range noise (fixed seed). At the defaults the median k1 and k2 are

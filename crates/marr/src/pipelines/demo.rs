@@ -6,8 +6,11 @@
 //! estimation, bicubic curvature with curvature-consistency smoothing and the HK
 //! classification; every stage is timed and scored against the ground truth per patch.
 
-use crate::pipelines::curvature::{curvature_for, hk_name, CurvatureRequest, Estimator};
-use crate::render::{label_image, palette_image, scalar_image, ColorMap};
+use crate::pipelines::curvature::{
+    curvature_for, hk_name, hk_picture, CurvatureRequest, Estimator,
+};
+use crate::render::{add_legend, label_color, label_image, scalar_image_with_bar, ColorMap};
+use crate::render::{palette_image, LegendEntry};
 use crate::report::HtmlReport;
 use marr_features::hk::{classify_hk, HkClass};
 use marr_features::normals::{estimate_normals_range_image, RangeNormalParams};
@@ -148,6 +151,14 @@ fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     a.dot(b).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
+/// The analytic scene's patches: ground-truth label and name.
+const PATCHES: [(u32, &str); 4] = [
+    (DEMO_LABEL_PLANE, "plane"),
+    (DEMO_LABEL_SPHERE, "sphere"),
+    (DEMO_LABEL_CYLINDER, "cylinder"),
+    (DEMO_LABEL_SADDLE, "saddle"),
+];
+
 /// The file names of the pictures [`run_demo`] draws (`marr demo` checks them before the
 /// work).
 pub const PICTURE_FILES: [&str; 8] = [
@@ -225,12 +236,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
         .unwrap_or_default();
 
     let mut patches = Vec::new();
-    for (label, name) in [
-        (DEMO_LABEL_PLANE, "plane"),
-        (DEMO_LABEL_SPHERE, "sphere"),
-        (DEMO_LABEL_CYLINDER, "cylinder"),
-        (DEMO_LABEL_SADDLE, "saddle"),
-    ] {
+    for (label, name) in PATCHES {
         let idx = interior(&labels, w, h, label, params.interior_margin_px);
         let tr = |i: usize| truth[i];
         let nerr = idx
@@ -280,21 +286,21 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
 
     let depth = img.depth_map();
     let normal_rgb = crate::render::normal_colors(&normals.normals);
-    let hk_true_rgb: Vec<Option<[u8; 3]>> = hk_true
-        .classes
+    let patch_legend: Vec<LegendEntry> = PATCHES
         .iter()
-        .map(|c| (*c != HkClass::Unknown).then(|| c.color()))
+        .filter(|(l, _)| labels.contains(l))
+        .map(|&(l, name)| LegendEntry::new(label_color(l).0, name))
         .collect();
     let mut pictures = vec![
         Picture {
             file: "depth.png".into(),
             caption: "depth (m), turbo".into(),
-            image: scalar_image(&depth, w, h, ColorMap::Turbo, None),
+            image: scalar_image_with_bar(&depth, w, h, ColorMap::Turbo, None, "depth", "m"),
         },
         Picture {
             file: "labels_truth.png".into(),
             caption: "ground-truth patches".into(),
-            image: label_image(&labels, w, h),
+            image: add_legend(&label_image(&labels, w, h), &patch_legend),
         },
         Picture {
             file: "normals.png".into(),
@@ -304,7 +310,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
         Picture {
             file: "hk_truth.png".into(),
             caption: "HK classes from exact H, K".into(),
-            image: palette_image(&hk_true_rgb, w, h),
+            image: hk_picture(&hk_true.classes, w, h),
         },
     ];
     if let Some(p) = &curv.pictures {
