@@ -334,8 +334,8 @@ pub enum Command {
         input: InputArgs,
     },
     /// Segment a range image into planes and quadrics and extract a B-rep (seed 003): writes
-    /// labels.png (16-bit, 0 = no surface), overlay.png, segments.ply, brep.json, model.step
-    /// and report.json into DIR.
+    /// labels.png (16-bit, 0 = no surface), labels_preview.png (the labels in colour),
+    /// overlay.png, segments.ply, brep.json, model.step and report.json into DIR.
     Segment {
         /// Range image (organised PCD, Stanford scan PLY, depth PNG with --intrinsics, ...).
         range_image: PathBuf,
@@ -434,7 +434,8 @@ pub enum Command {
     },
     /// Simulate a range sensor over a CAD model (file or built-in part): writes the range
     /// image as an organised binary PCD (NaN = no return) and the ground-truth surface labels
-    /// as a 16-bit PNG beside it (`<OUT stem>_labels.png`).
+    /// as a 16-bit PNG beside it (`<OUT stem>_labels.png`), with a coloured preview of them
+    /// (`<OUT stem>_labels_preview.png`).
     Scan {
         /// A mesh file or a built-in part name.
         model: std::ffi::OsString,

@@ -37,8 +37,9 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
-const SEGMENT_FILES: [&str; 6] = [
+const SEGMENT_FILES: [&str; 7] = [
     "labels.png",
+    "labels_preview.png",
     "overlay.png",
     "segments.ply",
     "brep.json",
@@ -57,7 +58,7 @@ fn assert_whole_set(out: &Path, when: &str) {
             .unwrap_or_else(|e| panic!("{when}: report.json: {e}"));
     assert_eq!(
         report["outputs"].as_array().map(Vec::len),
-        Some(6),
+        Some(SEGMENT_FILES.len()),
         "{when}"
     );
 }

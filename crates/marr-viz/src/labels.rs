@@ -1,7 +1,9 @@
-//! Label pictures: one colour per label.
+//! Label pictures: one colour per label, and the name of the coloured preview written beside
+//! a 16-bit label PNG (which most viewers show black: labels 1, 2, 3 of 65535 are dark grey).
 
 use crate::colormap::INVALID;
 use image::{Rgb, RgbImage};
+use std::path::{Path, PathBuf};
 
 /// A distinct colour for label `l` (0 = black: no label), from a golden-ratio hue walk.
 ///
@@ -32,7 +34,8 @@ pub fn label_color(l: u32) -> Rgb<u8> {
     Rgb([q(r), q(g), q(b)])
 }
 
-/// A picture of a row-major label image in [`label_color`]s (0 = black).
+/// A picture of a row-major label image in [`label_color`]s (0 = black). This is also the
+/// coloured preview of a 16-bit label PNG ([`preview_path`]).
 ///
 /// # Example
 /// ```
@@ -47,6 +50,26 @@ pub fn label_image(labels: &[u32], width: usize, height: usize) -> RgbImage {
         *px = label_color(labels.get(i).copied().unwrap_or(0));
     }
     img
+}
+
+/// The coloured preview written beside the label PNG `label_png`: `<stem>_preview.png` in
+/// the same directory (`labels.png` -> `labels_preview.png`, `bh_labels.png` ->
+/// `bh_labels_preview.png`).
+///
+/// # Example
+/// ```
+/// use std::path::Path;
+/// assert_eq!(
+///     marr_viz::preview_path(Path::new("out/bh_labels.png")),
+///     Path::new("out/bh_labels_preview.png")
+/// );
+/// ```
+pub fn preview_path(label_png: &Path) -> PathBuf {
+    let stem = label_png
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "labels".into());
+    label_png.with_file_name(format!("{stem}_preview.png"))
 }
 
 #[cfg(test)]
@@ -87,5 +110,17 @@ mod tests {
             let (x, y) = ((i % 3) as u32, (i / 3) as u32);
             assert_eq!(*img.get_pixel(x, y), label_color(l));
         }
+    }
+
+    #[test]
+    fn preview_sits_beside_its_label_png() {
+        assert_eq!(
+            preview_path(Path::new("/tmp/seg/labels.png")),
+            Path::new("/tmp/seg/labels_preview.png")
+        );
+        assert_eq!(
+            preview_path(Path::new("scan_labels.png")),
+            Path::new("scan_labels_preview.png")
+        );
     }
 }

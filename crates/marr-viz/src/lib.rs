@@ -8,7 +8,7 @@
 //! | module | holds |
 //! |---|---|
 //! | [`colormap`] | [`ColorMap`] (turbo, diverging), [`scalar_image`], [`palette_image`], [`normal_colors`] |
-//! | [`labels`] | [`label_color`] (the label palette), [`label_image`] |
+//! | [`labels`] | [`label_color`] (the label palette), [`label_image`], the `_preview.png` name of a label PNG |
 //! | [`colorbar`] | a colour bar with min / middle / max values and the unit, drawn right of a scalar picture |
 //! | [`legend`] | colour swatch + name per class, drawn right of a categorical picture |
 //! | [`raster`] | [`MeshView`], a depth-buffered triangle and point-splat rasteriser, 3D polylines |
@@ -47,7 +47,7 @@ pub use colormap::{
 };
 pub use egi::egi_image;
 pub use error::VizError;
-pub use labels::{label_color, label_image};
+pub use labels::{label_color, label_image, preview_path};
 pub use legend::{add_legend, LegendEntry};
 pub use png::encode_png;
 pub use raster::{draw_polyline, render_mesh, render_points, MeshView};

@@ -369,7 +369,8 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
             .unwrap_or_else(|| "scan".into());
         a.out.with_file_name(format!("{stem}_labels.png"))
     };
-    for p in [&a.out, &labels] {
+    let preview = marr::render::preview_path(&labels);
+    for p in [&a.out, &labels, &preview] {
         super::check_output(p, a.force)?;
     }
     let mut loaded = load_model(&a.model, a.unit.map(|u| u.unit()))?;
@@ -478,9 +479,9 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
     } else {
         let s = &out.summary;
         outln!(
-            "{}: {} x {} {} scan, {} valid pixels ({} dropouts, {} mixed, {} shadowed) in {:.3} s -> {} and {}",
+            "{}: {} x {} {} scan, {} valid pixels ({} dropouts, {} mixed, {} shadowed) in {:.3} s -> {}, {} and {}",
             loaded.name, s.width, s.height, s.sensor, s.valid, s.grazing_dropouts, s.mixed, s.camera_shadows,
-            s.build_seconds + s.scan_seconds, a.out.display(), labels.display()
+            s.build_seconds + s.scan_seconds, a.out.display(), labels.display(), preview.display()
         );
     }
     Ok(())

@@ -5,7 +5,10 @@
 //! [`SimSensor`] and a [`NoiseModel`] and return the [`SimScan`] (range image + per-pixel
 //! part, face, surface label and normal truth) with its 16-bit label image. [`write_scan`]
 //! writes the range image as an organised binary little-endian PCD (`WIDTH x HEIGHT`, NaN
-//! x/y/z where there is no return) and the labels as a 16-bit grey PNG.
+//! x/y/z where there is no return) and the labels as a 16-bit grey PNG, with a coloured
+//! preview of them beside it (`<stem>_preview.png`, [`crate::render::preview_path`]: the
+//! [`crate::render::label_color`] palette, 0 black), since most viewers show 16-bit labels
+//! black.
 //!
 //! # The 16-bit label image
 //! Row-major like the range image, 0 where there is no return. A single-part scan stores
@@ -244,9 +247,11 @@ pub fn label_image_u16(scan: &SimScan, single_part: bool) -> Result<Vec<u16>, Sc
         .collect()
 }
 
-/// Writes the range image as an organised binary PCD at `pcd_path` and the label image as a
-/// 16-bit grey PNG at `png_path`; neither file is replaced unless `overwrite`. Each file is
-/// written to a temporary sibling and renamed, so a failed write leaves no partial file.
+/// Writes the range image as an organised binary PCD at `pcd_path`, the label image as a
+/// 16-bit grey PNG at `png_path` and its coloured preview at
+/// [`crate::render::preview_path`]`(png_path)`; no file is replaced unless `overwrite`, and
+/// all three are checked before any is written. Each file is written to a temporary sibling
+/// and renamed, so a failed write leaves no partial file.
 ///
 /// # Errors
 /// [`ScanError::WouldOverwrite`], [`ScanError::Io`] or [`ScanError::Png`].
@@ -256,7 +261,8 @@ pub fn write_scan(
     png_path: &Path,
     overwrite: bool,
 ) -> Result<(), ScanError> {
-    for p in [pcd_path, png_path] {
+    let preview = crate::render::preview_path(png_path);
+    for p in [pcd_path, png_path, preview.as_path()] {
         marr_io::output::check_output_file(p, overwrite).map_err(|e| match e {
             marr_io::IoError::WouldOverwrite { path } => ScanError::WouldOverwrite { path },
             other => other.into(),
@@ -270,17 +276,22 @@ pub fn write_scan(
         depth_units_per_m: None,
     };
     marr_io::write_path(&doc, pcd_path, &opts)?;
-    write_label_png(
-        &out.label_image,
-        out.scan.image.width,
-        out.scan.image.height,
-        png_path,
+    let (w, h) = (out.scan.image.width, out.scan.image.height);
+    write_label_png(&out.label_image, w, h, png_path, overwrite)?;
+    let labels: Vec<u32> = out.label_image.iter().map(|&l| u32::from(l)).collect();
+    crate::render::save_png(
+        &crate::render::label_image(&labels, w, h),
+        &preview,
         overwrite,
     )
+    .map_err(|reason| ScanError::Png {
+        path: preview.clone(),
+        reason,
+    })
 }
 
-/// Writes `range.pcd` and `labels.png` into `dir` (created if missing; its parent must
-/// exist); returns both paths.
+/// Writes `range.pcd`, `labels.png` and `labels_preview.png` into `dir` (created if
+/// missing; its parent must exist); returns the paths of the first two.
 ///
 /// # Errors
 /// As [`write_scan`]; [`ScanError::Png`] if the directory cannot be created.
@@ -418,6 +429,23 @@ mod tests {
             .map(|b| u16::from_be_bytes([b[0], b[1]]))
             .collect();
         assert_eq!(back, out.label_image);
+        // The coloured preview beside it: same size, each pixel its label's palette colour
+        // (0 black), so the three visible sides show in three different bright colours.
+        let preview = image::open(dir.join("labels_preview.png"))
+            .unwrap()
+            .into_rgb8();
+        assert_eq!(preview.dimensions(), (80, 60));
+        let mut side_colors = std::collections::BTreeMap::new();
+        for (i, &l) in back.iter().enumerate() {
+            let px = preview.get_pixel((i % 80) as u32, (i / 80) as u32).0;
+            assert_eq!(px, crate::render::label_color(u32::from(l)).0, "pixel {i}");
+            if l > 0 {
+                assert_ne!(px, [0, 0, 0], "labelled pixel {i} is not black");
+                side_colors.insert(l, px);
+            }
+        }
+        let distinct: std::collections::BTreeSet<_> = side_colors.values().collect();
+        assert_eq!(distinct.len(), 3, "one colour per side: {side_colors:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

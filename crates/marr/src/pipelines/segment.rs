@@ -7,8 +7,12 @@
 //! which specialises the quadrics) and writes into `DIR`:
 //!
 //! - `labels.png`: 16-bit grey label image (0 = no surface);
+//! - `labels_preview.png`: the same labels in colour ([`crate::render::label_image`]: the
+//!   [`crate::render::label_color`] palette, 0 black), pixel for pixel, since most viewers
+//!   show a 16-bit label image black;
 //! - `overlay.png`: the label colours ([`crate::render::label_color`]) blended 60/40 over
-//!   the range image shaded by its normals (Lambert, light along the viewing ray);
+//!   the range image shaded by its normals (Lambert, light along the viewing ray), with a
+//!   legend on the right: the pure colour and `LABEL KIND` of every label present;
 //! - `segments.ply`: the labelled points coloured by label (binary PLY with a `label`);
 //! - `brep.json`: the [`Brep`] (schema in `marr_segment::brep`);
 //! - `model.step`: AP214 face-based surface model (`SHELL_BASED_SURFACE_MODEL` of one
@@ -34,7 +38,7 @@
 //! without those two keys is taken as the `segment` part. The B-rep's `tau_m` follows the
 //! segmentation's unless given.
 
-use crate::render::label_color;
+use crate::render::{label_color, label_image};
 use marr_geom::{PointCloud, RangeImage, SensorModel};
 use marr_io::output::OutputDir;
 use marr_io::step_write::{
@@ -1015,9 +1019,29 @@ fn overlay(image: &RangeImage, labels: &[u32]) -> image::RgbImage {
     img
 }
 
+/// The legend of `overlay.png`: one entry per label present, in increasing order, its
+/// [`label_color`] and `LABEL KIND` (the B-rep surface of that region: `plane`, `cylinder`,
+/// ...; `region` for a label without one).
+fn overlay_legend(labels: &[u32], brep: &Brep) -> Vec<crate::render::LegendEntry> {
+    let present: std::collections::BTreeSet<u32> =
+        labels.iter().copied().filter(|&l| l != 0).collect();
+    present
+        .into_iter()
+        .map(|l| {
+            let kind = brep
+                .surfaces
+                .iter()
+                .find(|s| s.label == l)
+                .map_or("region", |s| s.surface.kind());
+            crate::render::LegendEntry::new(label_color(l).0, format!("{l} {kind}"))
+        })
+        .collect()
+}
+
 /// The files [`run_segment`] writes into the output directory.
-pub const SEGMENT_OUTPUTS: [&str; 6] = [
+pub const SEGMENT_OUTPUTS: [&str; 7] = [
     "labels.png",
+    "labels_preview.png",
     "overlay.png",
     "segments.ply",
     "brep.json",
@@ -1156,9 +1180,21 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     if w > 0 && h > 0 {
         write("labels.png", &label_png(labels, w, h, &p)?)?;
         outputs.push(p.display().to_string());
+        // labels_preview.png: the same labels in colour, for viewers that show 16-bit grey
+        // labels black.
+        let p = out("labels_preview.png");
+        crate::render::save_png(
+            &label_image(labels, w, h),
+            &set.path("labels_preview.png"),
+            false,
+        )
+        .map_err(|e| write_err(&p, e))?;
+        outputs.push(p.display().to_string());
         // overlay.png
         let p = out("overlay.png");
-        crate::render::save_png(&overlay(&image, labels), &set.path("overlay.png"), false)
+        let legend = overlay_legend(labels, &brep);
+        let picture = crate::render::add_legend(&overlay(&image, labels), &legend);
+        crate::render::save_png(&picture, &set.path("overlay.png"), false)
             .map_err(|e| write_err(&p, e))?;
         outputs.push(p.display().to_string());
     }
@@ -1329,6 +1365,7 @@ mod tests {
         );
         for f in [
             "labels.png",
+            "labels_preview.png",
             "overlay.png",
             "segments.ply",
             "brep.json",
@@ -1374,6 +1411,20 @@ mod tests {
             (info.width, info.height, info.bit_depth),
             (160, 160, png::BitDepth::Sixteen)
         );
+        // labels_preview.png: the same labels in the label palette, pixel for pixel.
+        let labels: Vec<u32> = buf[..info.buffer_size()]
+            .chunks_exact(2)
+            .map(|b| u32::from(u16::from_be_bytes([b[0], b[1]])))
+            .collect();
+        let preview = image::open(job.out_dir.join("labels_preview.png"))
+            .unwrap()
+            .into_rgb8();
+        assert_eq!(preview.dimensions(), (160, 160));
+        for (i, &l) in labels.iter().enumerate() {
+            let px = preview.get_pixel((i % 160) as u32, (i / 160) as u32);
+            assert_eq!(*px, label_color(l), "preview pixel {i} of label {l}");
+        }
+        assert!(labels.iter().any(|&l| l > 0), "some pixels labelled");
         // model.step: our reader and OpenCASCADE agree on faces and types.
         let step = job.out_dir.join("model.step");
         let model = marr_io::step::read_step_path(&step).unwrap();
