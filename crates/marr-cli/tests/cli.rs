@@ -37,6 +37,147 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
+/// Checks the coloured preview beside a 16-bit label PNG: same size, each pixel the label
+/// palette's colour of its label (0 black, every other label not black), distinct labels in
+/// distinct colours. Returns the number of distinct non-zero labels.
+fn assert_label_preview(labels_png: &Path) -> usize {
+    let preview_png = marr::render::preview_path(labels_png);
+    let labels = image::open(labels_png)
+        .unwrap_or_else(|e| panic!("{}: {e}", labels_png.display()))
+        .into_luma16();
+    let preview = image::open(&preview_png)
+        .unwrap_or_else(|e| {
+            panic!(
+                "{} beside {}: {e}",
+                preview_png.display(),
+                labels_png.display()
+            )
+        })
+        .into_rgb8();
+    assert_eq!(
+        preview.dimensions(),
+        labels.dimensions(),
+        "{}: same size as its labels",
+        preview_png.display()
+    );
+    let mut color_of = std::collections::BTreeMap::new();
+    for (x, y, l) in labels.enumerate_pixels() {
+        let l = u32::from(l.0[0]);
+        let c = preview.get_pixel(x, y).0;
+        assert_eq!(c, marr::render::label_color(l).0, "({x}, {y}) label {l}");
+        if l > 0 {
+            assert_ne!(c, [0, 0, 0], "({x}, {y}): label {l} is not black");
+        }
+        color_of.insert(l, c);
+    }
+    let distinct: std::collections::BTreeSet<_> = color_of.values().collect();
+    assert_eq!(
+        distinct.len(),
+        color_of.len(),
+        "{}: one colour per label",
+        preview_png.display()
+    );
+    color_of.keys().filter(|&&l| l > 0).count()
+}
+
+/// Whether `img` holds, at or right of column `x0`, a solid legend swatch of `color`.
+fn has_swatch(img: &image::RgbImage, x0: u32, color: [u8; 3]) -> bool {
+    let (sw, sh) = marr::render::legend::SWATCH_PX;
+    let (w, h) = img.dimensions();
+    (x0..w.saturating_sub(sw)).any(|x| {
+        (0..h.saturating_sub(sh))
+            .any(|y| (0..sh).all(|dy| (0..sw).all(|dx| img.get_pixel(x + dx, y + dy).0 == color)))
+    })
+}
+
+/// Checks the colour bar right of a `width x height` false-colour picture drawn with `map`
+/// (and `swatches` extra colours under the ramp): columns are added, the ramp's middle
+/// column holds the map's colours of monotone values from the maximum (top) to the minimum,
+/// and the title and the three value labels have ink.
+fn assert_color_bar(
+    png: &Path,
+    width: u32,
+    height: u32,
+    map: marr::render::ColorMap,
+    swatches: usize,
+) {
+    use marr::render::ColorBar;
+    let img = image::open(png)
+        .unwrap_or_else(|e| panic!("{}: {e}", png.display()))
+        .into_rgb8();
+    assert!(
+        img.width() > width && img.height() == height,
+        "{}: {:?}, columns added to {width} x {height}",
+        png.display(),
+        img.dimensions()
+    );
+    // The ramp's rows and the labels' positions do not depend on the values (only the strip
+    // width does): a bar over any range gives them.
+    let mut bar = ColorBar::new(map, (-1.0, 1.0), "", "");
+    bar.swatches = vec![marr::render::LegendEntry::new([0; 3], ""); swatches];
+    let layout = bar.layout(width, height);
+    let x = (layout.bar_x.start + layout.bar_x.end) / 2;
+    let samples: Vec<(f64, [u8; 3])> = (0..=2000)
+        .map(|k| {
+            let v = -1.0 + k as f64 / 1000.0;
+            (v, map.color(v, (-1.0, 1.0)).0)
+        })
+        .collect();
+    let values: Vec<f64> = layout
+        .bar_y
+        .clone()
+        .map(|y| {
+            let c = img.get_pixel(x, y).0;
+            let (v, e) = samples
+                .iter()
+                .map(|(v, d)| {
+                    (
+                        *v,
+                        (0..3)
+                            .map(|i| (d[i] as i32 - c[i] as i32).abs())
+                            .sum::<i32>(),
+                    )
+                })
+                .min_by_key(|&(_, e)| e)
+                .expect("2001 samples");
+            assert!(
+                e <= 3,
+                "{}: row {y} {c:?} is a colour of {map:?}",
+                png.display()
+            );
+            v
+        })
+        .collect();
+    for pair in values.windows(2) {
+        assert!(
+            pair[1] <= pair[0] + 0.02,
+            "{}: monotone ramp {pair:?}",
+            png.display()
+        );
+    }
+    assert!(
+        values[0] > 0.95 && values[values.len() - 1] < -0.95,
+        "{}: the ramp spans the range ({} .. {})",
+        png.display(),
+        values[0],
+        values[values.len() - 1]
+    );
+    let ink = |x0: u32, y0: u32, y1: u32| {
+        (x0..img.width())
+            .flat_map(|x| (y0..y1).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == [0, 0, 0])
+            .count()
+    };
+    assert!(ink(width, 4, 12) > 15, "{}: title drawn", png.display());
+    for ty in layout.tick_text_y {
+        assert!(
+            ink(layout.text_x, ty, ty + 8) > 8,
+            "{}: value label at row {ty}",
+            png.display()
+        );
+    }
+}
+
 #[test]
 fn info_reports_counts_of_real_files() {
     let Some(bun0) = data_path("pcl-test/bun0.pcd") else {
@@ -308,6 +449,59 @@ fn curvature_of_a_range_image_writes_pictures() {
         peak > 20_000,
         "the sphere patch reads as peak: {peak} pixels"
     );
+    // Issue 14 item 8b: false-colour pictures of the 640 x 480 scene carry a colour bar,
+    // class pictures a legend of exactly the classes present.
+    use marr::render::ColorMap;
+    let planar = marr::pipelines::curvature::PLANAR_COLOR;
+    for (png, map, swatches) in [
+        (dir.join("curv_H.png"), ColorMap::Diverging, 0),
+        (dir.join("curv_K.png"), ColorMap::Diverging, 0),
+        (dir.join("curv_shape_index.png"), ColorMap::Turbo, 1),
+        (demo.join("depth.png"), ColorMap::Turbo, 0),
+        (demo.join("mean_curvature.png"), ColorMap::Diverging, 0),
+        (demo.join("shape_index.png"), ColorMap::Turbo, 1),
+    ] {
+        assert_color_bar(&png, 640, 480, map, swatches);
+        let img = image::open(&png).unwrap().into_rgb8();
+        assert_eq!(
+            has_swatch(&img, 640, planar),
+            swatches == 1,
+            "{}: a planar swatch only on shape index pictures",
+            png.display()
+        );
+    }
+    let hk = image::open(dir.join("curv_hk.png")).unwrap().into_rgb8();
+    assert_eq!(hk.height(), 480, "legend only adds columns");
+    let mut listed = 0;
+    for class in marr::pipelines::curvature::HK_CLASSES {
+        let name = marr::pipelines::curvature::hk_name(class);
+        let n = counts.iter().find(|c| c[0] == name).unwrap()[1]
+            .as_u64()
+            .unwrap();
+        assert_eq!(
+            has_swatch(&hk, 640, class.color()),
+            n > 0,
+            "curv_hk.png lists {name} exactly when it has pixels ({n})"
+        );
+        listed += usize::from(n > 0);
+    }
+    assert!(
+        listed >= 4,
+        "peak, ridge, flat, saddle ridge at least: {listed}"
+    );
+    // The demo's patch picture is already in colour (not a 16-bit label image): its legend
+    // names the four patches, in their label colours.
+    let truth = image::open(demo.join("labels_truth.png")).unwrap();
+    assert_eq!(truth.color(), image::ColorType::Rgb8);
+    let truth = truth.into_rgb8();
+    assert!(truth.width() > 640 && truth.height() == 480);
+    for l in 1..=4 {
+        assert!(
+            has_swatch(&truth, 640, marr::render::label_color(l).0),
+            "patch {l}"
+        );
+    }
+    assert!(!has_swatch(&truth, 640, marr::render::label_color(5).0));
 }
 
 #[test]
@@ -385,8 +579,20 @@ fn scan_represent_and_db_on_built_in_parts_and_real_cad() {
         "the part fills part of the view: {v}"
     );
     assert!(dir.join("bh_labels.png").exists());
+    let faces = assert_label_preview(&dir.join("bh_labels.png"));
+    assert!(faces >= 2, "block-holes shows several faces: {faces}");
     let err = fails(&["scan", "block-holes", "--out", s(&pcd)]);
     assert!(err.contains("refusing to overwrite"), "{err}");
+    // The preview is an output like the others: an existing one is refused before the work.
+    let lone = dir.join("solo_labels_preview.png");
+    std::fs::write(&lone, "keep").unwrap();
+    let err = fails(&["scan", "block-holes", "--out", s(&dir.join("solo.pcd"))]);
+    assert!(
+        err.contains("refusing to overwrite") && err.contains("solo_labels_preview.png"),
+        "{err}"
+    );
+    assert!(!dir.join("solo.pcd").exists() && !dir.join("solo_labels.png").exists());
+    assert_eq!(std::fs::read_to_string(&lone).unwrap(), "keep");
     let info = json(&["info", s(&pcd), "--json"]);
     assert_eq!(
         (info["width"].as_u64(), info["height"].as_u64()),
@@ -672,7 +878,7 @@ fn register_triangulate_and_merge_bunny_scans() {
 fn segment_a_simulated_scan_and_score_it_against_ground_truth() {
     let dir = temp_dir("cli-segment");
     let pcd = dir.join("lb.pcd");
-    ok(&[
+    let scanned = ok(&[
         "scan",
         "l-bracket",
         "--noise",
@@ -684,13 +890,22 @@ fn segment_a_simulated_scan_and_score_it_against_ground_truth() {
         "--out",
         s(&pcd),
     ]);
+    assert!(
+        scanned.contains("lb_labels_preview.png"),
+        "scan names the preview it wrote: {scanned}"
+    );
     let err = fails(&["segment", s(&pcd), "--out", s(&dir.join("bad")), "--tau=-1"]);
     assert!(err.contains("--tau"), "names the bad flag: {err}");
     let out = dir.join("seg");
     let human = ok(&["segment", s(&pcd), "--out", s(&out), "--tau", "0.0015"]);
     assert!(human.contains("surfaces:"), "human summary: {human}");
+    assert!(
+        human.contains("labels_preview.png"),
+        "the wrote line names the preview: {human}"
+    );
     for f in [
         "labels.png",
+        "labels_preview.png",
         "overlay.png",
         "segments.ply",
         "brep.json",
@@ -712,6 +927,35 @@ fn segment_a_simulated_scan_and_score_it_against_ground_truth() {
         "--json",
     ]);
     assert_eq!(report["params"]["segment"]["tau_m"], 0.0015, "{report}");
+    // Issue 14 item 8b: both 16-bit label images have their labels in colour beside them,
+    // and the overlay a legend of the labels present.
+    let scanned = assert_label_preview(&dir.join("lb_labels.png"));
+    let segmented = assert_label_preview(&out.join("labels.png"));
+    assert!(
+        scanned >= 3 && segmented >= 3,
+        "faces in view: {scanned} simulated, {segmented} segmented"
+    );
+    assert!(report["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|o| o.as_str().unwrap().ends_with("labels_preview.png")));
+    let labels = image::open(out.join("labels.png")).unwrap().into_luma16();
+    let present: std::collections::BTreeSet<u32> = labels
+        .pixels()
+        .map(|p| u32::from(p.0[0]))
+        .filter(|&l| l > 0)
+        .collect();
+    let overlay = image::open(out.join("overlay.png")).unwrap().into_rgb8();
+    assert!(overlay.width() > 320, "legend columns added");
+    let max = present.iter().max().copied().unwrap_or(0);
+    for l in 1..=max + 2 {
+        assert_eq!(
+            has_swatch(&overlay, 320, marr::render::label_color(l).0),
+            present.contains(&l),
+            "overlay legend lists label {l} exactly when present"
+        );
+    }
     // Hoover et al. against the simulator's face labels: every face of at least 200 px
     // (the bracket's two flanges and its end face from this view) is correctly detected.
     let v = json(&[
@@ -929,6 +1173,7 @@ fn segment_names_only_the_files_it_wrote() {
             .unwrap_or_else(|| panic!("a 'wrote' line: {stdout}"));
         for f in [
             "labels.png",
+            "labels_preview.png",
             "overlay.png",
             "segments.ply",
             "brep.json",
