@@ -717,7 +717,8 @@ pub fn merge_output_paths(model_path: &Path) -> MergeFiles {
 }
 
 /// Writes the merged model to `model_path` (format from its extension) and the poses next to
-/// it as `.conf` and `.poses.json`.
+/// it as `.conf` and `.poses.json`, with the picture, as one set of sibling files (all
+/// written, then renamed into place together).
 ///
 /// # Errors
 /// [`MergeError::Io`] when a file exists and `overwrite` is off, or writing fails.
@@ -730,26 +731,39 @@ pub fn write_merge(
     for p in [&files.model, &files.conf, &files.json, &files.picture] {
         marr_io::output::check_output_file(p, overwrite)?;
     }
-    marr_io::write_path(
+    // Every content first, then the four files as one sibling set
+    // ([`marr_io::output::write_sibling_files`]): a failure leaves no mix of old and new.
+    let format =
+        marr_io::Format::from_extension(model_path).ok_or_else(|| IoError::UnknownFormat {
+            path: model_path.to_path_buf(),
+            hint: "cannot tell the output format from the extension".into(),
+        })?;
+    let mut model = Vec::new();
+    marr_io::format::write_to(
         &Document::new(Geometry::Cloud(out.model.clone())),
-        model_path,
+        format,
         &WriteOptions {
             overwrite,
             ..Default::default()
         },
+        &mut model,
+        model_path,
     )?;
-    for (p, text) in [
-        (&files.conf, poses_conf(&out.files, &out.world_from_view)),
-        (&files.json, poses_json(&out.files, &out.world_from_view)),
-    ] {
-        marr_io::output::write_file(p, text.as_bytes(), overwrite)?;
-    }
-    crate::render::save_png(&out.picture, &files.picture, overwrite).map_err(|reason| {
-        IoError::Io {
-            path: files.picture.clone(),
-            source: std::io::Error::other(reason),
-        }
+    let conf = poses_conf(&out.files, &out.world_from_view);
+    let json = poses_json(&out.files, &out.world_from_view);
+    let picture = crate::render::encode_png(&out.picture).map_err(|e| IoError::Io {
+        path: files.picture.clone(),
+        source: std::io::Error::other(e.to_string()),
     })?;
+    marr_io::output::write_sibling_files(
+        &[
+            (&files.model, &model),
+            (&files.conf, conf.as_bytes()),
+            (&files.json, json.as_bytes()),
+            (&files.picture, &picture),
+        ],
+        overwrite,
+    )?;
     Ok(files)
 }
 
