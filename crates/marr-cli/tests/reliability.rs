@@ -585,3 +585,127 @@ fn represent_outputs_are_whole_or_absent_even_when_killed() {
     assert_no_temporaries(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `recognition.json` without its run-dependent `seconds` (at any depth).
+fn without_seconds(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.remove("seconds");
+            m.values_mut().for_each(without_seconds);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(without_seconds),
+        _ => {}
+    }
+}
+
+/// A `recognize --out` set as `(name, bytes)`, sorted, timings removed.
+fn recognition_set(dir: &Path) -> SetFiles {
+    let mut v: SetFiles = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let mut bytes = std::fs::read(e.path()).unwrap();
+            if name == "recognition.json" {
+                let mut j: serde_json::Value = serde_json::from_slice(&bytes)
+                    .unwrap_or_else(|e| panic!("recognition.json does not parse: {e}"));
+                without_seconds(&mut j);
+                bytes = j.to_string().into_bytes();
+            }
+            (name, bytes)
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// `recognize --out` writes `recognized.png` and `recognition.json` as one set: killed at any
+/// moment (first runs and `--force` reruns on another query), the directory is absent or
+/// holds one earlier run's whole set.
+#[test]
+fn recognize_outputs_are_whole_or_absent_even_when_killed() {
+    let dir = temp_dir("rel-recognize-kill");
+    let db = dir.join("r.sqlite");
+    for part in ["l-bracket", "stepped-shaft"] {
+        ok(&["db", "add", part, "--views", "40", "--db", s(&db)]);
+    }
+    let mut queries = Vec::new();
+    for part in ["l-bracket", "stepped-shaft"] {
+        let q = dir.join(format!("{part}.pcd"));
+        ok(&[
+            "scan",
+            part,
+            "--sensor",
+            "pinhole",
+            "--pose",
+            "30,40,0.25",
+            "--out",
+            s(&q),
+        ]);
+        queries.push(q);
+    }
+    let args = |q: &Path, out: &Path| {
+        vec![
+            "recognize".to_string(),
+            s(q).to_string(),
+            "--db".into(),
+            s(&db).to_string(),
+            "--out".into(),
+            s(out).to_string(),
+            "--force".into(),
+        ]
+    };
+    let mut refs = Vec::new();
+    let mut run_s: f64 = 0.0;
+    for (k, q) in queries.iter().enumerate() {
+        let r = dir.join(format!("ref{k}"));
+        let t = std::time::Instant::now();
+        ok(&args(q, &r));
+        run_s = run_s.max(t.elapsed().as_secs_f64());
+        let set = recognition_set(&r);
+        let names: Vec<&str> = set.iter().map(|f| f.0.as_str()).collect();
+        assert_eq!(names, ["recognition.json", "recognized.png"]);
+        // The same query gives the same set (so a set can be told by its content).
+        let again = dir.join(format!("again{k}"));
+        ok(&args(q, &again));
+        assert!(recognition_set(&again) == set, "recognize is deterministic");
+        refs.push(set);
+    }
+    assert!(refs[0] != refs[1], "the two queries give different sets");
+    let out = dir.join("rec");
+    let fresh = dir.join("fresh");
+    let mut interrupted = 0;
+    for k in 0..12 {
+        let q = &queries[k % 2];
+        let target = if k < 4 { &fresh } else { &out };
+        let mut child = Command::new(env!("CARGO_BIN_EXE_marr"))
+            .args(args(q, target))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let wait = run_s * (0.3 + 0.07 * (k % 10) as f64);
+        std::thread::sleep(std::time::Duration::from_secs_f64(wait));
+        interrupted += usize::from(child.try_wait().unwrap().is_none());
+        let _ = child.kill();
+        let _ = child.wait();
+        if target.exists() {
+            let got = recognition_set(target);
+            assert!(
+                refs.contains(&got),
+                "killed after {wait:.2} s: {} holds {:?}, not one whole set",
+                target.display(),
+                got.iter().map(|f| &f.0).collect::<Vec<_>>()
+            );
+        }
+    }
+    assert!(
+        interrupted >= 4,
+        "only {interrupted} of 12 kills hit a running process"
+    );
+    ok(&args(&queries[0], &out));
+    assert!(recognition_set(&out) == refs[0], "after the kills");
+    assert_no_temporaries(&dir);
+    assert_no_temporaries(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
