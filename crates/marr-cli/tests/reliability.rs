@@ -486,28 +486,82 @@ fn db_add_of_a_10000_corner_polygon_is_bounded() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A directory's files as `(name, bytes)`, sorted, with the run-dependent `timings` of
-/// `summary.json` removed.
-fn represent_set(dir: &Path) -> SetFiles {
+/// Removes every `key` of a JSON value, at any depth.
+fn remove_key(v: &mut serde_json::Value, key: &str) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.remove(key);
+            m.values_mut().for_each(|x| remove_key(x, key));
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(|x| remove_key(x, key)),
+        _ => {}
+    }
+}
+
+/// A directory's files as `(name, bytes)`, sorted; in the JSON file `json` the run-dependent
+/// `key` (timings) is removed at any depth.
+fn set_without(dir: &Path, json: &str, key: &str) -> SetFiles {
     let mut v: SetFiles = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap())
         .map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
             let mut bytes = std::fs::read(e.path()).unwrap();
-            if name == "summary.json" {
-                let mut v: serde_json::Value = serde_json::from_slice(&bytes)
-                    .unwrap_or_else(|e| panic!("summary.json does not parse: {e}"));
-                if let Some(m) = v.as_object_mut() {
-                    m.remove("timings");
-                }
-                bytes = v.to_string().into_bytes();
+            if name == json {
+                let mut j: serde_json::Value = serde_json::from_slice(&bytes)
+                    .unwrap_or_else(|e| panic!("{json} does not parse: {e}"));
+                remove_key(&mut j, key);
+                bytes = j.to_string().into_bytes();
             }
             (name, bytes)
         })
         .collect();
     v.sort();
     v
+}
+
+/// Runs `marr` with `args(k, target)` and kills it after `run_s * (start + step * (k % 10))`
+/// seconds, 12 times: the first 4 into the new directory `fresh`, the rest into `out`
+/// (`--force` reruns), the input alternating with `k`. After each kill the target must be
+/// absent or hold exactly one of `refs` (as `snapshot` reads it), and at least 4 kills must
+/// hit a running process.
+fn kill_loop(
+    args: &dyn Fn(usize, &Path) -> Vec<String>,
+    snapshot: &dyn Fn(&Path) -> SetFiles,
+    refs: &[SetFiles],
+    run_s: f64,
+    (start, step): (f64, f64),
+    fresh: &Path,
+    out: &Path,
+) {
+    let mut interrupted = 0;
+    for k in 0..12 {
+        let target = if k < 4 { fresh } else { out };
+        let mut child = Command::new(env!("CARGO_BIN_EXE_marr"))
+            .args(args(k, target))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let wait = run_s * (start + step * (k % 10) as f64);
+        std::thread::sleep(std::time::Duration::from_secs_f64(wait));
+        interrupted += usize::from(child.try_wait().unwrap().is_none());
+        let _ = child.kill();
+        let _ = child.wait();
+        if target.exists() {
+            let got = snapshot(target);
+            assert!(
+                refs.contains(&got),
+                "killed after {wait:.2} s: {} holds {:?}, not one whole set",
+                target.display(),
+                got.iter().map(|f| &f.0).collect::<Vec<_>>()
+            );
+        }
+    }
+    assert!(
+        interrupted >= 4,
+        "only {interrupted} of 12 kills hit a running process"
+    );
 }
 
 /// `represent --out` writes ten files as one set: killed at any moment of a run (a first run
@@ -531,6 +585,7 @@ fn represent_outputs_are_whole_or_absent_even_when_killed() {
             "--force".into(),
         ]
     };
+    let snapshot = |d: &Path| set_without(d, "summary.json", "timings");
     let mut refs = Vec::new();
     let mut run_s: f64 = 0.0;
     for (k, part) in parts.iter().enumerate() {
@@ -538,7 +593,7 @@ fn represent_outputs_are_whole_or_absent_even_when_killed() {
         let t = std::time::Instant::now();
         ok(&args(part, &r));
         run_s = run_s.max(t.elapsed().as_secs_f64());
-        let set = represent_set(&r);
+        let set = snapshot(&r);
         assert_eq!(
             set.len(),
             10,
@@ -549,74 +604,20 @@ fn represent_outputs_are_whole_or_absent_even_when_killed() {
     }
     assert!(refs[0] != refs[1], "the two parts give different sets");
     let out = dir.join("rep");
-    let fresh = dir.join("fresh");
-    let mut interrupted = 0;
-    for k in 0..12 {
-        let part = parts[k % 2];
-        let target = if k < 4 { &fresh } else { &out };
-        let mut child = Command::new(env!("CARGO_BIN_EXE_marr"))
-            .args(args(part, target))
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        let wait = run_s * (0.2 + 0.08 * (k % 10) as f64);
-        std::thread::sleep(std::time::Duration::from_secs_f64(wait));
-        interrupted += usize::from(child.try_wait().unwrap().is_none());
-        let _ = child.kill();
-        let _ = child.wait();
-        if target.exists() {
-            let got = represent_set(target);
-            assert!(
-                refs.contains(&got),
-                "killed after {wait:.2} s: {} holds {:?}, not one whole set",
-                target.display(),
-                got.iter().map(|f| &f.0).collect::<Vec<_>>()
-            );
-        }
-    }
-    assert!(
-        interrupted >= 4,
-        "only {interrupted} of 12 kills hit a running process"
+    kill_loop(
+        &|k, target| args(parts[k % 2], target),
+        &snapshot,
+        &refs,
+        run_s,
+        (0.2, 0.08),
+        &dir.join("fresh"),
+        &out,
     );
     ok(&args(parts[0], &out));
-    assert!(represent_set(&out) == refs[0], "after the kills");
+    assert!(snapshot(&out) == refs[0], "after the kills");
     assert_no_temporaries(&dir);
     assert_no_temporaries(&out);
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// `recognition.json` without its run-dependent `seconds` (at any depth).
-fn without_seconds(v: &mut serde_json::Value) {
-    match v {
-        serde_json::Value::Object(m) => {
-            m.remove("seconds");
-            m.values_mut().for_each(without_seconds);
-        }
-        serde_json::Value::Array(a) => a.iter_mut().for_each(without_seconds),
-        _ => {}
-    }
-}
-
-/// A `recognize --out` set as `(name, bytes)`, sorted, timings removed.
-fn recognition_set(dir: &Path) -> SetFiles {
-    let mut v: SetFiles = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap())
-        .map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let mut bytes = std::fs::read(e.path()).unwrap();
-            if name == "recognition.json" {
-                let mut j: serde_json::Value = serde_json::from_slice(&bytes)
-                    .unwrap_or_else(|e| panic!("recognition.json does not parse: {e}"));
-                without_seconds(&mut j);
-                bytes = j.to_string().into_bytes();
-            }
-            (name, bytes)
-        })
-        .collect();
-    v.sort();
-    v
 }
 
 /// `recognize --out` writes `recognized.png` and `recognition.json` as one set: killed at any
@@ -632,13 +633,14 @@ fn recognize_outputs_are_whole_or_absent_even_when_killed() {
     let mut queries = Vec::new();
     for part in ["l-bracket", "stepped-shaft"] {
         let q = dir.join(format!("{part}.pcd"));
+        let pose = "30,40,0.25";
         ok(&[
             "scan",
             part,
             "--sensor",
             "pinhole",
             "--pose",
-            "30,40,0.25",
+            pose,
             "--out",
             s(&q),
         ]);
@@ -655,6 +657,7 @@ fn recognize_outputs_are_whole_or_absent_even_when_killed() {
             "--force".into(),
         ]
     };
+    let snapshot = |d: &Path| set_without(d, "recognition.json", "seconds");
     let mut refs = Vec::new();
     let mut run_s: f64 = 0.0;
     for (k, q) in queries.iter().enumerate() {
@@ -662,49 +665,28 @@ fn recognize_outputs_are_whole_or_absent_even_when_killed() {
         let t = std::time::Instant::now();
         ok(&args(q, &r));
         run_s = run_s.max(t.elapsed().as_secs_f64());
-        let set = recognition_set(&r);
+        let set = snapshot(&r);
         let names: Vec<&str> = set.iter().map(|f| f.0.as_str()).collect();
         assert_eq!(names, ["recognition.json", "recognized.png"]);
         // The same query gives the same set (so a set can be told by its content).
         let again = dir.join(format!("again{k}"));
         ok(&args(q, &again));
-        assert!(recognition_set(&again) == set, "recognize is deterministic");
+        assert!(snapshot(&again) == set, "recognize is deterministic");
         refs.push(set);
     }
     assert!(refs[0] != refs[1], "the two queries give different sets");
     let out = dir.join("rec");
-    let fresh = dir.join("fresh");
-    let mut interrupted = 0;
-    for k in 0..12 {
-        let q = &queries[k % 2];
-        let target = if k < 4 { &fresh } else { &out };
-        let mut child = Command::new(env!("CARGO_BIN_EXE_marr"))
-            .args(args(q, target))
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        let wait = run_s * (0.3 + 0.07 * (k % 10) as f64);
-        std::thread::sleep(std::time::Duration::from_secs_f64(wait));
-        interrupted += usize::from(child.try_wait().unwrap().is_none());
-        let _ = child.kill();
-        let _ = child.wait();
-        if target.exists() {
-            let got = recognition_set(target);
-            assert!(
-                refs.contains(&got),
-                "killed after {wait:.2} s: {} holds {:?}, not one whole set",
-                target.display(),
-                got.iter().map(|f| &f.0).collect::<Vec<_>>()
-            );
-        }
-    }
-    assert!(
-        interrupted >= 4,
-        "only {interrupted} of 12 kills hit a running process"
+    kill_loop(
+        &|k, target| args(&queries[k % 2], target),
+        &snapshot,
+        &refs,
+        run_s,
+        (0.3, 0.07),
+        &dir.join("fresh"),
+        &out,
     );
     ok(&args(&queries[0], &out));
-    assert!(recognition_set(&out) == refs[0], "after the kills");
+    assert!(snapshot(&out) == refs[0], "after the kills");
     assert_no_temporaries(&dir);
     assert_no_temporaries(&out);
     let _ = std::fs::remove_dir_all(&dir);
