@@ -27,7 +27,16 @@ struct BenchReport {
     note: Option<String>,
 }
 
-const PEER_NORMALS: &str = r#"
+/// Open3D's k-NN normals; with `orient`, then its consistent tangent-plane orientation
+/// over the 10-NN graph (the `orient` benchmark).
+fn peer_normals(orient: bool) -> String {
+    let orient = if orient {
+        "    pcd.orient_normals_consistent_tangent_plane(10)\n"
+    } else {
+        ""
+    };
+    format!(
+        r#"
 import sys, time, json
 import open3d as o3d
 path, k, repeat = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
@@ -37,24 +46,11 @@ for _ in range(repeat):
     pcd.normals = o3d.utility.Vector3dVector()
     t = time.perf_counter()
     pcd.estimate_normals(search_param=o3d.geometry.KDTreeSearchParamKNN(knn=k))
-    best = min(best, time.perf_counter() - t)
-print(json.dumps({"seconds": best, "points": len(pcd.points), "version": o3d.__version__}))
-"#;
-
-const PEER_ORIENT: &str = r#"
-import sys, time, json
-import open3d as o3d
-path, k, repeat = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-pcd = o3d.io.read_point_cloud(path)
-best = float("inf")
-for _ in range(repeat):
-    pcd.normals = o3d.utility.Vector3dVector()
-    t = time.perf_counter()
-    pcd.estimate_normals(search_param=o3d.geometry.KDTreeSearchParamKNN(knn=k))
-    pcd.orient_normals_consistent_tangent_plane(10)
-    best = min(best, time.perf_counter() - t)
-print(json.dumps({"seconds": best, "points": len(pcd.points), "version": o3d.__version__}))
-"#;
+{orient}    best = min(best, time.perf_counter() - t)
+print(json.dumps({{"seconds": best, "points": len(pcd.points), "version": o3d.__version__}}))
+"#
+    )
+}
 
 const PEER_PLY_READ: &str = r#"
 import sys, time, json
@@ -152,7 +148,7 @@ pub fn run(
                 ..Default::default()
             };
             let (secs, _) = best_of(repeat, || Ok(estimate_normals(&cloud, &params)?))?;
-            ("normals", secs, PEER_NORMALS, Some(k))
+            ("normals", secs, peer_normals(false), Some(k))
         }
         BenchWhat::Orient => {
             let params = NormalParams {
@@ -161,19 +157,19 @@ pub fn run(
                 ..Default::default()
             };
             let (secs, _) = best_of(repeat, || Ok(estimate_normals(&cloud, &params)?))?;
-            ("orient", secs, PEER_ORIENT, Some(k))
+            ("orient", secs, peer_normals(true), Some(k))
         }
         BenchWhat::PlyRead => {
             let opts = io::ReadOptions::default();
             let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
-            ("ply-read", secs, PEER_PLY_READ, None)
+            ("ply-read", secs, PEER_PLY_READ.to_string(), None)
         }
         BenchWhat::Icp | BenchWhat::Global | BenchWhat::Recognize | BenchWhat::Ecv => {
             anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }
     };
     let (peer_name, peer_seconds, note) = if peer {
-        match run_peer(python, script, &file, k, repeat) {
+        match run_peer(python, &script, &file, k, repeat) {
             Ok((s, n)) => (n, Some(s), None),
             Err(e) => ("open3d".to_string(), None, Some(e)),
         }
