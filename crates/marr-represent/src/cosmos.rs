@@ -442,7 +442,7 @@ pub fn view_features(
         });
     }
     let step = params.curvature.max_depth_step_rel;
-    let first = features_on_grid(img, &grid, decimation, params, step);
+    let first = features_on_grid(img, grid, decimation, params, step);
     let sparse = match &first {
         Ok(f) => 4 * f.view.labelled_pixels < valid,
         Err(RepresentError::Degenerate { .. }) => true,
@@ -453,7 +453,7 @@ pub fn view_features(
     }
     // Module docs, "Steep views": a second try on the input's own pixels with the gate
     // doubled, kept only when it labels a larger share of its pixels.
-    let retry = features_on_grid(img, img, 1.0, params, 2.0 * step);
+    let retry = features_on_grid(img, img.clone(), 1.0, params, 2.0 * step);
     let share = |f: &CosmosFeatures| f.view.labelled_pixels as f64 / f.grid.valid_count() as f64;
     match (first, retry) {
         (Ok(a), Ok(b)) if share(&b) > share(&a) => Ok(b),
@@ -466,12 +466,11 @@ pub fn view_features(
 /// [`view_features`] on the subsampled `grid` of `img` with the depth-step gate `step`.
 fn features_on_grid(
     img: &RangeImage,
-    grid: &RangeImage,
+    grid: RangeImage,
     decimation: f64,
     params: &CosmosParams,
     step: f64,
 ) -> Result<CosmosFeatures, RepresentError> {
-    let grid = grid.clone();
     let valid = grid.valid_count();
     let mut curvature = params.curvature;
     curvature.max_depth_step_rel = step;
