@@ -294,7 +294,7 @@ pub fn fit_plane_pca(points: &[Point3<f64>]) -> Option<PlaneFit> {
 /// Indices of the finite points of `points` sorted along a Morton (z-order) curve over
 /// the cube over their bounding box (21 bits per axis), ties by index; with the box corner
 /// and the quantisation scale (cells per metre) used.
-pub(crate) fn morton_order(points: &[Point3<f64>]) -> (Vec<u32>, Vector3<f64>, f64) {
+fn morton_order(points: &[Point3<f64>]) -> (Vec<u32>, Vector3<f64>, f64) {
     let (mut lo, mut hi) = (
         Vector3::repeat(f64::INFINITY),
         Vector3::repeat(f64::NEG_INFINITY),

@@ -148,16 +148,10 @@ pub fn orient_by_propagation(
             reason: format!("{} normals for {} points", normals.len(), points.len()),
         });
     }
-    // Vertices: points with finite position and normal, in Morton (z-curve) order so that
-    // neighbours are near in memory (the graph's edge weights and walk then stay in cache).
-    let finite: Vec<usize> = (0..points.len())
+    // Vertices: points with finite position and normal.
+    let vertex_of: Vec<usize> = (0..points.len())
         .filter(|&i| finite_point(&points[i]) && finite_vector(&normals[i]))
         .collect();
-    let finite_pts: Vec<Point3<f64>> = finite.iter().map(|&i| points[i]).collect();
-    let (morton, _, _) = crate::normals::morton_order(&finite_pts);
-    drop(finite_pts);
-    let vertex_of: Vec<usize> = morton.iter().map(|&m| finite[m as usize]).collect();
-    drop(finite);
     let skipped = points.len() - vertex_of.len();
     let mut report = PropagationReport {
         components: 0,
@@ -228,12 +222,10 @@ pub fn orient_by_propagation(
     }
     drop(tree_edges);
 
-    // Components in order of their lowest point index (of the input).
-    let mut by_input: Vec<u32> = (0..n as u32).collect();
-    by_input.par_sort_unstable_by_key(|&u| vertex_of[u as usize]);
+    // Components in order of their lowest vertex.
     let mut comp_of_root = vec![u32::MAX; n];
     let mut members: Vec<Vec<u32>> = Vec::new();
-    for &u in &by_input {
+    for u in 0..n as u32 {
         let r = sets.find(u) as usize;
         if comp_of_root[r] == u32::MAX {
             comp_of_root[r] = members.len() as u32;
@@ -255,7 +247,7 @@ pub fn orient_by_propagation(
         let mut best = -1.0;
         for &u in list {
             let d = (pts[u as usize].coords - centroid).norm_squared();
-            if d > best || (d == best && vertex_of[u as usize] < vertex_of[seed]) {
+            if d > best || (d == best && (u as usize) < seed) {
                 best = d;
                 seed = u as usize;
             }
