@@ -1634,6 +1634,36 @@ fn recognize_names_a_scanned_part_and_rejects_an_unknown_one() {
     assert!(v["examined_views"].as_u64().unwrap() <= v["database_views"].as_u64().unwrap());
     assert!(v["candidates"][0]["score"].as_f64().unwrap() > 0.5, "{v}");
     assert!(dir.join("rec/recognized.png").exists());
+    // A small query's picture is enlarged to 480 px on its long side.
+    let small = dir.join("small.pcd");
+    let pose = "30,40,0.25";
+    ok(&[
+        "scan",
+        "l-bracket",
+        "--sensor",
+        "pinhole",
+        "--pose",
+        pose,
+        "--size",
+        "160x120",
+        "--out",
+        s(&small),
+    ]);
+    let _ = marr(&[
+        "recognize",
+        s(&small),
+        "--db",
+        s(&db),
+        "--out",
+        s(&dir.join("rec_small")),
+    ]);
+    let pic = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(dir.join("rec_small/recognized.png")).unwrap(),
+    ))
+    .read_info()
+    .unwrap();
+    let (pw, ph) = (pic.info().width, pic.info().height);
+    assert_eq!((pw, ph), (480, 360), "recognized.png of a 160 x 120 query");
     // Not in the database: exit 1 and a null object with the nearest candidates.
     let t = dir.join("t.pcd");
     ok(&[

@@ -502,9 +502,16 @@ pub fn recognize_image(
     })
 }
 
+/// Query pixels are drawn this many picture pixels wide at least so that the long side of
+/// the picture reaches this size ([`recognition_picture`]; the Stanford scans resample to
+/// 143 x 180 px, where the model's samples and the name covered the whole view).
+pub const PICTURE_MIN_SIDE_PX: usize = 480;
+
 /// A picture of the query (grey by depth; each object hypothesis tinted) with every
 /// recognised model drawn at its found pose (its surface samples facing the sensor, one
-/// colour per object) and the object names written at their centres.
+/// colour per object) and the object names written at their centres. Small queries are
+/// enlarged by a whole factor ([`PICTURE_MIN_SIDE_PX`]): each query pixel becomes a block
+/// and the model's samples are placed at their sub-pixel projections.
 pub fn recognition_picture(
     rec: &Recognizer,
     img: &RangeImage,
@@ -519,14 +526,23 @@ pub fn recognition_picture(
     let (z0, z1) = z
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
-    let mut out = image::RgbImage::new(w as u32, h as u32);
+    let scale = PICTURE_MIN_SIDE_PX.div_ceil(w.max(h).max(1)).max(1);
+    let (pw, ph) = (w * scale, h * scale);
+    let mut out = image::RgbImage::new(pw as u32, ph as u32);
     for i in 0..img.len() {
         if img.valid[i] {
             let t = ((img.points[i].z - z0) / (z1 - z0).max(1e-12)).clamp(0.0, 1.0);
             let g = (230.0 - 150.0 * t) as u8;
-            out.put_pixel((i % w) as u32, (i / w) as u32, image::Rgb([g, g, g]));
+            let (c, r) = ((i % w) * scale, (i / w) * scale);
+            for dr in 0..scale {
+                for dc in 0..scale {
+                    out.put_pixel((c + dc) as u32, (r + dr) as u32, image::Rgb([g, g, g]));
+                }
+            }
         }
     }
+    // Picture coordinates of a pixel position (pixel centres at integers).
+    let to_pic = |u: f64| (u + 0.5) * scale as f64 - 0.5;
     let singles;
     let objects: &[ObjectReport] = match &report.objects {
         Some(o) => o,
@@ -558,13 +574,24 @@ pub fn recognition_picture(
             let Some(uv) = img.sensor.project(&p) else {
                 continue;
             };
-            let (c, r) = (uv.x.round() as i64, uv.y.round() as i64);
-            if c < 0 || r < 0 || c >= w as i64 || r >= h as i64 {
+            let (x, y) = (to_pic(uv.x), to_pic(uv.y));
+            // A sample covers one query pixel's block, placed at its own projection.
+            let half = (scale as f64 - 1.0) / 2.0;
+            let (c0, r0) = ((x - half).round() as i64, (y - half).round() as i64);
+            if c0 + (scale as i64) <= 0
+                || r0 + (scale as i64) <= 0
+                || c0 >= pw as i64
+                || r0 >= ph as i64
+            {
                 continue;
             }
-            out.put_pixel(c as u32, r as u32, color);
-            cu += uv.x;
-            cv += uv.y;
+            for r in r0.max(0)..(r0 + scale as i64).min(ph as i64) {
+                for c in c0.max(0)..(c0 + scale as i64).min(pw as i64) {
+                    out.put_pixel(c as u32, r as u32, color);
+                }
+            }
+            cu += x;
+            cv += y;
             n += 1.0;
         }
         if n > 0.0 {
