@@ -82,12 +82,7 @@ pub fn verify(
     let model_from_sensor = sensor_from_model.inverse();
     let near = query
         .iter()
-        .filter(|p| {
-            model
-                .target
-                .closest(&(model_from_sensor * *p), tolerance_m)
-                .is_some()
-        })
+        .filter(|p| model.target.within(&(model_from_sensor * *p), tolerance_m))
         .count();
     let query_explained = near as f64 / query.len().max(1) as f64;
     let (w, h) = (image.width as i64, image.height as i64);

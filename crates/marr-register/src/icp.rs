@@ -696,6 +696,16 @@ impl IcpTarget {
                 .map(|c| (c.point, c.normal, c.dist_sq)),
         }
     }
+
+    /// Whether a target point lies within `max_distance_m` of `q`: the answer of
+    /// `closest(q, max_distance_m).is_some()`, on a mesh without finding the closest
+    /// triangle ([`MeshDistance::within`]).
+    pub fn within(&self, q: &Point3<f64>, max_distance_m: f64) -> bool {
+        match &self.index {
+            Index::Cloud(_) => self.closest(q, max_distance_m).is_some(),
+            Index::Mesh(bvh) => bvh.within(q, max_distance_m),
+        }
+    }
 }
 
 impl IcpTarget {

@@ -262,6 +262,52 @@ impl MeshDistance {
         })
     }
 
+    /// Whether some point of the mesh lies within `max_distance_m` of `q` (metres). The
+    /// answer of `closest(q, max_distance_m).is_some()`, found faster: the search stops at
+    /// the first triangle within the distance instead of looking for the closest (measured
+    /// on recognition's verification, which asks this of every query point at every pose:
+    /// see `marr bench recognize`). `false` for a non-finite `q` or distance.
+    pub fn within(&self, q: &Point3<f64>, max_distance_m: f64) -> bool {
+        if !q.coords.iter().all(|c| c.is_finite()) || max_distance_m.is_nan() {
+            return false;
+        }
+        let limit_sq = max_distance_m * max_distance_m;
+        let mut stack: [u32; 64] = [0; 64];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let node = self.nodes[stack[sp] as usize];
+            if box_dist_sq(&node.lo, &node.hi, q) > limit_sq {
+                continue;
+            }
+            if node.count > 0 {
+                let s = node.start as usize;
+                for &t in &self.order[s..s + node.count as usize] {
+                    let [a, b, c] = &self.tris[t as usize];
+                    if (closest_point_on_triangle(q, a, b, c) - q).norm_squared() <= limit_sq {
+                        return true;
+                    }
+                }
+            } else if sp + 2 <= stack.len() {
+                let l = node.start;
+                let r = l + 1;
+                let dl = {
+                    let n = &self.nodes[l as usize];
+                    box_dist_sq(&n.lo, &n.hi, q)
+                };
+                let dr = {
+                    let n = &self.nodes[r as usize];
+                    box_dist_sq(&n.lo, &n.hi, q)
+                };
+                let (first, second) = if dl <= dr { (r, l) } else { (l, r) };
+                stack[sp] = first;
+                stack[sp + 1] = second;
+                sp += 2;
+            }
+        }
+        false
+    }
+
     /// Brute-force closest point (every triangle): the oracle for tests.
     pub fn closest_brute_force(&self, q: &Point3<f64>) -> Option<ClosestPoint> {
         let mut best: Option<ClosestPoint> = None;

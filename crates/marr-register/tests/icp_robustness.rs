@@ -248,6 +248,31 @@ fn mesh_bvh_matches_brute_force() {
 }
 
 #[test]
+fn mesh_within_matches_brute_force() {
+    // `within(q, r)` must say exactly whether the brute-force closest distance is <= r, on
+    // both sides of the boundary.
+    let mesh = patch_mesh(25);
+    let bvh = MeshDistance::build(&mesh).unwrap();
+    let mut s = 777u64;
+    let mut rnd = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..2000 {
+        let q = Point3::new(rnd() * 0.14 - 0.02, rnd() * 0.14 - 0.02, rnd() * 0.1 - 0.03);
+        let d = bvh.closest_brute_force(&q).unwrap().dist_sq.sqrt();
+        assert!(bvh.within(&q, d * 1.001 + 1e-12), "{q:?} at {d} m");
+        assert!(!bvh.within(&q, d * 0.999 - 1e-12), "{q:?} at {d} m");
+        let r = rnd() * 0.05;
+        assert_eq!(bvh.within(&q, r), d <= r, "{q:?} at {d} m, radius {r} m");
+    }
+    assert!(!bvh.within(&Point3::new(f64::NAN, 0.0, 0.0), 1.0));
+    assert!(!bvh.within(&Point3::new(0.0, 0.0, 0.0), f64::NAN));
+}
+
+#[test]
 fn point_to_triangle_recovers_motion_against_mesh() {
     // Mesh from a 50 x 50 grid (2 mm); source samples half a step off the vertices, so
     // they lie on the true surface, not on the mesh (chord error ~ h^2 k / 8 < 10 um).
