@@ -52,6 +52,20 @@ pub fn distance<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
 
 /// Complete-link clustering of `items` cut at dissimilarity `cut` (module docs).
 pub fn complete_link<const D: usize>(items: &[[f64; D]], cut: f64) -> Clustering {
+    complete_link_bounded(items, cut, usize::MAX)
+}
+
+/// Complete-link clustering of `items` cut at `cut` in which no cluster grows beyond
+/// `max_size` items: the agglomeration of [`complete_link`], except that a merge whose
+/// union would hold more than `max_size` items is never made (the closest pair of live
+/// clusters whose union fits is merged instead). With `max_size = usize::MAX` it is
+/// [`complete_link`]. Recognition uses it to split large view clusters into an index of
+/// small ones ([`crate::recognizer::IndexParams::leaf_views`]).
+pub fn complete_link_bounded<const D: usize>(
+    items: &[[f64; D]],
+    cut: f64,
+    max_size: usize,
+) -> Clustering {
     let n = items.len();
     let mut d = vec![0.0f64; n * n];
     for i in 0..n {
@@ -68,6 +82,9 @@ pub fn complete_link<const D: usize>(items: &[[f64; D]], cut: f64) -> Clustering
         let mut best: Option<(f64, usize, usize)> = None;
         for i in (0..n).filter(|&i| alive[i]) {
             for j in (i + 1..n).filter(|&j| alive[j]) {
+                if members[i].len() + members[j].len() > max_size {
+                    continue;
+                }
                 let v = d[i * n + j];
                 if best.is_none_or(|(b, _, _)| v < b) {
                     best = Some((v, i, j));
@@ -116,12 +133,15 @@ mod tests {
 
     /// Brute force: agglomerate by recomputing the complete-link distance of every pair of
     /// clusters from the items at each step.
-    fn brute(items: &[[f64; 2]], cut: f64) -> Vec<Vec<usize>> {
+    fn brute(items: &[[f64; 2]], cut: f64, max_size: usize) -> Vec<Vec<usize>> {
         let mut cl: Vec<Vec<usize>> = (0..items.len()).map(|i| vec![i]).collect();
         loop {
             let mut best: Option<(f64, usize, usize)> = None;
             for a in 0..cl.len() {
                 for b in a + 1..cl.len() {
+                    if cl[a].len() + cl[b].len() > max_size {
+                        continue;
+                    }
                     let mut m: f64 = 0.0;
                     for &i in &cl[a] {
                         for &j in &cl[b] {
@@ -182,7 +202,15 @@ mod tests {
         fn matches_brute_force(pts in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0), 1..40), cut in 0.05f64..0.6) {
             let items: Vec<[f64; 2]> = pts.iter().map(|&(x, y)| [x, y]).collect();
             let fast = complete_link(&items, cut);
-            prop_assert_eq!(fast.members, brute(&items, cut));
+            prop_assert_eq!(fast.members, brute(&items, cut, usize::MAX));
+        }
+
+        #[test]
+        fn bounded_matches_brute_force(pts in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0), 1..40), cut in 0.05f64..2.0, max_size in 1usize..12) {
+            let items: Vec<[f64; 2]> = pts.iter().map(|&(x, y)| [x, y]).collect();
+            let fast = complete_link_bounded(&items, cut, max_size);
+            prop_assert!(fast.members.iter().all(|m| m.len() <= max_size));
+            prop_assert_eq!(fast.members, brute(&items, cut, max_size));
         }
     }
 }

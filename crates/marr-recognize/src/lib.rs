@@ -23,5 +23,5 @@ pub mod view_db;
 pub mod viewpoint;
 
 pub use recognizer::{
-    Candidate, CoarseMethod, Recognition, RecognizeError, RecognizeParams, Recognizer,
+    Candidate, CoarseMethod, IndexParams, Recognition, RecognizeError, RecognizeParams, Recognizer,
 };

@@ -5,7 +5,8 @@
 //! 1. **Features** of the query ([`marr_represent::cosmos::view_features`]).
 //! 2. **Retrieval** (§4.2.1): the query's moment vector against every cluster centroid, the
 //!    [`RecognizeParams::clusters`] nearest clusters, then the views in them by moment
-//!    distance; the best [`RecognizeParams::views`] views are kept, at most
+//!    distance (the clusters are those stored, split into leaves of at most
+//!    [`IndexParams::leaf_views`] views, which the paper's cut alone does not bound); the best [`RecognizeParams::views`] views are kept, at most
 //!    [`RecognizeParams::views_per_object`] of one object so that several objects reach
 //!    verification. `examined_views` counts the views compared in the second tier. Each
 //!    object that reaches the candidates also brings its examined views most similar in
@@ -97,15 +98,38 @@ pub enum CoarseMethod {
     Egi,
 }
 
+/// Parameters of the in-memory index built when a database is loaded
+/// ([`Recognizer::from_store_with`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct IndexParams {
+    /// Largest number of views in one leaf of the retrieval index (default 12). The stored
+    /// clusters (complete link cut at 0.1, seed 001 §4.2.1) are split, by complete link
+    /// bounded to this size ([`crate::cluster::complete_link_bounded`]), into leaves whose
+    /// centroids the first retrieval tier compares. Deviation from the paper, measured: on
+    /// machined parts and free-form objects whose spectra barely change from view to view
+    /// the 0.1 cut leaves clusters of 100-300 views (the UWA parasaurolophus: 320 views in
+    /// 2 clusters; the 12 shared meshes: 97 clusters of 3,813 views, the largest 300), so
+    /// the first tier could not narrow the second: 25-28 % of the database was examined per
+    /// query. With leaves of at most 12 views, 24 leaves cover at most 288 views.
+    pub leaf_views: usize,
+}
+
+impl Default for IndexParams {
+    fn default() -> Self {
+        Self { leaf_views: 12 }
+    }
+}
+
 /// Parameters of [`Recognizer::recognize`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecognizeParams {
     /// View features (must be those the database was built with; the defaults are).
     pub cosmos: CosmosParams,
-    /// Clusters kept by the first retrieval tier (K; default 24).
+    /// Index leaves (clusters, split to at most [`IndexParams::leaf_views`] views) kept by
+    /// the first retrieval tier (K; default 24).
     pub clusters: usize,
-    /// At most this many of the K clusters of one object (default 2), so that the K
-    /// clusters reach K/2 objects at least: the spectra of machined parts (mostly planar
+    /// At most this many of the K leaves of one object (default 2), so that the K
+    /// leaves reach K/2 objects at least: the spectra of machined parts (mostly planar
     /// views) differ little, and the nearest clusters of a view often belong to other parts
     /// (measured: the right part missing from the 12 nearest clusters in a third of the
     /// views of the built-in parts).
@@ -401,8 +425,11 @@ pub struct Recognizer {
     pub objects: Vec<IndexedObject>,
     /// Views.
     pub views: Vec<IndexedView>,
-    /// Clusters.
+    /// Clusters, as stored.
     pub clusters: Vec<IndexedCluster>,
+    /// The retrieval index: the clusters split into leaves of at most
+    /// [`IndexParams::leaf_views`] views.
+    leaves: Vec<IndexedCluster>,
 }
 
 struct Query<'a> {
@@ -446,8 +473,59 @@ impl Recognizer {
     /// [`RecognizeError::NoViews`] when no view has features, [`RecognizeError::BadFeatures`],
     /// database errors.
     pub fn from_store(store: &impl ModelStore) -> Result<Self, RecognizeError> {
+        Self::from_store_with(store, &IndexParams::default())
+    }
+
+    /// Loads the index from a model database with the given index parameters.
+    ///
+    /// # Errors
+    /// As [`Recognizer::from_store`]; [`RecognizeError::InvalidParameter`] for
+    /// `leaf_views == 0`.
+    pub fn from_store_with(
+        store: &impl ModelStore,
+        index: &IndexParams,
+    ) -> Result<Self, RecognizeError> {
+        if index.leaf_views == 0 {
+            return Err(RecognizeError::InvalidParameter {
+                name: "leaf_views",
+                reason: "a leaf holds at least one view".into(),
+            });
+        }
         let rows = store.cosmos_index()?;
-        Self::from_rows(store, rows)
+        let mut rec = Self::from_rows(store, rows)?;
+        rec.leaves = rec.split_clusters(index.leaf_views);
+        Ok(rec)
+    }
+
+    /// The retrieval index's leaves (module docs, [`IndexParams::leaf_views`]).
+    pub fn leaves(&self) -> &[IndexedCluster] {
+        &self.leaves
+    }
+
+    /// Every cluster of more than `leaf_views` views split by bounded complete link on the
+    /// views' moments; the cut is the stored clusters' own (0.1), which a stored cluster
+    /// meets already, so only the size bound splits.
+    fn split_clusters(&self, leaf_views: usize) -> Vec<IndexedCluster> {
+        use crate::cluster::complete_link_bounded;
+        self.clusters
+            .par_iter()
+            .flat_map_iter(|c| {
+                let items: Vec<[f64; 10]> =
+                    c.views.iter().map(|&v| self.views[v].moments).collect();
+                let parts = complete_link_bounded(&items, f64::INFINITY, leaf_views);
+                let centroids = parts.centroids(&items);
+                parts
+                    .members
+                    .into_iter()
+                    .zip(centroids)
+                    .map(|(m, centroid)| IndexedCluster {
+                        object: c.object,
+                        centroid,
+                        views: m.into_iter().map(|i| c.views[i]).collect(),
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect()
     }
 
     fn from_rows(store: &impl ModelStore, rows: CosmosIndexRows) -> Result<Self, RecognizeError> {
@@ -537,6 +615,7 @@ impl Recognizer {
             objects,
             views: out_views,
             clusters,
+            leaves: Vec::new(),
         })
     }
 
@@ -557,7 +636,7 @@ impl Recognizer {
     ) -> (Vec<Retrieved>, usize) {
         use crate::cluster::distance;
         let mut cl: Vec<(f64, usize)> = self
-            .clusters
+            .leaves
             .iter()
             .enumerate()
             .map(|(k, c)| (distance(moments, &c.centroid), k))
@@ -568,7 +647,7 @@ impl Recognizer {
         let mut taken = vec![0usize; self.objects.len()];
         let mut chosen = Vec::new();
         for &(_, k) in &cl {
-            let o = self.clusters[k].object;
+            let o = self.leaves[k].object;
             if taken[o] >= params.clusters_per_object.max(1) {
                 continue;
             }
@@ -580,7 +659,7 @@ impl Recognizer {
         }
         let mut examined = Vec::new();
         for k in chosen {
-            for &v in &self.clusters[k].views {
+            for &v in &self.leaves[k].views {
                 examined.push((distance(moments, &self.views[v].moments), v));
             }
         }

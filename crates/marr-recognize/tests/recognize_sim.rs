@@ -8,7 +8,7 @@
 use marr_geom::{Isometry3, TriangleMesh, UnitQuaternion, Vector3};
 use marr_recognize::db::{ModelDb, ModelStore, NewObject, NewView, ObjectSource};
 use marr_recognize::view_db::{view_entries, CLUSTER_CUT};
-use marr_recognize::{RecognizeParams, Recognizer};
+use marr_recognize::{IndexParams, RecognizeParams, Recognizer};
 use marr_represent::cosmos::CosmosParams;
 use marr_sim::view_sphere::{random_view, render_view_sphere, RandomViewParams, ViewSphereParams};
 use rand::{Rng, SeedableRng};
@@ -104,6 +104,7 @@ fn built_in_parts_recognised_from_unseen_views() {
     let (mut right, mut total, mut pose_ok) = (0, 0, 0);
     let (mut rejected, mut unknown_total) = (0, 0);
     let mut secs = 0.0;
+    let mut examined = 0.0;
     for (name, mesh) in &meshes {
         for k in 0..queries {
             let seed = rng.random::<u64>();
@@ -247,6 +248,13 @@ fn built_in_parts_recognised_from_unseen_views() {
             }
             total += 1;
             secs += r.seconds.total;
+            // The first tier bounds the second: at most K leaves of at most `leaf_views`.
+            assert!(
+                r.examined_views <= params.clusters * IndexParams::default().leaf_views,
+                "{} views examined",
+                r.examined_views
+            );
+            examined += r.examined_views as f64 / r.database_views as f64;
             let ok = r.object.as_deref() == Some(*name);
             let own = r
                 .candidates
@@ -281,8 +289,9 @@ fn built_in_parts_recognised_from_unseen_views() {
         }
     }
     eprintln!(
-        "top-1 {right}/{total}, ADD-S < 2 % of the diameter {pose_ok}/{right}, unknown rejected {rejected}/{unknown_total}, mean {:.3} s",
-        secs / total as f64
+        "top-1 {right}/{total}, ADD-S < 2 % of the diameter {pose_ok}/{right}, unknown rejected {rejected}/{unknown_total}, mean {:.3} s, {:.1} % of the database examined",
+        secs / total as f64,
+        100.0 * examined / total as f64
     );
     // Measured with these settings (80 views a part, 4 queries each, seed 7): top-1 30/36,
     // ADD-S < 2 % 29/30, unknown rejected 8/8. Every wrong answer is one of the blocks
