@@ -1,7 +1,7 @@
 //! Subcommand implementations: read, call a `marr` pipeline, write, report.
 
 use crate::args::{Cli, Command, EncodingArg, InputArgs, OutputArgs};
-use crate::progress::Stage;
+use crate::progress::{Progress, Stage};
 use anyhow::{bail, Context, Result};
 use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
 use std::path::Path;
@@ -381,9 +381,45 @@ pub fn check_output(path: &Path, force: bool) -> Result<()> {
     Ok(())
 }
 
+/// Points per chunk when a large cloud is read in chunks (`marr info`, `marr downsample`):
+/// about 12-50 MB of records.
+pub const CHUNK_POINTS: usize = 1 << 20;
+
+/// The chunked reader of `path` when it is a plain binary PLY cloud of at least one point
+/// ([`io::ply::VertexChunks`]: one `vertex` element of scalars and the size its header
+/// declares), else `None` (read the file whole).
+pub fn chunked_input(path: &Path, input: &InputArgs) -> Result<Option<io::ply::VertexChunks>> {
+    let opts = read_options(input)?;
+    Ok(io::ply::VertexChunks::open(path, &opts)?.filter(|c| !c.is_empty()))
+}
+
+/// `marr info` of a chunked cloud (memory: one chunk), with a progress bar.
+fn info_chunked(
+    file: &Path,
+    mut chunks: io::ply::VertexChunks,
+    quiet: bool,
+) -> Result<Option<marr::pipelines::info::InfoReport>> {
+    let bar = Progress::start(&format!("reading {}", file.display()), chunks.len(), quiet);
+    let mut acc = marr::pipelines::info::ChunkedInfo::default();
+    while let Some(doc) = chunks.next_chunk(CHUNK_POINTS)? {
+        if let io::Geometry::Cloud(c) = &doc.geometry {
+            bar.inc(c.len() as u64);
+        }
+        acc.add(&doc);
+    }
+    bar.finish();
+    Ok(acc.finish())
+}
+
 fn info(file: &Path, json: bool, input: &InputArgs) -> Result<()> {
-    let doc = read_input(file, input, json)?;
-    let r = marr::pipelines::info::describe(&doc);
+    let chunked = match chunked_input(file, input)? {
+        Some(chunks) => info_chunked(file, chunks, json)?,
+        None => None,
+    };
+    let r = match chunked {
+        Some(r) => r,
+        None => marr::pipelines::info::describe(&read_input(file, input, json)?),
+    };
     if json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());

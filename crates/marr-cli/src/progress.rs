@@ -38,3 +38,39 @@ impl Stage {
         self.start.elapsed().as_secs_f64()
     }
 }
+
+/// A progress bar over a known count (points read, say); prints nothing unless stderr is a
+/// terminal and output is not quiet.
+pub struct Progress {
+    bar: ProgressBar,
+}
+
+impl Progress {
+    /// Starts a bar labelled `msg` over `total` units.
+    pub fn start(msg: &str, total: u64, quiet: bool) -> Self {
+        let bar = if quiet || !std::io::stderr().is_terminal() {
+            ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden())
+        } else {
+            let b = ProgressBar::new(total);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{msg} [{bar:30}] {human_pos}/{human_len} ({percent} %, {eta} left)",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            b
+        };
+        bar.set_message(msg.to_string());
+        Self { bar }
+    }
+
+    /// Advances by `n` units.
+    pub fn inc(&self, n: u64) {
+        self.bar.inc(n);
+    }
+
+    /// Ends and clears the bar.
+    pub fn finish(self) {
+        self.bar.finish_and_clear();
+    }
+}

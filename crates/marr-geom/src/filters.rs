@@ -90,24 +90,7 @@ pub fn voxel_downsample(cloud: &PointCloud, params: &VoxelParams) -> Result<Poin
     let bb = cloud
         .bounding_box()
         .ok_or_else(|| GeomError::Empty("voxel_downsample: no finite point".into()))?;
-    let inv = 1.0 / params.voxel_size_m;
-    let extent = bb.max - bb.min;
-    // Cells per axis; the product must stay inside i64 so packed keys cannot overflow.
-    let dims = [
-        (extent.x * inv).floor() + 1.0,
-        (extent.y * inv).floor() + 1.0,
-        (extent.z * inv).floor() + 1.0,
-    ];
-    let cells = dims[0] * dims[1] * dims[2];
-    if !(cells.is_finite() && cells < i64::MAX as f64) {
-        return Err(GeomError::InvalidParameter {
-            name: "voxel_size_m",
-            reason: format!(
-                "a {} m grid over {:.3} x {:.3} x {:.3} m has {cells:.3e} cells, more than i64 can index",
-                params.voxel_size_m, extent.x, extent.y, extent.z
-            ),
-        });
-    }
+    let grid = VoxelGrid::new(&bb, params)?;
     if cloud.len() > u32::MAX as usize {
         return Err(GeomError::InvalidParameter {
             name: "cloud",
@@ -117,21 +100,12 @@ pub fn voxel_downsample(cloud: &PointCloud, params: &VoxelParams) -> Result<Poin
             ),
         });
     }
-    let (nx, ny, nz) = (dims[0] as u64, dims[1] as u64, dims[2] as u64);
-    let cell = |v: f64, lo: f64, n: u64| (((v - lo) * inv).floor().max(0.0) as u64).min(n - 1);
     let mut keyed: Vec<(u64, u32)> = cloud
         .points
         .par_iter()
         .enumerate()
         .filter(|(_, p)| finite(p))
-        .map(|(i, p)| {
-            let (ix, iy, iz) = (
-                cell(p.x, bb.min.x, nx),
-                cell(p.y, bb.min.y, ny),
-                cell(p.z, bb.min.z, nz),
-            );
-            (ix + nx * (iy + ny * iz), i as u32)
-        })
+        .map(|(i, p)| (grid.key(p), i as u32))
         .collect();
     keyed.par_sort_unstable();
     // Run boundaries.
@@ -193,20 +167,7 @@ pub fn voxel_downsample(cloud: &PointCloud, params: &VoxelParams) -> Result<Poin
             .map_init(Vec::new, |buf: &mut Vec<u32>, run| {
                 buf.clear();
                 buf.extend(run.iter().map(|&(_, i)| ls[i as usize]));
-                buf.sort_unstable();
-                let (mut best, mut best_n, mut j) = (buf[0], 0usize, 0usize);
-                while j < buf.len() {
-                    let mut e = j;
-                    while e < buf.len() && buf[e] == buf[j] {
-                        e += 1;
-                    }
-                    if e - j > best_n {
-                        best_n = e - j;
-                        best = buf[j];
-                    }
-                    j = e;
-                }
-                best
+                majority(buf)
             })
             .collect()
     });
@@ -233,6 +194,345 @@ pub fn voxel_downsample(cloud: &PointCloud, params: &VoxelParams) -> Result<Poin
         viewpoint: cloud.viewpoint,
         pixel_of_point: None,
     })
+}
+
+/// The voxel grid of [`voxel_downsample`]: cubes of side `voxel_size_m` anchored at the
+/// minimum corner of a bounding box, keyed x fastest, then y, then z.
+#[derive(Debug, Clone, Copy)]
+struct VoxelGrid {
+    min: Point3<f64>,
+    inv: f64,
+    n: [u64; 3],
+}
+
+impl VoxelGrid {
+    fn new(bb: &crate::Aabb, params: &VoxelParams) -> Result<Self, GeomError> {
+        let inv = 1.0 / params.voxel_size_m;
+        let extent = bb.max - bb.min;
+        // Cells per axis; the product must stay inside i64 so packed keys cannot overflow.
+        let dims = [
+            (extent.x * inv).floor() + 1.0,
+            (extent.y * inv).floor() + 1.0,
+            (extent.z * inv).floor() + 1.0,
+        ];
+        let cells = dims[0] * dims[1] * dims[2];
+        if !(cells.is_finite() && cells < i64::MAX as f64) {
+            return Err(GeomError::InvalidParameter {
+                name: "voxel_size_m",
+                reason: format!(
+                    "a {} m grid over {:.3} x {:.3} x {:.3} m has {cells:.3e} cells, more than i64 can index",
+                    params.voxel_size_m, extent.x, extent.y, extent.z
+                ),
+            });
+        }
+        Ok(Self {
+            min: bb.min,
+            inv,
+            n: [dims[0] as u64, dims[1] as u64, dims[2] as u64],
+        })
+    }
+
+    /// The packed key of the voxel holding `p` (a finite point; points outside the box
+    /// are clamped into its border voxels).
+    fn key(&self, p: &Point3<f64>) -> u64 {
+        let cell =
+            |v: f64, lo: f64, n: u64| (((v - lo) * self.inv).floor().max(0.0) as u64).min(n - 1);
+        let [nx, ny, nz] = self.n;
+        let (ix, iy, iz) = (
+            cell(p.x, self.min.x, nx),
+            cell(p.y, self.min.y, ny),
+            cell(p.z, self.min.z, nz),
+        );
+        ix + nx * (iy + ny * iz)
+    }
+}
+
+/// The attributes of a chunk: normals, colors, labels, and the scalar fields' names and
+/// kinds.
+type ChunkFields = (bool, bool, bool, Vec<(String, crate::ScalarKind)>);
+
+/// Grids of at most this many cells index their voxels' sums through a dense array (4
+/// bytes a cell, 16 MiB at most), larger ones through a hash map.
+const DENSE_SLOT_CELLS: u64 = 1 << 22;
+
+/// Where a [`VoxelAccumulator`] finds the sums of a voxel key.
+#[derive(Debug, Clone)]
+enum VoxelSlots {
+    /// One entry per cell (`u32::MAX`: not occupied).
+    Dense(Vec<u32>),
+    /// Occupied cells only.
+    Sparse(std::collections::HashMap<u64, usize>),
+}
+
+/// The sums one voxel of a [`VoxelAccumulator`] keeps.
+#[derive(Debug, Clone)]
+struct VoxelSums {
+    key: u64,
+    n: u64,
+    position: Vector3<f64>,
+    normal: Vector3<f64>,
+    color: [u64; 4],
+    labels: Vec<u32>,
+    scalars: Vec<f64>,
+}
+
+/// [`voxel_downsample`] over a cloud that arrives in chunks (a file too large to hold, read
+/// part by part): the same grid (anchored at `bounds.min`, the bounding box of every
+/// finite point of the whole cloud, found by a first pass) and the same reduction, summed
+/// in arrival order, so the result equals `voxel_downsample` of the concatenated chunks
+/// bit for bit. Memory grows with the occupied voxels, not with the points.
+///
+/// # Example
+/// ```
+/// use marr_geom::filters::{voxel_downsample, VoxelAccumulator, VoxelParams};
+/// use marr_geom::{PointCloud, Point3};
+/// let all = PointCloud::from_points(vec![
+///     Point3::new(0.1, 0.1, 0.1), Point3::new(0.3, 0.3, 0.3), Point3::new(1.5, 0.2, 0.2)]);
+/// let params = VoxelParams { voxel_size_m: 1.0, ..Default::default() };
+/// let mut acc = VoxelAccumulator::new(&all.bounding_box().unwrap(), &params).unwrap();
+/// acc.add(&PointCloud::from_points(all.points[..1].to_vec())).unwrap();
+/// acc.add(&PointCloud::from_points(all.points[1..].to_vec())).unwrap();
+/// assert_eq!(acc.finish(), voxel_downsample(&all, &params).unwrap());
+/// ```
+#[derive(Debug, Clone)]
+pub struct VoxelAccumulator {
+    grid: VoxelGrid,
+    slot: VoxelSlots,
+    sums: Vec<VoxelSums>,
+    /// Which attributes the chunks carry (from the first chunk): normals, colors, labels,
+    /// and the scalar fields' names and kinds.
+    fields: Option<ChunkFields>,
+    viewpoint: Option<crate::Isometry3<f64>>,
+}
+
+impl VoxelAccumulator {
+    /// An empty accumulator over the grid of `bounds`.
+    ///
+    /// # Errors
+    /// As [`voxel_downsample`]: a bad voxel size, or more cells than `i64` can index.
+    pub fn new(bounds: &crate::Aabb, params: &VoxelParams) -> Result<Self, GeomError> {
+        params.validate()?;
+        let grid = VoxelGrid::new(bounds, params)?;
+        let cells = grid.n[0] * grid.n[1] * grid.n[2];
+        let slot = if cells <= DENSE_SLOT_CELLS {
+            VoxelSlots::Dense(vec![u32::MAX; cells as usize])
+        } else {
+            VoxelSlots::Sparse(std::collections::HashMap::new())
+        };
+        Ok(Self {
+            grid,
+            slot,
+            sums: Vec::new(),
+            fields: None,
+            viewpoint: None,
+        })
+    }
+
+    /// Occupied voxels so far.
+    pub fn voxels(&self) -> usize {
+        self.sums.len()
+    }
+
+    /// Adds a chunk of the cloud (its finite points; points outside the bounds fall into
+    /// the border voxels).
+    ///
+    /// # Errors
+    /// [`GeomError::LengthMismatch`] for an inconsistent chunk, [`GeomError::InvalidParameter`]
+    /// when a chunk carries other attributes than the first one did.
+    pub fn add(&mut self, chunk: &PointCloud) -> Result<(), GeomError> {
+        chunk.validate()?;
+        let fields = (
+            chunk.normals.is_some(),
+            chunk.colors.is_some(),
+            chunk.labels.is_some(),
+            chunk
+                .scalars
+                .iter()
+                .map(|f| (f.name.clone(), f.kind))
+                .collect::<Vec<_>>(),
+        );
+        match &self.fields {
+            None => {
+                self.fields = Some(fields);
+                self.viewpoint = chunk.viewpoint;
+            }
+            Some(f) if *f == fields => {}
+            Some(_) => {
+                return Err(GeomError::InvalidParameter {
+                    name: "chunk",
+                    reason: "a chunk carries other attributes than the first one".into(),
+                })
+            }
+        }
+        let n_scalars = chunk.scalars.len();
+        // Points in voxel-key order (file order within a voxel, so the sums are those of
+        // `voxel_downsample`): each voxel's slot is found once per chunk, and slots and
+        // sums are visited in increasing order instead of at random (measured: 20 M random
+        // points into 1 M voxels, 40 s visited in file order through a hash map).
+        let mut keyed: Vec<(u64, u32)> = chunk
+            .points
+            .par_iter()
+            .enumerate()
+            .filter(|(_, p)| finite(p))
+            .map(|(i, p)| (self.grid.key(p), i as u32))
+            .collect();
+        keyed.par_sort_unstable();
+        let mut j = 0;
+        while j < keyed.len() {
+            let key = keyed[j].0;
+            let mut e = j;
+            while e < keyed.len() && keyed[e].0 == key {
+                e += 1;
+            }
+            let k = self.slot_of(key, n_scalars);
+            for &(_, i) in &keyed[j..e] {
+                self.add_point(k, chunk, i as usize);
+            }
+            j = e;
+        }
+        Ok(())
+    }
+
+    /// The index into `sums` of voxel `key`, made when it is new.
+    fn slot_of(&mut self, key: u64, n_scalars: usize) -> usize {
+        let next = self.sums.len();
+        let k = match &mut self.slot {
+            VoxelSlots::Dense(v) => {
+                let s = &mut v[key as usize];
+                if *s == u32::MAX {
+                    *s = next as u32;
+                }
+                *s as usize
+            }
+            VoxelSlots::Sparse(m) => *m.entry(key).or_insert(next),
+        };
+        if k == next {
+            self.sums.push(VoxelSums {
+                key,
+                n: 0,
+                position: Vector3::zeros(),
+                normal: Vector3::zeros(),
+                color: [0; 4],
+                labels: Vec::new(),
+                scalars: vec![0.0; n_scalars],
+            });
+        }
+        k
+    }
+
+    /// Adds point `i` of `chunk` to the sums of slot `k`.
+    fn add_point(&mut self, k: usize, chunk: &PointCloud, i: usize) {
+        let p = &chunk.points[i];
+        {
+            let s = &mut self.sums[k];
+            s.n += 1;
+            s.position += p.coords;
+            if let Some(ns) = &chunk.normals {
+                if ns[i].iter().all(|c| c.is_finite()) {
+                    s.normal += ns[i];
+                }
+            }
+            if let Some(cs) = &chunk.colors {
+                for (a, &c) in s.color.iter_mut().zip(cs[i].iter()) {
+                    *a += c as u64;
+                }
+            }
+            if let Some(ls) = &chunk.labels {
+                s.labels.push(ls[i]);
+            }
+            for (a, f) in s.scalars.iter_mut().zip(&chunk.scalars) {
+                *a += f.values[i];
+            }
+        }
+    }
+
+    /// The downsampled cloud, ordered by voxel key as [`voxel_downsample`]'s.
+    pub fn finish(self) -> PointCloud {
+        let mut order: Vec<(u64, usize)> = self
+            .sums
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (s.key, k))
+            .collect();
+        order.sort_unstable();
+        let (normals, colors, labels, scalar_fields) =
+            self.fields.unwrap_or((false, false, false, Vec::new()));
+        let sums = &self.sums;
+        let at = |k: usize| &sums[order[k].1];
+        let m = order.len();
+        let points = (0..m)
+            .map(|k| Point3::from(at(k).position / at(k).n as f64))
+            .collect();
+        let normals = normals.then(|| {
+            (0..m)
+                .map(|k| {
+                    let s = at(k).normal;
+                    let len = s.norm();
+                    if len > 0.0 {
+                        s / len
+                    } else {
+                        Vector3::repeat(f64::NAN)
+                    }
+                })
+                .collect()
+        });
+        let colors = colors.then(|| {
+            (0..m)
+                .map(|k| {
+                    let n = at(k).n;
+                    let mut out: Rgba = [0; 4];
+                    for (o, a) in out.iter_mut().zip(at(k).color) {
+                        *o = ((a + n / 2) / n).min(255) as u8;
+                    }
+                    out
+                })
+                .collect()
+        });
+        let labels = labels.then(|| {
+            (0..m)
+                .map(|k| {
+                    let mut buf = at(k).labels.clone();
+                    majority(&mut buf)
+                })
+                .collect()
+        });
+        let scalars = scalar_fields
+            .into_iter()
+            .enumerate()
+            .map(|(j, (name, kind))| ScalarField {
+                name,
+                kind,
+                values: (0..m).map(|k| at(k).scalars[j] / at(k).n as f64).collect(),
+            })
+            .collect();
+        PointCloud {
+            points,
+            normals,
+            colors,
+            labels,
+            scalars,
+            viewpoint: self.viewpoint,
+            pixel_of_point: None,
+        }
+    }
+}
+
+/// The most frequent label of `buf` (ties to the smallest); `buf` is sorted in place.
+fn majority(buf: &mut [u32]) -> u32 {
+    buf.sort_unstable();
+    let (mut best, mut best_n, mut j) = (buf.first().copied().unwrap_or(0), 0usize, 0usize);
+    while j < buf.len() {
+        let mut e = j;
+        while e < buf.len() && buf[e] == buf[j] {
+            e += 1;
+        }
+        if e - j > best_n {
+            best_n = e - j;
+            best = buf[j];
+        }
+        j = e;
+    }
+    best
 }
 
 /// Parameters of [`remove_statistical_outliers`] (PCL's defaults in its tutorial:

@@ -3,7 +3,7 @@
 
 use marr_geom::filters::{
     remove_radius_outliers, remove_statistical_outliers, voxel_downsample, OutlierParams,
-    RadiusOutlierParams, VoxelParams,
+    RadiusOutlierParams, VoxelAccumulator, VoxelParams,
 };
 use marr_geom::{GeomError, Point3, PointCloud, ScalarField, ScalarKind, Vector3};
 use std::collections::BTreeMap;
@@ -125,6 +125,59 @@ fn voxel_matches_brute_force_grouping() {
             "voxel {j}: mean red"
         );
     }
+}
+
+/// The chunked accumulator equals the in-memory downsampling bit for bit, whatever the
+/// chunk sizes, with every attribute (NaN points and NaN normals included).
+#[test]
+fn voxel_accumulator_equals_voxel_downsample() {
+    let mut c = random_cloud(5000, 11);
+    c.points[17] = Point3::new(f64::NAN, 0.0, 0.0);
+    c.normals.as_mut().unwrap()[40] = Vector3::repeat(f64::NAN);
+    let bb = c.bounding_box().unwrap();
+    // 0.07 m: a grid of 15 x 8 x 4 cells (dense slots); 0.5 mm: 4e8 cells (a hash map).
+    for (voxel, chunk) in [
+        (0.07, 1usize),
+        (0.07, 7),
+        (0.07, 999),
+        (0.07, 5000),
+        (5e-4, 7),
+        (5e-4, 5000),
+    ] {
+        let params = VoxelParams {
+            voxel_size_m: voxel,
+            ..Default::default()
+        };
+        let whole = voxel_downsample(&c, &params).unwrap();
+        let mut acc = VoxelAccumulator::new(&bb, &params).unwrap();
+        let mut start = 0;
+        while start < c.len() {
+            let end = (start + chunk).min(c.len());
+            let idx: Vec<usize> = (start..end).collect();
+            acc.add(&c.select(&idx)).unwrap();
+            start = end;
+        }
+        assert_eq!(acc.voxels(), whole.len());
+        // Compared through their debug text: a voxel holding only the NaN normal has a
+        // NaN normal, which `==` never equals.
+        let got = acc.finish();
+        assert!(
+            format!("{got:?}") == format!("{whole:?}"),
+            "{voxel} m voxels, chunks of {chunk}: the accumulator differs"
+        );
+    }
+    let params = VoxelParams {
+        voxel_size_m: 0.07,
+        ..Default::default()
+    };
+    // Chunks must agree on their attributes.
+    let mut acc = VoxelAccumulator::new(&bb, &params).unwrap();
+    acc.add(&c.select(&[0, 1])).unwrap();
+    let bare = PointCloud::from_points(vec![c.points[2]]);
+    assert!(matches!(
+        acc.add(&bare),
+        Err(GeomError::InvalidParameter { name: "chunk", .. })
+    ));
 }
 
 #[test]

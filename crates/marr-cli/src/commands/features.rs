@@ -1,10 +1,10 @@
 //! `marr normals`, `marr curvature`, `marr downsample`.
 
-use super::{check_output, read_input, write_options};
+use super::{check_output, chunked_input, read_input, write_options, CHUNK_POINTS};
 use crate::args::{EstimatorArg, InputArgs, OutputArgs};
-use crate::progress::Stage;
+use crate::progress::{Progress, Stage};
 use anyhow::{Context, Result};
-use marr::geom::filters::{voxel_downsample, VoxelParams};
+use marr::geom::filters::{voxel_downsample, VoxelAccumulator, VoxelParams};
 use marr::geom::Point3;
 use marr::io::{self, Document, Geometry};
 use marr::pipelines::curvature::{curvature_for, CurvatureRequest, Estimator};
@@ -200,6 +200,60 @@ struct DownsampleJson {
     seconds: f64,
 }
 
+/// `marr downsample` of a plain binary PLY cloud in two chunked passes (the bounding box,
+/// then the voxel sums), holding one chunk and the occupied voxels instead of the whole
+/// cloud; the result equals [`voxel_downsample`] of the whole file
+/// ([`VoxelAccumulator`]). `None` when the file holds no finite point (the whole-file path
+/// reports it).
+fn downsample_chunked(
+    path: &Path,
+    input: &InputArgs,
+    params: &VoxelParams,
+    quiet: bool,
+) -> Result<Option<(usize, marr::geom::PointCloud)>> {
+    let open = || -> Result<io::ply::VertexChunks> {
+        chunked_input(path, input)?
+            .with_context(|| format!("{} changed while it was read", path.display()))
+    };
+    let mut chunks = open()?;
+    let total = chunks.len();
+    let bar = Progress::start(&format!("bounding box of {}", path.display()), total, quiet);
+    let mut bounds: Option<marr::geom::Aabb> = None;
+    while let Some(doc) = chunks.next_chunk(CHUNK_POINTS)? {
+        if let Geometry::Cloud(c) = &doc.geometry {
+            bar.inc(c.len() as u64);
+            if let Some(b) = c.bounding_box() {
+                bounds = Some(match bounds {
+                    None => b,
+                    Some(a) => marr::geom::Aabb {
+                        min: a.min.inf(&b.min),
+                        max: a.max.sup(&b.max),
+                    },
+                });
+            }
+        }
+    }
+    bar.finish();
+    let Some(bounds) = bounds else {
+        return Ok(None);
+    };
+    let mut acc = VoxelAccumulator::new(&bounds, params)
+        .with_context(|| format!("downsampling {}", path.display()))?;
+    let mut chunks = open()?;
+    let bar = Progress::start(&format!("downsampling {}", path.display()), total, quiet);
+    let mut n_in = 0usize;
+    while let Some(doc) = chunks.next_chunk(CHUNK_POINTS)? {
+        if let Geometry::Cloud(c) = &doc.geometry {
+            bar.inc(c.len() as u64);
+            n_in += c.len();
+            acc.add(c)
+                .with_context(|| format!("downsampling {}", path.display()))?;
+        }
+    }
+    bar.finish();
+    Ok(Some((n_in, acc.finish())))
+}
+
 /// `marr downsample`.
 pub fn downsample(
     input_path: &Path,
@@ -210,21 +264,29 @@ pub fn downsample(
     out: &OutputArgs,
 ) -> Result<()> {
     check_output(output, out.force)?;
-    let doc = read_input(input_path, input, json)?;
-    let cloud = doc.geometry.to_cloud();
+    let params = VoxelParams {
+        voxel_size_m: voxel,
+        ..Default::default()
+    };
     let t = std::time::Instant::now();
-    let stage = Stage::start("voxel-grid downsampling", json);
-    let down = voxel_downsample(
-        &cloud,
-        &VoxelParams {
-            voxel_size_m: voxel,
-            ..Default::default()
-        },
-    )
-    .with_context(|| format!("downsampling {}", input_path.display()))?;
-    stage.finish();
+    let chunked = match chunked_input(input_path, input)? {
+        Some(_) => downsample_chunked(input_path, input, &params, json)?,
+        None => None,
+    };
+    let (n_in, down) = match chunked {
+        Some(r) => r,
+        None => {
+            let doc = read_input(input_path, input, json)?;
+            let cloud = doc.geometry.to_cloud();
+            let stage = Stage::start("voxel-grid downsampling", json);
+            let down = voxel_downsample(&cloud, &params)
+                .with_context(|| format!("downsampling {}", input_path.display()))?;
+            stage.finish();
+            (cloud.len(), down)
+        }
+    };
     let seconds = t.elapsed().as_secs_f64();
-    let (n_in, n_out) = (cloud.len(), down.len());
+    let n_out = down.len();
     write_cloud(down, output, out)?;
     if json {
         let j = DownsampleJson {

@@ -54,10 +54,13 @@
 //! Eisel-Lemire float parser), which measured fast enough: `benches/ply_read.rs` (1M vertices,
 //! x y z nx ny nz float, 2-core dev machine) reads binary at ~550 MB/s and ascii at ~210 MB/s.
 
+mod chunks;
 mod header;
 mod read;
 mod source;
 mod write;
+
+pub use chunks::VertexChunks;
 
 use crate::{Document, IoError, ReadOptions, WriteOptions};
 use std::io::Write;

@@ -206,3 +206,41 @@ pub fn describe(doc: &Document) -> InfoReport {
     }
     r
 }
+
+/// The summary of a cloud read in chunks ([`marr_io::ply::VertexChunks`]): the report of the
+/// first chunk (format, fields, comments), with the points, the non-finite points and the
+/// bounding box of every chunk. Equals [`describe`] of the whole file.
+#[derive(Debug, Clone, Default)]
+pub struct ChunkedInfo {
+    report: Option<InfoReport>,
+}
+
+impl ChunkedInfo {
+    /// Adds one chunk.
+    pub fn add(&mut self, chunk: &Document) {
+        let r = describe(chunk);
+        let Some(acc) = &mut self.report else {
+            self.report = Some(r);
+            return;
+        };
+        acc.points += r.points;
+        acc.non_finite_points += r.non_finite_points;
+        acc.bounding_box = match (acc.bounding_box.take(), r.bounding_box) {
+            (Some(a), Some(b)) => {
+                let min: [f64; 3] = std::array::from_fn(|k| a.min[k].min(b.min[k]));
+                let max: [f64; 3] = std::array::from_fn(|k| a.max[k].max(b.max[k]));
+                Some(BoxReport {
+                    min,
+                    max,
+                    extent: std::array::from_fn(|k| max[k] - min[k]),
+                })
+            }
+            (a, b) => a.or(b),
+        };
+    }
+
+    /// The report, `None` when no chunk was added.
+    pub fn finish(self) -> Option<InfoReport> {
+        self.report
+    }
+}
