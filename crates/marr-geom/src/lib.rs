@@ -3,7 +3,8 @@
 //! **In:** nothing but numbers. **Out:** [`PointCloud`], [`RangeImage`] (an organised grid
 //! with its [`SensorModel`]), [`TriangleMesh`], [`Aabb`], rigid poses ([`Isometry3`], named
 //! `a_from_b`), and neighbourhood search ([`neighbors`]) with voxel-grid downsampling and
-//! statistical outlier removal ([`filters`]). **Next:** `marr-io` reads and writes these types,
+//! statistical outlier removal ([`filters`]), and B-rep topology ([`shell`]: an open
+//! shell of faces, loops, edges, curves, pcurves and vertices). **Next:** `marr-io` reads and writes these types,
 //! `marr-features` computes normals and curvature on them.
 //!
 //! ## Conventions
@@ -28,6 +29,7 @@ pub mod neighbors;
 pub mod nurbs;
 pub mod range_image;
 pub mod scalar;
+pub mod shell;
 pub mod transform;
 
 pub use aabb::Aabb;

@@ -11,7 +11,8 @@
 //! unit ([`StepLengthUnit`]: metre, or millimetre as `SI_UNIT(.MILLI.,.METRE.)`), the
 //! plane angle in radians and a distance uncertainty.
 //!
-//! The writer knows nothing of segmentation: `marr::pipelines::segment` converts a
+//! The shell types live in `marr_geom::shell` (re-exported here under their writer-side
+//! names). The writer knows nothing of segmentation: `marr_segment::shell` converts a
 //! `marr_segment::brep::Brep` into a [`StepShell`], and surface fitting can pass
 //! `marr_geom::nurbs::NurbsSurface` faces through [`StepSurfaceOut::BSpline`].
 //!
@@ -23,7 +24,6 @@
 //! B-reps without pulling a whole modelling kernel (`truck-stepio`).
 
 use crate::error::IoError;
-use marr_geom::nurbs::{NurbsCurve, NurbsSurface};
 use nalgebra::{Point3, Unit, UnitVector3, Vector3};
 use std::fmt::Write as _;
 use std::io::Write;
@@ -48,154 +48,12 @@ impl StepLengthUnit {
     }
 }
 
-/// The geometry of an edge (metres).
-#[derive(Debug, Clone, PartialEq)]
-pub enum StepCurveOut {
-    /// The straight line through the edge's two vertices (`LINE`).
-    Line,
-    /// A circle (`CIRCLE`), counter-clockwise about `normal`; the edge runs from its start
-    /// vertex to its end vertex counter-clockwise (a closed edge when they are the same).
-    Circle {
-        /// Centre (metres).
-        center: Point3<f64>,
-        /// Normal of the circle's plane.
-        normal: UnitVector3<f64>,
-        /// Radius (metres, > 0).
-        radius: f64,
-    },
-    /// A polyline through these points (`POLYLINE`; first and last should be the
-    /// vertices; at least 2 points).
-    Polyline(Vec<Point3<f64>>),
-    /// A B-spline curve (`B_SPLINE_CURVE_WITH_KNOTS`, rational when any weight differs
-    /// from 1).
-    BSpline(NurbsCurve),
-}
-
-/// One edge between two vertices (indices into [`StepShell::vertices`]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepEdgeOut {
-    /// Start vertex.
-    pub start: usize,
-    /// End vertex.
-    pub end: usize,
-    /// The curve.
-    pub curve: StepCurveOut,
-}
-
-/// The geometry of a face (metres, radians).
-#[derive(Debug, Clone, PartialEq)]
-pub enum StepSurfaceOut {
-    /// `PLANE` through `origin` with normal `normal`.
-    Plane {
-        /// A point of the plane.
-        origin: Point3<f64>,
-        /// Normal.
-        normal: UnitVector3<f64>,
-    },
-    /// `CYLINDRICAL_SURFACE` about the line through `origin` along `axis`.
-    Cylinder {
-        /// A point of the axis.
-        origin: Point3<f64>,
-        /// Axis.
-        axis: UnitVector3<f64>,
-        /// Radius (> 0).
-        radius: f64,
-        /// Reference direction of the placement (where the angle `u = 0` lies; made
-        /// perpendicular to the axis); `None`: any perpendicular. Put it opposite the face so
-        /// the face does not straddle the seam.
-        ref_direction: Option<UnitVector3<f64>>,
-    },
-    /// `CONICAL_SURFACE`: radius `radius` in the plane through `origin` normal to `axis`,
-    /// opening by `semi_angle` toward `+axis` (the apex is at
-    /// `origin - axis * radius / tan(semi_angle)`).
-    Cone {
-        /// Centre of the reference circle.
-        origin: Point3<f64>,
-        /// Axis.
-        axis: UnitVector3<f64>,
-        /// Radius of the reference circle (>= 0).
-        radius: f64,
-        /// Half opening angle (radians, in (0, pi/2)).
-        semi_angle: f64,
-        /// Reference direction (as for [`StepSurfaceOut::Cylinder`]).
-        ref_direction: Option<UnitVector3<f64>>,
-    },
-    /// `SPHERICAL_SURFACE`.
-    Sphere {
-        /// Centre.
-        center: Point3<f64>,
-        /// Radius (> 0).
-        radius: f64,
-        /// Polar axis of the placement (`None`: `+z`). Put it perpendicular to the face's
-        /// mean normal so neither pole lies on the face.
-        axis: Option<UnitVector3<f64>>,
-        /// Reference direction (as for [`StepSurfaceOut::Cylinder`]).
-        ref_direction: Option<UnitVector3<f64>>,
-    },
-    /// `B_SPLINE_SURFACE_WITH_KNOTS` (rational when any weight differs from 1).
-    BSpline(NurbsSurface),
-}
-
-/// An edge of a loop, traversed forward (start to end) or backward.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct StepOrientedEdge {
-    /// Index into [`StepShell::edges`].
-    pub edge: usize,
-    /// `true`: the loop runs from the edge's start to its end.
-    pub forward: bool,
-}
-
-/// One boundary loop of a face.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepBoundOut {
-    /// `FACE_OUTER_BOUND` (the first bound of a face normally is).
-    pub outer: bool,
-    /// The edges in loop order; consecutive edges must share a vertex.
-    pub edges: Vec<StepOrientedEdge>,
-}
-
-/// One face.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepFaceOut {
-    /// The surface.
-    pub surface: StepSurfaceOut,
-    /// The boundary loops.
-    pub bounds: Vec<StepBoundOut>,
-    /// `ADVANCED_FACE.same_sense`: the face normal agrees with the surface normal.
-    pub same_sense: bool,
-}
-
-/// The parameter-space image of a polyline edge on one face's surface (a `PCURVE` of a
-/// `SURFACE_CURVE`). Without it a CAD kernel has to project the 3-D polyline onto the
-/// surface itself, which OpenCASCADE gets badly wrong for long loops on a B-spline surface
-/// (a bun000 fit came back with 2.3 times the area of the untrimmed surface).
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepPcurveOut {
-    /// Index into [`StepShell::edges`]; the edge's curve must be a
-    /// [`StepCurveOut::Polyline`] with as many points as `uv`.
-    pub edge: usize,
-    /// Index into [`StepShell::faces`]: the face whose surface `uv` lies on.
-    pub face: usize,
-    /// `(u, v)` of each polyline point on the face's surface (the same parameterisation:
-    /// both polylines run through their points at parameters 0, 1, 2, ...).
-    pub uv: Vec<[f64; 2]>,
-}
-
-/// An open shell to write.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct StepShell {
-    /// Product name.
-    pub name: String,
-    /// Vertices (metres).
-    pub vertices: Vec<Point3<f64>>,
-    /// Edges.
-    pub edges: Vec<StepEdgeOut>,
-    /// Faces.
-    pub faces: Vec<StepFaceOut>,
-    /// Parameter-space curves of edges on faces (written with the edge's 3-D curve as a
-    /// `SURFACE_CURVE`); edges without one are written as their bare 3-D curve.
-    pub pcurves: Vec<StepPcurveOut>,
-}
+/// The B-rep shell types moved to `marr_geom::shell`; their writer-side names stay.
+pub use marr_geom::shell::{
+    EdgeCurve as StepCurveOut, FaceBound as StepBoundOut, FaceSurface as StepSurfaceOut,
+    OrientedEdge as StepOrientedEdge, Pcurve as StepPcurveOut, Shell as StepShell,
+    ShellEdge as StepEdgeOut, ShellFace as StepFaceOut,
+};
 
 /// Options of [`write_step_shell`].
 #[derive(Debug, Clone, PartialEq)]
