@@ -14,4 +14,11 @@ pub enum VizError {
         /// The encoder's message.
         reason: String,
     },
+    /// A label PNG cannot be encoded or decoded (the message says why; callers name the
+    /// file).
+    #[error("{reason}")]
+    LabelPng {
+        /// What went wrong.
+        reason: String,
+    },
 }

@@ -1,8 +1,10 @@
-//! Label pictures: one colour per label, and the name of the coloured preview written beside
+//! Label pictures: one colour per label, labels over a shaded range image, and the name of the coloured preview written beside
 //! a 16-bit label PNG (which most viewers show black: labels 1, 2, 3 of 65535 are dark grey).
 
 use crate::colormap::INVALID;
 use image::{Rgb, RgbImage};
+use marr_geom::RangeImage;
+use nalgebra::{Point3, Vector3};
 use std::path::{Path, PathBuf};
 
 /// A distinct colour for label `l` (0 = black: no label), from a golden-ratio hue walk.
@@ -48,6 +50,56 @@ pub fn label_image(labels: &[u32], width: usize, height: usize) -> RgbImage {
     let mut img = RgbImage::new(width as u32, height as u32);
     for (i, px) in img.pixels_mut().enumerate() {
         *px = label_color(labels.get(i).copied().unwrap_or(0));
+    }
+    img
+}
+
+/// The labels of a range image's pixels in their [`label_color`]s blended 60/40 over the
+/// image shaded by its normals (Lambert, light along the viewing ray; the normals from the
+/// cross product of the neighbouring points' offsets), unlabelled pixels grey, invalid ones
+/// black. `labels` is row-major on the image's grid (0 = no label).
+pub fn label_overlay(image: &RangeImage, labels: &[u32]) -> RgbImage {
+    let (w, h) = (image.width, image.height);
+    let mut img = RgbImage::new(w as u32, h as u32);
+    let pt = |r: usize, c: usize| -> Option<Point3<f64>> {
+        let i = r * w + c;
+        (image.valid.get(i) == Some(&true)).then(|| image.points[i])
+    };
+    for r in 0..h {
+        for c in 0..w {
+            let Some(p) = pt(r, c) else {
+                continue;
+            };
+            let dx = match (c + 1 < w).then(|| pt(r, c + 1)).flatten() {
+                Some(q) => q - p,
+                None => match (c > 0).then(|| pt(r, c - 1)).flatten() {
+                    Some(q) => p - q,
+                    None => Vector3::zeros(),
+                },
+            };
+            let dy = match (r + 1 < h).then(|| pt(r + 1, c)).flatten() {
+                Some(q) => q - p,
+                None => match (r > 0).then(|| pt(r - 1, c)).flatten() {
+                    Some(q) => p - q,
+                    None => Vector3::zeros(),
+                },
+            };
+            let n = dx.cross(&dy);
+            let view = p.coords.try_normalize(1e-12).unwrap_or(Vector3::z());
+            let shade = n
+                .try_normalize(1e-15)
+                .map(|n| n.dot(&view).abs())
+                .unwrap_or(0.5);
+            let g = 40.0 + 200.0 * shade;
+            let l = labels.get(r * w + c).copied().unwrap_or(0);
+            let px = if l == 0 {
+                [g as u8; 3]
+            } else {
+                let col = label_color(l).0;
+                std::array::from_fn(|k| (0.6 * col[k] as f64 + 0.4 * g).round() as u8)
+            };
+            img.put_pixel(c as u32, r as u32, Rgb(px));
+        }
     }
     img
 }

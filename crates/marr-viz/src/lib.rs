@@ -8,12 +8,15 @@
 //! | module | holds |
 //! |---|---|
 //! | [`colormap`] | [`ColorMap`] (turbo, diverging), [`scalar_image`], [`palette_image`], [`normal_colors`] |
-//! | [`labels`] | [`label_color`] (the label palette), [`label_image`], the `_preview.png` name of a label PNG |
+//! | [`labels`] | [`label_color`] (the label palette), [`label_image`], [`label_overlay`] over a shaded range image, the `_preview.png` name of a label PNG |
+//! | [`label_png`] | 16-bit grey label PNGs: [`encode_label_png`], [`decode_label_png`] |
+//! | [`agreement`] | the two-panel picture of how well registered views agree |
 //! | [`colorbar`] | a colour bar with min / middle / max values and the unit, drawn right of a scalar picture |
 //! | [`legend`] | colour swatch + name per class, drawn right of a categorical picture |
 //! | [`raster`] | [`MeshView`], a depth-buffered triangle and point-splat rasteriser, 3D polylines |
 //! | [`egi`] | the two hemispheres of an extended Gaussian image |
 //! | [`text`] | 8 x 8 bitmap text ([`draw_text`]) |
+//! | [`plot`] | line plots of a few named curves against one parameter ([`curve_plot`]) |
 //! | [`png`] | PNG encoding of a picture ([`encode_png`]) |
 //!
 //! ## Written by hand, and why
@@ -31,24 +34,30 @@
 //! right (and, for a picture too short for them, rows at the bottom): the original picture
 //! stays pixel-identical at the top left, so comparisons of pictures remain valid.
 
+pub mod agreement;
 pub mod colorbar;
 pub mod colormap;
 pub mod egi;
 pub mod error;
+pub mod label_png;
 pub mod labels;
 pub mod legend;
+pub mod plot;
 pub mod png;
 pub mod raster;
 pub mod text;
 
+pub use agreement::agreement_picture;
 pub use colorbar::{add_color_bar, format_value, scalar_image_with_bar, ColorBar};
 pub use colormap::{
     normal_colors, palette_image, robust_range, scalar_image, turbo_color, ColorMap, INVALID,
 };
 pub use egi::egi_image;
 pub use error::VizError;
-pub use labels::{label_color, label_image, preview_path};
+pub use label_png::{decode_label_png, encode_label_png, LabelImage};
+pub use labels::{label_color, label_image, label_overlay, preview_path};
 pub use legend::{add_legend, LegendEntry};
+pub use plot::{curve_plot, Curve, CurvePlot};
 pub use png::encode_png;
 pub use raster::{draw_polyline, render_mesh, render_points, MeshView};
 pub use text::{draw_text, text_width, GLYPH_PX};
