@@ -3,7 +3,8 @@
 //! **In:** a `RangeImage` (with H and K from `marr-features`). **Out:** a [`Partition`] of the
 //! pixels into surfaces (planes and quadrics, specialised to cylinders, cones and spheres),
 //! their boundaries and a Region-Sheet-Curve-Vertex B-rep, and the Hoover et al. (1996)
-//! segmentation metrics. **Next:** `marr-io` writes the B-rep as STEP; recognition uses
+//! segmentation metrics, and the B-rep as an open shell of faces ([`shell`]). **Next:** `marr-io`
+//! writes the shell as STEP; recognition uses
 //! the surfaces.
 //!
 //! Stages (seed 003, Fig. 1): [`preprocess`] (spike removal, anisotropic diffusion),
@@ -22,6 +23,7 @@ pub mod hoover;
 pub mod partition;
 pub mod preprocess;
 pub mod seeds;
+pub mod shell;
 pub mod specialize;
 
 pub use error::SegmentError;

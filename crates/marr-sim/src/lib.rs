@@ -9,6 +9,7 @@ pub mod appearance;
 pub mod bspline_parts;
 pub mod cad_labels;
 pub mod clouds;
+pub mod fixtures;
 pub mod parts;
 pub mod raycast;
 pub mod scene;

@@ -330,22 +330,8 @@ fn write_label_png(
             labels.len()
         )));
     }
-    let (w32, h32) = (
-        u32::try_from(w).map_err(|_| err("width exceeds u32".into()))?,
-        u32::try_from(h).map_err(|_| err("height exceeds u32".into()))?,
-    );
-    let mut buf = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut buf, w32, h32);
-        enc.set_color(png::ColorType::Grayscale);
-        enc.set_depth(png::BitDepth::Sixteen);
-        let mut writer = enc.write_header().map_err(|e| err(e.to_string()))?;
-        let bytes: Vec<u8> = labels.iter().flat_map(|v| v.to_be_bytes()).collect();
-        writer
-            .write_image_data(&bytes)
-            .map_err(|e| err(e.to_string()))?;
-        writer.finish().map_err(|e| err(e.to_string()))?;
-    }
+    let wide: Vec<u32> = labels.iter().map(|&l| u32::from(l)).collect();
+    let buf = crate::render::encode_label_png(&wide, w, h).map_err(|e| err(e.to_string()))?;
     Ok(marr_io::output::write_file(path, &buf, overwrite)?)
 }
 

@@ -16,11 +16,9 @@
 //! shell is open there, as it is everywhere along occluding contours. Written by hand: the
 //! crack-following tracer and the polygon checks are a few dozen lines each.
 
+use crate::specialize::Specialised;
+use marr_geom::shell::{EdgeCurve, FaceBound, OrientedEdge, Shell, ShellEdge, ShellFace};
 use marr_geom::RangeImage;
-use marr_io::step_write::{
-    StepBoundOut, StepCurveOut, StepEdgeOut, StepFaceOut, StepOrientedEdge, StepShell,
-};
-use marr_segment::specialize::Specialised;
 use nalgebra::{Point3, Vector3};
 
 /// A corner of the pixel lattice: `(row, col)` in `0..=h`, `0..=w`; it sits at image
@@ -28,10 +26,10 @@ use nalgebra::{Point3, Vector3};
 type Corner = (usize, usize);
 
 /// The 4-connected component of `mask` (row-major `w x h`) with the most pixels
-/// (`marr_segment::hoover::connected_regions` without gap bridging).
+/// (`crate::hoover::connected_regions` without gap bridging).
 fn largest_component(mask: &[bool], w: usize, h: usize) -> Vec<bool> {
     let labels: Vec<u32> = mask.iter().map(|&m| u32::from(m)).collect();
-    let Ok(comp) = marr_segment::hoover::connected_regions(&labels, w, h, 0) else {
+    let Ok(comp) = crate::hoover::connected_regions(&labels, w, h, 0) else {
         return vec![false; mask.len()];
     };
     let mut size = vec![0usize; comp.iter().copied().max().unwrap_or(0) as usize + 1];
@@ -365,8 +363,8 @@ pub(super) fn region_face(
     surface: &Specialised,
     min_inner_loop_px: f64,
     max_edge_step_m: f64,
-    shell: &mut StepShell,
-) -> Option<StepFaceOut> {
+    shell: &mut Shell,
+) -> Option<ShellFace> {
     let (w, h) = (image.width, image.height);
     if labels.len() != w * h || image.points.len() != w * h {
         return None;
@@ -470,7 +468,7 @@ pub(super) fn region_face(
             s.try_normalize(1e-12)?
         }
     };
-    let step_surface = super::step_surface(surface, &loops3d[0][0], &m)?;
+    let face_surface = super::face_surface(surface, &loops3d[0][0], &m)?;
     let mut bounds = Vec::with_capacity(loops3d.len());
     let mut outer_sign = 0.0;
     for (k, pts) in loops3d.iter().enumerate() {
@@ -478,12 +476,12 @@ pub(super) fn region_face(
         shell.vertices.push(pts[0]);
         let mut poly = pts.clone();
         poly.push(pts[0]);
-        shell.edges.push(StepEdgeOut {
+        shell.edges.push(ShellEdge {
             start: v0,
             end: v0,
-            curve: StepCurveOut::Polyline(poly),
+            curve: EdgeCurve::Polyline(poly),
         });
-        let mut edges = vec![StepOrientedEdge {
+        let mut edges = vec![OrientedEdge {
             edge: shell.edges.len() - 1,
             forward: true,
         }];
@@ -493,13 +491,13 @@ pub(super) fn region_face(
         } else if (a >= 0.0) == (outer_sign >= 0.0) {
             super::reverse_loop(&mut edges);
         }
-        bounds.push(StepBoundOut {
+        bounds.push(FaceBound {
             outer: k == 0,
             edges,
         });
     }
-    Some(StepFaceOut {
-        surface: step_surface,
+    Some(ShellFace {
+        surface: face_surface,
         bounds,
         same_sense: outer_sign >= 0.0,
     })
