@@ -52,6 +52,7 @@
 //! `marr_geom::nurbs`, curvature and HK maps `marr_features`, parallel loops `rayon`.
 
 mod banded;
+pub mod shell;
 pub mod trim;
 
 pub use trim::Trim;
