@@ -144,6 +144,14 @@ pub enum IoError {
         /// The frame it should list.
         entry: PathBuf,
     },
+    /// A pose file is malformed or does not fit the views it should pose (`crate::pose`).
+    #[error("pose file {}: {reason}", path.display())]
+    Pose {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// The geometry itself is invalid.
     #[error("{}: {source}", path.display())]
     Geometry {

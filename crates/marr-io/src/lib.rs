@@ -25,6 +25,7 @@
 //! | VTK legacy | ASCII POLYDATA | no | |
 //! | depth PNG / TIFF | 16-bit, with pinhole intrinsics | yes | depth scale per dataset |
 //! | Stanford `.conf` | view poses | yes | |
+//! | pose files | JSON, `.conf`, Redwood `.log` | JSON, `.conf` | [`pose`] |
 //! | RGB-D colour | PNG, JPEG, TIFF (8-bit RGB/RGBA/grey), association files | no | [`rgbd`] |
 //!
 //! Units: PLY, PCD, OBJ, STL, OFF and XYZ carry no unit; values are taken as metres unless
@@ -43,6 +44,7 @@ pub mod output;
 pub mod pcd;
 pub mod ply;
 mod polygon;
+pub mod pose;
 pub mod rgbd;
 pub mod step;
 pub mod step_write;

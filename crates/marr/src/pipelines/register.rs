@@ -17,16 +17,18 @@
 use marr_features::normals::{estimate_normals, NormalParams};
 use marr_features::FeatureError;
 use marr_geom::{PointCloud, RangeImage, TriangleMesh};
-use marr_io::conf::{format_conf, read_conf, ConfView, StanfordConf};
 use marr_io::{Geometry, IoError};
 use marr_register::icp::{
     register_icp, IcpMethod, IcpParams, IcpResult, IcpTarget, Stability, StopReason,
 };
 use marr_register::RegisterError;
 use marr_surface::triangulate::{triangulate_range_image, TriangulateParams};
-use nalgebra::{Isometry3, Matrix4};
+use nalgebra::Isometry3;
+
+pub use marr_io::pose::{
+    parse_pose_json, pose_conf, pose_json, pose_matrix, read_init_pose, read_pose,
+};
 use serde::Serialize;
-use std::path::{Path, PathBuf};
 
 /// Errors of the register pipeline.
 #[derive(Debug, thiserror::Error)]
@@ -44,14 +46,6 @@ pub enum RegisterPipelineError {
     /// Triangulating a range-image target for point-to-triangle failed.
     #[error("triangulating the range-image target for point-to-triangle ICP: {0}")]
     Surface(#[from] marr_surface::SurfaceError),
-    /// A pose file is malformed.
-    #[error("pose file {path}: {reason}")]
-    Pose {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
 }
 
 /// What the caller asked for (the CLI flags).
@@ -220,12 +214,6 @@ fn to_cloud(g: &Geometry) -> PointCloud {
     }
 }
 
-/// Row-major 4 x 4 of a pose.
-pub fn pose_matrix(pose: &Isometry3<f64>) -> [[f64; 4]; 4] {
-    let m = pose.to_homogeneous();
-    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-}
-
 /// Largest distance (metres, 0.1 mm) of a range-image pixel from the mesh
 /// [`range_target_mesh`] builds for point-to-triangle ICP: well below the 0.25 mm / 0.5 mm
 /// accuracy ICP reaches on the bunny scans, and about a third of the full grid's triangles
@@ -348,223 +336,11 @@ pub fn is_mesh(g: &Geometry) -> Option<&TriangleMesh> {
     }
 }
 
-fn pose_err(path: &Path, reason: impl Into<String>) -> RegisterPipelineError {
-    RegisterPipelineError::Pose {
-        path: path.to_path_buf(),
-        reason: reason.into(),
-    }
-}
-
-/// Parses a pose from JSON text: a bare 4 x 4 array, or an object holding it under
-/// `target_from_source` (`marr register --pose-out`), `world_from_sensor` (`marr scan
-/// --pose`) or `world_from_view`; `path` names it in errors. This is marr's one pose
-/// reader, with one rule for what a pose is.
-///
-/// # Errors
-/// [`RegisterPipelineError::Pose`] for malformed JSON, a wrong shape, or a matrix that is
-/// not a rigid motion (last row not `0 0 0 1`, reflection, singular rotation).
-pub fn parse_pose_json(text: &str, path: &Path) -> Result<Isometry3<f64>, RegisterPipelineError> {
-    let v: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| pose_err(path, format!("not JSON: {e}")))?;
-    let m = ["target_from_source", "world_from_sensor", "world_from_view"]
-        .iter()
-        .find_map(|k| v.get(k))
-        .unwrap_or(&v);
-    let rows = m
-        .as_array()
-        .filter(|r| r.len() == 4)
-        .ok_or_else(|| pose_err(path, "expected a 4 x 4 array of numbers"))?;
-    let mut mat = Matrix4::zeros();
-    for (i, row) in rows.iter().enumerate() {
-        let row = row
-            .as_array()
-            .filter(|r| r.len() == 4)
-            .ok_or_else(|| pose_err(path, format!("row {i} is not 4 numbers")))?;
-        for (j, x) in row.iter().enumerate() {
-            mat[(i, j)] = x.as_f64().filter(|x| x.is_finite()).ok_or_else(|| {
-                pose_err(path, format!("entry ({i}, {j}) is not a finite number"))
-            })?;
-        }
-    }
-    // Text matrices carry 6-8 digits: accept rotation blocks orthonormal to 1e-5, then
-    // re-orthonormalise; anything farther (a scale, a shear) is not a pose.
-    let off = marr_geom::transform::rotation_block_error(&mat);
-    let tol = marr_geom::transform::RIGID_ORTHONORMAL_TOL;
-    if off.is_nan() || off > tol {
-        return Err(pose_err(
-            path,
-            format!(
-                "the rotation block is not orthonormal (|R^T R - I| = {off:.1e} > {tol:.0e}): \
-                 a scale or a shear is not a rigid motion"
-            ),
-        ));
-    }
-    marr_geom::transform::isometry_from_matrix(&mat)
-        .ok_or_else(|| pose_err(path, "the matrix is not a rigid motion"))
-}
-
-/// The JSON [`parse_pose_json`] reads back: `{"target_from_source": [[...], ...]}`.
-pub fn pose_json(pose: &Isometry3<f64>) -> String {
-    serde_json::json!({ "target_from_source": pose_matrix(pose) }).to_string()
-}
-
-/// A Stanford `.conf` holding one `bmesh <source_name>` line with `pose`.
-pub fn pose_conf(pose: &Isometry3<f64>, source_name: &str) -> String {
-    format_conf(&StanfordConf {
-        camera: None,
-        views: vec![ConfView {
-            file: source_name.to_string(),
-            world_from_scan: *pose,
-        }],
-    })
-}
-
-/// Reads a pose file: `.conf` (its first `bmesh` line) or JSON (anything else); for
-/// `--init` with a multi-view `.conf` use [`read_init_pose`].
-///
-/// # Errors
-/// [`RegisterPipelineError::Io`] when the file cannot be read or a `.conf` is malformed,
-/// [`RegisterPipelineError::Pose`] for bad JSON or an empty `.conf`.
-pub fn read_pose(path: &Path) -> Result<Isometry3<f64>, RegisterPipelineError> {
-    let is_conf = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
-    if is_conf {
-        let conf = read_conf(path)?;
-        return conf
-            .views
-            .first()
-            .map(|v| v.world_from_scan)
-            .ok_or_else(|| pose_err(path, "no bmesh line"));
-    }
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_pose_json(&text, path)
-}
-
-/// Reads `--init FILE` for registering `source` onto `target` (paths as given): a JSON pose
-/// is `target_from_source`; a Stanford `.conf` holding lines for both files' names gives
-/// `world_from_target^-1 * world_from_source` (so `bun.conf` itself starts any pair); a
-/// `.conf` with a single `bmesh` line (as `marr register --pose-out` writes) is
-/// `target_from_source` directly.
-///
-/// # Errors
-/// As [`read_pose`]; [`RegisterPipelineError::Pose`] when a `.conf` of several views lacks
-/// the source's or the target's file name (the names it holds are listed).
-pub fn read_init_pose(
-    path: &Path,
-    source: &Path,
-    target: &Path,
-) -> Result<Isometry3<f64>, RegisterPipelineError> {
-    let is_conf = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
-    if !is_conf {
-        return read_pose(path);
-    }
-    let conf = read_conf(path)?;
-    let name = |p: &Path| {
-        p.file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default()
-    };
-    let (s, t) = (name(source), name(target));
-    match (conf.view(&s), conf.view(&t)) {
-        (Some(vs), Some(vt)) => Ok(vt.world_from_scan.inverse() * vs.world_from_scan),
-        _ if conf.views.len() == 1 => Ok(conf.views[0].world_from_scan),
-        (found_s, found_t) => {
-            let missing: Vec<&str> = [
-                (found_s.is_none(), s.as_str()),
-                (found_t.is_none(), t.as_str()),
-            ]
-            .iter()
-            .filter(|(m, _)| *m)
-            .map(|(_, n)| *n)
-            .collect();
-            let names: Vec<&str> = conf.views.iter().map(|v| v.file.as_str()).collect();
-            Err(pose_err(
-                path,
-                format!(
-                    "has {} views but none for {} (it holds: {})",
-                    conf.views.len(),
-                    missing.join(" and "),
-                    names.join(", ")
-                ),
-            ))
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
-
-    #[test]
-    fn init_pose_from_a_multi_view_conf_uses_both_names() {
-        let dir = std::env::temp_dir().join(format!("marr-init-conf-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let conf = dir.join("views.conf");
-        let a = Isometry3::new(Vector3::new(0.01, 0.0, 0.0), Vector3::new(0.0, 0.3, 0.0));
-        let b = Isometry3::new(Vector3::new(0.0, 0.02, 0.0), Vector3::new(0.0, -0.2, 0.1));
-        let text = format_conf(&StanfordConf {
-            camera: None,
-            views: vec![
-                ConfView {
-                    file: "a.ply".into(),
-                    world_from_scan: a,
-                },
-                ConfView {
-                    file: "b.ply".into(),
-                    world_from_scan: b,
-                },
-            ],
-        });
-        std::fs::write(&conf, text).unwrap();
-        let got = read_init_pose(&conf, Path::new("x/a.ply"), Path::new("y/b.ply")).unwrap();
-        let (ang, d) = marr_geom::transform::pose_difference(&got, &(b.inverse() * a));
-        assert!(ang < 1e-6 && d < 1e-6, "b_from_a off by {ang} rad {d} m");
-        let err = read_init_pose(&conf, Path::new("a.ply"), Path::new("c.ply")).unwrap_err();
-        let msg = err.to_string();
-        assert!(msg.contains("c.ply") && msg.contains("b.ply"), "{msg}");
-        // A single-line conf is target_from_source itself.
-        let one = dir.join("one.conf");
-        std::fs::write(&one, pose_conf(&a, "whatever.ply")).unwrap();
-        let got = read_init_pose(&one, Path::new("s.ply"), Path::new("t.ply")).unwrap();
-        let (ang, d) = marr_geom::transform::pose_difference(&got, &a);
-        assert!(ang < 1e-6 && d < 1e-6);
-        std::fs::remove_dir_all(&dir).ok();
-    }
-
-    #[test]
-    fn pose_json_and_conf_round_trip() {
-        let pose = Isometry3::new(Vector3::new(0.01, -0.02, 0.3), Vector3::new(0.1, 0.2, -0.3));
-        let p = Path::new("x.json");
-        let back = parse_pose_json(&pose_json(&pose), p).unwrap();
-        let (a, d) = marr_geom::transform::pose_difference(&pose, &back);
-        assert!(
-            a < 1e-9 && d < 1e-12,
-            "JSON round trip off by {a} rad {d} m"
-        );
-        let conf =
-            marr_io::conf::parse_conf(&pose_conf(&pose, "src.ply"), Path::new("x.conf")).unwrap();
-        let (a, d) = marr_geom::transform::pose_difference(&pose, &conf.views[0].world_from_scan);
-        assert!(
-            a < 1e-6 && d < 1e-6,
-            ".conf round trip off by {a} rad {d} m"
-        );
-        assert!(parse_pose_json("[[1,0,0,0],[0,1,0,0],[0,0,1,0]]", p).is_err());
-        assert!(
-            parse_pose_json("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]", p).is_err(),
-            "a scale is not a pose"
-        );
-        assert!(
-            parse_pose_json("[[-1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]", p).is_err(),
-            "reflection"
-        );
-    }
+    use nalgebra::{Matrix4, Vector3};
+    use std::path::Path;
 
     #[test]
     fn registers_a_moved_copy() {
