@@ -254,6 +254,20 @@ pub struct RansacResult {
     pub stop_reason: GlobalStopReason,
 }
 
+/// Wall-clock time of each stage of one [`register_global`] run (seconds; diagnostics that
+/// differ from run to run, unlike the rest of [`GlobalResult`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GlobalTimings {
+    /// Downsampling, normals and FPFH of both clouds (step 1, the two clouds in parallel).
+    pub features_s: f64,
+    /// Descriptor matching (step 2).
+    pub matching_s: f64,
+    /// RANSAC and the fitness evaluation at its pose (steps 3-4).
+    pub ransac_s: f64,
+    /// ICP refinement (0 when it did not run).
+    pub refine_s: f64,
+}
+
 /// Output of [`register_global`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct GlobalResult {
@@ -280,6 +294,8 @@ pub struct GlobalResult {
     pub stop_reason: GlobalStopReason,
     /// The ICP refinement, when it ran.
     pub refinement: Option<IcpResult>,
+    /// Time per stage.
+    pub timings: GlobalTimings,
 }
 
 /// Points, normals and FPFH descriptors of a downsampled cloud, ready for matching.
@@ -806,12 +822,15 @@ pub fn register_global(
     params: &GlobalParams,
 ) -> Result<GlobalResult, RegisterError> {
     params.validate()?;
+    let t0 = std::time::Instant::now();
     let (fs, ft) = rayon::join(
         || prepare_features(source, params),
         || prepare_features(target, params),
     );
     let (fs, ft) = (fs?, ft?);
+    let t1 = std::time::Instant::now();
     let corr = match_features(&fs.descriptors, &ft.descriptors, params.correspondence)?;
+    let t2 = std::time::Instant::now();
     let ransac = ransac_on_correspondences(
         &fs.points,
         &ft.points,
@@ -831,6 +850,7 @@ pub fn register_global(
         ransac.stop_reason,
         GlobalStopReason::Confidence | GlobalStopReason::MaxIterations
     );
+    let t3 = std::time::Instant::now();
     let mut pose = ransac.target_from_source;
     let mut refinement = None;
     if let (Some(icp), true) = (&params.refine, found) {
@@ -856,6 +876,12 @@ pub fn register_global(
         downsampled: (fs.points.len(), ft.points.len()),
         stop_reason: ransac.stop_reason,
         refinement,
+        timings: GlobalTimings {
+            features_s: (t1 - t0).as_secs_f64(),
+            matching_s: (t2 - t1).as_secs_f64(),
+            ransac_s: (t3 - t2).as_secs_f64(),
+            refine_s: t3.elapsed().as_secs_f64(),
+        },
     })
 }
 

@@ -5,6 +5,7 @@
 //! variants, global alignment from local descriptors), and merged multi-view models with
 //! per-view poses. **Next:** surface fitting (`marr-surface`) and recognition.
 
+pub mod agreement;
 pub mod error;
 pub mod global;
 pub mod icp;

@@ -4,7 +4,9 @@
 
 use marr_geom::transform::pose_difference;
 use marr_geom::PointCloud;
-use marr_register::global::{register_global, GlobalParams, GlobalStopReason};
+use marr_register::global::{
+    register_global, GlobalParams, GlobalResult, GlobalStopReason, GlobalTimings,
+};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::path::Path;
 
@@ -179,9 +181,14 @@ fn bunny_pair_deterministic_across_thread_counts() {
         .expect("pool")
         .install(|| register_global(&src, &tgt, &params))
         .expect("global");
+    // Everything but the wall-clock stage timings.
+    let untimed = |r: &GlobalResult| GlobalResult {
+        timings: GlobalTimings::default(),
+        ..r.clone()
+    };
     assert_eq!(
-        many,
-        one,
+        untimed(&many),
+        untimed(&one),
         "{} threads vs 1 thread",
         rayon::current_num_threads()
     );

@@ -21,17 +21,12 @@
 //! target's bounding-box diagonal (3 mm on the 0.2 m bunny, 5 cm on Open3D's `cloud_bin`
 //! fragments), the scale Open3D's tutorial uses.
 
-use crate::pipelines::register::{parse_pose_json, pose_matrix};
 use marr_features::normals::{estimate_normals, NormalParams, Orientation};
 use marr_features::FeatureError;
 use marr_geom::transform::pose_difference;
 use marr_geom::{PointCloud, SensorModel};
-use marr_io::conf::{format_conf, read_conf, ConfView, StanfordConf};
 use marr_io::{Document, Geometry, IoError, WriteOptions};
-use marr_register::global::{
-    match_features, prepare_features, ransac_on_correspondences, register_global, GlobalParams,
-    GlobalResult, GlobalStopReason,
-};
+use marr_register::global::{register_global, GlobalParams, GlobalResult, GlobalStopReason};
 use marr_register::icp::StopReason;
 use marr_register::multiview::{
     build_model, MultiviewParams, MultiviewResult, StartSource, BUNNY_SPACING_M,
@@ -42,6 +37,12 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
+
+use marr_io::pose::pose_matrix;
+pub use marr_io::pose::{
+    parse_poses_json, parse_poses_log, poses_conf, poses_json, read_view_poses, truth_from_conf,
+    view_name,
+};
 
 pub mod picture;
 pub use picture::ViewAgreement;
@@ -86,17 +87,6 @@ pub enum MergeError {
         /// Minimum needed.
         need: usize,
     },
-    /// A pose file is malformed or does not fit the views.
-    #[error("pose file {path}: {reason}")]
-    Pose {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// A pose matrix failed to parse (the register pipeline's checks).
-    #[error(transparent)]
-    Matrix(#[from] crate::pipelines::register::RegisterPipelineError),
     /// The request itself is unusable (no views, bad voxel size).
     #[error("{0}")]
     Request(String),
@@ -192,228 +182,6 @@ pub fn read_view(
         });
     }
     Ok(c)
-}
-
-/// The name a view is matched by in pose files: its file name.
-pub fn view_name(path: &Path) -> String {
-    path.file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| path.display().to_string())
-}
-
-fn pose_err(path: &Path, reason: impl Into<String>) -> MergeError {
-    MergeError::Pose {
-        path: path.to_path_buf(),
-        reason: reason.into(),
-    }
-}
-
-fn matrix_value(v: &serde_json::Value, path: &Path) -> Result<Isometry3<f64>, MergeError> {
-    Ok(parse_pose_json(&v.to_string(), path)?)
-}
-
-/// Parses a poses JSON (the three forms of the module docs) for the views named `files`;
-/// `path` names it in errors.
-///
-/// # Errors
-/// [`MergeError::Pose`] for malformed JSON or matrices, an array whose length differs from
-/// the view count, or entries naming no view.
-pub fn parse_poses_json(
-    text: &str,
-    path: &Path,
-    files: &[String],
-) -> Result<Vec<Option<Isometry3<f64>>>, MergeError> {
-    let v: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| pose_err(path, format!("not JSON: {e}")))?;
-    let mut out = vec![None; files.len()];
-    let mut place = |name: &str, m: &serde_json::Value| -> Result<(), MergeError> {
-        let k = files
-            .iter()
-            .position(|f| f == name)
-            .ok_or_else(|| pose_err(path, format!("{name:?} is not one of the views")))?;
-        out[k] = Some(matrix_value(m, path)?);
-        Ok(())
-    };
-    match &v {
-        serde_json::Value::Array(rows) => {
-            if rows.len() != files.len() {
-                return Err(pose_err(
-                    path,
-                    format!("{} matrices for {} views", rows.len(), files.len()),
-                ));
-            }
-            for (k, m) in rows.iter().enumerate() {
-                out[k] = Some(matrix_value(m, path)?);
-            }
-        }
-        serde_json::Value::Object(map) => match map.get("views") {
-            Some(serde_json::Value::Array(views)) => {
-                for (i, e) in views.iter().enumerate() {
-                    let name = e.get("file").and_then(|f| f.as_str()).ok_or_else(|| {
-                        pose_err(path, format!("views[{i}] has no \"file\" string"))
-                    })?;
-                    let m = e.get("world_from_view").ok_or_else(|| {
-                        pose_err(path, format!("views[{i}] has no \"world_from_view\""))
-                    })?;
-                    place(name, m)?;
-                }
-            }
-            Some(_) => return Err(pose_err(path, "\"views\" is not an array")),
-            None => {
-                for (name, m) in map {
-                    place(name, m)?;
-                }
-            }
-        },
-        _ => {
-            return Err(pose_err(
-                path,
-                "expected an array of 4 x 4 matrices or an object",
-            ))
-        }
-    }
-    Ok(out)
-}
-
-/// Parses a Redwood / Open3D trajectory `.log` (Choi, Zhou & Koltun 2015): records of a
-/// line `i j n` (frame ids) and four rows of a camera-to-world 4 x 4 matrix. Record `i`
-/// is the pose of the `i`-th view in input order; records whose `i` is not below
-/// `views` are ignored (Open3D's `odometry.log` for the four shared Redwood frames holds
-/// a fifth pose). `path` names the file in errors.
-///
-/// # Errors
-/// [`MergeError::Pose`] with the line number for a malformed header or matrix row, a
-/// matrix that is not a rigid motion, or a file with no record.
-pub fn parse_poses_log(
-    text: &str,
-    path: &Path,
-    views: usize,
-) -> Result<Vec<Option<Isometry3<f64>>>, MergeError> {
-    let mut out = vec![None; views];
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty());
-    let mut records = 0;
-    while let Some((no, header)) = lines.next() {
-        let ids: Vec<i64> = header
-            .split_whitespace()
-            .map(str::parse)
-            .collect::<Result<_, _>>()
-            .map_err(|_| {
-                pose_err(
-                    path,
-                    format!("line {no}: expected three frame ids, got {header:?}"),
-                )
-            })?;
-        if ids.len() != 3 || ids[0] < 0 {
-            return Err(pose_err(
-                path,
-                format!("line {no}: expected three frame ids, got {header:?}"),
-            ));
-        }
-        let mut rows = Vec::with_capacity(4);
-        for r in 0..4 {
-            let (rno, row) = lines.next().ok_or_else(|| {
-                pose_err(
-                    path,
-                    format!("record at line {no} ends after {r} matrix rows"),
-                )
-            })?;
-            let v: Vec<f64> = row
-                .split_whitespace()
-                .map(str::parse)
-                .collect::<Result<_, _>>()
-                .map_err(|_| pose_err(path, format!("line {rno}: not four numbers: {row:?}")))?;
-            if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
-                return Err(pose_err(
-                    path,
-                    format!("line {rno}: not four finite numbers: {row:?}"),
-                ));
-            }
-            rows.push(serde_json::json!(v));
-        }
-        let pose = matrix_value(&serde_json::Value::Array(rows), path)
-            .map_err(|e| pose_err(path, format!("record at line {no}: {e}")))?;
-        records += 1;
-        if let Some(slot) = out.get_mut(ids[0] as usize) {
-            *slot = Some(pose);
-        }
-    }
-    if records == 0 {
-        return Err(pose_err(path, "no pose records"));
-    }
-    Ok(out)
-}
-
-/// Reads `--poses FILE` for the views named `files` (`.conf` and `.log` by extension, else
-/// JSON).
-///
-/// # Errors
-/// [`MergeError::Io`] for unreadable or malformed `.conf` files, [`MergeError::Pose`] for
-/// bad JSON or a file that names none of the views.
-pub fn read_view_poses(
-    path: &Path,
-    files: &[String],
-) -> Result<Vec<Option<Isometry3<f64>>>, MergeError> {
-    let is_conf = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
-    let is_log = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("log"));
-    let poses = if is_conf {
-        let conf = read_conf(path)?;
-        files
-            .iter()
-            .map(|f| conf.view(f).map(|v| v.world_from_scan))
-            .collect()
-    } else if is_log {
-        let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        parse_poses_log(&text, path, files.len())?
-    } else {
-        let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        parse_poses_json(&text, path, files)?
-    };
-    if poses.iter().all(Option::is_none) {
-        return Err(pose_err(
-            path,
-            format!("names none of the views ({})", files.join(", ")),
-        ));
-    }
-    Ok(poses)
-}
-
-/// A Stanford `.conf` with one `bmesh` line per view.
-pub fn poses_conf(files: &[String], world_from_view: &[Isometry3<f64>]) -> String {
-    format_conf(&StanfordConf {
-        camera: None,
-        views: files
-            .iter()
-            .zip(world_from_view)
-            .map(|(f, p)| ConfView {
-                file: f.clone(),
-                world_from_scan: *p,
-            })
-            .collect(),
-    })
-}
-
-/// The poses JSON [`parse_poses_json`] reads back (`{"views": [{"file", "world_from_view"}]}`).
-pub fn poses_json(files: &[String], world_from_view: &[Isometry3<f64>]) -> String {
-    let views: Vec<serde_json::Value> = files
-        .iter()
-        .zip(world_from_view)
-        .map(|(f, p)| serde_json::json!({ "file": f, "world_from_view": pose_matrix(p) }))
-        .collect();
-    serde_json::to_string_pretty(&serde_json::json!({ "views": views })).unwrap_or_default()
 }
 
 /// Parameters of [`merge_views`].
@@ -1023,7 +791,8 @@ pub struct GlobalBench {
     pub threads: usize,
     /// marr's time (seconds).
     pub marr_seconds: f64,
-    /// marr's breakdown (seconds): features of both clouds, matching, RANSAC.
+    /// marr's breakdown (seconds) of its best run: features of both clouds, matching,
+    /// RANSAC ([`marr_register::global::GlobalTimings`]).
     pub marr_breakdown_s: (f64, f64, f64),
     /// marr's rotation / translation error vs the `.conf` (degrees, mm).
     pub marr_error_deg_mm: Option<(f64, f64)>,
@@ -1039,26 +808,6 @@ pub struct GlobalBench {
     pub peer_fitness: Option<f64>,
     /// `peer_seconds / marr_seconds` (above 1: marr is faster).
     pub speedup: Option<f64>,
-}
-
-/// `target_from_source` from a `.conf` naming both files.
-///
-/// # Errors
-/// [`MergeError::Io`] for an unreadable `.conf`, [`MergeError::Pose`] when a file is not in
-/// it.
-pub fn truth_from_conf(
-    conf: &Path,
-    source: &Path,
-    target: &Path,
-) -> Result<Isometry3<f64>, MergeError> {
-    let c = read_conf(conf)?;
-    let get = |p: &Path| {
-        let name = view_name(p);
-        c.view(&name)
-            .map(|v| v.world_from_scan)
-            .ok_or_else(|| pose_err(conf, format!("{name} is not listed")))
-    };
-    Ok(get(target)?.inverse() * get(source)?)
 }
 
 /// FPFH + RANSAC of marr and of Open3D on the same pair in the same run (see
@@ -1104,28 +853,13 @@ pub fn bench_global(req: &GlobalBenchRequest) -> Result<GlobalBench, MergeError>
     for _ in 0..repeat {
         let t0 = Instant::now();
         let r = register_global(&src, &tgt, &params)?;
-        best = best.min(t0.elapsed().as_secs_f64());
-        result = Some(r);
+        let secs = t0.elapsed().as_secs_f64();
+        if secs < best {
+            best = secs;
+            result = Some(r);
+        }
     }
     let r = result.ok_or_else(|| MergeError::Request("no repetition ran".into()))?;
-    let t0 = Instant::now();
-    let (fs, ft) = rayon::join(
-        || prepare_features(&src, &params),
-        || prepare_features(&tgt, &params),
-    );
-    let (fs, ft) = (fs?, ft?);
-    let t1 = Instant::now();
-    let corr = match_features(&fs.descriptors, &ft.descriptors, params.correspondence)?;
-    let t2 = Instant::now();
-    ransac_on_correspondences(
-        &fs.points,
-        &ft.points,
-        &corr,
-        params.max_correspondence_distance_m,
-        &params.ransac,
-        params.seed,
-    )?;
-    let t3 = Instant::now();
     let err = |pose: &Isometry3<f64>| {
         truth.map(|gt| {
             let (a, d) = pose_difference(pose, &gt);
@@ -1137,9 +871,9 @@ pub fn bench_global(req: &GlobalBenchRequest) -> Result<GlobalBench, MergeError>
         threads: rayon::current_num_threads(),
         marr_seconds: best,
         marr_breakdown_s: (
-            (t1 - t0).as_secs_f64(),
-            (t2 - t1).as_secs_f64(),
-            (t3 - t2).as_secs_f64(),
+            r.timings.features_s,
+            r.timings.matching_s,
+            r.timings.ransac_s,
         ),
         marr_error_deg_mm: err(&r.coarse_target_from_source),
         marr_fitness: r.fitness,
@@ -1219,42 +953,6 @@ pub fn bench_global(req: &GlobalBenchRequest) -> Result<GlobalBench, MergeError>
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn names() -> Vec<String> {
-        vec!["a.ply".into(), "b.ply".into(), "c.ply".into()]
-    }
-
-    #[test]
-    fn poses_round_trip_json_and_conf() {
-        let files = names();
-        let poses: Vec<Isometry3<f64>> = (0..3)
-            .map(|i| {
-                Isometry3::new(
-                    nalgebra::Vector3::new(0.01 * i as f64, -0.02, 0.3),
-                    nalgebra::Vector3::new(0.1, 0.2 * i as f64, -0.3),
-                )
-            })
-            .collect();
-        let p = Path::new("x.json");
-        let back = parse_poses_json(&poses_json(&files, &poses), p, &files).unwrap();
-        let conf =
-            marr_io::conf::parse_conf(&poses_conf(&files, &poses), Path::new("x.conf")).unwrap();
-        for k in 0..3 {
-            let (a, d) = pose_difference(&poses[k], &back[k].expect("pose"));
-            assert!(a < 1e-9 && d < 1e-12, "JSON view {k}: {a} rad {d} m");
-            let (a, d) = pose_difference(&poses[k], &conf.views[k].world_from_scan);
-            assert!(a < 1e-9 && d < 1e-12, ".conf view {k}: {a} rad {d} m");
-        }
-        // Bare array and name map forms; partial maps leave other views unposed.
-        let id = "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]";
-        let arr = parse_poses_json(&format!("[{id},{id},{id}]"), p, &files).unwrap();
-        assert!(arr.iter().all(Option::is_some));
-        let map = parse_poses_json(&format!("{{\"b.ply\": {id}}}"), p, &files).unwrap();
-        assert!(map[0].is_none() && map[1].is_some() && map[2].is_none());
-        assert!(parse_poses_json(&format!("[{id},{id}]"), p, &files).is_err());
-        assert!(parse_poses_json(&format!("{{\"z.ply\": {id}}}"), p, &files).is_err());
-        assert!(parse_poses_json("[[1,0],[0,1]]", p, &files).is_err());
-    }
 
     #[test]
     fn views_without_normals_are_named() {

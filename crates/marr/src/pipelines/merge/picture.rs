@@ -1,167 +1,19 @@
-//! How well the merged views agree, as numbers and as a picture (`MODEL.png`).
-//!
-//! Every view, at its final pose, is voxel-subsampled ([`AGREEMENT_VOXEL_M`]); each sample is
-//! matched to the closest sample of any *other* view within [`AGREEMENT_GATE_M`] whose normal
-//! is within [`AGREEMENT_NORMAL_DEG`] of its own (not the far side of a thin part: the
-//! bunny's ears, 2-3 mm thick, otherwise showed as 0.5 mm disagreements), and its
-//! disagreement is the distance from that match to the sample's tangent plane, signed along
-//! its normal (positive: the other view lies in front of this one, toward its sensor). Two
-//! perfectly registered noise-free scans of one surface give 0 everywhere; misregistration
-//! shows as a coherent sign over a whole overlap, noise as speckle. This is the per-point form
-//! of the residual the joint refinement minimises, measured after it.
-//!
-//! The picture has two panels in the same orthographic view ([`MeshView::fit`]): left, the
-//! samples coloured by view ([`label_color`] of view index + 1, the legend along the bottom);
-//! right, the overlap samples coloured by their *local* disagreement, the mean signed
-//! disagreement of the view's own samples within [`LOCAL_RADIUS_M`], as a magnitude (turbo,
-//! 0 to [`AGREEMENT_COLOR_M`]; no other view near: grey). The local mean is what shows
-//! misregistration: single samples are dominated by the scanner noise (0.1 mm median on the
-//! bunny), and the front-most sample a pixel shows is biased to have the other views behind
-//! it, so a signed per-sample colour came out almost all blue on a well-merged bunny; the
-//! magnitude of a local mean is the same from either side of an overlap.
+//! How well the merged views agree, as numbers and as a picture (`MODEL.png`):
+//! [`marr_register::agreement`] measures (the definitions are there),
+//! [`crate::render::agreement_picture`] draws.
 
-use crate::render::{draw_text, label_color, render_points, turbo_color, MeshView};
-use image::{Rgb, RgbImage};
-use marr_geom::filters::{voxel_downsample, VoxelParams};
-use marr_geom::neighbors::KdIndex;
+use crate::render::agreement_picture;
+use image::RgbImage;
 use marr_geom::PointCloud;
+use marr_register::agreement::{view_agreement, AGREEMENT_COLOR_M};
 use nalgebra::{Isometry3, Point3, Vector3};
-use rayon::prelude::*;
-use serde::Serialize;
 
-/// Voxel of the per-view samples (metres; 1 mm, a few bunny scan spacings).
-pub const AGREEMENT_VOXEL_M: f64 = 0.001;
-/// Largest distance to another view's sample for a sample to count as overlapping (metres;
-/// twice the voxel: the closest sample of a coincident surface is within about one voxel).
-pub const AGREEMENT_GATE_M: f64 = 0.002;
-/// Largest angle between the normals of a matched pair (degrees).
-pub const AGREEMENT_NORMAL_DEG: f64 = 45.0;
-/// Local disagreement at full colour in the picture (metres).
-pub const AGREEMENT_COLOR_M: f64 = 0.0005;
-/// Radius of the local mean of the picture (metres).
-pub const LOCAL_RADIUS_M: f64 = 0.003;
-
-/// The agreement of one view with the others (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct ViewAgreement {
-    /// Samples of the view (at [`AGREEMENT_VOXEL_M`]).
-    pub samples: usize,
-    /// Fraction of them with another view's sample within [`AGREEMENT_GATE_M`].
-    pub overlap_fraction: f64,
-    /// Median absolute disagreement over the overlapping samples (metres; NaN without any).
-    pub median_abs_m: f64,
-    /// Mean signed disagreement (metres): far from zero when the view sits in front of or
-    /// behind the others as a whole.
-    pub mean_signed_m: f64,
-}
-
-/// One sample: position and normal in the world frame, view, disagreement (NaN = no
-/// other view near) and its local mean over the view's own samples.
-struct Sample {
-    p: Point3<f64>,
-    n: Vector3<f64>,
-    view: usize,
-    d: f64,
-    local: f64,
-}
-
-/// The agreement samples of `views` at `world_from_view` (see the module docs).
-fn samples(views: &[PointCloud], world_from_view: &[Isometry3<f64>], scale: f64) -> Vec<Sample> {
-    let mut out: Vec<Sample> = views
-        .par_iter()
-        .zip(world_from_view)
-        .enumerate()
-        .flat_map_iter(|(k, (v, pose))| {
-            let small = voxel_downsample(
-                v,
-                &VoxelParams {
-                    voxel_size_m: AGREEMENT_VOXEL_M * scale,
-                    ..Default::default()
-                },
-            )
-            .unwrap_or_default();
-            let normals = small.normals.clone().unwrap_or_default();
-            small
-                .points
-                .iter()
-                .zip(normals)
-                .filter(|(p, n)| {
-                    p.coords.iter().all(|c| c.is_finite()) && n.iter().all(|c| c.is_finite())
-                })
-                .map(|(p, n)| Sample {
-                    p: pose * p,
-                    n: pose.rotation * n,
-                    view: k,
-                    d: f64::NAN,
-                    local: f64::NAN,
-                })
-                .collect::<Vec<_>>()
-        })
-        .collect();
-    let points: Vec<Point3<f64>> = out.iter().map(|s| s.p).collect();
-    let Ok(index) = KdIndex::build(&points) else {
-        return out;
-    };
-    let gate2 = (AGREEMENT_GATE_M * scale).powi(2);
-    let min_cos = AGREEMENT_NORMAL_DEG.to_radians().cos();
-    let d: Vec<f64> = out
-        .par_iter()
-        .map(|s| {
-            // The nearest samples are mostly the view's own: widen until another view shows.
-            for k in [16, 64] {
-                let nn = index.knn(&s.p, k);
-                if let Some(m) = nn.iter().find(|m| {
-                    let o = &out[m.index];
-                    o.view != s.view && m.dist_sq <= gate2 && o.n.dot(&s.n) >= min_cos
-                }) {
-                    return s.n.dot(&(points[m.index] - s.p));
-                }
-                if nn.last().is_none_or(|m| m.dist_sq > gate2) {
-                    break;
-                }
-            }
-            f64::NAN
-        })
-        .collect();
-    for (s, d) in out.iter_mut().zip(d) {
-        s.d = d;
-    }
-    let local: Vec<f64> = out
-        .par_iter()
-        .map(|s| {
-            if s.d.is_nan() {
-                return f64::NAN;
-            }
-            let (mut sum, mut n) = (0.0, 0usize);
-            for m in index.radius(&s.p, LOCAL_RADIUS_M * scale) {
-                let o = &out[m.index];
-                if o.view == s.view && o.d.is_finite() {
-                    sum += o.d;
-                    n += 1;
-                }
-            }
-            sum / n.max(1) as f64
-        })
-        .collect();
-    for (s, l) in out.iter_mut().zip(local) {
-        s.local = l;
-    }
-    out
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let m = v.len() / 2;
-    v.select_nth_unstable_by(m, f64::total_cmp);
-    v[m]
-}
+pub use marr_register::agreement::ViewAgreement;
 
 /// Per-view agreement and the two-panel picture (width `2 * panel`, height `panel` plus a
 /// legend strip naming the views by `names`), for views in the world frame given by
-/// `world_from_view`. Every length of the module docs is multiplied by `scale` (the merge's
-/// length scale: 1 on bunny-like data, 8 on depth-camera frames).
+/// `world_from_view`. Every length of [`marr_register::agreement`] is multiplied by `scale`
+/// (the merge's length scale: 1 on bunny-like data, 8 on depth-camera frames).
 pub fn agreement(
     views: &[PointCloud],
     world_from_view: &[Isometry3<f64>],
@@ -169,161 +21,19 @@ pub fn agreement(
     scale: f64,
     panel: u32,
 ) -> (Vec<ViewAgreement>, RgbImage) {
-    let s = samples(views, world_from_view, scale);
-    let stats = (0..views.len())
-        .map(|k| {
-            let mine: Vec<&Sample> = s.iter().filter(|x| x.view == k).collect();
-            let mut abs: Vec<f64> = mine
-                .iter()
-                .filter(|x| x.d.is_finite())
-                .map(|x| x.d.abs())
-                .collect();
-            let signed: Vec<f64> = mine
-                .iter()
-                .filter(|x| x.d.is_finite())
-                .map(|x| x.d)
-                .collect();
-            ViewAgreement {
-                samples: mine.len(),
-                overlap_fraction: abs.len() as f64 / mine.len().max(1) as f64,
-                median_abs_m: median(&mut abs),
-                mean_signed_m: if signed.is_empty() {
-                    f64::NAN
-                } else {
-                    signed.iter().sum::<f64>() / signed.len() as f64
-                },
-            }
-        })
-        .collect();
-    let points: Vec<Point3<f64>> = s.iter().map(|x| x.p).collect();
-    let normals: Vec<Vector3<f64>> = s.iter().map(|x| x.n).collect();
-    let view = MeshView::fit(&points, (panel, panel));
-    let by_view = render_points(&points, Some(&normals), &view, 2, |i| {
-        Some(label_color(s[i].view as u32 + 1).0)
-    });
-    let by_agreement = render_points(&points, Some(&normals), &view, 2, |i| {
-        let d = s[i].local;
-        Some(if d.is_finite() {
-            turbo_color(d.abs() / (AGREEMENT_COLOR_M * scale)).0
-        } else {
-            [170, 170, 170]
-        })
-    });
-    // Legend: a swatch and the name of every view (left), the scale (right).
-    let cell = 8 * (names.iter().map(|n| n.chars().count()).max().unwrap_or(1) as u32 + 3);
-    let per_row = (panel / cell.max(1)).max(1);
-    let rows = (names.len() as u32).div_ceil(per_row).max(1);
-    let legend = 14 * rows + 30;
-    let mut img = RgbImage::from_pixel(2 * panel, panel + legend, Rgb([255, 255, 255]));
-    image::imageops::replace(&mut img, &by_view, 0, 0);
-    image::imageops::replace(&mut img, &by_agreement, i64::from(panel), 0);
-    let black = [0, 0, 0];
-    for (k, name) in names.iter().enumerate() {
-        let (x, y) = (
-            4 + (k as u32 % per_row) * cell,
-            panel + 6 + (k as u32 / per_row) * 14,
-        );
-        let c = label_color(k as u32 + 1);
-        for yy in y..y + 9 {
-            for xx in x..x + 12 {
-                if xx < panel {
-                    img.put_pixel(xx, yy, c);
-                }
-            }
-        }
-        draw_text(&mut img, i64::from(x + 16), i64::from(y), name, black);
-    }
-    let (x0, bar) = (panel + 16, panel - 32);
-    for x in 0..bar {
-        let c = turbo_color((x as f64 + 0.5) / bar as f64);
-        for y in panel + 6..panel + 16 {
-            img.put_pixel(x0 + x, y, c);
-        }
-    }
-    let mm = AGREEMENT_COLOR_M * scale * 1e3;
-    for (t, label) in [
-        (0.0, "0".to_string()),
-        (0.5, format!("{:.2}", mm / 2.0)),
-        (1.0, format!("{mm:.2} mm")),
-    ] {
-        let x = i64::from(x0) + (t * f64::from(bar) - 8.0 * label.len() as f64 * t) as i64;
-        draw_text(
-            &mut img,
-            x.max(i64::from(panel)),
-            i64::from(panel + 19),
-            &label,
-            black,
-        );
-    }
-    draw_text(
-        &mut img,
-        i64::from(panel + 16),
-        i64::from(panel + 32),
-        "local disagreement between views (grey: seen by one view only)",
-        black,
+    let r = view_agreement(views, world_from_view, scale);
+    let points: Vec<Point3<f64>> = r.samples.iter().map(|x| x.position).collect();
+    let normals: Vec<Vector3<f64>> = r.samples.iter().map(|x| x.normal).collect();
+    let view_of: Vec<usize> = r.samples.iter().map(|x| x.view).collect();
+    let local_m: Vec<f64> = r.samples.iter().map(|x| x.local_m).collect();
+    let img = agreement_picture(
+        &points,
+        &normals,
+        &view_of,
+        &local_m,
+        names,
+        AGREEMENT_COLOR_M * scale,
+        panel,
     );
-    (stats, img)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::Translation3;
-
-    /// A plane patch (0.04 m square, 0.25 mm grid) with normals +z.
-    fn patch(x0: f64) -> PointCloud {
-        let mut c = PointCloud::default();
-        let mut n = Vec::new();
-        for i in 0..160 {
-            for j in 0..160 {
-                c.points.push(Point3::new(
-                    x0 + i as f64 * 0.00025,
-                    j as f64 * 0.00025,
-                    0.0,
-                ));
-                n.push(Vector3::z());
-            }
-        }
-        c.normals = Some(n);
-        c
-    }
-
-    #[test]
-    fn a_view_lifted_off_the_other_shows_its_offset() {
-        // Two half-overlapping patches; the second 0.3 mm above the first.
-        let views = [patch(0.0), patch(0.02)];
-        let poses = [
-            Isometry3::identity(),
-            Isometry3::from(Translation3::new(0.0, 0.0, 0.0003)),
-        ];
-        let names = ["a".to_string(), "b".to_string()];
-        let (stats, img) = agreement(&views, &poses, &names, 1.0, 200);
-        assert_eq!(img.dimensions().0, 400);
-        for (k, s) in stats.iter().enumerate() {
-            // The overlap is half of each patch (within a voxel column at the seam).
-            assert!(
-                (s.overlap_fraction - 0.5).abs() < 0.05,
-                "view {k}: overlap {}",
-                s.overlap_fraction
-            );
-            assert!(
-                (s.median_abs_m - 0.0003).abs() < 1e-9,
-                "view {k}: {}",
-                s.median_abs_m
-            );
-        }
-        // The lower view sees the other above it (+), the upper one below (-).
-        assert!((stats[0].mean_signed_m - 0.0003).abs() < 1e-9);
-        assert!((stats[1].mean_signed_m + 0.0003).abs() < 1e-9);
-    }
-
-    #[test]
-    fn views_without_overlap_have_none() {
-        let views = [patch(0.0), patch(0.1)];
-        let poses = [Isometry3::identity(); 2];
-        let (stats, _) = agreement(&views, &poses, &["a".into(), "b".into()], 1.0, 64);
-        assert!(stats
-            .iter()
-            .all(|s| s.overlap_fraction == 0.0 && s.median_abs_m.is_nan()));
-    }
+    (r.views, img)
 }
