@@ -22,12 +22,10 @@
 //! its total-least-squares plane is at most [`EvalSegRequest::plane_max_rms_m`], and its
 //! normal is that plane's, turned toward the sensor.
 //!
-//! **The plot** is drawn by hand with `image` and `marr-viz`'s text (the public-domain 8 x 8
-//! font of `font8x8`; the `plotters` bitmap backend cannot draw text without a TrueType font
-//! from the system, which CI machines need not have).
+//! **The plot** is `marr-viz`'s [`crate::render::curve_plot`].
 
-use crate::render::draw_text;
-use image::{Rgb, RgbImage};
+use crate::render::{curve_plot, Curve, CurvePlot};
+use image::RgbImage;
 use marr_io::{Geometry, IoError, ReadOptions};
 use marr_segment::hoover::{
     connected_regions, plane_normals_from_range, sweep_tolerances, HooverCounts, HooverParams,
@@ -79,18 +77,9 @@ pub enum EvalSegError {
     },
 }
 
-/// A label image read from a PNG.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LabelImage {
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-    /// Row-major labels (0 = none).
-    pub labels: Vec<u32>,
-}
+pub use crate::render::LabelImage;
 
-/// Reads a 16-bit or 8-bit grey PNG as labels.
+/// Reads a 16-bit or 8-bit grey PNG as labels ([`crate::render::decode_label_png`]).
 ///
 /// # Errors
 /// [`EvalSegError::LabelPng`] when the file cannot be read or decoded or is not grey.
@@ -100,57 +89,7 @@ pub fn read_label_png(path: &Path) -> Result<LabelImage, EvalSegError> {
         reason,
     };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-    let mut dec = png::Decoder::new(std::io::Cursor::new(&bytes));
-    dec.set_transformations(png::Transformations::IDENTITY);
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| err(format!("cannot decode: {e}")))?;
-    let info = reader.info();
-    let (w, h, color, depth) = (info.width, info.height, info.color_type, info.bit_depth);
-    if color != png::ColorType::Grayscale {
-        return Err(err(format!("label PNG must be grey, got {color:?}")));
-    }
-    let bytes_per = match depth {
-        png::BitDepth::Sixteen => 2,
-        png::BitDepth::Eight => 1,
-        other => {
-            return Err(err(format!(
-                "label PNG must be 8- or 16-bit, got {other:?}"
-            )))
-        }
-    };
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| err(format!("{w} x {h} pixels is too large")))?;
-    let mut buf = vec![0u8; size];
-    let frame = reader
-        .next_frame(&mut buf)
-        .map_err(|e| err(format!("cannot decode: {e}")))?;
-    let (w, h) = (w as usize, h as usize);
-    let line = frame.line_size;
-    if line < w * bytes_per || buf.len() < line * h {
-        return Err(err(format!(
-            "decoded {} bytes for {w} x {h} pixels",
-            buf.len()
-        )));
-    }
-    let mut labels = Vec::with_capacity(w * h);
-    for r in 0..h {
-        let row = &buf[r * line..r * line + w * bytes_per];
-        if bytes_per == 2 {
-            labels.extend(
-                row.chunks_exact(2)
-                    .map(|c| u16::from_be_bytes([c[0], c[1]]) as u32),
-            );
-        } else {
-            labels.extend(row.iter().map(|&v| v as u32));
-        }
-    }
-    Ok(LabelImage {
-        width: w,
-        height: h,
-        labels,
-    })
+    crate::render::decode_label_png(&bytes).map_err(|e| err(e.to_string()))
 }
 
 /// What to compute.
@@ -417,100 +356,31 @@ pub const CURVE_COLORS: [[u8; 3]; 5] = [
     [230, 150, 0],
 ];
 
-fn put(img: &mut RgbImage, x: i64, y: i64, color: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, Rgb(color));
-    }
-}
-
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3], thick: i64) {
-    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 10_000);
-    for s in 0..=steps {
-        let t = s as f64 / steps as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        for dx in 0..thick {
-            for dy in 0..thick {
-                put(img, x.round() as i64 + dx, y.round() as i64 + dy, color);
-            }
-        }
-    }
-}
-
 /// Draws the five counts against the tolerance (x from 0.5 to 1, y from 0 to the largest
 /// count), with axes, tick labels and a legend. `width x height` pixels (at least 200 x 150).
 pub fn sweep_plot(points: &[HooverCounts], width: u32, height: u32) -> RgbImage {
-    let (w, h) = (width.max(200), height.max(150));
-    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    let (left, right, top, bottom) = (48.0, w as f64 - 110.0, 20.0, h as f64 - 36.0);
-    let ymax = points
-        .iter()
-        .flat_map(|c| [c.correct, c.over, c.under, c.missed, c.noise])
-        .max()
-        .unwrap_or(0)
-        .max(1) as f64;
-    let px = |t: f64| left + (t - 0.5) / 0.5 * (right - left);
-    let py = |v: f64| bottom - v / ymax * (bottom - top);
-    let grey = [200, 200, 200];
-    let black = [0, 0, 0];
-    // Grid and ticks.
-    for k in 0..=5 {
-        let t = 0.5 + 0.1 * k as f64;
-        line(&mut img, (px(t), top), (px(t), bottom), grey, 1);
-        draw_text(
-            &mut img,
-            px(t) as i64 - 12,
-            bottom as i64 + 6,
-            &format!("{t:.1}"),
-            black,
-        );
-    }
-    let ystep = (ymax / 5.0).ceil().max(1.0);
-    let mut v = 0.0;
-    while v <= ymax + 1e-9 {
-        line(&mut img, (left, py(v)), (right, py(v)), grey, 1);
-        draw_text(&mut img, 4, py(v) as i64 - 4, &format!("{v:>4.0}"), black);
-        v += ystep;
-    }
-    line(&mut img, (left, bottom), (right, bottom), black, 1);
-    line(&mut img, (left, top), (left, bottom), black, 1);
-    draw_text(
-        &mut img,
-        ((left + right) / 2.0) as i64 - 60,
-        h as i64 - 14,
-        "compare tolerance T",
-        black,
-    );
-    // Curves.
-    for (k, color) in CURVE_COLORS.iter().enumerate() {
-        let value = |c: &HooverCounts| [c.correct, c.over, c.under, c.missed, c.noise][k] as f64;
-        for pair in points.windows(2) {
-            line(
-                &mut img,
-                (px(pair[0].tolerance), py(value(&pair[0]))),
-                (px(pair[1].tolerance), py(value(&pair[1]))),
-                *color,
-                2,
-            );
-        }
-        if let [only] = points {
-            line(
-                &mut img,
-                (px(only.tolerance) - 2.0, py(value(only))),
-                (px(only.tolerance) + 2.0, py(value(only))),
-                *color,
-                2,
-            );
-        }
-        let ly = top as i64 + 14 * k as i64;
-        for dx in 0..14 {
-            for dy in 0..3 {
-                put(&mut img, right as i64 + 10 + dx, ly + 3 + dy, *color);
-            }
-        }
-        let name = ["correct", "over", "under", "missed", "noise"][k];
-        draw_text(&mut img, right as i64 + 28, ly, name, black);
-    }
-    img
+    let names = ["correct", "over", "under", "missed", "noise"];
+    let curves = (0..5)
+        .map(|k| Curve {
+            name: names[k].to_string(),
+            color: CURVE_COLORS[k],
+            points: points
+                .iter()
+                .map(|c| {
+                    let v = [c.correct, c.over, c.under, c.missed, c.noise][k];
+                    (c.tolerance, v as f64)
+                })
+                .collect(),
+        })
+        .collect();
+    let plot = CurvePlot {
+        x_min: 0.5,
+        x_max: 1.0,
+        x_ticks: 5,
+        x_label: "compare tolerance T".into(),
+        curves,
+    };
+    curve_plot(&plot, width, height)
 }
 
 /// Writes [`sweep_plot`] as a PNG (refusing to replace a file unless `overwrite`).
