@@ -12,16 +12,17 @@
 //!
 //! Each sample also gets its *local* disagreement, the mean signed disagreement of the view's
 //! own samples within [`LOCAL_RADIUS_M`] (what `marr_viz::agreement_picture` colours, as a
-//! magnitude up to [`AGREEMENT_COLOR_M`]). The local mean is what shows misregistration: single samples are dominated by the scanner noise (0.1 mm median on the
-//! bunny), and the front-most sample a pixel shows is biased to have the other views behind
-//! it, so a signed per-sample colour came out almost all blue on a well-merged bunny; the
-//! magnitude of a local mean is the same from either side of an overlap.
-
+//! magnitude up to [`AGREEMENT_COLOR_M`]). The local mean is what shows misregistration:
+//! single samples are dominated by the scanner noise (0.1 mm median on the bunny), and the
+//! front-most sample a pixel shows is biased to have the other views behind it, so a signed
+//! per-sample colour came out almost all blue on a well-merged bunny; the magnitude of a
+//! local mean is the same from either side of an overlap.
 //!
 //! **In:** views (metres, each in its own frame, with normals) and `world_from_view` poses.
 //! **Out:** [`ViewAgreementResult`]: the samples in the world frame and a [`ViewAgreement`]
 //! per view.
 
+use crate::icp::median_of;
 use marr_geom::filters::{voxel_downsample, VoxelParams};
 use marr_geom::neighbors::KdIndex;
 use marr_geom::PointCloud;
@@ -167,14 +168,6 @@ fn samples(
     out
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let m = v.len() / 2;
-    v.select_nth_unstable_by(m, f64::total_cmp);
-    v[m]
-}
 /// Samples and per-view agreement of `views` at `world_from_view`. Every length of the
 /// module docs is multiplied by `scale` (the merge's length scale: 1 on bunny-like data, 8
 /// on depth-camera frames).
@@ -200,7 +193,7 @@ pub fn view_agreement(
             ViewAgreement {
                 samples: mine.len(),
                 overlap_fraction: abs.len() as f64 / mine.len().max(1) as f64,
-                median_abs_m: median(&mut abs),
+                median_abs_m: median_of(&mut abs),
                 mean_signed_m: if signed.is_empty() {
                     f64::NAN
                 } else {

@@ -877,7 +877,8 @@ fn levels_for(idx: &[usize], spacing: f64, params: &IcpParams) -> Vec<ScaleLevel
     }
 }
 
-fn median_of(v: &mut [f64]) -> f64 {
+/// The median of `v` (the upper one of an even count; NaN when empty), reordering `v`.
+pub(crate) fn median_of(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
