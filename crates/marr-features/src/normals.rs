@@ -291,6 +291,22 @@ pub fn fit_plane_pca(points: &[Point3<f64>]) -> Option<PlaneFit> {
     })
 }
 
+/// Indices of the finite points of `points` in Morton (z-order) curve order over the cube
+/// over their bounding box (21 bits per axis; ties by index): an order in which consecutive
+/// points are near in space, so that neighbourhood queries made in it share tree nodes and
+/// cache lines (about 3x faster than input order on million-point clouds, [`estimate_normals`]).
+///
+/// # Example
+/// ```
+/// use marr_features::normals::morton_sorted_indices;
+/// use marr_geom::Point3;
+/// let pts = vec![Point3::new(1.0, 1.0, 1.0), Point3::new(0.0, 0.0, 0.0), Point3::new(f64::NAN, 0.0, 0.0)];
+/// assert_eq!(morton_sorted_indices(&pts), vec![1, 0]);
+/// ```
+pub fn morton_sorted_indices(points: &[Point3<f64>]) -> Vec<u32> {
+    morton_order(points).0
+}
+
 /// Indices of the finite points of `points` sorted along a Morton (z-order) curve over
 /// the cube over their bounding box (21 bits per axis), ties by index; with the box corner
 /// and the quantisation scale (cells per metre) used.

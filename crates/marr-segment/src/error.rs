@@ -32,6 +32,19 @@ pub enum SegmentError {
         /// Why.
         reason: String,
     },
+    /// An unorganised cloud without points.
+    #[error("the cloud has no points")]
+    EmptyCloud,
+    /// A point of an unorganised cloud has a NaN or infinite coordinate.
+    #[error(
+        "point {index} has a non-finite coordinate ({count} such points in all); remove them first"
+    )]
+    NonFinitePoint {
+        /// Index of the first such point.
+        index: usize,
+        /// How many points are not finite.
+        count: usize,
+    },
     /// The image has no usable pixel for the requested operation.
     #[error("no valid pixels: {0}")]
     NoValidPixels(String),

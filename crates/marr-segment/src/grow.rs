@@ -81,7 +81,7 @@
 pub mod boundary;
 pub mod tau;
 
-pub use tau::{estimate_tau, KnownShape, TauEstimate};
+pub use tau::{estimate_tau, estimate_tau_cloud, KnownShape, TauEstimate};
 
 use crate::fit::{fit_surface, FitParams, SurfaceModel};
 use crate::partition::{Partition, Region};
@@ -354,18 +354,57 @@ pub struct Segmentation {
     pub diagnostics: SegmentDiagnostics,
 }
 
-/// Shared per-image data of the growing stages.
+/// Condition-1 adjacency of the growing stages: the bridged 4-neighbours of a range image's
+/// grid ([`crate::seeds::bridged_neighbours`]) or the symmetric k-NN graph of an unorganised
+/// cloud ([`crate::cloud`]). Both relations are symmetric.
+#[derive(Clone, Copy)]
+pub(crate) enum Adjacency<'a> {
+    /// Four slots per pixel, [`NO_NEIGHBOUR`] where empty.
+    Grid(&'a [[u32; 4]]),
+    /// Compressed rows: the neighbours of point `i` are `targets[offsets[i]..offsets[i + 1]]`.
+    Graph {
+        offsets: &'a [u32],
+        targets: &'a [u32],
+    },
+}
+
+impl<'a> Adjacency<'a> {
+    /// Number of nodes (pixels or points).
+    pub fn len(self) -> usize {
+        match self {
+            Adjacency::Grid(n) => n.len(),
+            Adjacency::Graph { offsets, .. } => offsets.len().saturating_sub(1),
+        }
+    }
+
+    /// The raw neighbour slots of `i` (may hold [`NO_NEIGHBOUR`]).
+    #[inline]
+    pub fn slots(self, i: usize) -> &'a [u32] {
+        match self {
+            Adjacency::Grid(n) => &n[i],
+            Adjacency::Graph { offsets, targets } => {
+                &targets[offsets[i] as usize..offsets[i + 1] as usize]
+            }
+        }
+    }
+}
+
+/// Shared per-image (or per-cloud) data of the growing stages.
 pub(crate) struct Ctx<'a> {
+    /// Grid columns (the point count for a cloud).
     pub w: usize,
+    /// Grid rows (1 for a cloud).
     pub h: usize,
     pub points: &'a [Point3<f64>],
     pub valid: &'a [bool],
     pub normals: &'a [Vector3<f64>],
-    /// Condition-1 adjacency ([`crate::seeds::bridged_neighbours`]).
-    pub nbrs: &'a [[u32; 4]],
+    /// Condition-1 adjacency.
+    pub nbrs: Adjacency<'a>,
     pub tau: f64,
     pub cos_theta: f64,
-    pub sensor: &'a SensorModel,
+    /// The sensor of a range image (`None` for an unorganised cloud: the boundary decision
+    /// orients tangent planes by the point's normal instead).
+    pub sensor: Option<&'a SensorModel>,
 }
 
 /// Distance and normal agreement (`|cos|`) of pixel `i` with a surface, if within `tau`
@@ -407,9 +446,9 @@ fn beats(ctx: &Ctx, i: usize, d: f64, cos: f64, other: Option<&SurfaceModel>) ->
     }
 }
 
-/// The condition-1 neighbours of pixel `i`.
-pub(crate) fn neighbours(nbrs: &[[u32; 4]], i: usize) -> impl Iterator<Item = usize> + '_ {
-    nbrs[i]
+/// The condition-1 neighbours of pixel (or point) `i`.
+pub(crate) fn neighbours<'a>(nbrs: Adjacency<'a>, i: usize) -> impl Iterator<Item = usize> + 'a {
+    nbrs.slots(i)
         .iter()
         .filter(|&&j| j != NO_NEIGHBOUR)
         .map(|&j| j as usize)
@@ -418,7 +457,7 @@ pub(crate) fn neighbours(nbrs: &[[u32; 4]], i: usize) -> impl Iterator<Item = us
 /// Largest 4-connected subset of `set` (given as a membership mask over `members`, which
 /// must be false elsewhere); clears the mask. The mask doubles as the visited set (no hash
 /// set: `HashSet` inserts were 10 % of the bench cycles).
-fn largest_component(nbrs: &[[u32; 4]], members: &[usize], mask: &mut [bool]) -> Vec<usize> {
+fn largest_component(nbrs: Adjacency<'_>, members: &[usize], mask: &mut [bool]) -> Vec<usize> {
     let mut best: Vec<usize> = Vec::new();
     let mut comp: Vec<usize> = Vec::new();
     for &s in members {
@@ -573,7 +612,7 @@ fn local_plane_hypothesis(ctx: &Ctx, pix: &[usize], fp: &FitParams) -> Option<Su
 }
 
 /// Pairs of adjacent labels (condition-1 adjacency) with their shared edge counts.
-fn label_adjacency(nbrs: &[[u32; 4]], labels: &[u32]) -> Vec<((u32, u32), usize)> {
+fn label_adjacency(nbrs: Adjacency<'_>, labels: &[u32]) -> Vec<((u32, u32), usize)> {
     let mut map = std::collections::BTreeMap::new();
     for (i, &a) in labels.iter().enumerate() {
         if a == 0 {
@@ -875,44 +914,96 @@ pub fn segment_range_image(
         points: &pre.cleaned.points,
         valid: &pre.cleaned.valid,
         normals: &normals,
-        nbrs: &nbrs,
+        nbrs: Adjacency::Grid(&nbrs),
         tau,
         cos_theta: params.theta_rad.cos(),
-        sensor: &img.sensor,
+        sensor: Some(&img.sensor),
     };
+    // Round 0: the HK seeds; round 1: components of the same HK classes among the pixels
+    // still unlabelled (seeds absorbed by a neighbour's surface, or split by a step).
+    let seed_list: Vec<(marr_features::hk::HkClass, Vec<usize>)> = seeds
+        .seeds
+        .iter()
+        .map(|s| (s.class, s.pixels.iter().map(|&i| i as usize).collect()))
+        .collect();
+    let components = |classes: Option<&[marr_features::hk::HkClass]>, labels: &[u32]| {
+        let all_flat;
+        let classes = match classes {
+            Some(c) => c,
+            None => {
+                all_flat = vec![marr_features::hk::HkClass::Flat; w * h];
+                &all_flat
+            }
+        };
+        crate::seeds::hk_components_bridged(
+            &pre.smoothed,
+            &nbrs,
+            classes,
+            params.seeds.depth_jump_rel,
+            |i| labels[i] == 0,
+        )
+    };
+    let (labels, regions) = grow_and_finish(
+        &ctx,
+        seed_list,
+        &seeds.hk.classes,
+        &components,
+        params,
+        &mut diag,
+        &mut timings,
+    );
+    timings.total_s = t0.elapsed().as_secs_f64();
+    Ok(Segmentation {
+        partition: Partition {
+            width: w,
+            height: h,
+            labels,
+            regions,
+        },
+        timings,
+        diagnostics: diag,
+    })
+}
+
+/// Components of unlabelled nodes for the later rounds: `classes` given (round 1) joins
+/// equal known HK classes, `None` (rounds 2 and later) joins any; `labels` says which nodes
+/// are taken. Returns the component id per node (`u32::MAX` = none) and the count.
+pub(crate) type RoundComponents<'a> =
+    dyn Fn(Option<&[marr_features::hk::HkClass]>, &[u32]) -> (Vec<u32>, usize) + 'a;
+
+/// The engine shared by range images and clouds (module docs, steps 3-6): grows every seed
+/// (round 0 the given seeds, round 1 the HK components of `classes` still unlabelled,
+/// then components of any class from local plane hypotheses), cleans, merges, runs the
+/// boundary-consistency passes and builds the renumbered regions. Fills the grow, merge and
+/// boundary timings and the growth diagnostics.
+pub(crate) fn grow_and_finish(
+    ctx: &Ctx,
+    seed_list: Vec<(marr_features::hk::HkClass, Vec<usize>)>,
+    classes: &[marr_features::hk::HkClass],
+    components: &RoundComponents,
+    params: &SegmentParams,
+    diag: &mut SegmentDiagnostics,
+    timings: &mut StageTimings,
+) -> (Vec<u32>, Vec<Region>) {
+    let n_nodes = ctx.points.len();
+    let nbrs = ctx.nbrs;
+    let tau = ctx.tau;
     let fp = FitParams {
         inlier_distance_m: tau,
         ..params.fit
     };
     let t = Instant::now();
-    let mut labels = vec![0u32; w * h];
+    let mut labels = vec![0u32; n_nodes];
     let mut models: Vec<SurfaceModel> = Vec::new();
     let mut alive: Vec<bool> = Vec::new();
-    let mut mask = vec![false; w * h];
+    let mut mask = vec![false; n_nodes];
     let mut grown_this_round = usize::MAX;
-    // Round 0: the HK seeds; round 1: components of the same HK classes among the pixels
-    // still unlabelled (seeds absorbed by a neighbour's surface, or split by a step).
-    let mut seed_list: Vec<(marr_features::hk::HkClass, Vec<usize>)> = seeds
-        .seeds
-        .iter()
-        .map(|s| (s.class, s.pixels.iter().map(|&i| i as usize).collect()))
-        .collect();
+    let mut seed_list = seed_list;
     // Round 2: connected unlabelled pixels whatever their class (curvature undefined, e.g.
     // around holes in the data), started from the inliers of a robust fit.
     for round in 0..2 + ANY_CLASS_ROUNDS {
         if round >= 1 {
-            let classes: Vec<marr_features::hk::HkClass> = if round == 1 {
-                seeds.hk.classes.clone()
-            } else {
-                vec![marr_features::hk::HkClass::Flat; w * h]
-            };
-            let (comp, n) = crate::seeds::hk_components_bridged(
-                &pre.smoothed,
-                &nbrs,
-                &classes,
-                params.seeds.depth_jump_rel,
-                |i| labels[i] == 0,
-            );
+            let (comp, n) = components((round == 1).then_some(classes), &labels);
             let mut pix = vec![Vec::new(); n];
             for (i, &c) in comp.iter().enumerate() {
                 if c != u32::MAX {
@@ -921,7 +1012,17 @@ pub fn segment_range_image(
             }
             pix.retain(|p| p.len() >= params.seeds.min_seed_px);
             pix.sort_by(|a, b| b.len().cmp(&a.len()).then(a[0].cmp(&b[0])));
-            seed_list = pix.into_iter().map(|p| (classes[p[0]], p)).collect();
+            seed_list = pix
+                .into_iter()
+                .map(|p| {
+                    let c = if round == 1 {
+                        classes[p[0]]
+                    } else {
+                        marr_features::hk::HkClass::Flat
+                    };
+                    (c, p)
+                })
+                .collect();
         }
         // The first any-class round always runs; later ones only while the previous grew.
         if round >= 3 && grown_this_round == 0 {
@@ -956,9 +1057,9 @@ pub fn segment_range_image(
                 fp
             };
             let model = if round < 2 {
-                fit_pixels(&ctx, &free, &fp)
+                fit_pixels(ctx, &free, &fp)
             } else {
-                local_plane_hypothesis(&ctx, &free, &fp)
+                local_plane_hypothesis(ctx, &free, &fp)
             };
             let Some(model) = model else {
                 continue;
@@ -967,19 +1068,19 @@ pub fn segment_range_image(
             let inl: Vec<usize> = free
                 .iter()
                 .copied()
-                .filter(|&i| evaluate(&ctx, i, &model).is_some())
+                .filter(|&i| evaluate(ctx, i, &model).is_some())
                 .collect();
             for &i in &inl {
                 mask[i] = true;
             }
-            let mut start = largest_component(&nbrs, &inl, &mut mask);
+            let mut start = largest_component(nbrs, &inl, &mut mask);
             start.sort_unstable();
             if start.len() < params.seeds.min_seed_px {
                 continue;
             }
             grown_this_round += 1;
             let (pix, model, iters) =
-                grow_region(&ctx, start, model, &labels, &models, params, &fp, &mut mask);
+                grow_region(ctx, start, model, &labels, &models, params, &fp, &mut mask);
             diag.iterations += iters;
             if pix.len() < params.seeds.min_seed_px {
                 continue;
@@ -996,7 +1097,7 @@ pub fn segment_range_image(
     timings.grow_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     clean_labels(
-        &ctx,
+        ctx,
         &mut labels,
         &mut models,
         &mut alive,
@@ -1004,14 +1105,14 @@ pub fn segment_range_image(
         &fp,
     );
     if params.merge_min_inlier_fraction <= 1.0 {
-        diag.merges = merge_regions(&ctx, &mut labels, &mut models, &mut alive, params, &fp);
+        diag.merges = merge_regions(ctx, &mut labels, &mut models, &mut alive, params, &fp);
     }
     timings.merge_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     for _ in 0..params.boundary_passes {
-        diag.ambiguous_pixels += boundary::consistency_pass(&ctx, &mut labels, &models, &alive);
+        diag.ambiguous_pixels += boundary::consistency_pass(ctx, &mut labels, &models, &alive);
         clean_labels(
-            &ctx,
+            ctx,
             &mut labels,
             &mut models,
             &mut alive,
@@ -1020,7 +1121,7 @@ pub fn segment_range_image(
         );
     }
     clean_labels(
-        &ctx,
+        ctx,
         &mut labels,
         &mut models,
         &mut alive,
@@ -1065,15 +1166,5 @@ pub fn segment_range_image(
         .collect();
     timings.boundary_s = t.elapsed().as_secs_f64();
     diag.labelled_pixels = labels.iter().filter(|&&l| l != 0).count();
-    timings.total_s = t0.elapsed().as_secs_f64();
-    Ok(Segmentation {
-        partition: Partition {
-            width: w,
-            height: h,
-            labels,
-            regions,
-        },
-        timings,
-        diagnostics: diag,
-    })
+    (labels, regions)
 }

@@ -405,6 +405,56 @@ impl OverlapTable {
         })
     }
 
+    /// Builds the table from the labels of two labellings of the same unorganised points
+    /// (`gt[i]` and `seg[i]` belong to point `i`; 0 = unlabelled). The ground-truth
+    /// adjacency of the angle error comes from `neighbour_pairs` (point index pairs, e.g.
+    /// the edges of a k-NN graph; empty = no angle error) instead of the pixel grid.
+    ///
+    /// # Errors
+    /// [`SegmentError::InvalidParameter`] when the two lengths differ or a pair names a
+    /// point out of range.
+    ///
+    /// # Example
+    /// ```
+    /// use marr_segment::hoover::OverlapTable;
+    /// let gt = [1, 2, 1, 2, 1, 2];
+    /// let seg = [7, 8, 7, 8, 7, 8];
+    /// let s = OverlapTable::new_points(&gt, &seg, 1, &[(0, 1)]).unwrap().classify(0.8, None).unwrap();
+    /// assert_eq!(s.correct, 2);
+    /// ```
+    pub fn new_points(
+        gt: &[u32],
+        seg: &[u32],
+        min_gt_region_px: usize,
+        neighbour_pairs: &[(usize, usize)],
+    ) -> Result<Self, SegmentError> {
+        if gt.len() != seg.len() {
+            return Err(SegmentError::InvalidParameter {
+                name: "seg",
+                reason: format!(
+                    "{} machine labels for {} ground-truth points",
+                    seg.len(),
+                    gt.len()
+                ),
+            });
+        }
+        let mut t = Self::new(gt, seg, gt.len(), 1, min_gt_region_px)?;
+        let mut adjacency = BTreeSet::new();
+        for &(i, j) in neighbour_pairs {
+            let (Some(&a), Some(&b)) = (gt.get(i), gt.get(j)) else {
+                return Err(SegmentError::InvalidParameter {
+                    name: "neighbour_pairs",
+                    reason: format!("pair ({i}, {j}) outside {} points", gt.len()),
+                });
+            };
+            if a != b && t.gt_sizes.contains_key(&a) && t.gt_sizes.contains_key(&b) {
+                adjacency.insert((a.min(b), a.max(b)));
+            }
+        }
+        t.gt_adjacency = adjacency;
+        Ok(t)
+    }
+
     /// Classifies every region at tolerance `t` (module docs for the order) and, given
     /// `normals`, computes the angle error.
     ///

@@ -9,12 +9,14 @@
 //! Stages (seed 003, Fig. 1): [`preprocess`] (spike removal, anisotropic diffusion),
 //! [`seeds`] (HK classes, morphological hysteresis, connected components), [`fit`] (plane
 //! or Taubin quadric, exact distance), [`grow`] (expand / refit / contract, boundary
-//! consistency, merging; entry point [`grow::segment_range_image`]).
+//! consistency, merging; entry point [`grow::segment_range_image`]). Unorganised clouds:
+//! [`cloud::segment_cloud`], the same engine over a k-NN graph.
 
 // `!(x > 0.0)` is used on purpose: it is also true for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod brep;
+pub mod cloud;
 pub mod error;
 pub mod fit;
 pub mod grow;
@@ -24,6 +26,7 @@ pub mod preprocess;
 pub mod seeds;
 pub mod specialize;
 
+pub use cloud::{segment_cloud, CloudSegmentParams, CloudSegmentation};
 pub use error::SegmentError;
 pub use fit::SurfaceModel;
 pub use grow::{

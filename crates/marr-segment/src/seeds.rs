@@ -354,8 +354,9 @@ pub(crate) fn grid_steps(i: usize, j: usize, w: usize) -> usize {
 }
 
 /// As [`components4_linked`] over a [`bridged_neighbours`] table.
+/// (Also over the k-NN graph of an unorganised cloud.)
 pub(crate) fn components_bridged<K: PartialEq + Copy>(
-    nbrs: &[[u32; 4]],
+    nbrs: crate::grow::Adjacency<'_>,
     key: impl Fn(usize) -> Option<K>,
     linked: impl Fn(usize, usize) -> bool,
 ) -> (Vec<u32>, usize) {
@@ -370,11 +371,7 @@ pub(crate) fn components_bridged<K: PartialEq + Copy>(
         comp[s] = n;
         stack.push(s);
         while let Some(i) = stack.pop() {
-            for &j in &nbrs[i] {
-                if j == NO_NEIGHBOUR {
-                    continue;
-                }
-                let j = j as usize;
+            for j in crate::grow::neighbours(nbrs, i) {
                 if comp[j] == u32::MAX && key(j) == Some(k) && linked(i, j) {
                     comp[j] = n;
                     stack.push(j);
@@ -397,7 +394,7 @@ pub(crate) fn hk_components_bridged(
 ) -> (Vec<u32>, usize) {
     let w = img.width;
     components_bridged(
-        nbrs,
+        crate::grow::Adjacency::Grid(nbrs),
         |i| {
             let c = classes[i];
             (img.valid[i] && c != HkClass::Unknown && take(i)).then_some(c)

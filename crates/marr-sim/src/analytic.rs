@@ -958,6 +958,37 @@ pub fn segmentation_bench_scene(noise_sigma_m: f64, seed: u64) -> Result<Analyti
     scan_scene(&patches, &p)
 }
 
+/// A scan flattened to an unorganised cloud with its ground truth: the hit pixels' points
+/// (sensor frame, metres) in an order shuffled by `seed` (ChaCha8), `labels` = the patch
+/// label of each point, no `pixel_of_point` (nothing of the grid is left), `viewpoint` =
+/// the sensor at the origin. The ground truth of unorganised segmentation (issue 14
+/// item 7).
+///
+/// # Example
+/// ```
+/// use marr_sim::analytic::{segmentation_bench_scene, unorganised_cloud};
+/// let scan = segmentation_bench_scene(0.5e-3, 1).unwrap();
+/// let cloud = unorganised_cloud(&scan, 7);
+/// let hits = scan.image.valid.iter().filter(|v| **v).count();
+/// assert_eq!(cloud.len(), hits);
+/// assert_eq!(cloud.labels.as_ref().unwrap().len(), hits);
+/// ```
+pub fn unorganised_cloud(scan: &AnalyticScan, seed: u64) -> marr_geom::PointCloud {
+    use rand::seq::SliceRandom;
+    let img = &scan.image;
+    let mut idx: Vec<usize> = (0..img.len()).filter(|&i| img.valid[i]).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    idx.shuffle(&mut rng);
+    let mut cloud =
+        marr_geom::PointCloud::from_points(idx.iter().map(|&i| img.points[i]).collect());
+    cloud.labels = img
+        .labels
+        .as_ref()
+        .map(|l| idx.iter().map(|&i| l[i]).collect());
+    cloud.viewpoint = Some(Isometry3::identity());
+    cloud
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

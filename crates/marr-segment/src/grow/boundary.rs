@@ -13,14 +13,32 @@
 //! depend on the pixel order or the thread count); pixels compatible with exactly one
 //! neighbouring surface take it, which also fills unlabelled pixels next to a region.
 
-use super::{evaluate, Ctx};
+use super::{evaluate, Adjacency, Ctx};
 use crate::fit::{closest_point, SurfaceModel};
-use marr_geom::SensorModel;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
-fn toward_sensor(sensor: &SensorModel, p: &Point3<f64>) -> Vector3<f64> {
-    sensor.toward_sensor(p)
+/// Distinct labels a pixel is tested against (its own and its neighbours'; the grid has at
+/// most 5, a k-NN neighbourhood is capped here).
+const MAX_CANDIDATES: usize = 8;
+
+/// The direction both tangent planes of a decision are turned toward: the sensor of a
+/// range image; for a cloud the point's own normal (or the first surface's normal there).
+/// Only the consistency of the two signs matters: the side test is invariant under
+/// flipping both.
+fn toward(ctx: &Ctx, i: usize, first: &SurfaceModel) -> Vector3<f64> {
+    let p = &ctx.points[i];
+    match ctx.sensor {
+        Some(s) => s.toward_sensor(p),
+        None => {
+            let n = ctx.normals[i];
+            if n.x.is_finite() {
+                n
+            } else {
+                first.normal_at(p).unwrap_or_else(Vector3::z)
+            }
+        }
+    }
 }
 
 /// Tangent plane `(n, d)` of `s` at the closest point to `p`, `n` toward the sensor.
@@ -56,10 +74,11 @@ pub(crate) fn consistency_pass(
                 return (own, false);
             }
             let (r, c) = (i / w, i % w);
-            let mut cand = [0u32; 5];
+            let mut cand = [0u32; MAX_CANDIDATES];
             let mut n = 0;
             let mut push = |l: u32| {
-                if l != 0 && alive[l as usize - 1] && !cand[..n].contains(&l) {
+                if l != 0 && n < MAX_CANDIDATES && alive[l as usize - 1] && !cand[..n].contains(&l)
+                {
                     cand[n] = l;
                     n += 1;
                 }
@@ -79,7 +98,7 @@ pub(crate) fn consistency_pass(
                     compat.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
                     let (la, lb) = (compat[0].0, compat[1].0);
                     let p = ctx.points[i];
-                    let toward = toward_sensor(ctx.sensor, &p);
+                    let toward = toward(ctx, i, &models[la as usize - 1]);
                     let (Some((na, da)), Some((nb, db))) = (
                         tangent_plane(&models[la as usize - 1], &p, &toward),
                         tangent_plane(&models[lb as usize - 1], &p, &toward),
@@ -88,16 +107,28 @@ pub(crate) fn consistency_pass(
                     };
                     let f = |x: &Point3<f64>| (na - nb).dot(&x.coords) - (da - db);
                     let (mut sa, mut sb) = (0.0, 0.0);
-                    for rr in r.saturating_sub(2)..=(r + 2).min(h - 1) {
-                        for cc in c.saturating_sub(2)..=(c + 2).min(w - 1) {
-                            let j = rr * w + cc;
-                            if j == i || !ctx.valid[j] {
-                                continue;
+                    let mut add = |j: usize| {
+                        if j == i || !ctx.valid[j] {
+                            return;
+                        }
+                        if old[j] == la {
+                            sa += f(&ctx.points[j]);
+                        } else if old[j] == lb {
+                            sb += f(&ctx.points[j]);
+                        }
+                    };
+                    match ctx.nbrs {
+                        Adjacency::Grid(_) => {
+                            for rr in r.saturating_sub(2)..=(r + 2).min(h - 1) {
+                                for cc in c.saturating_sub(2)..=(c + 2).min(w - 1) {
+                                    add(rr * w + cc);
+                                }
                             }
-                            if old[j] == la {
-                                sa += f(&ctx.points[j]);
-                            } else if old[j] == lb {
-                                sb += f(&ctx.points[j]);
+                        }
+                        // The k-NN neighbours are the cloud's window.
+                        Adjacency::Graph { .. } => {
+                            for j in super::neighbours(ctx.nbrs, i) {
+                                add(j);
                             }
                         }
                     }

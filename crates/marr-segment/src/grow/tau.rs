@@ -118,12 +118,85 @@ pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, 
             "tau estimation needs an image of the target".into(),
         ));
     }
-    let (surface, radius, res) = match shape {
+    let (surface, radius, res) = fit_known_shape(&pts, shape)?;
+    let neighbour_correlation = neighbour_correlation(img.width, img.len(), &idx, &res);
+    Ok(summarise(surface, radius, &res, neighbour_correlation))
+}
+
+/// [`estimate_tau`] for an unorganised cloud of the target: the same robust fit and 95th
+/// percentile; `neighbour_correlation` is taken over each point and its nearest neighbour
+/// (instead of horizontal pixel pairs).
+///
+/// # Errors
+/// [`SegmentError::EmptyCloud`] for no points, [`SegmentError::NonFinitePoint`] for a NaN
+/// or infinite coordinate, [`SegmentError::NotEnoughPoints`] / [`SegmentError::Degenerate`]
+/// when the points do not determine the shape.
+///
+/// # Example
+/// ```
+/// use marr_segment::grow::{estimate_tau_cloud, KnownShape};
+/// use nalgebra::Point3;
+/// // A plane z = 1 with residuals +-0.5 mm in a checkerboard.
+/// let pts: Vec<_> = (0..400)
+///     .map(|i| Point3::new((i % 20) as f64 * 1e-3, (i / 20) as f64 * 1e-3, 1.0 + if (i % 20 + i / 20) % 2 == 0 { 5e-4 } else { -5e-4 }))
+///     .collect();
+/// let est = estimate_tau_cloud(&pts, KnownShape::Plane).unwrap();
+/// assert!((est.tau_m - 5e-4).abs() < 1e-6, "tau {}", est.tau_m);
+/// ```
+pub fn estimate_tau_cloud(
+    points: &[Point3<f64>],
+    shape: KnownShape,
+) -> Result<TauEstimate, SegmentError> {
+    if points.is_empty() {
+        return Err(SegmentError::EmptyCloud);
+    }
+    let bad: Vec<usize> = (0..points.len())
+        .filter(|&i| !points[i].coords.iter().all(|c| c.is_finite()))
+        .collect();
+    if let Some(&index) = bad.first() {
+        return Err(SegmentError::NonFinitePoint {
+            index,
+            count: bad.len(),
+        });
+    }
+    let (surface, radius, res) = fit_known_shape(points, shape)?;
+    let corr = nearest_neighbour_correlation(points, &res)?;
+    Ok(summarise(surface, radius, &res, corr))
+}
+
+/// Correlation of the signed residuals of every point and its nearest other point; 0 with
+/// fewer than 10 pairs.
+fn nearest_neighbour_correlation(points: &[Point3<f64>], res: &[f64]) -> Result<f64, SegmentError> {
+    let index = marr_geom::neighbors::KdIndex::build(points)?;
+    let mean = res.iter().sum::<f64>() / res.len().max(1) as f64;
+    let (mut sab, mut saa, mut sbb, mut pairs) = (0.0, 0.0, 0.0, 0usize);
+    for (i, p) in points.iter().enumerate() {
+        let Some(j) = index.knn(p, 2).iter().map(|n| n.index).find(|&j| j != i) else {
+            continue;
+        };
+        let (a, b) = (res[i] - mean, res[j] - mean);
+        sab += a * b;
+        saa += a * a;
+        sbb += b * b;
+        pairs += 1;
+    }
+    if pairs < 10 || !(saa > 0.0 && sbb > 0.0) {
+        return Ok(0.0);
+    }
+    Ok(sab / (saa * sbb).sqrt())
+}
+
+/// The robust fit of a known shape: surface, sphere radius, signed residuals.
+fn fit_known_shape(
+    pts: &[Point3<f64>],
+    shape: KnownShape,
+) -> Result<(SurfaceModel, Option<f64>, Vec<f64>), SegmentError> {
+    Ok(match shape {
         KnownShape::Plane => {
-            let mut m = fit_plane_weighted(&pts, None)?;
+            let mut m = fit_plane_weighted(pts, None)?;
             for _ in 0..10 {
                 let r: Vec<f64> = pts.iter().map(|p| m.value(p)).collect();
-                m = fit_plane_weighted(&pts, Some(&weights(&r)))?;
+                m = fit_plane_weighted(pts, Some(&weights(&r)))?;
             }
             let r: Vec<f64> = pts.iter().map(|p| m.value(p)).collect();
             (m, None, r)
@@ -136,28 +209,36 @@ pub fn estimate_tau(img: &RangeImage, shape: KnownShape) -> Result<TauEstimate, 
                     got: pts.len(),
                 });
             }
-            let (mut c, mut r) = fit_sphere(&pts, None)?;
+            let (mut c, mut r) = fit_sphere(pts, None)?;
             for _ in 0..10 {
                 let res: Vec<f64> = pts.iter().map(|p| (p - c).norm() - r).collect();
-                (c, r) = fit_sphere(&pts, Some(&weights(&res)))?;
+                (c, r) = fit_sphere(pts, Some(&weights(&res)))?;
             }
             let res: Vec<f64> = pts.iter().map(|p| (p - c).norm() - r).collect();
             (SurfaceModel::sphere(&c, r), Some(r), res)
         }
-    };
-    let neighbour_correlation = neighbour_correlation(img.width, img.len(), &idx, &res);
+    })
+}
+
+/// The estimate from signed residuals.
+fn summarise(
+    surface: SurfaceModel,
+    radius: Option<f64>,
+    res: &[f64],
+    neighbour_correlation: f64,
+) -> TauEstimate {
     let res: Vec<f64> = res.iter().map(|v| v.abs()).collect();
     let med = median(&res);
-    Ok(TauEstimate {
+    TauEstimate {
         tau_m: quantile(&res, 0.95),
         surface,
         sphere_radius_m: radius,
         rms_m: (res.iter().map(|v| v * v).sum::<f64>() / res.len() as f64).sqrt(),
         median_abs_m: med,
         robust_sigma_m: 1.4826 * med,
-        n_points: pts.len(),
+        n_points: res.len(),
         neighbour_correlation,
-    })
+    }
 }
 
 /// Correlation of `res` (signed, at pixels `idx` of an image `w` wide with `n` pixels)
