@@ -407,10 +407,23 @@ fn knn_cell_grid(
 }
 
 /// The `k` nearest neighbours of every point (itself excluded; all points finite), flat in
-/// input order, `u32::MAX` in missing slots: the graph of [`crate::orient`]. Queries run in
-/// Morton order over the exact cell grid, as [`estimate_normals`] does (on 1M points 5x
-/// faster than k-d tree queries in input order).
-pub(crate) fn knn_graph(points: &[Point3<f64>], k: usize) -> Result<Vec<u32>, FeatureError> {
+/// input order (`k` slots per point, neighbours ordered by index, not by distance),
+/// `u32::MAX` in missing slots: the graph of [`crate::orient`] and of
+/// `marr_segment::cloud`. Queries run in Morton order over the exact cell grid, as
+/// [`estimate_normals`] does (on 1M points 5x faster than k-d tree queries in input order).
+///
+/// # Errors
+/// [`FeatureError::Geom`] when the k-d tree cannot be built (no finite point).
+///
+/// # Example
+/// ```
+/// use marr_features::normals::knn_graph;
+/// use marr_geom::Point3;
+/// let pts: Vec<_> = (0..5).map(|i| Point3::new(i as f64, 0.0, 0.0)).collect();
+/// let g = knn_graph(&pts, 2).unwrap();
+/// assert_eq!(&g[4..6], &[1, 3]); // the neighbours of point 2
+/// ```
+pub fn knn_graph(points: &[Point3<f64>], k: usize) -> Result<Vec<u32>, FeatureError> {
     let n = points.len();
     let mut out = vec![u32::MAX; n * k];
     if k == 0 || n == 0 {

@@ -60,7 +60,9 @@ use crate::grow::{
 use crate::partition::Partition;
 use crate::specialize::{specialise_surface, Specialisation, SpecialiseParams};
 use crate::SegmentError;
-use marr_features::curvature::cloud::{curvature_cloud, CloudCurvatureParams, CloudNeighborhood};
+use marr_features::curvature::cloud::{
+    curvature_cloud, curvature_cloud_from_rows, CloudCurvatureParams, CloudNeighborhood,
+};
 use marr_features::hk::HkClass;
 use marr_features::normals::{estimate_normals, Neighborhood, NormalParams, Orientation};
 use marr_geom::neighbors::KdIndex;
@@ -223,24 +225,31 @@ pub fn measure_cloud_noise(points: &[Point3<f64>], index: &KdIndex) -> Option<Cl
 /// excluded): `j` is a neighbour of `i` when either is among the other's `k` nearest.
 ///
 /// # Errors
-/// [`SegmentError::Geom`] when no point is finite.
+/// [`SegmentError::Feature`] when no point is finite.
 pub fn knn_graph(points: &[Point3<f64>], k: usize) -> Result<(Vec<u32>, Vec<u32>), SegmentError> {
-    let index = KdIndex::build(points)?;
-    Ok(knn_graph_with(points, &index, k))
+    let rows = marr_features::normals::knn_graph(points, k)?;
+    Ok(symmetric_graph(points, &rows, k, k))
 }
 
-fn knn_graph_with(points: &[Point3<f64>], index: &KdIndex, k: usize) -> (Vec<u32>, Vec<u32>) {
+/// The symmetric graph of the `graph_k` nearest of each point's `k` slots in `rows`
+/// (flat, `u32::MAX` = empty; any order within a row), in compressed rows.
+fn symmetric_graph(
+    points: &[Point3<f64>],
+    rows: &[u32],
+    k: usize,
+    graph_k: usize,
+) -> (Vec<u32>, Vec<u32>) {
     let n = points.len();
-    let rows: Vec<Vec<u32>> = points
-        .par_iter()
-        .enumerate()
-        .map_init(Vec::new, |buf, (i, p)| {
-            index.knn_into(p, k + 1, buf);
-            buf.iter()
-                .filter(|nb| nb.index != i)
-                .take(k)
-                .map(|nb| nb.index as u32)
-                .collect()
+    let rows: Vec<Vec<u32>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let mut r: Vec<(f64, u32)> = rows[i * k..(i + 1) * k]
+                .iter()
+                .filter(|&&j| j != u32::MAX)
+                .map(|&j| ((points[j as usize] - points[i]).norm_squared(), j))
+                .collect();
+            r.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            r.into_iter().take(graph_k).map(|x| x.1).collect()
         })
         .collect();
     let mut degree = vec![0u32; n];
@@ -403,7 +412,11 @@ pub fn segment_cloud(
     // Graph, normals, curvature.
     let t = Instant::now();
     let index = KdIndex::build(points)?;
-    let (offsets, targets) = knn_graph_with(points, &index, params.graph_k);
+    // One k-NN query per point serves the curvature (the `curvature_k - 1` nearest plus
+    // the point) and the adjacency graph (the `graph_k` nearest of them).
+    let kq = (params.curvature_k - 1).max(params.graph_k);
+    let rows = marr_features::normals::knn_graph(points, kq)?;
+    let (offsets, targets) = symmetric_graph(points, &rows, kq, params.graph_k);
     cdiag.graph_edges = targets.len() / 2;
     let viewpoint = cloud
         .viewpoint
@@ -418,15 +431,20 @@ pub fn segment_cloud(
         },
     )?
     .normals;
-    let mut curv_cloud = PointCloud::from_points(sorted_points.clone());
-    curv_cloud.viewpoint = cloud.viewpoint;
-    let curv = curvature_cloud(
-        &curv_cloud,
-        Some(&normals),
-        &CloudCurvatureParams {
-            neighborhood: CloudNeighborhood::Knn(params.curvature_k),
-        },
-    )?;
+    let curv = if kq == params.curvature_k - 1 {
+        curvature_cloud_from_rows(points, Some(&normals), &rows, kq, &viewpoint)?
+    } else {
+        let mut curv_cloud = PointCloud::from_points(sorted_points.clone());
+        curv_cloud.viewpoint = cloud.viewpoint;
+        curvature_cloud(
+            &curv_cloud,
+            Some(&normals),
+            &CloudCurvatureParams {
+                neighborhood: CloudNeighborhood::Knn(params.curvature_k),
+            },
+        )?
+    };
+    drop(rows);
     timings.normals_s = t.elapsed().as_secs_f64();
 
     // tau.

@@ -101,6 +101,58 @@ pub fn curvature_cloud(
     Ok(CurvatureField::from_local(&local))
 }
 
+/// [`curvature_cloud`] over given neighbourhoods: `rows` holds `k` neighbour indices per
+/// point (the point itself excluded and added here; `u32::MAX` = empty slot), as
+/// [`crate::normals::knn_graph`] returns them; `viewpoint` orients the normals and so the
+/// signs (module docs). For callers that already have the k-NN graph (it saves the
+/// k-d tree queries, which were most of the cloud segmentation's front end).
+///
+/// # Errors
+/// [`FeatureError::InvalidParameter`] when `rows` is not `k` slots per point or `normals`
+/// has the wrong length.
+pub fn curvature_cloud_from_rows(
+    points: &[Point3<f64>],
+    normals: Option<&[Vector3<f64>]>,
+    rows: &[u32],
+    k: usize,
+    viewpoint: &Point3<f64>,
+) -> Result<CurvatureField, FeatureError> {
+    if rows.len() != points.len() * k {
+        return Err(FeatureError::InvalidParameter {
+            name: "rows",
+            reason: format!("{} slots for {} points x {k}", rows.len(), points.len()),
+        });
+    }
+    if normals.is_some_and(|n| n.len() != points.len()) {
+        return Err(FeatureError::InvalidParameter {
+            name: "normals",
+            reason: format!("normals for {} points expected", points.len()),
+        });
+    }
+    let local: Vec<LocalCurvature> = (0..points.len())
+        .into_par_iter()
+        .map_init(Vec::new, |pts, i| {
+            let p = points[i];
+            if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+                return LocalCurvature::NAN;
+            }
+            pts.clear();
+            pts.push(p);
+            pts.extend(
+                rows[i * k..(i + 1) * k]
+                    .iter()
+                    .filter(|&&j| j != u32::MAX)
+                    .map(|&j| points[j as usize]),
+            );
+            let given = normals
+                .map(|n| n[i])
+                .filter(|n| n.iter().all(|x| x.is_finite()));
+            point_curvature(&p, pts, given, &(viewpoint - p))
+        })
+        .collect();
+    Ok(CurvatureField::from_local(&local))
+}
+
 /// Curvature at `p` from its neighbourhood `pts` by the tangent-frame quadric fit.
 fn point_curvature(
     p: &Point3<f64>,
