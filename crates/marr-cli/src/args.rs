@@ -273,10 +273,12 @@ pub enum Command {
     /// correct detections, over- and under-segmentation, missed and noise regions at the
     /// compare tolerance T, and the angle error between adjacent correctly detected planes.
     EvalSeg {
-        /// Ground-truth label image (8- or 16-bit grey PNG, 0 = unlabelled).
+        /// Ground-truth label image (8- or 16-bit grey PNG, 0 = unlabelled), or a labelled
+        /// cloud (PLY / PCD with a per-point `label` field) for point labels.
         #[arg(long)]
         gt: PathBuf,
-        /// Machine segmentation label image (same size).
+        /// Machine segmentation label image (same size), or a labelled cloud of the same
+        /// points in the same order (`marr segment`'s `segments.ply` on a cloud).
         #[arg(long)]
         seg: PathBuf,
         /// Compare tolerance T (0.5 < T <= 1).
@@ -335,9 +337,12 @@ pub enum Command {
     },
     /// Segment a range image into planes and quadrics and extract a B-rep (seed 003): writes
     /// labels.png (16-bit, 0 = no surface), labels_preview.png (the labels in colour),
-    /// overlay.png, segments.ply, brep.json, model.step and report.json into DIR.
+    /// overlay.png, segments.ply, brep.json, model.step and report.json into DIR. An
+    /// unorganised cloud (PLY, PCD, XYZ) is segmented over a k-NN graph: segments.ply
+    /// (every point, coloured, int label) and report.json (regions, tau used).
     Segment {
-        /// Range image (organised PCD, Stanford scan PLY, depth PNG with --intrinsics, ...).
+        /// Range image (organised PCD, Stanford scan PLY, depth PNG with --intrinsics, ...)
+        /// or unorganised point cloud.
         range_image: PathBuf,
         /// Output directory.
         #[arg(long)]
@@ -386,9 +391,9 @@ pub enum Command {
         input: InputArgs,
     },
     /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
-    /// sensor, seed 003) from a range image of a known plane or sphere.
+    /// sensor, seed 003) from a range image or a point cloud of a known plane or sphere.
     EstimateTau {
-        /// Range image of a plane or a sphere filling most of the view.
+        /// Range image or point cloud of a plane or a sphere (every point on the target).
         image: PathBuf,
         /// What the image shows.
         #[arg(long, value_enum, default_value_t = ShapeArg::Plane)]
@@ -678,6 +683,11 @@ pub enum BenchWhat {
     /// ../shared/data or --data): texlet-level rate and hierarchy seconds per 640 x 480
     /// frame, best of --repeat (targets: texlets >= 30 Hz, hierarchy <= 0.3 s).
     Ecv,
+    /// Segmentation of an unorganised cloud (the 512 x 512 bench view flattened and
+    /// shuffled, 262,144 points, simulator ground truth): marr's region growing vs Open3D's
+    /// iterative RANSAC `segment_plane` at the same tau; Hoover correct detections at
+    /// T = 0.8, seconds and their ratio.
+    SegmentCloud,
 }
 
 /// Levels of the ECV hierarchy (`marr ecv --level`).

@@ -115,6 +115,14 @@ pub fn run(cli: Cli) -> Result<()> {
             ..
         } => bench::icp(&data, repeat, !no_peer, &python, json),
         Command::Bench {
+            what: crate::args::BenchWhat::SegmentCloud,
+            repeat,
+            no_peer,
+            python,
+            json,
+            ..
+        } => bench::segment_cloud(repeat, !no_peer, &python, json),
+        Command::Bench {
             what: crate::args::BenchWhat::Global,
             repeat,
             no_peer,

@@ -1693,3 +1693,46 @@ fn recognize_names_a_scanned_part_and_rejects_an_unknown_one() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("mesh"));
 }
+
+/// Issue 14 item 7: `segment`, `estimate-tau` and `eval-seg` take unorganised clouds.
+#[test]
+fn segment_estimate_tau_and_eval_seg_take_unorganised_clouds() {
+    let (Some(milk), Some(plane)) = (
+        data_path("pcl-test/milk.pcd"),
+        data_path("pcl-test/sac_plane_test.pcd"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("cli-segment-cloud");
+    let out = dir.join("milk");
+    let human = ok(&["segment", s(&milk), "--out", s(&out)]);
+    assert!(
+        human.contains("unorganised") && human.contains("measured"),
+        "says it is a cloud and where tau came from: {human}"
+    );
+    assert!(out.join("segments.ply").is_file() && out.join("report.json").is_file());
+    assert!(
+        !out.join("labels.png").exists(),
+        "no pixel pictures for a cloud"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["tau"]["source"], "measured", "{report}");
+    let regions = report["regions"].as_array().unwrap();
+    assert!(
+        regions.len() >= 6,
+        "a carton has at least 6 faces in view: {report}"
+    );
+    assert!(regions.iter().all(|r| r["points"].as_u64().unwrap() > 0));
+    // The labelled cloud scored against itself: every region correct.
+    let seg = out.join("segments.ply");
+    let v = json(&["eval-seg", "--gt", s(&seg), "--seg", s(&seg), "--json"]);
+    let sc = &v["scores"];
+    assert_eq!(sc["correct"], sc["gt_regions"], "{sc}");
+    assert_eq!(v["height"], 1, "point labels: {v}");
+    // PCL's RANSAC plane test cloud as a calibration plane.
+    let t = json(&["estimate-tau", s(&plane), "--json"]);
+    let tau = t["tau_m"].as_f64().unwrap();
+    assert!(tau > 0.0 && tau.is_finite(), "{t}");
+    assert_eq!(t["n_points"], 3283, "{t}");
+}

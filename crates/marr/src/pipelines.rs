@@ -1,6 +1,7 @@
 //! End-to-end workflows over in-memory types, shared by the CLI and tests.
 
 pub mod bench_icp;
+pub mod bench_segment_cloud;
 pub mod cad_demo;
 pub mod curvature;
 pub mod db;
@@ -18,6 +19,7 @@ pub mod register_demo;
 pub mod represent;
 pub mod scan;
 pub mod segment;
+pub mod segment_cloud;
 pub mod triangulate;
 
 /// The median of the finite values (NaN when there is none).

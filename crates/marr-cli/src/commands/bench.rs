@@ -164,7 +164,11 @@ pub fn run(
             let (secs, _) = best_of(repeat, || Ok(io::read_path(&file, &opts)?))?;
             ("ply-read", secs, PEER_PLY_READ.to_string(), None)
         }
-        BenchWhat::Icp | BenchWhat::Global | BenchWhat::Recognize | BenchWhat::Ecv => {
+        BenchWhat::Icp
+        | BenchWhat::Global
+        | BenchWhat::Recognize
+        | BenchWhat::Ecv
+        | BenchWhat::SegmentCloud => {
             anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }
     };
@@ -265,6 +269,31 @@ pub fn icp(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> 
         outln!("benchmark: icp point-to-plane bun000 -> bun045 from 5 deg / 5 mm off bun.conf (best of {})", repeat.max(1));
         out!("{}", r.table());
     }
+    Ok(())
+}
+
+/// `marr bench segment-cloud`.
+pub fn segment_cloud(repeat: usize, peer: bool, python: &str, json: bool) -> Result<()> {
+    use marr::pipelines::bench_segment_cloud::bench_segment_cloud;
+    let dir = std::env::temp_dir().join(format!("marr-bench-seg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let r = bench_segment_cloud(repeat, peer.then_some(python), &dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    let r = r.map_err(|e| anyhow::anyhow!("{e}"))?;
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    outln!(
+        "benchmark: segment-cloud, {} shuffled points of the simulated bench view (floor, \
+         roof, cylinder r = 40 mm, sphere r = 60 mm, 0.5 mm noise), tau {:.3} mm, {} threads, \
+         best of {}",
+        r.points,
+        r.tau_m * 1e3,
+        r.threads,
+        repeat.max(1)
+    );
+    out!("{}", r.table());
     Ok(())
 }
 

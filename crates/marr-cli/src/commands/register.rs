@@ -218,26 +218,27 @@ fn report_verdict(failure: Option<&str>, warnings: &[String]) -> Result<()> {
 
 /// `marr estimate-tau`.
 pub fn estimate_tau(image: &Path, shape: ShapeArg, json: bool, input: &InputArgs) -> Result<()> {
-    use marr::segment::{estimate_tau, grow::KnownShape};
+    use marr::segment::{estimate_tau, grow::estimate_tau_cloud, grow::KnownShape};
     let doc = read_input(image, input, json)?;
-    let Geometry::Range(img) = &doc.geometry else {
-        anyhow::bail!(
-            "{}: holds a {}, expected a range image",
-            image.display(),
-            doc.geometry.kind()
-        );
-    };
     let shape = match shape {
         ShapeArg::Plane => KnownShape::Plane,
         ShapeArg::Sphere => KnownShape::Sphere,
     };
-    let t = estimate_tau(img, shape)
-        .with_context(|| format!("estimating tau from {}", image.display()))?;
+    let (t, unit) = match &doc.geometry {
+        Geometry::Range(img) => (estimate_tau(img, shape), "pixels"),
+        Geometry::Cloud(c) => (estimate_tau_cloud(&c.points, shape), "points"),
+        Geometry::Mesh(_) => anyhow::bail!(
+            "{}: holds a {}, expected a range image or a point cloud",
+            image.display(),
+            doc.geometry.kind()
+        ),
+    };
+    let t = t.with_context(|| format!("estimating tau from {}", image.display()))?;
     if json {
         outln!("{}", serde_json::to_string_pretty(&t)?);
     } else {
         outln!(
-            "tau = {:.3} mm: the 95th percentile of |residual| to the fitted {} over {} pixels \
+            "tau = {:.3} mm: the 95th percentile of |residual| to the fitted {} over {} {unit} \
              (RMS {:.3} mm, robust sigma {:.3} mm{})",
             t.tau_m * 1e3,
             match shape {
@@ -553,8 +554,7 @@ pub fn eval_seg(
     json: bool,
 ) -> Result<()> {
     use marr::pipelines::eval_seg::{
-        evaluate_label_images, format_report, write_sweep_plot, EvalSegRequest, GtRegions,
-        SweepMode,
+        evaluate_any, format_report, write_sweep_plot, EvalSegRequest, GtRegions, SweepMode,
     };
     if let Some(p) = sweep {
         check_output(p, force)?;
@@ -574,7 +574,7 @@ pub fn eval_seg(
         },
         ..Default::default()
     };
-    let r = evaluate_label_images(gt, seg, range, &req)?;
+    let r = evaluate_any(gt, seg, range, &req)?;
     if let Some(p) = sweep {
         write_sweep_plot(&r.sweep, p, force)?;
     }
@@ -596,7 +596,8 @@ pub fn segment(
     json: bool,
     input: &InputArgs,
 ) -> Result<()> {
-    use marr::pipelines::segment::{run_segment, SegmentJob};
+    use marr::pipelines::segment::SegmentJob;
+    use marr::pipelines::segment_cloud::{run_segment_any, SegmentOutcome};
     if let Some(t) = tau_m {
         if !(t.is_finite() && t > 0.0) {
             bail!("--tau must be a positive distance in metres, got {t}");
@@ -611,12 +612,19 @@ pub fn segment(
         tau_m,
     };
     let stage = Stage::start("segmenting and extracting the B-rep", json);
-    let r = run_segment(&job).with_context(|| format!("segmenting {}", input_path.display()))?;
+    let r =
+        run_segment_any(&job).with_context(|| format!("segmenting {}", input_path.display()))?;
     stage.finish();
     if json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
+    let r = match r {
+        SegmentOutcome::Range(r) => *r,
+        SegmentOutcome::Cloud(c) => {
+            return print_cloud_segmentation(&input_path, &out, &c);
+        }
+    };
     let mut kinds: std::collections::BTreeMap<&str, usize> = Default::default();
     for s in &r.surfaces {
         *kinds.entry(s.kind).or_default() += 1;
@@ -690,5 +698,60 @@ pub fn segment(
             r.surfaces.len()
         );
     }
+    Ok(())
+}
+
+/// The human summary of `marr segment` on an unorganised cloud.
+fn print_cloud_segmentation(
+    input: &Path,
+    out: &Path,
+    r: &marr::pipelines::segment_cloud::CloudSegmentReport,
+) -> Result<()> {
+    use marr::segment::cloud::TauSource;
+    let mut kinds: std::collections::BTreeMap<&str, usize> = Default::default();
+    for s in &r.regions {
+        *kinds.entry(s.kind).or_default() += 1;
+    }
+    let kinds: Vec<String> = kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
+    let why = match r.tau.source {
+        TauSource::Measured => "measured: 1.96 sigma of the cloud's planar patches",
+        TauSource::SpacingFloor => "the spacing floor: the measured noise is below it",
+        TauSource::Default => "seed 003's default: the cloud's noise could not be measured",
+        TauSource::Given => "given",
+    };
+    outln!(
+        "{}: unorganised, {} points, {} labelled ({:.1}%), tau {:.3} mm ({why})",
+        input.display(),
+        r.points,
+        r.labelled_points,
+        100.0 * r.labelled_points as f64 / r.points.max(1) as f64,
+        r.tau_used_m * 1e3
+    );
+    outln!("surfaces: {} ({})", r.regions.len(), kinds.join(", "));
+    for s in r.regions.iter().filter(|s| s.kind != "plane").take(10) {
+        let detail = match &s.surface {
+            marr::segment::specialize::Specialised::Cylinder { radius, .. }
+            | marr::segment::specialize::Specialised::Sphere { radius, .. } => {
+                format!(" r = {:.2} mm", radius * 1e3)
+            }
+            marr::segment::specialize::Specialised::Cone { half_angle, .. } => {
+                format!(" half angle {:.1} deg", half_angle.to_degrees())
+            }
+            _ => String::new(),
+        };
+        outln!("  {} {}{detail}: {} points", s.label, s.kind, s.points);
+    }
+    let t = &r.timings;
+    outln!(
+        "time: read {:.2} s, segment {:.2} s, write {:.2} s",
+        t.read_s,
+        t.segment_s,
+        t.write_s
+    );
+    outln!(
+        "wrote segments.ply, report.json to {} (no brep.json / model.step: the B-rep needs an \
+         organised range image)",
+        out.display()
+    );
     Ok(())
 }

@@ -372,6 +372,194 @@ pub fn evaluate_label_images(
     })
 }
 
+/// Whether `path` names a label image (PNG) rather than a labelled cloud.
+fn is_png(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+}
+
+/// Scores label images ([`evaluate_label_images`]) or, when either file is not a PNG,
+/// the per-point labels of two labelled clouds ([`evaluate_point_labels`]).
+///
+/// # Errors
+/// As the two functions.
+pub fn evaluate_any(
+    gt: &Path,
+    seg: &Path,
+    range_image: Option<&Path>,
+    req: &EvalSegRequest,
+) -> Result<EvalReport, EvalSegError> {
+    if is_png(gt) && is_png(seg) {
+        evaluate_label_images(gt, seg, range_image, req)
+    } else {
+        evaluate_point_labels(gt, seg, req)
+    }
+}
+
+/// Neighbours per point of the graph that gives the ground-truth adjacency of the angle
+/// error for point labels (as `marr segment`'s default graph on clouds).
+pub const POINT_ADJACENCY_K: usize = 10;
+
+/// Reads a cloud and its per-point labels (a PLY `label` field, PCD `label` field).
+fn read_labelled_cloud(path: &Path) -> Result<(marr_geom::PointCloud, Vec<u32>), EvalSegError> {
+    let doc = marr_io::read_path(path, &ReadOptions::default())?;
+    let cloud = match doc.geometry {
+        Geometry::Cloud(c) => c,
+        Geometry::Range(r) => r.to_cloud(),
+        other => {
+            return Err(EvalSegError::LabelPng {
+                path: path.to_path_buf(),
+                reason: format!("holds a {}, expected labelled points", other.kind()),
+            })
+        }
+    };
+    let Some(labels) = cloud.labels.clone() else {
+        return Err(EvalSegError::LabelPng {
+            path: path.to_path_buf(),
+            reason: "no per-point `label` field".into(),
+        });
+    };
+    Ok((cloud, labels))
+}
+
+/// Scores the per-point labels of two clouds of the same points in the same order (the
+/// ground truth, e.g. a simulated view flattened with its labels, and `marr segment`'s
+/// `segments.ply`, which keeps every input point in order) with the same Hoover metrics
+/// ([`OverlapTable::new_points`]). Labels are taken as regions as they are (the
+/// connected-patch split of [`GtRegions::Connected`] is a pixel-grid operation). The
+/// angle error uses planes fitted to each label's points (RMS at most
+/// `plane_max_rms_m`), turned toward the cloud's viewpoint (or the origin), between
+/// labels that are adjacent in the [`POINT_ADJACENCY_K`]-NN graph. The report's `width`
+/// is the number of points, `height` 1.
+///
+/// # Errors
+/// [`EvalSegError::LabelPng`] for a file without labelled points,
+/// [`EvalSegError::SizeMismatch`] when the point counts differ or a point differs in
+/// position by more than 1 um + 1e-6 of its distance from the origin (not the same points
+/// in the same order), [`EvalSegError::Segment`] for a bad tolerance.
+pub fn evaluate_point_labels(
+    gt_path: &Path,
+    seg_path: &Path,
+    req: &EvalSegRequest,
+) -> Result<EvalReport, EvalSegError> {
+    let (gt_cloud, gt) = read_labelled_cloud(gt_path)?;
+    let (seg_cloud, seg) = read_labelled_cloud(seg_path)?;
+    if gt.len() != seg.len() {
+        return Err(EvalSegError::SizeMismatch {
+            what: format!(
+                "ground truth {} points, segmentation {} points",
+                gt.len(),
+                seg.len()
+            ),
+        });
+    }
+    if let Some(i) = (0..gt.len()).find(|&i| {
+        let (a, b) = (gt_cloud.points[i], seg_cloud.points[i]);
+        let d = (a - b).norm();
+        d.is_nan() || d > 1e-6 + 1e-6 * a.coords.norm()
+    }) {
+        return Err(EvalSegError::SizeMismatch {
+            what: format!(
+                "point {i} is at {:?} in the ground truth and {:?} in the segmentation \
+                 (not the same points in the same order)",
+                gt_cloud.points[i].coords.as_slice(),
+                seg_cloud.points[i].coords.as_slice()
+            ),
+        });
+    }
+    let params = HooverParams {
+        tolerance: req.tolerance,
+        min_gt_region_px: req.min_gt_region_px,
+    };
+    params.validate()?;
+    let finite = gt_cloud
+        .points
+        .iter()
+        .all(|p| p.coords.iter().all(|c| c.is_finite()));
+    let pairs: Vec<(usize, usize)> = if finite && gt.len() > 1 {
+        let (off, tgt) = marr_segment::cloud::knn_graph(&gt_cloud.points, POINT_ADJACENCY_K)?;
+        (0..gt.len())
+            .flat_map(|i| {
+                tgt[off[i] as usize..off[i + 1] as usize]
+                    .iter()
+                    .filter(move |&&j| (j as usize) > i)
+                    .map(move |&j| (i, j as usize))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let viewpoint = gt_cloud
+        .viewpoint
+        .map(|v| nalgebra::Point3::from(v.translation.vector))
+        .unwrap_or_else(nalgebra::Point3::origin);
+    let normals = PlaneNormals {
+        gt: point_plane_normals(&gt_cloud.points, &gt, req.plane_max_rms_m, &viewpoint),
+        seg: point_plane_normals(&gt_cloud.points, &seg, req.plane_max_rms_m, &viewpoint),
+    };
+    let table = OverlapTable::new_points(&gt, &seg, params.min_gt_region_px, &pairs)?;
+    let scores = table.classify(params.tolerance, Some(&normals))?;
+    let sweep = match req.sweep {
+        SweepMode::Sweep => table.sweep(&sweep_tolerances())?,
+        SweepMode::Off => Vec::new(),
+    };
+    Ok(EvalReport {
+        gt_path: gt_path.to_path_buf(),
+        seg_path: seg_path.to_path_buf(),
+        range_path: None,
+        width: gt.len(),
+        height: 1,
+        scores,
+        sweep,
+    })
+}
+
+/// Plane normals of the labels whose points a plane explains within `max_rms_m`, turned
+/// toward `viewpoint`.
+fn point_plane_normals(
+    points: &[nalgebra::Point3<f64>],
+    labels: &[u32],
+    max_rms_m: f64,
+    viewpoint: &nalgebra::Point3<f64>,
+) -> std::collections::BTreeMap<u32, nalgebra::Vector3<f64>> {
+    let mut groups: std::collections::BTreeMap<u32, Vec<nalgebra::Point3<f64>>> =
+        Default::default();
+    for (p, &l) in points.iter().zip(labels) {
+        if l != 0 && p.coords.iter().all(|c| c.is_finite()) {
+            groups.entry(l).or_default().push(*p);
+        }
+    }
+    groups
+        .into_iter()
+        .filter_map(|(l, pts)| {
+            let plane = marr_segment::fit::fit_plane(&pts).ok()?;
+            let marr_segment::fit::SurfaceModel::Plane { normal, d } = plane else {
+                return None;
+            };
+            let ss: f64 = pts
+                .iter()
+                .map(|p| (normal.dot(&p.coords) - d).powi(2))
+                .sum();
+            if (ss / pts.len() as f64).sqrt() > max_rms_m {
+                return None;
+            }
+            let c = pts
+                .iter()
+                .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+                / pts.len() as f64;
+            let toward = viewpoint.coords - c;
+            Some((
+                l,
+                if normal.dot(&toward) < 0.0 {
+                    -normal
+                } else {
+                    normal
+                },
+            ))
+        })
+        .collect()
+}
+
 /// The human-readable summary of a report.
 pub fn format_report(r: &EvalReport) -> String {
     let s = &r.scores;
