@@ -25,14 +25,20 @@
 //!   of [`crate::seeds::SeedParams`] (no hysteresis: a point between the thresholds is
 //!   Unknown), components of equal class over the graph, eroded by `erosion_px` graph
 //!   steps. There is no pre-processing: no spike removal (a spike is not defined without a
-//!   ray) and no diffusion.
+//!   ray) and no diffusion. At 0.5 mm noise on 1 mm spacing most points fall between the
+//!   default thresholds (8 / 15 per metre): the bench view has 5 HK seeds, and the rounds of
+//!   unclassified starts grow the rest (measured: 5/5 surfaces correct at T = 0.8). The
+//!   thresholds are left at the range-image defaults; scaling them with the measured noise
+//!   was not measured for clouds.
 //! - **tau** ([`CloudTau`]): from the cloud's own noise, [`measure_cloud_noise`].
 //!
 //! # Point order
 //! The cloud is processed in Morton order
 //! ([`marr_features::normals::morton_sorted_indices`]) and the labels mapped back: the
 //! k-NN queries then run on neighbouring points one after another (on the shuffled
-//! 262,144-point bench view the graph, normals and curvature took 18 s in input order),
+//! 262,144-point bench view the graph, normals and curvature took 18 s in input order and
+//! 5.4 s in Morton order, test profile on a loaded machine; one shared grid k-NN query
+//! per point for the graph and the curvature then brought it to 2.8 s),
 //! and the result does not depend on the order of the input points (the seed order and
 //! every tie are decided in the Morton order).
 //!
