@@ -291,6 +291,22 @@ pub fn fit_plane_pca(points: &[Point3<f64>]) -> Option<PlaneFit> {
     })
 }
 
+/// Indices of the finite points of `points` in Morton (z-order) curve order over the cube
+/// over their bounding box (21 bits per axis; ties by index): an order in which consecutive
+/// points are near in space, so that neighbourhood queries made in it share tree nodes and
+/// cache lines (about 3x faster than input order on million-point clouds, [`estimate_normals`]).
+///
+/// # Example
+/// ```
+/// use marr_features::normals::morton_sorted_indices;
+/// use marr_geom::Point3;
+/// let pts = vec![Point3::new(1.0, 1.0, 1.0), Point3::new(0.0, 0.0, 0.0), Point3::new(f64::NAN, 0.0, 0.0)];
+/// assert_eq!(morton_sorted_indices(&pts), vec![1, 0]);
+/// ```
+pub fn morton_sorted_indices(points: &[Point3<f64>]) -> Vec<u32> {
+    morton_order(points).0
+}
+
 /// Indices of the finite points of `points` sorted along a Morton (z-order) curve over
 /// the cube over their bounding box (21 bits per axis), ties by index; with the box corner
 /// and the quantisation scale (cells per metre) used.
@@ -391,10 +407,23 @@ fn knn_cell_grid(
 }
 
 /// The `k` nearest neighbours of every point (itself excluded; all points finite), flat in
-/// input order, `u32::MAX` in missing slots: the graph of [`crate::orient`]. Queries run in
-/// Morton order over the exact cell grid, as [`estimate_normals`] does (on 1M points 5x
-/// faster than k-d tree queries in input order).
-pub(crate) fn knn_graph(points: &[Point3<f64>], k: usize) -> Result<Vec<u32>, FeatureError> {
+/// input order (`k` slots per point, neighbours ordered by index, not by distance),
+/// `u32::MAX` in missing slots: the graph of [`crate::orient`] and of
+/// `marr_segment::cloud`. Queries run in Morton order over the exact cell grid, as
+/// [`estimate_normals`] does (on 1M points 5x faster than k-d tree queries in input order).
+///
+/// # Errors
+/// [`FeatureError::Geom`] when the k-d tree cannot be built (no finite point).
+///
+/// # Example
+/// ```
+/// use marr_features::normals::knn_graph;
+/// use marr_geom::Point3;
+/// let pts: Vec<_> = (0..5).map(|i| Point3::new(i as f64, 0.0, 0.0)).collect();
+/// let g = knn_graph(&pts, 2).unwrap();
+/// assert_eq!(&g[4..6], &[1, 3]); // the neighbours of point 2
+/// ```
+pub fn knn_graph(points: &[Point3<f64>], k: usize) -> Result<Vec<u32>, FeatureError> {
     let n = points.len();
     let mut out = vec![u32::MAX; n * k];
     if k == 0 || n == 0 {
