@@ -280,6 +280,9 @@ pub struct ObjectReport {
     pub candidates: Vec<CandidateReport>,
     /// Views compared in the second retrieval tier.
     pub examined_views: usize,
+    /// Stored views that seeded coarse poses in the pose sweep (every view of an object
+    /// whose best pose was weak; 0 when no sweep ran).
+    pub swept_views: usize,
     /// Views in the database.
     pub database_views: usize,
     /// Seconds per stage.
@@ -373,6 +376,7 @@ fn object_report(
             })
             .collect(),
         examined_views: r.examined_views,
+        swept_views: r.swept_views,
         database_views: r.database_views,
         seconds: Seconds {
             features: r.seconds.features,
@@ -396,6 +400,7 @@ fn failed(img: &RangeImage, rec: &Recognizer, e: &RecognizeError) -> ObjectRepor
         sensor_from_model: None,
         candidates: Vec::new(),
         examined_views: 0,
+        swept_views: 0,
         database_views: rec.views.len(),
         seconds: Seconds::default(),
         rejection: Some(e.to_string()),
