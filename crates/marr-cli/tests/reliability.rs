@@ -3,7 +3,7 @@
 //! outputs checked before the work, `db add` validation and bounded per-part output.
 #![allow(clippy::unwrap_used)]
 
-use marr_testkit::temp_dir;
+use marr_testkit::{data_path, temp_dir};
 use std::ffi::OsStr;
 use std::path::Path;
 use std::process::{Command, Output};
@@ -686,6 +686,80 @@ fn recognize_outputs_are_whole_or_absent_even_when_killed() {
         &out,
     );
     ok(&args(&queries[0], &out));
+    assert!(snapshot(&out) == refs[0], "after the kills");
+    assert_no_temporaries(&dir);
+    assert_no_temporaries(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `ecv --out` writes ten files as one set: killed at any moment (first runs and `--force`
+/// reruns on another Redwood frame), the directory is absent or holds one earlier run's
+/// whole set.
+#[test]
+fn ecv_outputs_are_whole_or_absent_even_when_killed() {
+    let (Some(d0), Some(d1), Some(cam)) = (
+        data_path("open3d-testdata/RGBD/depth/00000.png"),
+        data_path("open3d-testdata/RGBD/depth/00001.png"),
+        data_path("open3d-testdata/camera_primesense.json"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("rel-ecv-kill");
+    let frames = [d0, d1];
+    let args = |frame: &Path, out: &Path| {
+        vec![
+            "ecv".to_string(),
+            s(frame).to_string(),
+            "--intrinsics".into(),
+            s(&cam).to_string(),
+            "--out".into(),
+            s(out).to_string(),
+            "--force".into(),
+        ]
+    };
+    // The report's seconds differ from run to run; everything else is the set's content.
+    let snapshot = |d: &Path| {
+        let mut set = set_without(d, "report.json", "timings");
+        for (name, bytes) in &mut set {
+            if name == "report.json" {
+                let mut j: serde_json::Value = serde_json::from_slice(bytes).unwrap();
+                remove_key(&mut j, "read_s");
+                *bytes = j.to_string().into_bytes();
+            }
+        }
+        set
+    };
+    let mut refs = Vec::new();
+    let mut run_s: f64 = 0.0;
+    for (k, f) in frames.iter().enumerate() {
+        let r = dir.join(format!("ref{k}"));
+        let t = std::time::Instant::now();
+        ok(&args(f, &r));
+        run_s = run_s.max(t.elapsed().as_secs_f64());
+        let set = snapshot(&r);
+        assert_eq!(
+            set.len(),
+            10,
+            "{:?}",
+            set.iter().map(|f| &f.0).collect::<Vec<_>>()
+        );
+        let again = dir.join(format!("again{k}"));
+        ok(&args(f, &again));
+        assert!(snapshot(&again) == set, "ecv is deterministic");
+        refs.push(set);
+    }
+    assert!(refs[0] != refs[1], "the two frames give different sets");
+    let out = dir.join("ecv");
+    kill_loop(
+        &|k, target| args(&frames[k % 2], target),
+        &snapshot,
+        &refs,
+        run_s,
+        (0.3, 0.07),
+        &dir.join("fresh"),
+        &out,
+    );
+    ok(&args(&frames[0], &out));
     assert!(snapshot(&out) == refs[0], "after the kills");
     assert_no_temporaries(&dir);
     assert_no_temporaries(&out);
