@@ -8,6 +8,7 @@ use std::path::Path;
 
 mod bench;
 pub(crate) mod bench_recognize;
+pub(crate) mod bench_segment_cloud;
 mod cad;
 mod demo;
 mod ecv;

@@ -1,7 +1,6 @@
 //! End-to-end workflows over in-memory types, shared by the CLI and tests.
 
 pub mod bench_icp;
-pub mod bench_segment_cloud;
 pub mod cad_demo;
 pub mod curvature;
 pub mod db;

@@ -274,7 +274,7 @@ pub fn icp(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> 
 
 /// `marr bench segment-cloud`.
 pub fn segment_cloud(repeat: usize, peer: bool, python: &str, json: bool) -> Result<()> {
-    use marr::pipelines::bench_segment_cloud::bench_segment_cloud;
+    use super::bench_segment_cloud::bench_segment_cloud;
     let dir = std::env::temp_dir().join(format!("marr-bench-seg-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let r = bench_segment_cloud(repeat, peer.then_some(python), &dir);

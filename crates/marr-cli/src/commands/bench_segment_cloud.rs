@@ -2,11 +2,11 @@
 //! the same run, scored with the same Hoover metrics on the simulator's ground truth.
 //!
 //! The cloud is the 512 x 512 segmentation bench view
-//! ([`marr_sim::analytic::segmentation_bench_scene`]: floor, two roof planes, a cylinder
+//! ([`marr::sim::analytic::segmentation_bench_scene`]: floor, two roof planes, a cylinder
 //! r = 40 mm, a sphere r = 60 mm, 1 mm pixels, 0.5 mm range noise, seed 1) flattened and
-//! shuffled ([`marr_sim::analytic::unorganised_cloud`], seed 7) and written as binary PLY.
+//! shuffled ([`marr::sim::analytic::unorganised_cloud`], seed 7) and written as binary PLY.
 //!
-//! - **marr**: [`marr_segment::cloud::segment_cloud`] at its defaults (tau measured).
+//! - **marr**: [`marr::segment::cloud::segment_cloud`] at its defaults (tau measured).
 //! - **peer**: Open3D (pip `open3d`). Debian's `pcl-tools` has no region-growing or
 //!   cylinder tool (its segmentation tools are `pcl_sac_segmentation_plane` and cluster
 //!   extraction), so the peer is Open3D's usual recipe for an unorganised cloud: iterative
@@ -19,12 +19,12 @@
 //!
 //! Times exclude reading the file (both sides); the peer's time is measured inside Python
 //! around the segmentation loop. Both label sets are scored against the ground truth by
-//! [`marr_segment::hoover::OverlapTable::new_points`] at `T = 0.8`, ground-truth regions of
+//! [`marr::segment::hoover::OverlapTable::new_points`] at `T = 0.8`, ground-truth regions of
 //! at least 200 points.
 
-use marr_io::{Document, Geometry, WriteOptions};
-use marr_segment::cloud::{segment_cloud, CloudSegmentParams};
-use marr_segment::hoover::{HooverCounts, OverlapTable};
+use marr::io::{Document, Geometry, WriteOptions};
+use marr::segment::cloud::{segment_cloud, CloudSegmentParams};
+use marr::segment::hoover::{HooverCounts, OverlapTable};
 use serde::Serialize;
 use std::path::Path;
 use std::process::Command;
@@ -63,7 +63,7 @@ pub struct SegmentCloudBench {
     pub tau_m: f64,
     /// marr's stage timings (of the best repetition's kind; graph, normals and curvature
     /// in `normals_s`).
-    pub marr_stages: marr_segment::grow::StageTimings,
+    pub marr_stages: marr::segment::grow::StageTimings,
     /// marr.
     pub marr: MethodResult,
     /// The peer, when it ran.
@@ -117,11 +117,11 @@ pub fn bench_segment_cloud(
     python: Option<&str>,
     work_dir: &Path,
 ) -> Result<SegmentCloudBench, Box<dyn std::error::Error + Send + Sync>> {
-    let scan = marr_sim::analytic::segmentation_bench_scene(0.5e-3, 1)?;
-    let cloud = marr_sim::analytic::unorganised_cloud(&scan, 7);
+    let scan = marr::sim::analytic::segmentation_bench_scene(0.5e-3, 1)?;
+    let cloud = marr::sim::analytic::unorganised_cloud(&scan, 7);
     let gt = cloud.labels.clone().unwrap_or_default();
     let file = work_dir.join("segment_cloud_bench.ply");
-    marr_io::write_path(
+    marr::io::write_path(
         &Document::new(Geometry::Cloud(cloud.clone())),
         &file,
         &WriteOptions {
@@ -129,7 +129,7 @@ pub fn bench_segment_cloud(
             ..Default::default()
         },
     )?;
-    let score = |labels: &[u32]| -> Result<HooverCounts, marr_segment::SegmentError> {
+    let score = |labels: &[u32]| -> Result<HooverCounts, marr::segment::SegmentError> {
         Ok(
             OverlapTable::new_points(&gt, labels, BENCH_MIN_GT_POINTS, &[])?
                 .classify(0.8, None)?
