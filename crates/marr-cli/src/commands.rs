@@ -7,6 +7,7 @@ use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
 use std::path::Path;
 
 mod bench;
+pub(crate) mod bench_icp;
 pub(crate) mod bench_recognize;
 pub(crate) mod bench_segment_cloud;
 mod cad;

@@ -1,6 +1,5 @@
 //! End-to-end workflows over in-memory types, shared by the CLI and tests.
 
-pub mod bench_icp;
 pub mod cad_demo;
 pub mod curvature;
 pub mod db;

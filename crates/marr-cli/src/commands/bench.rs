@@ -262,7 +262,7 @@ pub fn icp(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> 
     } else {
         "/nonexistent-python-peer-skipped"
     };
-    let r = marr::pipelines::bench_icp::bench_icp(&dir, "bun000.ply", "bun045.ply", repeat, py)?;
+    let r = super::bench_icp::bench_icp(&dir, "bun000.ply", "bun045.ply", repeat, py)?;
     if json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {

@@ -2,13 +2,13 @@
 //! `registration_icp`, in the same run, from the same start (5 degrees and 5 mm off
 //! `bun.conf`, the seed-002 set-up), with the same gate and iteration limit.
 
-use marr_features::normals::{estimate_normals, NormalParams, Orientation};
-use marr_geom::{
+use marr::features::normals::{estimate_normals, NormalParams, Orientation};
+use marr::geom::{
     Isometry3, Point3, PointCloud, Translation3, UnitQuaternion, UnitVector3, Vector3,
 };
-use marr_io::Geometry;
-use marr_register::icp::bench::{compare_with_open3d, IcpBenchReport};
-use marr_register::icp::{IcpParams, Multiscale};
+use marr::io::Geometry;
+use marr::register::icp::bench::{compare_with_open3d, IcpBenchReport};
+use marr::register::icp::{IcpParams, Multiscale};
 use std::path::Path;
 
 /// Errors of [`bench_icp`].
@@ -17,7 +17,7 @@ use std::path::Path;
 pub enum BenchIcpError {
     /// A scan or `bun.conf` could not be read.
     #[error(transparent)]
-    Io(#[from] marr_io::IoError),
+    Io(#[from] marr::io::IoError),
     /// The file is not a range scan.
     #[error("{0}: expected a Stanford range scan")]
     NotAScan(String),
@@ -30,7 +30,7 @@ pub enum BenchIcpError {
 }
 
 fn load(dir: &Path, name: &str) -> Result<PointCloud, BenchIcpError> {
-    let doc = marr_io::read_path(&dir.join(name), &Default::default())?;
+    let doc = marr::io::read_path(&dir.join(name), &Default::default())?;
     let Geometry::Range(r) = doc.geometry else {
         return Err(BenchIcpError::NotAScan(name.into()));
     };
@@ -60,7 +60,7 @@ pub fn bench_icp(
     repeat: usize,
     python: &str,
 ) -> Result<IcpBenchReport, BenchIcpError> {
-    let conf = marr_io::conf::read_conf(&dir.join("bun.conf"))?;
+    let conf = marr::io::conf::read_conf(&dir.join("bun.conf"))?;
     let pose = |n: &str| {
         conf.view(n)
             .map(|v| v.world_from_scan)
