@@ -765,3 +765,58 @@ fn ecv_outputs_are_whole_or_absent_even_when_killed() {
     assert_no_temporaries(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `demo --out` writes its 25 files as one set: killed at four moments of a run (two first
+/// runs, two `--force` reruns over a finished set), the directory is absent or holds every
+/// file of the set. The demo's files carry timings (the HTML report, the summary, the
+/// database's timestamps), so sets are compared by their file names; the demo takes tens
+/// of seconds, so four kills instead of the other commands' twelve.
+#[test]
+fn demo_outputs_are_whole_or_absent_even_when_killed() {
+    let dir = temp_dir("rel-demo-kill");
+    let names = |d: &Path| -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    let reference = dir.join("ref");
+    let t = std::time::Instant::now();
+    ok(&["demo", "--out", s(&reference)]);
+    let run_s = t.elapsed().as_secs_f64();
+    let want = names(&reference);
+    assert!(want.len() >= 20, "{want:?}");
+    // The reruns go over the reference set itself.
+    let out = reference;
+    let mut interrupted = 0;
+    for (k, frac) in [0.3, 0.7, 0.4, 0.85].into_iter().enumerate() {
+        let target = if k < 2 {
+            dir.join(format!("fresh{k}"))
+        } else {
+            out.clone()
+        };
+        let mut child = Command::new(env!("CARGO_BIN_EXE_marr"))
+            .args(["demo", "--out", s(&target), "--force"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_secs_f64(frac * run_s));
+        interrupted += usize::from(child.try_wait().unwrap().is_none());
+        let _ = child.kill();
+        let _ = child.wait();
+        if target.exists() {
+            assert_eq!(names(&target), want, "killed at {frac} of a run");
+        }
+    }
+    assert!(
+        interrupted >= 2,
+        "only {interrupted} of 4 kills hit a running demo"
+    );
+    ok(&["demo", "--out", s(&out), "--force"]);
+    assert_eq!(names(&out), want, "after the kills");
+    assert_no_temporaries(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
