@@ -153,12 +153,7 @@ pub fn voxel_downsample(cloud: &PointCloud, params: &VoxelParams) -> Result<Poin
                         *a += c as u64;
                     }
                 }
-                let n = run.len() as u64;
-                let mut out: Rgba = [0; 4];
-                for (o, a) in out.iter_mut().zip(acc) {
-                    *o = ((a + n / 2) / n).min(255) as u8;
-                }
-                out
+                mean_color(acc, run.len() as u64)
             })
             .collect()
     });
@@ -476,18 +471,7 @@ impl VoxelAccumulator {
                 })
                 .collect()
         });
-        let colors = colors.then(|| {
-            (0..m)
-                .map(|k| {
-                    let n = at(k).n;
-                    let mut out: Rgba = [0; 4];
-                    for (o, a) in out.iter_mut().zip(at(k).color) {
-                        *o = ((a + n / 2) / n).min(255) as u8;
-                    }
-                    out
-                })
-                .collect()
-        });
+        let colors = colors.then(|| (0..m).map(|k| mean_color(at(k).color, at(k).n)).collect());
         let labels = labels.then(|| {
             (0..m)
                 .map(|k| {
@@ -515,6 +499,15 @@ impl VoxelAccumulator {
             pixel_of_point: None,
         }
     }
+}
+
+/// The mean of `n` colours from their per-channel sums, rounded half up.
+fn mean_color(sums: [u64; 4], n: u64) -> Rgba {
+    let mut out: Rgba = [0; 4];
+    for (o, a) in out.iter_mut().zip(sums) {
+        *o = ((a + n / 2) / n.max(1)).min(255) as u8;
+    }
+    out
 }
 
 /// The most frequent label of `buf` (ties to the smallest); `buf` is sorted in place.
