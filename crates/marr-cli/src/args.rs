@@ -163,6 +163,9 @@ pub enum Command {
         /// crates/marr/scripts/render_open3d.py, needs `open3d` importable by --python).
         #[arg(long, value_enum, default_value_t = crate::commands::bench_recognize::QueryRenderer::Marr)]
         renderer: crate::commands::bench_recognize::QueryRenderer,
+        /// batch: number of simulated scans.
+        #[arg(long, default_value_t = 100)]
+        files: usize,
         /// recognize: folder for the JSON report (bench-recognize.json) and the work files
         /// (database, peer PLYs), kept after the run.
         #[arg(long)]
@@ -501,6 +504,12 @@ pub enum Command {
     /// and find the pose; exit 0 when something is recognised, 1 when nothing is, 2 on
     /// errors.
     Recognize(RecognizeArgs),
+    /// Run a per-file command over every file of a folder, in parallel and resumable:
+    /// outputs go to --out (one per input, named after it), finished outputs are skipped on
+    /// a rerun, each file's outcome (and any failure's message) is recorded in
+    /// `--out/batch.json`. Arguments after `--` are passed to every run (e.g. `marr batch
+    /// downsample --input scans --out small -- --voxel 0.005`).
+    Batch(BatchArgs),
     /// The main job on built-in data: an analytic scene through normals and curvature,
     /// with a summary, pictures and an HTML report.
     Demo {
@@ -602,6 +611,73 @@ pub struct RecognizeArgs {
     pub input: InputArgs,
 }
 
+/// The arguments of `marr batch`.
+#[derive(Debug, Args)]
+pub struct BatchArgs {
+    /// The command run on each file. Its output per input file NAME.EXT: convert, normals,
+    /// curvature, downsample: `OUT/NAME.<--to>`; triangulate: `OUT/NAME.ply`; fit-surface:
+    /// `OUT/NAME.step`; segment, ecv: the directory `OUT/NAME/`; info, estimate-tau,
+    /// recognize: their `--json` report as `OUT/NAME.json`.
+    #[arg(value_enum)]
+    pub command: BatchCommandArg,
+    /// Folder of input files (not recursive; hidden files, marr's temporaries and the label
+    /// pictures `marr scan` writes beside its scans, `*_labels.png` and
+    /// `*_labels_preview.png`, are left out).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Output folder (created if missing; its parent must exist).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Files processed at once (default: the number of cores). Each run gets
+    /// cores / jobs threads (at least 1) unless RAYON_NUM_THREADS is set.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Only inputs with these extensions, comma-separated (default: every extension marr
+    /// reads: ply pcd obj stl off xyz pts txt xyzn xyzrgb vtk png tif tiff).
+    #[arg(long, value_delimiter = ',')]
+    pub ext: Vec<String>,
+    /// Extension of file outputs (convert: required; normals, curvature: default ply;
+    /// downsample: default the input's; triangulate: ply; fit-surface: step).
+    #[arg(long)]
+    pub to: Option<String>,
+    /// Rerun every file, replacing existing outputs (passes --force to each run).
+    #[arg(long)]
+    pub force: bool,
+    /// Print batch.json to stdout as well.
+    #[arg(long)]
+    pub json: bool,
+    /// Arguments given to every run of COMMAND (after `--`).
+    #[arg(last = true, allow_hyphen_values = true)]
+    pub args: Vec<std::ffi::OsString>,
+}
+
+/// Per-file commands `marr batch` runs.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum BatchCommandArg {
+    /// `marr info --json`.
+    Info,
+    /// `marr convert` (needs --to).
+    Convert,
+    /// `marr normals`.
+    Normals,
+    /// `marr curvature`.
+    Curvature,
+    /// `marr downsample` (pass `-- --voxel V`).
+    Downsample,
+    /// `marr triangulate`.
+    Triangulate,
+    /// `marr fit-surface`.
+    FitSurface,
+    /// `marr segment`.
+    Segment,
+    /// `marr ecv`.
+    Ecv,
+    /// `marr estimate-tau --json`.
+    EstimateTau,
+    /// `marr recognize --json` (pass `-- --db DB`; "nothing recognised", exit 1, is a result).
+    Recognize,
+}
+
 /// Coarse pose methods of `marr recognize`.
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum CoarseArg {
@@ -688,6 +764,10 @@ pub enum BenchWhat {
     /// iterative RANSAC `segment_plane` at the same tau; Hoover correct detections at
     /// T = 0.8, seconds and their ratio.
     SegmentCloud,
+    /// `marr batch` over --files simulated 320 x 240 scans of built-in parts (normals, then
+    /// segment) against a serial shell-style loop of the same single runs (each with every
+    /// core), same files, same run; outputs compared byte for byte.
+    Batch,
 }
 
 /// Levels of the ECV hierarchy (`marr ecv --level`).

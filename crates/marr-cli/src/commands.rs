@@ -6,7 +6,9 @@ use anyhow::{bail, Context, Result};
 use marr::io::{self, Document, Encoding, ReadOptions, WriteOptions};
 use std::path::Path;
 
+mod batch;
 mod bench;
+mod bench_batch;
 pub(crate) mod bench_icp;
 pub(crate) mod bench_recognize;
 pub(crate) mod bench_segment_cloud;
@@ -133,6 +135,12 @@ pub fn run(cli: Cli) -> Result<()> {
             data,
             ..
         } => bench::global(&data, repeat, !no_peer, &python, json),
+        Command::Bench {
+            what: crate::args::BenchWhat::Batch,
+            files,
+            json,
+            ..
+        } => bench_batch::run(files, json),
         Command::Bench {
             what: crate::args::BenchWhat::Ecv,
             repeat,
@@ -297,6 +305,7 @@ pub fn run(cli: Cli) -> Result<()> {
         ),
         Command::Db { action, db, json } => cad::db(action, &db, json),
         Command::Recognize(a) => recognize::recognize(&a),
+        Command::Batch(a) => batch::run(&a),
         Command::Scan {
             model,
             sensor,

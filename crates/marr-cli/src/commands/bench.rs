@@ -168,6 +168,7 @@ pub fn run(
         | BenchWhat::Global
         | BenchWhat::Recognize
         | BenchWhat::Ecv
+        | BenchWhat::Batch
         | BenchWhat::SegmentCloud => {
             anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }
