@@ -35,6 +35,9 @@ pub enum Command {
         /// Unit to write the output in (the input is read in --unit, default metres).
         #[arg(long = "out-unit", value_enum, default_value_t = UnitArg::M)]
         out_unit: UnitArg,
+        /// Print a JSON summary (output, format, what it holds, counts, unit).
+        #[arg(long)]
+        json: bool,
         #[command(flatten)]
         input: InputArgs,
         #[command(flatten)]

@@ -27,9 +27,17 @@ pub fn run(cli: Cli) -> Result<()> {
             input_file,
             output,
             out_unit,
+            json,
             input,
             output_args,
-        } => convert(&input_file, &output, out_unit.unit(), &input, &output_args),
+        } => convert(
+            &input_file,
+            &output,
+            out_unit.unit(),
+            json,
+            &input,
+            &output_args,
+        ),
         Command::Normals {
             input_file,
             output,
@@ -514,23 +522,42 @@ fn convert(
     input_path: &Path,
     output: &Path,
     out_unit: io::LengthUnit,
+    json: bool,
     input: &InputArgs,
     out: &OutputArgs,
 ) -> Result<()> {
     check_output(output, out.force)?;
-    let mut doc = read_input(input_path, input, false)?;
+    let mut doc = read_input(input_path, input, json)?;
     doc.geometry.scale(1.0 / out_unit.metres());
     doc.meta.unit = Some(out_unit);
-    let stage = Stage::start(&format!("writing {}", output.display()), false);
+    let stage = Stage::start(&format!("writing {}", output.display()), json);
     io::write_path(&doc, output, &write_options(out))
         .with_context(|| format!("converting {}", input_path.display()))?;
     let secs = stage.finish();
-    eprintln!(
-        "wrote {} ({} {}) in {secs:.2} s",
-        output.display(),
-        marr::pipelines::info::describe(&doc).points,
-        doc.geometry.kind().replace('_', " ")
-    );
+    let d = marr::pipelines::info::describe(&doc);
+    if json {
+        let format = io::Format::from_extension(output).map(io::Format::name);
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "input": input_path.display().to_string(),
+                "output": output.display().to_string(),
+                "format": format,
+                "kind": doc.geometry.kind(),
+                "points": d.points,
+                "faces": d.faces,
+                "unit": out_unit.name(),
+                "seconds": secs,
+            }))?
+        );
+    } else {
+        eprintln!(
+            "wrote {} ({} {}) in {secs:.2} s",
+            output.display(),
+            d.points,
+            doc.geometry.kind().replace('_', " ")
+        );
+    }
     Ok(())
 }
 

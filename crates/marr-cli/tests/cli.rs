@@ -275,8 +275,17 @@ fn convert_round_trips_and_never_overwrites_without_force() {
         "ascii",
     ]);
     let back = dir.join("back.pcd");
-    ok(&["convert", s(&ply), s(&back), "--encoding", "compressed"]);
+    let summary = json(&[
+        "convert",
+        s(&ply),
+        s(&back),
+        "--encoding",
+        "compressed",
+        "--json",
+    ]);
     let a = json(&["info", s(&bun0), "--json"]);
+    assert_eq!(summary["format"], "pcd");
+    assert_eq!(summary["points"], a["points"], "convert --json: {summary}");
     let b = json(&["info", s(&back), "--json"]);
     assert_eq!(a["points"], b["points"]);
     assert_eq!(
