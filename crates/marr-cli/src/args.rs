@@ -396,6 +396,36 @@ pub enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
+    /// The pose between two RGB-D frames from their ECV hierarchies (seed 004 §5.3), with no
+    /// initial guess: texlet descriptors (colour-difference and angle histograms), 3-point
+    /// RANSAC validated on the texlets, ICP of the texlets. Prints target_from_source (4 x 4,
+    /// metres), matches, inliers, validation and timings. Exit code 2 on errors.
+    EcvPose {
+        /// The frame to move (depth image, organised PCD, range-grid PLY; as `marr ecv`).
+        source: PathBuf,
+        /// The fixed frame.
+        target: PathBuf,
+        /// Colour image of the source (else its association file entry or its own colour).
+        #[arg(long)]
+        source_color: Option<PathBuf>,
+        /// Colour image of the target.
+        #[arg(long)]
+        target_color: Option<PathBuf>,
+        /// Skip the ICP refinement of the RANSAC pose.
+        #[arg(long)]
+        no_refine: bool,
+        /// Write the pose here as JSON (4 x 4) and, beside it, Stanford .conf.
+        #[arg(long)]
+        pose_out: Option<PathBuf>,
+        /// Replace an existing --pose-out.
+        #[arg(long)]
+        force: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+    },
     /// Estimate the segmentation distance threshold tau (the 95th-percentile residual of the
     /// sensor, seed 003) from a range image or a point cloud of a known plane or sphere.
     EstimateTau {

@@ -17,7 +17,7 @@ mod demo;
 mod ecv;
 mod features;
 mod recognize;
-mod register;
+pub(crate) mod register;
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -284,6 +284,27 @@ pub fn run(cli: Cli) -> Result<()> {
             color,
             out,
             level,
+            force,
+            json,
+            input,
+        }),
+        Command::EcvPose {
+            source,
+            target,
+            source_color,
+            target_color,
+            no_refine,
+            pose_out,
+            force,
+            json,
+            input,
+        } => ecv::ecv_pose(&ecv::EcvPoseArgs {
+            source,
+            target,
+            source_color,
+            target_color,
+            refine: !no_refine,
+            pose_out,
             force,
             json,
             input,

@@ -171,3 +171,108 @@ fn all_zero_depth_gives_empty_levels_with_reasons() {
     let reasons = rep["empty_levels"].to_string();
     assert!(reasons.contains("no valid depth"), "{reasons}");
 }
+
+/// `marr ecv-pose` on Redwood frames 3 -> 0 (70 mm / 2.2 deg apart) with no initial guess:
+/// the JSON pose within 1 deg / 1 cm of `odometry.log`, `--pose-out` written and refused
+/// without `--force` on a rerun; a frame without depth exits 2 with a reason.
+#[test]
+fn ecv_pose_of_two_redwood_frames_matches_the_odometry() {
+    let (Some(d3), Some(d0), Some(cam), Some(log)) = (
+        data_path("open3d-testdata/RGBD/depth/00003.png"),
+        data_path("open3d-testdata/RGBD/depth/00000.png"),
+        data_path("open3d-testdata/camera_primesense.json"),
+        data_path("open3d-testdata/RGBD/odometry.log"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("cli-ecv-pose");
+    let pose = dir.join("p.json");
+    let out = marr(&[
+        "ecv-pose",
+        s(&d3),
+        s(&d0),
+        "--intrinsics",
+        s(&cam),
+        "--json",
+        "--pose-out",
+        s(&pose),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let m: Vec<Vec<f64>> = serde_json::from_value(v["target_from_source"].clone()).unwrap();
+    // odometry.log: camera-to-world of frames 0..3, 4 x 4 after a header line each.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let world = |k: usize| -> [[f64; 4]; 4] {
+        let mut w = [[0.0; 4]; 4];
+        for (r, row) in w.iter_mut().enumerate() {
+            let vals: Vec<f64> = lines[5 * k + 1 + r]
+                .split_whitespace()
+                .map(|t| t.parse().unwrap())
+                .collect();
+            row.copy_from_slice(&vals);
+        }
+        w
+    };
+    let (w0, w3) = (world(0), world(3));
+    // truth = w0^-1 w3 (rigid inverse: R^T, -R^T t).
+    let mut truth = [[0.0; 4]; 3];
+    for r in 0..3 {
+        for c in 0..4 {
+            let mut acc = 0.0;
+            for k in 0..3 {
+                let rt = w0[k][r];
+                acc += rt * if c < 3 { w3[k][c] } else { w3[k][3] - w0[k][3] };
+            }
+            truth[r][c] = acc;
+        }
+    }
+    let dt: f64 = (0..3)
+        .map(|r| (m[r][3] - truth[r][3]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    // Rotation error from the trace of R_truth^T R.
+    let mut tr = 0.0;
+    for r in 0..3 {
+        for c in 0..3 {
+            tr += truth[r][c] * m[r][c];
+        }
+    }
+    let deg = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(
+        deg <= 1.0 && dt <= 0.01,
+        "{deg:.3} deg / {:.1} mm off",
+        dt * 1e3
+    );
+    assert!(v["matches"].as_u64().unwrap() > 100 && v["validation"].as_f64().unwrap() > 0.5);
+    assert!(v["timings"]["total_s"].as_f64().is_some());
+    assert!(pose.exists() && dir.join("p.conf").exists());
+    let again = marr(&[
+        "ecv-pose",
+        s(&d3),
+        s(&d0),
+        "--intrinsics",
+        s(&cam),
+        "--pose-out",
+        s(&pose),
+    ]);
+    assert_eq!(
+        again.status.code(),
+        Some(2),
+        "refuses to overwrite --pose-out"
+    );
+    // All-zero depth: no texlets, exit 2 with the reason.
+    let z = dir.join("zero.png");
+    depth_png(&z, 640, 480, 0);
+    let bad = marr(&["ecv-pose", s(&z), s(&d0), "--intrinsics", s(&cam)]);
+    assert_eq!(bad.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        e.contains("too few 3D texlets") && !e.contains("panicked"),
+        "{e}"
+    );
+}

@@ -20,10 +20,12 @@
 //! | [`surface`] | §4.3 | surfling links, quadratic fit and principal curvatures, boundary surflings |
 //! | [`edge`] | §3 | 2D edge primitives (position, direction, phase, colours), 3D edge primitives (occluding / surface), contours |
 //! | [`color`] | §4.1.3 | HSV, CIE L*a*b*, ΔE*94 |
+//! | [`descriptor`] | §5.3.1 | local contextual descriptors (colour-difference and angle histograms) and their matching |
 //! | [`grouping`] | §4.2.1 | union-find, k-means |
 //!
-//! Not here yet: the relations between edge primitives and contours, and the pose
-//! estimation of §5.3.
+//! Not here yet: the relations between edge primitives and contours. The pose estimation of
+//! §5.3 (3-point RANSAC over these descriptors' matches) is `marr_recognize::ecv_pose`,
+//! a task above this crate.
 //!
 //! Everything is written by hand from the paper: no crate implements ECV texlets or
 //! surflings. Where the paper leaves a value or a detail open (thresholds, the texture test
@@ -32,6 +34,7 @@
 //! seed and give the same result on any number of threads.
 
 pub mod color;
+pub mod descriptor;
 pub mod edge;
 pub mod error;
 pub mod grouping;
@@ -42,6 +45,7 @@ pub mod surface;
 pub mod surfling;
 pub mod texlet;
 
+pub use descriptor::{describe, match_descriptors, Descriptor, DescriptorMatch, DescriptorParams};
 pub use edge::{extract_edges, Contour, EdgeKind, EdgeLevel, EdgeParams, EdgePrimitive};
 pub use error::EcvError;
 pub use hexgrid::HexGrid;

@@ -8,10 +8,12 @@
 //! The stages of recognition, each in its module: view clustering ([`cluster`]), two-tier
 //! retrieval and the whole query ([`recognizer`]), patch-group graph matching
 //! ([`patch_match`]), coarse poses from matched patches or EGIs ([`pose`], [`egi_pose`]),
-//! verification of a posed model against the view ([`verify`]).
+//! verification of a posed model against the view ([`verify`]). Beside COSMOS: the pose
+//! between two RGB-D views from their ECV hierarchies (seed 004 §5.3, [`ecv_pose`]).
 
 pub mod cluster;
 pub mod db;
+pub mod ecv_pose;
 pub mod egi_pose;
 pub mod metrics;
 pub mod patch_match;

@@ -83,6 +83,9 @@ pub enum RecognizeError {
         /// What is wrong.
         reason: String,
     },
+    /// The ECV pose between two views could not be found ([`crate::ecv_pose`]).
+    #[error("ECV pose: {0}")]
+    EcvPose(String),
 }
 
 /// How coarse poses are obtained (`marr recognize --coarse`).
@@ -311,6 +314,11 @@ pub fn ser_pose<S: serde::Serializer>(p: &Option<Isometry3<f64>>, s: S) -> Resul
             s.collect_seq(rows)
         }
     }
+}
+
+/// Serialises a pose as its 4 x 4 row-major matrix.
+pub fn ser_iso<S: serde::Serializer>(p: &Isometry3<f64>, s: S) -> Result<S::Ok, S::Error> {
+    ser_pose(&Some(*p), s)
 }
 
 /// A refined pose and its verification.

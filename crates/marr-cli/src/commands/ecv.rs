@@ -4,7 +4,7 @@
 use crate::args::{EcvLevelArg, InputArgs};
 use anyhow::{Context, Result};
 use marr::ecv::EcvLevel;
-use marr::io::output::{write_file, OutputDir};
+use marr::io::output::{write_file, write_sibling_files, OutputDir};
 use marr::pipelines::ecv::{output_files, run_ecv, EcvOptions};
 use std::path::{Path, PathBuf};
 
@@ -224,6 +224,126 @@ pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
     outln!(
         "  slowest: texlets {worst_hz:.1} Hz (target >= 30), hierarchy {:.3} s (target <= 0.3)",
         worst_s
+    );
+    Ok(())
+}
+
+/// Arguments of `marr ecv-pose`.
+pub struct EcvPoseArgs {
+    /// The frame to move.
+    pub source: PathBuf,
+    /// The fixed frame.
+    pub target: PathBuf,
+    /// Colour of the source.
+    pub source_color: Option<PathBuf>,
+    /// Colour of the target.
+    pub target_color: Option<PathBuf>,
+    /// ICP refinement.
+    pub refine: bool,
+    /// Pose output (JSON + .conf).
+    pub pose_out: Option<PathBuf>,
+    /// Replace the pose output.
+    pub force: bool,
+    /// Print JSON.
+    pub json: bool,
+    /// Reading flags.
+    pub input: InputArgs,
+}
+
+/// Runs `marr ecv-pose` (exit code 2 on errors).
+pub fn ecv_pose(a: &EcvPoseArgs) -> Result<()> {
+    run_pose(a).map_err(crate::commands::exit2)
+}
+
+fn run_pose(a: &EcvPoseArgs) -> Result<()> {
+    use marr::ecv::{build_hierarchy, EcvParams};
+    use marr::recognize::ecv_pose::{ecv_pose, EcvPoseParams};
+    let paths = a
+        .pose_out
+        .as_deref()
+        .map(crate::commands::register::pose_paths);
+    if let Some((j, c)) = &paths {
+        crate::commands::check_output(j, a.force)?;
+        crate::commands::check_output(c, a.force)?;
+    }
+    let opts = crate::commands::read_options(&a.input)?;
+    let t = std::time::Instant::now();
+    let read = |frame: &Path, color: Option<&Path>| -> Result<_> {
+        let f = marr::io::rgbd::read_rgbd_frame(frame, color, &opts)
+            .with_context(|| format!("reading {}", frame.display()))?;
+        let h = build_hierarchy(&f.image, &EcvParams::default(), EcvLevel::Texlets)
+            .with_context(|| format!("{}", frame.display()))?;
+        Ok((h, color_source(&f.color_source)))
+    };
+    let ((hs, cs), (ht, ct)) = (
+        read(&a.source, a.source_color.as_deref())?,
+        read(&a.target, a.target_color.as_deref())?,
+    );
+    let hierarchy_s = t.elapsed().as_secs_f64();
+    let params = EcvPoseParams {
+        refine: a.refine,
+        ..Default::default()
+    };
+    let p = ecv_pose(&hs, &ht, &params).with_context(|| {
+        format!(
+            "posing {} against {}",
+            a.source.display(),
+            a.target.display()
+        )
+    })?;
+    if let Some((j, c)) = &paths {
+        let name = marr::io::pose::view_name(&a.source);
+        let (tj, tc) = (
+            marr::io::pose::pose_json(&p.target_from_source),
+            marr::io::pose::pose_conf(&p.target_from_source, &name),
+        );
+        write_sibling_files(&[(j, tj.as_bytes()), (c, tc.as_bytes())], a.force)?;
+    }
+    if a.json {
+        let mut v = serde_json::to_value(&p)?;
+        v["source"] = a.source.display().to_string().into();
+        v["target"] = a.target.display().to_string().into();
+        v["source_color"] = cs.into();
+        v["target_color"] = ct.into();
+        v["timings"]["hierarchies_s"] = hierarchy_s.into();
+        outln!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    outln!("target_from_source (p_target = M p_source, metres):");
+    let m = marr::io::pose::pose_matrix(&p.target_from_source);
+    for r in &m {
+        outln!(
+            "  [{:>12.8} {:>12.8} {:>12.8} {:>12.8}]",
+            r[0],
+            r[1],
+            r[2],
+            r[3]
+        );
+    }
+    outln!(
+        "texlets {} / {}; {} descriptor matches, {} agree with the pose (within {:.1} mm); \
+         {} of {} source texlets validated (within {:.1} mm and {:.0} deg: {:.0} %); {} RANSAC \
+         hypotheses; ICP refinement {}",
+        p.texlets[0],
+        p.texlets[1],
+        p.matches,
+        p.inliers,
+        p.inlier_distance_m * 1e3,
+        p.validated_texlets,
+        p.validation_texlets,
+        p.validation_distance_m * 1e3,
+        params.validation_normal_deg,
+        100.0 * p.validation,
+        p.iterations,
+        if p.refined { "kept" } else { "not kept" }
+    );
+    outln!(
+        "colour: source {cs}, target {ct}; seconds: hierarchies {hierarchy_s:.2}, descriptors \
+         {:.2}, matching {:.2}, RANSAC {:.2}, ICP {:.2}",
+        p.timings.describe_s,
+        p.timings.match_s,
+        p.timings.ransac_s,
+        p.timings.refine_s
     );
     Ok(())
 }

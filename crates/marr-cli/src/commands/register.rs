@@ -101,7 +101,7 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
 /// The two files `--pose-out P` writes: `(json, conf)`. `P` names the JSON and the `.conf`
 /// goes beside it with the extension replaced, unless `P` itself ends in `.conf`: then it is
 /// the `.conf` and the JSON goes beside it as `.json`.
-fn pose_paths(p: &Path) -> (PathBuf, PathBuf) {
+pub(crate) fn pose_paths(p: &Path) -> (PathBuf, PathBuf) {
     let is_conf = p
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("conf"));
