@@ -48,7 +48,11 @@ pub type Descriptor = [f32; DESCRIPTOR_LEN];
 /// Parameters of [`describe`] and [`match_descriptors`].
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DescriptorParams {
-    /// Nearest entities making up the neighbourhood of each (default 32: on simulated room views 320 mm / 11 degrees apart, 16 gave 19 agreeing matches of 872 and a wrong pose, 32 gave 39 of 802 and 2.8 mm; 48 no better at twice the time).
+    /// Nearest entities making up the neighbourhood of each (default 32). Measured on a
+    /// simulated room whose back wall the range noise speckled (a checker boundary at the
+    /// wall's depth), two views 320 mm / 11 degrees apart: 16 gave 19 agreeing matches of
+    /// 872 and a pose 16 degrees off, 32 gave 39 of 802 and 2.8 mm, 48 no better at twice the
+    /// time; on the Redwood frames 16 and 32 give the same errors.
     pub neighbours: usize,
     /// Colour differences are binned over `[-color_range, color_range]` (0-255 scale; larger
     /// differences go to the end bins; default 96).

@@ -394,10 +394,3 @@ pub fn ecv_pose(
         },
     })
 }
-
-/// Rotation angle (degrees) and translation (metres) of `a^-1 b`: how far apart two poses
-/// are.
-pub fn pose_difference(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    let d = a.inverse() * b;
-    (d.rotation.angle().to_degrees(), d.translation.vector.norm())
-}

@@ -8,7 +8,13 @@ use marr_ecv::{build_hierarchy, EcvLevel, EcvParams, Hierarchy};
 use marr_geom::Isometry3;
 use marr_io::rgbd::read_rgbd_frame;
 use marr_io::ReadOptions;
-use marr_recognize::ecv_pose::{ecv_pose, pose_difference, EcvPoseParams};
+use marr_recognize::ecv_pose::{ecv_pose, EcvPoseParams};
+
+/// Rotation (degrees) and translation (metres) between two poses.
+fn pose_difference(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+    let (r, t) = marr_geom::transform::pose_difference(a, b);
+    (r.to_degrees(), t)
+}
 use marr_register::global::{register_global, GlobalParams, GlobalStopReason};
 
 struct Frames {
@@ -119,99 +125,12 @@ fn redwood_pairs_posed_from_texlet_descriptors() {
     assert!(e <= g, "ECV {e:.1} mm vs FPFH + RANSAC {g:.1} mm");
 }
 
-/// A textured room corner (two walls and a floor with checkers and stripes, a sphere and a
-/// cylinder) seen by a 640 x 480 PrimeSense pinhole from `eye` toward `at`, 4 mm noise.
+/// The simulator's textured room seen from `eye` toward `at`, 4 mm noise, its hierarchy.
 fn room_view(eye: [f64; 3], at: [f64; 3], seed: u64) -> (Hierarchy, Isometry3<f64>) {
     use marr_geom::{Point3, Vector3};
-    use marr_sim::analytic::{
-        look_at, scan_scene, AnalyticScanParams, AnalyticSurface, ScenePatch,
-    };
-    use marr_sim::appearance::{colorize_scan, SurfaceAppearance, Texture};
-    let plane = |point: [f64; 3], normal: [f64; 3], label| ScenePatch {
-        surface: AnalyticSurface::Plane {
-            point: Point3::from(point),
-            normal: Vector3::from(normal),
-        },
-        clip: None,
-        label,
-    };
-    let patches = [
-        plane([0.0, 0.0, 3.0], [0.0, 0.0, -1.0], 1),
-        plane([0.0, 0.8, 0.0], [0.0, -1.0, 0.0], 2),
-        plane([-1.3, 0.0, 0.0], [1.0, 0.0, 0.0], 3),
-        ScenePatch {
-            surface: AnalyticSurface::Sphere {
-                center: Point3::new(0.35, 0.45, 2.2),
-                radius: 0.3,
-            },
-            clip: None,
-            label: 4,
-        },
-        ScenePatch {
-            surface: AnalyticSurface::Cylinder {
-                axis_point: Point3::new(-0.5, 0.0, 2.4),
-                axis: Vector3::y(),
-                radius: 0.18,
-            },
-            clip: None,
-            label: 5,
-        },
-    ];
-    let world_from_sensor = look_at(&Point3::from(eye), &Point3::from(at), &-Vector3::y());
-    let mut s = scan_scene(
-        &patches,
-        &AnalyticScanParams {
-            world_from_sensor,
-            noise_sigma_m: 0.004,
-            seed,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let look = |label, albedo, texture| SurfaceAppearance {
-        label,
-        albedo,
-        texture,
-    };
-    colorize_scan(
-        &mut s,
-        &[
-            look(
-                1,
-                [200, 180, 140],
-                Texture::Checker {
-                    period_m: 0.2,
-                    contrast: 0.6,
-                },
-            ),
-            look(
-                2,
-                [120, 90, 60],
-                Texture::Stripes {
-                    period_m: 0.25,
-                    contrast: 0.5,
-                },
-            ),
-            look(
-                3,
-                [90, 140, 200],
-                Texture::Checker {
-                    period_m: 0.3,
-                    contrast: 0.5,
-                },
-            ),
-            look(4, [220, 40, 40], Texture::Uniform),
-            look(
-                5,
-                [40, 180, 60],
-                Texture::Stripes {
-                    period_m: 0.05,
-                    contrast: 0.7,
-                },
-            ),
-        ],
-        [0, 0, 0, 255],
-    );
+    let world_from_sensor =
+        marr_sim::analytic::look_at(&Point3::from(eye), &Point3::from(at), &-Vector3::y());
+    let s = marr_sim::room::scan_textured_room(&world_from_sensor, 0.004, seed).unwrap();
     let h = build_hierarchy(&s.image, &EcvParams::default(), EcvLevel::Texlets).unwrap();
     (h, world_from_sensor)
 }

@@ -12,6 +12,7 @@ pub mod clouds;
 pub mod fixtures;
 pub mod parts;
 pub mod raycast;
+pub mod room;
 pub mod scene;
 pub mod sensor;
 pub mod tessellate;

@@ -15,6 +15,7 @@ pub mod recognize;
 pub mod register;
 pub mod register_demo;
 pub mod represent;
+pub mod rgbd_demo;
 pub mod scan;
 pub mod segment;
 pub mod segment_cloud;

@@ -11,7 +11,8 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     // staging directory that replaces `out` whole at the end.
     let pictures = marr::pipelines::demo::PICTURE_FILES
         .iter()
-        .chain(marr::pipelines::cad_demo::PICTURE_FILES.iter());
+        .chain(marr::pipelines::cad_demo::PICTURE_FILES.iter())
+        .chain(marr::pipelines::rgbd_demo::PICTURE_FILES.iter());
     let files: Vec<&str> = [
         "index.html",
         "summary.json",
@@ -50,8 +51,23 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         crate::progress::Stage::start("aligning two simulated views with no initial guess", json);
     let reg = marr::pipelines::register_demo::run_register_demo(&Default::default())?;
     stage.finish();
-    let html =
-        marr::pipelines::demo::demo_html(&result.report, &result.pictures, Some(&cad), Some(&reg));
+    let stage = crate::progress::Stage::start(
+        "RGB-D: the ECV hierarchy of a textured room and the pose between two views",
+        json,
+    );
+    let rgbd = marr::pipelines::rgbd_demo::run_rgbd_demo(&Default::default())
+        .map_err(anyhow::Error::msg)?;
+    stage.finish();
+    for p in &rgbd.pictures {
+        marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
+    }
+    let html = marr::pipelines::demo::demo_html(
+        &result.report,
+        &result.pictures,
+        Some(&cad),
+        Some(&reg),
+        Some(&rgbd),
+    );
     for p in &result.pictures {
         marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
     }
@@ -77,6 +93,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         "analytic": &result.report,
         "cad": &cad.report,
         "registration": &reg,
+        "rgbd": &rgbd.report,
     }))?;
     std::fs::write(set.path("summary.json"), &summary)?;
     std::fs::write(set.path("index.html"), &html)?;
@@ -141,10 +158,24 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         reg.final_error_deg_mm.1,
         reg.seconds
     );
+    let g = &rgbd.report;
+    outln!(
+        "RGB-D (seed 004): textured room, {} texlets, {} surflings, {} surfaces, {} edge primitives in {:.2} s; two views {:.1} deg / {:.0} mm apart posed from texlet descriptors with no initial guess: {:.3} deg / {:.2} mm off the truth ({:.2} s)",
+        g.counts.texlets,
+        g.counts.surflings.unwrap_or(0),
+        g.counts.surfaces.unwrap_or(0),
+        g.counts.edge_primitives,
+        g.timings.total_s,
+        g.views_apart_deg_mm.0,
+        g.views_apart_deg_mm.1,
+        g.pose_error_deg_mm.0,
+        g.pose_error_deg_mm.1,
+        g.pose_seconds
+    );
     outln!(
         "wrote {}/index.html (open it in a browser), summary.json, scene.pcd, clutter.pcd, curvature.ply, models.sqlite and {} pictures",
         out.display(),
-        result.pictures.len() + cad.pictures.len()
+        result.pictures.len() + cad.pictures.len() + rgbd.pictures.len()
     );
     Ok(())
 }

@@ -345,7 +345,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
         timings,
         patches,
     };
-    let html = demo_html(&report, &pictures, None, None);
+    let html = demo_html(&report, &pictures, None, None, None);
     Ok(DemoOutput {
         scan: img.clone(),
         cloud: curv.cloud,
@@ -361,6 +361,7 @@ pub fn demo_html(
     pictures: &[Picture],
     cad: Option<&crate::pipelines::cad_demo::CadDemoOutput>,
     registration: Option<&crate::pipelines::register_demo::RegisterDemoReport>,
+    rgbd: Option<&crate::pipelines::rgbd_demo::RgbdDemoOutput>,
 ) -> String {
     let mut page = HtmlReport::new("marr demo: analytic scene through normals, curvature and HK");
     page.paragraph(&format!(
@@ -415,6 +416,9 @@ pub fn demo_html(
     }
     if let Some(r) = registration {
         crate::pipelines::register_demo::append_html(&mut page, r);
+    }
+    if let Some(r) = rgbd {
+        crate::pipelines::rgbd_demo::append_html(&mut page, r);
     }
     page.render()
 }
