@@ -326,7 +326,6 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
 }
 
 fn parse_pose(s: &str, bounds: &marr::geom::Aabb) -> Result<marr::geom::Isometry3<f64>> {
-    use marr::geom::{Point3, Vector3};
     let p = Path::new(s);
     if p.exists() {
         // The one pose reader (`register --init` uses it too): a scale or a shear is an
@@ -341,26 +340,15 @@ fn parse_pose(s: &str, bounds: &marr::geom::Aabb) -> Result<marr::geom::Isometry
     let [az, el, d] = v[..] else {
         bail!("--pose needs three numbers AZIMUTH,ELEVATION,DISTANCE")
     };
-    if !(d.is_finite() && d > 0.0) {
-        bail!("--pose distance must be positive metres, got {d}");
-    }
-    let (az, el) = (az.to_radians(), el.to_radians());
-    let c = bounds.center();
-    let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-    let eye = Point3::from(c.coords + dir * d);
-    let up = if el.cos().abs() < 1e-6 {
-        Vector3::y()
-    } else {
-        Vector3::z()
-    };
-    Ok(marr::sim::analytic::look_at(&eye, &c, &up))
+    Ok(marr::pipelines::scan::orbit_pose(az, el, d, bounds)?)
 }
 
 /// `marr scan`.
 pub fn scan(a: &ScanArgs) -> Result<()> {
     use crate::args::{NoiseArg, SensorArg};
-    use marr::pipelines::scan::{scan_mesh, write_scan, ScanRequest};
-    use marr::sim::sensor::{NoiseModel, SimSensor, TriangulationSensor};
+    use marr::pipelines::scan::{
+        noise_model, scan_mesh, sim_sensor, write_scan, NoiseKind, ScanRequest, SensorKind,
+    };
     let labels = {
         let stem = a
             .out
@@ -393,63 +381,22 @@ pub fn scan(a: &ScanArgs) -> Result<()> {
         .mesh
         .bounding_box()
         .context("the model has no finite vertex")?;
-    let (w, h) = match &a.size {
-        Some(s) => parse_size(s)?,
-        None if a.sensor == SensorArg::Triangulation => (256, 256),
-        None => (640, 480),
+    let kind = match a.sensor {
+        SensorArg::Pinhole => SensorKind::Pinhole,
+        SensorArg::Ortho => SensorKind::Orthographic,
+        SensorArg::Triangulation => SensorKind::Triangulation,
     };
-    let sensor = match a.sensor {
-        SensorArg::Pinhole => {
-            let s = w as f64 / 640.0;
-            let k = marr::geom::PinholeIntrinsics {
-                fx: 525.0 * s,
-                fy: 525.0 * s,
-                cx: (w as f64 - 1.0) / 2.0,
-                cy: (h as f64 - 1.0) / 2.0,
-            };
-            SimSensor::Pinhole {
-                intrinsics: k,
-                width: w,
-                height: h,
-            }
-        }
-        SensorArg::Ortho => {
-            let ext = bounds.extent();
-            let sp = a
-                .spacing
-                .unwrap_or(1.1 * ext.x.max(ext.y).max(ext.z) / (w.min(h) as f64));
-            if !(sp.is_finite() && sp > 0.0) {
-                bail!("--spacing must be positive metres");
-            }
-            // The grid is centred on the optical axis, so a `--pose` looking at the model
-            // centre puts it in the middle of the image (default_view keeps it there too).
-            SimSensor::Orthographic {
-                x0: -0.5 * sp * (w as f64 - 1.0),
-                y0: -0.5 * sp * (h as f64 - 1.0),
-                dx: sp,
-                dy: sp,
-                width: w,
-                height: h,
-            }
-        }
-        SensorArg::Triangulation => SimSensor::Triangulation(TriangulationSensor {
-            width: w,
-            height: h,
-            ..Default::default()
-        }),
-    };
-    let mut noise = match a.noise {
-        NoiseArg::None => NoiseModel::default(),
-        NoiseArg::Abw => NoiseModel::abw_like(a.seed),
-        NoiseArg::Perceptron => NoiseModel::perceptron_like(a.seed),
-    };
-    noise.seed = a.seed;
-    if let Some(s) = a.sigma {
-        if !(s.is_finite() && s >= 0.0) {
-            bail!("--sigma must be non-negative metres");
-        }
-        noise.gaussian_sigma_m = s;
-    }
+    let size = a.size.as_deref().map(parse_size).transpose()?;
+    let sensor = sim_sensor(kind, size, a.spacing, &bounds)?;
+    let noise = noise_model(
+        match a.noise {
+            NoiseArg::None => NoiseKind::None,
+            NoiseArg::Abw => NoiseKind::Abw,
+            NoiseArg::Perceptron => NoiseKind::Perceptron,
+        },
+        a.seed,
+        a.sigma,
+    )?;
     let world_from_sensor = a
         .pose
         .as_deref()

@@ -137,8 +137,22 @@ pub fn read_view(
     read_options: &marr_io::ReadOptions,
 ) -> Result<PointCloud, MergeError> {
     let doc = marr_io::read_path(path, read_options)?;
-    let cyberware = is_cyberware(&doc.geometry);
-    let mut c = match doc.geometry {
+    view_cloud(doc.geometry, path, rule, normals)
+}
+
+/// [`read_view`] of a geometry already in memory: the cloud of one view in its own frame
+/// with normals facing its sensor; `path` names the view in errors.
+///
+/// # Errors
+/// As [`read_view`], without the reading errors.
+pub fn view_cloud(
+    geometry: Geometry,
+    path: &Path,
+    rule: ViewpointRule,
+    normals: &NormalParams,
+) -> Result<PointCloud, MergeError> {
+    let cyberware = is_cyberware(&geometry);
+    let mut c = match geometry {
         Geometry::Cloud(c) => c,
         Geometry::Range(r) => r.to_cloud(),
         Geometry::Mesh(m) => m.to_cloud(),
@@ -336,9 +350,57 @@ pub fn merge_views(
         .iter()
         .map(|p| read_view(p, params.viewpoint, &params.normals, &params.read_options))
         .collect::<Result<_, _>>()?;
+    merge_view_clouds(views, files, &given, params, t)
+}
+
+/// [`merge_views`] of views already in memory (what the Python package's `marr.merge`
+/// calls): each `(geometry, name)` is made a view by [`view_cloud`] (the name, a file name
+/// as in a pose file, names it in the summary and in errors); `given[k]` is the
+/// `world_from_view` pose of view `k` if known (a pose file's, [`read_view_poses`]), and the
+/// first given one anchors the world frame. `params.read_options` is not used.
+///
+/// # Errors
+/// As [`merge_views`], without the reading errors; [`MergeError::Request`] also when
+/// `given` does not hold one entry per view.
+pub fn merge_geometries(
+    views: Vec<(Geometry, String)>,
+    given: &[Option<Isometry3<f64>>],
+    params: &MergeParams,
+) -> Result<MergeOutput, MergeError> {
+    let t = Instant::now();
+    if views.len() < 2 {
+        return Err(MergeError::Request(format!(
+            "merging needs at least two views, got {}",
+            views.len()
+        )));
+    }
+    if given.len() != views.len() {
+        return Err(MergeError::Request(format!(
+            "{} views but {} initial poses",
+            views.len(),
+            given.len()
+        )));
+    }
+    let files: Vec<String> = views.iter().map(|(_, n)| n.clone()).collect();
+    let clouds: Vec<PointCloud> = views
+        .into_iter()
+        .map(|(g, n)| view_cloud(g, Path::new(&n), params.viewpoint, &params.normals))
+        .collect::<Result<_, _>>()?;
+    merge_view_clouds(clouds, files, given, params, t)
+}
+
+/// The merge of views (clouds with normals facing their sensors) named `files`, `t` the
+/// start of the run.
+fn merge_view_clouds(
+    views: Vec<PointCloud>,
+    files: Vec<String>,
+    given: &[Option<Isometry3<f64>>],
+    params: &MergeParams,
+    t: Instant,
+) -> Result<MergeOutput, MergeError> {
     let first = given.iter().position(Option::is_some).unwrap_or(0);
     let order: Vec<usize> = std::iter::once(first)
-        .chain((0..paths.len()).filter(|&k| k != first))
+        .chain((0..views.len()).filter(|&k| k != first))
         .collect();
     let ordered: Vec<PointCloud> = order.iter().map(|&k| views[k].clone()).collect();
     let init: Vec<Option<Isometry3<f64>>> = order.iter().map(|&k| given[k]).collect();
@@ -359,7 +421,7 @@ pub fn merge_views(
         }
     };
     let result = build_model(&ordered, &init, multiview)?;
-    let mut world_from_view = vec![Isometry3::identity(); paths.len()];
+    let mut world_from_view = vec![Isometry3::identity(); views.len()];
     for (pos, &k) in order.iter().enumerate() {
         world_from_view[k] = result.world_from_view[pos];
     }
@@ -378,7 +440,7 @@ pub fn merge_views(
         length_scale,
         PICTURE_PANEL_PX,
     );
-    let mut summary_views: Vec<Option<MergeViewSummary>> = vec![None; paths.len()];
+    let mut summary_views: Vec<Option<MergeViewSummary>> = vec![None; views.len()];
     for (pos, &k) in order.iter().enumerate() {
         let rep = &result.views[pos];
         let icp = rep.icp.as_ref();
@@ -674,6 +736,36 @@ pub fn register_global_files(
         &params.normals,
         &params.read_options,
     )?;
+    register_global_views(src, tgt, target, params, t)
+}
+
+/// [`register_global_files`] of two geometries in memory (what the Python package's
+/// `marr.register(..., global_init=True)` calls): each is made a view by [`view_cloud`]
+/// (`source` and `target` name them in errors), then aligned as `marr register --global`
+/// aligns the files. `params.read_options` is not used.
+///
+/// # Errors
+/// As [`register_global_files`], without the reading errors.
+pub fn register_global_geometries(
+    source: (Geometry, &Path),
+    target: (Geometry, &Path),
+    params: &GlobalRegisterParams,
+) -> Result<GlobalRegisterOutcome, MergeError> {
+    let t = Instant::now();
+    let src = view_cloud(source.0, source.1, params.viewpoint, &params.normals)?;
+    let tgt = view_cloud(target.0, target.1, params.viewpoint, &params.normals)?;
+    register_global_views(src, tgt, target.1, params, t)
+}
+
+/// The alignment of two views (clouds with normals facing their sensors), `t` the start of
+/// the run for the summary's seconds.
+fn register_global_views(
+    src: PointCloud,
+    tgt: PointCloud,
+    target: &Path,
+    params: &GlobalRegisterParams,
+    t: Instant,
+) -> Result<GlobalRegisterOutcome, MergeError> {
     let mut gp = match (&params.global, params.voxel_size_m) {
         (Some(g), _) => g.clone(),
         (None, Some(v)) => GlobalParams::for_voxel(v),

@@ -57,6 +57,158 @@ pub enum ScanError {
         /// Target file.
         path: PathBuf,
     },
+    /// A sensor, noise or pose request out of range (says which value and why).
+    #[error("{0}")]
+    Request(String),
+}
+
+/// Which simulated sensor [`sim_sensor`] builds (`marr scan --sensor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SensorKind {
+    /// Perspective camera: PrimeSense intrinsics (525 px focal length at 640 columns)
+    /// scaled to the image width, principal point at the image centre.
+    #[default]
+    Pinhole,
+    /// Parallel rays along the viewing direction, on a grid centred on the optical axis.
+    Orthographic,
+    /// Scanning laser-stripe triangulation (laser and camera must both see a point).
+    Triangulation,
+}
+
+/// Which noise model [`noise_model`] builds (`marr scan --noise`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NoiseKind {
+    /// Exact ranges.
+    #[default]
+    None,
+    /// ABW-like structured light (0.5 mm, grazing dropouts).
+    Abw,
+    /// Perceptron-like time of flight (2 mm, mixed pixels).
+    Perceptron,
+}
+
+/// The simulated sensor of `marr scan`: `size` `(width, height)` in pixels (default 640 x 480;
+/// 256 x 256 for triangulation); `spacing_m` the orthographic pixel spacing in metres
+/// (default: 1.1 x the largest extent of `bounds`, the model's bounding box, over the
+/// smaller image side).
+///
+/// # Errors
+/// [`ScanError::Request`] for a zero side, more than 64 Mpixel or a spacing that is not a
+/// positive length.
+pub fn sim_sensor(
+    kind: SensorKind,
+    size: Option<(usize, usize)>,
+    spacing_m: Option<f64>,
+    bounds: &marr_geom::Aabb,
+) -> Result<SimSensor, ScanError> {
+    let (w, h) = match size {
+        Some(s) => s,
+        None if kind == SensorKind::Triangulation => (256, 256),
+        None => (640, 480),
+    };
+    if w == 0 || h == 0 || w.saturating_mul(h) > 64_000_000 {
+        return Err(ScanError::Request(format!(
+            "image size {w}x{h}: each side must be positive and the image at most 64 Mpixel"
+        )));
+    }
+    Ok(match kind {
+        SensorKind::Pinhole => {
+            let s = w as f64 / 640.0;
+            SimSensor::Pinhole {
+                intrinsics: marr_geom::PinholeIntrinsics {
+                    fx: 525.0 * s,
+                    fy: 525.0 * s,
+                    cx: (w as f64 - 1.0) / 2.0,
+                    cy: (h as f64 - 1.0) / 2.0,
+                },
+                width: w,
+                height: h,
+            }
+        }
+        SensorKind::Orthographic => {
+            let ext = bounds.extent();
+            let sp = spacing_m.unwrap_or(1.1 * ext.x.max(ext.y).max(ext.z) / (w.min(h) as f64));
+            if !(sp.is_finite() && sp > 0.0) {
+                return Err(ScanError::Request(format!(
+                    "the orthographic spacing must be positive metres, got {sp}"
+                )));
+            }
+            // The grid is centred on the optical axis, so a pose looking at the model
+            // centre puts it in the middle of the image (default_view keeps it there too).
+            SimSensor::Orthographic {
+                x0: -0.5 * sp * (w as f64 - 1.0),
+                y0: -0.5 * sp * (h as f64 - 1.0),
+                dx: sp,
+                dy: sp,
+                width: w,
+                height: h,
+            }
+        }
+        SensorKind::Triangulation => {
+            SimSensor::Triangulation(marr_sim::sensor::TriangulationSensor {
+                width: w,
+                height: h,
+                ..Default::default()
+            })
+        }
+    })
+}
+
+/// The noise of `marr scan`: the model of `kind` with `seed`, its Gaussian range noise
+/// replaced by `sigma_m` (metres) when given.
+///
+/// # Errors
+/// [`ScanError::Request`] for a negative or non-finite `sigma_m`.
+pub fn noise_model(
+    kind: NoiseKind,
+    seed: u64,
+    sigma_m: Option<f64>,
+) -> Result<NoiseModel, ScanError> {
+    let mut noise = match kind {
+        NoiseKind::None => NoiseModel::default(),
+        NoiseKind::Abw => NoiseModel::abw_like(seed),
+        NoiseKind::Perceptron => NoiseModel::perceptron_like(seed),
+    };
+    noise.seed = seed;
+    if let Some(s) = sigma_m {
+        if !(s.is_finite() && s >= 0.0) {
+            return Err(ScanError::Request(format!(
+                "the range noise sigma must be non-negative metres, got {s}"
+            )));
+        }
+        noise.gaussian_sigma_m = s;
+    }
+    Ok(noise)
+}
+
+/// The sensor pose `world_from_sensor` at `distance_m` (metres) from the centre of `bounds`,
+/// in the direction of azimuth `azimuth_deg` (about +z from +x) and elevation
+/// `elevation_deg` (degrees), looking at the centre with +z up (+y when looking straight
+/// down or up): `marr scan --pose AZ,EL,D`.
+///
+/// # Errors
+/// [`ScanError::Request`] for a distance that is not a positive length.
+pub fn orbit_pose(
+    azimuth_deg: f64,
+    elevation_deg: f64,
+    distance_m: f64,
+    bounds: &marr_geom::Aabb,
+) -> Result<Isometry3<f64>, ScanError> {
+    if !(distance_m.is_finite() && distance_m > 0.0) {
+        return Err(ScanError::Request(format!(
+            "the pose distance must be positive metres, got {distance_m}"
+        )));
+    }
+    let (az, el) = (azimuth_deg.to_radians(), elevation_deg.to_radians());
+    let c = bounds.center();
+    let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+    let eye = Point3::from(c.coords + dir * distance_m);
+    let up = if el.cos().abs() < 1e-6 {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    Ok(look_at(&eye, &c, &up))
 }
 
 /// What to scan with (the CLI flags).

@@ -329,37 +329,27 @@ fn check_outputs(job: &SegmentJob) -> Result<OutputDir, SegmentPipelineError> {
     )?)
 }
 
-/// Largest pixel residual at which an organised cloud counts as a pinhole's or an
-/// orthographic grid's ([`marr_geom::RangeImage::fit_pinhole`],
-/// [`marr_geom::RangeImage::fit_orthographic`]; PCL's stereo scene fits to 0.02 px).
-pub const PINHOLE_FIT_MAX_PX: f64 = 0.05;
-
-/// Runs the whole pipeline (module docs) and returns the report it also writes. An
-/// organised cloud without intrinsics whose points fit a pinhole (or else an orthographic
-/// grid) within [`PINHOLE_FIT_MAX_PX`] is segmented as that sensor's image
-/// (`fitted_intrinsics`, `fitted_orthographic`).
+/// The segmentation and B-rep parameters of a run: the defaults, or those of a parameter
+/// file's text (`(text, path)`, module docs), with an explicit `tau_m` (metres) overriding
+/// both parts. An explicit tau is the user's measurement of the sensor: it is used as
+/// given, not as a floor for the noise estimate from the flat seeds.
 ///
 /// # Errors
-/// [`SegmentPipelineError`]: unreadable input or a non-range geometry, bad parameters,
-/// segmentation errors, outputs that exist (without `overwrite`) or cannot be written.
-pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineError> {
-    let (seg_params, brep_params) = match &job.params_file {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| SegmentPipelineError::Params {
-                path: p.clone(),
-                reason: e.to_string(),
-            })?;
-            parse_params(&text, p)?
-        }
+/// [`SegmentPipelineError::Params`] for a bad parameter text, [`SegmentPipelineError::Segment`]
+/// for parameters (or a tau) that do not validate.
+pub fn segment_params(
+    params: Option<(&str, &Path)>,
+    tau_m: Option<f64>,
+) -> Result<(SegmentParams, BrepParams), SegmentPipelineError> {
+    let (seg_params, brep_params) = match params {
+        Some((text, path)) => parse_params(text, path)?,
         None => (
             SegmentParams::default(),
             BrepParams::with_tau(SegmentParams::default().tau_m),
         ),
     };
-    let (seg_params, brep_params) = match job.tau_m {
+    Ok(match tau_m {
         Some(tau) => {
-            // An explicit tau is the user's measurement of the sensor: use it as given,
-            // not as a floor for the noise estimate from the flat seeds.
             let seg = SegmentParams {
                 tau_m: tau,
                 tau_from_seeds: false,
@@ -374,7 +364,123 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
             (seg, brep)
         }
         None => (seg_params, brep_params),
+    })
+}
+
+/// What [`segment_image`] made of a range image.
+#[derive(Debug, Clone)]
+pub struct SegmentedImage {
+    /// The image segmented: the input, with the sensor model recovered from the points
+    /// when it had none (`fitted_intrinsics`, `fitted_orthographic`).
+    pub image: RangeImage,
+    /// Labels per pixel (0 = no surface), regions and diagnostics.
+    pub segmentation: marr_segment::Segmentation,
+    /// The B-rep of the labelled regions, in the image's sensor frame (metres).
+    pub brep: Brep,
+    /// The B-rep parameters used (tau raised to the segmentation's measured one).
+    pub brep_params: BrepParams,
+    /// Pinhole intrinsics recovered from an organised cloud without a sensor model.
+    pub fitted_intrinsics: Option<marr_geom::PinholeIntrinsics>,
+    /// Orthographic grid recovered from an organised cloud without a sensor model.
+    pub fitted_orthographic: Option<SensorModel>,
+    /// Seconds of the segmentation.
+    pub segment_s: f64,
+    /// Seconds of the B-rep.
+    pub brep_s: f64,
+}
+
+/// Segmentation and B-rep of an in-memory range image exactly as [`run_segment`] does
+/// them (what `marr segment` and the Python package's `marr.segment` call). An organised
+/// cloud without intrinsics (a [`SensorModel::Scanner`]) whose points fit a pinhole (or
+/// else an orthographic grid) within [`PINHOLE_FIT_MAX_PX`] is segmented as that sensor's
+/// image. The B-rep's tau is raised to the one the segmentation ended with.
+///
+/// # Errors
+/// [`SegmentPipelineError::Segment`]: invalid parameters, segmentation or B-rep errors.
+pub fn segment_image(
+    image: RangeImage,
+    seg_params: &SegmentParams,
+    brep_params: &BrepParams,
+) -> Result<SegmentedImage, SegmentPipelineError> {
+    // An organised cloud without intrinsics (PCD) is usually a pinhole's: recover them, so
+    // B-rep boundaries are placed along the pixels' rays (projecting the noisy boundary
+    // points instead folded 20 of office1's 29 STEP loops).
+    let mut image = image;
+    let mut fitted_orthographic = None;
+    let fitted_intrinsics = match image.sensor {
+        SensorModel::Scanner { .. } => {
+            let k = image.fit_pinhole(PINHOLE_FIT_MAX_PX);
+            if let Some(k) = k {
+                image.sensor = SensorModel::Pinhole(k);
+            } else if let Some(o) = image.fit_orthographic(PINHOLE_FIT_MAX_PX) {
+                image.sensor = o.clone();
+                fitted_orthographic = Some(o);
+            }
+            k
+        }
+        _ => None,
     };
+    let t = Instant::now();
+    let seg = segment_range_image(&image, seg_params)?;
+    let segment_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    // The B-rep's adjacency and curve tests use the tau the segmentation ended with (it
+    // raises the default to the noise of the flat seeds, `SegmentParams::tau_from_seeds`).
+    let brep_params = BrepParams {
+        tau_m: brep_params.tau_m.max(seg.diagnostics.tau_used_m),
+        ..*brep_params
+    };
+    let brep = build_brep(&image, &seg.partition, &brep_params)?;
+    let brep_s = t.elapsed().as_secs_f64();
+    Ok(SegmentedImage {
+        image,
+        segmentation: seg,
+        brep,
+        brep_params,
+        fitted_intrinsics,
+        fitted_orthographic,
+        segment_s,
+        brep_s,
+    })
+}
+
+/// The STEP face set of a segmented image as `model.step` holds it: [`brep_to_shell`] with
+/// [`ShellParams::default`], plus [`add_pixel_boundary_faces`] for planes whose loop
+/// folds. `name` names the shell.
+pub fn step_export(brep: &Brep, image: &RangeImage, labels: &[u32], name: &str) -> ShellExport {
+    let step_params = ShellParams::default();
+    let mut export = brep_to_shell(brep, name, &step_params);
+    add_pixel_boundary_faces(&mut export, brep, image, labels, &step_params);
+    export
+}
+
+/// Largest pixel residual at which an organised cloud counts as a pinhole's or an
+/// orthographic grid's ([`marr_geom::RangeImage::fit_pinhole`],
+/// [`marr_geom::RangeImage::fit_orthographic`]; PCL's stereo scene fits to 0.02 px).
+pub const PINHOLE_FIT_MAX_PX: f64 = 0.05;
+
+/// Runs the whole pipeline (module docs) and returns the report it also writes. An
+/// organised cloud without intrinsics whose points fit a pinhole (or else an orthographic
+/// grid) within [`PINHOLE_FIT_MAX_PX`] is segmented as that sensor's image
+/// (`fitted_intrinsics`, `fitted_orthographic`).
+///
+/// # Errors
+/// [`SegmentPipelineError`]: unreadable input or a non-range geometry, bad parameters,
+/// segmentation errors, outputs that exist (without `overwrite`) or cannot be written.
+pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineError> {
+    let params_text = match &job.params_file {
+        Some(p) => Some(
+            std::fs::read_to_string(p).map_err(|e| SegmentPipelineError::Params {
+                path: p.clone(),
+                reason: e.to_string(),
+            })?,
+        ),
+        None => None,
+    };
+    let (seg_params, brep_params) = segment_params(
+        params_text.as_deref().zip(job.params_file.as_deref()),
+        job.tau_m,
+    )?;
     // Refuse before the work, not after it: every output must be writable. The outputs go
     // into a staging directory and replace the old set whole at the end (or not at all).
     let set = check_outputs(job)?;
@@ -395,43 +501,26 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
             })
         }
     };
-    // An organised cloud without intrinsics (PCD) is usually a pinhole's: recover them, so
-    // B-rep boundaries are placed along the pixels' rays (projecting the noisy boundary
-    // points instead folded 20 of office1's 29 STEP loops).
-    let mut image = image;
-    let mut fitted_orthographic = None;
-    let fitted_intrinsics = match image.sensor {
-        SensorModel::Scanner { .. } => {
-            let k = image.fit_pinhole(PINHOLE_FIT_MAX_PX);
-            if let Some(k) = k {
-                image.sensor = SensorModel::Pinhole(k);
-            } else if let Some(o) = image.fit_orthographic(PINHOLE_FIT_MAX_PX) {
-                image.sensor = o.clone();
-                fitted_orthographic = Some(o);
-            }
-            k
-        }
-        _ => None,
-    };
+    let read_s = t.elapsed().as_secs_f64();
+    let SegmentedImage {
+        image,
+        segmentation: seg,
+        brep,
+        brep_params,
+        fitted_intrinsics,
+        fitted_orthographic,
+        segment_s,
+        brep_s,
+    } = segment_image(image, &seg_params, &brep_params)?;
     let mut timings = SegmentTimings {
-        read_s: t.elapsed().as_secs_f64(),
+        read_s,
+        segment_s,
+        segment_stages: seg.timings,
+        brep_s,
+        brep_stages: brep.timings,
+        image_to_brep_s: segment_s + brep_s,
         ..Default::default()
     };
-    let t = Instant::now();
-    let seg = segment_range_image(&image, &seg_params)?;
-    timings.segment_s = t.elapsed().as_secs_f64();
-    timings.segment_stages = seg.timings;
-    let t = Instant::now();
-    // The B-rep's adjacency and curve tests use the tau the segmentation ended with (it
-    // raises the default to the noise of the flat seeds, `SegmentParams::tau_from_seeds`).
-    let brep_params = BrepParams {
-        tau_m: brep_params.tau_m.max(seg.diagnostics.tau_used_m),
-        ..brep_params
-    };
-    let brep = build_brep(&image, &seg.partition, &brep_params)?;
-    timings.brep_s = t.elapsed().as_secs_f64();
-    timings.brep_stages = brep.timings;
-    timings.image_to_brep_s = timings.segment_s + timings.brep_s;
 
     let t = Instant::now();
     let (w, h) = (image.width, image.height);
@@ -502,9 +591,7 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "marr".into());
-    let step_params = ShellParams::default();
-    let mut export = brep_to_shell(&brep, &name, &step_params);
-    add_pixel_boundary_faces(&mut export, &brep, &image, labels, &step_params);
+    let export = step_export(&brep, &image, labels, &name);
     let skipped = export.skipped;
     let p = out("model.step");
     let step_faces = export.shell.faces.len();
