@@ -8,6 +8,9 @@ normals/curvature/register --json`` print as ``seconds``). The difference is wha
 Python layer costs: argument checks, NumPy -> Rust copies, Rust -> NumPy copies, result
 objects. Target: under 5 % of the work.
 
+With ``MARR_CLI`` set to the ``marr`` binary, the same jobs are also timed end to end (read,
+work, write) through the command and through Python.
+
 Data: ``$MARR_DATA_DIR`` or ``../shared/data`` (``stanford-bunny/data/bun000.ply``, 40,256
 points, and ``bun045.ply``).
 """
@@ -78,7 +81,7 @@ def main():
         _ = out.grid_normals
         return s["seconds"]
 
-    bench("estimate_normals(range image) -> grid", normals_geometry, a.repeat)
+    bench("estimate_normals(range image) -> (H,W,3) grid", normals_geometry, a.repeat)
 
     def curv():
         c, hk, s = _marr.curvature(bun000, None, 15, 20, None)
@@ -100,6 +103,37 @@ def main():
         return s["seconds"]
 
     bench("register(global_init=True)", global_reg, max(3, a.repeat // 2))
+
+    cli = os.environ.get("MARR_CLI")
+    if cli:
+        # The same jobs end to end (read, work, write) as the command runs them: a process
+        # each, so this includes its start-up; marr.read/marr.write in Python.
+        import subprocess
+        import tempfile
+
+        src = data("stanford-bunny/data/bun045.ply")
+        tgt = data("stanford-bunny/data/bun000.ply")
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, "n.ply")
+            jobs = [
+                ("normals bun000 (read, estimate, write PLY)",
+                 [cli, "normals", str(tgt), out, "--force"],
+                 lambda: marr.write(out, marr.estimate_normals(marr.read(tgt)), overwrite=True)),
+                ("register bun045 bun000 --init bun.conf",
+                 [cli, "register", str(src), str(tgt), "--init", str(conf), "--json"],
+                 lambda: marr.register(src, tgt, init=conf)),
+            ]
+            print(f"{'end to end':<46} {'CLI ms':>10} {'python ms':>10}")
+            for label, argv, call in jobs:
+                c, py = [], []
+                for _ in range(a.repeat):
+                    t = time.perf_counter()
+                    subprocess.run(argv, check=True, capture_output=True)
+                    c.append(time.perf_counter() - t)
+                    t = time.perf_counter()
+                    call()
+                    py.append(time.perf_counter() - t)
+                print(f"{label:<46} {statistics.median(c) * 1e3:10.2f} {statistics.median(py) * 1e3:10.2f}")
 
     # The cost of the conversions alone, for scale.
     t = time.perf_counter()

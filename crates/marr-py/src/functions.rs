@@ -105,7 +105,7 @@ pub fn estimate_normals<'py>(
 }
 
 /// Curvature (`marr curvature`): returns `(cloud with normals and the scalar fields k1 k2 H
-/// K shape_index shape_index_cosmos curvedness, HK classes per pixel or None, summary)`.
+/// K shape_index shape_index_cosmos curvedness, (H, W) uint8 HK class codes or None, summary)`.
 #[pyfunction]
 #[pyo3(signature = (geometry, estimator=None, smooth=15, k=20, planar_threshold=None))]
 pub fn curvature<'py>(
@@ -147,17 +147,22 @@ pub fn curvature<'py>(
             .map_err(|e| Failure::from(e).context(&format!("curvature of {name}")))
     });
     let out = r?;
+    // HK classes as codes into `HK_CLASSES` (a NumPy array of 200,000 Python strings
+    // cost 40 ms, 15 % of the whole call on bun000).
     let hk = match (&out.hk, &geometry.inner) {
         (Some(hk), io::Geometry::Range(img)) => {
-            let names: Vec<&'static str> = hk
+            use marr::pipelines::curvature::HK_CLASSES;
+            let codes: Vec<u8> = hk
                 .classes
                 .iter()
-                .map(|c| marr::pipelines::curvature::hk_name(*c))
+                .map(|c| {
+                    HK_CLASSES
+                        .iter()
+                        .position(|k| k == c)
+                        .unwrap_or(HK_CLASSES.len() - 1) as u8
+                })
                 .collect();
-            let list = pyo3::types::PyList::new(py, names)?;
-            let np = py.import("numpy")?;
-            np.call_method1("array", (list,))?
-                .call_method1("reshape", ((img.height, img.width),))?
+            crate::convert::image_array(py, img.width, img.height, codes)?.into_any()
         }
         _ => py.None().into_bound(py),
     };
@@ -396,6 +401,15 @@ pub fn segment(
         segmented: r?,
         name,
     })
+}
+
+/// The names of the HK classes, in the order of the codes `curvature` returns.
+#[pyfunction]
+pub fn hk_classes() -> Vec<&'static str> {
+    marr::pipelines::curvature::HK_CLASSES
+        .iter()
+        .map(|c| marr::pipelines::curvature::hk_name(*c))
+        .collect()
 }
 
 /// The built-in part names (`marr db parts`).

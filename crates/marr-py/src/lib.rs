@@ -36,6 +36,7 @@ fn _marr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(functions::segment, m)?)?;
     m.add_function(wrap_pyfunction!(functions::scan, m)?)?;
     m.add_function(wrap_pyfunction!(functions::part_names, m)?)?;
+    m.add_function(wrap_pyfunction!(functions::hk_classes, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

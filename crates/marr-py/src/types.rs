@@ -266,12 +266,24 @@ impl Geometry {
         let RustGeometry::Range(r) = &self.inner else {
             return None;
         };
-        let n = r.normals()?;
+        // Straight from the normal fields (no intermediate vector of normals).
+        let [ix, iy, iz] = r.normal_field_indices()?;
+        let (x, y, z) = (
+            &r.scalars[ix].values,
+            &r.scalars[iy].values,
+            &r.scalars[iz].values,
+        );
         Some(crate::convert::grid_array(
             py,
             r.width,
             r.height,
-            n.iter().map(|n| [n.x, n.y, n.z]),
+            (0..r.len()).map(|i| {
+                if r.valid[i] {
+                    [x[i], y[i], z[i]]
+                } else {
+                    [f64::NAN; 3]
+                }
+            }),
         ))
     }
 

@@ -78,9 +78,14 @@ def test_curvature_of_a_sphere_is_one_over_r_squared():
     assert abs(k - 1 / r ** 2) < 0.02 / r ** 2, f"median K {k} 1/m^2, sphere {1 / r ** 2}"
     assert abs(h - 1 / r) < 0.02 / r, f"median |H| {h} 1/m, sphere {1 / r}"
     assert c.hk.shape == x.shape
-    frac = np.mean(c.hk.reshape(-1)[c.pixel_of_point][inner] == "pit") + np.mean(
-        c.hk.reshape(-1)[c.pixel_of_point][inner] == "peak")
+    classes = np.array(marr.HK_CLASSES)[c.hk.reshape(-1)[c.pixel_of_point][inner]]
+    frac = np.mean((classes == "pit") | (classes == "peak"))
     assert frac > 0.98, f"{frac:.3f} of the inner sphere classed peak or pit"
+    # The codes count as the summary of `marr curvature --json` counts the classes.
+    counts = {name: n for name, n in c.summary["hk_counts"]}
+    for code, name in enumerate(marr.HK_CLASSES):
+        if name in counts:
+            assert int(np.sum(c.hk == code)) == counts[name], name
 
 
 def test_curvature_equals_marr_curvature(cli, tmp_path):

@@ -38,9 +38,13 @@ from ._marr import Geometry, ModelDb, Segmentation
 
 __version__ = _marr.__version__
 
+#: Names of the HK surface classes (Besl and Jain), indexed by the codes of ``Curvature.hk``.
+HK_CLASSES = tuple(_marr.hk_classes())
+
 __all__ = [
     "Curvature",
     "Geometry",
+    "HK_CLASSES",
     "MarrError",
     "MarrIOError",
     "Merge",
@@ -154,8 +158,9 @@ class Curvature:
     - ``k1 >= k2``: principal curvatures (1/m), ``mean`` H (1/m), ``gaussian`` K (1/m^2);
     - ``shape_index`` (Koenderink, [-1, 1], NaN where planar), ``shape_index_cosmos``
       ([0, 1]), ``curvedness`` (1/m);
-    - ``normals``: (N, 3) unit normals; ``hk``: (H, W) array of HK class names for a range
-      image (``"peak"``, ``"pit"``, ``"ridge"``, ``"valley"``, ``"flat"``, ...), else None;
+    - ``normals``: (N, 3) unit normals; ``hk``: (H, W) uint8 HK class codes for a range
+      image, indices into ``marr.HK_CLASSES`` (``"peak"``, ``"pit"``, ``"ridge"``,
+      ``"valley"``, ``"flat"``, ..., ``"unknown"`` also where no return), else None;
     - ``summary``: the JSON summary of ``marr curvature --json`` as a dict.
     """
 

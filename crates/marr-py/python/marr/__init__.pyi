@@ -10,6 +10,7 @@ PathLike = Union[str, "os.PathLike[str]"]
 Points = Union["Geometry", PathLike, npt.ArrayLike]
 
 __version__: str
+HK_CLASSES: Tuple[str, ...]
 
 class MarrError(Exception):
     """An error of the marr library, carrying the Rust error's message."""
@@ -132,7 +133,7 @@ class Curvature:
     shape_index: npt.NDArray[np.float64]
     shape_index_cosmos: npt.NDArray[np.float64]
     curvedness: npt.NDArray[np.float64]
-    hk: Optional[npt.NDArray[np.str_]]
+    hk: Optional[npt.NDArray[np.uint8]]
     summary: Dict[str, Any]
     pixel_of_point: Optional[npt.NDArray[np.int64]]
 
