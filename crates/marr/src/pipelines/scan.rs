@@ -502,6 +502,53 @@ mod tests {
     }
 
     #[test]
+    fn sensor_noise_and_pose_requests_are_checked_and_built_as_the_cli_did() {
+        let bounds = marr_geom::Aabb {
+            min: Point3::new(-0.05, -0.05, 0.0),
+            max: Point3::new(0.05, 0.05, 0.04),
+        };
+        // PrimeSense VGA: 525 px focal length at 640 columns, scaled with the width.
+        match sim_sensor(SensorKind::Pinhole, Some((320, 240)), None, &bounds).unwrap() {
+            SimSensor::Pinhole {
+                intrinsics: k,
+                width: 320,
+                height: 240,
+            } => {
+                assert_eq!((k.fx, k.fy, k.cx, k.cy), (262.5, 262.5, 159.5, 119.5));
+            }
+            other => panic!("{other:?}"),
+        }
+        // Orthographic default spacing: 1.1 x the largest extent (0.1 m) over 480 px.
+        match sim_sensor(SensorKind::Orthographic, None, None, &bounds).unwrap() {
+            SimSensor::Orthographic { dx, dy, x0, .. } => {
+                assert!((dx - 1.1 * 0.1 / 480.0).abs() < 1e-15 && dx == dy, "{dx}");
+                assert!((x0 + 0.5 * dx * 639.0).abs() < 1e-15);
+            }
+            other => panic!("{other:?}"),
+        }
+        for bad in [
+            sim_sensor(SensorKind::Pinhole, Some((0, 10)), None, &bounds),
+            sim_sensor(SensorKind::Orthographic, None, Some(-1.0), &bounds),
+        ] {
+            assert!(matches!(bad, Err(ScanError::Request(_))), "{bad:?}");
+        }
+        assert!(matches!(
+            noise_model(NoiseKind::Abw, 3, Some(f64::NAN)),
+            Err(ScanError::Request(_))
+        ));
+        let n = noise_model(NoiseKind::Abw, 3, Some(0.001)).unwrap();
+        assert_eq!((n.seed, n.gaussian_sigma_m), (3, 0.001));
+        // Seen from azimuth 0, elevation 0 at 0.5 m: the sensor sits at +x of the centre.
+        let p = orbit_pose(0.0, 0.0, 0.5, &bounds).unwrap();
+        let c = bounds.center();
+        assert!((p.translation.vector - (c.coords + Vector3::new(0.5, 0.0, 0.0))).norm() < 1e-12);
+        assert!(matches!(
+            orbit_pose(0.0, 0.0, 0.0, &bounds),
+            Err(ScanError::Request(_))
+        ));
+    }
+
+    #[test]
     fn scan_round_trips_through_pcd_and_png() {
         let cube = box_mesh(Point3::new(-0.1, -0.1, -0.1), Point3::new(0.1, 0.1, 0.1));
         let req = ScanRequest {
