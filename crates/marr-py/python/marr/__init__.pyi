@@ -107,7 +107,8 @@ class ModelDb:
 
     def __init__(self, path: PathLike) -> None: ...
     @property
-    def path(self) -> str: ...
+    def path(self) -> "os.PathLike[str]":
+        """The database file (a pathlib.Path)."""
     def add(
         self,
         model: PathLike,
