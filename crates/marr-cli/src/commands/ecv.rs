@@ -157,6 +157,7 @@ pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
     };
     let repeat = repeat.max(1);
     let mut rows = Vec::new();
+    let mut frames = Vec::new();
     for k in 0..4 {
         let depth = root.join(format!("RGBD/depth/{k:05}.png"));
         let f = marr::io::rgbd::read_rgbd_frame(&depth, None, &opts)
@@ -173,16 +174,20 @@ pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
             all = all.min(h.timings.total_s);
             counts = Some(h.counts());
         }
+        let h = marr::ecv::build_hierarchy(&f.image, &params, EcvLevel::Texlets)?;
+        let (w, hh) = (f.image.width, f.image.height);
+        frames.push((f.image, h));
         rows.push(serde_json::json!({
             "frame": depth.display().to_string(),
-            "width": f.image.width,
-            "height": f.image.height,
+            "width": w,
+            "height": hh,
             "texlets_s": tex,
             "texlets_hz": 1.0 / tex,
             "hierarchy_s": all,
             "counts": counts,
         }));
     }
+    let poses = bench_poses(&root, &frames)?;
     let threads = rayon::current_num_threads();
     let worst_hz = rows
         .iter()
@@ -201,6 +206,7 @@ pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
                 "frames": rows,
                 "texlets_hz_min": worst_hz,
                 "hierarchy_s_max": worst_s,
+                "poses": poses,
                 "targets": {"texlets_hz": 30.0, "hierarchy_s": 0.3},
             }))?
         );
@@ -225,7 +231,97 @@ pub fn bench(data: &Path, repeat: usize, json: bool) -> Result<()> {
         "  slowest: texlets {worst_hz:.1} Hz (target >= 30), hierarchy {:.3} s (target <= 0.3)",
         worst_s
     );
+    outln!(
+        "pose with no initial guess, the six pairs s < t, against odometry.log (deg / mm, seconds):"
+    );
+    outln!("  pair    apart          ECV pose (texlets)        FPFH + RANSAC + ICP");
+    for p in poses.as_array().into_iter().flatten() {
+        let f = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
+        outln!(
+            "  {}    {:>5.2} / {:>4.0}   {:>6.3} / {:>5.1} {:>5.2} s    {:>6.3} / {:>5.1} {:>5.2} s",
+            p["pair"].as_str().unwrap_or("?"),
+            f("apart_deg"),
+            f("apart_mm"),
+            f("ecv_deg"),
+            f("ecv_mm"),
+            f("ecv_s"),
+            f("fpfh_deg"),
+            f("fpfh_mm"),
+            f("fpfh_s")
+        );
+    }
+    let ok = |d: &str, m: &str| {
+        poses.as_array().map_or(0, |a| {
+            a.iter()
+                .filter(|p| {
+                    p[d].as_f64().unwrap_or(f64::INFINITY) <= 1.0
+                        && p[m].as_f64().unwrap_or(f64::INFINITY) <= 10.0
+                })
+                .count()
+        })
+    };
+    outln!(
+        "  within 1 deg / 1 cm: ECV {} of 6, FPFH + RANSAC {} of 6 (ECV seconds exclude the hierarchies, timed above)",
+        ok("ecv_deg", "ecv_mm"),
+        ok("fpfh_deg", "fpfh_mm")
+    );
     Ok(())
+}
+
+/// ECV pose and FPFH + RANSAC (+ ICP, `GlobalParams::for_voxel` at 1/70 of the target's
+/// diagonal, the `register --global` default) on the frame pairs s < t, against
+/// `odometry.log`.
+fn bench_poses(
+    root: &Path,
+    frames: &[(marr::geom::RangeImage, marr::ecv::Hierarchy)],
+) -> Result<serde_json::Value> {
+    use marr::geom::transform::pose_difference;
+    use marr::recognize::ecv_pose::{ecv_pose, EcvPoseParams};
+    use marr::register::global::{register_global, GlobalParams, GlobalStopReason};
+    let log = root.join("RGBD/odometry.log");
+    let text =
+        std::fs::read_to_string(&log).with_context(|| format!("reading {}", log.display()))?;
+    let world: Vec<marr::geom::Isometry3<f64>> =
+        marr::io::pose::parse_poses_log(&text, &log, frames.len())?
+            .into_iter()
+            .map(|p| p.ok_or_else(|| anyhow::anyhow!("{}: a frame has no pose", log.display())))
+            .collect::<Result<_>>()?;
+    let mut out = Vec::new();
+    for s in 0..frames.len() {
+        for t in s + 1..frames.len() {
+            let truth = world[t].inverse() * world[s];
+            let (ar, at) = pose_difference(&marr::geom::Isometry3::identity(), &truth);
+            let (er, et, es) = match ecv_pose(&frames[s].1, &frames[t].1, &EcvPoseParams::default())
+            {
+                Ok(p) => {
+                    let (r, m) = pose_difference(&truth, &p.target_from_source);
+                    (r.to_degrees(), m * 1e3, p.timings.total_s)
+                }
+                Err(_) => (f64::INFINITY, f64::INFINITY, f64::NAN),
+            };
+            let (src, tgt) = (frames[s].0.to_cloud(), frames[t].0.to_cloud());
+            let diag = tgt.bounding_box().map(|b| b.diagonal()).unwrap_or(1.0);
+            let t0 = std::time::Instant::now();
+            let g = register_global(&src, &tgt, &GlobalParams::for_voxel(diag / 70.0))?;
+            let gs = t0.elapsed().as_secs_f64();
+            let (gr, gm) = if matches!(
+                g.stop_reason,
+                GlobalStopReason::Confidence | GlobalStopReason::MaxIterations
+            ) {
+                let (r, m) = pose_difference(&truth, &g.target_from_source);
+                (r.to_degrees(), m * 1e3)
+            } else {
+                (f64::INFINITY, f64::INFINITY)
+            };
+            out.push(serde_json::json!({
+                "pair": format!("{s}->{t}"),
+                "apart_deg": ar.to_degrees(), "apart_mm": at * 1e3,
+                "ecv_deg": er, "ecv_mm": et, "ecv_s": es,
+                "fpfh_deg": gr, "fpfh_mm": gm, "fpfh_s": gs,
+            }));
+        }
+    }
+    Ok(serde_json::Value::Array(out))
 }
 
 /// Arguments of `marr ecv-pose`.
