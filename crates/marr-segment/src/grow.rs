@@ -19,18 +19,58 @@
 //! 4. **Merging**: adjacent regions whose union one surface explains (at least
 //!    `merge_min_inlier_fraction` of each of the two regions within `tau` and `theta`; two planes merge
 //!    only into a plane, and a quadric that is a plane pair is never accepted) are merged.
-//!    Two adjacent planes whose normals differ by less than `merge_strip_angle_rad` (45
-//!    degrees) may also merge into one quadric that is not a plane pair: a gently curved
-//!    surface grows as planar strips (each strip of width `sqrt(8 r tau)` fits a plane
-//!    within `tau`; adjacent strip normals differ by `sqrt(8 tau / r)`, 26 degrees for
-//!    r = 40 mm at tau = 1 mm), which the plane-only rule left apart (the bench cylinder
-//!    was 10 strips; now 1 region). Regions larger than 1500 pixels are fitted and tested
-//!    on an even subsample of at most 1500 pixels each (the 95 % test to about +-0.6 %);
-//!    the merged region is refitted on all pixels by the next clean-up. Measured
+//!    Two adjacent planes whose normals differ by less than `merge_strip_angle_rad` (90
+//!    degrees) may also merge into one curved surface that is not a plane pair: a gently
+//!    curved surface grows as planar strips (each strip of width `sqrt(8 r tau)` fits a
+//!    plane within `tau`; adjacent strip normals differ by `sqrt(8 tau / r)`, 26 degrees
+//!    for r = 40 mm at tau = 1 mm), which the plane-only rule left apart (the bench
+//!    cylinder was 10 strips; now 1 region). Regions larger than 1500 pixels are fitted and
+//!    tested on an even subsample of at most 1500 pixels each (the 95 % test to about
+//!    +-0.6 %); the merged region is refitted on all pixels by the next clean-up. Measured
 //!    (`examples/evaluate`, ABW-like, 120 px): 3 views 73/88 unchanged, 4 views 101 -> 104
 //!    of 117; Perceptron-like 3 views 47 -> 52 of 92; bench merge stage 0.18-0.25 s ->
-//!    0.04 s without strips, 0.09 s with them (45 degrees: 90 degrees merged grazing side
-//!    faces of `featuretype`, 3 views 73 -> 67).
+//!    0.04 s without strips, 0.09 s with them.
+//!
+//! # Model selection over adjacent regions (issue 14 item 2)
+//! An extension of the seed, which selects plane or quadric only within one region: where
+//! one curved surface explains the union of two adjacent regions, at least one of them a
+//! plane, within `tau`, it replaces them when it is also the better model of the union by
+//! the Bayesian information criterion (`union_preferred`: `n ln(RSS / n) + k ln n` over the
+//! union's sample, `k` = 3 per plane and 9 per quadric, residuals clipped at `tau`), the
+//! same criterion [`crate::fit::fit_surface`] uses between plane and quadric within a
+//! region. Candidates (`first_union_surface`, cheapest first): the Taubin quadric of the
+//! union; for two planes, the circular cylinder about their common direction (an
+//! algebraic circle in the cross-section, then the Levenberg-Marquardt cylinder of
+//! [`crate::specialize`]); for a plane beside a curved region, that region's specialised
+//! kind refitted over the union. Greedy: a merged union is a region again, so strips join
+//! one by one. Two strips of a cylinder fit a plane *pair* as well as the cylinder and
+//! Taubin returns the pair (a rank-2 quadric, rejected), which is why the cylinder is
+//! proposed directly. A crease is fitted exactly by its two planes and only approximately
+//! by any smooth quadric, so BIC keeps the planes even where the angle rule lets them be
+//! tried; the strip angle went from 45 to 90 degrees because a Kinect-like bottle
+//! (r = 35 mm, 1.6 m, tau 5.0 mm) grew as three strips 49-55 degrees apart (`tests/cylinder_merge.rs`).
+//! Measured before -> after (`examples/cylinder_survey`, `examples/evaluate`):
+//! - Lying cylinders r = 20-200 mm, fine (0.5-1 mm) and coarse (2-4 mm) pixels, 0.5-1 mm
+//!   noise: range images 1 region each before and after; unorganised clouds 33 -> 21
+//!   regions on the ten cylinders, r = 120 mm fine 13 regions, not detected at T = 0.8 ->
+//!   3 regions, detected, radius 120.00 mm.
+//! - Kinect-like bottle r = 35 mm at 1.6 m: 3 planes -> 1 cylinder (r 34.05 mm); r = 50 mm
+//!   at 2.2 m (tau 11.6 mm): 2 planes -> 1 quadric; at 1 m one cylinder before and after.
+//!   As unorganised clouds the bottles stay in 3-5 pieces: the cloud's `tau` (measured on
+//!   81-point patches, 1.2-5.8 mm) is half the range image's, which sees the depth
+//!   quantisation, so no surface explains the quantised bottle within it.
+//! - Folds of 90-175 degrees (faces 40 and 100 mm, both paths): every face a plane before
+//!   and after, no quadric.
+//! - CAD and built-in parts (3 views at 120 px; 4 views at 200 px), tau = 2 sigma:
+//!   ABW-like 82/86 -> 82/86 and 123/144 -> 125/144, Perceptron-like 50/90 -> 52/90 and
+//!   65/149 -> 66/149; with the defaults (`EVAL_DEFAULT=1`) 82/86 -> 82/86, 125/144 ->
+//!   126/144, 49/90 -> 50/90, 67/149 -> 68/149.
+//!
+//! The BIC test is applied only where two planes become one curved surface: a plane strip
+//! beside a cylinder region is fitted slightly better by its own plane than by the union's
+//! cylinder (0.33 vs 0.39 mm RMS on a 223-pixel flank strip of an r = 20 mm cylinder), so
+//! BIC there left the r = 20-80 mm cylinders in 2-3 regions; those merges keep the
+//! inlier rule alone, as before.
 //! 5. **Boundary consistency** ([`boundary`]): `boundary_passes` passes over all pixels next
 //!    to a region; a pixel compatible with one surface takes it, a pixel compatible with two
 //!    (ambiguous) is labelled by the decision surface between their local tangent planes.
@@ -127,7 +167,11 @@ pub struct SegmentParams {
     #[serde(default = "default_tau_from_seeds")]
     pub tau_from_seeds: bool,
     /// Two adjacent planes whose normals differ by less than this (radians) may merge into
-    /// one quadric (module docs, "Merging"); 0 = planes merge only into a plane.
+    /// one curved surface when BIC prefers it (module docs, "Merging" and "Model selection
+    /// over adjacent regions"); 0 = planes merge only into a plane. Default 90 degrees: a
+    /// Kinect-like bottle grew as strips 49-55 degrees apart; with BIC no fold of 90-175
+    /// degrees merged (was 45 degrees without BIC, where 90 merged grazing side faces of
+    /// `featuretype`).
     #[serde(default = "default_merge_strip_angle_rad")]
     pub merge_strip_angle_rad: f64,
     /// Pre-processing.
@@ -147,7 +191,7 @@ fn default_tau_from_seeds() -> bool {
 }
 
 fn default_merge_strip_angle_rad() -> f64 {
-    std::f64::consts::FRAC_PI_4
+    std::f64::consts::FRAC_PI_2
 }
 
 /// Depth steps of `5 sigma` are noise, not discontinuities: `params` with the relative
@@ -706,15 +750,35 @@ fn merge_regions(
             } else {
                 sample_fit(choice).filter(|m| sample_explains(m, 0.0))
             };
-            // Two planar strips of one gently curved surface (module docs, "Merging"): the
-            // quadric of the subsample, refitted on all pixels by the next clean-up.
-            if model.is_none()
-                && both_planes
-                && planes_within(&models[ia], &models[ib], params.merge_strip_angle_rad)
-            {
-                model = sample_fit(crate::fit::ModelChoice::Quadric).filter(|m| {
-                    !m.is_plane() && !crate::fit::is_plane_pair(m, &pts) && sample_explains(m, 0.0)
-                });
+            // A quadric over the union must also beat the two regions' own surfaces by BIC
+            // (module docs, "Merging"); a plane over two planes has fewer parameters.
+            let preferred = |m: &SurfaceModel| {
+                m.is_plane()
+                    || !both_planes
+                    || union_preferred(ctx, (&sa, &models[ia]), (&sb, &models[ib]), m)
+            };
+            model = model.filter(|m| preferred(m));
+            // Strips of one curved surface (module docs, "Merging"): the general quadric of
+            // the subsample, else a cylinder about the axis of two planar strips, else the
+            // curved region's own kind refitted over the union; each must explain both
+            // regions within tau and beat them by BIC. Refitted on all pixels by the next
+            // clean-up.
+            let strips = if both_planes {
+                planes_within(&models[ia], &models[ib], params.merge_strip_angle_rad)
+            } else {
+                models[ia].is_plane() != models[ib].is_plane()
+            };
+            if model.is_none() && strips {
+                // Cheapest tests first: BIC on Sampson distances rejects most creases
+                // before the exact distances of the inlier test are computed.
+                let accept = |m: &SurfaceModel| {
+                    !m.is_plane()
+                        && preferred(m)
+                        && !crate::fit::is_plane_pair(m, &pts)
+                        && sample_explains(m, 0.0)
+                };
+                let taubin = sample_fit(crate::fit::ModelChoice::Quadric);
+                model = first_union_surface(taubin, &models[ia], &models[ib], &pts, &accept);
             }
             if let Some(m) = model {
                 for &i in &by[ib] {
@@ -739,6 +803,162 @@ fn merge_regions(
 
 /// Largest subsample of a region in the merge tests.
 const STRIP_SAMPLE: usize = 1500;
+
+/// Parameters of a surface in the BIC of [`union_preferred`]: 3 for a plane, 9 for a
+/// quadric (10 coefficients up to scale; a specialised cylinder, cone or sphere has fewer,
+/// so 9 is the conservative count, against merging).
+fn bic_parameters(m: &SurfaceModel) -> f64 {
+    if m.is_plane() {
+        3.0
+    } else {
+        9.0
+    }
+}
+
+/// Model selection between one surface `union` over two adjacent regions and the regions'
+/// own surfaces (module docs, "Merging"): the Bayesian information criterion
+/// `BIC = n ln(RSS / n) + k ln n` over the same `n` points (Gaussian residuals of unknown
+/// variance, as [`crate::fit::bic_prefers_quadric`] within a seed), `k` summed over the two
+/// separate surfaces. Residuals are Sampson distances clipped at `tau` (the truncated
+/// quadratic cost of MSAC), so the few pixels beyond `tau` of either hypothesis (mixed
+/// pixels, a neighbour's border) do not decide; `RSS / n` is floored at `(tau / 1000)^2`
+/// so that noise-free data compares finite numbers. A true crease is explained exactly by
+/// the two planes and only approximately by any smooth quadric, so the planes win; planar
+/// strips of a curved surface leave the sag in the plane residuals, so the quadric wins.
+fn union_preferred(
+    ctx: &Ctx,
+    (pa, ma): (&[usize], &SurfaceModel),
+    (pb, mb): (&[usize], &SurfaceModel),
+    union: &SurfaceModel,
+) -> bool {
+    let n = pa.len() + pb.len();
+    if n < 20 {
+        return false;
+    }
+    let cost = |pix: &[usize], m: &SurfaceModel| -> f64 {
+        pix.iter()
+            .map(|&i| m.sampson_distance(&ctx.points[i]).min(ctx.tau).powi(2))
+            .sum()
+    };
+    let n_f = n as f64;
+    let floor = (1e-3 * ctx.tau).powi(2);
+    let bic = |rss: f64, k: f64| n_f * (rss / n_f).max(floor).ln() + k * n_f.ln();
+    let separate = bic(
+        cost(pa, ma) + cost(pb, mb),
+        bic_parameters(ma) + bic_parameters(mb),
+    );
+    let one = bic(cost(pa, union) + cost(pb, union), bic_parameters(union));
+    one < separate
+}
+
+/// Points of the Levenberg-Marquardt refits of [`first_union_surface`] (a stride
+/// subsample of the union's sample): the candidates only have to explain the union within
+/// `tau`; the merged region is specialised on all its pixels later.
+const UNION_REFIT_POINTS: usize = 1000;
+
+/// The first of the candidate surfaces over the union of two adjacent regions with
+/// surfaces `ma` and `mb` that `accept` takes (module docs, "Merging"), on the union's
+/// sample `pts`, tried in this order: the general (Taubin) quadric of the sample; for two
+/// planes, the circular cylinder about their common direction `ma x mb`
+/// ([`cylinder_about`]), then the same refined by the Levenberg-Marquardt fit of
+/// [`crate::specialize`]; for a plane and a curved region, the curved region's specialised
+/// kind (cylinder, cone, sphere) refitted over the union. Two planar strips of a cylinder
+/// are explained within the noise by a plane *pair* as well as by the cylinder, and
+/// Taubin's fit returns the pair (measured: 20 of 22 strip pairs of a shuffled r = 120 mm
+/// cylinder cloud), which is why the cylinder is proposed directly.
+fn first_union_surface(
+    taubin: Option<SurfaceModel>,
+    ma: &SurfaceModel,
+    mb: &SurfaceModel,
+    pts: &[Point3<f64>],
+    accept: &dyn Fn(&SurfaceModel) -> bool,
+) -> Option<SurfaceModel> {
+    if let Some(t) = taubin.filter(|m| accept(m)) {
+        return Some(t);
+    }
+    let sp = crate::specialize::SpecialiseParams {
+        max_fit_points: UNION_REFIT_POINTS,
+        ..Default::default()
+    };
+    let refine = |m: &SurfaceModel| {
+        crate::specialize::specialise_surface(m, pts, &sp)
+            .ok()
+            .and_then(|s| specialised_model(&s.surface))
+            .filter(|m| accept(m))
+    };
+    match (ma, mb) {
+        (SurfaceModel::Plane { normal: na, .. }, SurfaceModel::Plane { normal: nb, .. }) => {
+            let c = cylinder_about(&na.cross(nb), pts)?;
+            if accept(&c) {
+                Some(c)
+            } else {
+                refine(&c)
+            }
+        }
+        (q @ SurfaceModel::Quadric { .. }, SurfaceModel::Plane { .. })
+        | (SurfaceModel::Plane { .. }, q @ SurfaceModel::Quadric { .. }) => refine(q),
+        _ => None,
+    }
+}
+
+/// The quadric of a specialised cylinder, cone or sphere (`None` for the other kinds).
+fn specialised_model(s: &crate::specialize::Specialised) -> Option<SurfaceModel> {
+    use crate::specialize::Specialised;
+    let m = match s {
+        Specialised::Cylinder {
+            axis_point,
+            axis,
+            radius,
+        } => SurfaceModel::cylinder(axis_point, axis, *radius),
+        Specialised::Cone {
+            apex,
+            axis,
+            half_angle,
+        } => SurfaceModel::cone(apex, axis, *half_angle),
+        Specialised::Sphere { center, radius } => SurfaceModel::sphere(center, *radius),
+        _ => return None,
+    };
+    let SurfaceModel::Quadric { coeffs } = &m else {
+        return None;
+    };
+    coeffs.iter().all(|c| c.is_finite()).then_some(m)
+}
+
+/// The circular cylinder along `axis` that best fits `pts` in the cross-section: the
+/// algebraic (Kasa) circle `x^2 + y^2 + D x + E y + F = 0` of the points projected on the
+/// plane normal to the axis. `None` for an axis shorter than `sin 1 degree` (parallel
+/// planes have no common direction) or a singular system.
+fn cylinder_about(axis: &Vector3<f64>, pts: &[Point3<f64>]) -> Option<SurfaceModel> {
+    if axis.norm() < 1f64.to_radians().sin() || pts.len() < 5 {
+        return None;
+    }
+    let u = axis.normalize();
+    let helper = if u.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = u.cross(&helper).normalize();
+    let e2 = u.cross(&e1);
+    let c0 = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64;
+    let mut ata = nalgebra::Matrix3::<f64>::zeros();
+    let mut atb = Vector3::<f64>::zeros();
+    for p in pts {
+        let d = p.coords - c0;
+        let (x, y) = (d.dot(&e1), d.dot(&e2));
+        let row = Vector3::new(x, y, 1.0);
+        ata += row * row.transpose();
+        atb += row * -(x * x + y * y);
+    }
+    let sol = ata.cholesky()?.solve(&atb);
+    let (cx, cy) = (-0.5 * sol.x, -0.5 * sol.y);
+    let r2 = cx * cx + cy * cy - sol.z;
+    if !(r2 > 0.0 && r2.is_finite()) {
+        return None;
+    }
+    let centre = Point3::from(c0 + e1 * cx + e2 * cy);
+    Some(SurfaceModel::cylinder(&centre, &u, r2.sqrt()))
+}
 
 /// Every k-th pixel of `pix` so that at most [`STRIP_SAMPLE`] remain.
 fn subsample(pix: &[usize]) -> Vec<usize> {
