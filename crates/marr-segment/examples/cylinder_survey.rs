@@ -3,9 +3,11 @@
 //! (prisms with 90-170 degree folds), each segmented with the default parameters as a
 //! range image and as an unorganised cloud; prints per scene how many regions the cylinder
 //! (or each face) came out in, whether it is correctly detected at T = 0.8, and the
-//! specialised surface and radius. Scenes: `tests/cylinder_support/mod.rs`.
+//! specialised surface and radius. Scenes: `tests/cylinder_support/mod.rs`. `--tables`: the
+//! simulated table scenes of `marr demo` (12 scenes); `--bench`: the 512 x 512 bench image
+//! to B-rep and its shuffled cloud.
 //!
-//! `cargo run --release -p marr-segment --example cylinder_survey -- [--no-cloud]`
+//! `cargo run --release -p marr-segment --example cylinder_survey -- [--no-cloud] [--only NAME] [--tables] [--bench]`
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 #[path = "../tests/cylinder_support/mod.rs"]

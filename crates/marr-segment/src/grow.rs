@@ -61,6 +61,9 @@
 //!   quantisation, so no surface explains the quantised bottle within it.
 //! - Folds of 90-175 degrees (faces 40 and 100 mm, both paths): every face a plane before
 //!   and after, no quadric.
+//! - Simulated table scenes (`cylinder_survey --tables`: `marr demo`'s six parts on a
+//!   table, seeds 1-6 at 55 and 35 degrees, ABW-like): 88/96 correct before and after,
+//!   with tau = 2 sigma and with the defaults.
 //! - CAD and built-in parts (3 views at 120 px; 4 views at 200 px), tau = 2 sigma:
 //!   ABW-like 82/86 -> 82/86 and 123/144 -> 125/144, Perceptron-like 50/90 -> 52/90 and
 //!   65/149 -> 66/149; with the defaults (`EVAL_DEFAULT=1`) 82/86 -> 82/86, 125/144 ->
