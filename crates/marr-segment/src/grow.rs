@@ -1391,3 +1391,118 @@ pub(crate) fn grow_and_finish(
     diag.labelled_pixels = labels.iter().filter(|&&l| l != 0).count();
     (labels, regions)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::{fit_plane, fit_quadric_taubin};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    /// Two regions of noisy points (`0.3 mm` along z, seed 9) and the context of
+    /// [`union_preferred`] over them (`tau` = 0.6 mm, 2 sigma).
+    fn regions(
+        f: impl Fn(f64) -> (f64, f64),
+        xs_a: (f64, f64),
+        xs_b: (f64, f64),
+    ) -> (Vec<Point3<f64>>, Vec<usize>, Vec<usize>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let noise = Normal::new(0.0, 0.3e-3).unwrap();
+        let mut pts = Vec::new();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (range, set) in [(xs_a, &mut a), (xs_b, &mut b)] {
+            for i in 0..40 {
+                for j in 0..40 {
+                    let t = range.0 + (range.1 - range.0) * i as f64 / 39.0;
+                    let (x, z) = f(t);
+                    set.push(pts.len());
+                    pts.push(Point3::new(x, j as f64 * 2e-3, z + noise.sample(&mut rng)));
+                }
+            }
+        }
+        (pts, a, b)
+    }
+
+    fn check(pts: &[Point3<f64>], a: &[usize], b: &[usize]) -> (bool, Option<bool>, f64) {
+        let normals = vec![Vector3::z(); pts.len()];
+        let valid = vec![true; pts.len()];
+        let ctx = Ctx {
+            w: pts.len(),
+            h: 1,
+            points: pts,
+            valid: &valid,
+            normals: &normals,
+            nbrs: Adjacency::Grid(&[]),
+            tau: 0.6e-3,
+            cos_theta: 0.0,
+            sensor: None,
+        };
+        let sel = |s: &[usize]| s.iter().map(|&i| pts[i]).collect::<Vec<_>>();
+        let (ma, mb) = (fit_plane(&sel(a)).unwrap(), fit_plane(&sel(b)).unwrap());
+        let (SurfaceModel::Plane { normal: na, .. }, SurfaceModel::Plane { normal: nb, .. }) =
+            (ma, mb)
+        else {
+            unreachable!()
+        };
+        let cyl = cylinder_about(&na.cross(&nb), pts).unwrap();
+        let taubin = fit_quadric_taubin(pts)
+            .ok()
+            .map(|q| union_preferred(&ctx, (a, &ma), (b, &mb), &q));
+        let radius = match crate::specialize::specialise_surface(
+            &cyl,
+            pts,
+            &crate::specialize::SpecialiseParams::default(),
+        )
+        .map(|s| s.surface)
+        {
+            Ok(crate::specialize::Specialised::Cylinder { radius, .. }) => radius,
+            _ => f64::NAN,
+        };
+        (
+            union_preferred(&ctx, (a, &ma), (b, &mb), &cyl),
+            taubin,
+            radius,
+        )
+    }
+
+    /// A 170-degree crease (two 40 mm planes, the second tilted 10 degrees): every smooth
+    /// candidate over the union loses to the two planes by BIC.
+    #[test]
+    fn bic_keeps_a_shallow_crease_as_two_planes() {
+        let s = 10f64.to_radians();
+        let (pts, a, b) = regions(
+            |t| {
+                if t < 0.0 {
+                    (t, 0.0)
+                } else {
+                    (t * s.cos(), t * s.sin())
+                }
+            },
+            (-0.04, -0.001),
+            (0.001, 0.04),
+        );
+        let (cyl, taubin, _) = check(&pts, &a, &b);
+        assert!(!cyl, "the cylinder about the crease beat its two planes");
+        assert_ne!(taubin, Some(true), "the Taubin quadric beat the two planes");
+    }
+
+    /// Two 15-degree strips of a cylinder of radius 100 mm: the cylinder about their common
+    /// direction beats the two planes by BIC, and its refit has the true radius (within
+    /// 2 %: 0.3 mm noise over a 30-degree arc).
+    #[test]
+    fn bic_prefers_the_cylinder_over_its_planar_strips() {
+        let r = 0.1;
+        let (pts, a, b) = regions(
+            |t| (r * t.sin(), r * (1.0 - t.cos())),
+            (-15f64.to_radians(), 0.0),
+            (0.2f64.to_radians(), 15f64.to_radians()),
+        );
+        let (cyl, _, radius) = check(&pts, &a, &b);
+        assert!(cyl, "the two strips' planes beat the cylinder");
+        assert!(
+            (radius - r).abs() < 0.02 * r,
+            "refitted radius {:.2} mm vs 100 mm (tolerance 2 %)",
+            radius * 1e3
+        );
+    }
+}
