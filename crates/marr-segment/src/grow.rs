@@ -19,7 +19,7 @@
 //! 4. **Merging**: adjacent regions whose union one surface explains (at least
 //!    `merge_min_inlier_fraction` of each of the two regions within `tau` and `theta`; two planes merge
 //!    only into a plane, and a quadric that is a plane pair is never accepted) are merged.
-//!    Two adjacent planes whose normals differ by less than `merge_strip_angle_rad` (90
+//!    Two adjacent planes whose normals differ by less than `merge_strip_angle_rad` (60
 //!    degrees) may also merge into one curved surface that is not a plane pair: a gently
 //!    curved surface grows as planar strips (each strip of width `sqrt(8 r tau)` fits a
 //!    plane within `tau`; adjacent strip normals differ by `sqrt(8 tau / r)`, 26 degrees
@@ -33,22 +33,28 @@
 //!
 //! # Model selection over adjacent regions (issue 14 item 2)
 //! An extension of the seed, which selects plane or quadric only within one region: where
-//! one curved surface explains the union of two adjacent regions, at least one of them a
-//! plane, within `tau`, it replaces them when it is also the better model of the union by
+//! one curved surface explains the union of two adjacent planes within `tau`, it replaces
+//! them when it is also the better model of the union by
 //! the Bayesian information criterion (`union_preferred`: `n ln(RSS / n) + k ln n` over the
 //! union's sample, `k` = 3 per plane and 9 per quadric, residuals clipped at `tau`), the
 //! same criterion [`crate::fit::fit_surface`] uses between plane and quadric within a
 //! region. Candidates (`first_union_surface`, cheapest first): the Taubin quadric of the
 //! union; for two planes, the circular cylinder about their common direction (an
 //! algebraic circle in the cross-section, then the Levenberg-Marquardt cylinder of
-//! [`crate::specialize`]); for a plane beside a curved region, that region's specialised
-//! kind refitted over the union. Greedy: a merged union is a region again, so strips join
-//! one by one. Two strips of a cylinder fit a plane *pair* as well as the cylinder and
+//! [`crate::specialize`]). Below 45 degrees (the old strip angle) the Taubin quadric is
+//! still accepted on the inlier rule alone, as before: with BIC there, `office1.pcd`
+//! (tau 128 mm) kept two strips the old rule merged and one STEP face of that
+//! segmentation was invalid in OpenCASCADE (the `marr` pipeline test). Greedy: a merged
+//! union is a region again, so strips join one by one; a plane beside a curved region
+//! joins it by the inlier rule as before. Two strips of a cylinder fit a plane *pair* as well as the cylinder and
 //! Taubin returns the pair (a rank-2 quadric, rejected), which is why the cylinder is
 //! proposed directly. A crease is fitted exactly by its two planes and only approximately
 //! by any smooth quadric, so BIC keeps the planes even where the angle rule lets them be
-//! tried; the strip angle went from 45 to 90 degrees because a Kinect-like bottle
-//! (r = 35 mm, 1.6 m, tau 5.0 mm) grew as three strips 49-55 degrees apart (`tests/cylinder_merge.rs`).
+//! tried; the strip angle went from 45 to 60 degrees because a Kinect-like bottle
+//! (r = 35 mm, 1.6 m, tau 5.0 mm) grew as three strips 49-55 degrees apart
+//! (`tests/cylinder_merge.rs`). Not to 90: on `office1.pcd` (tau 128 mm) two walls at a
+//! corner became one quadric, BIC preferring it because the real walls are not planar
+//! at that scale; the angle rule stays the guard there.
 //! Measured before -> after (`examples/cylinder_survey`, `examples/evaluate`):
 //! - Lying cylinders r = 20-200 mm, fine (0.5-1 mm) and coarse (2-4 mm) pixels, 0.5-1 mm
 //!   noise: range images 1 region each before and after; unorganised clouds 33 -> 21
@@ -66,7 +72,7 @@
 //!   with tau = 2 sigma and with the defaults.
 //! - CAD and built-in parts (3 views at 120 px; 4 views at 200 px), tau = 2 sigma:
 //!   ABW-like 82/86 -> 82/86 and 123/144 -> 125/144, Perceptron-like 50/90 -> 52/90 and
-//!   65/149 -> 66/149; with the defaults (`EVAL_DEFAULT=1`) 82/86 -> 82/86, 125/144 ->
+//!   65/149 -> 67/149; with the defaults (`EVAL_DEFAULT=1`) 82/86 -> 82/86, 125/144 ->
 //!   126/144, 49/90 -> 50/90, 67/149 -> 68/149.
 //!
 //! The BIC test is applied only where two planes become one curved surface: a plane strip
@@ -171,10 +177,13 @@ pub struct SegmentParams {
     pub tau_from_seeds: bool,
     /// Two adjacent planes whose normals differ by less than this (radians) may merge into
     /// one curved surface when BIC prefers it (module docs, "Merging" and "Model selection
-    /// over adjacent regions"); 0 = planes merge only into a plane. Default 90 degrees: a
-    /// Kinect-like bottle grew as strips 49-55 degrees apart; with BIC no fold of 90-175
-    /// degrees merged (was 45 degrees without BIC, where 90 merged grazing side faces of
-    /// `featuretype`).
+    /// over adjacent regions"); 0 = planes merge only into a plane. Default 60 degrees: a
+    /// Kinect-like bottle grew as strips 49-55 degrees apart (45 left it in 3 planes); at
+    /// 90 degrees the two walls of `office1.pcd` meeting at a corner (tau 128 mm there)
+    /// became one quadric, since real Kinect walls are not planar at that scale and BIC
+    /// took the quadric (on simulated folds of 90-175 degrees BIC kept every face a
+    /// plane). Was 45 degrees without BIC, where 90 merged grazing side faces of
+    /// `featuretype`.
     #[serde(default = "default_merge_strip_angle_rad")]
     pub merge_strip_angle_rad: f64,
     /// Pre-processing.
@@ -194,7 +203,7 @@ fn default_tau_from_seeds() -> bool {
 }
 
 fn default_merge_strip_angle_rad() -> f64 {
-    std::f64::consts::FRAC_PI_2
+    60f64.to_radians()
 }
 
 /// Depth steps of `5 sigma` are noise, not discontinuities: `params` with the relative
@@ -766,11 +775,8 @@ fn merge_regions(
             // curved region's own kind refitted over the union; each must explain both
             // regions within tau and beat them by BIC. Refitted on all pixels by the next
             // clean-up.
-            let strips = if both_planes {
-                planes_within(&models[ia], &models[ib], params.merge_strip_angle_rad)
-            } else {
-                models[ia].is_plane() != models[ib].is_plane()
-            };
+            let strips = both_planes
+                && planes_within(&models[ia], &models[ib], params.merge_strip_angle_rad);
             if model.is_none() && strips {
                 // Cheapest tests first: BIC on Sampson distances rejects most creases
                 // before the exact distances of the inlier test are computed.
@@ -781,7 +787,21 @@ fn merge_regions(
                         && sample_explains(m, 0.0)
                 };
                 let taubin = sample_fit(crate::fit::ModelChoice::Quadric);
-                model = first_union_surface(taubin, &models[ia], &models[ib], &pts, &accept);
+                // Below 45 degrees the Taubin quadric keeps the inlier rule alone, as before
+                // this model selection: with BIC there, `office1.pcd` (tau 128 mm) kept two
+                // strips the old rule merged, and one STEP face of that segmentation was
+                // invalid in OpenCASCADE (`marr` pipeline test); the new candidates and
+                // the 45-60 degree pairs must pass BIC.
+                if planes_within(&models[ia], &models[ib], LEGACY_STRIP_ANGLE_RAD) {
+                    model = taubin.filter(|m| {
+                        !m.is_plane()
+                            && !crate::fit::is_plane_pair(m, &pts)
+                            && sample_explains(m, 0.0)
+                    });
+                }
+                if model.is_none() {
+                    model = first_union_surface(taubin, &models[ia], &models[ib], &pts, &accept);
+                }
             }
             if let Some(m) = model {
                 for &i in &by[ib] {
@@ -806,6 +826,11 @@ fn merge_regions(
 
 /// Largest subsample of a region in the merge tests.
 const STRIP_SAMPLE: usize = 1500;
+
+/// The strip angle of the merge rule before the union BIC (45 degrees, radians): below it
+/// a Taubin quadric over two planes is accepted on the inlier rule alone (module docs,
+/// "Model selection over adjacent regions").
+const LEGACY_STRIP_ANGLE_RAD: f64 = std::f64::consts::FRAC_PI_4;
 
 /// Parameters of a surface in the BIC of [`union_preferred`]: 3 for a plane, 9 for a
 /// quadric (10 coefficients up to scale; a specialised cylinder, cone or sphere has fewer,
@@ -864,8 +889,7 @@ const UNION_REFIT_POINTS: usize = 1000;
 /// sample `pts`, tried in this order: the general (Taubin) quadric of the sample; for two
 /// planes, the circular cylinder about their common direction `ma x mb`
 /// ([`cylinder_about`]), then the same refined by the Levenberg-Marquardt fit of
-/// [`crate::specialize`]; for a plane and a curved region, the curved region's specialised
-/// kind (cylinder, cone, sphere) refitted over the union. Two planar strips of a cylinder
+/// [`crate::specialize`]. Two planar strips of a cylinder
 /// are explained within the noise by a plane *pair* as well as by the cylinder, and
 /// Taubin's fit returns the pair (measured: 20 of 22 strip pairs of a shuffled r = 120 mm
 /// cylinder cloud), which is why the cylinder is proposed directly.
@@ -898,8 +922,6 @@ fn first_union_surface(
                 refine(&c)
             }
         }
-        (q @ SurfaceModel::Quadric { .. }, SurfaceModel::Plane { .. })
-        | (SurfaceModel::Plane { .. }, q @ SurfaceModel::Quadric { .. }) => refine(q),
         _ => None,
     }
 }
