@@ -57,9 +57,11 @@
 //! at that scale; the angle rule stays the guard there.
 //! Measured before -> after (`examples/cylinder_survey`, `examples/evaluate`):
 //! - Lying cylinders r = 20-200 mm, fine (0.5-1 mm) and coarse (2-4 mm) pixels, 0.5-1 mm
-//!   noise: range images 1 region each before and after; unorganised clouds 33 -> 21
-//!   regions on the ten cylinders, r = 120 mm fine 13 regions, not detected at T = 0.8 ->
-//!   3 regions, detected, radius 120.00 mm.
+//!   noise: range images 1 region each before and after; unorganised clouds 33 -> 24
+//!   regions on the ten cylinders; r = 120 mm fine 13 regions, not detected at T = 0.8 ->
+//!   3 regions, detected, radius 120.00 mm. Loss: r = 200 mm fine, 7 regions and detected
+//!   -> 9 regions, not detected (with BIC also below 45 degrees it was 6 and detected, but
+//!   that broke `office1.pcd`'s STEP export, below).
 //! - Kinect-like bottle r = 35 mm at 1.6 m: 3 planes -> 1 cylinder (r 34.05 mm); r = 50 mm
 //!   at 2.2 m (tau 11.6 mm): 2 planes -> 1 quadric; at 1 m one cylinder before and after.
 //!   As unorganised clouds the bottles stay in 3-5 pieces: the cloud's `tau` (measured on
@@ -71,9 +73,11 @@
 //!   table, seeds 1-6 at 55 and 35 degrees, ABW-like): 88/96 correct before and after,
 //!   with tau = 2 sigma and with the defaults.
 //! - CAD and built-in parts (3 views at 120 px; 4 views at 200 px), tau = 2 sigma:
-//!   ABW-like 82/86 -> 82/86 and 123/144 -> 125/144, Perceptron-like 50/90 -> 52/90 and
-//!   65/149 -> 67/149; with the defaults (`EVAL_DEFAULT=1`) 82/86 -> 82/86, 125/144 ->
-//!   126/144, 49/90 -> 50/90, 67/149 -> 68/149.
+//!   ABW-like 82/86 -> 82/86 and 123/144 -> 125/144, Perceptron-like 50/90 -> 51/90 and
+//!   65/149 -> 66/149; with the defaults (`EVAL_DEFAULT=1`) 82/86 -> 82/86, 125/144 ->
+//!   126/144, 49/90 -> 51/90, 67/149 -> 68/149.
+//! - 512 x 512 bench image to B-rep (`cylinder_survey --bench`, best of 5, defaults):
+//!   0.992 s before, 0.953 s after (merge stage 0.108 -> 0.092 s; same load).
 //!
 //! The BIC test is applied only where two planes become one curved surface: a plane strip
 //! beside a cylinder region is fitted slightly better by its own plane than by the union's
