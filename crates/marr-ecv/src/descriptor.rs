@@ -108,8 +108,7 @@ pub fn describe<T: SurfaceElement + Sync>(
     }
     elements
         .par_iter()
-        .enumerate()
-        .map_init(Vec::new, |nb, (i, e)| {
+        .map_init(Vec::new, |nb, e| {
             let p = e.position();
             if !p.coords.iter().all(|v| v.is_finite()) {
                 return None;
@@ -117,7 +116,6 @@ pub fn describe<T: SurfaceElement + Sync>(
             index.knn_into(&p, k, nb);
             nb.sort_by(|a, b| a.dist_sq.total_cmp(&b.dist_sq).then(a.index.cmp(&b.index)));
             let ids: Vec<usize> = nb.iter().map(|n| n.index).collect();
-            let _ = i;
             let mut d = [0f32; DESCRIPTOR_LEN];
             let mut pairs = 0usize;
             let mut colored = 0usize;
