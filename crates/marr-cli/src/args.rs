@@ -537,6 +537,12 @@ pub enum Command {
     /// and find the pose; exit 0 when something is recognised, 1 when nothing is, 2 on
     /// errors.
     Recognize(RecognizeArgs),
+    /// Name the object in a view (or in several registered views combined) with the
+    /// database's random forest over texlet relation histograms (seed 004 §5.2), trained
+    /// on the stored views on first use and kept in the database; prints `object`, the
+    /// class probabilities and the relations that mattered most. Exit 0 classified, 1 a
+    /// low-confidence answer (possibly an object not in the database), 2 errors.
+    Classify(ClassifyArgs),
     /// Run a per-file command over every file of a folder, in parallel and resumable:
     /// outputs go to --out (one per input, named after it), finished outputs are skipped on
     /// a rerun, each file's outcome (and any failure's message) is recorded in
@@ -608,6 +614,28 @@ pub enum NoiseArg {
     Abw,
     /// Perceptron-like time of flight (2 mm, mixed pixels).
     Perceptron,
+}
+
+/// The arguments of `marr classify`.
+#[derive(Debug, Args)]
+pub struct ClassifyArgs {
+    /// Query view(s): organised PCD/PLY, depth PNG with --intrinsics, or a sensor-frame
+    /// cloud. Several views are combined in one frame with --poses (the paper's
+    /// multi-camera cell).
+    #[arg(required = true, num_args = 1..)]
+    pub queries: Vec<PathBuf>,
+    /// Model database built by `marr db add`.
+    #[arg(long, default_value = "marr-models.sqlite")]
+    pub db: PathBuf,
+    /// world_from_view of each query (Stanford .conf, a trajectory .log, or JSON, as
+    /// `marr merge --poses`); needed for more than one view.
+    #[arg(long)]
+    pub poses: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub input: InputArgs,
 }
 
 /// The arguments of `marr recognize`.
@@ -801,6 +829,11 @@ pub enum BenchWhat {
     /// segment) against a serial shell-style loop of the same single runs (each with every
     /// core), same files, same run; outputs compared byte for byte.
     Batch,
+    /// Object classification from texlet relation histograms (seed 004 §5.2): the learning
+    /// curve (accuracy on held-out views from another camera against training views per
+    /// object, one view and three registered views), like the paper's Fig. 15(b). Uses
+    /// --objects, --views (the largest training set), --queries, --seed, --out.
+    Classify,
 }
 
 /// Levels of the ECV hierarchy (`marr ecv --level`).

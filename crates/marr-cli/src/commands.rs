@@ -9,10 +9,12 @@ use std::path::Path;
 mod batch;
 mod bench;
 mod bench_batch;
+mod bench_classify;
 pub(crate) mod bench_icp;
 pub(crate) mod bench_recognize;
 pub(crate) mod bench_segment_cloud;
 mod cad;
+mod classify;
 mod demo;
 mod ecv;
 mod features;
@@ -149,6 +151,25 @@ pub fn run(cli: Cli) -> Result<()> {
             json,
             ..
         } => bench_batch::run(files, json),
+        Command::Bench {
+            what: crate::args::BenchWhat::Classify,
+            objects,
+            views,
+            queries,
+            seed,
+            data,
+            out,
+            json,
+            ..
+        } => bench_classify::run(&bench_classify::BenchClassifyArgs {
+            objects,
+            views,
+            queries,
+            seed,
+            data,
+            out,
+            json,
+        }),
         Command::Bench {
             what: crate::args::BenchWhat::Ecv,
             repeat,
@@ -334,6 +355,7 @@ pub fn run(cli: Cli) -> Result<()> {
         ),
         Command::Db { action, db, json } => cad::db(action, &db, json),
         Command::Recognize(a) => recognize::recognize(&a),
+        Command::Classify(a) => classify::classify(&a),
         Command::Batch(a) => batch::run(&a),
         Command::Scan {
             model,

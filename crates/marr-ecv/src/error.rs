@@ -36,4 +36,12 @@ pub enum EcvError {
         /// What is wrong.
         reason: String,
     },
+    /// Too few 3D texlets for relation histograms (a view of almost nothing).
+    #[error("{found} texlets, at least {needed} are needed for relation histograms")]
+    TooFewTexlets {
+        /// Texlets found.
+        found: usize,
+        /// Texlets needed.
+        needed: usize,
+    },
 }

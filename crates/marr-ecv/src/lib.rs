@@ -22,6 +22,7 @@
 //! | [`color`] | §4.1.3 | HSV, CIE L*a*b*, ΔE*94 |
 //! | [`descriptor`] | §5.3.1 | local contextual descriptors (colour-difference and angle histograms) and their matching |
 //! | [`grouping`] | §4.2.1 | union-find, k-means |
+//! | [`histogram`] | §5.2 | view-invariant relation histograms (hue vs saturation, angle vs normal distance, ...) of one or several registered views, and their distance |
 //!
 //! Not here yet: the relations between edge primitives and contours. The pose estimation of
 //! §5.3 (3-point RANSAC over these descriptors' matches) is `marr_recognize::ecv_pose`,
@@ -39,6 +40,7 @@ pub mod edge;
 pub mod error;
 pub mod grouping;
 pub mod hexgrid;
+pub mod histogram;
 pub mod noise;
 pub mod relations;
 pub mod surface;

@@ -506,6 +506,25 @@ pub struct CosmosIndexRows {
     pub objects_without_views: Vec<String>,
 }
 
+/// A stored classifier ([`ModelStore::classifier`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredClassifier {
+    /// Its kind (`relation-forest`, ...).
+    pub kind: String,
+    /// Its parameters (JSON).
+    pub params: serde_json::Value,
+    /// What training measured (JSON).
+    pub summary: serde_json::Value,
+    /// Objects in the database when it was trained.
+    pub objects: usize,
+    /// Views in the database when it was trained.
+    pub views: usize,
+    /// The model, in the classifier's own encoding.
+    pub model: Vec<u8>,
+    /// When it was stored (UTC, ISO 8601).
+    pub created: String,
+}
+
 /// A model database: objects with their mesh, representations and simulated views.
 ///
 /// Every write method is atomic: it either stores everything it was given or nothing.
@@ -643,4 +662,18 @@ pub trait ModelStore {
     /// # Errors
     /// [`DbError::Sqlite`].
     fn find_by_sha256(&self, sha256: &str) -> Result<Vec<ObjectSummary>, DbError>;
+
+    /// The stored classifier of this kind, if any. Adding or removing objects or views
+    /// drops every stored classifier in the same transaction (schema v4 triggers), so a
+    /// classifier that is there was trained on the database as it is.
+    ///
+    /// # Errors
+    /// [`DbError::Corrupt`] for a row that does not decode, [`DbError::Sqlite`].
+    fn classifier(&self, kind: &str) -> Result<Option<StoredClassifier>, DbError>;
+
+    /// Stores a classifier, replacing one of the same kind.
+    ///
+    /// # Errors
+    /// [`DbError::InvalidInput`] (empty kind), [`DbError::Sqlite`].
+    fn put_classifier(&mut self, classifier: &StoredClassifier) -> Result<(), DbError>;
 }

@@ -9,8 +9,12 @@
 //! retrieval and the whole query ([`recognizer`]), patch-group graph matching
 //! ([`patch_match`]), coarse poses from matched patches or EGIs ([`pose`], [`egi_pose`]),
 //! verification of a posed model against the view ([`verify`]). Beside COSMOS: the pose
-//! between two RGB-D views from their ECV hierarchies (seed 004 §5.3, [`ecv_pose`]).
+//! between two RGB-D views from their ECV hierarchies (seed 004 §5.3, [`ecv_pose`]) and
+//! object classification from texlet relation histograms with a random forest (seed 004
+//! §5.2, [`classify`]).
 
+pub mod classifier_store;
+pub mod classify;
 pub mod cluster;
 pub mod db;
 pub mod ecv_pose;

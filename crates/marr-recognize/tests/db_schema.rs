@@ -59,7 +59,7 @@ fn version_1_file_upgrades_to_the_latest_keeping_its_objects() {
     }
     let mut db = ModelDb::open(&path).unwrap();
     assert_eq!(db.schema_version().unwrap(), schema::LATEST_VERSION);
-    assert_eq!(schema::LATEST_VERSION, 3);
+    assert_eq!(schema::LATEST_VERSION, 4);
     let rows = db.cosmos_index().unwrap();
     assert!(rows.views.is_empty());
     assert_eq!(

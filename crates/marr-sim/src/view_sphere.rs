@@ -175,6 +175,22 @@ impl Default for RandomViewParams {
     }
 }
 
+/// The camera of [`random_view`]: a square pinhole of `size_px` with `fov_rad`.
+pub fn random_view_sensor(params: &RandomViewParams) -> SimSensor {
+    let half = 0.5 * params.size_px as f64;
+    let f = half / (0.5 * params.fov_rad).tan();
+    SimSensor::Pinhole {
+        intrinsics: PinholeIntrinsics {
+            fx: f,
+            fy: f,
+            cx: half - 0.5,
+            cy: half - 0.5,
+        },
+        width: params.size_px,
+        height: params.size_px,
+    }
+}
+
 /// A view of `mesh` from a random direction, distance and roll about the optical axis, all
 /// drawn from `seed`; returns the image and the true `sensor_from_model`.
 ///
@@ -192,18 +208,7 @@ pub fn random_view(
         degenerate: mesh.faces.len(),
     })?;
     let r = (0.5 * b.diagonal()).max(1e-6);
-    let half = 0.5 * params.size_px as f64;
-    let f = half / (0.5 * params.fov_rad).tan();
-    let sensor = SimSensor::Pinhole {
-        intrinsics: PinholeIntrinsics {
-            fx: f,
-            fy: f,
-            cx: half - 0.5,
-            cy: half - 0.5,
-        },
-        width: params.size_px,
-        height: params.size_px,
-    };
+    let sensor = random_view_sensor(params);
     let dir = loop {
         let v = Vector3::new(
             rng.random_range(-1.0..1.0),

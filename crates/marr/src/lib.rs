@@ -27,6 +27,7 @@ pub use marr_register as register;
 pub use marr_represent as represent;
 pub use marr_segment as segment;
 pub use marr_sim as sim;
+pub use marr_viz as viz;
 
 pub mod pipelines;
 pub mod render;

@@ -1,6 +1,7 @@
 //! End-to-end workflows over in-memory types, shared by the CLI and tests.
 
 pub mod cad_demo;
+pub mod classify;
 pub mod curvature;
 pub mod db;
 pub mod demo;

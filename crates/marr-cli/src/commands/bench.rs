@@ -169,6 +169,7 @@ pub fn run(
         | BenchWhat::Recognize
         | BenchWhat::Ecv
         | BenchWhat::Batch
+        | BenchWhat::Classify
         | BenchWhat::SegmentCloud => {
             anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }

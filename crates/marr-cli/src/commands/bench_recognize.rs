@@ -205,6 +205,18 @@ fn catalog(root: &Path, notes: &mut Vec<String>) -> Vec<Source> {
     out
 }
 
+/// The benchmark objects as (name, part name or file path, unit) for other benchmarks
+/// (`marr bench classify`); missing files are listed in `notes`.
+pub(crate) fn catalog_sources(
+    root: &Path,
+    notes: &mut Vec<String>,
+) -> Vec<(String, String, Option<LengthUnit>)> {
+    catalog(root, notes)
+        .into_iter()
+        .map(|s| (s.name, s.spec, s.unit))
+        .collect()
+}
+
 /// SplitMix64: a small seeded generator (the CLI carries no `rand`).
 struct SplitMix(u64);
 

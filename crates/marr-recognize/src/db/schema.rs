@@ -12,7 +12,7 @@ use rusqlite::{Connection, TransactionBehavior};
 pub const APPLICATION_ID: u32 = 0x4D41_5252;
 
 /// The schema version this build writes.
-pub const LATEST_VERSION: u32 = 3;
+pub const LATEST_VERSION: u32 = 4;
 
 /// One schema step.
 #[derive(Debug, Clone, Copy)]
@@ -110,6 +110,29 @@ CREATE TABLE view_clusters (
     params TEXT NOT NULL CHECK (json_valid(params)),
     UNIQUE (object_id, cluster)
 ) STRICT;
+"#,
+    },
+    Migration {
+        version: 4,
+        name: "classifiers (relation-histogram random forests), dropped whenever objects or views change",
+        sql: r#"
+CREATE TABLE classifiers (
+    kind TEXT PRIMARY KEY CHECK (length(kind) > 0),
+    params TEXT NOT NULL CHECK (json_valid(params)),
+    summary TEXT NOT NULL CHECK (json_valid(summary)),
+    objects INTEGER NOT NULL CHECK (objects >= 0),
+    views INTEGER NOT NULL CHECK (views >= 0),
+    model BLOB NOT NULL,
+    created TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+) STRICT;
+CREATE TRIGGER classifiers_stale_on_object_insert AFTER INSERT ON objects
+    BEGIN DELETE FROM classifiers; END;
+CREATE TRIGGER classifiers_stale_on_object_delete AFTER DELETE ON objects
+    BEGIN DELETE FROM classifiers; END;
+CREATE TRIGGER classifiers_stale_on_view_insert AFTER INSERT ON views
+    BEGIN DELETE FROM classifiers; END;
+CREATE TRIGGER classifiers_stale_on_view_delete AFTER DELETE ON views
+    BEGIN DELETE FROM classifiers; END;
 "#,
     },
 ];

@@ -5,8 +5,8 @@ use super::schema::{self, APPLICATION_ID, LATEST_VERSION};
 use super::{
     CosmosClusterRow, CosmosIndexRows, CosmosViewRow, DbError, ModelStore, NewCosmos, NewObject,
     NewRepresentation, NewView, ObjectId, ObjectKind, ObjectRecord, ObjectSource, ObjectSummary,
-    Representation, RepresentationData, RepresentationId, RepresentationInfo, ViewId, ViewInfo,
-    ViewRecord,
+    Representation, RepresentationData, RepresentationId, RepresentationInfo, StoredClassifier,
+    ViewId, ViewInfo, ViewRecord,
 };
 use marr_geom::{
     Aabb, Isometry3, Matrix3, Point3, SensorModel, Translation3, TriangleMesh, UnitQuaternion,
@@ -1198,5 +1198,74 @@ impl ModelStore for ModelDb {
 
     fn find_by_sha256(&self, sha256: &str) -> Result<Vec<ObjectSummary>, DbError> {
         self.summaries("WHERE o.source_sha256 = ?1", Some(sha256))
+    }
+
+    fn classifier(&self, kind: &str) -> Result<Option<StoredClassifier>, DbError> {
+        let e = |e| sql_err(&self.path, e);
+        let row = self
+            .conn
+            .query_row(
+                "SELECT kind, params, summary, objects, views, model, created
+                 FROM classifiers WHERE kind = ?1",
+                [kind],
+                |r| {
+                    Ok((
+                        r.get::<_, String>(0)?,
+                        r.get::<_, String>(1)?,
+                        r.get::<_, String>(2)?,
+                        r.get::<_, i64>(3)?,
+                        r.get::<_, i64>(4)?,
+                        r.get::<_, Vec<u8>>(5)?,
+                        r.get::<_, String>(6)?,
+                    ))
+                },
+            )
+            .optional()
+            .map_err(e)?;
+        let Some((kind, params, summary, objects, views, model, created)) = row else {
+            return Ok(None);
+        };
+        let json = |what: &str, t: &str| {
+            serde_json::from_str(t)
+                .map_err(|err| self.corrupt(format!("classifier {kind:?} {what}: {err}")))
+        };
+        Ok(Some(StoredClassifier {
+            params: json("params", &params)?,
+            summary: json("summary", &summary)?,
+            kind,
+            objects: usize::try_from(objects).unwrap_or(0),
+            views: usize::try_from(views).unwrap_or(0),
+            model,
+            created,
+        }))
+    }
+
+    fn put_classifier(&mut self, c: &StoredClassifier) -> Result<(), DbError> {
+        if c.kind.is_empty() {
+            return Err(DbError::InvalidInput {
+                detail: "a classifier needs a kind".into(),
+            });
+        }
+        let path = self.path.clone();
+        let e = |e| sql_err(&path, e);
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(e)?;
+        tx.execute(
+            "INSERT OR REPLACE INTO classifiers (kind, params, summary, objects, views, model)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+            params![
+                c.kind,
+                c.params.to_string(),
+                c.summary.to_string(),
+                c.objects as i64,
+                c.views as i64,
+                c.model
+            ],
+        )
+        .map_err(e)?;
+        tx.commit().map_err(e)?;
+        Ok(())
     }
 }
