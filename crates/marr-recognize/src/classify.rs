@@ -100,8 +100,12 @@ pub struct ViewFeatureParams {
     /// Texlets aimed at on the object: the hexagonal grid spacing is chosen so that the
     /// valid pixels hold about this many cells (default 400).
     pub target_texlets: usize,
-    /// Smallest and largest grid spacing (pixels; default 3 to 12).
+    /// Smallest and largest grid spacing (pixels; default 4 to 12).
     pub spacing_px: (f64, f64),
+    /// Smallest texlet patch radius (pixels; default 3): the paper's radius is 0.6 of the
+    /// spacing, but a patch must hold the RANSAC's `min_points` (10) pixels. Measured: a
+    /// 91 mm plate 2.3 m away (3,306 valid pixels) got 0 texlets with 1.8 px patches.
+    pub min_patch_radius_px: f64,
     /// The histograms.
     pub histograms: HistogramParams,
 }
@@ -110,7 +114,8 @@ impl Default for ViewFeatureParams {
     fn default() -> Self {
         Self {
             target_texlets: 400,
-            spacing_px: (3.0, 12.0),
+            spacing_px: (4.0, 12.0),
+            min_patch_radius_px: 3.0,
             histograms: HistogramParams::default(),
         }
     }
@@ -126,7 +131,7 @@ pub fn texlet_params_for(img: &RangeImage, params: &ViewFeatureParams) -> Texlet
         .clamp(params.spacing_px.0, params.spacing_px.1);
     TexletParams {
         spacing_px: s,
-        patch_radius_px: 0.6 * s,
+        patch_radius_px: (0.6 * s).max(params.min_patch_radius_px),
         monte_carlo_samples: 0,
         ..TexletParams::default()
     }
