@@ -21,4 +21,12 @@ pub enum VizError {
         /// What went wrong.
         reason: String,
     },
+    /// A viewer scene cannot be shown (counts that do not match, an invalid id).
+    #[error("3D viewer{}: {reason}", if layer.is_empty() { String::new() } else { format!(" layer `{layer}`") })]
+    Viewer {
+        /// The layer's name (empty for the scene as a whole).
+        layer: String,
+        /// What is wrong.
+        reason: String,
+    },
 }

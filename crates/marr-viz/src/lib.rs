@@ -18,6 +18,7 @@
 //! | [`text`] | 8 x 8 bitmap text ([`draw_text`]) |
 //! | [`plot`] | line plots of a few named curves against one parameter ([`curve_plot`]) |
 //! | [`png`] | PNG encoding of a picture ([`encode_png`]) |
+//! | [`viewer`] | the interactive 3D view of HTML pages: [`ViewerScene`] of [`Layer`]s (points, meshes, lines, pose axes) with colourings and legends, decimated to a stated point budget, emitted as a data script and HTML over the vendored three.js |
 //!
 //! ## Written by hand, and why
 //! Everything here is a few dozen lines over `image`'s pixel buffer, kept in-house on
@@ -46,6 +47,7 @@ pub mod plot;
 pub mod png;
 pub mod raster;
 pub mod text;
+pub mod viewer;
 
 pub use agreement::agreement_picture;
 pub use colorbar::{add_color_bar, format_value, scalar_image_with_bar, ColorBar};
@@ -61,3 +63,7 @@ pub use plot::{curve_plot, Curve, CurvePlot};
 pub use png::encode_png;
 pub use raster::{draw_polyline, render_mesh, render_points, MeshView};
 pub use text::{draw_text, text_width, GLYPH_PX};
+pub use viewer::{
+    viewer_fragment, viewer_page, Coloring, Layer, ViewFrame, ViewerData, ViewerScene,
+    DEFAULT_POINT_BUDGET,
+};
