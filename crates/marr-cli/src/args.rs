@@ -26,6 +26,9 @@ pub enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
+    /// Write an interactive 3D page (WebGL, opens offline) of any files marr reads into a
+    /// folder, print its path and open it (`xdg-open`) unless --no-open.
+    View(ViewArgs),
     /// Convert between formats (output format from the extension of OUT).
     Convert {
         /// Input file.
@@ -880,6 +883,31 @@ pub struct InputArgs {
     /// Depth images: Open3D camera intrinsics JSON (default PrimeSense 525/525/319.5/239.5).
     #[arg(long)]
     pub intrinsics: Option<PathBuf>,
+}
+
+/// `marr view FILE...`.
+#[derive(Debug, Clone, Args)]
+pub struct ViewArgs {
+    /// Files to show (any format marr reads), one layer each.
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Output folder (created; an existing non-empty folder is replaced only with --force).
+    #[arg(long, default_value = "marr-view")]
+    pub out: PathBuf,
+    /// Replace an existing non-empty output folder.
+    #[arg(long)]
+    pub force: bool,
+    /// Do not open the page in a browser.
+    #[arg(long)]
+    pub no_open: bool,
+    /// Most points shown over all files (evenly spaced; the full files are linked).
+    #[arg(long, default_value_t = marr::render::viewer::DEFAULT_POINT_BUDGET)]
+    pub budget: usize,
+    /// Print a JSON summary.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub input: InputArgs,
 }
 
 /// Options for writing outputs.

@@ -18,11 +18,13 @@ mod ecv;
 mod features;
 mod recognize;
 pub(crate) mod register;
+mod view;
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Info { file, json, input } => info(&file, json, &input),
+        Command::View(a) => view::run(&a).map_err(exit2),
         Command::Convert {
             input_file,
             output,

@@ -65,6 +65,8 @@
     renderer.setPixelRatio(window.devicePixelRatio || 1);
     renderer.setSize(width, height);
     renderer.setClearColor(0xf4f4f4, 1);
+    // marr's colours are sRGB bytes meant as shown: no linear-to-sRGB conversion on output.
+    renderer.outputColorSpace = "srgb-linear";
     host.appendChild(renderer.domElement);
     var three = new T.Scene();
     three.add(new T.AmbientLight(0xffffff, 1.2));

@@ -457,8 +457,7 @@ pub fn unit_of_field(name: &str) -> &'static str {
         || n == "mean"
     {
         "1/m"
-    } else if n.contains("error") || n.contains("dist") || n.contains("residual") || n == "range"
-    {
+    } else if n.contains("error") || n.contains("dist") || n.contains("residual") || n == "range" {
         "m"
     } else {
         ""
@@ -610,9 +609,8 @@ impl ViewerScene {
             "links": self.links.iter().map(|(h, t)| serde_json::json!({"href": h, "text": t})).collect::<Vec<_>>(),
             "layers": layers_json,
         });
-        let script = format!(
-            "(window.MARR_SCENES = window.MARR_SCENES || {{}})[\"{id}\"] = {scene};\n"
-        );
+        let script =
+            format!("(window.MARR_SCENES = window.MARR_SCENES || {{}})[\"{id}\"] = {scene};\n");
         Ok(ViewerData {
             script,
             shown_points,
@@ -889,6 +887,9 @@ window.addEventListener("error", function (e) {
   window.__marrErrors.push(t ? "failed to load " + t : String(e.message) + " at " + e.filename + ":" + e.lineno);
   __marrMark();
 }, true);
+document.addEventListener("DOMContentLoaded", function () {
+  if (window.__marrErrors.length) __marrMark();
+});
 (function () {
   var ce = console.error;
   console.error = function () {
@@ -1008,18 +1009,26 @@ mod tests {
         let b: Vec<Point3<f64>> = (0..1000).map(|i| Point3::new(0.0, i as f64, 1.0)).collect();
         let mut scene = ViewerScene::new("t", ViewFrame::ZUp);
         scene.point_budget = 400;
-        scene.push(Layer::points("a", a)).push(Layer::points("b", b));
+        scene
+            .push(Layer::points("a", a))
+            .push(Layer::points("b", b));
         let d = scene.to_data_script("s").unwrap();
         assert_eq!(d.total_points, 4000);
         assert_eq!(d.shown_points, 400, "budget 400 over 4000 points");
         let j = scene_json(&d.script);
-        assert_eq!(j["layers"][0]["shown"], 300, "3/4 of the budget to the 3/4 layer");
+        assert_eq!(
+            j["layers"][0]["shown"], 300,
+            "3/4 of the budget to the 3/4 layer"
+        );
         assert_eq!(j["layers"][1]["shown"], 100);
         // Positions decode to the kept points (every 10th) relative to the origin.
         let pos = decode_b64(j["layers"][0]["positions"].as_str().unwrap());
         assert_eq!(pos.len(), 300 * 12);
         let x1 = f32::from_le_bytes(pos[12..16].try_into().unwrap()) as f64 + d.origin[0];
-        assert!((x1 - 10.0).abs() < 1e-3, "second kept point is x = 10, got {x1}");
+        assert!(
+            (x1 - 10.0).abs() < 1e-3,
+            "second kept point is x = 10, got {x1}"
+        );
     }
 
     #[test]
@@ -1033,10 +1042,19 @@ mod tests {
         let mut scene = ViewerScene::new("t", ViewFrame::Optical);
         scene.push(Layer::from_cloud("c", &c));
         let d = scene.to_data_script("s").unwrap();
-        assert_eq!((d.shown_points, d.total_points, d.dropped_non_finite), (2, 2, 1));
+        assert_eq!(
+            (d.shown_points, d.total_points, d.dropped_non_finite),
+            (2, 2, 1)
+        );
         let j = scene_json(&d.script);
         let labels = decode_b64(j["layers"][0]["labels"].as_str().unwrap());
-        assert_eq!(labels, [3u32, 5].iter().flat_map(|l| l.to_le_bytes()).collect::<Vec<_>>());
+        assert_eq!(
+            labels,
+            [3u32, 5]
+                .iter()
+                .flat_map(|l| l.to_le_bytes())
+                .collect::<Vec<_>>()
+        );
         let names: Vec<&str> = j["layers"][0]["colorings"]
             .as_array()
             .unwrap()
@@ -1045,7 +1063,11 @@ mod tests {
             .collect();
         assert_eq!(names, ["label", "z"]);
         let colors = decode_b64(j["layers"][0]["colorings"][0]["colors"].as_str().unwrap());
-        assert_eq!(colors[3..6], label_color(5).0, "second shown point has label 5");
+        assert_eq!(
+            colors[3..6],
+            label_color(5).0,
+            "second shown point has label 5"
+        );
         assert_eq!(j["frame"], "optical");
     }
 
@@ -1082,11 +1104,17 @@ mod tests {
         let j = scene_json(&d.script);
         let l = &j["layers"][0];
         assert_eq!(l["kind"], "triangles");
-        assert_eq!(l["shown"], 1, "the triangle touching the NaN vertex is dropped");
+        assert_eq!(
+            l["shown"], 1,
+            "the triangle touching the NaN vertex is dropped"
+        );
         let colors = decode_b64(l["colorings"][0]["colors"].as_str().unwrap());
         assert_eq!(colors.len(), 9, "three corners of one triangle");
         assert!(colors.chunks(3).all(|c| c == label_color(7).0));
-        assert_eq!(l["colorings"][1]["uniform"], serde_json::json!([200, 200, 205]));
+        assert_eq!(
+            l["colorings"][1]["uniform"],
+            serde_json::json!([200, 200, 205])
+        );
         // Over the face budget: the mesh becomes its finite vertices, coloured by a face.
         scene.face_budget = 1;
         let j = scene_json(&scene.to_data_script("m").unwrap().script);
@@ -1106,12 +1134,19 @@ mod tests {
         };
         assert_eq!(s.len(), 3);
         // x axis rotated 90 degrees about z points along +y.
-        assert!((s[0][1] - Point3::new(1.0, 2.5, 3.0)).norm() < 1e-12, "{:?}", s[0]);
+        assert!(
+            (s[0][1] - Point3::new(1.0, 2.5, 3.0)).norm() < 1e-12,
+            "{:?}",
+            s[0]
+        );
         let mut scene = ViewerScene::new("p", ViewFrame::ZUp);
         scene.push(l);
         let j = scene_json(&scene.to_data_script("p").unwrap().script);
         assert_eq!(j["layers"][0]["kind"], "lines");
-        assert_eq!(decode_b64(j["layers"][0]["positions"].as_str().unwrap()).len(), 72);
+        assert_eq!(
+            decode_b64(j["layers"][0]["positions"].as_str().unwrap()).len(),
+            72
+        );
     }
 
     #[test]
@@ -1149,7 +1184,12 @@ mod tests {
         assert_eq!(e[0].name, "0 (no label)");
         assert_eq!(e[1].name, "segment 1");
         assert_eq!(e.last().unwrap().name, "... and 60 more");
-        let s = Coloring::scalar("mean_curvature", &[-2.0, 1.0, f64::NAN], ColorMap::Diverging, "1/m");
+        let s = Coloring::scalar(
+            "mean_curvature",
+            &[-2.0, 1.0, f64::NAN],
+            ColorMap::Diverging,
+            "1/m",
+        );
         let ColorValues::PerVertex(v) = &s.values else {
             panic!("per vertex")
         };
@@ -1171,7 +1211,10 @@ mod tests {
         scene.push(Layer::points("p", vec![Point3::origin(); 5]));
         let d = scene.to_data_script("view-1").unwrap();
         let frag = viewer_fragment("view-1", &d, scene.point_budget);
-        assert!(frag.contains("2 of 5 points shown (display budget 2 points"), "{frag}");
+        assert!(
+            frag.contains("2 of 5 points shown (display budget 2 points"),
+            "{frag}"
+        );
         assert!(frag.contains("<script src=\"view-1.js\"></script>"));
         let page = viewer_page("a <page>", &[("h".into(), frag)]);
         assert!(page.contains("a &lt;page&gt;"));
@@ -1179,7 +1222,10 @@ mod tests {
         for (name, _) in ASSET_FILES.iter().take(2) {
             assert!(page.contains(&format!("<script src=\"{name}\">")), "{name}");
         }
-        assert!(THREE_JS.contains("OrbitControls"), "the bundle exports OrbitControls");
+        assert!(
+            THREE_JS.contains("OrbitControls"),
+            "the bundle exports OrbitControls"
+        );
         assert!(THREE_LICENSE.contains("MIT"));
     }
 }

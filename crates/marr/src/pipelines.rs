@@ -20,6 +20,7 @@ pub mod scan;
 pub mod segment;
 pub mod segment_cloud;
 pub mod triangulate;
+pub mod view;
 
 /// The median of the finite values (NaN when there is none).
 pub(crate) fn median_finite(mut v: Vec<f64>) -> f64 {

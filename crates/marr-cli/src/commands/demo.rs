@@ -13,6 +13,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
         .iter()
         .chain(marr::pipelines::cad_demo::PICTURE_FILES.iter())
         .chain(marr::pipelines::rgbd_demo::PICTURE_FILES.iter());
+    let view_names = marr::pipelines::view::ViewFiles::names(&marr::pipelines::demo::DEMO_VIEW_IDS);
     let files: Vec<&str> = [
         "index.html",
         "summary.json",
@@ -26,6 +27,7 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     ]
     .into_iter()
     .chain(pictures.copied())
+    .chain(view_names.iter().map(String::as_str))
     .collect();
     let set = io::output::OutputDir::begin(out, &files, force)?;
     let stage = crate::progress::Stage::start("simulating and analysing the demo scene", json);
@@ -61,9 +63,22 @@ pub fn run(out: &Path, force: bool, json: bool) -> Result<()> {
     for p in &rgbd.pictures {
         marr::render::save_png(&p.image, &set.path(&p.file), false).map_err(anyhow::Error::msg)?;
     }
+    let views = marr::pipelines::demo::demo_views(&result, Some(&cad), Some(&reg));
+    let scenes: Vec<(&str, &marr::render::viewer::ViewerScene)> =
+        views.iter().map(|v| (v.id, &v.scene)).collect();
+    let view_files = marr::pipelines::view::view_files(&scenes)?;
+    for (name, bytes) in &view_files.files {
+        std::fs::write(set.path(name), bytes)?;
+    }
+    let fragments: Vec<(String, String)> = views
+        .iter()
+        .zip(&view_files.fragments)
+        .map(|(v, f)| (v.heading.clone(), f.clone()))
+        .collect();
     let html = marr::pipelines::demo::demo_html(
         &result.report,
         &result.pictures,
+        &fragments,
         Some(&cad),
         Some(&reg),
         Some(&rgbd),

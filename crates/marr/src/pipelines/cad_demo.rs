@@ -138,6 +138,8 @@ pub struct CadDemoOutput {
     pub scan: marr_geom::RangeImage,
     /// Pictures.
     pub pictures: Vec<Picture>,
+    /// The segmentation's label of each pixel of `scan` (row-major; 0 = none).
+    pub segment_labels: Vec<u32>,
 }
 
 use crate::pipelines::median_finite as median;
@@ -364,6 +366,7 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
 
     let depth = img.depth_map();
     let seg_px = seg.partition.labels.clone();
+    let segment_labels = seg_px.clone();
     let normal_rgb = crate::render::normal_colors(&normals.normals);
     let mut pics = vec![
         Picture {
@@ -441,6 +444,7 @@ pub fn run_cad_demo(db_path: &Path, params: &CadDemoParams) -> Result<CadDemoOut
         report,
         scan: scan.image,
         pictures: pics,
+        segment_labels,
     })
 }
 

@@ -9,6 +9,7 @@
 use crate::pipelines::curvature::{
     curvature_for, hk_name, hk_picture, CurvatureRequest, Estimator,
 };
+use crate::render::viewer::{Coloring, Layer, Legend, ViewFrame, ViewerScene};
 use crate::render::{add_legend, label_color, label_image, scalar_image_with_bar, ColorMap};
 use crate::render::{palette_image, LegendEntry};
 use crate::report::HtmlReport;
@@ -345,7 +346,7 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
         timings,
         patches,
     };
-    let html = demo_html(&report, &pictures, None, None, None);
+    let html = demo_html(&report, &pictures, &[], None, None, None);
     Ok(DemoOutput {
         scan: img.clone(),
         cloud: curv.cloud,
@@ -355,10 +356,154 @@ pub fn run_demo(params: &DemoParams) -> Result<DemoOutput, FeatureError> {
     })
 }
 
-/// The demo's HTML page: the analytic scene and, when given, the CAD section.
+/// Display budget of each 3D view of the demo report (points, evenly spaced; the full
+/// clouds are linked beside each view).
+pub const DEMO_VIEW_BUDGET: usize = 150_000;
+
+/// The ids of the demo report's 3D views, in order (each writes `{id}.js`).
+pub const DEMO_VIEW_IDS: [&str; 4] = [
+    "scene-labels",
+    "curvature",
+    "clutter-segments",
+    "registration",
+];
+
+/// One 3D view of the demo report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoView {
+    /// Id (one of [`DEMO_VIEW_IDS`]; the data file is `{id}.js`).
+    pub id: &'static str,
+    /// Heading above the view.
+    pub heading: String,
+    /// The scene.
+    pub scene: ViewerScene,
+}
+
+/// The demo report's 3D views, each within [`DEMO_VIEW_BUDGET`] points: the analytic scene
+/// coloured by its ground-truth patch (sensor frame, linked to `scene.pcd`), the curvature
+/// cloud coloured by mean curvature H (1/m, linked to `curvature.ply`), and when given the
+/// segmented cluttered scan coloured by segment (`clutter.pcd`) and the two registered
+/// views coloured by view, with the source's distance to the nearest target point as
+/// `error` (m) and both sensor poses as axes (target sensor frame).
+pub fn demo_views(
+    out: &DemoOutput,
+    cad: Option<&crate::pipelines::cad_demo::CadDemoOutput>,
+    registration: Option<&crate::pipelines::register_demo::RegisterDemoReport>,
+) -> Vec<DemoView> {
+    let mut views = Vec::new();
+    let mut scene = ViewerScene::new("analytic scene: ground-truth patches", ViewFrame::Optical);
+    scene.point_budget = DEMO_VIEW_BUDGET;
+    let cloud = out.scan.to_cloud();
+    let mut layer = Layer::from_cloud("analytic scene", &cloud);
+    if let Some(l) = &cloud.labels {
+        let mut c = Coloring::labels("label", l);
+        c.legend = Some(Legend::Categorical(
+            PATCHES
+                .iter()
+                .filter(|(p, _)| l.contains(p))
+                .map(|&(p, name)| LegendEntry::new(label_color(p).0, name))
+                .collect(),
+        ));
+        layer.colorings.retain(|c| c.name != "label");
+        layer = layer.with_default_coloring(c);
+    }
+    scene.push(layer).link("scene.pcd", "scene.pcd");
+    views.push(DemoView {
+        id: DEMO_VIEW_IDS[0],
+        heading: "Analytic scene by ground-truth patch".into(),
+        scene,
+    });
+
+    let mut scene = ViewerScene::new("estimated curvature", ViewFrame::Optical);
+    scene.point_budget = DEMO_VIEW_BUDGET;
+    let mut layer = Layer::from_cloud("curvature cloud", &out.cloud);
+    if let Some(h) = out.cloud.scalars.iter().find(|s| s.name == "H") {
+        layer = layer.with_default_coloring(Coloring::scalar(
+            "curvature",
+            &h.values,
+            ColorMap::Diverging,
+            "1/m",
+        ));
+    }
+    scene.push(layer).link("curvature.ply", "curvature.ply");
+    views.push(DemoView {
+        id: DEMO_VIEW_IDS[1],
+        heading: "Curvature cloud by mean curvature H".into(),
+        scene,
+    });
+
+    if let Some(cad) = cad {
+        let mut scene = ViewerScene::new("cluttered scan: segmentation", ViewFrame::Optical);
+        scene.point_budget = DEMO_VIEW_BUDGET;
+        let cloud = cad.scan.to_cloud();
+        let mut layer = Layer::from_cloud("cluttered scan", &cloud);
+        if let Some(px) = &cloud.pixel_of_point {
+            let seg: Vec<u32> = px
+                .iter()
+                .map(|&i| cad.segment_labels.get(i as usize).copied().unwrap_or(0))
+                .collect();
+            layer = layer.with_default_coloring(Coloring::labels("segment", &seg));
+            layer.labels = Some(seg);
+        }
+        scene.push(layer).link("clutter.pcd", "clutter.pcd");
+        views.push(DemoView {
+            id: DEMO_VIEW_IDS[2],
+            heading: "Cluttered scan by segment (seed 003 region growing)".into(),
+            scene,
+        });
+    }
+
+    if let Some(r) = registration {
+        let a = &r.aligned;
+        let mut scene = ViewerScene::new("registered views", ViewFrame::Optical);
+        scene.point_budget = DEMO_VIEW_BUDGET;
+        let error: Vec<f64> = match marr_geom::neighbors::KdIndex::build(&a.target.points) {
+            Ok(index) if !index.is_empty() => a
+                .source_in_target
+                .points
+                .iter()
+                .map(|p| index.nearest(p).dist_sq.sqrt())
+                .collect(),
+            _ => vec![f64::NAN; a.source_in_target.len()],
+        };
+        let diag = a.target.bounding_box().map_or(0.1, |b| b.diagonal());
+        let source = Layer::points("source view (aligned)", a.source_in_target.points.clone())
+            .with_coloring(Coloring::uniform("view", label_color(1).0, "source view"))
+            .with_coloring(Coloring::scalar("error", &error, ColorMap::Turbo, "m"));
+        let target = Layer::points("target view", a.target.points.clone())
+            .with_coloring(Coloring::uniform("view", label_color(2).0, "target view"));
+        scene
+            .push(source)
+            .push(target)
+            .push(Layer::pose_axes(
+                "target sensor",
+                &marr_geom::Isometry3::identity(),
+                0.2 * diag,
+            ))
+            .push(Layer::pose_axes(
+                "source sensor (estimated)",
+                &a.target_from_source,
+                0.2 * diag,
+            ));
+        views.push(DemoView {
+            id: DEMO_VIEW_IDS[3],
+            heading: format!(
+                "Registered views of the {} by view (error: distance to the nearest target point)",
+                r.part
+            ),
+            scene,
+        });
+    }
+    views
+}
+
+/// The demo's HTML page: the analytic scene and, when given, the 3D views (`(heading,
+/// fragment)` of [`crate::pipelines::view::view_files`] over [`demo_views`]) and the CAD,
+/// registration and RGB-D sections.
 pub fn demo_html(
     r: &DemoReport,
     pictures: &[Picture],
+    views: &[(String, String)],
     cad: Option<&crate::pipelines::cad_demo::CadDemoOutput>,
     registration: Option<&crate::pipelines::register_demo::RegisterDemoReport>,
     rgbd: Option<&crate::pipelines::rgbd_demo::RgbdDemoOutput>,
@@ -368,6 +513,14 @@ pub fn demo_html(
         "A simulated {} x {} pinhole range image ({} valid pixels, Gaussian range noise {:.2} mm, seed {}) of a plane, a sphere (r = 0.28 m), a cylinder (r = 0.25 m) and a saddle (k1 = 5, k2 = -2 1/m). Scores are over patch interiors against the exact analytic values.",
         r.width, r.height, r.valid_pixels, r.noise_sigma_m * 1e3, r.seed
     ));
+    if !views.is_empty() {
+        page.heading("3D views");
+        page.paragraph("Drag to orbit, scroll to zoom, click a point to read its coordinates (m) and label; pick the colouring and the layers in each view's panel. The pictures below link to their full size.");
+        for (heading, fragment) in views {
+            page.heading(heading);
+            page.viewer(fragment);
+        }
+    }
     page.heading("Pictures");
     let figs: Vec<(&str, &str)> = pictures
         .iter()

@@ -68,6 +68,20 @@ pub struct RegisterDemoReport {
     pub icp_rmse_m: f64,
     /// Wall time of the alignment (seconds; scans excluded).
     pub seconds: f64,
+    /// The two views after alignment, for the report's 3D view (not in `summary.json`).
+    #[serde(skip)]
+    pub aligned: RegisterDemoClouds,
+}
+
+/// The two views of the registration demo, both in the target sensor's frame (metres).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RegisterDemoClouds {
+    /// The source view moved by the estimated `target_from_source`.
+    pub source_in_target: PointCloud,
+    /// The target view as scanned.
+    pub target: PointCloud,
+    /// The estimated pose (after ICP).
+    pub target_from_source: Isometry3<f64>,
 }
 
 /// Errors of the registration demo.
@@ -143,6 +157,15 @@ pub fn run_register_demo(
         icp_inlier_fraction: icp.map_or(0.0, |i| i.inlier_fraction),
         icp_rmse_m: icp.map_or(f64::NAN, |i| i.rmse_m),
         seconds,
+        aligned: RegisterDemoClouds {
+            source_in_target: {
+                let mut c = src.clone();
+                c.transform(&r.target_from_source);
+                c
+            },
+            target: tgt,
+            target_from_source: r.target_from_source,
+        },
     })
 }
 

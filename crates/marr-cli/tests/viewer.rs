@@ -1,0 +1,469 @@
+//! The interactive 3D pages (`marr view`, `marr demo`'s report) in headless Chromium
+//! (Debian's `chromium`, which `.ci/run` installs): each page loads without a JavaScript or
+//! console error, every view draws its first frame (`<html data-rendered>`), and the
+//! screenshot is not blank. Without Chromium these tests fail when `MARR_REQUIRE_DATA=1`
+//! (as CI sets) and skip with a printed message otherwise.
+
+use marr::geom::{Point3, PointCloud};
+use marr::io::{self, Document, Geometry, WriteOptions};
+use marr_testkit::{data_path, temp_dir};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// One Chromium at a time: the machine has 2 cores, and timings need them.
+static CHROMIUM: Mutex<()> = Mutex::new(());
+
+fn marr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_marr"))
+        .args(args)
+        .output()
+        .expect("run marr")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = marr(args);
+    assert!(
+        out.status.success(),
+        "marr {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8 stdout")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// The Chromium binary, or `None` after a loud SKIP (a panic when `MARR_REQUIRE_DATA=1`).
+fn chromium() -> Option<PathBuf> {
+    for name in ["chromium", "chromium-browser"] {
+        if let Ok(out) = Command::new("which").arg(name).output() {
+            if out.status.success() {
+                let p = String::from_utf8_lossy(&out.stdout).trim().to_string();
+                if !p.is_empty() {
+                    return Some(PathBuf::from(p));
+                }
+            }
+        }
+    }
+    if std::env::var("MARR_REQUIRE_DATA").as_deref() == Ok("1") {
+        panic!("chromium is not installed (MARR_REQUIRE_DATA=1): apt-get install chromium");
+    }
+    eprintln!("SKIP: chromium not found (apt-get install chromium); the page was not rendered");
+    None
+}
+
+/// What headless Chromium made of a page.
+struct Rendered {
+    /// The DOM after the page ran (`--dump-dom`).
+    dom: String,
+    /// The screenshot (800 x 600).
+    shot: image::RgbImage,
+    /// Wall-clock seconds of the `--dump-dom` run (start, load, first frame, exit).
+    dump_seconds: f64,
+}
+
+impl Rendered {
+    /// The value of attribute `name` on the `<html>` element.
+    fn root_attr(&self, name: &str) -> Option<String> {
+        let start = self.dom.find("<html")?;
+        let tag = &self.dom[start..start + self.dom[start..].find('>')?];
+        let key = format!("{name}=\"");
+        let at = tag.find(&key)? + key.len();
+        Some(tag[at..at + tag[at..].find('"')?].to_string())
+    }
+
+    /// The text of the `#marr-errors` element.
+    fn errors(&self) -> String {
+        let Some(at) = self.dom.find("id=\"marr-errors\"") else {
+            return String::new();
+        };
+        let rest = &self.dom[at..];
+        let open = rest.find('>').map_or(0, |i| i + 1);
+        rest[open..rest.find("</pre>").unwrap_or(open)].to_string()
+    }
+}
+
+fn run_chromium(chrome: &Path, page: &Path, extra: &[&str], profile: &Path) -> (Output, f64) {
+    let url = format!("file://{}", page.display());
+    let t = Instant::now();
+    let out = Command::new(chrome)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--window-size=800,600",
+            "--hide-scrollbars",
+            "--no-first-run",
+            "--virtual-time-budget=20000",
+            &format!("--user-data-dir={}", profile.display()),
+        ])
+        .args(extra)
+        .arg(&url)
+        .output()
+        .expect("run chromium");
+    (out, t.elapsed().as_secs_f64())
+}
+
+/// Loads `page` in headless Chromium twice: once for the DOM, once for a screenshot.
+fn render(chrome: &Path, page: &Path) -> Rendered {
+    let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
+    let profile = temp_dir(&format!(
+        "viewer-profile-{}",
+        page.parent()
+            .unwrap()
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+    ));
+    let (out, dump_seconds) = run_chromium(chrome, page, &["--dump-dom"], &profile);
+    assert!(
+        out.status.success(),
+        "chromium --dump-dom {}: {}",
+        page.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dom = String::from_utf8_lossy(&out.stdout).into_owned();
+    let shot_path = profile.join("shot.png");
+    let (out, _) = run_chromium(
+        chrome,
+        page,
+        &[&format!("--screenshot={}", shot_path.display())],
+        &profile,
+    );
+    assert!(
+        out.status.success() && shot_path.exists(),
+        "chromium --screenshot {}: {}",
+        page.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let shot = image::open(&shot_path).expect("screenshot PNG").into_rgb8();
+    let _ = std::fs::remove_dir_all(&profile);
+    Rendered {
+        dom,
+        shot,
+        dump_seconds,
+    }
+}
+
+/// Pixel statistics of a screenshot: the standard deviation of the luminance (0-255) and
+/// the share of strongly coloured pixels (max - min channel > 40: points and meshes in
+/// label, Turbo or view colours; the page's greys, white and black text are not).
+fn pixel_stats(img: &image::RgbImage) -> (f64, f64) {
+    let n = (img.width() * img.height()) as f64;
+    let (mut sum, mut sum_sq, mut coloured) = (0.0, 0.0, 0usize);
+    for p in img.pixels() {
+        let [r, g, b] = p.0;
+        let y = 0.299 * r as f64 + 0.587 * g as f64 + 0.114 * b as f64;
+        sum += y;
+        sum_sq += y * y;
+        if r.max(g).max(b) - r.min(g).min(b) > 40 {
+            coloured += 1;
+        }
+    }
+    let mean = sum / n;
+    (
+        (sum_sq / n - mean * mean).max(0.0).sqrt(),
+        coloured as f64 / n,
+    )
+}
+
+/// Asserts the page ran cleanly, drew `views` views and shows something.
+fn assert_renders(r: &Rendered, page: &Path, views: usize) {
+    assert_eq!(
+        r.root_attr("data-errors"),
+        None,
+        "{}: JavaScript errors: {}",
+        page.display(),
+        r.errors()
+    );
+    assert_eq!(
+        r.root_attr("data-rendered").as_deref(),
+        Some(views.to_string().as_str()),
+        "{}: every view draws its first frame (errors: {})",
+        page.display(),
+        r.errors()
+    );
+    let (sd, coloured) = pixel_stats(&r.shot);
+    // Measured on the pages of these tests: luminance sd 20-60, coloured share 4-30 %; a
+    // blank canvas (the negative control below) has no coloured pixel.
+    assert!(
+        sd > 8.0 && coloured > 0.01,
+        "{}: screenshot looks blank: luminance sd {sd:.1} (want > 8), coloured share {:.2} % (want > 1 %)",
+        page.display(),
+        100.0 * coloured
+    );
+}
+
+/// A labelled cloud: a sphere (label 1) over a plane (label 2), with NaN points.
+fn labelled_cloud(n: usize) -> PointCloud {
+    let mut points = Vec::with_capacity(n);
+    let mut labels = Vec::with_capacity(n);
+    let side = (n as f64 / 2.0).sqrt() as usize;
+    for i in 0..n {
+        if i % 2 == 0 {
+            // Fibonacci sphere of radius 0.3 m centred 0.4 m above the plane.
+            let k = i / 2;
+            let m = n / 2;
+            let z = 1.0 - 2.0 * (k as f64 + 0.5) / m as f64;
+            let r = (1.0 - z * z).sqrt();
+            let phi = k as f64 * 2.399_963_229_728_653;
+            points.push(Point3::new(
+                0.3 * r * phi.cos(),
+                0.3 * r * phi.sin(),
+                0.4 + 0.3 * z,
+            ));
+            labels.push(1);
+        } else {
+            let k = i / 2;
+            let (u, v) = ((k % side) as f64, (k / side) as f64);
+            points.push(Point3::new(
+                -0.5 + u / side as f64,
+                -0.5 + v / side as f64,
+                0.0,
+            ));
+            labels.push(2);
+        }
+    }
+    for p in points.iter_mut().step_by(97) {
+        p.x = f64::NAN;
+    }
+    PointCloud {
+        points,
+        labels: Some(labels),
+        ..Default::default()
+    }
+}
+
+fn write_cloud(cloud: &PointCloud, path: &Path) {
+    io::write_path(
+        &Document::new(Geometry::Cloud(cloud.clone())),
+        path,
+        &WriteOptions::default(),
+    )
+    .expect("write the cloud");
+}
+
+#[test]
+fn view_of_a_generated_cloud_renders_without_errors() {
+    let dir = temp_dir("viewer-generated");
+    let ply = dir.join("spheres.ply");
+    write_cloud(&labelled_cloud(20_000), &ply);
+    let out = dir.join("page");
+    let v: serde_json::Value = serde_json::from_str(&ok(&[
+        "view",
+        s(&ply),
+        "--out",
+        s(&out),
+        "--no-open",
+        "--json",
+    ]))
+    .unwrap();
+    let nan = 20_000usize.div_ceil(97);
+    assert_eq!(v["points_total"], 20_000 - nan, "NaN points are left out");
+    assert_eq!(v["non_finite_dropped"], nan);
+    assert_eq!(
+        v["points_shown"],
+        20_000 - nan,
+        "under the budget: all shown"
+    );
+    for f in [
+        "index.html",
+        "view.js",
+        "three-viewer.js",
+        "marr-viewer.js",
+        "three-LICENSE.txt",
+    ] {
+        assert!(out.join(f).is_file(), "{f} in the page folder");
+    }
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        html.contains("display budget 500000 points"),
+        "the budget is stated"
+    );
+    let data = std::fs::read_to_string(out.join("view.js")).unwrap();
+    assert!(data.contains("spheres.ply"), "the full file is linked");
+    assert!(
+        data.contains("\"name\":\"label\""),
+        "colour by label offered"
+    );
+    let Some(chrome) = chromium() else { return };
+    let r = render(&chrome, &out.join("index.html"));
+    assert_renders(&r, &out.join("index.html"), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_broken_page_is_caught_by_the_checks() {
+    // Negative control: the same checks flag a page whose data file is missing and one
+    // whose three.js bundle is missing, and a blank picture fails the pixel statistics.
+    let blank = image::RgbImage::from_pixel(800, 600, image::Rgb([244, 244, 244]));
+    let (sd, coloured) = pixel_stats(&blank);
+    assert!(
+        sd < 1.0 && coloured == 0.0,
+        "blank: sd {sd}, coloured {coloured}"
+    );
+    let dir = temp_dir("viewer-broken");
+    let ply = dir.join("c.ply");
+    write_cloud(&labelled_cloud(2_000), &ply);
+    let out = dir.join("page");
+    ok(&["view", s(&ply), "--out", s(&out), "--no-open"]);
+    let Some(chrome) = chromium() else { return };
+    std::fs::remove_file(out.join("view.js")).unwrap();
+    let r = render(&chrome, &out.join("index.html"));
+    assert!(
+        r.root_attr("data-errors").is_some() && r.errors().contains("view.js"),
+        "a missing data file is reported: {}",
+        r.errors()
+    );
+    assert_eq!(r.root_attr("data-rendered"), None, "nothing was drawn");
+    std::fs::remove_file(out.join("three-viewer.js")).unwrap();
+    let r = render(&chrome, &out.join("index.html"));
+    assert!(
+        r.errors().contains("three-viewer.js"),
+        "a missing bundle is reported: {}",
+        r.errors()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn view_of_real_files_a_scan_and_a_cad_mesh_renders() {
+    let (Some(bun), Some(stl)) = (
+        data_path("pcl-test/bun0.pcd"),
+        data_path("trimesh-cad-parts/featuretype.STL"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("viewer-real");
+    let out = dir.join("page");
+    let v: serde_json::Value = serde_json::from_str(&ok(&[
+        "view",
+        s(&bun),
+        "--out",
+        s(&out),
+        "--no-open",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(v["points_total"], 397, "bun0.pcd holds 397 points");
+    let mesh = dir.join("mesh");
+    ok(&["view", s(&stl), "--out", s(&mesh), "--no-open"]);
+    let data = std::fs::read_to_string(mesh.join("view.js")).unwrap();
+    assert!(
+        data.contains("\"kind\":\"triangles\""),
+        "an STL is shown as a mesh"
+    );
+    let Some(chrome) = chromium() else { return };
+    for page in [out.join("index.html"), mesh.join("index.html")] {
+        let r = render(&chrome, &page);
+        if page.starts_with(&mesh) {
+            // A shaded grey mesh has few saturated pixels: check it is drawn at all.
+            assert_eq!(r.root_attr("data-errors"), None, "{}", r.errors());
+            assert_eq!(r.root_attr("data-rendered").as_deref(), Some("1"));
+            let (sd, _) = pixel_stats(&r.shot);
+            assert!(sd > 8.0, "mesh screenshot luminance sd {sd:.1} (want > 8)");
+        } else {
+            assert_renders(&r, &page, 1);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn view_refuses_a_non_empty_folder_and_unreadable_files() {
+    let dir = temp_dir("viewer-refuse");
+    let ply = dir.join("c.ply");
+    write_cloud(&labelled_cloud(100), &ply);
+    let out = dir.join("page");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let r = marr(&["view", s(&ply), "--out", s(&out), "--no-open"]);
+    assert!(!r.status.success(), "a non-empty folder needs --force");
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("not empty") && err.contains("--force"),
+        "{err}"
+    );
+    assert!(!out.join("index.html").exists());
+    ok(&["view", s(&ply), "--out", s(&out), "--no-open", "--force"]);
+    assert!(out.join("index.html").exists());
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine",
+        "other files are kept"
+    );
+    let missing = dir.join("missing.ply");
+    let r = marr(&[
+        "view",
+        s(&missing),
+        "--out",
+        s(&dir.join("p2")),
+        "--no-open",
+    ]);
+    assert_eq!(r.status.code(), Some(2), "unreadable input: exit 2");
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("missing.ply") && !err.contains("panicked"),
+        "{err}"
+    );
+    let junk = dir.join("junk.ply");
+    std::fs::write(&junk, "not a ply file").unwrap();
+    let r = marr(&["view", s(&junk), "--out", s(&dir.join("p3")), "--no-open"]);
+    assert_eq!(r.status.code(), Some(2), "unparsable input: exit 2");
+    assert!(!dir.join("p3").exists(), "no page for a failed read");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The issue's target: the page of a 1M-point cloud opens in < 2 s in headless Chromium.
+/// This prints the measured times (a benchmark, not an assertion on speed) and checks the
+/// page renders with the default budget of 500,000 points.
+#[test]
+fn view_of_a_million_points_renders_within_the_budget_and_is_timed() {
+    let dir = temp_dir("viewer-1m");
+    let ply = dir.join("million.ply");
+    write_cloud(&labelled_cloud(1_000_000), &ply);
+    let out = dir.join("page");
+    let t = Instant::now();
+    let v: serde_json::Value = serde_json::from_str(&ok(&[
+        "view",
+        s(&ply),
+        "--out",
+        s(&out),
+        "--no-open",
+        "--json",
+    ]))
+    .unwrap();
+    let marr_s = t.elapsed().as_secs_f64();
+    assert_eq!(
+        v["points_shown"], 500_000,
+        "decimated to the default budget"
+    );
+    let Some(chrome) = chromium() else { return };
+    // Baseline: Chromium on an empty page with the same flags.
+    let empty = dir.join("empty.html");
+    std::fs::write(&empty, "<!DOCTYPE html><html><body></body></html>").unwrap();
+    let profile = temp_dir("viewer-1m-profile");
+    let base_s = {
+        let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
+        run_chromium(&chrome, &empty, &["--dump-dom"], &profile).1
+    };
+    let page = out.join("index.html");
+    let r = render(&chrome, &page);
+    assert_renders(&r, &page, 1);
+    let data_mb = std::fs::metadata(out.join("view.js")).unwrap().len() as f64 / 1e6;
+    println!(
+        "BENCH viewer 1M points: marr view {marr_s:.2} s (read + page); data file {data_mb:.1} MB; \
+         chromium --dump-dom {:.2} s, empty page {base_s:.2} s, so the page costs {:.2} s over \
+         Chromium's start; first frame at {} ms after navigation start (page clock)",
+        r.dump_seconds,
+        r.dump_seconds - base_s,
+        r.root_attr("data-render-ms").unwrap_or_default()
+    );
+    let _ = std::fs::remove_dir_all(&profile);
+    let _ = std::fs::remove_dir_all(&dir);
+}
