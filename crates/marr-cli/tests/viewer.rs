@@ -112,14 +112,11 @@ fn run_chromium(chrome: &Path, page: &Path, extra: &[&str], profile: &Path) -> (
 /// Loads `page` in headless Chromium twice: once for the DOM, once for a screenshot.
 fn render(chrome: &Path, page: &Path) -> Rendered {
     let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
-    let profile = temp_dir(&format!(
-        "viewer-profile-{}",
-        page.parent()
-            .unwrap()
-            .file_name()
-            .unwrap()
-            .to_string_lossy()
-    ));
+    let folder = page
+        .parent()
+        .and_then(Path::file_name)
+        .expect("a page inside a named folder");
+    let profile = temp_dir(&format!("viewer-profile-{}", folder.to_string_lossy()));
     let (out, dump_seconds) = run_chromium(chrome, page, &["--dump-dom"], &profile);
     assert!(
         out.status.success(),
@@ -465,5 +462,45 @@ fn view_of_a_million_points_renders_within_the_budget_and_is_timed() {
         r.root_attr("data-render-ms").unwrap_or_default()
     );
     let _ = std::fs::remove_dir_all(&profile);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn demo_report_shows_its_3d_views_and_links_pictures_to_full_size() {
+    let dir = temp_dir("viewer-demo");
+    let out = dir.join("demo");
+    ok(&["demo", "--out", s(&out)]);
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for id in [
+        "scene-labels",
+        "curvature",
+        "clutter-segments",
+        "registration",
+    ] {
+        assert!(
+            html.contains(&format!("data-scene=\"{id}\""))
+                && out.join(format!("{id}.js")).is_file(),
+            "view {id} in the report"
+        );
+    }
+    assert!(
+        html.contains("<a href=\"depth.png\"><img src=\"depth.png\""),
+        "pictures link to full size"
+    );
+    assert!(html.contains("display budget 150000 points"));
+    let data = std::fs::read_to_string(out.join("registration.js")).unwrap();
+    for name in [
+        "\"name\":\"view\"",
+        "\"name\":\"error\"",
+        "\"kind\":\"lines\"",
+    ] {
+        assert!(data.contains(name), "registration view has {name}");
+    }
+    let data = std::fs::read_to_string(out.join("curvature.js")).unwrap();
+    assert!(data.contains("\"name\":\"curvature\""));
+    let Some(chrome) = chromium() else { return };
+    let page = out.join("index.html");
+    let r = render(&chrome, &page);
+    assert_renders(&r, &page, 4);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,7 +5,7 @@
 // `window.MARR_SCENES[ID]`, which a `<script src="ID.js">` data file set (fetch() and ES
 // modules are blocked over file://, so data travels as classic scripts with base64 arrays).
 // Scene schema (written by marr-viz's `viewer` module):
-//   { title, budget, shown, total, frame: "optical" | "z_up", links: [{href, text}],
+//   { title, budget, shown, total, triangles, frame: "optical" | "z_up", links: [{href, text}],
 //     origin: [x, y, z] (metres; positions are stored relative to it),
 //     layers: [{ name, kind: "points" | "triangles" | "lines", visible, shown, total,
 //                positions: b64 Float32 xyz (metres), labels?: b64 Uint32 (per point or per
@@ -167,8 +167,9 @@
       el(
         "div",
         { class: "marr-budget" },
-        scene.shown.toLocaleString() + " of " + scene.total.toLocaleString() +
-          " points shown (display budget " + scene.budget.toLocaleString() + ")"
+        scene.shown.toLocaleString() + " of " + scene.total.toLocaleString() + " points" +
+          (scene.triangles ? " and " + scene.triangles.toLocaleString() + " triangles" : "") +
+          " shown (display budget " + scene.budget.toLocaleString() + " points)"
       )
     );
     var names = [];

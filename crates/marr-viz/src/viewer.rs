@@ -577,6 +577,11 @@ impl ViewerScene {
             .filter(|p| p.kind == "points")
             .map(|p| p.keep.len())
             .sum();
+        let shown_triangles: usize = prepared
+            .iter()
+            .filter(|p| p.kind == "triangles")
+            .map(|p| p.keep.len())
+            .sum();
         // Origin: centre of the finite positions' bounding box.
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
@@ -604,6 +609,7 @@ impl ViewerScene {
             "budget": budget,
             "shown": shown_points,
             "total": total_points,
+            "triangles": shown_triangles,
             "frame": match self.frame { ViewFrame::Optical => "optical", ViewFrame::ZUp => "z_up" },
             "origin": origin,
             "links": self.links.iter().map(|(h, t)| serde_json::json!({"href": h, "text": t})).collect::<Vec<_>>(),
@@ -615,6 +621,7 @@ impl ViewerScene {
             script,
             shown_points,
             total_points,
+            shown_triangles,
             dropped_non_finite: dropped,
             origin,
         })
@@ -630,6 +637,8 @@ pub struct ViewerData {
     pub shown_points: usize,
     /// Finite points of all point layers before decimation.
     pub total_points: usize,
+    /// Triangles shown over all mesh layers (those with finite corners).
+    pub shown_triangles: usize,
     /// Points (and mesh vertices) dropped for a non-finite coordinate.
     pub dropped_non_finite: usize,
     /// The point the stored `f32` positions are relative to (metres, scene frame).
@@ -922,14 +931,19 @@ pub const VIEWER_SCRIPTS: &str = "<pre id=\"marr-errors\"></pre>\n<script src=\"
 /// loading the data. A page holding fragments needs [`VIEWER_HEAD`] in its head and
 /// [`VIEWER_SCRIPTS`] after the last fragment ([`viewer_page`] does both).
 pub fn viewer_fragment(id: &str, data: &ViewerData, budget: usize) -> String {
+    let triangles = if data.shown_triangles > 0 {
+        format!(" and {} triangles", data.shown_triangles)
+    } else {
+        String::new()
+    };
     let note = if data.shown_points < data.total_points {
         format!(
-            "3D view: {} of {} points shown (display budget {budget} points, evenly spaced); drag to orbit, scroll to zoom, click to pick.",
+            "3D view: {} of {} points{triangles} shown (display budget {budget} points, evenly spaced); drag to orbit, scroll to zoom, click to pick.",
             data.shown_points, data.total_points
         )
     } else {
         format!(
-            "3D view: all {} points shown (display budget {budget} points); drag to orbit, scroll to zoom, click to pick.",
+            "3D view: all {} points{triangles} shown (display budget {budget} points); drag to orbit, scroll to zoom, click to pick.",
             data.shown_points
         )
     };
