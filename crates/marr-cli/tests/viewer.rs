@@ -12,7 +12,7 @@ use std::process::{Command, Output};
 use std::sync::Mutex;
 use std::time::Instant;
 
-/// One Chromium at a time: the machine has 2 cores, and timings need them.
+/// One Chromium (or `marr demo`) at a time: the machine has 2 cores, and timings need them.
 static CHROMIUM: Mutex<()> = Mutex::new(());
 
 fn marr(args: &[&str]) -> Output {
@@ -469,7 +469,11 @@ fn view_of_a_million_points_renders_within_the_budget_and_is_timed() {
 fn demo_report_shows_its_3d_views_and_links_pictures_to_full_size() {
     let dir = temp_dir("viewer-demo");
     let out = dir.join("demo");
-    ok(&["demo", "--out", s(&out)]);
+    {
+        // The demo's work would disturb the 1M-point page's timing: not at the same time.
+        let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
+        ok(&["demo", "--out", s(&out)]);
+    }
     let html = std::fs::read_to_string(out.join("index.html")).unwrap();
     for id in [
         "scene-labels",
