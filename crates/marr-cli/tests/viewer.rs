@@ -86,7 +86,17 @@ impl Rendered {
     }
 }
 
+/// Runs Chromium on `page` with a virtual-time budget of 20 s (so timers and frames run
+/// to completion, fast-forwarded when idle).
 fn run_chromium(chrome: &Path, page: &Path, extra: &[&str], profile: &Path) -> (Output, f64) {
+    let mut args = vec!["--virtual-time-budget=20000"];
+    args.extend_from_slice(extra);
+    run_chromium_plain(chrome, page, &args, profile)
+}
+
+/// Runs Chromium on `page` in real time: `--dump-dom` then prints the DOM right after the
+/// load event (the viewer draws and finishes its first frame before it).
+fn run_chromium_plain(chrome: &Path, page: &Path, extra: &[&str], profile: &Path) -> (Output, f64) {
     let url = format!("file://{}", page.display());
     let t = Instant::now();
     let out = Command::new(chrome)
@@ -99,7 +109,6 @@ fn run_chromium(chrome: &Path, page: &Path, extra: &[&str], profile: &Path) -> (
             "--window-size=800,600",
             "--hide-scrollbars",
             "--no-first-run",
-            "--virtual-time-budget=20000",
             &format!("--user-data-dir={}", profile.display()),
         ])
         .args(extra)
@@ -279,7 +288,7 @@ fn view_of_a_generated_cloud_renders_without_errors() {
     }
     let html = std::fs::read_to_string(out.join("index.html")).unwrap();
     assert!(
-        html.contains("display budget 500000 points"),
+        html.contains("display budget 250000 points"),
         "the budget is stated"
     );
     let data = std::fs::read_to_string(out.join("view.js")).unwrap();
@@ -418,7 +427,7 @@ fn view_refuses_a_non_empty_folder_and_unreadable_files() {
 
 /// The issue's target: the page of a 1M-point cloud opens in < 2 s in headless Chromium.
 /// This prints the measured times (a benchmark, not an assertion on speed) and checks the
-/// page renders with the default budget of 500,000 points.
+/// page renders with the default budget of 250,000 points.
 #[test]
 fn view_of_a_million_points_renders_within_the_budget_and_is_timed() {
     let dir = temp_dir("viewer-1m");
@@ -437,7 +446,7 @@ fn view_of_a_million_points_renders_within_the_budget_and_is_timed() {
     .unwrap();
     let marr_s = t.elapsed().as_secs_f64();
     assert_eq!(
-        v["points_shown"], 500_000,
+        v["points_shown"], 250_000,
         "decimated to the default budget"
     );
     let Some(chrome) = chromium() else { return };
@@ -445,21 +454,41 @@ fn view_of_a_million_points_renders_within_the_budget_and_is_timed() {
     let empty = dir.join("empty.html");
     std::fs::write(&empty, "<!DOCTYPE html><html><body></body></html>").unwrap();
     let profile = temp_dir("viewer-1m-profile");
-    let base_s = {
-        let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
-        run_chromium(&chrome, &empty, &["--dump-dom"], &profile).1
-    };
     let page = out.join("index.html");
     let r = render(&chrome, &page);
     assert_renders(&r, &page, 1);
+    // Real time (no virtual clock): Chromium's start to the DOM after the load event, for
+    // the page and for an empty page; the viewer's first frame is drawn before the load.
+    let (page_s, base_s, dom) = {
+        let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
+        let (_, base_s) = run_chromium_plain(&chrome, &empty, &["--dump-dom"], &profile);
+        let (out, page_s) = run_chromium_plain(&chrome, &page, &["--dump-dom"], &profile);
+        (
+            page_s,
+            base_s,
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    };
+    let plain = Rendered {
+        dom,
+        shot: image::RgbImage::new(1, 1),
+        dump_seconds: page_s,
+    };
+    assert_eq!(
+        plain.root_attr("data-rendered").as_deref(),
+        Some("1"),
+        "first frame drawn before the load event (errors: {})",
+        plain.errors()
+    );
     let data_mb = std::fs::metadata(out.join("view.js")).unwrap().len() as f64 / 1e6;
     println!(
-        "BENCH viewer 1M points: marr view {marr_s:.2} s (read + page); data file {data_mb:.1} MB; \
-         chromium --dump-dom {:.2} s, empty page {base_s:.2} s, so the page costs {:.2} s over \
-         Chromium's start; first frame at {} ms after navigation start (page clock)",
-        r.dump_seconds,
-        r.dump_seconds - base_s,
-        r.root_attr("data-render-ms").unwrap_or_default()
+        "BENCH viewer 1M points (250,000 shown): marr view {marr_s:.2} s (read + page); data file \
+         {data_mb:.1} MB; headless Chromium start to loaded DOM {page_s:.2} s, empty page \
+         {base_s:.2} s: the page costs {:.2} s over Chromium's start; first frame drawn \
+         {} ms after navigation start (page clock); virtual-time run {:.2} s",
+        page_s - base_s,
+        plain.root_attr("data-render-ms").unwrap_or_default(),
+        r.dump_seconds
     );
     let _ = std::fs::remove_dir_all(&profile);
     let _ = std::fs::remove_dir_all(&dir);

@@ -12,9 +12,9 @@
 //                triangle), colorings: [{ name, colors?: b64 Uint8 rgb, uniform?: [r,g,b],
 //                legend: null | {type: "categorical", entries: [[r,g,b,name]]}
 //                              | {type: "ramp", stops: [[r,g,b]], min, max, unit} }] }] }
-// After every viewer drew its first frame the page root gets `data-rendered` (the number
-// of viewers) and `data-render-ms` (milliseconds since navigation start); errors go to
-// `data-errors` (see the error hook in the page head).
+// After every viewer drew its first frame (finished on the GPU, before the load event) the
+// page root gets `data-rendered` (the number of viewers) and `data-render-ms` (milliseconds
+// since navigation start); errors go to `data-errors` (see the error hook in the page head).
 (function () {
   "use strict";
 
@@ -316,11 +316,12 @@
     window.addEventListener("resize", resize);
 
     render();
-    requestAnimationFrame(function () {
-      render();
-      host.setAttribute("data-rendered", "1");
-      frameDone();
-    });
+    // Wait for the GPU to finish the first frame (reading one pixel back forces it), so
+    // `data-rendered` / `data-render-ms` mean "drawn", before the page's load event.
+    var gl = renderer.getContext();
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+    host.setAttribute("data-rendered", "1");
+    frameDone();
   }
 
   function initAll() {

@@ -12,7 +12,7 @@
 //!
 //! ## Display budget
 //! A page shows at most [`ViewerScene::point_budget`] points (default
-//! [`DEFAULT_POINT_BUDGET`] = 500,000) over all its point layers: when the finite points of
+//! [`DEFAULT_POINT_BUDGET`] = 250,000) over all its point layers: when the finite points of
 //! all point layers exceed it, each layer keeps the share `budget * n_layer / n_total`
 //! (rounded down), evenly spaced through its points in their stored order, so the
 //! decimation is deterministic. Meshes of more than [`ViewerScene::face_budget`] triangles
@@ -41,8 +41,11 @@ use crate::labels::label_color;
 use crate::legend::LegendEntry;
 use marr_geom::{Isometry3, Point3, PointCloud, Rgba, TriangleMesh};
 
-/// Default display budget of a page: points shown over all point layers (500,000).
-pub const DEFAULT_POINT_BUDGET: usize = 500_000;
+/// Default display budget of a page: points shown over all point layers (250,000). Chosen
+/// for the page of a 1M-point cloud to open in about 2 s in headless Chromium, whose
+/// software renderer (SwiftShader) takes most of that time drawing the points; a GPU draws
+/// them in milliseconds, so `--budget` can go much higher for people.
+pub const DEFAULT_POINT_BUDGET: usize = 250_000;
 
 /// Default number of triangles above which a mesh is shown as its vertices (1,000,000).
 pub const DEFAULT_FACE_BUDGET: usize = 1_000_000;
