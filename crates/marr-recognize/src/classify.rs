@@ -777,3 +777,102 @@ fn argmax_u32(v: &[u32]) -> usize {
     }
     best
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marr_ecv::texlet::Appearance;
+    use marr_geom::{Point3, UnitVector3, Vector3};
+    use nalgebra::Matrix6;
+
+    /// Two plates 50 mm apart of one colour (`rgb`), jittered by `seed`: two objects of the
+    /// same shape that only their colour tells apart.
+    fn plates(rgb: [f64; 3], seed: u64) -> Vec<Texlet> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut out = Vec::new();
+        for i in 0..6 {
+            for j in 0..6 {
+                for (z, n) in [(0.0, -1.0), (0.05, 1.0)] {
+                    let jit = |r: &mut rand_chacha::ChaCha8Rng| r.random_range(-0.002..0.002);
+                    out.push(Texlet {
+                        texlet2d: 0,
+                        cell: 0,
+                        position: Point3::new(
+                            i as f64 * 0.01 + jit(&mut rng),
+                            j as f64 * 0.01 + jit(&mut rng),
+                            z + jit(&mut rng),
+                        ),
+                        normal: UnitVector3::new_normalize(Vector3::new(
+                            jit(&mut rng) * 20.0,
+                            jit(&mut rng) * 20.0,
+                            n,
+                        )),
+                        size_m: 0.005,
+                        covariance: Matrix6::zeros(),
+                        confidence: 1.0,
+                        appearance: Some(Appearance {
+                            mean_rgb: rgb.map(|c| c + rng.random_range(-10.0..10.0)),
+                            hue: [0.0; 5],
+                            saturation: [0.0; 5],
+                            value: [0.0; 5],
+                        }),
+                        inliers: 10,
+                        rms_m: 0.0,
+                        surfling: None,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    fn hist(t: &[Texlet]) -> RelationHistograms {
+        combined_relation_histograms(&[(t, Isometry3::identity())], &HistogramParams::default())
+            .unwrap()
+    }
+
+    #[test]
+    fn colour_tells_apart_two_objects_of_one_shape_and_round_trips() {
+        let red = [200.0, 40.0, 40.0];
+        let blue = [40.0, 60.0, 200.0];
+        let mut train = Vec::new();
+        for k in 0..12 {
+            train.push(TrainingView {
+                class: "red".into(),
+                histograms: hist(&plates(red, k)),
+            });
+            train.push(TrainingView {
+                class: "blue".into(),
+                histograms: hist(&plates(blue, 100 + k)),
+            });
+        }
+        let forest = RelationForest::train(&train, &ForestParams::default()).unwrap();
+        assert_eq!(forest.blocks.len(), 5, "colour blocks used");
+        let c = forest.classify(&hist(&plates(blue, 999))).unwrap();
+        assert_eq!(c.object.as_deref(), Some("blue"), "{c:?}");
+        assert!(c.used_color);
+        assert!(c.probabilities[0].1 > 0.9, "{c:?}");
+        // The colour blocks carry the decision: their importance beats the geometry's.
+        let colour: f64 = c
+            .relations
+            .iter()
+            .filter(|r| r.relation.contains("hue") || r.relation.contains("color"))
+            .map(|r| r.importance)
+            .sum();
+        assert!(colour > 0.5, "{:?}", c.relations);
+        // Stored and read back, the forest answers the same.
+        let back = RelationForest::from_bytes(&forest.to_bytes().unwrap()).unwrap();
+        let c2 = back.classify(&hist(&plates(blue, 999))).unwrap();
+        assert_eq!(c2, c);
+        // A truncated or foreign blob is a typed error.
+        let bytes = forest.to_bytes().unwrap();
+        assert!(matches!(
+            RelationForest::from_bytes(&bytes[..bytes.len() - 3]),
+            Err(ClassifyError::BadModel { .. })
+        ));
+        assert!(matches!(
+            RelationForest::from_bytes(b"PLY\nformat"),
+            Err(ClassifyError::BadModel { offset: 0, .. })
+        ));
+    }
+}

@@ -5,7 +5,8 @@
 //! Objects: the built-in parts interleaved with the shared CAD meshes (as `marr bench
 //! recognize`). Training views: marr's view sphere (224 x 224 pinhole, 3 bounding radii, no
 //! noise), `--views` per object, of which the curve takes evenly spread subsets (every k-th
-//! Fibonacci direction). Held-out queries: another camera (`random_view`: 320 x 320, 40 deg
+//! Fibonacci direction), each with half as many three-view triples, as `marr classify`
+//! trains. Held-out queries: another camera (`random_view`: 320 x 320, 40 deg
 //! field of view, 2.5-4 bounding radii, random direction and roll, 0.2 mm range noise); the
 //! three-view queries add two more cameras 120 degrees apart about the object's vertical
 //! axis, registered by their true poses. No peer library classifies from texlet relation
@@ -15,8 +16,8 @@
 use anyhow::{bail, Context, Result};
 use marr::geom::{Isometry3, RangeImage, UnitQuaternion, Vector3};
 use marr::recognize::classify::{
-    multi_view_histograms, view_histograms, ForestParams, RelationForest, TrainingView,
-    ViewFeatureParams,
+    multi_view_histograms, object_training_views, view_histograms, view_texlets, ForestParams,
+    RelationForest, TrainingView, ViewFeatureParams,
 };
 use rayon::prelude::*;
 use serde::Serialize;
@@ -79,7 +80,9 @@ pub fn run(a: &BenchClassifyArgs) -> Result<()> {
     let quiet = a.json;
     let t0 = Instant::now();
     let mut names = Vec::new();
-    let mut training: Vec<Vec<Option<marr::ecv::histogram::RelationHistograms>>> = Vec::new();
+    // Per object, each view's texlets with its world_from_sensor (None: too few texlets).
+    type ViewTexlets = Option<(Vec<marr::ecv::Texlet>, Isometry3<f64>)>;
+    let mut training: Vec<Vec<ViewTexlets>> = Vec::new();
     let mut meshes = Vec::new();
     for (k, (name, spec, unit)) in sources.iter().enumerate() {
         if !quiet {
@@ -98,9 +101,14 @@ pub fn run(a: &BenchClassifyArgs) -> Result<()> {
                 ..Default::default()
             },
         )?;
-        let hs: Vec<_> = views
+        let hs: Vec<ViewTexlets> = views
             .par_iter()
-            .map(|(img, _)| view_histograms(img, &fp).ok())
+            .map(|(img, _)| {
+                view_texlets(img, &fp)
+                    .ok()
+                    .filter(|t| t.len() >= fp.histograms.min_texlets)
+                    .map(|t| (t, img.world_from_sensor))
+            })
             .collect();
         training.push(hs);
         names.push(name.clone());
@@ -153,17 +161,19 @@ pub fn run(a: &BenchClassifyArgs) -> Result<()> {
     let mut per_query = 0.0;
     for &n in &steps {
         let stride = (a.views as f64 / n as f64).max(1.0);
-        let mut train = Vec::new();
+        // As `marr classify` trains: each view, and half as many three-view triples.
+        let mut train: Vec<TrainingView> = Vec::new();
         for (oi, hs) in training.iter().enumerate() {
-            for k in 0..n {
-                let idx = ((k as f64 * stride) as usize).min(hs.len() - 1);
-                if let Some(h) = &hs[idx] {
-                    train.push(TrainingView {
-                        class: names[oi].clone(),
-                        histograms: h.clone(),
-                    });
-                }
-            }
+            let subset: Vec<(Vec<marr::ecv::Texlet>, Isometry3<f64>)> = (0..n)
+                .filter_map(|k| hs[((k as f64 * stride) as usize).min(hs.len() - 1)].clone())
+                .collect();
+            train.extend(object_training_views(
+                &names[oi],
+                &subset,
+                n / 2,
+                &fp,
+                oi as u64,
+            ));
         }
         let forest = RelationForest::train(&train, &ForestParams::default())?;
         let t = Instant::now();
