@@ -15,6 +15,7 @@ pub mod cluster;
 pub mod db;
 pub mod ecv_pose;
 pub mod egi_pose;
+pub mod grasp;
 pub mod metrics;
 pub mod patch_match;
 pub mod pose;

@@ -86,6 +86,9 @@ pub enum RecognizeError {
     /// The ECV pose between two views could not be found ([`crate::ecv_pose`]).
     #[error("ECV pose: {0}")]
     EcvPose(String),
+    /// Grasps could not be computed for this input ([`crate::grasp`]).
+    #[error("grasps: {0}")]
+    Grasp(String),
 }
 
 /// How coarse poses are obtained (`marr recognize --coarse`).

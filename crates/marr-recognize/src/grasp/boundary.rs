@@ -1,0 +1,182 @@
+//! Boundary-based grasps (seed 004 §5.1, the "surface boundary method"): boundary surflings
+//! `Ψ_b^SL` and their boundary normals `d_b` (§4.2.1) propose contact points; pairs give
+//! two-finger grasps, triplets three-finger grasps.
+//!
+//! - **Pairs on one surface** (the paper's Fig. 7(b)): two boundary surflings whose boundary
+//!   normals point away from each other (within `atan(mu)` of the line joining them); the
+//!   hand approaches against the surface normal and closes along that line.
+//! - **Pairs at an occluding contour**: from one view the far side of an object is not seen;
+//!   where a surface turns away from the sensor (a cylinder's sides), its boundary surflings
+//!   are seen almost edge-on and their own normals, roughly perpendicular to the viewing
+//!   ray, are the outward normals of touchable surface. Two such surflings of one object
+//!   whose normals oppose each other along their joining line propose a grasp closing along
+//!   it, approaching along the viewing direction made orthogonal to it. This extends the
+//!   paper, which pairs surflings of one surface only: it is the case the issue calls key.
+//! - **Triplets on one surface**: three boundary surflings whose boundary normals spread
+//!   around the surface (every pair more than 90 degrees apart); the fingers close toward
+//!   their centroid.
+
+use super::{GraspParams, GraspType, GraspView, Hypothesis};
+use marr_ecv::Hierarchy;
+use marr_geom::Vector3;
+
+/// A boundary surfling seen almost edge-on: its normal is at least this far (cos) from the
+/// viewing ray (|cos| below 0.5, i.e. more than 60 degrees).
+const GRAZING_COS: f64 = 0.5;
+
+/// Boundary surflings of the graspable surfaces: `(surfling, surface, object)`.
+fn boundary_surflings(h: &Hierarchy, surfaces: &[(usize, usize)]) -> Vec<(usize, usize, usize)> {
+    let Some(sf) = &h.surfaces else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for &(si, o) in surfaces {
+        for &b in &sf.surfaces[si].boundary_surflings {
+            out.push((b, si, o));
+        }
+    }
+    out
+}
+
+/// Two-finger hypotheses from pairs of boundary surflings.
+pub fn hypotheses(
+    h: &Hierarchy,
+    view: &GraspView<'_>,
+    p: &GraspParams,
+    surfaces: &[(usize, usize)],
+) -> Vec<Hypothesis> {
+    let (Some(sl), Some(sf)) = (&h.surflings, &h.surfaces) else {
+        return Vec::new();
+    };
+    let b = boundary_surflings(h, surfaces);
+    let cone = p.friction_mu.atan();
+    let mut out = Vec::new();
+    for (x, &(i, si, oi)) in b.iter().enumerate() {
+        for &(j, sj, oj) in &b[x + 1..] {
+            if oi != oj {
+                continue;
+            }
+            let (a, c) = (&sl.surflings[i], &sl.surflings[j]);
+            let l = c.position - a.position;
+            let dist = l.norm();
+            if dist < p.min_width_m * 0.5 || dist > p.max_width_m {
+                continue;
+            }
+            let l = l / dist;
+            let centre = a.position + (c.position - a.position) / 2.0;
+            // Same surface: boundary normals.
+            if si == sj {
+                if let (Some(da), Some(dc)) = (a.boundary_normal, c.boundary_normal) {
+                    if super::quality::angle(&da, &-l) <= cone
+                        && super::quality::angle(&dc, &l) <= cone
+                    {
+                        out.push(Hypothesis {
+                            grasp_type: GraspType::Boundary,
+                            centre,
+                            approach: -sf.surfaces[si].normal.into_inner(),
+                            fingers: vec![-l, l],
+                            object: oi,
+                            source: vec![i, j],
+                        });
+                    }
+                }
+            }
+            // Occluding contour: grazing surfling normals.
+            let ray = |s: &marr_ecv::Surfling| -view.img.sensor.toward_sensor(&s.position).normalize();
+            let (ra, rc) = (ray(a), ray(c));
+            let (na, nc) = (a.normal.into_inner(), c.normal.into_inner());
+            if na.dot(&ra).abs() < GRAZING_COS
+                && nc.dot(&rc).abs() < GRAZING_COS
+                && super::quality::angle(&na, &-l) <= cone
+                && super::quality::angle(&nc, &l) <= cone
+            {
+                let v: Vector3<f64> = (ra + rc).normalize();
+                let ap = v - l * v.dot(&l);
+                if ap.norm() > 1e-6 {
+                    out.push(Hypothesis {
+                        grasp_type: GraspType::Boundary,
+                        centre,
+                        approach: ap.normalize(),
+                        fingers: vec![-l, l],
+                        object: oi,
+                        source: vec![i, j],
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Three-finger hypotheses from triplets of boundary surflings of one surface.
+pub fn three_finger_hypotheses(
+    h: &Hierarchy,
+    _view: &GraspView<'_>,
+    p: &GraspParams,
+    surfaces: &[(usize, usize)],
+) -> Vec<Hypothesis> {
+    let (Some(sl), Some(sf)) = (&h.surflings, &h.surfaces) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for &(si, o) in surfaces {
+        let s = &sf.surfaces[si];
+        let n = s.normal.into_inner();
+        let bs: Vec<usize> = s
+            .boundary_surflings
+            .iter()
+            .copied()
+            .filter(|&b| sl.surflings[b].boundary_normal.is_some())
+            .collect();
+        for x in 0..bs.len() {
+            for y in x + 1..bs.len() {
+                for z in y + 1..bs.len() {
+                    let t = [bs[x], bs[y], bs[z]];
+                    let d: Vec<Vector3<f64>> = t
+                        .iter()
+                        .filter_map(|&k| sl.surflings[k].boundary_normal)
+                        .map(|u| {
+                            let v = u.into_inner();
+                            (v - n * v.dot(&n)).normalize()
+                        })
+                        .collect();
+                    let spread = (0..3).all(|i| {
+                        (i + 1..3).all(|j| d[i].dot(&d[j]) < 0.0)
+                    });
+                    if !spread {
+                        continue;
+                    }
+                    let c = t
+                        .iter()
+                        .fold(Vector3::zeros(), |a, &k| a + sl.surflings[k].position.coords)
+                        / 3.0;
+                    let far = t
+                        .iter()
+                        .map(|&k| (sl.surflings[k].position.coords - c).norm())
+                        .fold(0.0, f64::max);
+                    if 2.0 * far > p.max_width_m {
+                        continue;
+                    }
+                    // Fingers from the centroid toward each surfling.
+                    let fingers: Vec<Vector3<f64>> = t
+                        .iter()
+                        .map(|&k| {
+                            let r = sl.surflings[k].position.coords - c;
+                            let r = r - n * r.dot(&n);
+                            if r.norm() > 1e-9 { r.normalize() } else { Vector3::zeros() }
+                        })
+                        .collect();
+                    out.push(Hypothesis {
+                        grasp_type: GraspType::BoundaryThreeFinger,
+                        centre: c.into(),
+                        approach: -n,
+                        fingers,
+                        object: o,
+                        source: t.to_vec(),
+                    });
+                }
+            }
+        }
+    }
+    out
+}
