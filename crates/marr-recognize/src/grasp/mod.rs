@@ -143,7 +143,7 @@ pub struct GraspParams {
     pub max_rim_angle_rad: f64,
     /// Score factor per rim contact (default 0.9).
     pub rim_factor: f64,
-    /// Surfaces with fewer texlets are not grasped (default 8).
+    /// Surfaces with fewer texlets are not grasped (default 4).
     pub min_surface_texlets: usize,
     /// Objects (connected components) with fewer points are not grasped (default 200).
     pub min_object_points: usize,
@@ -183,7 +183,7 @@ impl Default for GraspParams {
             rim_radius_m: 0.010,
             max_rim_angle_rad: 25f64.to_radians(),
             rim_factor: 0.9,
-            min_surface_texlets: 8,
+            min_surface_texlets: 4,
             min_object_points: 200,
             support_tolerance_m: 0.006,
             support_max_rms_m: 0.01,

@@ -3,7 +3,8 @@
 //! (against it: toward the surface) and closes across the short principal axis, and, as a
 //! second hypothesis, across the long one (the paper generates grasps "with respect to the
 //! main directions"; which of the two fits the gripper is left to placement and the width
-//! limit). The fingers stop at the surface's rim or at whatever of the object sticks out
+//! limit). Besides the centred grasp, two more slide along the other axis by a third of its
+//! half extent each way (more places to hold a long surface). The fingers stop at the surface's rim or at whatever of the object sticks out
 //! further in the finger slab ([`super::place`]).
 
 use super::{GraspParams, GraspType, GraspView, Hypothesis};
@@ -14,7 +15,7 @@ use marr_geom::{Matrix3, Vector3};
 pub fn hypotheses(
     h: &Hierarchy,
     view: &GraspView<'_>,
-    _p: &GraspParams,
+    p: &GraspParams,
     surfaces: &[(usize, usize)],
 ) -> Vec<Hypothesis> {
     let (Some(sl), Some(sf)) = (&h.surflings, &h.surfaces) else {
@@ -58,15 +59,29 @@ pub fn hypotheses(
         let u = (major - n * major.dot(&n)).normalize();
         let v = n.cross(&u);
         let _ = view;
-        for (axis, id) in [(v, 0usize), (u, 1)] {
-            out.push(Hypothesis {
-                grasp_type: GraspType::Surface,
-                centre: c.into(),
-                approach: -n,
-                fingers: vec![-axis, axis],
-                object,
-                source: vec![si, id],
-            });
+        // Extent along each axis (the PCA rectangle's half sizes, 2 sigma as the paper's
+        // surfling sizes l = 4 sqrt(E)).
+        let half = |a: &Vector3<f64>| {
+            let var = pts.iter().map(|q| (q - c).dot(a).powi(2)).sum::<f64>() / pts.len() as f64;
+            2.0 * var.sqrt()
+        };
+        for (axis, along, id) in [(v, u, 0usize), (u, v, 1)] {
+            // Centred, and slid along the other axis by a third of its half extent each way:
+            // the fingers close across `axis` at three places along the surface.
+            let h = half(&along);
+            for (k, off) in [0.0, -h / 1.5, h / 1.5].into_iter().enumerate() {
+                if k > 0 && h < 2.0 * p.finger_width_m {
+                    continue;
+                }
+                out.push(Hypothesis {
+                    grasp_type: GraspType::Surface,
+                    centre: (c + along * off).into(),
+                    approach: -n,
+                    fingers: vec![-axis, axis],
+                    object,
+                    source: vec![si, id],
+                });
+            }
         }
     }
     out
