@@ -396,6 +396,37 @@ pub enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
+    /// Grasp hypotheses for unknown objects in one RGB-D view (seed 004 §5.1): edge-based
+    /// (pairs of co-planar contours), surface-based (PCA of a surface) and boundary-based
+    /// (boundary surflings), each placed on the measured points and scored (force closure at
+    /// friction 0.5, stability, clearance). Writes grasps.json (grasps sorted by score) and
+    /// grasps.png (the five best over the view) into --out. Exit code 2 on errors.
+    Grasps {
+        /// Depth image (PNG/TIFF with --intrinsics and --depth-preset), organised PCD (XYZ or
+        /// XYZRGB) or range-grid PLY (as `marr ecv`).
+        frame: PathBuf,
+        /// Colour image registered to the depth pixel for pixel (PNG, JPEG, TIFF); without it,
+        /// the frame's association file entry or its own colour (edge-based grasps need one).
+        #[arg(long)]
+        color: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The gripper.
+        #[arg(long, value_enum, default_value_t = GripperArg::Parallel)]
+        gripper: GripperArg,
+        /// Widest opening of the gripper (metres).
+        #[arg(long, default_value_t = 0.10)]
+        max_width: f64,
+        /// Replace existing outputs.
+        #[arg(long)]
+        force: bool,
+        /// Print grasps.json to standard output.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+    },
     /// The pose between two RGB-D frames from their ECV hierarchies (seed 004 §5.3), with no
     /// initial guess: texlet descriptors (colour-difference and angle histograms), 3-point
     /// RANSAC validated on the texlets, ICP of the texlets. Prints target_from_source (4 x 4,
@@ -801,6 +832,15 @@ pub enum BenchWhat {
     /// segment) against a serial shell-style loop of the same single runs (each with every
     /// core), same files, same run; outputs compared byte for byte.
     Batch,
+}
+
+/// Grippers (`marr grasps --gripper`).
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum GripperArg {
+    /// A parallel-jaw (two-finger) gripper.
+    Parallel,
+    /// A three-finger hand.
+    ThreeFinger,
 }
 
 /// Levels of the ECV hierarchy (`marr ecv --level`).

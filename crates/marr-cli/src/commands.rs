@@ -16,6 +16,7 @@ mod cad;
 mod demo;
 mod ecv;
 mod features;
+mod grasps;
 mod recognize;
 pub(crate) mod register;
 
@@ -284,6 +285,25 @@ pub fn run(cli: Cli) -> Result<()> {
             color,
             out,
             level,
+            force,
+            json,
+            input,
+        }),
+        Command::Grasps {
+            frame,
+            color,
+            out,
+            gripper,
+            max_width,
+            force,
+            json,
+            input,
+        } => grasps::grasps(&grasps::GraspsArgs {
+            frame,
+            color,
+            out,
+            gripper,
+            max_width,
             force,
             json,
             input,

@@ -7,6 +7,7 @@ pub mod demo;
 pub mod ecv;
 pub mod eval_seg;
 pub mod fit_surface;
+pub mod grasps;
 pub mod info;
 pub mod merge;
 pub mod model;

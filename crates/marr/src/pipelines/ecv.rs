@@ -451,7 +451,7 @@ pub fn surfaces_json(h: &Hierarchy) -> String {
 
 /// The background of the pictures: the colour image dimmed to 60 %, or a grey shading of
 /// the depth without colour (near = light), black where there is no depth.
-fn background(img: &RangeImage) -> RgbImage {
+pub(crate) fn background(img: &RangeImage) -> RgbImage {
     let (w, h) = (img.width as u32, img.height as u32);
     let mut out = RgbImage::new(w, h);
     match &img.colors {
@@ -488,7 +488,7 @@ fn put(img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]) {
     }
 }
 
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
+pub(crate) fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
     let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 4096);
     for s in 0..=steps {
         let t = s as f64 / steps as f64;
@@ -501,7 +501,7 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
     }
 }
 
-fn circle(img: &mut RgbImage, c: (f64, f64), r: f64, col: [u8; 3], filled: bool) {
+pub(crate) fn circle(img: &mut RgbImage, c: (f64, f64), r: f64, col: [u8; 3], filled: bool) {
     let ri = r.ceil() as i64;
     for dy in -ri..=ri {
         for dx in -ri..=ri {
