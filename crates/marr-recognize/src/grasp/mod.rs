@@ -120,7 +120,7 @@ pub struct GraspParams {
     pub finger_thickness_m: f64,
     /// Finger length behind the contact along the approach (metres; default 0.040).
     pub finger_length_m: f64,
-    /// Finger reach past the contact along the approach (metres; default 0.005).
+    /// Finger reach past the contact along the approach (metres; default 0.003).
     pub finger_tip_m: f64,
     /// Free gap between a finger box and its contact (metres; default 0.004, four times
     /// the Kinect depth noise at 0.6 m).
@@ -130,7 +130,13 @@ pub struct GraspParams {
     /// Half height of the slab swept along the approach when placing contacts (metres;
     /// default 0.02).
     pub approach_window_m: f64,
-    /// Radius of the local normal fit at a contact (metres; default 0.006).
+    /// Points within this of the farthest one along a finger's closing direction count as
+    /// equally far (metres; default 0.002, twice the depth noise).
+    pub contact_tie_m: f64,
+    /// Preferred depth of a contact past the grasp centre along the approach (metres;
+    /// default 0.004).
+    pub contact_depth_m: f64,
+    /// Radius of the local normal fit at a contact (metres; default 0.004).
     pub normal_radius_m: f64,
     /// Largest angle between a contact's measured normal and the finger's outward direction
     /// for a surface contact (radians; default 45 deg); beyond, the contact is a rim.
@@ -174,11 +180,13 @@ impl Default for GraspParams {
             finger_width_m: 0.010,
             finger_thickness_m: 0.010,
             finger_length_m: 0.040,
-            finger_tip_m: 0.005,
+            finger_tip_m: 0.003,
             finger_gap_m: 0.004,
             max_points_in_finger: 2,
             approach_window_m: 0.02,
-            normal_radius_m: 0.006,
+            contact_tie_m: 0.002,
+            contact_depth_m: 0.004,
+            normal_radius_m: 0.004,
             max_surface_normal_rad: 45f64.to_radians(),
             rim_radius_m: 0.010,
             max_rim_angle_rad: 25f64.to_radians(),
@@ -220,6 +228,13 @@ impl GraspParams {
         pos("finger_length_m", self.finger_length_m)?;
         pos("approach_window_m", self.approach_window_m)?;
         pos("normal_radius_m", self.normal_radius_m)?;
+        pos("contact_tie_m", self.contact_tie_m)?;
+        if !self.contact_depth_m.is_finite() {
+            return Err(RecognizeError::InvalidParameter {
+                name: "contact_depth_m",
+                reason: format!("must be finite, got {}", self.contact_depth_m),
+            });
+        }
         pos("max_surface_normal_rad", self.max_surface_normal_rad)?;
         pos("rim_factor", self.rim_factor)?;
         pos("rim_radius_m", self.rim_radius_m)?;
@@ -851,15 +866,32 @@ fn place(
         }
         let m = m.normalize();
         let w = m.cross(&a);
-        let mut best: Option<(f64, usize)> = None;
+        let mut slab = Vec::new();
         for &q in members {
             let r = view.points[q] - hy.centre;
             let (s, t, u) = (r.dot(&m), r.dot(&w), r.dot(&a));
-            if s > 0.0 && t.abs() <= p.finger_width_m / 2.0 && u.abs() <= p.approach_window_m && best.is_none_or(|(bs, _)| s > bs) {
-                best = Some((s, q));
+            if s > 0.0 && t.abs() <= p.finger_width_m / 2.0 && u.abs() <= p.approach_window_m {
+                slab.push((s, u, q));
             }
         }
-        let Some((_, q)) = best else {
+        let Some(smax) = slab.iter().map(|x| x.0).max_by(f64::total_cmp) else {
+            d.rejected_no_contact += 1;
+            return None;
+        };
+        // Of the points as far out as the extreme (within `contact_tie_m`: a face parallel to
+        // the approach), the one nearest `contact_depth_m` past the grasp centre along the
+        // approach: on a side face just below a rim rather than on the rim's edge. The cost
+        // `|u - depth| + 2 (s_max - s)` keeps a rim contact at the rim's extreme point.
+        let Some(&(_, _, q)) = slab
+            .iter()
+            .filter(|x| x.0 >= smax - p.contact_tie_m)
+            .min_by(|x, y| {
+                let cost = |z: &(f64, f64, usize)| {
+                    (z.1 - p.contact_depth_m).abs() + 2.0 * (smax - z.0)
+                };
+                cost(x).total_cmp(&cost(y))
+            })
+        else {
             d.rejected_no_contact += 1;
             return None;
         };
@@ -874,7 +906,14 @@ fn place(
             normals.push(UnitVector3::new_normalize(n));
             kinds.push(ContactKind::Surface);
         } else {
-            let Some(t) = view.rim_normal(q, &n, &m, p.rim_radius_m, hy.object) else {
+            // The rim of the proposing surface (normal against the approach) when the local
+            // normal is that surface's; else of whatever surface the point is on.
+            let plane = if quality::angle(&n, &-a) <= p.max_surface_normal_rad {
+                -a
+            } else {
+                n
+            };
+            let Some(t) = view.rim_normal(q, &plane, &m, p.rim_radius_m, hy.object) else {
                 d.rejected_no_rim += 1;
                 return None;
             };
