@@ -3,8 +3,9 @@
 //! two-finger grasps, triplets three-finger grasps.
 //!
 //! - **Pairs on one surface** (the paper's Fig. 7(b)): two boundary surflings whose boundary
-//!   normals point away from each other (within `atan(mu)` of the line joining them); the
-//!   hand approaches against the surface normal and closes along that line.
+//!   normals point away from each other (within 40 degrees, one reversed, and of the line
+//!   joining them); the hand approaches against the surface normal and closes along their
+//!   mean direction.
 //! - **Pairs at an occluding contour**: from one view the far side of an object is not seen;
 //!   where a surface turns away from the sensor (a cylinder's sides), its boundary surflings
 //!   are seen almost edge-on and their own normals, roughly perpendicular to the viewing
@@ -23,6 +24,12 @@ use marr_geom::Vector3;
 /// A boundary surfling seen almost edge-on: its normal is at least this far (cos) from the
 /// viewing ray (|cos| below 0.5, i.e. more than 60 degrees).
 const GRAZING_COS: f64 = 0.5;
+
+/// Largest angle between the boundary normals of a pair (one reversed) and between their
+/// mean direction and the line joining the pair (radians; 40 deg). Looser than the final
+/// test (20 deg between the placed contacts' normals): boundary normals of a few surflings
+/// are coarse, and placement measures the real contacts.
+const PAIR_ANGLE_RAD: f64 = 40.0 * std::f64::consts::PI / 180.0;
 
 /// Boundary surflings of the graspable surfaces: `(surfling, surface, object)`.
 fn boundary_surflings(h: &Hierarchy, surfaces: &[(usize, usize)]) -> Vec<(usize, usize, usize)> {
@@ -64,17 +71,23 @@ pub fn hypotheses(
             }
             let l = l / dist;
             let centre = a.position + (c.position - a.position) / 2.0;
-            // Same surface: boundary normals.
+            // Same surface: boundary normals pointing away from each other; the fingers close
+            // along their mean direction (the joining line of two surfling centres, half a
+            // surfling inside the rim, is a poorer guide than the normals themselves).
             if si == sj {
                 if let (Some(da), Some(dc)) = (a.boundary_normal, c.boundary_normal) {
-                    if super::quality::angle(&da, &-l) <= cone
-                        && super::quality::angle(&dc, &l) <= cone
+                    let (da, dc) = (da.into_inner(), dc.into_inner());
+                    let close = dc - da;
+                    if super::quality::angle(&da, &-dc) <= PAIR_ANGLE_RAD
+                        && close.norm() > 1e-9
+                        && super::quality::angle(&close, &l) <= PAIR_ANGLE_RAD
                     {
+                        let close = close.normalize();
                         out.push(Hypothesis {
                             grasp_type: GraspType::Boundary,
                             centre,
                             approach: -sf.surfaces[si].normal.into_inner(),
-                            fingers: vec![-l, l],
+                            fingers: vec![-close, close],
                             object: oi,
                             source: vec![i, j],
                         });
