@@ -38,25 +38,47 @@ fn redwood_frame_grasps_json_has_the_issue_fields_and_out_is_not_overwritten() {
     };
     let dir = temp_dir("grasps_redwood");
     let out = dir.join("g");
-    let args = ["grasps", s(&depth), "--intrinsics", s(&cam), "--out", s(&out), "--json"];
+    let args = [
+        "grasps",
+        s(&depth),
+        "--intrinsics",
+        s(&cam),
+        "--out",
+        s(&out),
+        "--json",
+    ];
     let o = marr(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rep: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     let on_disk: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("grasps.json")).expect("grasps.json"))
             .expect("JSON file");
-    assert_eq!(rep["grasps"], on_disk["grasps"], "stdout and grasps.json agree");
+    assert_eq!(
+        rep["grasps"], on_disk["grasps"],
+        "stdout and grasps.json agree"
+    );
     assert!(out.join("grasps.png").exists());
     let grasps = rep["grasps"].as_array().expect("grasps array");
     assert!(!grasps.is_empty(), "{rep}");
     assert!(rep["reason"].is_null());
     let mut last = f64::INFINITY;
     for g in grasps {
-        for key in ["type", "contacts", "contact_normals", "approach", "width", "gripper_pose", "score"] {
+        for key in [
+            "type",
+            "contacts",
+            "contact_normals",
+            "approach",
+            "width",
+            "gripper_pose",
+            "score",
+        ] {
             assert!(!g[key].is_null(), "field {key} in {g}");
         }
         let contacts = g["contacts"].as_array().unwrap();
-        assert_eq!(contacts.len(), g["contact_normals"].as_array().unwrap().len());
+        assert_eq!(
+            contacts.len(),
+            g["contact_normals"].as_array().unwrap().len()
+        );
         assert!(contacts.iter().all(|c| c.as_array().unwrap().len() == 3));
         let pose = g["gripper_pose"].as_array().unwrap();
         assert_eq!(pose.len(), 4);
@@ -67,18 +89,32 @@ fn redwood_frame_grasps_json_has_the_issue_fields_and_out_is_not_overwritten() {
         last = score;
         assert!(g["width"].as_f64().unwrap() <= 0.10 + 1e-9);
         let t = g["type"].as_str().unwrap();
-        assert!(["edge", "surface", "boundary", "boundary_three_finger"].contains(&t), "{t}");
+        assert!(
+            ["edge", "surface", "boundary", "boundary_three_finger"].contains(&t),
+            "{t}"
+        );
     }
     // Refuses to overwrite without --force (exit 2, outputs untouched) ...
     let before = std::fs::read(out.join("grasps.json")).unwrap();
     let o = marr(&args);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(std::fs::read(out.join("grasps.json")).unwrap(), before);
     // ... and replaces with it; a narrower gripper gives no wider grasp.
     let mut forced = args.to_vec();
-    forced.extend(["--force", "--max-width", "0.05", "--gripper", "three-finger"]);
+    forced.extend([
+        "--force",
+        "--max-width",
+        "0.05",
+        "--gripper",
+        "three-finger",
+    ]);
     let o = marr(&forced);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rep: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
@@ -99,12 +135,24 @@ fn a_flat_view_gives_no_grasp_and_a_reason_and_bad_flags_exit_2() {
     let rep: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     assert_eq!(rep["grasps"], serde_json::json!([]));
     assert!(
-        rep["reason"].as_str().unwrap_or("").contains("no surface large enough"),
+        rep["reason"]
+            .as_str()
+            .unwrap_or("")
+            .contains("no surface large enough"),
         "{rep}"
     );
-    let o = marr(&["grasps", s(&d), "--out", s(&dir.join("o2")), "--max-width=-1"]);
+    let o = marr(&[
+        "grasps",
+        s(&d),
+        "--out",
+        s(&dir.join("o2")),
+        "--max-width=-1",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("max_width_m") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("max_width_m") && !err.contains("panicked"),
+        "{err}"
+    );
     assert!(!dir.join("o2").exists(), "nothing written on bad flags");
 }

@@ -11,7 +11,12 @@ use marr_sim::scene::{primitives::rectangle, Scene};
 use marr_sim::sensor::{DepthProportionalNoise, NoiseModel, SimSensor};
 
 /// Closest point on triangle `abc` to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
-fn closest_on_triangle(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Point3<f64> {
+fn closest_on_triangle(
+    p: &Point3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> Point3<f64> {
     let (ab, ac, ap) = (b - a, c - a, p - a);
     let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
     if d1 <= 0.0 && d2 <= 0.0 {
@@ -57,7 +62,11 @@ fn view(name: &str, yaw: f64, distance: f64, seed: u64) -> View {
     let part = marr_sim::parts::by_name(name).unwrap().build().unwrap();
     let mut scene = Scene::new();
     scene
-        .add_part(&rectangle(-0.4, 0.4, -0.4, 0.4, 0.0), Isometry3::identity(), 1)
+        .add_part(
+            &rectangle(-0.4, 0.4, -0.4, 0.4, 0.0),
+            Isometry3::identity(),
+            1,
+        )
         .unwrap();
     let pose = Isometry3::new(Vector3::zeros(), Vector3::z() * yaw);
     scene.add_part(&part.mesh, pose, 2).unwrap();
@@ -94,7 +103,10 @@ fn truth(mesh: &marr_geom::TriangleMesh, p: &Point3<f64>) -> (f64, Vec<Vector3<f
         if n.norm() < 1e-15 {
             continue;
         }
-        faces.push(((closest_on_triangle(p, &a, &b, &c) - p).norm(), n.normalize()));
+        faces.push((
+            (closest_on_triangle(p, &a, &b, &c) - p).norm(),
+            n.normalize(),
+        ));
     }
     let d = faces.iter().map(|f| f.0).fold(f64::INFINITY, f64::min);
     let mut normals: Vec<Vector3<f64>> = Vec::new();
@@ -134,7 +146,10 @@ fn check(g: &GraspSet, v: &View) -> Stats {
     for gr in g.grasps.iter().take(5) {
         let mut best_angles = Vec::new();
         let mut nearest_angles = Vec::new();
-        let centroid = gr.contacts.iter().fold(Vector3::zeros(), |a, p| a + p.coords)
+        let centroid = gr
+            .contacts
+            .iter()
+            .fold(Vector3::zeros(), |a, p| a + p.coords)
             / gr.contacts.len() as f64;
         for (k, c) in gr.contacts.iter().enumerate() {
             let (d, normals) = truth(&v.mesh, c);
@@ -296,7 +311,10 @@ fn run_object(name: &str, gripper: GripperKind) -> usize {
         "{name}: force closure at mu = 0.5 with true normals {closed}/{total} = {:.0} % (nearest face only {closed_nearest}/{total})",
         frac * 100.0
     );
-    assert!(frac >= 0.9, "{name}: {closed}/{total} top-5 grasps force-closed (target 90 %)");
+    assert!(
+        frac >= 0.9,
+        "{name}: {closed}/{total} top-5 grasps force-closed (target 90 %)"
+    );
     three_finger
 }
 
@@ -324,7 +342,10 @@ fn block_with_holes_top_five_grasps_touch_the_true_surface_and_are_force_closed(
 fn three_finger_grasps_on_a_box_are_force_closed() {
     let n = run_object("block", GripperKind::ThreeFinger);
     println!("three-finger grasps among the top five of five box views: {n}");
-    assert!(n >= 2, "three-finger grasps are proposed and survive ({n}; measured 3)");
+    assert!(
+        n >= 2,
+        "three-finger grasps are proposed and survive ({n}; measured 3)"
+    );
 }
 
 /// A view of the bare table: no surface to grasp, an empty list and a reason.
@@ -332,7 +353,11 @@ fn three_finger_grasps_on_a_box_are_force_closed() {
 fn a_bare_table_gives_no_grasp_and_a_reason() {
     let mut scene = Scene::new();
     scene
-        .add_part(&rectangle(-0.8, 0.8, -0.8, 0.8, 0.0), Isometry3::identity(), 1)
+        .add_part(
+            &rectangle(-0.8, 0.8, -0.8, 0.8, 0.0),
+            Isometry3::identity(),
+            1,
+        )
         .unwrap();
     let w = marr_sim::analytic::look_at(
         &Point3::new(0.0, -0.35, 0.35),
@@ -349,8 +374,15 @@ fn a_bare_table_gives_no_grasp_and_a_reason() {
     let g = grasp_hypotheses(&s.image, &h, &GraspParams::default()).unwrap();
     println!("{:?} {:?}", g.reason, g.diagnostics);
     assert!(g.grasps.is_empty());
-    assert!(g.reason.as_deref().unwrap().contains("no surface large enough"));
-    assert!(g.diagnostics.support_surface.is_some(), "the table is found as the support");
+    assert!(g
+        .reason
+        .as_deref()
+        .unwrap()
+        .contains("no surface large enough"));
+    assert!(
+        g.diagnostics.support_surface.is_some(),
+        "the table is found as the support"
+    );
 }
 
 /// An image without valid depth: no grasp and a reason, no panic; a hierarchy without
@@ -366,7 +398,10 @@ fn an_empty_view_and_bad_parameters_are_handled() {
     let h2 = build_hierarchy(&img, &EcvParams::default(), EcvLevel::Texlets).unwrap();
     assert!(matches!(
         grasp_hypotheses(&img, &h2, &GraspParams::default()),
-        Err(marr_recognize::RecognizeError::InvalidParameter { name: "hierarchy", .. })
+        Err(marr_recognize::RecognizeError::InvalidParameter {
+            name: "hierarchy",
+            ..
+        })
     ));
     let bad = GraspParams {
         friction_mu: -1.0,
@@ -374,7 +409,10 @@ fn an_empty_view_and_bad_parameters_are_handled() {
     };
     assert!(matches!(
         grasp_hypotheses(&img, &h, &bad),
-        Err(marr_recognize::RecognizeError::InvalidParameter { name: "friction_mu", .. })
+        Err(marr_recognize::RecognizeError::InvalidParameter {
+            name: "friction_mu",
+            ..
+        })
     ));
 }
 
@@ -409,7 +447,11 @@ fn redwood_frame_grasps_lie_on_measured_points() {
             gr.grasp_type, gr.width, gr.score, gr.contact_kinds
         );
     }
-    assert!(!g.grasps.is_empty(), "a room frame has graspable things: {:?}", g.reason);
+    assert!(
+        !g.grasps.is_empty(),
+        "a room frame has graspable things: {:?}",
+        g.reason
+    );
     assert!(g.reason.is_none());
     for w in g.grasps.windows(2) {
         assert!(w[0].score >= w[1].score, "sorted by score");
@@ -420,7 +462,10 @@ fn redwood_frame_grasps_lie_on_measured_points() {
         for (c, px) in gr.contacts.iter().zip(&gr.contact_pixels) {
             let i = px[1] * f.image.width + px[0];
             assert!(f.image.valid[i], "contact on a valid pixel");
-            assert!((f.image.points[i] - c).norm() < 1e-12, "contact is the measured point");
+            assert!(
+                (f.image.points[i] - c).norm() < 1e-12,
+                "contact is the measured point"
+            );
         }
         for n in &gr.contact_normals {
             assert!((n.norm() - 1.0).abs() < 1e-9);

@@ -101,6 +101,10 @@ fn run(a: &GraspsArgs) -> Result<()> {
             x.clearance
         );
     }
-    outln!("  wrote {} files into {}", OUTPUT_FILES.len(), a.out.display());
+    outln!(
+        "  wrote {} files into {}",
+        OUTPUT_FILES.len(),
+        a.out.display()
+    );
     Ok(())
 }

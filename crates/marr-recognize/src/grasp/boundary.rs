@@ -95,7 +95,8 @@ pub fn hypotheses(
                 }
             }
             // Occluding contour: grazing surfling normals.
-            let ray = |s: &marr_ecv::Surfling| -view.img.sensor.toward_sensor(&s.position).normalize();
+            let ray =
+                |s: &marr_ecv::Surfling| -view.img.sensor.toward_sensor(&s.position).normalize();
             let (ra, rc) = (ray(a), ray(c));
             let (na, nc) = (a.normal.into_inner(), c.normal.into_inner());
             if na.dot(&ra).abs() < GRAZING_COS
@@ -153,16 +154,13 @@ pub fn three_finger_hypotheses(
                             (v - n * v.dot(&n)).normalize()
                         })
                         .collect();
-                    let spread = (0..3).all(|i| {
-                        (i + 1..3).all(|j| d[i].dot(&d[j]) < 0.0)
-                    });
+                    let spread = (0..3).all(|i| (i + 1..3).all(|j| d[i].dot(&d[j]) < 0.0));
                     if !spread {
                         continue;
                     }
-                    let c = t
-                        .iter()
-                        .fold(Vector3::zeros(), |a, &k| a + sl.surflings[k].position.coords)
-                        / 3.0;
+                    let c = t.iter().fold(Vector3::zeros(), |a, &k| {
+                        a + sl.surflings[k].position.coords
+                    }) / 3.0;
                     let far = t
                         .iter()
                         .map(|&k| (sl.surflings[k].position.coords - c).norm())
@@ -176,7 +174,11 @@ pub fn three_finger_hypotheses(
                         .map(|&k| {
                             let r = sl.surflings[k].position.coords - c;
                             let r = r - n * r.dot(&n);
-                            if r.norm() > 1e-9 { r.normalize() } else { Vector3::zeros() }
+                            if r.norm() > 1e-9 {
+                                r.normalize()
+                            } else {
+                                Vector3::zeros()
+                            }
                         })
                         .collect();
                     out.push(Hypothesis {

@@ -490,7 +490,9 @@ impl GraspView<'_> {
             return None;
         }
         let k = pts.len() as f64;
-        let g = pts.iter().fold([0.0, 0.0], |s, q| [s[0] + q[0], s[1] + q[1]]);
+        let g = pts
+            .iter()
+            .fold([0.0, 0.0], |s, q| [s[0] + q[0], s[1] + q[1]]);
         let g = [g[0] / k, g[1] / k];
         if (g[0] * g[0] + g[1] * g[1]).sqrt() < 0.25 * radius {
             return None;
@@ -597,12 +599,19 @@ fn prepare<'a>(
             let px: Vec<usize> = surface_pixels(h, img, i).collect();
             let touches = px.iter().any(|&q| {
                 let (c, r) = ((q % w) as f64, (q / w) as f64);
-                c < margin || r < margin || c > w as f64 - 1.0 - margin || r > hgt as f64 - 1.0 - margin
+                c < margin
+                    || r < margin
+                    || c > w as f64 - 1.0 - margin
+                    || r > hgt as f64 - 1.0 - margin
             });
             if !touches {
                 continue;
             }
-            let pts: Vec<Point3<f64>> = px.iter().filter(|&&q| valid(q)).map(|&q| points[q]).collect();
+            let pts: Vec<Point3<f64>> = px
+                .iter()
+                .filter(|&&q| valid(q))
+                .map(|&q| points[q])
+                .collect();
             if let Some((c, mut n, rms)) = plane_fit(&pts) {
                 if rms <= p.support_max_rms_m {
                     if n.dot(&img.sensor.toward_sensor(&c)) < 0.0 {
@@ -743,10 +752,9 @@ pub fn grasp_hypotheses(
         });
     }
     if h.texlets.texlets.iter().any(|t| {
-        h.texlets
-            .texlets2d
-            .get(t.texlet2d)
-            .is_none_or(|t2| t2.pixel[0] >= img.width as f64 + 1.0 || t2.pixel[1] >= img.height as f64 + 1.0)
+        h.texlets.texlets2d.get(t.texlet2d).is_none_or(|t2| {
+            t2.pixel[0] >= img.width as f64 + 1.0 || t2.pixel[1] >= img.height as f64 + 1.0
+        })
     }) {
         return Err(RecognizeError::Grasp(format!(
             "the hierarchy has texlets outside the {} x {} image: it was built from another frame",
@@ -762,10 +770,16 @@ pub fn grasp_hypotheses(
         }
     };
     if img.valid_count() == 0 {
-        return Ok(empty("no surface large enough to grasp: the view has no valid depth".into(), d));
+        return Ok(empty(
+            "no surface large enough to grasp: the view has no valid depth".into(),
+            d,
+        ));
     }
     let Some(view) = prepare(img, h, params, &mut d) else {
-        return Ok(empty("no surface large enough to grasp: the view has no finite point".into(), d));
+        return Ok(empty(
+            "no surface large enough to grasp: the view has no finite point".into(),
+            d,
+        ));
     };
     let surfaces = graspable_surfaces(h, &view, params, d.support_surface);
     d.graspable_surfaces = surfaces.len();
@@ -843,7 +857,11 @@ pub fn grasp_hypotheses(
 
 /// A unit vector orthogonal to `n` (any).
 pub(crate) fn any_orthogonal(n: &Vector3<f64>) -> Vector3<f64> {
-    let a = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
     n.cross(&a).normalize()
 }
 
@@ -886,9 +904,8 @@ fn place(
             .iter()
             .filter(|x| x.0 >= smax - p.contact_tie_m)
             .min_by(|x, y| {
-                let cost = |z: &(f64, f64, usize)| {
-                    (z.1 - p.contact_depth_m).abs() + 2.0 * (smax - z.0)
-                };
+                let cost =
+                    |z: &(f64, f64, usize)| (z.1 - p.contact_depth_m).abs() + 2.0 * (smax - z.0);
                 cost(x).total_cmp(&cost(y))
             })
         else {

@@ -41,10 +41,7 @@ pub fn angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 
 /// Two-finger force closure: the angles (radians) between the contact line and the inward
 /// normal at each contact (`-outward`); closed when both are at most `atan(mu)`.
-pub fn two_finger_angles(
-    contacts: [&Point3<f64>; 2],
-    outward: [&UnitVector3<f64>; 2],
-) -> [f64; 2] {
+pub fn two_finger_angles(contacts: [&Point3<f64>; 2], outward: [&UnitVector3<f64>; 2]) -> [f64; 2] {
     let l = contacts[1] - contacts[0];
     [
         angle(&l, &-outward[0].into_inner()),
@@ -70,10 +67,7 @@ pub fn contact_wrenches(
     mu: f64,
 ) -> Vec<[f64; 6]> {
     let n = contacts.len().max(1) as f64;
-    let c = contacts
-        .iter()
-        .fold(Vector3::zeros(), |s, p| s + p.coords)
-        / n;
+    let c = contacts.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / n;
     let radius = contacts
         .iter()
         .map(|p| (p.coords - c).norm())
@@ -104,7 +98,13 @@ pub fn positively_spans(wrenches: &[[f64; 6]]) -> bool {
     let a = DMatrix::from_fn(6, m, |r, c| wrenches[c][r]);
     let svd = a.clone().svd(false, false);
     let smax = svd.singular_values.max();
-    if svd.singular_values.iter().filter(|&&s| s > 1e-9 * smax).count() < 6 {
+    if svd
+        .singular_values
+        .iter()
+        .filter(|&&s| s > 1e-9 * smax)
+        .count()
+        < 6
+    {
         return false;
     }
     let b = -a.column_sum();
@@ -297,10 +297,17 @@ mod tests {
     #[test]
     fn two_opposite_contacts_are_force_closed_and_tilted_ones_are_not() {
         let (p, q) = (Point3::new(-0.03, 0.0, 0.5), Point3::new(0.03, 0.0, 0.5));
-        let (nx, mx) = (UnitVector3::new_normalize(-Vector3::x()), UnitVector3::new_normalize(Vector3::x()));
+        let (nx, mx) = (
+            UnitVector3::new_normalize(-Vector3::x()),
+            UnitVector3::new_normalize(Vector3::x()),
+        );
         assert!(two_finger_force_closure([&p, &q], [&nx, &mx], 0.5));
         // 30 deg off the line: outside atan(0.5) = 26.6 deg.
-        let t = UnitVector3::new_normalize(Vector3::new(30f64.to_radians().cos(), 30f64.to_radians().sin(), 0.0));
+        let t = UnitVector3::new_normalize(Vector3::new(
+            30f64.to_radians().cos(),
+            30f64.to_radians().sin(),
+            0.0,
+        ));
         assert!(!two_finger_force_closure([&p, &q], [&nx, &t], 0.5));
         assert!(two_finger_force_closure([&p, &q], [&nx, &t], 0.6));
     }
