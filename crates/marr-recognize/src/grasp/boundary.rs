@@ -13,9 +13,9 @@
 //!   whose normals oppose each other along their joining line propose a grasp closing along
 //!   it, approaching along the viewing direction made orthogonal to it. This extends the
 //!   paper, which pairs surflings of one surface only: it is the case the issue calls key.
-//! - **Triplets on one surface**: three boundary surflings whose boundary normals spread
-//!   around the surface (every pair more than 90 degrees apart); the fingers close toward
-//!   their centroid.
+//! - **Triplets on one surface**: three boundary surflings whose boundary normals surround
+//!   the surface (no gap between them wider than 185 degrees); each finger sweeps out from
+//!   its surfling along its boundary normal to the rim.
 
 use super::{GraspParams, GraspType, GraspView, Hypothesis};
 use marr_ecv::Hierarchy;
@@ -88,6 +88,7 @@ pub fn hypotheses(
                             centre,
                             approach: -sf.surfaces[si].normal.into_inner(),
                             fingers: vec![-close, close],
+                            origins: None,
                             object: oi,
                             source: vec![i, j],
                         });
@@ -112,6 +113,7 @@ pub fn hypotheses(
                         centre,
                         approach: ap.normalize(),
                         fingers: vec![-l, l],
+                        origins: None,
                         object: oi,
                         source: vec![i, j],
                     });
@@ -154,8 +156,19 @@ pub fn three_finger_hypotheses(
                             (v - n * v.dot(&n)).normalize()
                         })
                         .collect();
-                    let spread = (0..3).all(|i| (i + 1..3).all(|j| d[i].dot(&d[j]) < 0.0));
-                    if !spread {
+                    // The three boundary normals must surround the surface: no angular gap
+                    // between consecutive ones wider than 185 degrees (180 + a margin the
+                    // friction cones cover; the positive-span test decides).
+                    let e1 = super::any_orthogonal(&n);
+                    let e2 = n.cross(&e1);
+                    let mut ang: Vec<f64> =
+                        d.iter().map(|v| v.dot(&e2).atan2(v.dot(&e1))).collect();
+                    ang.sort_by(f64::total_cmp);
+                    let tau = 2.0 * std::f64::consts::PI;
+                    let gap = (ang[1] - ang[0])
+                        .max(ang[2] - ang[1])
+                        .max(ang[0] + tau - ang[2]);
+                    if d.len() != 3 || gap > 185f64.to_radians() {
                         continue;
                     }
                     let c = t.iter().fold(Vector3::zeros(), |a, &k| {
@@ -165,27 +178,19 @@ pub fn three_finger_hypotheses(
                         .iter()
                         .map(|&k| (sl.surflings[k].position.coords - c).norm())
                         .fold(0.0, f64::max);
-                    if 2.0 * far > p.max_width_m {
+                    if far > p.max_width_m {
                         continue;
                     }
-                    // Fingers from the centroid toward each surfling.
-                    let fingers: Vec<Vector3<f64>> = t
-                        .iter()
-                        .map(|&k| {
-                            let r = sl.surflings[k].position.coords - c;
-                            let r = r - n * r.dot(&n);
-                            if r.norm() > 1e-9 {
-                                r.normalize()
-                            } else {
-                                Vector3::zeros()
-                            }
-                        })
-                        .collect();
+                    // Each finger sweeps out from its surfling along its boundary normal (the
+                    // paper: contacts from boundary surflings' positions and normals).
+                    let fingers = d.clone();
+                    let origins = Some(t.iter().map(|&k| sl.surflings[k].position).collect());
                     out.push(Hypothesis {
                         grasp_type: GraspType::BoundaryThreeFinger,
                         centre: c.into(),
                         approach: -n,
                         fingers,
+                        origins,
                         object: o,
                         source: t.to_vec(),
                     });

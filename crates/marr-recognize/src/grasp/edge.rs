@@ -59,6 +59,7 @@ pub fn hypotheses(h: &Hierarchy, view: &GraspView<'_>, p: &GraspParams) -> Vec<H
                 centre,
                 approach: -n,
                 fingers: vec![-m, m],
+                origins: None,
                 object,
                 source: vec![i, j],
             });

@@ -380,6 +380,8 @@ pub struct Hypothesis {
     pub approach: Vector3<f64>,
     /// Outward finger directions: two opposite ones for two fingers, three for three.
     pub fingers: Vec<Vector3<f64>>,
+    /// Where each finger's sweep starts (default: `centre` for every finger).
+    pub origins: Option<Vec<Point3<f64>>>,
     /// Object (connected component).
     pub object: usize,
     /// Ids of what proposed it.
@@ -875,7 +877,13 @@ fn place(
     let a = hy.approach.normalize();
     let members = view.objects.get(hy.object)?;
     let mut contacts = Vec::with_capacity(hy.fingers.len());
-    for f in &hy.fingers {
+    for (k, f) in hy.fingers.iter().enumerate() {
+        let origin = hy
+            .origins
+            .as_ref()
+            .and_then(|o| o.get(k))
+            .copied()
+            .unwrap_or(hy.centre);
         // Finger direction in the plane orthogonal to the approach.
         let m = f - a * f.dot(&a);
         if m.norm() < 1e-6 {
@@ -886,7 +894,7 @@ fn place(
         let w = m.cross(&a);
         let mut slab = Vec::new();
         for &q in members {
-            let r = view.points[q] - hy.centre;
+            let r = view.points[q] - origin;
             let (s, t, u) = (r.dot(&m), r.dot(&w), r.dot(&a));
             if s > 0.0 && t.abs() <= p.finger_width_m / 2.0 && u.abs() <= p.approach_window_m {
                 slab.push((s, u, q));

@@ -78,6 +78,7 @@ pub fn hypotheses(
                     centre: (c + along * off).into(),
                     approach: -n,
                     fingers: vec![-axis, axis],
+                    origins: None,
                     object,
                     source: vec![si, id],
                 });
