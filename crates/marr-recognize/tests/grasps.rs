@@ -1,6 +1,12 @@
 //! Grasp hypotheses (seed 004 §5.1, issue 16 item 1) on simulated single views of a box, a
 //! cylinder and machined parts on a table, checked against the simulator's ground truth
 //! (the posed part mesh); on a real Redwood (PrimeSense) frame; and on bad input.
+//!
+//! Measured 2026-12-24 (the table in `marr_recognize::grasp`'s module docs): top-5 contacts
+//! within 1.15 mm of the true surface, normals within 17.8 deg of antiparallel, 100 % of the
+//! top-5 grasps force-closed at mu = 0.5 with the true normals (normal cone at edges; 58-76 %
+//! with the nearest face's normal alone) on the box, cylinder, block with holes and
+//! L-bracket; one L-bracket view of five has no grasp.
 
 #![allow(clippy::unwrap_used)]
 

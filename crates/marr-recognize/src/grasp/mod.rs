@@ -45,8 +45,26 @@
 //! centres lie half a surfling inside a surface, not on its rim. Three-finger grasps use the
 //! boundary method only (the paper's Fig. 12(b)).
 //!
-//! Measured (2026-12-24, `crates/marr-recognize/tests/grasps.rs`, simulated PrimeSense VGA
-//! views at 0.45-0.6 m with Kinect depth noise, five seeds per object): see the test docs.
+//! **Measured** (2026-12-24, `crates/marr-recognize/tests/grasps.rs`: one simulated
+//! PrimeSense VGA view per seed, 45 degrees above a table, 0.45-0.57 m away, Kinect depth
+//! noise `0.5 mm + 1.425e-3 z^2`, five seeds and yaws per object; truth = the posed part
+//! mesh). Over each view's top five (views give 1-5 grasps after de-duplication):
+//!
+//! | object | views with grasps | top-5 grasps | worst contact to true surface | worst normals from antiparallel | force-closed at mu = 0.5, true normals (normal cone at edges) | same, nearest face's normal only |
+//! |---|---|---|---|---|---|---|
+//! | box (`block`, 100 x 60 x 40 mm) | 5/5 | 20 | 1.03 mm | 11.0 deg | 20/20 | 14/20 |
+//! | cylinder (r 30 mm, h 80 mm) | 5/5 | 12 | 0.90 mm | 15.6 deg | 12/12 | 9/12 |
+//! | `block-holes` (machined) | 5/5 | 19 | 1.15 mm | 13.1 deg | 19/19 | 11/19 |
+//! | `l-bracket` (machined) | 4/5 | 8 | 0.59 mm | 17.8 deg | 8/8 | 4/8 |
+//! | box, `--gripper three-finger` | 5/5 | 21 (2 three-finger) | 1.03 mm | 11.0 deg | 21/21 | 16/21 |
+//!
+//! "True normals" at a contact within 1.5 mm of an edge are the normal cone there (the
+//! adjacent faces' normals; the one best aligned with the contact force counts): a finger on
+//! a box's rim pushes on the hidden side face. With only the nearest face's normal, a rim
+//! contact on the top face a millimetre inside its edge counts as a failure, hence the last
+//! column. The L-bracket turned by 165 degrees has no grasp (its reason: every hypothesis
+//! fails the rim or force-closure test). Open3D's Redwood frame 0: 17 grasps (surface and
+//! edge), every contact a measured point; 0.1-0.35 s per view after the hierarchy.
 
 pub mod boundary;
 pub mod edge;
