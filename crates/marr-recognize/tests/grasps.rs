@@ -12,7 +12,7 @@
 
 use marr_ecv::{build_hierarchy, EcvLevel, EcvParams};
 use marr_geom::{Isometry3, Point3, Vector3};
-use marr_recognize::grasp::{grasp_hypotheses, GraspParams, GraspSet, GripperKind};
+use marr_recognize::grasp::{grasp_hypotheses, GraspParams, GraspSet, GraspType, GripperKind};
 use marr_sim::scene::{primitives::rectangle, Scene};
 use marr_sim::sensor::{DepthProportionalNoise, NoiseModel, SimSensor};
 
@@ -459,6 +459,14 @@ fn redwood_frame_grasps_lie_on_measured_points() {
         g.reason
     );
     assert!(g.reason.is_none());
+    // The frame has colour (rgbd.match), so the contour method proposes grasps too
+    // (measured: 67 contour-pair hypotheses; an edge-based grasp among the 17).
+    assert!(f.image.colors.is_some());
+    assert!(g.diagnostics.edge_hypotheses > 0, "{:?}", g.diagnostics);
+    assert!(
+        g.grasps.iter().any(|x| x.grasp_type == GraspType::Edge),
+        "an edge-based grasp survives"
+    );
     for w in g.grasps.windows(2) {
         assert!(w[0].score >= w[1].score, "sorted by score");
     }

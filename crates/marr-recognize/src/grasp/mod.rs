@@ -116,9 +116,9 @@ pub enum ContactKind {
     Rim,
 }
 
-/// Parameters of [`grasp_hypotheses`]. Defaults: the paper's friction-free description
-/// (§5.1) leaves the numbers to the robot; these are a parallel gripper of 10 cm opening with
-/// 10 x 10 x 40 mm fingers and the issue's `mu = 0.5`.
+/// Parameters of [`grasp_hypotheses`]. Seed 004 §5.1 gives no gripper numbers (they are in
+/// its robot-side refs. [41, 66]); the defaults are a parallel gripper of 10 cm opening with
+/// 10 x 10 x 40 mm fingers, the issue's `mu = 0.5` and 20 degree antiparallel tolerance.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GraspParams {
     /// Gripper kind.
