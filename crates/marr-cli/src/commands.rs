@@ -18,6 +18,7 @@ mod classify;
 mod demo;
 mod ecv;
 mod features;
+mod grasps;
 mod recognize;
 pub(crate) mod register;
 mod view;
@@ -307,6 +308,25 @@ pub fn run(cli: Cli) -> Result<()> {
             color,
             out,
             level,
+            force,
+            json,
+            input,
+        }),
+        Command::Grasps {
+            frame,
+            color,
+            out,
+            gripper,
+            max_width,
+            force,
+            json,
+            input,
+        } => grasps::grasps(&grasps::GraspsArgs {
+            frame,
+            color,
+            out,
+            gripper,
+            max_width,
             force,
             json,
             input,
