@@ -100,7 +100,16 @@ fn version_1_file_upgrades_to_the_latest_keeping_its_objects() {
         .unwrap()
         .collect::<Result<_, _>>()
         .unwrap();
-    assert_eq!(log.iter().map(|l| l.0).collect::<Vec<_>>(), [1, 2, 3]);
+    assert_eq!(log.iter().map(|l| l.0).collect::<Vec<_>>(), [1, 2, 3, 4]);
+    // v4: the classifiers table and the triggers that drop a forest when objects change.
+    let triggers: i64 = conn
+        .query_row(
+            "SELECT count(*) FROM sqlite_master WHERE type = 'trigger' AND tbl_name IN ('objects', 'views') AND sql LIKE '%classifiers%'",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(triggers, 4);
     let plan: String = conn
         .query_row(
             "EXPLAIN QUERY PLAN SELECT id FROM objects WHERE source_sha256 = 'x'",
@@ -144,7 +153,7 @@ fn a_newer_schema_is_refused_and_left_untouched() {
     assert!(
         matches!(
             &err,
-            DbError::SchemaTooNew { found: 7, supported: 3, path: p } if p == &path
+            DbError::SchemaTooNew { found: 7, supported: 4, path: p } if p == &path
         ),
         "{err}"
     );
