@@ -307,11 +307,16 @@ fn killed_batch_leaves_whole_outputs_and_a_rerun_finishes() {
             .unwrap();
         let wait = run_s * (0.05 + 0.15 * k as f64);
         std::thread::sleep(std::time::Duration::from_secs_f64(wait));
-        interrupted += usize::from(child.try_wait().unwrap().is_none());
-        // The whole group, as a terminal's Ctrl-C or a job scheduler's kill would.
-        let _ = Command::new("kill")
-            .args(["-9", &format!("-{}", child.id())])
-            .status();
+        let running = child.try_wait().unwrap().is_none();
+        interrupted += usize::from(running);
+        // The whole group, as a terminal's Ctrl-C or a job scheduler's kill would. Only
+        // while the batch runs: `try_wait` reaps a finished one, and its number may then
+        // name another process group.
+        if running {
+            let _ = Command::new("kill")
+                .args(["-9", &format!("-{}", child.id())])
+                .status();
+        }
         let _ = child.wait();
         if out.join("batch.json").exists() {
             let rec = record(&out);
