@@ -89,7 +89,6 @@ fn classify_trains_on_first_use_keeps_the_forest_and_retrains_after_db_add() {
     assert_eq!(v3["forest"]["classes"].as_array().map(|c| c.len()), Some(4));
 
     // Text output names the object and the relations.
-    let (_, _, _) = classify(&["classify", s(&q), "--db", s(&db)]);
     let text = String::from_utf8(marr(&["classify", s(&q), "--db", s(&db)]).stdout).unwrap();
     assert!(
         text.contains("l-bracket") && text.contains("relations that mattered most"),

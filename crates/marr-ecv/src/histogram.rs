@@ -477,11 +477,13 @@ impl RelationHistograms {
 }
 
 /// The chi-squared distance `0.5 Σ (a - b)^2 / (a + b)` of two normalised histograms, in
-/// `[0, 1]` (0 = equal, 1 = disjoint supports).
-pub fn chi_squared(a: &[f64], b: &[f64]) -> f64 {
+/// `[0, 1]` (0 = equal, 1 = disjoint supports). Either side may be `f32` (stored training
+/// histograms) or `f64`.
+pub fn chi_squared<A: Copy + Into<f64>, B: Copy + Into<f64>>(a: &[A], b: &[B]) -> f64 {
     a.iter()
         .zip(b)
-        .map(|(x, y)| {
+        .map(|(&x, &y)| {
+            let (x, y): (f64, f64) = (x.into(), y.into());
             let s = x + y;
             if s > 0.0 {
                 (x - y).powi(2) / s

@@ -31,8 +31,7 @@
 //! distances to their nearest other view of the same class.
 
 use marr_ecv::histogram::{
-    combined_relation_histograms, histogram_distance, BlockKind, HistogramParams,
-    RelationHistograms,
+    chi_squared, combined_relation_histograms, BlockKind, HistogramParams, RelationHistograms,
 };
 use marr_ecv::{extract_texlets, EcvError, Texlet, TexletParams};
 use marr_geom::{Isometry3, RangeImage};
@@ -355,24 +354,13 @@ pub struct Classification {
     pub used_color: bool,
 }
 
-fn features_of(h: &RelationHistograms, blocks: &[BlockKind]) -> Option<Vec<f64>> {
-    h.features(blocks)
-}
-
+/// The mean [`chi_squared`] distance over the blocks of two feature vectors laid out with
+/// `widths` (as [`marr_ecv::histogram::histogram_distance`] over whole histograms).
 fn distance_f32(a: &[f32], b: &[f64], widths: &[usize]) -> f64 {
-    // The mean chi-squared distance over blocks, as histogram_distance.
     let mut off = 0;
     let mut sum = 0.0;
     for &w in widths {
-        let mut d = 0.0;
-        for k in off..off + w {
-            let (x, y) = (f64::from(a[k]), b[k]);
-            let s = x + y;
-            if s > 0.0 {
-                d += (x - y).powi(2) / s;
-            }
-        }
-        sum += 0.5 * d;
+        sum += chi_squared(&a[off..off + w], &b[off..off + w]);
         off += w;
     }
     sum / widths.len().max(1) as f64
@@ -405,7 +393,7 @@ impl RelationForest {
             .iter()
             .filter_map(|v| {
                 let label = classes.binary_search(&v.class).ok()?;
-                Some((label, features_of(&v.histograms, &blocks)?))
+                Some((label, v.histograms.features(&blocks)?))
             })
             .collect();
         let n = rows.len();
@@ -597,7 +585,7 @@ impl RelationForest {
                 None => {
                     missing_color = true;
                     // The layout of a missing colour block is that of the training views.
-                    let w = self.block_width(*b);
+                    let w = marr_ecv::histogram::block_len(*b);
                     features.extend(std::iter::repeat_n(0.0, w));
                     widths.push(w);
                 }
@@ -652,18 +640,9 @@ impl RelationForest {
         })
     }
 
-    fn block_width(&self, kind: BlockKind) -> usize {
-        marr_ecv::histogram::block_len(kind)
-    }
-
     /// Number of trees.
     pub fn tree_count(&self) -> usize {
         self.trees.len()
-    }
-
-    /// Histogram distance between two views (re-exported for callers of this module).
-    pub fn distance(a: &RelationHistograms, b: &RelationHistograms) -> f64 {
-        histogram_distance(a, b)
     }
 }
 

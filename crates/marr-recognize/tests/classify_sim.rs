@@ -133,13 +133,13 @@ fn built_in_parts_classified_from_unseen_views() {
     eprintln!(
         "single view {right}/{total} = {acc:.3}; three views {right3}/{total3} = {acc3:.3}; known flagged {flagged_known}; unknown flagged {unknown_flagged}/{unknown_total}"
     );
-    // Measured (40 training views a part and 20 triples, 6 queries): one view 50/60 =
-    // 0.833, three views 30/30.
+    // Measured (40 training views a part and 20 triples, 6 queries): one view 49/60 =
+    // 0.817, three views 30/30.
     // One view of a block from below is the same for a block with a pocket on top: the
     // single-view floor is below the paper's steady state, three views reach it.
     assert!(
         acc >= 0.75,
-        "top-1 on unseen single views {acc:.3} (measured 0.833)"
+        "top-1 on unseen single views {acc:.3} (measured 0.817)"
     );
     assert!(
         acc3 >= 0.85,

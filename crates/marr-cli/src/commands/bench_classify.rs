@@ -119,6 +119,9 @@ pub fn run(a: &BenchClassifyArgs) -> Result<()> {
     // Queries: one view, and the same view with two more cameras 120 deg about the object.
     let t1 = Instant::now();
     let mut single = Vec::new();
+    // Summed wall time of each single-view query's texlets and histograms (each measured
+    // alone, while the other core works on another query).
+    let mut single_feature_s = 0.0;
     let mut triple = Vec::new();
     for (oi, mesh) in meshes.iter().enumerate() {
         if !quiet {
@@ -134,14 +137,17 @@ pub fn run(a: &BenchClassifyArgs) -> Result<()> {
             .map(|q| -> Result<_> {
                 let seed = a.seed.wrapping_mul(1_000_003) ^ ((oi as u64) << 20) ^ q as u64;
                 let views = cell_views(mesh, seed)?;
+                let t_single = Instant::now();
                 let s = view_histograms(&views[0].0, &fp).ok();
+                let single_s = t_single.elapsed().as_secs_f64();
                 let refs: Vec<(&RangeImage, Isometry3<f64>)> =
                     views.iter().map(|(i, p)| (i, *p)).collect();
                 let t = multi_view_histograms(&refs, &fp).ok();
-                Ok((s, t))
+                Ok((s, t, single_s))
             })
             .collect::<Result<_>>()?;
-        for (s, t) in qs {
+        for (s, t, secs) in qs {
+            single_feature_s += secs;
             single.push((oi, s));
             triple.push((oi, t));
         }
@@ -213,7 +219,7 @@ pub fn run(a: &BenchClassifyArgs) -> Result<()> {
         curve,
         training_histograms_seconds: training_s,
         query_histograms_seconds: query_s,
-        seconds_per_query: per_query + query_s / (single.len().max(1) as f64) / 2.0,
+        seconds_per_query: per_query + single_feature_s / single.len().max(1) as f64,
         relations,
         notes,
     };
