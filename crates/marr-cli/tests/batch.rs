@@ -312,9 +312,14 @@ fn killed_batch_leaves_whole_outputs_and_a_rerun_finishes() {
         // The whole group, as a terminal's Ctrl-C or a job scheduler's kill would. Only
         // while the batch runs: `try_wait` reaps a finished one, and its number may then
         // name another process group.
+        // Spelled `-s KILL -- -PGID`: procps-ng 4.0.2's `kill -9 -PGID` calls kill(-1,
+        // SIGKILL), which ends every process of the user (strace shows it; it killed
+        // three CI runs here at this test).
         if running {
+            let group = format!("-{}", child.id());
+            assert!(child.id() > 1, "no process group to kill");
             let _ = Command::new("kill")
-                .args(["-9", &format!("-{}", child.id())])
+                .args(["-s", "KILL", "--", &group])
                 .status();
         }
         let _ = child.wait();
