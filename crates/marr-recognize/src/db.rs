@@ -476,7 +476,8 @@ pub struct CosmosViewRow {
     /// The spectrum moments.
     pub moments: [f64; 10],
     /// The view representation as stored (JSON text; the recognizer parses it, in
-    /// parallel, into a `CosmosView`).
+    /// parallel, into a `CosmosView`); empty from
+    /// [`ModelStore::cosmos_index_without_features`].
     pub features: String,
     /// The view's cluster (per object).
     pub cluster: usize,
@@ -569,6 +570,20 @@ pub trait ModelStore {
     /// # Errors
     /// [`DbError::Corrupt`] for rows that do not decode, [`DbError::Sqlite`].
     fn cosmos_index(&self) -> Result<CosmosIndexRows, DbError>;
+
+    /// As [`ModelStore::cosmos_index`] with every [`CosmosViewRow::features`] left empty: what
+    /// an index cache ([`crate::index_cache`]) needs besides itself, without reading the
+    /// features' text (35 MB for 3,813 views).
+    ///
+    /// # Errors
+    /// As [`ModelStore::cosmos_index`].
+    fn cosmos_index_without_features(&self) -> Result<CosmosIndexRows, DbError> {
+        let mut rows = self.cosmos_index()?;
+        for v in &mut rows.views {
+            v.features.clear();
+        }
+        Ok(rows)
+    }
 
     /// Adds a representation to a stored object.
     ///

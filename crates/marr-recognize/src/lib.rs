@@ -20,6 +20,7 @@ pub mod db;
 pub mod ecv_pose;
 pub mod egi_pose;
 pub mod grasp;
+pub mod index_cache;
 pub mod metrics;
 pub mod patch_match;
 pub mod pose;

@@ -335,59 +335,119 @@ pub struct IndexedObject {
     pub name: String,
     /// Mesh (metres, model frame).
     pub mesh: TriangleMesh,
+    samples: OnceLock<Result<SurfaceSamples, String>>,
     surface: OnceLock<Result<ModelSurface, String>>,
 }
 
 impl IndexedObject {
+    pub(crate) fn new(
+        id: ObjectId,
+        name: String,
+        mesh: TriangleMesh,
+        samples: Option<SurfaceSamples>,
+    ) -> Self {
+        let cell = OnceLock::new();
+        if let Some(s) = samples {
+            let _ = cell.set(Ok(s));
+        }
+        Self {
+            id,
+            name,
+            mesh,
+            samples: cell,
+            surface: OnceLock::new(),
+        }
+    }
+
+    /// The surface samples (drawn on first use unless the database's index cache held them).
+    ///
+    /// # Errors
+    /// The reason the mesh cannot be sampled (no triangle with area, say).
+    pub fn samples(&self) -> Result<&SurfaceSamples, String> {
+        self.samples
+            .get_or_init(|| SurfaceSamples::of(&self.mesh))
+            .as_ref()
+            .map_err(Clone::clone)
+    }
+
     /// The prepared surface (built on first use: BVH and about 4,000 samples).
     ///
     /// # Errors
     /// The reason the mesh cannot be indexed (no triangle with area, say).
     pub fn surface(&self) -> Result<&ModelSurface, String> {
         self.surface
-            .get_or_init(|| prepare_surface(&self.mesh))
+            .get_or_init(|| prepare_surface(&self.mesh, self.samples()?))
             .as_ref()
             .map_err(Clone::clone)
     }
 }
 
-fn prepare_surface(mesh: &TriangleMesh) -> Result<ModelSurface, String> {
+/// The uniform surface samples verification and ICP use (model frame, metres; outward unit
+/// normals), drawn by [`sample_surface`] at a spacing set by the mesh's area.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SurfaceSamples {
+    /// About 4,000 samples `[x, y, z, nx, ny, nz]`: the visible-side test of verification.
+    pub coarse: Vec<[f64; 6]>,
+    /// About 20,000 samples: the point-to-plane ICP target.
+    pub dense: Vec<[f64; 6]>,
+}
+
+impl SurfaceSamples {
+    /// Draws the samples of `mesh` (deterministic: [`SamplingParams`]' fixed seed).
+    ///
+    /// # Errors
+    /// A mesh without area, or the sampler's error, as text.
+    pub fn of(mesh: &TriangleMesh) -> Result<Self, String> {
+        let area = mesh.area();
+        let diameter_m = mesh.bounding_box().map(|b| b.diagonal()).unwrap_or(0.0);
+        if !(area > 0.0 && diameter_m > 0.0) {
+            return Err("the mesh has no area".into());
+        }
+        let draw = |count: f64| -> Result<Vec<[f64; 6]>, String> {
+            let s = sample_surface(
+                mesh,
+                &SamplingParams {
+                    resolution_m: (area / count).sqrt(),
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| e.to_string())?;
+            let normals = s.cloud.normals.unwrap_or_default();
+            Ok(s.cloud
+                .points
+                .iter()
+                .zip(normals)
+                .map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z])
+                .collect())
+        };
+        Ok(Self {
+            coarse: draw(4000.0)?,
+            dense: draw(20000.0)?,
+        })
+    }
+}
+
+fn split6(v: &[f64; 6]) -> (Point3<f64>, Vector3<f64>) {
+    (
+        Point3::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+    )
+}
+
+fn prepare_surface(mesh: &TriangleMesh, s: &SurfaceSamples) -> Result<ModelSurface, String> {
     let target = IcpTarget::from_mesh(mesh).map_err(|e| e.to_string())?;
     let diameter_m = mesh.bounding_box().map(|b| b.diagonal()).unwrap_or(0.0);
-    let area = mesh.area();
-    if !(area > 0.0 && diameter_m > 0.0) {
-        return Err("the mesh has no area".into());
-    }
-    let resolution_m = (area / 4000.0).sqrt();
-    let s = sample_surface(
-        mesh,
-        &SamplingParams {
-            resolution_m,
-            ..Default::default()
-        },
-    )
-    .map_err(|e| e.to_string())?;
-    let dense = sample_surface(
-        mesh,
-        &SamplingParams {
-            resolution_m: (area / 20000.0).sqrt(),
-            ..Default::default()
-        },
-    )
-    .map_err(|e| e.to_string())?;
-    let icp_target = IcpTarget::from_cloud(&dense.cloud).map_err(|e| e.to_string())?;
-    let normals = s.cloud.normals.clone().unwrap_or_default();
-    let samples = s
-        .cloud
-        .points
-        .iter()
-        .zip(normals)
-        .map(|(p, n)| (*p, n))
-        .collect();
+    let (points, normals) = s.dense.iter().map(split6).unzip();
+    let dense = PointCloud {
+        points,
+        normals: Some(normals),
+        ..Default::default()
+    };
+    let icp_target = IcpTarget::from_cloud(&dense).map_err(|e| e.to_string())?;
     Ok(ModelSurface {
         target,
         icp_target,
-        samples,
+        samples: s.coarse.iter().map(split6).collect(),
         diameter_m,
     })
 }
@@ -503,7 +563,7 @@ impl Recognizer {
             });
         }
         let rows = store.cosmos_index()?;
-        let mut rec = Self::from_rows(store, rows)?;
+        let mut rec = Self::from_rows(store, rows, None)?;
         rec.leaves = rec.split_clusters(index.leaf_views);
         Ok(rec)
     }
@@ -511,6 +571,10 @@ impl Recognizer {
     /// The retrieval index's leaves (module docs, [`IndexParams::leaf_views`]).
     pub fn leaves(&self) -> &[IndexedCluster] {
         &self.leaves
+    }
+
+    pub(crate) fn set_leaves(&mut self, leaves: Vec<IndexedCluster>) {
+        self.leaves = leaves;
     }
 
     /// Every cluster of more than `leaf_views` views split by bounded complete link on the
@@ -539,28 +603,53 @@ impl Recognizer {
             .collect()
     }
 
-    fn from_rows(store: &impl ModelStore, rows: CosmosIndexRows) -> Result<Self, RecognizeError> {
+    /// The index of `rows`. `decoded`, when given, holds each row's features and each
+    /// object's surface samples in row order (the database's index cache,
+    /// [`crate::index_cache`]); otherwise the features are parsed from the rows' text.
+    pub(crate) fn from_rows(
+        store: &impl ModelStore,
+        rows: CosmosIndexRows,
+        decoded: Option<(Vec<CosmosView>, Vec<Option<SurfaceSamples>>)>,
+    ) -> Result<Self, RecognizeError> {
         if rows.views.is_empty() {
             return Err(RecognizeError::NoViews {
                 objects: rows.objects_without_views,
             });
         }
+        let (mut features, mut samples) = match decoded {
+            Some((f, s)) => (Some(f.into_iter()), Some(s.into_iter())),
+            None => (None, None),
+        };
         let mut objects: Vec<IndexedObject> = Vec::new();
         let mut object_of = Vec::with_capacity(rows.views.len());
         for r in &rows.views {
             let object = match objects.iter().position(|o| o.id == r.object) {
                 Some(k) => k,
                 None => {
-                    objects.push(IndexedObject {
-                        id: r.object,
-                        name: r.object_name.clone(),
-                        mesh: store.mesh(r.object)?,
-                        surface: OnceLock::new(),
-                    });
+                    objects.push(IndexedObject::new(
+                        r.object,
+                        r.object_name.clone(),
+                        store.mesh(r.object)?,
+                        samples.as_mut().and_then(Iterator::next).flatten(),
+                    ));
                     objects.len() - 1
                 }
             };
             object_of.push(object);
+        }
+        let decoded: Vec<Option<CosmosView>> = match features.as_mut() {
+            Some(f) => f.by_ref().map(Some).collect(),
+            None => vec![None; rows.views.len()],
+        };
+        if decoded.len() != rows.views.len() {
+            return Err(RecognizeError::BadFeatures {
+                view: rows.views.first().map_or(0, |r| r.view.0),
+                detail: format!(
+                    "the index cache holds {} views, the database {}",
+                    decoded.len(),
+                    rows.views.len()
+                ),
+            });
         }
         // Parsing the stored features is most of the load time (3,739 views: 0.4 s serially
         // through `serde_json::Value`), so it runs in parallel straight from the stored text;
@@ -569,12 +658,17 @@ impl Recognizer {
             .views
             .into_par_iter()
             .zip(object_of)
-            .map(|(r, object)| {
-                let features: CosmosView =
-                    serde_json::from_str(&r.features).map_err(|e| RecognizeError::BadFeatures {
-                        view: r.view.0,
-                        detail: e.to_string(),
-                    })?;
+            .zip(decoded)
+            .map(|((r, object), cached)| {
+                let features: CosmosView = match cached {
+                    Some(f) => f,
+                    None => serde_json::from_str(&r.features).map_err(|e| {
+                        RecognizeError::BadFeatures {
+                            view: r.view.0,
+                            detail: e.to_string(),
+                        }
+                    })?,
+                };
                 Ok((
                     r.cluster,
                     IndexedView {

@@ -961,84 +961,11 @@ impl ModelStore for ModelDb {
     }
 
     fn cosmos_index(&self) -> Result<CosmosIndexRows, DbError> {
-        let e = |e| sql_err(&self.path, e);
-        let corrupt = |d: String| self.corrupt(d);
-        let mut views = Vec::new();
-        {
-            let mut stmt = self
-                .conn
-                .prepare(
-                    "SELECT f.view_id, f.object_id, o.name, v.world_from_sensor, f.moments,
-                            f.features, f.cluster
-                     FROM view_features f JOIN views v ON v.id = f.view_id
-                     JOIN objects o ON o.id = f.object_id
-                     ORDER BY f.object_id, f.view_id",
-                )
-                .map_err(e)?;
-            let mut rows = stmt.query([]).map_err(e)?;
-            while let Some(r) = rows.next().map_err(e)? {
-                let pose_text: String = r.get(3).map_err(e)?;
-                let moments_text: String = r.get(4).map_err(e)?;
-                let features_text: String = r.get(5).map_err(e)?;
-                let pose_json: serde_json::Value = serde_json::from_str(&pose_text)
-                    .map_err(|err| corrupt(format!("view pose: {err}")))?;
-                let world_from_sensor = pose_from_json(&pose_json).map_err(corrupt)?;
-                let moments: [f64; 10] = serde_json::from_str(&moments_text)
-                    .map_err(|err| corrupt(format!("view moments: {err}")))?;
-                let features = features_text;
-                views.push(CosmosViewRow {
-                    view: ViewId(r.get(0).map_err(e)?),
-                    object: ObjectId(r.get(1).map_err(e)?),
-                    object_name: r.get(2).map_err(e)?,
-                    sensor_from_model: world_from_sensor.inverse(),
-                    moments,
-                    features,
-                    cluster: to_usize(r.get(6).map_err(e)?),
-                });
-            }
-        }
-        let mut clusters = Vec::new();
-        {
-            let mut stmt = self
-                .conn
-                .prepare(
-                    "SELECT object_id, cluster, centroid, size FROM view_clusters
-                     ORDER BY object_id, cluster",
-                )
-                .map_err(e)?;
-            let mut rows = stmt.query([]).map_err(e)?;
-            while let Some(r) = rows.next().map_err(e)? {
-                let text: String = r.get(2).map_err(e)?;
-                let centroid: [f64; 10] = serde_json::from_str(&text)
-                    .map_err(|err| corrupt(format!("cluster centroid: {err}")))?;
-                clusters.push(CosmosClusterRow {
-                    object: ObjectId(r.get(0).map_err(e)?),
-                    cluster: to_usize(r.get(1).map_err(e)?),
-                    centroid,
-                    size: to_usize(r.get(3).map_err(e)?),
-                });
-            }
-        }
-        let objects_without: Vec<String> = {
-            let mut stmt = self
-                .conn
-                .prepare(
-                    "SELECT name FROM objects o WHERE NOT EXISTS
-                       (SELECT 1 FROM view_features f WHERE f.object_id = o.id) ORDER BY name",
-                )
-                .map_err(e)?;
-            let names = stmt
-                .query_map([], |r| r.get::<_, String>(0))
-                .map_err(e)?
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(e)?;
-            names
-        };
-        Ok(CosmosIndexRows {
-            views,
-            clusters,
-            objects_without_views: objects_without,
-        })
+        self.cosmos_rows(true)
+    }
+
+    fn cosmos_index_without_features(&self) -> Result<CosmosIndexRows, DbError> {
+        self.cosmos_rows(false)
     }
 
     fn list(&self) -> Result<Vec<ObjectSummary>, DbError> {
@@ -1267,5 +1194,89 @@ impl ModelStore for ModelDb {
         .map_err(e)?;
         tx.commit().map_err(e)?;
         Ok(())
+    }
+}
+
+impl ModelDb {
+    /// [`ModelStore::cosmos_index`], with or without the features' text.
+    fn cosmos_rows(&self, with_features: bool) -> Result<CosmosIndexRows, DbError> {
+        let e = |e| sql_err(&self.path, e);
+        let corrupt = |d: String| self.corrupt(d);
+        let mut views = Vec::new();
+        {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT f.view_id, f.object_id, o.name, v.world_from_sensor, f.moments,
+                            CASE WHEN ?1 THEN f.features ELSE '' END, f.cluster
+                     FROM view_features f JOIN views v ON v.id = f.view_id
+                     JOIN objects o ON o.id = f.object_id
+                     ORDER BY f.object_id, f.view_id",
+                )
+                .map_err(e)?;
+            let mut rows = stmt.query([with_features]).map_err(e)?;
+            while let Some(r) = rows.next().map_err(e)? {
+                let pose_text: String = r.get(3).map_err(e)?;
+                let moments_text: String = r.get(4).map_err(e)?;
+                let features_text: String = r.get(5).map_err(e)?;
+                let pose_json: serde_json::Value = serde_json::from_str(&pose_text)
+                    .map_err(|err| corrupt(format!("view pose: {err}")))?;
+                let world_from_sensor = pose_from_json(&pose_json).map_err(corrupt)?;
+                let moments: [f64; 10] = serde_json::from_str(&moments_text)
+                    .map_err(|err| corrupt(format!("view moments: {err}")))?;
+                let features = features_text;
+                views.push(CosmosViewRow {
+                    view: ViewId(r.get(0).map_err(e)?),
+                    object: ObjectId(r.get(1).map_err(e)?),
+                    object_name: r.get(2).map_err(e)?,
+                    sensor_from_model: world_from_sensor.inverse(),
+                    moments,
+                    features,
+                    cluster: to_usize(r.get(6).map_err(e)?),
+                });
+            }
+        }
+        let mut clusters = Vec::new();
+        {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT object_id, cluster, centroid, size FROM view_clusters
+                     ORDER BY object_id, cluster",
+                )
+                .map_err(e)?;
+            let mut rows = stmt.query([]).map_err(e)?;
+            while let Some(r) = rows.next().map_err(e)? {
+                let text: String = r.get(2).map_err(e)?;
+                let centroid: [f64; 10] = serde_json::from_str(&text)
+                    .map_err(|err| corrupt(format!("cluster centroid: {err}")))?;
+                clusters.push(CosmosClusterRow {
+                    object: ObjectId(r.get(0).map_err(e)?),
+                    cluster: to_usize(r.get(1).map_err(e)?),
+                    centroid,
+                    size: to_usize(r.get(3).map_err(e)?),
+                });
+            }
+        }
+        let objects_without: Vec<String> = {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT name FROM objects o WHERE NOT EXISTS
+                       (SELECT 1 FROM view_features f WHERE f.object_id = o.id) ORDER BY name",
+                )
+                .map_err(e)?;
+            let names = stmt
+                .query_map([], |r| r.get::<_, String>(0))
+                .map_err(e)?
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(e)?;
+            names
+        };
+        Ok(CosmosIndexRows {
+            views,
+            clusters,
+            objects_without_views: objects_without,
+        })
     }
 }

@@ -338,13 +338,27 @@ impl RecognizeReport {
     }
 }
 
-/// Loads the view database at `db_path`.
+/// Loads the view database at `db_path`, from its index cache when it holds a fitting one,
+/// else indexing it and caching the index in it ([`marr_recognize::index_cache`]).
 ///
 /// # Errors
 /// [`RecognizeError::Db`] (no such file, not a database, ...), [`RecognizeError::NoViews`].
 pub fn open_recognizer(db_path: &Path) -> Result<Recognizer, RecognizePipelineError> {
-    let db = ModelDb::open_existing(db_path).map_err(RecognizeError::from)?;
-    Ok(Recognizer::from_store(&db)?)
+    Ok(open_recognizer_cached(db_path)?.recognizer)
+}
+
+/// [`open_recognizer`], saying whether the index cache was used or stored, and why not.
+///
+/// # Errors
+/// As [`open_recognizer`].
+pub fn open_recognizer_cached(
+    db_path: &Path,
+) -> Result<marr_recognize::index_cache::LoadedIndex, RecognizePipelineError> {
+    let mut db = ModelDb::open_existing(db_path).map_err(RecognizeError::from)?;
+    Ok(marr_recognize::index_cache::load_or_index(
+        &mut db,
+        &marr_recognize::IndexParams::default(),
+    )?)
 }
 
 fn object_report(
