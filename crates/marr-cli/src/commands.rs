@@ -19,6 +19,7 @@ mod demo;
 mod ecv;
 mod features;
 mod grasps;
+mod page;
 mod recognize;
 pub(crate) mod register;
 mod view;

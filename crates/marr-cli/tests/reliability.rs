@@ -667,7 +667,18 @@ fn recognize_outputs_are_whole_or_absent_even_when_killed() {
         run_s = run_s.max(t.elapsed().as_secs_f64());
         let set = snapshot(&r);
         let names: Vec<&str> = set.iter().map(|f| f.0.as_str()).collect();
-        assert_eq!(names, ["recognition.json", "recognized.png"]);
+        assert_eq!(
+            names,
+            [
+                "index.html",
+                "marr-viewer.js",
+                "recognition.json",
+                "recognized.png",
+                "three-LICENSE.txt",
+                "three-viewer.js",
+                "view.js"
+            ]
+        );
         // The same query gives the same set (so a set can be told by its content).
         let again = dir.join(format!("again{k}"));
         ok(&args(q, &again));
@@ -739,7 +750,7 @@ fn ecv_outputs_are_whole_or_absent_even_when_killed() {
         let set = snapshot(&r);
         assert_eq!(
             set.len(),
-            10,
+            15,
             "{:?}",
             set.iter().map(|f| &f.0).collect::<Vec<_>>()
         );

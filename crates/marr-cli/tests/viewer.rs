@@ -537,3 +537,83 @@ fn demo_report_shows_its_3d_views_and_links_pictures_to_full_size() {
     assert_renders(&r, &page, 4);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn recognize_out_page_shows_the_query_and_the_posed_model() {
+    let dir = temp_dir("viewer-recognize");
+    let db = dir.join("r.sqlite");
+    ok(&["db", "add", "l-bracket", "--views", "40", "--db", s(&db)]);
+    let q = dir.join("q.pcd");
+    ok(&[
+        "scan",
+        "l-bracket",
+        "--sensor",
+        "pinhole",
+        "--pose",
+        "30,40,0.25",
+        "--out",
+        s(&q),
+    ]);
+    let out = dir.join("rec");
+    let text = ok(&["recognize", s(&q), "--db", s(&db), "--out", s(&out)]);
+    assert!(text.contains("index.html"), "the page is named: {text}");
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(html.contains("l-bracket, score"), "the answer is stated");
+    assert!(
+        html.contains("<a href=\"recognized.png\"><img src=\"recognized.png\""),
+        "the picture links to full size"
+    );
+    let data = std::fs::read_to_string(out.join("view.js")).unwrap();
+    for name in [
+        "\"name\":\"query\"",
+        "l-bracket at its pose",
+        "\"kind\":\"triangles\"",
+        "\"name\":\"distance to the model\"",
+    ] {
+        assert!(data.contains(name), "the view has {name}");
+    }
+    let Some(chrome) = chromium() else { return };
+    let page = out.join("index.html");
+    let r = render(&chrome, &page);
+    assert_renders(&r, &page, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ecv_page_shows_the_levels_of_a_redwood_frame() {
+    let (Some(depth), Some(cam)) = (
+        data_path("open3d-testdata/RGBD/depth/00000.png"),
+        data_path("open3d-testdata/camera_primesense.json"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("viewer-ecv");
+    let out = dir.join("ecv");
+    ok(&["ecv", s(&depth), "--intrinsics", s(&cam), "--out", s(&out)]);
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for f in ["texlets.png", "surfaces.png", "edges.png"] {
+        assert!(
+            html.contains(&format!("<a href=\"{f}\"><img src=\"{f}\"")),
+            "{f} links to full size"
+        );
+    }
+    assert!(html.contains("surfaces</th>"), "the counts are stated");
+    let data = std::fs::read_to_string(out.join("view.js")).unwrap();
+    for name in ["texlets.ply", "surflings.ply", "edges.ply"] {
+        assert!(data.contains(name), "layer {name}");
+    }
+    let Some(chrome) = chromium() else { return };
+    let page = out.join("index.html");
+    let r = render(&chrome, &page);
+    assert_eq!(r.root_attr("data-errors"), None, "{}", r.errors());
+    assert_eq!(r.root_attr("data-rendered").as_deref(), Some("1"));
+    // About 3,500 sparse texlets and edge points: measured luminance sd 47-49 and a
+    // coloured share of 0.7 % (a blank canvas: sd < 1, no coloured pixel).
+    let (sd, coloured) = pixel_stats(&r.shot);
+    assert!(
+        sd > 8.0 && coloured > 0.003,
+        "screenshot looks blank: sd {sd:.1}, coloured {:.2} %",
+        100.0 * coloured
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -18,6 +18,7 @@
 //! | [`text`] | 8 x 8 bitmap text ([`draw_text`]) |
 //! | [`plot`] | line plots of a few named curves against one parameter ([`curve_plot`]) |
 //! | [`png`] | PNG encoding of a picture ([`encode_png`]) |
+//! | [`report_page`] | the `index.html` a command writes beside its outputs: facts, pictures linked full size, 3D views, files |
 //! | [`viewer`] | the interactive 3D view of HTML pages: [`ViewerScene`] of [`Layer`]s (points, meshes, lines, pose axes) with colourings and legends, decimated to a stated point budget, emitted as a data script and HTML over the vendored three.js |
 //!
 //! ## Written by hand, and why
@@ -46,6 +47,7 @@ pub mod legend;
 pub mod plot;
 pub mod png;
 pub mod raster;
+pub mod report_page;
 pub mod text;
 pub mod viewer;
 

@@ -877,7 +877,7 @@ fn base64(bytes: &[u8]) -> String {
 }
 
 /// Escapes `&`, `<`, `>` and `"` for HTML text and attributes.
-fn escape(s: &str) -> String {
+pub(crate) fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

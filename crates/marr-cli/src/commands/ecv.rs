@@ -51,7 +51,11 @@ pub fn ecv(a: &EcvArgs) -> Result<()> {
 
 fn run(a: &EcvArgs) -> Result<()> {
     let lvl = level(a.level);
-    let names = output_files(lvl);
+    let page = super::page::page_files();
+    let names: Vec<&str> = output_files(lvl)
+        .into_iter()
+        .chain(page.iter().map(String::as_str))
+        .collect();
     // Outputs are checked before the work and put in place together.
     let set = OutputDir::begin(&a.out, &names, a.force)?;
     let t = std::time::Instant::now();
@@ -92,6 +96,7 @@ fn run(a: &EcvArgs) -> Result<()> {
             .with_context(|| format!("encoding {}", p.file))?;
         write_file(&set.path(&p.file), &png, false)?;
     }
+    write_ecv_page(&set, a, &out)?;
     set.commit()?;
     if a.json {
         outln!("{report}");
@@ -442,4 +447,102 @@ fn run_pose(a: &EcvPoseArgs) -> Result<()> {
         p.timings.refine_s
     );
     Ok(())
+}
+
+/// `index.html`: the counts, the pictures and one 3D view of the levels, each PLY written
+/// read back as a layer (texlets and edges shown, surflings toggled on by the user).
+fn write_ecv_page(
+    set: &OutputDir,
+    a: &EcvArgs,
+    out: &marr::pipelines::ecv::EcvOutputs,
+) -> Result<()> {
+    use marr::render::report_page::ReportPicture;
+    use marr::render::viewer::{Coloring, Layer, ViewFrame, ViewerScene};
+    let mut scene = ViewerScene::new("ECV hierarchy", ViewFrame::Optical);
+    // (file, shown at first, the id field coloured by label at first): texlets by their
+    // normals (their mean colours are often near grey), surflings by surface, edges by
+    // contour.
+    let mut plys: Vec<(&str, &[u8], bool, Option<&str>)> =
+        vec![("texlets.ply", &out.texlets_ply, true, None)];
+    if let Some(b) = &out.surflings_ply {
+        plys.push(("surflings.ply", b, false, Some("surface")));
+    }
+    plys.push(("edges.ply", &out.edges_ply, true, Some("contour")));
+    for (name, bytes, shown, id_field) in plys {
+        let doc = marr::io::read_bytes(bytes, Path::new(name), &Default::default())
+            .with_context(|| format!("reading back {name}"))?;
+        let marr::io::Geometry::Cloud(c) = &doc.geometry else {
+            continue;
+        };
+        let mut layer = Layer::from_cloud(name, c);
+        let ids = id_field.and_then(|f| c.scalars.iter().find(|s| s.name == f));
+        if let Some(ids) = ids {
+            // Ids are counts from 0; a negative one (none) gets label 0.
+            let labels: Vec<u32> = ids
+                .values
+                .iter()
+                .map(|&v| if v >= 0.0 { v as u32 + 1 } else { 0 })
+                .collect();
+            let by_id = Coloring::labels(&ids.name, &labels);
+            layer.colorings.retain(|k| k.name != by_id.name);
+            layer = layer.with_default_coloring(by_id);
+        } else if let Some(n) = &c.normals {
+            let by_normal = Coloring::normals(n);
+            layer.colorings.retain(|k| k.name != by_normal.name);
+            layer = layer.with_default_coloring(by_normal);
+        }
+        scene.push(if shown { layer } else { layer.hidden() });
+        scene.link(name, name);
+    }
+    let c = out.report.counts;
+    let mut facts = vec![
+        (
+            "frame".to_string(),
+            format!(
+                "{} x {} {}, colour: {}",
+                out.report.width, out.report.height, out.report.sensor, out.report.color
+            ),
+        ),
+        ("3D texlets".into(), c.texlets.to_string()),
+    ];
+    if let Some(s) = c.surflings {
+        facts.push(("surflings".into(), s.to_string()));
+    }
+    if let Some(s) = c.surfaces {
+        facts.push(("surfaces".into(), s.to_string()));
+    }
+    facts.push((
+        "edge primitives / contours".into(),
+        format!("{} / {}", c.edge_primitives, c.contours),
+    ));
+    let pictures = out
+        .pictures
+        .iter()
+        .map(|p| ReportPicture {
+            file: p.file.clone(),
+            caption: p.file.trim_end_matches(".png").replace('_', " "),
+        })
+        .collect();
+    let files = output_files(out.report.level)
+        .into_iter()
+        .filter(|f| !f.ends_with(".png"))
+        .map(String::from)
+        .collect();
+    super::page::write_page(
+        set,
+        &super::page::Page {
+            title: format!(
+                "marr ecv {}",
+                a.frame.file_name().map_or_else(
+                    || a.frame.display().to_string(),
+                    |n| n.to_string_lossy().into()
+                )
+            ),
+            facts,
+            pictures,
+            heading: "Texlets, surflings and edge primitives (sensor frame)".into(),
+            scene: &scene,
+            files,
+        },
+    )
 }
