@@ -462,7 +462,16 @@ pub fn read_input(path: &Path, input: &InputArgs, quiet: bool) -> Result<Documen
     let stage = Stage::start(&format!("reading {}", path.display()), quiet);
     let doc = io::read_path(path, &opts)?;
     stage.finish();
+    warn_dropped(path, &doc);
     Ok(doc)
+}
+
+/// Says on stderr what the reader dropped or repaired to read `path` ([`io::Meta`]'s
+/// `warnings`: degenerate OBJ faces, dangling normal indices, surplus ASCII PLY values).
+pub fn warn_dropped(path: &Path, doc: &Document) {
+    for w in &doc.meta.warnings {
+        eprintln!("warning: {}: {w}", path.display());
+    }
 }
 
 /// Checks an output file before any work, by marr's one rule

@@ -831,3 +831,33 @@ fn demo_outputs_are_whole_or_absent_even_when_killed() {
     assert_no_temporaries(&dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What a reader drops to read a file is said: every command that reads the file prints it
+/// on stderr, and `info --json` lists it in `warnings`.
+#[test]
+fn dropped_parts_of_a_file_are_reported() {
+    let dir = temp_dir("rel-warnings");
+    let obj = dir.join("w.obj");
+    // A face with normal indices but no `vn`, a 2-corner face, a good face.
+    std::fs::write(
+        &obj,
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1//1 2//2 3//3\nf 1// 2//\nf 2 4 3\n",
+    )
+    .unwrap();
+    let text = ok(&["info", s(&obj)]);
+    assert!(text.contains("faces:      2"), "{text}");
+    assert!(text.matches("warning:").count() >= 2, "{text}");
+    let out = marr(&["info", s(&obj), "--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let w = j["warnings"].as_array().unwrap();
+    assert!(w.len() >= 2, "{j}");
+    assert!(
+        w.iter().any(|m| m.as_str().unwrap().contains("line 6")),
+        "the 2-corner face's line is named: {j}"
+    );
+    let out = marr(&["convert", s(&obj), s(&dir.join("w.ply"))]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("warning:") && err.contains("w.obj"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -43,6 +43,7 @@ fn run(a: &ClassifyArgs) -> Result<()> {
     for (path, pose) in a.queries.iter().zip(poses) {
         let doc = marr::io::read_path(path, &crate::commands::read_options(&a.input)?)
             .with_context(|| format!("reading {}", path.display()))?;
+        crate::commands::warn_dropped(path, &doc);
         let q =
             query_view(doc.geometry).with_context(|| format!("{}: as a query", path.display()))?;
         queries.push((q, pose));

@@ -140,6 +140,7 @@ fn recognition_scene(rec: &Recognizer, img: &RangeImage, report: &RecognizeRepor
 fn read_query(path: &Path, input: &InputArgs) -> Result<QueryView> {
     let doc = marr::io::read_path(path, &crate::commands::read_options(input)?)
         .with_context(|| format!("reading {}", path.display()))?;
+    crate::commands::warn_dropped(path, &doc);
     query_view(doc.geometry).with_context(|| format!("{}: as a query", path.display()))
 }
 

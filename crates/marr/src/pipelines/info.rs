@@ -42,6 +42,10 @@ pub struct InfoReport {
     pub comments: Vec<String>,
     /// PLY `obj_info` lines.
     pub obj_info: Vec<String>,
+    /// What the reader dropped or repaired to read the file (OBJ faces with fewer than 3
+    /// corners or normal indices without `vn`, surplus values of ASCII PLY rows), each with
+    /// the line it was first seen on; empty for a clean file.
+    pub warnings: Vec<String>,
 }
 
 /// The sensor model part of an [`InfoReport`].
@@ -140,6 +144,7 @@ pub fn describe(doc: &Document) -> InfoReport {
         watertight: None,
         comments: meta.comments.clone(),
         obj_info: meta.obj_info.clone(),
+        warnings: meta.warnings.clone(),
     };
     match &doc.geometry {
         Geometry::Cloud(c) => {
