@@ -206,6 +206,15 @@ pub enum Command {
         /// Iteration limit (with --global: of the ICP refinement).
         #[arg(long)]
         iterations: Option<usize>,
+        /// Normal-compatibility angle (degrees; default 10, seed 002 §2.1: 5-10): pairs whose
+        /// normals differ more are rejected.
+        #[arg(long, conflicts_with = "global")]
+        normal_angle: Option<f64>,
+        /// Lower the normal-compatibility angle to this (degrees) once ICP has converged at
+        /// --normal-angle, and converge again (seed 002 §2.1; off by default: on the bunny
+        /// pairs it measured no better, see README).
+        #[arg(long, conflicts_with = "global")]
+        normal_angle_final: Option<f64>,
         /// Write the moved source here (PLY/PCD/...).
         #[arg(long)]
         aligned: Option<PathBuf>,

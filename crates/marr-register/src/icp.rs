@@ -13,7 +13,9 @@
 //!    from the previous iteration's match of the same point and from the match of the
 //!    previous point in scan order, which bound it from the first step (`icp/grid.rs`);
 //! 2. with [`IcpParams::normal_compatibility_rad`] = θ and normals on both sides, pairs with
-//!    `n_target · (R n_source) <= cos θ` are rejected (seed §2.1);
+//!    `n_target · (R n_source) <= cos θ` are rejected (seed §2.1); with
+//!    [`IcpParams::normal_compatibility_final_rad`] the angle is lowered once the last level
+//!    has converged at θ, and the level runs on to convergence at the lower angle;
 //! 3. the worst pairs beyond [`IcpParams::trim_fraction`] are dropped, the rest weighted by
 //!    the [`RobustKernel`] (its scale can follow the residuals: `factor * 1.4826 * MAD`);
 //! 4. the increment is estimated ([`IcpMethod`]); the normal test is re-applied with the
@@ -264,6 +266,19 @@ pub struct IcpParams {
     /// disables the test. Applied only when source and target both carry normals
     /// ([`IcpResult::normal_test_applied`] says whether it was).
     pub normal_compatibility_rad: Option<f64>,
+    /// The rejection angle "lowered as the matching process converges" (seed §2.1; radians,
+    /// at most [`IcpParams::normal_compatibility_rad`]; default `None`: a fixed angle). When
+    /// set, the last level first converges with the test at `normal_compatibility_rad`, then
+    /// the angle drops to this one and the level iterates again until it converges (or its
+    /// iteration limit). A two-stage schedule: the seed leaves the schedule open; at the
+    /// converged pose the remaining misalignment no longer widens the normal differences, so
+    /// the tighter test only drops pairs whose normals disagree (creases, noise, the far
+    /// side of thin parts). `IcpResult::normal_angle_lowered` says whether it happened.
+    /// Measured on the seven Stanford bunny pairs from 5 deg / 5 mm starts
+    /// (`tests/icp_bunny.rs`): lowered from 10 to 5 deg, the mean error is 0.115 deg /
+    /// 0.160 mm against 0.110 deg / 0.156 mm fixed, one pair better, the narrowest-overlap
+    /// pair worse (0.247 -> 0.288 deg); hence no schedule by default.
+    pub normal_compatibility_final_rad: Option<f64>,
     /// Fraction of the gated pairs kept, best first (1.0 = no trimming; trimmed ICP,
     /// Chetverikov 2002).
     pub trim_fraction: f64,
@@ -304,6 +319,7 @@ impl Default for IcpParams {
             fixed_point_tolerance: 1e-3,
             accelerate_point_to_point: true,
             normal_compatibility_rad: Some(10f64.to_radians()),
+            normal_compatibility_final_rad: None,
             trim_fraction: 1.0,
             robust_kernel: RobustKernel::Tukey(KernelScale::Adaptive {
                 factor: 4.685,
@@ -374,6 +390,17 @@ impl IcpParams {
                 return Err(bad(
                     "normal_compatibility_rad",
                     format!("{t} rad is outside (0, pi]"),
+                ));
+            }
+        }
+        if let Some(f) = self.normal_compatibility_final_rad {
+            let start = self
+                .normal_compatibility_rad
+                .unwrap_or(std::f64::consts::PI);
+            if !(f.is_finite() && f > 0.0 && f <= start) {
+                return Err(bad(
+                    "normal_compatibility_final_rad",
+                    format!("{f} rad is outside (0, normal_compatibility_rad = {start}]"),
                 ));
             }
         }
@@ -490,6 +517,9 @@ pub struct IcpResult {
     pub stop_reason: StopReason,
     /// Whether the normal-compatibility test ran (both sides had normals and θ was set).
     pub normal_test_applied: bool,
+    /// Whether the test's angle was lowered to [`IcpParams::normal_compatibility_final_rad`]
+    /// after the last level converged at the first angle.
+    pub normal_angle_lowered: bool,
     /// Per-iteration diagnostics, in order.
     pub history: Vec<IterationStats>,
     /// Geometric stability of the pairs within the final gate at the returned pose (target
@@ -1209,7 +1239,7 @@ pub fn register_icp(
     };
     let levels = levels_for(&finite, spacing, params);
     let src_normals = source.normals.as_deref();
-    let normal_cos = match (
+    let mut normal_cos = match (
         params.normal_compatibility_rad,
         src_normals,
         target.has_normals(),
@@ -1217,12 +1247,18 @@ pub fn register_icp(
         (Some(t), Some(_), true) => Some(t.cos()),
         _ => None,
     };
+    // The lowered angle's cosine, while it is still to come (module docs, step 2).
+    let mut lower_to = params
+        .normal_compatibility_final_rad
+        .filter(|_| normal_cos.is_some())
+        .map(f64::cos);
+    let mut lowered = false;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let mut pose = *init;
     let mut history = Vec::new();
     let mut stop = StopReason::MaxIterations;
     let use_plane = !matches!(params.method, IcpMethod::PointToPoint);
-    let ctx = Ctx {
+    let mut ctx = Ctx {
         source: &source.points,
         src_normals,
         normal_cos,
@@ -1352,6 +1388,17 @@ pub fn register_icp(
                 _ => false,
             };
             if converged_now {
+                // Converged at the first angle: lower it and converge again (seed §2.1).
+                if let Some(c) = lower_to.filter(|_| last_level) {
+                    lower_to = None;
+                    lowered = true;
+                    normal_cos = Some(c);
+                    ctx.normal_cos = normal_cos;
+                    prev_rmse = None;
+                    settled = !check_fixed_point;
+                    prev_motion = None;
+                    continue;
+                }
                 stop = StopReason::Converged;
                 break;
             }
@@ -1467,6 +1514,16 @@ pub fn register_icp(
                 extrapolation,
             });
             if small {
+                if let Some(c) = lower_to.filter(|_| last_level) {
+                    lower_to = None;
+                    lowered = true;
+                    normal_cos = Some(c);
+                    ctx.normal_cos = normal_cos;
+                    prev_rmse = None;
+                    settled = !check_fixed_point;
+                    prev_motion = None;
+                    continue;
+                }
                 stop = StopReason::Converged;
                 break;
             }
@@ -1509,6 +1566,7 @@ pub fn register_icp(
         iterations: history.len(),
         stop_reason: stop,
         normal_test_applied: normal_cos.is_some(),
+        normal_angle_lowered: lowered,
         history,
         stability,
     })

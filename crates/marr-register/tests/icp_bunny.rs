@@ -64,6 +64,69 @@ fn bunny_pairs_point_to_plane_from_5deg_5mm() {
     );
 }
 
+/// Seed 002 §2.1: "the rejection angle could be dynamically set, and lowered as the matching
+/// process converges". The seven pairs from the same 5 deg / 5 mm starts, with the angle fixed
+/// at 10 deg and lowered from 10 to 5 deg once the last level converged
+/// ([`IcpParams::normal_compatibility_final_rad`]); the table says what lowering changes (the
+/// comparison the issue asks for). Measured: mean 0.110 deg / 0.156 mm fixed, 0.115 deg /
+/// 0.160 mm lowered; chin->bun315 improves (0.106 -> 0.078 deg), the 31 %-overlap pair
+/// bun180->bun090 worsens (0.247 -> 0.288 deg): the tighter test drops the few pairs that
+/// hold its narrow overlap. So the default stays a fixed angle, and the lowered runs must
+/// converge within 0.3 deg / 0.5 mm.
+#[test]
+fn bunny_pairs_with_the_rejection_angle_lowered_from_10_to_5_deg() {
+    let Some(dir) = bunny_dir() else { return };
+    let fixed = bunny_plane_params();
+    let lowered = IcpParams {
+        normal_compatibility_final_rad: Some(5f64.to_radians()),
+        ..fixed.clone()
+    };
+    println!(
+        "pair                       fixed 10 deg (deg, mm, it)   lowered 10 -> 5 deg (deg, mm, it)"
+    );
+    let (mut sum_fixed, mut sum_lowered) = ((0.0, 0.0), (0.0, 0.0));
+    let mut failures = Vec::new();
+    for (k, (s, t)) in PAIRS.iter().enumerate() {
+        let a = run_pair(&dir, k, &fixed);
+        let b = run_pair(&dir, k, &lowered);
+        assert!(!a.from_init.normal_angle_lowered);
+        assert!(
+            b.from_init.normal_angle_lowered,
+            "{s}->{t}: the angle was never lowered ({:?})",
+            b.from_init.stop_reason
+        );
+        let (fa, fd) = pose_difference(&a.from_init.target_from_source, &a.truth);
+        let (la, ld) = pose_difference(&b.from_init.target_from_source, &b.truth);
+        println!(
+            "{s:>12}->{t:<12}   {:6.3} {:6.3} {:3}               {:6.3} {:6.3} {:3}  {:?}",
+            fa.to_degrees(),
+            fd * 1e3,
+            a.from_init.iterations,
+            la.to_degrees(),
+            ld * 1e3,
+            b.from_init.iterations,
+            b.from_init.stop_reason
+        );
+        sum_fixed.0 += fa.to_degrees() / PAIRS.len() as f64;
+        sum_fixed.1 += fd * 1e3 / PAIRS.len() as f64;
+        sum_lowered.0 += la.to_degrees() / PAIRS.len() as f64;
+        sum_lowered.1 += ld * 1e3 / PAIRS.len() as f64;
+        if b.from_init.stop_reason != StopReason::Converged || la.to_degrees() > 0.3 || ld > 0.5e-3
+        {
+            failures.push(format!(
+                "{s}->{t}: {:.3} deg {:.3} mm",
+                la.to_degrees(),
+                ld * 1e3
+            ));
+        }
+    }
+    println!(
+        "mean error: fixed {:.3} deg {:.3} mm, lowered {:.3} deg {:.3} mm",
+        sum_fixed.0, sum_fixed.1, sum_lowered.0, sum_lowered.1
+    );
+    assert!(failures.is_empty(), "lowered angle: {failures:?}");
+}
+
 /// The Open3D fragments are already in a common frame (identity is about right; median
 /// nearest-neighbour distance 2.5 cm per PROVENANCE). ICP from the identity with a 5 cm
 /// gate (the fragments are 5 mm-voxel indoor scans) must not diverge and must not move far

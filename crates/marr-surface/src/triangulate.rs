@@ -828,11 +828,11 @@ fn hull_2d(mut pts: Vec<(f64, f64, u32)>) -> Vec<u32> {
 
 /// Which way output faces should face.
 enum Facing {
-    /// Toward the origin of the points' frame (pinhole, scanner).
+    /// Toward the origin of the points' frame (pinhole, scanners other than Cyberware grids).
     Origin,
     /// Toward `-z` (orthographic rays along `+z`).
     MinusZ,
-    /// Along this direction (clouds).
+    /// Along this direction (clouds; `+z` for Cyberware grids).
     Along(Vector3<f64>),
 }
 
@@ -1045,8 +1045,12 @@ pub fn triangulate_range_image(
             }
         }
     }
+    // Toward the sensor by `SensorModel::toward_sensor`'s rule: a Cyberware grid (the
+    // Stanford scans) looks along -z from far away, so its faces face +z (before: toward the
+    // origin, inside the bunny, so point-to-triangle ICP's normal test rejected every pair).
     let facing = match img.sensor {
         SensorModel::Orthographic { .. } => Facing::MinusZ,
+        ref s if s.is_cyberware() => Facing::Along(Vector3::z()),
         _ => Facing::Origin,
     };
     let n_valid = img.valid_count();

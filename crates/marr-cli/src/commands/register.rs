@@ -26,6 +26,10 @@ pub struct RegisterArgs {
     pub json: bool,
     pub input: InputArgs,
     pub output_args: OutputArgs,
+    /// `--normal-angle` (degrees).
+    pub normal_angle: Option<f64>,
+    /// `--normal-angle-final` (degrees).
+    pub normal_angle_final: Option<f64>,
 }
 
 /// `marr register`.
@@ -46,6 +50,15 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
     }
     if let Some(n) = a.iterations {
         params.max_iterations = n;
+    }
+    if let Some(deg) = a.normal_angle {
+        params.normal_compatibility_rad = Some(deg.to_radians());
+    }
+    params.normal_compatibility_final_rad = a.normal_angle_final.map(f64::to_radians);
+    if a.normal_angle.is_some() || a.normal_angle_final.is_some() {
+        params
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--normal-angle / --normal-angle-final: {e}"))?;
     }
     let init = a
         .init

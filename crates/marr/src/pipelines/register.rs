@@ -199,9 +199,21 @@ pub struct RegisterOutcome {
     pub aligned: PointCloud,
 }
 
-fn with_normals(mut c: PointCloud) -> Result<PointCloud, FeatureError> {
+/// `c` (the points of `g`) with normals: its own, else estimated; for a range image the
+/// estimated ones face its sensor by [`marr_geom::SensorModel::toward_sensor`] (a Cyberware
+/// grid looks along -z from far away: facing its frame's origin put the Stanford scans'
+/// normals inside the bunny, opposite to the faces of their triangulations).
+fn with_normals(g: &Geometry, mut c: PointCloud) -> Result<PointCloud, FeatureError> {
     if c.normals.is_none() {
-        c.normals = Some(estimate_normals(&c, &NormalParams::default())?.normals);
+        let mut normals = estimate_normals(&c, &NormalParams::default())?.normals;
+        if let Geometry::Range(r) = g {
+            for (n, p) in normals.iter_mut().zip(&c.points) {
+                if n.dot(&r.sensor.toward_sensor(p)) < 0.0 {
+                    *n = -*n;
+                }
+            }
+        }
+        c.normals = Some(normals);
     }
     Ok(c)
 }
@@ -277,10 +289,10 @@ pub fn register_geometries(
         (IcpMethod::PointToPoint, _) if req.params.normal_compatibility_rad.is_none() => {
             IcpTarget::from_cloud(&tgt_cloud)?
         }
-        (_, _) => IcpTarget::from_cloud(&with_normals(tgt_cloud)?)?,
+        (_, _) => IcpTarget::from_cloud(&with_normals(target, tgt_cloud)?)?,
     };
     let src = if req.params.normal_compatibility_rad.is_some() {
-        with_normals(src_icp)?
+        with_normals(source, src_icp)?
     } else {
         src_icp
     };
