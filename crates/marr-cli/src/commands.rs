@@ -10,6 +10,7 @@ mod batch;
 mod bench;
 mod bench_batch;
 mod bench_classify;
+pub(crate) mod bench_global;
 pub(crate) mod bench_icp;
 pub(crate) mod bench_recognize;
 pub(crate) mod bench_segment_cloud;

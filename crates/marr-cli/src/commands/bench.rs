@@ -301,7 +301,7 @@ pub fn segment_cloud(repeat: usize, peer: bool, python: &str, json: bool) -> Res
 
 /// `marr bench global`.
 pub fn global(data: &Path, repeat: usize, peer: bool, python: &str, json: bool) -> Result<()> {
-    use marr::pipelines::merge::{bench_global, GlobalBenchRequest};
+    use super::bench_global::{bench_global, GlobalBenchRequest};
     let dir = data.join("stanford-bunny/data");
     if !dir.join("bun.conf").exists() {
         anyhow::bail!(
