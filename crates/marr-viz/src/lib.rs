@@ -2,8 +2,9 @@
 //!
 //! The "outputs" stage of the architecture, for pictures: **in**, per-pixel scalars, labels
 //! and colours on an image grid, `marr-geom` meshes and points with an orthographic view;
-//! **out**, [`image::RgbImage`]s and their PNG bytes. It depends on `marr-geom` only; the
-//! facade (`marr::render`) re-exports it and writes the PNG bytes whole through `marr-io`.
+//! **out**, [`image::RgbImage`]s and their PNG bytes. It depends on `marr-geom`, and on
+//! `marr-ecv` for the pictures of the RGB-D hierarchy; the facade (`marr::render`)
+//! re-exports it and writes the PNG bytes whole through `marr-io`.
 //!
 //! | module | holds |
 //! |---|---|
@@ -15,6 +16,8 @@
 //! | [`legend`] | colour swatch + name per class, drawn right of a categorical picture |
 //! | [`raster`] | [`MeshView`], a depth-buffered triangle and point-splat rasteriser, 3D polylines |
 //! | [`egi`] | the two hemispheres of an extended Gaussian image |
+//! | [`draw`] | pixel-space lines and circles over [`range_background`] (a frame's colour dimmed, or its depth shaded) |
+//! | [`ecv`] | pictures of the RGB-D hierarchy over its frame: texlets, surflings, surfaces, edge primitives |
 //! | [`text`] | 8 x 8 bitmap text ([`draw_text`]) |
 //! | [`plot`] | line plots of a few named curves against one parameter ([`curve_plot`]) |
 //! | [`png`] | PNG encoding of a picture ([`encode_png`]) |
@@ -38,6 +41,8 @@
 pub mod agreement;
 pub mod colorbar;
 pub mod colormap;
+pub mod draw;
+pub mod ecv;
 pub mod egi;
 pub mod error;
 pub mod label_png;
@@ -54,6 +59,7 @@ pub use colorbar::{add_color_bar, format_value, scalar_image_with_bar, ColorBar}
 pub use colormap::{
     normal_colors, palette_image, robust_range, scalar_image, turbo_color, ColorMap, INVALID,
 };
+pub use draw::{draw_circle, draw_line, range_background, CircleFill};
 pub use egi::egi_image;
 pub use error::VizError;
 pub use label_png::{decode_label_png, encode_label_png, LabelImage};

@@ -10,6 +10,8 @@
 //! (the mean of its side colours) `occluding contour`), `contours.json` and `edges.png`.
 //! Sensor frame, metres, in every file.
 //!
+//! The pictures are `marr-viz`'s ([`crate::render::ecv`]).
+//!
 //! `surfaces.json`: `{"surfaces": [{"id", "surflings": [ids], "texlet_count", "centroid",
 //! "normal", "u_axis", "v_axis", "quadratic": [a, b, c, d, e, f] | null, "rms_residual_m",
 //! "k1", "k2" (1/m, null without a fit), "dir1", "dir2", "color", "boundary_surflings"}],
@@ -19,13 +21,12 @@
 //! surfling -> surface both ways (ids are the row numbers of `texlets.ply` / `surflings.ply`).
 
 use crate::pipelines::demo::Picture;
-use crate::render::label_color;
-use image::{Rgb, RgbImage};
+use crate::render::ecv::{edges_picture, surfaces_picture, surflings_picture, texlets_picture};
 use marr_ecv::{
     build_hierarchy, EcvError, EcvLevel, EcvParams, EmptyLevel, Hierarchy, LevelCounts,
     StageTimings,
 };
-use marr_geom::{Point3, RangeImage, SensorModel, Vector3};
+use marr_geom::{Point3, RangeImage, Vector3};
 use serde::Serialize;
 use serde_json::json;
 
@@ -345,26 +346,6 @@ pub fn contours_json(h: &Hierarchy) -> String {
     .unwrap_or_default()
 }
 
-fn edges_picture(img: &RangeImage, h: &Hierarchy) -> RgbImage {
-    let mut out = background(img);
-    let half = h.texlets.grid.spacing_px * 0.45;
-    for e in &h.edges.primitives {
-        let col = match (e.contour, e.kind) {
-            (Some(c), _) => label_color(c as u32 + 1).0,
-            (None, Some(marr_ecv::EdgeKind::Occluding)) => [255, 40, 40],
-            (None, Some(marr_ecv::EdgeKind::Surface)) => [255, 230, 0],
-            (None, None) => [160, 160, 160],
-        };
-        let (x, y) = (e.pixel[0], e.pixel[1]);
-        let (dx, dy) = (e.direction_2d[0] * half, e.direction_2d[1] * half);
-        line(&mut out, (x - dx, y - dy), (x + dx, y + dy), col);
-        if e.kind == Some(marr_ecv::EdgeKind::Occluding) {
-            circle(&mut out, (x, y), 1.5, [255, 40, 40], true);
-        }
-    }
-    out
-}
-
 fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
@@ -449,163 +430,10 @@ pub fn surfaces_json(h: &Hierarchy) -> String {
     .unwrap_or_default()
 }
 
-/// The background of the pictures: the colour image dimmed to 60 %, or a grey shading of
-/// the depth without colour (near = light), black where there is no depth.
-pub(crate) fn background(img: &RangeImage) -> RgbImage {
-    let (w, h) = (img.width as u32, img.height as u32);
-    let mut out = RgbImage::new(w, h);
-    match &img.colors {
-        Some(c) => {
-            for (i, px) in out.pixels_mut().enumerate() {
-                let q = c[i];
-                *px = Rgb([q[0], q[1], q[2]].map(|v| (f64::from(v) * 0.6) as u8));
-            }
-        }
-        None => {
-            let zs: Vec<f64> = (0..img.len())
-                .filter(|&i| img.valid[i] && img.points[i].z.is_finite())
-                .map(|i| img.points[i].z)
-                .collect();
-            let lo = zs.iter().copied().fold(f64::INFINITY, f64::min);
-            let hi = zs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            for (i, px) in out.pixels_mut().enumerate() {
-                let z = img.points[i].z;
-                *px = if img.valid[i] && z.is_finite() && hi > lo {
-                    let g = 200.0 - 150.0 * (z - lo) / (hi - lo);
-                    Rgb([g as u8; 3])
-                } else {
-                    Rgb([0, 0, 0])
-                };
-            }
-        }
-    }
-    out
-}
-
-fn put(img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, Rgb(c));
-    }
-}
-
-pub(crate) fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
-    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 4096);
-    for s in 0..=steps {
-        let t = s as f64 / steps as f64;
-        put(
-            img,
-            (a.0 + (b.0 - a.0) * t).round() as i64,
-            (a.1 + (b.1 - a.1) * t).round() as i64,
-            c,
-        );
-    }
-}
-
-pub(crate) fn circle(img: &mut RgbImage, c: (f64, f64), r: f64, col: [u8; 3], filled: bool) {
-    let ri = r.ceil() as i64;
-    for dy in -ri..=ri {
-        for dx in -ri..=ri {
-            let d = ((dx * dx + dy * dy) as f64).sqrt();
-            if (filled && d <= r) || (!filled && (d - r).abs() < 0.6) {
-                put(img, c.0.round() as i64 + dx, c.1.round() as i64 + dy, col);
-            }
-        }
-    }
-}
-
-fn normal_color(n: &Vector3<f64>) -> [u8; 3] {
-    [n.x, n.y, n.z].map(|v| ((v * 0.5 + 0.5) * 255.0).round().clamp(0.0, 255.0) as u8)
-}
-
-fn project(sensor: &SensorModel, p: &Point3<f64>) -> Option<(f64, f64)> {
-    sensor.project(p).map(|q| (q.x, q.y))
-}
-
-fn texlets_picture(img: &RangeImage, h: &Hierarchy) -> RgbImage {
-    let mut out = background(img);
-    let r = h.texlets.grid.spacing_px * 0.4;
-    for t in &h.texlets.texlets {
-        let p = h.texlets.texlets2d[t.texlet2d].pixel;
-        let nc = normal_color(&t.normal);
-        let fill = t
-            .appearance
-            .map_or(nc, |a| a.mean_rgb.map(|v| v.round() as u8));
-        circle(&mut out, (p[0], p[1]), r, fill, true);
-        // The normal as a needle of three texlet sizes, in the normal's colour.
-        let tip = t.position + t.normal.into_inner() * (3.0 * t.size_m);
-        if let (Some(a), Some(b)) = (
-            project(&img.sensor, &t.position),
-            project(&img.sensor, &tip),
-        ) {
-            line(&mut out, a, b, nc);
-        }
-    }
-    out
-}
-
-fn surflings_picture(img: &RangeImage, h: &Hierarchy) -> RgbImage {
-    let mut out = background(img);
-    let Some(sl) = &h.surflings else {
-        return out;
-    };
-    for (k, s) in sl.surflings.iter().enumerate() {
-        let col = label_color(k as u32 + 1).0;
-        let (hx, hy) = (
-            s.x_axis.into_inner() * (0.5 * s.size_m[0]),
-            s.y_axis.into_inner() * (0.5 * s.size_m[1]),
-        );
-        let corners = [
-            s.position + hx + hy,
-            s.position - hx + hy,
-            s.position - hx - hy,
-            s.position + hx - hy,
-        ];
-        let px: Vec<Option<(f64, f64)>> = corners.iter().map(|c| project(&img.sensor, c)).collect();
-        for i in 0..4 {
-            if let (Some(a), Some(b)) = (px[i], px[(i + 1) % 4]) {
-                line(&mut out, a, b, col);
-            }
-        }
-    }
-    for s in sl.surflings.iter().filter(|s| s.boundary) {
-        if let Some(c) = project(&img.sensor, &s.position) {
-            circle(&mut out, c, 3.0, [0, 0, 0], false);
-            if let Some(d) = s.boundary_normal {
-                let tip = s.position + d.into_inner() * (0.5 * s.size_m[0].max(0.01));
-                if let Some(t) = project(&img.sensor, &tip) {
-                    line(&mut out, c, t, [255, 0, 0]);
-                }
-            }
-        }
-    }
-    out
-}
-
-fn surfaces_picture(img: &RangeImage, h: &Hierarchy) -> RgbImage {
-    let mut out = background(img);
-    let (Some(sl), Some(_)) = (&h.surflings, &h.surfaces) else {
-        return out;
-    };
-    let r = h.texlets.grid.spacing_px * 0.55;
-    for t in &h.texlets.texlets {
-        let Some(surf) = t.surfling.and_then(|s| sl.surflings[s].surface) else {
-            continue;
-        };
-        let p = h.texlets.texlets2d[t.texlet2d].pixel;
-        circle(
-            &mut out,
-            (p[0], p[1]),
-            r,
-            label_color(surf as u32 + 1).0,
-            true,
-        );
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use marr_geom::SensorModel;
 
     #[test]
     fn texlet_ply_has_exactly_the_documented_properties() {

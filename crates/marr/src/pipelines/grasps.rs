@@ -19,7 +19,7 @@
 //! "hierarchy": {entity counts}, "timings": {"hierarchy_s", "grasps_s", "read_s"}}`.
 //! Numbers are rounded to 6 decimals.
 
-use crate::pipelines::ecv::{background, circle, line};
+use crate::render::{draw_circle, draw_line, range_background, CircleFill};
 use image::RgbImage;
 use marr_ecv::{build_hierarchy, EcvError, EcvLevel, EcvParams, Hierarchy};
 use marr_geom::RangeImage;
@@ -119,7 +119,7 @@ const COLOURS: [[u8; 3]; 5] = [
 
 /// The five best grasps over the view (module docs).
 pub fn grasps_picture(img: &RangeImage, g: &GraspSet) -> RgbImage {
-    let mut out = background(img);
+    let mut out = range_background(img);
     for (k, x) in g.grasps.iter().take(5).enumerate().rev() {
         let c = COLOURS[k];
         let px: Vec<(f64, f64)> = x
@@ -129,12 +129,12 @@ pub fn grasps_picture(img: &RangeImage, g: &GraspSet) -> RgbImage {
             .collect();
         for i in 0..px.len() {
             for j in i + 1..px.len() {
-                line(&mut out, px[i], px[j], c);
+                draw_line(&mut out, px[i], px[j], c);
             }
         }
         for p in &px {
-            circle(&mut out, *p, 3.0, c, true);
-            circle(&mut out, *p, 5.0, [255, 255, 255], false);
+            draw_circle(&mut out, *p, 3.0, c, CircleFill::Filled);
+            draw_circle(&mut out, *p, 5.0, [255, 255, 255], CircleFill::Outline);
         }
     }
     out
