@@ -80,25 +80,25 @@ const DEFLATE_MAX_EXPANSION: u64 = 1032;
 /// The PNG decoder's limit for its own buffers (rows being unfiltered, chunk data).
 const PNG_DECODER_LIMIT_BYTES: usize = 64 << 20;
 
-/// Refuses an image of `w x h` pixels before its buffers are allocated: `stored_bytes` (the
-/// 16-bit samples) must fit in what `payload_bytes` of compressed data can expand to (`None`:
-/// no such bound), and `w * h * bytes_per_pixel` in `max_memory_bytes`.
+/// Refuses an image of `w x h` pixels of `sample_bytes` each before its buffers are
+/// allocated: the stored samples must fit in what `payload_bytes` of compressed data can
+/// expand to (`None`: no such bound), and `w * h * bytes_per_pixel` in `max_memory_bytes`.
 fn check_image_size(
     format: &'static str,
     path: &Path,
-    (w, h): (u64, u64),
+    (w, h, sample_bytes): (u64, u64, u64),
     payload_bytes: Option<(u64, u64)>,
     bytes_per_pixel: u64,
     max_memory_bytes: u64,
 ) -> Result<(), IoError> {
     let pixels = w.saturating_mul(h);
     let needed_bytes = pixels.saturating_mul(bytes_per_pixel);
-    let stored = pixels.saturating_mul(2);
+    let stored = pixels.saturating_mul(sample_bytes);
     let too_large = |reason: String| IoError::TooLarge {
         format,
         path: path.to_path_buf(),
         location: Location::File,
-        declared: format!("{w} x {h} 16-bit pixels"),
+        declared: format!("{w} x {h} {}-bit pixels", 8 * sample_bytes),
         needed_bytes,
         reason,
     };
@@ -132,13 +132,41 @@ fn png_ihdr_size(bytes: &[u8]) -> Option<(u32, u32)> {
     Some((w, h))
 }
 
-fn decode_png(
+/// What [`decode_grey_png`] accepts and how it names it.
+pub(crate) struct GreyPngSpec {
+    /// The format in errors (`depth PNG`, `label PNG`).
+    pub format: &'static str,
+    /// The bit depths read (8 and/or 16).
+    pub depths: &'static [png::BitDepth],
+    /// What the format must be, in errors (`16-bit grey`).
+    pub expected: &'static str,
+    /// Bytes the caller allocates per pixel at its peak (for the memory limit).
+    pub bytes_per_pixel: u64,
+    /// The memory limit (bytes).
+    pub max_memory_bytes: u64,
+}
+
+/// Grey PNG samples, row-major, widened to 16 bits.
+pub(crate) struct GreySamples {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// One value per pixel.
+    pub values: Vec<u16>,
+}
+
+/// Decodes an 8- or 16-bit grey PNG (as `spec` allows) with its claimed size checked
+/// against what the file can hold and the memory limit before any image buffer is
+/// allocated (module docs, "Memory").
+pub(crate) fn decode_grey_png(
     bytes: &[u8],
     path: &Path,
-    bytes_per_pixel: u64,
-    max_memory_bytes: u64,
-) -> Result<DepthPixels, IoError> {
-    let err = |m: String| IoError::parse("depth PNG", path, Location::File, m);
+    spec: &GreyPngSpec,
+) -> Result<GreySamples, IoError> {
+    let (format, bytes_per_pixel, max_memory_bytes) =
+        (spec.format, spec.bytes_per_pixel, spec.max_memory_bytes);
+    let err = |m: String| IoError::parse(format, path, Location::File, m);
     let limits = png::Limits {
         bytes: PNG_DECODER_LIMIT_BYTES.min(usize::try_from(max_memory_bytes).unwrap_or(usize::MAX)),
     };
@@ -148,7 +176,7 @@ fn decode_png(
         .read_info()
         .map_err(|e| match (e, png_ihdr_size(bytes)) {
             (png::DecodingError::LimitsExceeded, Some((w, h))) => IoError::TooLarge {
-                format: "depth PNG",
+                format,
                 path: path.to_path_buf(),
                 location: Location::File,
                 declared: format!("{w} x {h} pixels"),
@@ -164,20 +192,25 @@ fn decode_png(
         })?;
     let info = reader.info();
     let (w, h, color, depth) = (info.width, info.height, info.color_type, info.bit_depth);
-    if color != png::ColorType::Grayscale || depth != png::BitDepth::Sixteen {
+    if color != png::ColorType::Grayscale || !spec.depths.contains(&depth) {
         return Err(IoError::Unsupported {
-            format: "depth PNG",
+            format,
             path: path.to_path_buf(),
             what: format!(
-                "depth PNG must be 16-bit grey, got {}-bit {color:?}",
-                depth as u8
+                "{format} must be {}, got {}-bit {color:?}",
+                spec.expected, depth as u8
             ),
         });
     }
+    let sample_bytes: usize = if depth == png::BitDepth::Sixteen {
+        2
+    } else {
+        1
+    };
     check_image_size(
-        "depth PNG",
+        format,
         path,
-        (u64::from(w), u64::from(h)),
+        (u64::from(w), u64::from(h), sample_bytes as u64),
         Some((bytes.len() as u64, DEFLATE_MAX_EXPANSION)),
         bytes_per_pixel,
         max_memory_bytes,
@@ -186,25 +219,58 @@ fn decode_png(
         .output_buffer_size()
         .ok_or_else(|| err(format!("{w} x {h} pixels is too large")))?;
     let mut buf = vec![0u8; size];
-    reader
+    let frame = reader
         .next_frame(&mut buf)
         .map_err(|e| err(format!("cannot decode: {e}")))?;
     let (w, h) = (w as usize, h as usize);
-    let n = w * h;
-    if buf.len() < 2 * n {
+    let line = frame.line_size;
+    if line < w * sample_bytes || buf.len() < line * h {
         return Err(err(format!(
-            "decoded {} bytes for {w} x {h} 16-bit pixels",
-            buf.len()
+            "decoded {} bytes for {w} x {h} {}-bit pixels",
+            buf.len(),
+            8 * sample_bytes
         )));
     }
-    let values = buf[..2 * n]
-        .chunks_exact(2)
-        .map(|c| u16::from_be_bytes([c[0], c[1]]))
-        .collect();
-    Ok(DepthPixels {
+    let mut values = Vec::with_capacity(w * h);
+    for r in 0..h {
+        let row = &buf[r * line..r * line + w * sample_bytes];
+        if sample_bytes == 2 {
+            values.extend(
+                row.chunks_exact(2)
+                    .map(|c| u16::from_be_bytes([c[0], c[1]])),
+            );
+        } else {
+            values.extend(row.iter().map(|&v| u16::from(v)));
+        }
+    }
+    Ok(GreySamples {
         width: w,
         height: h,
         values,
+    })
+}
+
+fn decode_png(
+    bytes: &[u8],
+    path: &Path,
+    bytes_per_pixel: u64,
+    max_memory_bytes: u64,
+) -> Result<DepthPixels, IoError> {
+    let g = decode_grey_png(
+        bytes,
+        path,
+        &GreyPngSpec {
+            format: "depth PNG",
+            depths: &[png::BitDepth::Sixteen],
+            expected: "16-bit grey",
+            bytes_per_pixel,
+            max_memory_bytes,
+        },
+    )?;
+    Ok(DepthPixels {
+        width: g.width,
+        height: g.height,
+        values: g.values,
     })
 }
 
@@ -239,7 +305,7 @@ fn decode_tiff(
     check_image_size(
         "depth TIFF",
         path,
-        (u64::from(w), u64::from(h)),
+        (u64::from(w), u64::from(h), 2),
         None,
         bytes_per_pixel,
         max_memory_bytes,

@@ -24,6 +24,7 @@
 //! | XYZ / PTS | whitespace columns | yes | |
 //! | VTK legacy | ASCII POLYDATA | no | |
 //! | depth PNG / TIFF | 16-bit, with pinhole intrinsics | yes | depth scale per dataset |
+//! | label PNG | 8- or 16-bit grey labels | no (`marr-viz` encodes) | [`label_png`] |
 //! | Stanford `.conf` | view poses | yes | |
 //! | pose files | JSON, `.conf`, Redwood `.log` | JSON, `.conf` | [`pose`] |
 //! | RGB-D colour | PNG, JPEG, TIFF (8-bit RGB/RGBA/grey), association files | no | [`rgbd`] |
@@ -38,6 +39,7 @@ pub mod depth;
 pub mod error;
 pub mod format;
 pub mod iges;
+pub mod label_png;
 pub mod obj;
 pub mod off;
 pub mod output;

@@ -10,7 +10,7 @@
 //! |---|---|
 //! | [`colormap`] | [`ColorMap`] (turbo, diverging), [`scalar_image`], [`palette_image`], [`normal_colors`] |
 //! | [`labels`] | [`label_color`] (the label palette), [`label_image`], [`label_overlay`] over a shaded range image, the `_preview.png` name of a label PNG |
-//! | [`label_png`] | 16-bit grey label PNGs: [`encode_label_png`], [`decode_label_png`] |
+//! | [`label_png`] | 16-bit grey label PNGs: [`encode_label_png`] (`marr_io::label_png` reads them) |
 //! | [`agreement`] | the two-panel picture of how well registered views agree |
 //! | [`colorbar`] | a colour bar with min / middle / max values and the unit, drawn right of a scalar picture |
 //! | [`legend`] | colour swatch + name per class, drawn right of a categorical picture |
@@ -62,7 +62,7 @@ pub use colormap::{
 pub use draw::{draw_circle, draw_line, range_background, CircleFill};
 pub use egi::egi_image;
 pub use error::VizError;
-pub use label_png::{decode_label_png, encode_label_png, LabelImage};
+pub use label_png::encode_label_png;
 pub use labels::{label_color, label_image, label_overlay, preview_path};
 pub use legend::{add_legend, LegendEntry};
 pub use plot::{curve_plot, Curve, CurvePlot};

@@ -77,19 +77,28 @@ pub enum EvalSegError {
     },
 }
 
-pub use crate::render::LabelImage;
+pub use marr_io::label_png::LabelImage;
 
-/// Reads a 16-bit or 8-bit grey PNG as labels ([`crate::render::decode_label_png`]).
+/// Reads a 16-bit or 8-bit grey PNG as labels ([`marr_io::label_png::read_label_png`],
+/// which refuses a header claiming more pixels than the file can hold).
 ///
 /// # Errors
 /// [`EvalSegError::LabelPng`] when the file cannot be read or decoded or is not grey.
 pub fn read_label_png(path: &Path) -> Result<LabelImage, EvalSegError> {
-    let err = |reason: String| EvalSegError::LabelPng {
+    marr_io::label_png::read_label_png(path).map_err(|e| EvalSegError::LabelPng {
         path: path.to_path_buf(),
-        reason,
-    };
-    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-    crate::render::decode_label_png(&bytes).map_err(|e| err(e.to_string()))
+        reason: label_reason(&e),
+    })
+}
+
+/// An I/O error's message without the file name [`EvalSegError::LabelPng`] already gives.
+fn label_reason(e: &IoError) -> String {
+    match e {
+        IoError::Io { source, .. } => source.to_string(),
+        IoError::Unsupported { what, .. } => what.clone(),
+        IoError::Parse { message, .. } => message.clone(),
+        other => other.to_string(),
+    }
 }
 
 /// What to compute.
