@@ -8,7 +8,8 @@
 //! level. Every entity links to what it came from and what it belongs to
 //! (`Texlet2d::texlet`, `Texlet::texlet2d`, `Texlet::surfling`, `Surfling::texlets`,
 //! `Surfling::surface`, `Surface::surflings`). **Next:** pose estimation and grasping from
-//! the entities (later), the facade's `ecv` pipeline (pictures, PLY, JSON).
+//! the entities (later), the facade's `ecv` pipeline (writes [`export`]'s files and
+//! `marr-viz`'s pictures).
 //!
 //! | module | paper | holds |
 //! |---|---|---|
@@ -22,6 +23,7 @@
 //! | [`color`] | §4.1.3 | HSV, CIE L*a*b*, ΔE*94 |
 //! | [`descriptor`] | §5.3.1 | local contextual descriptors (colour-difference and angle histograms) and their matching |
 //! | [`grouping`] | §4.2.1 | union-find, k-means |
+//! | [`export`] | | the hierarchy's files: `texlets.ply`, `surflings.ply`, `edges.ply`, `surfaces.json`, `contours.json` |
 //! | [`histogram`] | §5.2 | view-invariant relation histograms (hue vs saturation, angle vs normal distance, ...) of one or several registered views, and their distance |
 //!
 //! Not here yet: the relations between edge primitives and contours. The pose estimation of
@@ -38,6 +40,7 @@ pub mod color;
 pub mod descriptor;
 pub mod edge;
 pub mod error;
+pub mod export;
 pub mod grouping;
 pub mod hexgrid;
 pub mod histogram;
