@@ -51,7 +51,8 @@
 //! machine side), the error is `|angle(n_a, n_b) - angle(m_a, m_b)|` between the angle of
 //! the two ground-truth normals and the angle of the two machine normals (degrees). Normals
 //! must be oriented consistently (toward the sensor; [`orient_toward_sensor`],
-//! [`plane_normals_from_range`] and [`plane_normals_from_partition`] do it). The mean and
+//! [`plane_normals_from_range`], [`plane_normals_from_points`] and
+//! [`plane_normals_from_partition`] do it). The mean and
 //! standard deviation over the pairs are reported, as in the paper's tables.
 //!
 //! Written by hand: the metric is a few loops over a sparse overlap table; no crate
@@ -719,6 +720,45 @@ pub fn plane_normals_from_range(
             groups.entry(l).or_default().push(*p);
         }
     }
+    Ok(planar_group_normals(groups, max_rms_m, |normal, c| {
+        orient_toward_sensor(normal, c, &image.sensor)
+    }))
+}
+
+/// [`plane_normals_from_range`] for per-point labels of an unorganised cloud (`labels[i]`
+/// labels `points[i]`; 0 = none; non-finite points are left out): the total-least-squares
+/// plane normals of the labels whose points an RMS residual of at most `max_rms_m` (metres)
+/// explains, each turned toward `viewpoint` (same frame as the points) from its points'
+/// centroid. `marr eval-seg` on labelled clouds uses it for the angle error.
+pub fn plane_normals_from_points(
+    points: &[Point3<f64>],
+    labels: &[u32],
+    max_rms_m: f64,
+    viewpoint: &Point3<f64>,
+) -> BTreeMap<u32, Vector3<f64>> {
+    let mut groups: BTreeMap<u32, Vec<Point3<f64>>> = BTreeMap::new();
+    for (p, &l) in points.iter().zip(labels) {
+        if l != 0 && p.coords.iter().all(|c| c.is_finite()) {
+            groups.entry(l).or_default().push(*p);
+        }
+    }
+    planar_group_normals(groups, max_rms_m, |normal, c| {
+        if normal.dot(&(viewpoint - c)) < 0.0 {
+            -normal
+        } else {
+            normal
+        }
+    })
+}
+
+/// The plane normals of the point groups that are planes within `max_rms_m` (RMS residual of
+/// the total-least-squares plane), oriented by `orient(normal, centroid)`; groups with a
+/// degenerate fit are left out.
+fn planar_group_normals(
+    groups: BTreeMap<u32, Vec<Point3<f64>>>,
+    max_rms_m: f64,
+    orient: impl Fn(Vector3<f64>, &Point3<f64>) -> Vector3<f64>,
+) -> BTreeMap<u32, Vector3<f64>> {
     let mut out = BTreeMap::new();
     for (l, pts) in groups {
         let Ok(plane) = fit_plane(&pts) else {
@@ -735,10 +775,10 @@ pub fn plane_normals_from_range(
         if rms <= max_rms_m {
             let c =
                 Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
-            out.insert(l, orient_toward_sensor(normal, &c, &image.sensor));
+            out.insert(l, orient(normal, &c));
         }
     }
-    Ok(out)
+    out
 }
 
 /// The normals of the planar regions of a segmentation, oriented toward `sensor`.
@@ -843,4 +883,45 @@ pub fn connected_regions(
         out[i] = *id_of_root.entry(root).or_insert(next);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn point_plane_normals_face_the_viewpoint_and_skip_non_planes() {
+        // Label 1: the plane z = 1 (5 x 5 points); label 2: the plane x = 2; label 3: points
+        // 0.1 m off a plane (RMS far above 1 mm); label 0 and a NaN point are left out.
+        let mut points = Vec::new();
+        let mut labels = Vec::new();
+        for i in 0..5 {
+            for j in 0..5 {
+                let (u, v) = (i as f64 * 0.1, j as f64 * 0.1);
+                points.push(Point3::new(u, v, 1.0));
+                labels.push(1);
+                points.push(Point3::new(2.0, u, v));
+                labels.push(2);
+                let bump = if (i + j) % 2 == 0 { 0.1 } else { -0.1 };
+                points.push(Point3::new(u + 5.0, v, bump));
+                labels.push(3);
+                points.push(Point3::new(u, v, 9.0));
+                labels.push(0);
+            }
+        }
+        points.push(Point3::new(f64::NAN, 0.0, 1.0));
+        labels.push(1);
+        let n = plane_normals_from_points(&points, &labels, 1e-3, &Point3::origin());
+        assert_eq!(n.keys().copied().collect::<Vec<_>>(), vec![1, 2]);
+        assert!(
+            (n[&1] - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9,
+            "{:?}",
+            n[&1]
+        );
+        assert!(
+            (n[&2] - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-9,
+            "{:?}",
+            n[&2]
+        );
+    }
 }

@@ -28,8 +28,8 @@ use crate::render::{curve_plot, Curve, CurvePlot};
 use image::RgbImage;
 use marr_io::{Geometry, IoError, ReadOptions};
 use marr_segment::hoover::{
-    connected_regions, plane_normals_from_range, sweep_tolerances, HooverCounts, HooverParams,
-    HooverScores, OverlapTable, PlaneNormals,
+    connected_regions, plane_normals_from_points, plane_normals_from_range, sweep_tolerances,
+    HooverCounts, HooverParams, HooverScores, OverlapTable, PlaneNormals,
 };
 use marr_segment::SegmentError;
 use serde::Serialize;
@@ -442,8 +442,8 @@ pub fn evaluate_point_labels(
         .map(|v| nalgebra::Point3::from(v.translation.vector))
         .unwrap_or_else(nalgebra::Point3::origin);
     let normals = PlaneNormals {
-        gt: point_plane_normals(&gt_cloud.points, &gt, req.plane_max_rms_m, &viewpoint),
-        seg: point_plane_normals(&gt_cloud.points, &seg, req.plane_max_rms_m, &viewpoint),
+        gt: plane_normals_from_points(&gt_cloud.points, &gt, req.plane_max_rms_m, &viewpoint),
+        seg: plane_normals_from_points(&gt_cloud.points, &seg, req.plane_max_rms_m, &viewpoint),
     };
     let table = OverlapTable::new_points(&gt, &seg, params.min_gt_region_px, &pairs)?;
     let scores = table.classify(params.tolerance, Some(&normals))?;
@@ -460,52 +460,6 @@ pub fn evaluate_point_labels(
         scores,
         sweep,
     })
-}
-
-/// Plane normals of the labels whose points a plane explains within `max_rms_m`, turned
-/// toward `viewpoint`.
-fn point_plane_normals(
-    points: &[nalgebra::Point3<f64>],
-    labels: &[u32],
-    max_rms_m: f64,
-    viewpoint: &nalgebra::Point3<f64>,
-) -> std::collections::BTreeMap<u32, nalgebra::Vector3<f64>> {
-    let mut groups: std::collections::BTreeMap<u32, Vec<nalgebra::Point3<f64>>> =
-        Default::default();
-    for (p, &l) in points.iter().zip(labels) {
-        if l != 0 && p.coords.iter().all(|c| c.is_finite()) {
-            groups.entry(l).or_default().push(*p);
-        }
-    }
-    groups
-        .into_iter()
-        .filter_map(|(l, pts)| {
-            let plane = marr_segment::fit::fit_plane(&pts).ok()?;
-            let marr_segment::fit::SurfaceModel::Plane { normal, d } = plane else {
-                return None;
-            };
-            let ss: f64 = pts
-                .iter()
-                .map(|p| (normal.dot(&p.coords) - d).powi(2))
-                .sum();
-            if (ss / pts.len() as f64).sqrt() > max_rms_m {
-                return None;
-            }
-            let c = pts
-                .iter()
-                .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
-                / pts.len() as f64;
-            let toward = viewpoint.coords - c;
-            Some((
-                l,
-                if normal.dot(&toward) < 0.0 {
-                    -normal
-                } else {
-                    normal
-                },
-            ))
-        })
-        .collect()
 }
 
 /// The human-readable summary of a report.
