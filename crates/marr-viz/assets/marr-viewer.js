@@ -167,9 +167,11 @@
       el(
         "div",
         { class: "marr-budget" },
-        scene.shown.toLocaleString() + " of " + scene.total.toLocaleString() + " points" +
-          (scene.triangles ? " and " + scene.triangles.toLocaleString() + " triangles" : "") +
-          " shown (display budget " + scene.budget.toLocaleString() + " points)"
+        scene.total === 0 && scene.triangles
+          ? scene.triangles.toLocaleString() + " triangles shown"
+          : scene.shown.toLocaleString() + " of " + scene.total.toLocaleString() + " points" +
+            (scene.triangles ? " and " + scene.triangles.toLocaleString() + " triangles" : "") +
+            " shown (display budget " + scene.budget.toLocaleString() + " points)"
       )
     );
     var names = [];

@@ -939,7 +939,12 @@ pub fn viewer_fragment(id: &str, data: &ViewerData, budget: usize) -> String {
     } else {
         String::new()
     };
-    let note = if data.shown_points < data.total_points {
+    let note = if data.total_points == 0 && data.shown_triangles > 0 {
+        format!(
+            "3D view: {} triangles shown; drag to orbit, scroll to zoom, click to pick.",
+            data.shown_triangles
+        )
+    } else if data.shown_points < data.total_points {
         format!(
             "3D view: {} of {} points{triangles} shown (display budget {budget} points, evenly spaced); drag to orbit, scroll to zoom, click to pick.",
             data.shown_points, data.total_points
