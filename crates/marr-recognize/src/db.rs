@@ -571,9 +571,10 @@ pub trait ModelStore {
     /// [`DbError::Corrupt`] for rows that do not decode, [`DbError::Sqlite`].
     fn cosmos_index(&self) -> Result<CosmosIndexRows, DbError>;
 
-    /// As [`ModelStore::cosmos_index`] with every [`CosmosViewRow::features`] left empty: what
-    /// an index cache ([`crate::index_cache`]) needs besides itself, without reading the
-    /// features' text (35 MB for 3,813 views).
+    /// As [`ModelStore::cosmos_index`] with every [`CosmosViewRow::features`] left empty and
+    /// every [`CosmosViewRow::cluster`] 0: what an index cache ([`crate::index_cache`], which
+    /// holds both) needs besides itself, without reading the features' text (35 MB for 3,813
+    /// views; the cluster column is stored after it, so reading it reads the text too).
     ///
     /// # Errors
     /// As [`ModelStore::cosmos_index`].
@@ -581,6 +582,7 @@ pub trait ModelStore {
         let mut rows = self.cosmos_index()?;
         for v in &mut rows.views {
             v.features.clear();
+            v.cluster = 0;
         }
         Ok(rows)
     }

@@ -7,7 +7,9 @@
 //! sampling the model surfaces of the candidate objects. All of that is derived from the
 //! stored views, so the first load stores it as one binary blob (postcard) in the
 //! database's `classifiers` table, under the kind [`INDEX_KIND`]; later loads read the
-//! small rows (poses, moments, clusters) and that blob only.
+//! small rows (poses, moments) and that blob only: each view's cluster is in the blob too,
+//! because the `cluster` column is stored after the features' text and reading it reads
+//! the text (measured: the rows query took 7 % of a one-shot query's CPU until then).
 //!
 //! The cache cannot go stale: the schema-v4 triggers delete every row of `classifiers` in
 //! the transaction that adds or removes an object or a view, and a blob is used only when
@@ -31,7 +33,7 @@ pub const INDEX_KIND: &str = "cosmos-index";
 
 /// Version of the cached blob's layout and of what it derives from (the surface sampling
 /// and the leaf split); a blob of another format is rebuilt.
-pub const INDEX_FORMAT: u32 = 1;
+pub const INDEX_FORMAT: u32 = 2;
 
 #[derive(Serialize, Deserialize)]
 struct Blob {
@@ -39,6 +41,8 @@ struct Blob {
     leaf_views: usize,
     object_ids: Vec<i64>,
     view_ids: Vec<i64>,
+    /// Each view's stored cluster (not read with the rows: module docs).
+    view_clusters: Vec<usize>,
     features: Vec<CosmosView>,
     samples: Vec<Option<SurfaceSamples>>,
     leaves: Vec<Leaf>,
@@ -96,6 +100,7 @@ fn decode(model: &[u8], rows: &CosmosIndexRows, index: &IndexParams) -> Result<B
     if blob.view_ids != view_ids
         || blob.object_ids != object_ids
         || blob.features.len() != view_ids.len()
+        || blob.view_clusters.len() != view_ids.len()
         || blob.samples.len() != object_ids.len()
     {
         return Err("made for other views".into());
@@ -111,8 +116,13 @@ fn decode(model: &[u8], rows: &CosmosIndexRows, index: &IndexParams) -> Result<B
     Ok(blob)
 }
 
-/// The blob caching `rec`'s index (every object's surface samples drawn first).
-fn encode(rec: &Recognizer, index: &IndexParams) -> Result<Vec<u8>, String> {
+/// The blob caching `rec`'s index (every object's surface samples drawn first);
+/// `rows_clusters` are the stored clusters of its views, in order.
+fn encode(
+    rec: &Recognizer,
+    rows_clusters: Vec<usize>,
+    index: &IndexParams,
+) -> Result<Vec<u8>, String> {
     let samples: Vec<Option<SurfaceSamples>> = rec
         .objects
         .par_iter()
@@ -123,6 +133,7 @@ fn encode(rec: &Recognizer, index: &IndexParams) -> Result<Vec<u8>, String> {
         leaf_views: index.leaf_views,
         object_ids: rec.objects.iter().map(|o| o.id.0).collect(),
         view_ids: rec.views.iter().map(|v| v.view.0).collect(),
+        view_clusters: rows_clusters,
         features: rec.views.iter().map(|v| v.features.clone()).collect(),
         samples,
         leaves: rec
@@ -151,9 +162,12 @@ pub fn load_or_index(
     let t = Instant::now();
     let mut note = None;
     if let Some(cached) = store.classifier(INDEX_KIND)? {
-        let rows = store.cosmos_index_without_features()?;
+        let mut rows = store.cosmos_index_without_features()?;
         match decode(&cached.model, &rows, index) {
             Ok(blob) => {
+                for (r, &c) in rows.views.iter_mut().zip(&blob.view_clusters) {
+                    r.cluster = c;
+                }
                 let mut rec =
                     Recognizer::from_rows(store, rows, Some((blob.features, blob.samples)))?;
                 rec.set_leaves(
@@ -177,8 +191,10 @@ pub fn load_or_index(
             Err(why) => note = Some(format!("the stored index cache was not used: {why}")),
         }
     }
-    let rec = Recognizer::from_store_with(store, index)?;
-    let stored = match encode(&rec, index).and_then(|model| {
+    let rows = store.cosmos_index()?;
+    let rows_clusters: Vec<usize> = rows.views.iter().map(|r| r.cluster).collect();
+    let rec = Recognizer::from_rows_with(store, rows, index)?;
+    let stored = match encode(&rec, rows_clusters, index).and_then(|model| {
         store
             .put_classifier(&StoredClassifier {
                 kind: INDEX_KIND.into(),

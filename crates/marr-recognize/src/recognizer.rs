@@ -556,13 +556,21 @@ impl Recognizer {
         store: &impl ModelStore,
         index: &IndexParams,
     ) -> Result<Self, RecognizeError> {
+        Self::from_rows_with(store, store.cosmos_index()?, index)
+    }
+
+    /// [`Recognizer::from_store_with`] of rows already read.
+    pub(crate) fn from_rows_with(
+        store: &impl ModelStore,
+        rows: CosmosIndexRows,
+        index: &IndexParams,
+    ) -> Result<Self, RecognizeError> {
         if index.leaf_views == 0 {
             return Err(RecognizeError::InvalidParameter {
                 name: "leaf_views",
                 reason: "a leaf holds at least one view".into(),
             });
         }
-        let rows = store.cosmos_index()?;
         let mut rec = Self::from_rows(store, rows, None)?;
         rec.leaves = rec.split_clusters(index.leaf_views);
         Ok(rec)

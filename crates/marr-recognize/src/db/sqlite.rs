@@ -1208,7 +1208,8 @@ impl ModelDb {
                 .conn
                 .prepare(
                     "SELECT f.view_id, f.object_id, o.name, v.world_from_sensor, f.moments,
-                            CASE WHEN ?1 THEN f.features ELSE '' END, f.cluster
+                            CASE WHEN ?1 THEN f.features ELSE '' END,
+                            CASE WHEN ?1 THEN f.cluster ELSE 0 END
                      FROM view_features f JOIN views v ON v.id = f.view_id
                      JOIN objects o ON o.id = f.object_id
                      ORDER BY f.object_id, f.view_id",
