@@ -7,8 +7,10 @@
 //! STEP for CAD systems.
 
 pub mod bezier;
+pub mod delaunay3;
 pub mod error;
 pub mod nurbs_fit;
+pub mod restricted;
 pub mod triangulate;
 
 pub use error::SurfaceError;
