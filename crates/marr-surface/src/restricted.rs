@@ -7,8 +7,9 @@
 //! outside, vertices a subset of the input points, and a report of what was skipped.
 //!
 //! # Algorithm
-//! 1. Outliers are removed by the statistical filter ([`OutlierParams`]: 20 neighbours,
-//!    3 standard deviations) and reported; they take no further part.
+//! 1. Outliers (mean distance to the 8 nearest neighbours beyond
+//!    [`ReconstructParams::outlier_spacing_factor`] median spacings) are removed and
+//!    reported; they take no further part.
 //! 2. A sparse subset (one point per voxel of [`ReconstructParams::initial_spacing_factor`]
 //!    times the median point spacing, the point nearest the voxel's mean) is inserted into a
 //!    3D Delaunay triangulation ([`crate::delaunay3`], exact predicates).
@@ -28,8 +29,11 @@
 //! 4. Where the data does not close (the bunny's base, holes between views), `f` extends
 //!    past the data; a face is kept only when an input point lies within
 //!    [`ReconstructParams::coverage_factor`] median spacings of its centroid, which leaves a
-//!    boundary there. Faces on an edge shared by more than two faces are dropped (reported),
-//!    as are connected pieces of fewer than [`ReconstructParams::min_component_faces`].
+//!    boundary there. Around an edge shared by more than two faces the labels alternate
+//!    more than twice; the ring's tetrahedra smaller (by circumradius) than its median take
+//!    the ring's majority label ([`ReconstructParams::repair_passes`]); faces still on such
+//!    edges are dropped (reported), as are connected pieces of fewer than
+//!    [`ReconstructParams::min_component_faces`].
 //! 5. Every input point's distance to its nearest triangle is measured; each triangle with
 //!    points beyond the tolerance takes its farthest one (the seed's candidates for
 //!    addition), points with no triangle near take one per voxel (size halved every round
@@ -47,7 +51,6 @@
 use crate::delaunay3::{Delaunay3, Insertion};
 use crate::SurfaceError;
 use marr_features::normals::{estimate_normals, NormalParams, Orientation};
-use marr_geom::filters::{remove_statistical_outliers, OutlierParams};
 use marr_geom::mesh::closest_point_on_triangle;
 use marr_geom::neighbors::{median_spacing, KdIndex};
 use marr_geom::{Point3, PointCloud, TriangleMesh, Vector3, WatertightReport};
@@ -74,8 +77,15 @@ pub struct ReconstructParams {
     pub max_rounds: usize,
     /// Connected pieces with fewer faces are dropped and reported (default 20).
     pub min_component_faces: usize,
-    /// Outlier filter (default 20 neighbours, 3 standard deviations); `None` keeps all.
-    pub outliers: Option<OutlierParams>,
+    /// Passes of the label repair at non-manifold edges (module docs, step 4; default 3,
+    /// 0 = drop their faces at once).
+    pub repair_passes: usize,
+    /// A point is an outlier when the mean distance to its 8 nearest neighbours exceeds
+    /// this many median spacings (default 10; `None` keeps all). A scale-aware rule: the
+    /// statistical filter (mean + 3 standard deviations of the same means) removed 599 of
+    /// the merged bunny's 203,369 points, most of them real samples of its sparsely scanned
+    /// underside, which the mesh then bridged 2-5 mm off the zippered mesh.
+    pub outlier_spacing_factor: Option<f64>,
     /// Neighbours for normals when the cloud has none (default 20, PCA, orientation by
     /// spanning-tree propagation, then outward).
     pub normal_k: usize,
@@ -89,10 +99,8 @@ impl Default for ReconstructParams {
             coverage_factor: 4.0,
             max_rounds: 24,
             min_component_faces: 20,
-            outliers: Some(OutlierParams {
-                k: 20,
-                std_ratio: 3.0,
-            }),
+            repair_passes: 3,
+            outlier_spacing_factor: Some(10.0),
             normal_k: 20,
         }
     }
@@ -130,8 +138,10 @@ impl ReconstructParams {
                 format!("a plane needs >= 3, got {}", self.normal_k),
             );
         }
-        if let Some(o) = &self.outliers {
-            o.validate()?;
+        if let Some(f) = self.outlier_spacing_factor {
+            if !(f.is_finite() && f > 0.0) {
+                return bad("outlier_spacing_factor", format!("{f} is not positive"));
+            }
         }
         Ok(())
     }
@@ -273,11 +283,22 @@ pub fn reconstruct_surface(
     let mut work = cloud.select(&finite);
     let mut keep: Vec<usize> = (0..work.len()).collect();
     let mut outliers = 0;
-    if let Some(op) = &params.outliers {
-        let r = remove_statistical_outliers(&work, op)?;
-        outliers = work.len() - r.inliers.len();
-        keep = r.inliers;
-        work = r.cloud;
+    if let Some(factor) = params.outlier_spacing_factor {
+        let spacing = median_spacing(&work.points, 2000).unwrap_or(0.0);
+        let index = KdIndex::build(&work.points)?;
+        let limit = factor * spacing;
+        let mean_d: Vec<f64> = work
+            .points
+            .par_iter()
+            .map_init(Vec::new, |nb, p| {
+                index.knn_into(p, 9, nb);
+                let d: f64 = nb.iter().skip(1).map(|n| n.dist_sq.sqrt()).sum();
+                d / (nb.len().max(2) - 1) as f64
+            })
+            .collect();
+        keep = (0..work.len()).filter(|&i| mean_d[i] <= limit).collect();
+        outliers = work.len() - keep.len();
+        work = work.select(&keep);
     }
     // `orig[i]`: index into `cloud` of work point i.
     let orig: Vec<u32> = keep.iter().map(|&k| finite[k] as u32).collect();
@@ -535,7 +556,7 @@ fn extract(
 ) -> (TriangleMesh, Vec<u32>, Dropped) {
     let ids: Vec<u32> = del.tets().map(|(t, _)| t).collect();
     let cap = ids.iter().copied().max().map_or(0, |m| m as usize + 1);
-    let labels: Vec<(u32, bool)> = ids
+    let mut labels: Vec<(u32, bool)> = ids
         .par_iter()
         .map(|&t| {
             // Beyond the data's bounding box is outside the object.
@@ -571,22 +592,61 @@ fn extract(
     for &(t, l) in &labels {
         inside[t as usize] = l;
     }
-    let inside = &inside;
-    let mut faces: Vec<[u32; 3]> = labels
-        .par_iter()
-        .filter(|(_, l)| *l)
-        .flat_map_iter(|&(t, _)| {
-            let tet = *del.tet(t);
-            (0..4).filter_map(move |i| {
-                let nb = tet.n[i];
-                if nb != u32::MAX && inside[nb as usize] {
-                    return None;
+    let mut faces = boundary_faces(del, &labels, &inside);
+    // Non-manifold edges (more than two faces: the labels alternate more than twice around
+    // the edge, typically thin tetrahedra near the surface whose circumcentre fell on the
+    // wrong side by noise): the tetrahedra of the edge's ring with the smaller circumradius
+    // than the ring's median take the ring's majority label, a few passes; faces still on
+    // such edges are dropped below and reported.
+    for _ in 0..params.repair_passes {
+        let bad = non_manifold_edges(&faces);
+        if bad.is_empty() {
+            break;
+        }
+        let mut rings: HashMap<(u32, u32), Vec<u32>> = HashMap::with_capacity(bad.len());
+        for &(t, _) in &labels {
+            let v = del.tet(t).v;
+            for a in 0..4 {
+                for b in a + 1..4 {
+                    let e = (v[a].min(v[b]), v[a].max(v[b]));
+                    if bad.contains(&e) {
+                        rings.entry(e).or_default().push(t);
+                    }
                 }
-                let f = FACES[i].map(|k| tet.v[k]);
-                f.iter().all(|&v| del.is_real(v)).then_some(f)
-            })
-        })
-        .collect();
+            }
+        }
+        let mut flips: Vec<(u32, bool)> = Vec::new();
+        let mut keys: Vec<_> = rings.keys().copied().collect();
+        keys.sort_unstable();
+        for e in keys {
+            let ring = &rings[&e];
+            let ins = ring.iter().filter(|&&t| inside[t as usize]).count();
+            let majority = ins * 2 > ring.len();
+            let radius = |t: u32| {
+                del.circumcenter(t)
+                    .map_or(f64::INFINITY, |c| (c - del.point(del.tet(t).v[0])).norm())
+            };
+            let mut r: Vec<f64> = ring.iter().map(|&t| radius(t)).collect();
+            let mid = r.len() / 2;
+            r.select_nth_unstable_by(mid, f64::total_cmp);
+            let median = r[mid];
+            for &t in ring {
+                if inside[t as usize] != majority && radius(t) <= median {
+                    flips.push((t, majority));
+                }
+            }
+        }
+        if flips.is_empty() {
+            break;
+        }
+        for (t, l) in flips {
+            inside[t as usize] = l;
+        }
+        for l in labels.iter_mut() {
+            l.1 = inside[l.0 as usize];
+        }
+        faces = boundary_faces(del, &labels, &inside);
+    }
     let mut dropped = Dropped::default();
     // Data gaps.
     let before = faces.len();
@@ -673,6 +733,42 @@ fn extract(
         ..Default::default()
     };
     (mesh, src, dropped)
+}
+
+/// The faces between inside and outside tetrahedra, oriented outward, super corners left
+/// out.
+fn boundary_faces(del: &Delaunay3, labels: &[(u32, bool)], inside: &[bool]) -> Vec<[u32; 3]> {
+    labels
+        .par_iter()
+        .filter(|(_, l)| *l)
+        .flat_map_iter(|&(t, _)| {
+            let tet = *del.tet(t);
+            (0..4).filter_map(move |i| {
+                let nb = tet.n[i];
+                if nb != u32::MAX && inside[nb as usize] {
+                    return None;
+                }
+                let f = FACES[i].map(|k| tet.v[k]);
+                f.iter().all(|&v| del.is_real(v)).then_some(f)
+            })
+        })
+        .collect()
+}
+
+/// Edges used by more than two of `faces`.
+fn non_manifold_edges(faces: &[[u32; 3]]) -> std::collections::HashSet<(u32, u32)> {
+    let mut count: HashMap<(u32, u32), u32> = HashMap::with_capacity(faces.len() * 2);
+    for f in faces {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            *count.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+        }
+    }
+    count
+        .into_iter()
+        .filter(|&(_, c)| c > 2)
+        .map(|(e, _)| e)
+        .collect()
 }
 
 /// Distance of every point to `mesh` (metres; infinite when the mesh has no face): the
