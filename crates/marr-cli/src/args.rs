@@ -172,6 +172,9 @@ pub enum Command {
         /// batch: number of simulated scans.
         #[arg(long, default_value_t = 100)]
         files: usize,
+        /// triangulate: tolerance (metres) of marr's reconstruction and of the scores.
+        #[arg(long, default_value_t = 0.0005)]
+        tolerance: f64,
         /// recognize: folder for the JSON report (bench-recognize.json) and the work files
         /// (database, peer PLYs), kept after the run.
         #[arg(long)]
@@ -252,10 +255,12 @@ pub enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
-    /// Triangulate a range image or height-field cloud so that every point lies within
-    /// TOLERANCE of the mesh (seed 002 §3.2), cutting triangles across depth jumps (points
-    /// left with no triangle by those cuts, a few along the jumps, are counted in the
-    /// summary as uncovered).
+    /// Triangulate a range image or cloud so that every point lies within TOLERANCE of the
+    /// mesh (seed 002 §3.2): range images and height-field clouds over their grid or plane,
+    /// cutting triangles across depth jumps; any other cloud (a whole object, e.g. `marr
+    /// merge` output) by the restricted 3D Delaunay triangulation, normals estimated and
+    /// oriented outward when absent. Points left uncovered, outliers, data gaps and
+    /// non-manifold pieces skipped are counted in the summary.
     Triangulate {
         /// Range image or cloud.
         input_file: PathBuf,
@@ -266,7 +271,7 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Output the smooth Clough-Tocher Bezier surface (G1) tessellated with N steps per
-        /// patch edge instead of the triangulation.
+        /// patch edge instead of the triangulation (range images and height fields only).
         #[arg(long)]
         smooth: Option<usize>,
         /// Replace an existing output.
@@ -863,6 +868,11 @@ pub enum BenchWhat {
     /// segment) against a serial shell-style loop of the same single runs (each with every
     /// core), same files, same run; outputs compared byte for byte.
     Batch,
+    /// Whole-object surface reconstruction of the 8 merged Stanford bunny scans (`marr
+    /// triangulate` at --tolerance) against Open3D's Poisson (depth 9) and ball-pivoting
+    /// reconstructions of the same points (needs ../shared/data or --data): seconds,
+    /// vertices, distance of the points to each mesh, Hausdorff to bun_zipper, ratio.
+    Triangulate,
     /// Object classification from texlet relation histograms (seed 004 §5.2): the learning
     /// curve (accuracy on held-out views from another camera against training views per
     /// object, one view and three registered views), like the paper's Fig. 15(b). Uses

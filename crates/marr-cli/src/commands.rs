@@ -13,6 +13,7 @@ mod bench_classify;
 pub(crate) mod bench_icp;
 pub(crate) mod bench_recognize;
 pub(crate) mod bench_segment_cloud;
+pub(crate) mod bench_triangulate;
 mod cad;
 mod classify;
 mod demo;
@@ -173,6 +174,16 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             json,
         }),
+        Command::Bench {
+            what: crate::args::BenchWhat::Triangulate,
+            tolerance,
+            repeat,
+            no_peer,
+            python,
+            json,
+            data,
+            ..
+        } => bench_triangulate::run(&data, tolerance, repeat, !no_peer, &python, json),
         Command::Bench {
             what: crate::args::BenchWhat::Ecv,
             repeat,

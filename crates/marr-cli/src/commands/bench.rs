@@ -170,6 +170,7 @@ pub fn run(
         | BenchWhat::Ecv
         | BenchWhat::Batch
         | BenchWhat::Classify
+        | BenchWhat::Triangulate
         | BenchWhat::SegmentCloud => {
             anyhow::bail!("benchmarked on real data by `icp()` / `global()` / `bench_recognize`")
         }

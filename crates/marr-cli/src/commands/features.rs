@@ -361,6 +361,32 @@ pub fn triangulate(
         st.uncovered_points,
         s.seconds
     );
+    if let Some(r) = &s.reconstruction {
+        let t = &r.topology;
+        outln!(
+            "whole object: {} of {} points as vertices ({:.2} %), {} Delaunay points in {} \
+             rounds; skipped: {} outliers, {} faces over data gaps, {} non-manifold faces, {} \
+             faces in small pieces; {} boundary edges, {} non-manifold, {} inconsistent{}{}",
+            r.vertices,
+            r.input_points,
+            100.0 * r.vertices as f64 / r.input_points.max(1) as f64,
+            r.delaunay_points,
+            r.rounds,
+            r.outliers,
+            r.gap_faces,
+            r.non_manifold_faces,
+            r.small_piece_faces,
+            t.boundary_edges,
+            t.non_manifold_edges,
+            t.inconsistent_edges,
+            if t.watertight { ", watertight" } else { "" },
+            if r.normals_estimated {
+                ", normals estimated (outward)"
+            } else {
+                ""
+            }
+        );
+    }
     if s.bezier_patches > 0 {
         outln!(
             "smooth output: {} Clough-Tocher Bezier patches tessellated into {} triangles",

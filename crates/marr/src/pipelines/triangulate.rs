@@ -2,13 +2,17 @@
 //! (seed 002 §3.2), optionally smoothed into Clough-Tocher Bezier triangles (§3.3).
 //!
 //! Range images (organised PCD, Stanford scans, depth images) are triangulated over their
-//! pixel grid; clouds (and the vertices of a mesh) over their best-fit plane, which fails
-//! with [`marr_surface::SurfaceError::NotHeightField`] when they fold over it. The output
-//! mesh is in the input's frame (a range image's sensor frame).
+//! pixel grid; clouds (and the vertices of a mesh) over their best-fit plane when they are a
+//! height field over it (the fast path), and otherwise, as whole objects such as the model
+//! `marr merge` builds, by the restricted 3D Delaunay triangulation of
+//! [`marr_surface::restricted`] (normals estimated and oriented outward when the cloud has
+//! none). The output mesh is in the input's frame (a range image's sensor frame).
 
 use marr_geom::{PointCloud, TriangleMesh};
 use marr_io::{read_path, write_path, Document, Geometry, IoError, ReadOptions, WriteOptions};
 use marr_surface::bezier::{fit_bezier_range_image, fit_bezier_triangles, BezierParams};
+pub use marr_surface::restricted::distances_to_mesh;
+use marr_surface::restricted::{reconstruct_surface, ReconstructParams, ReconstructionStats};
 use marr_surface::triangulate::{
     triangulate_cloud, triangulate_range_image, TriangulateParams, TriangulationStats,
 };
@@ -47,8 +51,12 @@ impl Default for TriangulateRequest {
 pub struct TriangulateSummary {
     /// `range image WxH` or `cloud`.
     pub input: String,
-    /// Triangulation counts, errors and time.
+    /// Triangulation counts, errors and time (for whole objects, the counts of
+    /// `reconstruction` in the same fields).
     pub stats: TriangulationStats,
+    /// Whole-object reconstruction report (outliers, gaps, non-manifold and small pieces
+    /// skipped, topology); `None` on the height-field paths.
+    pub reconstruction: Option<ReconstructionStats>,
     /// Triangles of the written mesh (the tessellated Bezier surface when smoothing).
     pub output_triangles: usize,
     /// Bezier patches (0 without smoothing).
@@ -72,8 +80,9 @@ pub enum TriangulatePipelineError {
 /// Triangulates a geometry to `req.tolerance_m` (and smooths it on request).
 ///
 /// # Errors
-/// [`TriangulatePipelineError::Surface`] for invalid parameters, too few points, or a cloud
-/// that is not a height field.
+/// [`TriangulatePipelineError::Surface`] for invalid parameters or too few points, and for
+/// `--smooth` on a cloud that is not a height field (Bezier triangles over whole-object
+/// meshes are not built yet).
 pub fn triangulate_geometry(
     geometry: &Geometry,
     req: &TriangulateRequest,
@@ -96,8 +105,21 @@ pub fn triangulate_geometry(
                 bez,
             )
         }
-        Geometry::Cloud(cloud) => cloud_case(cloud, req, &params)?,
-        Geometry::Mesh(mesh) => cloud_case(&mesh.to_cloud(), req, &params)?,
+        Geometry::Cloud(cloud) => match cloud_case(cloud, req, &params) {
+            Err(SurfaceError::NotHeightField { .. }) => {
+                return whole_object(cloud, req, t0);
+            }
+            r => r?,
+        },
+        Geometry::Mesh(mesh) => {
+            let cloud = mesh.to_cloud();
+            match cloud_case(&cloud, req, &params) {
+                Err(SurfaceError::NotHeightField { .. }) => {
+                    return whole_object(&cloud, req, t0);
+                }
+                r => r?,
+            }
+        }
     };
     let (mesh, patches) = match (&bezier, req.bezier_subdivisions) {
         (Some(b), Some(n)) => (b.tessellate(n)?, b.patches.len()),
@@ -106,11 +128,60 @@ pub fn triangulate_geometry(
     let summary = TriangulateSummary {
         input,
         stats: tri.stats,
+        reconstruction: None,
         output_triangles: mesh.faces.len(),
         bezier_patches: patches,
         seconds: t0.elapsed().as_secs_f64(),
     };
     Ok((mesh, summary))
+}
+
+/// A cloud that is not a height field: the whole-object reconstruction.
+fn whole_object(
+    cloud: &PointCloud,
+    req: &TriangulateRequest,
+    t0: std::time::Instant,
+) -> Result<(TriangleMesh, TriangulateSummary), TriangulatePipelineError> {
+    if req.bezier_subdivisions.is_some() {
+        return Err(SurfaceError::InvalidParameter {
+            name: "smooth",
+            reason: "Bezier triangles over a whole-object (not height-field) mesh are not \
+                     built yet; run without --smooth"
+                .into(),
+        }
+        .into());
+    }
+    let rec = reconstruct_surface(
+        cloud,
+        &ReconstructParams {
+            tolerance: req.tolerance_m,
+            ..Default::default()
+        },
+    )?;
+    let r = rec.stats;
+    let stats = TriangulationStats {
+        input_points: r.input_points,
+        vertices: r.vertices,
+        triangles: r.triangles,
+        uncovered_points: r.uncovered_points,
+        max_error_m: r.max_error_m,
+        mean_error_m: r.mean_error_m,
+        insertions: r.delaunay_points,
+        seconds: r.seconds,
+        ..Default::default()
+    };
+    let summary = TriangulateSummary {
+        input: format!(
+            "cloud of {} points (whole object, restricted 3D Delaunay)",
+            cloud.len()
+        ),
+        stats,
+        output_triangles: rec.mesh.faces.len(),
+        bezier_patches: 0,
+        reconstruction: Some(r),
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    Ok((rec.mesh, summary))
 }
 
 type Built = (
@@ -252,27 +323,44 @@ mod tests {
             worst < 0.0005,
             "Bezier vertices within 0.5 mm of the sphere: {worst}"
         );
-        // A folded cloud (closed sphere) is not a height field.
-        let pts: Vec<Point3<f64>> = (0..2000)
+        // A folded cloud (closed sphere, no normals) is not a height field: it takes the
+        // whole-object path and closes (normals estimated and oriented outward).
+        let pts: Vec<Point3<f64>> = (0..6000)
             .map(|i| {
-                let z = 1.0 - 2.0 * (i as f64 + 0.5) / 2000.0;
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / 6000.0;
                 let phi = i as f64 * 2.399963;
                 let r = (1.0 - z * z).sqrt();
                 Point3::from(Vector3::new(r * phi.cos(), r * phi.sin(), z) * 0.1)
             })
             .collect();
+        let sphere = Geometry::Cloud(PointCloud::from_points(pts));
+        let (mesh, s) = triangulate_geometry(&sphere, &TriangulateRequest::default()).unwrap();
+        let r = s.reconstruction.expect("whole-object report");
+        assert!(r.normals_estimated && r.topology.watertight, "{r:?}");
+        assert_eq!(r.uncovered_points, 0, "every point within 0.5 mm: {r:?}");
+        let inward = mesh
+            .face_normals()
+            .iter()
+            .enumerate()
+            .filter(|(f, n)| n.dot(&mesh.triangle(*f)[0].coords) <= 0.0)
+            .count();
+        assert_eq!(inward, 0, "faces facing the centre");
+        // Smoothing of a whole object is refused with a reason, not a panic.
         let err = triangulate_geometry(
-            &Geometry::Cloud(PointCloud::from_points(pts)),
-            &TriangulateRequest::default(),
+            &sphere,
+            &TriangulateRequest {
+                bezier_subdivisions: Some(2),
+                ..Default::default()
+            },
         );
         assert!(
             matches!(
                 err,
                 Err(TriangulatePipelineError::Surface(
-                    SurfaceError::NotHeightField { .. }
+                    SurfaceError::InvalidParameter { name: "smooth", .. }
                 ))
             ),
-            "closed sphere cloud must be rejected"
+            "whole-object smoothing refused"
         );
         std::fs::remove_dir_all(&dir).ok();
     }
