@@ -18,8 +18,10 @@
 //! validated, but its own acceptance harness stops at 10,000 vertices in 3D and it brings a
 //! dependency tree larger than this file; the refinement here inserts 10^4-10^5 points a
 //! few thousand at a time into one triangulation, which a 400-line Bowyer-Watson over the
-//! `robust` predicates the workspace already builds (through `spade`) does in well under a
-//! second (measured in `restricted`'s bunny test).
+//! `robust` predicates the workspace already builds (through `spade`) does quickly: on the
+//! merged bunny (203,369 points, 13,030 inserted in 13 rounds, 16.6 s in all) the rounds'
+//! extraction and distance passes (`MARR_TRACE_RESTRICTED=1`) and the normals account for
+//! all but about 1.4 s, which bounds the insertions.
 
 use marr_geom::Point3;
 use robust::Coord3D;

@@ -42,6 +42,14 @@
 //!    is reached. Points still beyond the tolerance are reported as uncovered, never
 //!    silently dropped.
 //!
+//! Setting `MARR_TRACE_RESTRICTED=1` prints the time of each stage and round on stderr.
+//!
+//! # Known limit
+//! The orientation is consistent across every edge, but where thin tetrahedra near the
+//! surface are labelled against their neighbours the surface folds: on the merged bunny
+//! 2.7 % of the faces (0.9 % of the area) face against the scans' normals
+//! (`crates/marr/tests/triangulate_bunny.rs`).
+//!
 //! # Deviation from the paper
 //! The seed also removes vertices whose removal keeps the tolerance. Vertex deletion from a
 //! 3D Delaunay triangulation is not implemented here; instead the refinement starts sparse
