@@ -20,8 +20,9 @@
 //!    ([`crate::pose::roll_hypotheses`]) are always tried as well; every hypothesis is
 //!    screened by a short ICP and the best two refined. Views retrieved for their viewpoint
 //!    bring the rolls that align their Gauss maps with the query's instead of the uniform
-//!    ones. When the best pose of one of the two best objects is weak, every stored view
-//!    of that object seeds coarse poses (the pose sweep, [`RecognizeParams::sweep_objects`]).
+//!    ones. When no candidate's pose is strong and the best pose of one of the two best
+//!    objects is weak, every stored view of that object seeds coarse poses (the pose sweep,
+//!    [`RecognizeParams::sweep_objects`]).
 //! 4. **Refinement** by marr's point-to-plane ICP of the query points against the model
 //!    mesh, from each coarse pose.
 //! 5. **Verification** decides ([`crate::verify`]): the object whose refined pose explains
@@ -184,7 +185,11 @@ pub struct RecognizeParams {
     /// coarse poses when their best pose scores under [`RecognizeParams::sweep_below`]
     /// (default 2; see [`Recognizer::recognize_features`]).
     pub sweep_objects: usize,
-    /// Score under which an object's poses are swept (default 0.9).
+    /// Score under which an object's poses are swept (default 0.9). No object is swept
+    /// when the best candidate already reaches it: sweeping the runner-up then changed no
+    /// answer and no pose on 140 Open3D-rendered views of the 12 shared meshes and of two
+    /// meshes left out (four cameras) and took a third of the
+    /// verification time (measured 2026-12-24: 0.08-0.65 s of 0.5-1.7 s a query).
     pub sweep_below: f64,
     /// Screened coarse poses of each candidate view refined and verified (default 2; 1 measured as good on the built-in parts, 3 no better and half again as slow).
     pub refined_hypotheses: usize,
@@ -873,7 +878,10 @@ impl Recognizer {
         let mut swept_views = 0;
         let mut swept: Vec<usize> = Vec::new();
         let mut extra = Vec::new();
-        for c in &verified {
+        let strong = verified
+            .first()
+            .is_some_and(|b| b.score >= params.sweep_below);
+        for c in verified.iter().filter(|_| !strong) {
             if swept.len() >= params.sweep_objects {
                 break;
             }
