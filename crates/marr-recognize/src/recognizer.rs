@@ -39,7 +39,7 @@
 use crate::db::{CosmosIndexRows, DbError, ModelStore, ObjectId, ViewId};
 use crate::patch_match::{match_views, PatchMatchParams};
 use crate::pose;
-use crate::verify::{verify, ModelSurface, Verification};
+use crate::verify::{model_side, verify, with_query_side, ModelSide, ModelSurface, Verification};
 use crate::viewpoint::ViewSignature;
 use marr_geom::{Isometry3, Point3, PointCloud, RangeImage, SensorModel, TriangleMesh, Vector3};
 use marr_register::icp::{register_icp, IcpMethod, IcpParams, IcpTarget, Multiscale};
@@ -193,6 +193,12 @@ pub struct RecognizeParams {
     pub sweep_below: f64,
     /// Screened coarse poses of each candidate view refined and verified (default 2; 1 measured as good on the built-in parts, 3 no better and half again as slow).
     pub refined_hypotheses: usize,
+    /// Of those, at most this many per object over all its candidate views, the best
+    /// screened first (default 4). Measured 2026-12-24 on 140 Open3D-rendered views (12
+    /// shared meshes, 2 left out, four cameras) and the built-in parts' `recognize_sim`:
+    /// 4 gave the answers and ADD-S of refining every candidate's poses with 4 % less
+    /// CPU; 2 lost one ADD-S on the built-in parts and gained one answer on the close views.
+    pub refined_per_object: usize,
 }
 
 impl RecognizeParams {
@@ -225,6 +231,7 @@ impl Default for RecognizeParams {
             refine_points: 3000,
             finalists: 3,
             refined_hypotheses: 2,
+            refined_per_object: 4,
             sweep_objects: 2,
             sweep_below: 0.9,
         }
@@ -331,6 +338,94 @@ pub fn ser_iso<S: serde::Serializer>(p: &Isometry3<f64>, s: S) -> Result<S::Ok, 
 
 /// A refined pose and its verification.
 type Refined = (Isometry3<f64>, Verification);
+
+/// The `k` best of `poses` (model side, pose, label, view) by verification score, best
+/// first, ties by view then by position in `poses`: exactly what verifying every pose
+/// and sorting would give, but the query side (`query_side`, a closest-point search per
+/// query point, the costly half) is computed only until the poses left cannot reach the
+/// `k`-th score (a score never exceeds its model side's [`ModelSide::bound`]). Measured
+/// on the pose sweep: the query side of 1,280 poses was 27 % of a query's CPU.
+fn best_verified(
+    poses: Vec<(ModelSide, Isometry3<f64>, &'static str, usize)>,
+    k: usize,
+    query_side: impl Fn(&ModelSide, &Isometry3<f64>) -> f64 + Sync,
+) -> Vec<(f64, Isometry3<f64>, &'static str, usize)> {
+    const CHUNK: usize = 64;
+    if k == 0 {
+        return Vec::new();
+    }
+    let mut order: Vec<usize> = (0..poses.len()).collect();
+    order.sort_by(|&a, &b| {
+        poses[b]
+            .0
+            .bound()
+            .total_cmp(&poses[a].0.bound())
+            .then(a.cmp(&b))
+    });
+    // (score, view, position)
+    let mut done: Vec<(f64, usize, usize)> = Vec::new();
+    for chunk in order.chunks(CHUNK) {
+        if done.len() >= k {
+            done.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+            done.truncate(k);
+            let kth = done[k - 1].0;
+            if poses[chunk[0]].0.bound() < kth {
+                break;
+            }
+        }
+        done.par_extend(chunk.par_iter().map(|&i| {
+            let (side, init, _, v) = &poses[i];
+            (query_side(side, init), *v, i)
+        }));
+    }
+    done.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    done.truncate(k);
+    done.into_iter()
+        .map(|(score, v, i)| (score, poses[i].1, poses[i].2, v))
+        .collect()
+}
+
+/// A coarse pose screened by a short ICP: screening score, the pose, how it was made.
+type Screened = (f64, Isometry3<f64>, &'static str);
+
+/// Which screened poses are refined: of each object, the `per_object` best screened poses
+/// over all its candidate views (`screened[k]`'s object is `object_of[k]`). Returns, per
+/// candidate with at least one pose chosen, its index and those poses, best first, in
+/// candidate order.
+fn refinement_jobs(
+    screened: &[(Candidate, usize, Vec<Screened>)],
+    object_of: &[usize],
+    per_object: usize,
+) -> Vec<(usize, Vec<Screened>)> {
+    let mut all: Vec<(usize, usize, usize)> = Vec::new(); // (object, candidate, pose)
+    for (k, (_, _, poses)) in screened.iter().enumerate() {
+        all.extend((0..poses.len()).map(|j| (object_of[k], k, j)));
+    }
+    all.sort_by(|a, b| {
+        a.0.cmp(&b.0)
+            .then(screened[b.1].2[b.2].0.total_cmp(&screened[a.1].2[a.2].0))
+            .then(a.1.cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+    });
+    let mut chosen: Vec<Vec<Screened>> = vec![Vec::new(); screened.len()];
+    let mut last = usize::MAX;
+    let mut taken = 0;
+    for (o, k, j) in all {
+        if o != last {
+            last = o;
+            taken = 0;
+        }
+        if taken < per_object.max(1) {
+            taken += 1;
+            chosen[k].push(screened[k].2[j]);
+        }
+    }
+    chosen
+        .into_iter()
+        .enumerate()
+        .filter(|(_, poses)| !poses.is_empty())
+        .collect()
+}
 
 /// One object of the index.
 pub struct IndexedObject {
@@ -865,9 +960,18 @@ impl Recognizer {
         let q = self.query(feats, params);
         // Stage 1: every candidate's coarse poses (patches or EGI, principal axes, rolls),
         // screened, refined and verified, in parallel.
-        let mut verified: Vec<Candidate> = cands
+        let screened: Vec<(Candidate, usize, Vec<Screened>)> = cands
             .par_iter()
-            .map(|c| self.verify_candidate(&q, c, params))
+            .map(|c| self.screen_candidate(&q, c, params))
+            .collect();
+        let objects_of: Vec<usize> = screened.iter().map(|s| self.views[s.1].object).collect();
+        let jobs = refinement_jobs(&screened, &objects_of, params.refined_per_object);
+        let mut verified: Vec<Candidate> = jobs
+            .par_iter()
+            .map(|(k, poses)| {
+                let (cand, view, _) = &screened[*k];
+                self.refine_candidate(&q, cand.clone(), *view, poses, params)
+            })
             .collect();
         verified.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.view.cmp(&b.view)));
         // Stage 1b: the pose sweep. Real scans' spectra differ from the stored renders'
@@ -1150,12 +1254,15 @@ impl Recognizer {
         Some((p2, ver))
     }
 
-    fn verify_candidate(
+    /// Patch matching and coarse poses of a retrieved view, each screened by a short ICP;
+    /// returns the candidate (not yet verified) and its best
+    /// [`RecognizeParams::refined_hypotheses`] screened poses, best first.
+    fn screen_candidate(
         &self,
         q: &Query<'_>,
         retrieved: &Retrieved,
         params: &RecognizeParams,
-    ) -> Candidate {
+    ) -> (Candidate, usize, Vec<Screened>) {
         let spectral_distance = retrieved.spectral_distance;
         let view = &self.views[retrieved.view];
         let obj = &self.objects[view.object];
@@ -1170,7 +1277,7 @@ impl Recognizer {
             sensor_from_model: None,
         };
         let Ok(surface) = obj.surface() else {
-            return cand;
+            return (cand, retrieved.view, Vec::new());
         };
         let m = match_views(&q.feats.view, &view.features, &params.patch_match);
         cand.patch_goodness = m.goodness;
@@ -1210,7 +1317,27 @@ impl Recognizer {
             })
             .collect();
         screened.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (_, p0, how) in screened.into_iter().take(params.refined_hypotheses.max(1)) {
+        screened.truncate(params.refined_hypotheses.max(1));
+        (cand, retrieved.view, screened)
+    }
+
+    /// Refines the screened poses of a candidate (from [`Recognizer::screen_candidate`])
+    /// and keeps the best verified one.
+    fn refine_candidate(
+        &self,
+        q: &Query<'_>,
+        mut cand: Candidate,
+        view: usize,
+        screened: &[Screened],
+        params: &RecognizeParams,
+    ) -> Candidate {
+        let obj = &self.objects[self.views[view].object];
+        let Ok(surface) = obj.surface() else {
+            return cand;
+        };
+        let tol = self.tolerance(q, surface, params);
+        let gate = 0.1 * surface.diameter_m;
+        for &(_, p0, how) in screened {
             let Some((p2, ver)) = self.refine_coarse(q, surface, &p0, gate, tol) else {
                 continue;
             };
@@ -1245,7 +1372,8 @@ impl Recognizer {
         // Every hypothesis verified as it stands (loose tolerance, few points), the best
         // SWEEP_SCREENED screened by a short ICP, the best of those refined: a verification
         // costs a fraction of an ICP.
-        let mut raw: Vec<(f64, Isometry3<f64>, &'static str, usize)> = views
+        let raw_tol = 0.03 * surface.diameter_m;
+        let sides: Vec<(ModelSide, Isometry3<f64>, &'static str, usize)> = views
             .par_iter()
             .flat_map_iter(|&v| {
                 let view = &self.views[v];
@@ -1258,21 +1386,15 @@ impl Recognizer {
                 hyps.into_iter()
                     .map(|(h, how)| {
                         let init = h * view.sensor_from_model;
-                        let ver = verify(
-                            &q.tiny.points,
-                            &q.feats.grid,
-                            surface,
-                            &init,
-                            0.03 * surface.diameter_m,
-                            8,
-                        );
-                        (ver.score, init, how, v)
+                        let side = model_side(&q.feats.grid, surface, &init, raw_tol, 8);
+                        (side, init, how, v)
                     })
                     .collect::<Vec<_>>()
             })
             .collect();
-        raw.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.3.cmp(&b.3)));
-        raw.truncate(SWEEP_SCREENED);
+        let raw = best_verified(sides, SWEEP_SCREENED, |side, init| {
+            with_query_side(*side, &q.tiny.points, surface, init).score
+        });
         let mut screened: Vec<(f64, Isometry3<f64>, &'static str, usize)> = raw
             .par_iter()
             .filter_map(|&(_, init, how, v)| {
@@ -1328,6 +1450,62 @@ impl Recognizer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `best_verified` against verifying every pose and sorting (as the sweep did before):
+    /// the same k poses in the same order, ties included, on seeded random sides and
+    /// query scores.
+    #[test]
+    fn best_verified_equals_the_brute_force_ranking() {
+        let mut seed = 7u64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) as f64 / (1u64 << 31) as f64
+        };
+        for trial in 0..40 {
+            let n = 1 + (next() * 700.0) as usize;
+            let projectable = trial % 7 != 0;
+            let poses: Vec<(ModelSide, Isometry3<f64>, &'static str, usize)> = (0..n)
+                .map(|i| {
+                    let visible = 50;
+                    // Coarse values so that ties occur.
+                    let explained = (next() * 10.0) as usize * 5;
+                    let side = ModelSide {
+                        projectable,
+                        visible,
+                        explained,
+                        tolerance_m: 1e-3,
+                    };
+                    let pose = Isometry3::translation(i as f64, 0.0, 0.0);
+                    (side, pose, "h", (next() * 40.0) as usize)
+                })
+                .collect();
+            let q: Vec<f64> = (0..n).map(|_| (next() * 4.0).floor() / 4.0).collect();
+            let query_side = |side: &ModelSide, pose: &Isometry3<f64>| {
+                let i = pose.translation.vector.x as usize;
+                if side.projectable {
+                    q[i] * side.fraction()
+                } else {
+                    q[i]
+                }
+            };
+            let mut brute: Vec<(f64, usize, usize)> = poses
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (query_side(&p.0, &p.1), p.3, i))
+                .collect();
+            brute.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            for k in [0, 1, 5, 48, n + 3] {
+                let got: Vec<(f64, usize, usize)> = best_verified(poses.clone(), k, query_side)
+                    .into_iter()
+                    .map(|(s, p, _, v)| (s, v, p.translation.vector.x as usize))
+                    .collect();
+                let want: Vec<(f64, usize, usize)> = brute.iter().take(k).copied().collect();
+                assert_eq!(got, want, "trial {trial}, n {n}, k {k}");
+            }
+        }
+    }
 
     fn ver(score: f64, query_explained: f64) -> Verification {
         Verification {

@@ -79,12 +79,21 @@ pub fn verify(
     tolerance_m: f64,
     sample_stride: usize,
 ) -> Verification {
-    let model_from_sensor = sensor_from_model.inverse();
-    let near = query
-        .iter()
-        .filter(|p| model.target.within(&(model_from_sensor * *p), tolerance_m))
-        .count();
-    let query_explained = near as f64 / query.len().max(1) as f64;
+    let side = model_side(image, model, sensor_from_model, tolerance_m, sample_stride);
+    with_query_side(side, query, model, sensor_from_model)
+}
+
+/// The model side of [`verify`] alone: which posed samples are visible and explained. It
+/// costs a projection per sample, the query side a closest-point search per query point,
+/// so a caller ranking many poses can compute this first: the score never exceeds
+/// [`ModelSide::bound`].
+pub fn model_side(
+    image: &RangeImage,
+    model: &ModelSurface,
+    sensor_from_model: &Isometry3<f64>,
+    tolerance_m: f64,
+    sample_stride: usize,
+) -> ModelSide {
     let (w, h) = (image.width as i64, image.height as i64);
     let projectable = image.sensor.project(&Point3::new(0.0, 0.0, 1.0)).is_some();
     let (mut visible, mut explained) = (0usize, 0usize);
@@ -127,12 +136,67 @@ pub fn verify(
             }
         }
     }
-    let model_explained = if projectable {
-        explained as f64 / visible.max(1) as f64
-    } else {
-        f64::NAN
-    };
-    let score = if projectable {
+    ModelSide {
+        projectable,
+        visible,
+        explained,
+        tolerance_m,
+    }
+}
+
+/// The model side of a verification ([`model_side`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelSide {
+    /// Whether the sensor projects (else the score is the query side alone).
+    pub projectable: bool,
+    /// Predicted visible samples.
+    pub visible: usize,
+    /// Of those, the ones a query point explains.
+    pub explained: usize,
+    /// The distance tolerance used (metres).
+    pub tolerance_m: f64,
+}
+
+impl ModelSide {
+    /// The fraction of the visible side explained (NaN without a projection).
+    pub fn fraction(&self) -> f64 {
+        if self.projectable {
+            self.explained as f64 / self.visible.max(1) as f64
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// An upper bound of the score the query side can make of it: the fraction, or 1
+    /// without a projection.
+    pub fn bound(&self) -> f64 {
+        if self.projectable {
+            self.fraction()
+        } else {
+            1.0
+        }
+    }
+}
+
+/// Completes a [`model_side`] into the [`verify`] result with the query side.
+pub fn with_query_side(
+    side: ModelSide,
+    query: &[Point3<f64>],
+    model: &ModelSurface,
+    sensor_from_model: &Isometry3<f64>,
+) -> Verification {
+    let model_from_sensor = sensor_from_model.inverse();
+    let near = query
+        .iter()
+        .filter(|p| {
+            model
+                .target
+                .within(&(model_from_sensor * *p), side.tolerance_m)
+        })
+        .count();
+    let query_explained = near as f64 / query.len().max(1) as f64;
+    let model_explained = side.fraction();
+    let score = if side.projectable {
         query_explained * model_explained
     } else {
         query_explained
@@ -141,7 +205,7 @@ pub fn verify(
         score,
         query_explained,
         model_explained,
-        model_visible: visible,
-        tolerance_m,
+        model_visible: side.visible,
+        tolerance_m: side.tolerance_m,
     }
 }
