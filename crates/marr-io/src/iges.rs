@@ -45,6 +45,46 @@ pub struct IgesTrim {
     pub holes: Vec<NurbsCurve>,
 }
 
+impl IgesTrim {
+    /// The trim of closed `(u, v)` polylines in the surface's parameter space: `outer` and
+    /// each of `holes` becomes a closed degree-1 curve in `z = 0` (repeated consecutive
+    /// vertices dropped, the first vertex repeated at the end once), as entity 126 of the
+    /// 142 curve on the surface that [`write_iges`] writes.
+    ///
+    /// # Errors
+    /// [`IoError::Geometry`] (naming `path`, the file being written) for a loop of fewer
+    /// than two distinct vertices or a non-finite vertex.
+    pub fn from_parameter_loops(
+        outer: &[[f64; 2]],
+        holes: &[Vec<[f64; 2]>],
+        path: &Path,
+    ) -> Result<Self, IoError> {
+        Ok(Self {
+            outer: parameter_loop_curve(outer, path)?,
+            holes: holes
+                .iter()
+                .map(|h| parameter_loop_curve(h, path))
+                .collect::<Result<_, _>>()?,
+        })
+    }
+}
+
+/// A closed `(u, v)` polyline as a degree-1 curve in `z = 0` ([`IgesTrim::from_parameter_loops`]).
+fn parameter_loop_curve(lp: &[[f64; 2]], path: &Path) -> Result<NurbsCurve, IoError> {
+    let mut pts: Vec<Point3<f64>> = lp.iter().map(|q| Point3::new(q[0], q[1], 0.0)).collect();
+    pts.dedup_by(|a, b| (*a - *b).norm() <= 0.0);
+    if let Some(&first) = pts.first() {
+        if pts.last().is_some_and(|l| (*l - first).norm() <= 0.0) {
+            pts.pop();
+        }
+        pts.push(first);
+    }
+    NurbsCurve::polyline(&pts).map_err(|e| IoError::Geometry {
+        path: path.to_path_buf(),
+        source: e,
+    })
+}
+
 /// One face: a NURBS surface, optionally trimmed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IgesFace {
@@ -931,6 +971,32 @@ pub fn read_iges(bytes: &[u8], path: &Path) -> Result<IgesModel, IoError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parameter_loops_become_closed_polylines_once() {
+        let path = Path::new("t.igs");
+        // A square given open, with a repeated vertex, and one given closed: both close once.
+        let open = [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let closed = vec![[0.2, 0.2], [0.2, 0.4], [0.4, 0.4], [0.2, 0.2]];
+        let t = IgesTrim::from_parameter_loops(&open, &[closed], path).expect("trim");
+        let xy =
+            |c: &NurbsCurve| -> Vec<[f64; 2]> { c.control().iter().map(|p| [p.x, p.y]).collect() };
+        assert_eq!(
+            xy(&t.outer),
+            vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]]
+        );
+        assert_eq!(
+            xy(&t.holes[0]),
+            vec![[0.2, 0.2], [0.2, 0.4], [0.4, 0.4], [0.2, 0.2]]
+        );
+        assert!(t.outer.control().iter().all(|p| p.z == 0.0) && t.outer.degree() == 1);
+        // One distinct vertex is no loop: the error names the file.
+        let e = IgesTrim::from_parameter_loops(&[[0.5, 0.5], [0.5, 0.5]], &[], path).unwrap_err();
+        assert!(
+            matches!(&e, IoError::Geometry { path: p, .. } if p == path),
+            "{e}"
+        );
+    }
 
     #[test]
     fn reals_round_trip_with_decimal_point() {

@@ -11,8 +11,6 @@
 //!   edges on the surface with their `(u, v)` polylines as pcurves (or the four sides of the
 //!   parameter rectangle when untrimmed).
 
-use marr_geom::nurbs::NurbsCurve;
-use marr_geom::Point3;
 use marr_io::iges::{write_iges, IgesFace, IgesTrim, IgesWriteOptions};
 use marr_io::step_write::{write_step_shell, StepWriteOptions};
 use marr_io::{read_path, Geometry, IoError, ReadOptions};
@@ -114,40 +112,18 @@ pub fn fit_geometry(
     })
 }
 
-fn loop_curve(lp: &[[f64; 2]], path: &Path) -> Result<NurbsCurve, IoError> {
-    let mut pts: Vec<Point3<f64>> = lp.iter().map(|q| Point3::new(q[0], q[1], 0.0)).collect();
-    pts.dedup_by(|a, b| (*a - *b).norm() <= 0.0);
-    if let Some(&first) = pts.first() {
-        if pts.last().is_some_and(|l| (*l - first).norm() <= 0.0) {
-            pts.pop();
-        }
-        pts.push(first);
-    }
-    NurbsCurve::polyline(&pts).map_err(|e| IoError::Geometry {
-        path: path.to_path_buf(),
-        source: e,
-    })
-}
-
 /// The IGES face of a fit: the surface, trimmed by its loops when it has any.
 ///
 /// # Errors
 /// [`IoError::Geometry`] for a degenerate loop.
 pub fn iges_face(fit: &NurbsFitResult, path: &Path) -> Result<IgesFace, IoError> {
-    let trim = match &fit.trim {
-        Some(t) => Some(IgesTrim {
-            outer: loop_curve(&t.outer, path)?,
-            holes: t
-                .holes
-                .iter()
-                .map(|h| loop_curve(h, path))
-                .collect::<Result<_, _>>()?,
-        }),
-        None => None,
-    };
     Ok(IgesFace {
         surface: fit.surface.clone(),
-        trim,
+        trim: fit
+            .trim
+            .as_ref()
+            .map(|t| IgesTrim::from_parameter_loops(&t.outer, &t.holes, path))
+            .transpose()?,
     })
 }
 
@@ -235,6 +211,7 @@ pub fn fit_surface_file(
 mod tests {
     use super::*;
     use marr_geom::nurbs::ParametricSurface;
+    use marr_geom::Point3;
     use marr_geom::{PinholeIntrinsics, RangeImage, SensorModel};
     use marr_surface::nurbs_fit::{fit_nurbs, FitInput};
 
