@@ -68,6 +68,37 @@ pub enum SimError {
         /// Faces skipped as degenerate (zero area or non-finite corners).
         degenerate: usize,
     },
+    /// An image size with a zero side or more than 64 Mpixel
+    /// ([`crate::scan_setup::sim_sensor`]).
+    #[error(
+        "image size {width}x{height}: each side must be positive and the image at most 64 Mpixel"
+    )]
+    ImageSize {
+        /// Columns asked for.
+        width: usize,
+        /// Rows asked for.
+        height: usize,
+    },
+    /// An orthographic pixel spacing that is not a positive length
+    /// ([`crate::scan_setup::sim_sensor`]).
+    #[error("the orthographic spacing must be positive metres, got {spacing_m}")]
+    OrthographicSpacing {
+        /// The spacing (metres).
+        spacing_m: f64,
+    },
+    /// A Gaussian range noise that is negative or not finite
+    /// ([`crate::scan_setup::noise_model`]).
+    #[error("the range noise sigma must be non-negative metres, got {sigma_m}")]
+    NoiseSigma {
+        /// The standard deviation (metres).
+        sigma_m: f64,
+    },
+    /// A sensor distance that is not a positive length ([`crate::scan_setup::orbit_pose`]).
+    #[error("the pose distance must be positive metres, got {distance_m}")]
+    PoseDistance {
+        /// The distance (metres).
+        distance_m: f64,
+    },
     /// A ray with a non-finite origin or direction, or a zero direction.
     #[error("invalid ray: origin {origin:?}, direction {dir:?}")]
     InvalidRay {

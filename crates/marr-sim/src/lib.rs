@@ -13,6 +13,7 @@ pub mod fixtures;
 pub mod parts;
 pub mod raycast;
 pub mod room;
+pub mod scan_setup;
 pub mod scene;
 pub mod sensor;
 pub mod tessellate;

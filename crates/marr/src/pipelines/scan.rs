@@ -8,7 +8,8 @@
 //! x/y/z where there is no return) and the labels as a 16-bit grey PNG, with a coloured
 //! preview of them beside it (`<stem>_preview.png`, [`crate::render::preview_path`]: the
 //! [`crate::render::label_color`] palette, 0 black), since most viewers show 16-bit labels
-//! black.
+//! black. The sensor, noise and pose a request names are built by `marr_sim::scan_setup`
+//! ([`sim_sensor`], [`noise_model`], [`orbit_pose`], [`default_view`], re-exported here).
 //!
 //! # The 16-bit label image
 //! Row-major like the range image, 0 where there is no return. A single-part scan stores
@@ -17,9 +18,12 @@
 //! `marr_sim::scene` (stride 1000 for labelled CAD parts: part 2, surface 5 = 2005). A value
 //! that does not fit in 16 bits is a [`ScanError::LabelOverflow`].
 
-use marr_geom::{Isometry3, Point3, TriangleMesh, Vector3};
+use marr_geom::{Isometry3, TriangleMesh};
 use marr_io::{Document, Encoding, Format, Geometry, IoError, WriteOptions};
-use marr_sim::analytic::{look_at, SimError};
+use marr_sim::analytic::SimError;
+pub use marr_sim::scan_setup::{
+    default_view, noise_model, orbit_pose, sim_sensor, NoiseKind, SensorKind,
+};
 use marr_sim::scene::{Scene, SimScan};
 use marr_sim::sensor::{NoiseModel, PixelStatus, SimSensor};
 use serde::Serialize;
@@ -57,158 +61,6 @@ pub enum ScanError {
         /// Target file.
         path: PathBuf,
     },
-    /// A sensor, noise or pose request out of range (says which value and why).
-    #[error("{0}")]
-    Request(String),
-}
-
-/// Which simulated sensor [`sim_sensor`] builds (`marr scan --sensor`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum SensorKind {
-    /// Perspective camera: PrimeSense intrinsics (525 px focal length at 640 columns)
-    /// scaled to the image width, principal point at the image centre.
-    #[default]
-    Pinhole,
-    /// Parallel rays along the viewing direction, on a grid centred on the optical axis.
-    Orthographic,
-    /// Scanning laser-stripe triangulation (laser and camera must both see a point).
-    Triangulation,
-}
-
-/// Which noise model [`noise_model`] builds (`marr scan --noise`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum NoiseKind {
-    /// Exact ranges.
-    #[default]
-    None,
-    /// ABW-like structured light (0.5 mm, grazing dropouts).
-    Abw,
-    /// Perceptron-like time of flight (2 mm, mixed pixels).
-    Perceptron,
-}
-
-/// The simulated sensor of `marr scan`: `size` `(width, height)` in pixels (default 640 x 480;
-/// 256 x 256 for triangulation); `spacing_m` the orthographic pixel spacing in metres
-/// (default: 1.1 x the largest extent of `bounds`, the model's bounding box, over the
-/// smaller image side).
-///
-/// # Errors
-/// [`ScanError::Request`] for a zero side, more than 64 Mpixel or a spacing that is not a
-/// positive length.
-pub fn sim_sensor(
-    kind: SensorKind,
-    size: Option<(usize, usize)>,
-    spacing_m: Option<f64>,
-    bounds: &marr_geom::Aabb,
-) -> Result<SimSensor, ScanError> {
-    let (w, h) = match size {
-        Some(s) => s,
-        None if kind == SensorKind::Triangulation => (256, 256),
-        None => (640, 480),
-    };
-    if w == 0 || h == 0 || w.saturating_mul(h) > 64_000_000 {
-        return Err(ScanError::Request(format!(
-            "image size {w}x{h}: each side must be positive and the image at most 64 Mpixel"
-        )));
-    }
-    Ok(match kind {
-        SensorKind::Pinhole => {
-            let s = w as f64 / 640.0;
-            SimSensor::Pinhole {
-                intrinsics: marr_geom::PinholeIntrinsics {
-                    fx: 525.0 * s,
-                    fy: 525.0 * s,
-                    cx: (w as f64 - 1.0) / 2.0,
-                    cy: (h as f64 - 1.0) / 2.0,
-                },
-                width: w,
-                height: h,
-            }
-        }
-        SensorKind::Orthographic => {
-            let ext = bounds.extent();
-            let sp = spacing_m.unwrap_or(1.1 * ext.x.max(ext.y).max(ext.z) / (w.min(h) as f64));
-            if !(sp.is_finite() && sp > 0.0) {
-                return Err(ScanError::Request(format!(
-                    "the orthographic spacing must be positive metres, got {sp}"
-                )));
-            }
-            // The grid is centred on the optical axis, so a pose looking at the model
-            // centre puts it in the middle of the image (default_view keeps it there too).
-            SimSensor::Orthographic {
-                x0: -0.5 * sp * (w as f64 - 1.0),
-                y0: -0.5 * sp * (h as f64 - 1.0),
-                dx: sp,
-                dy: sp,
-                width: w,
-                height: h,
-            }
-        }
-        SensorKind::Triangulation => {
-            SimSensor::Triangulation(marr_sim::sensor::TriangulationSensor {
-                width: w,
-                height: h,
-                ..Default::default()
-            })
-        }
-    })
-}
-
-/// The noise of `marr scan`: the model of `kind` with `seed`, its Gaussian range noise
-/// replaced by `sigma_m` (metres) when given.
-///
-/// # Errors
-/// [`ScanError::Request`] for a negative or non-finite `sigma_m`.
-pub fn noise_model(
-    kind: NoiseKind,
-    seed: u64,
-    sigma_m: Option<f64>,
-) -> Result<NoiseModel, ScanError> {
-    let mut noise = match kind {
-        NoiseKind::None => NoiseModel::default(),
-        NoiseKind::Abw => NoiseModel::abw_like(seed),
-        NoiseKind::Perceptron => NoiseModel::perceptron_like(seed),
-    };
-    noise.seed = seed;
-    if let Some(s) = sigma_m {
-        if !(s.is_finite() && s >= 0.0) {
-            return Err(ScanError::Request(format!(
-                "the range noise sigma must be non-negative metres, got {s}"
-            )));
-        }
-        noise.gaussian_sigma_m = s;
-    }
-    Ok(noise)
-}
-
-/// The sensor pose `world_from_sensor` at `distance_m` (metres) from the centre of `bounds`,
-/// in the direction of azimuth `azimuth_deg` (about +z from +x) and elevation
-/// `elevation_deg` (degrees), looking at the centre with +z up (+y when looking straight
-/// down or up): `marr scan --pose AZ,EL,D`.
-///
-/// # Errors
-/// [`ScanError::Request`] for a distance that is not a positive length.
-pub fn orbit_pose(
-    azimuth_deg: f64,
-    elevation_deg: f64,
-    distance_m: f64,
-    bounds: &marr_geom::Aabb,
-) -> Result<Isometry3<f64>, ScanError> {
-    if !(distance_m.is_finite() && distance_m > 0.0) {
-        return Err(ScanError::Request(format!(
-            "the pose distance must be positive metres, got {distance_m}"
-        )));
-    }
-    let (az, el) = (azimuth_deg.to_radians(), elevation_deg.to_radians());
-    let c = bounds.center();
-    let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-    let eye = Point3::from(c.coords + dir * distance_m);
-    let up = if el.cos().abs() < 1e-6 {
-        Vector3::y()
-    } else {
-        Vector3::z()
-    };
-    Ok(look_at(&eye, &c, &up))
 }
 
 /// What to scan with (the CLI flags).
@@ -282,39 +134,6 @@ pub struct PartInput<'a> {
     pub world_from_part: Isometry3<f64>,
     /// Its id (`>= 1`, unique).
     pub part_id: u32,
-}
-
-/// A sensor pose that sees the whole of `bounds` (world frame): from the `+z` side,
-/// looking along `-z` with image up `+y` toward the box centre, far enough that the box's
-/// bounding sphere fits a 45-degree field of view (an orthographic grid is centred on the
-/// box instead and starts 1 m outside it).
-pub fn default_view(bounds: &marr_geom::Aabb, sensor: &SimSensor) -> Isometry3<f64> {
-    let c = bounds.center();
-    let r = (0.5 * bounds.diagonal()).max(1e-3);
-    let d = match sensor {
-        SimSensor::Orthographic { .. } => r + 1.0,
-        _ => r / (22.5f64.to_radians()).sin() + r * 0.1,
-    };
-    let eye = Point3::new(c.x, c.y, c.z + d);
-    let pose = look_at(&eye, &c, &Vector3::y());
-    if let SimSensor::Orthographic {
-        x0,
-        y0,
-        dx,
-        dy,
-        width,
-        height,
-    } = sensor
-    {
-        // Shift so the grid centre is on the box centre.
-        let mid = Vector3::new(
-            x0 + dx * (*width as f64 - 1.0) / 2.0,
-            y0 + dy * (*height as f64 - 1.0) / 2.0,
-            0.0,
-        );
-        return pose * Isometry3::translation(-mid.x, -mid.y, 0.0);
-    }
-    pose
 }
 
 /// Scans one mesh (part id 1, at the world origin).
@@ -491,6 +310,8 @@ fn write_label_png(
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use marr_geom::{Point3, Vector3};
+    use marr_sim::analytic::look_at;
     use marr_sim::scene::primitives::{box_mesh, icosphere};
 
     fn temp_dir(tag: &str) -> PathBuf {
@@ -499,53 +320,6 @@ mod tests {
             .unwrap()
             .as_nanos();
         std::env::temp_dir().join(format!("marr-scan-{tag}-{}-{nanos}", std::process::id()))
-    }
-
-    #[test]
-    fn sensor_noise_and_pose_requests_are_checked_and_built_as_the_cli_did() {
-        let bounds = marr_geom::Aabb {
-            min: Point3::new(-0.05, -0.05, 0.0),
-            max: Point3::new(0.05, 0.05, 0.04),
-        };
-        // PrimeSense VGA: 525 px focal length at 640 columns, scaled with the width.
-        match sim_sensor(SensorKind::Pinhole, Some((320, 240)), None, &bounds).unwrap() {
-            SimSensor::Pinhole {
-                intrinsics: k,
-                width: 320,
-                height: 240,
-            } => {
-                assert_eq!((k.fx, k.fy, k.cx, k.cy), (262.5, 262.5, 159.5, 119.5));
-            }
-            other => panic!("{other:?}"),
-        }
-        // Orthographic default spacing: 1.1 x the largest extent (0.1 m) over 480 px.
-        match sim_sensor(SensorKind::Orthographic, None, None, &bounds).unwrap() {
-            SimSensor::Orthographic { dx, dy, x0, .. } => {
-                assert!((dx - 1.1 * 0.1 / 480.0).abs() < 1e-15 && dx == dy, "{dx}");
-                assert!((x0 + 0.5 * dx * 639.0).abs() < 1e-15);
-            }
-            other => panic!("{other:?}"),
-        }
-        for bad in [
-            sim_sensor(SensorKind::Pinhole, Some((0, 10)), None, &bounds),
-            sim_sensor(SensorKind::Orthographic, None, Some(-1.0), &bounds),
-        ] {
-            assert!(matches!(bad, Err(ScanError::Request(_))), "{bad:?}");
-        }
-        assert!(matches!(
-            noise_model(NoiseKind::Abw, 3, Some(f64::NAN)),
-            Err(ScanError::Request(_))
-        ));
-        let n = noise_model(NoiseKind::Abw, 3, Some(0.001)).unwrap();
-        assert_eq!((n.seed, n.gaussian_sigma_m), (3, 0.001));
-        // Seen from azimuth 0, elevation 0 at 0.5 m: the sensor sits at +x of the centre.
-        let p = orbit_pose(0.0, 0.0, 0.5, &bounds).unwrap();
-        let c = bounds.center();
-        assert!((p.translation.vector - (c.coords + Vector3::new(0.5, 0.0, 0.0))).norm() < 1e-12);
-        assert!(matches!(
-            orbit_pose(0.0, 0.0, 0.0, &bounds),
-            Err(ScanError::Request(_))
-        ));
     }
 
     #[test]
