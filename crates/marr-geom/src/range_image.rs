@@ -61,12 +61,23 @@ pub enum SensorModel {
 }
 
 impl SensorModel {
-    /// Whether this is a Cyberware range grid (a scanner description with
-    /// `is_cyberware_data 1`, as the Stanford range PLYs): such a scanner looks along `-z`
-    /// from far away (measured on `bun000.ply`: the reconstructed bunny's outward normals at
-    /// the scan's points average `+z`).
+    /// Whether this is a Cyberware range grid, as the Stanford range PLYs mark theirs
+    /// (`obj_info is_cyberware_data 1`): a [`SensorModel::Scanner`] whose description has a
+    /// line whose last two whitespace-separated tokens are `is_cyberware_data` and `1`. Such
+    /// a scanner looks along `-z` from far away (measured on `bun000.ply`: the reconstructed
+    /// bunny's outward normals at the scan's points average `+z`).
+    ///
+    /// Accepted lines: `is_cyberware_data 1` (the PLY reader keeps `obj_info` lines without
+    /// the keyword), `obj_info is_cyberware_data 1`, any spaces or tabs between the tokens
+    /// and a trailing `\r`. Rejected: `is_cyberware_data 0`, `is_cyberware_data 10`,
+    /// `is_cyberware_data 1 x`, `my_is_cyberware_data 1`, the two tokens on different lines,
+    /// and every other sensor model. This is the one test of a Cyberware scan in marr (the
+    /// normal sign, `marr merge`'s viewpoint rule, triangulation and recognition use it).
     pub fn is_cyberware(&self) -> bool {
-        matches!(self, SensorModel::Scanner { description } if description.contains("is_cyberware_data 1"))
+        matches!(self, SensorModel::Scanner { description } if description.lines().any(|l| {
+            let mut t = l.split_whitespace().rev();
+            t.next() == Some("1") && t.next() == Some("is_cyberware_data")
+        }))
     }
 
     /// The direction from the sensor-frame point `p` toward the sensor (not normalised;
@@ -721,6 +732,34 @@ impl RangeImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cyberware_scans_are_told_by_their_last_two_tokens() {
+        let scanner = |d: &str| SensorModel::Scanner {
+            description: d.into(),
+        };
+        for yes in [
+            "is_cyberware_data 1",
+            "obj_info is_cyberware_data 1",
+            "num_cols 512\nis_cyberware_data\t 1\r\nnum_rows 400",
+        ] {
+            assert!(scanner(yes).is_cyberware(), "{yes:?} is a Cyberware scan");
+        }
+        for no in [
+            "is_cyberware_data 0",
+            "is_cyberware_data 10",
+            "is_cyberware_data 1 x",
+            "my_is_cyberware_data 1",
+            "is_cyberware_data\n1",
+            "",
+        ] {
+            assert!(
+                !scanner(no).is_cyberware(),
+                "{no:?} is not a Cyberware scan"
+            );
+        }
+        assert!(!SensorModel::Pinhole(PinholeIntrinsics::PRIMESENSE).is_cyberware());
+    }
 
     /// A bent grid (y not linear in the row, as a line scanner's) with a nearer and a farther
     /// layer: the resampled image keeps the nearer points, and every valid pixel projects

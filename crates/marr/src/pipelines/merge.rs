@@ -24,7 +24,7 @@
 use marr_features::normals::{estimate_normals, NormalParams, Orientation};
 use marr_features::FeatureError;
 use marr_geom::transform::pose_difference;
-use marr_geom::{PointCloud, SensorModel};
+use marr_geom::PointCloud;
 use marr_io::{Document, Geometry, IoError, WriteOptions};
 use marr_register::global::{register_global, GlobalParams, GlobalResult, GlobalStopReason};
 use marr_register::icp::StopReason;
@@ -115,15 +115,10 @@ pub fn cyberware_viewpoint(g: &Geometry) -> Option<Isometry3<f64>> {
     is_cyberware(g).then(|| Isometry3::translation(0.0, 0.0, CYBERWARE_VIEWPOINT_M))
 }
 
+/// A Cyberware range scan ([`marr_geom::SensorModel::is_cyberware`] says which
+/// descriptions are).
 fn is_cyberware(g: &Geometry) -> bool {
-    match g {
-        Geometry::Range(r) => matches!(&r.sensor, SensorModel::Scanner { description }
-        if description.lines().any(|l| {
-            let t: Vec<&str> = l.split_whitespace().collect();
-            t.ends_with(&["is_cyberware_data", "1"])
-        })),
-        _ => false,
-    }
+    matches!(g, Geometry::Range(r) if r.sensor.is_cyberware())
 }
 
 /// Fewest points with a normal a view must have (below it no registration is meaningful).
