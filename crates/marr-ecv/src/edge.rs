@@ -38,6 +38,7 @@ use crate::noise::KinectNoise;
 use crate::texlet::{CellStatus, TexletLevel};
 use crate::EcvError;
 use marr_features::eigen::symmetric_eigen3;
+use marr_geom::median::median_upper;
 use marr_geom::{Matrix3, Point3, RangeImage, UnitVector3, Vector3};
 use serde::Serialize;
 
@@ -288,12 +289,9 @@ fn primitive_2d(
     })
 }
 
+/// The median of a non-empty profile sample ([`median_upper`]).
 fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[v.len() / 2])
+    (!v.is_empty()).then(|| median_upper(&mut v))
 }
 
 /// Lifts a 2D primitive to 3D from the depth beside it (module docs).

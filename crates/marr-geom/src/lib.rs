@@ -24,6 +24,7 @@ pub mod cloud;
 pub mod error;
 pub mod filters;
 pub mod geodesic;
+pub mod median;
 pub mod mesh;
 pub mod neighbors;
 pub mod nurbs;

@@ -22,8 +22,8 @@
 //! **Out:** [`ViewAgreementResult`]: the samples in the world frame and a [`ViewAgreement`]
 //! per view.
 
-use crate::icp::median_of;
 use marr_geom::filters::{voxel_downsample, VoxelParams};
+use marr_geom::median::median_upper;
 use marr_geom::neighbors::KdIndex;
 use marr_geom::PointCloud;
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -193,7 +193,7 @@ pub fn view_agreement(
             ViewAgreement {
                 samples: mine.len(),
                 overlap_fraction: abs.len() as f64 / mine.len().max(1) as f64,
-                median_abs_m: median_of(&mut abs),
+                median_abs_m: median_upper(&mut abs),
                 mean_signed_m: if signed.is_empty() {
                     f64::NAN
                 } else {

@@ -66,6 +66,7 @@ pub use stability::{Stability, WeakMotion, DEFAULT_WEAK_CONSTRAINT_CONDITION};
 
 use crate::mesh_distance::MeshDistance;
 use crate::RegisterError;
+use marr_geom::median::median_upper;
 use marr_geom::{PointCloud, TriangleMesh};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::seq::SliceRandom;
@@ -917,16 +918,6 @@ fn levels_for(idx: &[usize], spacing: f64, params: &IcpParams) -> Vec<ScaleLevel
     }
 }
 
-/// The median of `v` (the upper one of an even count; NaN when empty), reordering `v`.
-pub(crate) fn median_of(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let m = v.len() / 2;
-    v.select_nth_unstable_by(m, f64::total_cmp);
-    v[m]
-}
-
 /// Slot states in the match buffer.
 const UNMATCHED: u8 = 0;
 /// Within the gate, but the target normal is unknown (plane metrics cannot use it).
@@ -1676,7 +1667,7 @@ impl Weights {
                 if n == 0 {
                     min_m.max(floor_m)
                 } else {
-                    (factor * 1.4826 * median_of(&mut kept[..n]))
+                    (factor * 1.4826 * median_upper(&mut kept[..n]))
                         .max(min_m)
                         .max(floor_m)
                 }

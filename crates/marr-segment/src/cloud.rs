@@ -220,7 +220,7 @@ pub fn measure_cloud_noise(points: &[Point3<f64>], index: &KdIndex) -> Option<Cl
         spacing_m: if sp.is_empty() {
             0.0
         } else {
-            crate::fit::median(&sp)
+            marr_geom::median::median_upper(&mut sp.to_vec())
         },
         patches: s.len(),
     })

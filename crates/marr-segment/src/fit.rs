@@ -20,6 +20,7 @@ pub mod taubin;
 
 use crate::SegmentError;
 use marr_features::eigen::symmetric_eigen3;
+use marr_geom::median::median_upper;
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -400,17 +401,6 @@ fn residuals(model: &SurfaceModel, points: &[Point3<f64>]) -> Vec<f64> {
     points.iter().map(|p| model.sampson_distance(p)).collect()
 }
 
-/// Median of a slice (copies; NaN-free input).
-pub(crate) fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let mut s = v.to_vec();
-    let k = s.len() / 2;
-    s.select_nth_unstable_by(k, f64::total_cmp);
-    s[k]
-}
-
 /// The `q`-quantile (0..1) of a slice (copies).
 pub(crate) fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
@@ -423,7 +413,7 @@ pub(crate) fn quantile(v: &[f64], q: f64) -> f64 {
 }
 
 fn cauchy_weights(r: &[f64], floor_sigma: f64) -> Vec<f64> {
-    let mad = median(&r.iter().map(|v| v.abs()).collect::<Vec<_>>());
+    let mad = median_upper(&mut r.iter().map(|v| v.abs()).collect::<Vec<_>>());
     let s = (1.4826 * mad).max(floor_sigma).max(1e-12);
     let c = 2.385 * s;
     r.iter().map(|v| 1.0 / (1.0 + (v / c).powi(2))).collect()
@@ -523,7 +513,7 @@ fn select_model(
         // Occam: a plane whose robust residual sigma matches the sensor's stays a plane
         // (robust, so mixed pixels or a neighbour's points do not promote it).
         let r: Vec<f64> = residuals(pl, points).iter().map(|v| v.abs()).collect();
-        if 1.4826 * median(&r) <= params.plane_rms_factor * sigma {
+        if 1.4826 * median_upper(&mut r.to_vec()) <= params.plane_rms_factor * sigma {
             return Ok(*pl);
         }
     }

@@ -263,7 +263,7 @@ fn tau_from_flat_seeds(
             let pts: Vec<Point3<f64>> = s.pixels.iter().map(|&i| points[i as usize]).collect();
             let m = crate::fit::fit_plane(&pts).ok()?;
             let r: Vec<f64> = pts.iter().map(|p| m.value(p).abs()).collect();
-            let sigma = 1.4826 * crate::fit::median(&r);
+            let sigma = 1.4826 * marr_geom::median::median_upper(&mut r.to_vec());
             sigma.is_finite().then_some(sigma)
         })
         .collect();

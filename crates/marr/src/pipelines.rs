@@ -23,13 +23,3 @@ pub mod segment;
 pub mod segment_cloud;
 pub mod triangulate;
 pub mod view;
-
-/// The median of the finite values (NaN when there is none).
-pub(crate) fn median_finite(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}

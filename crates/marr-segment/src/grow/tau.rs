@@ -7,8 +7,9 @@
 //! `|x|^2 + 2 b . x + c = 0` (linear in `b`, `c`) reweighted on the geometric residual
 //! `| |x - centre| - r |`. Residuals are exact perpendicular distances.
 
-use crate::fit::{fit_plane_weighted, median, quantile, SurfaceModel};
+use crate::fit::{fit_plane_weighted, quantile, SurfaceModel};
 use crate::SegmentError;
+use marr_geom::median::median_upper;
 use marr_geom::RangeImage;
 use nalgebra::{Matrix4, Point3, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
@@ -51,7 +52,7 @@ pub struct TauEstimate {
 }
 
 fn weights(r: &[f64]) -> Vec<f64> {
-    let s = (1.4826 * median(&r.iter().map(|v| v.abs()).collect::<Vec<_>>())).max(1e-12);
+    let s = (1.4826 * median_upper(&mut r.iter().map(|v| v.abs()).collect::<Vec<_>>())).max(1e-12);
     r.iter()
         .map(|v| 1.0 / (1.0 + (v / (2.385 * s)).powi(2)))
         .collect()
@@ -228,7 +229,7 @@ fn summarise(
     neighbour_correlation: f64,
 ) -> TauEstimate {
     let res: Vec<f64> = res.iter().map(|v| v.abs()).collect();
-    let med = median(&res);
+    let med = median_upper(&mut res.to_vec());
     TauEstimate {
         tau_m: quantile(&res, 0.95),
         surface,
@@ -421,7 +422,7 @@ pub fn depth_quantisation(img: &RangeImage, depth_jump_rel: f64) -> Option<Depth
     if equal_fraction < QUANTISED_EQUAL_FRACTION {
         return None;
     }
-    let step_per_m = median(&ratios);
+    let step_per_m = median_upper(&mut ratios.to_vec());
     let far = quantile(&ranges, 0.9);
     Some(DepthQuantisation {
         equal_fraction,

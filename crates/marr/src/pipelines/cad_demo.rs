@@ -142,7 +142,7 @@ pub struct CadDemoOutput {
     pub segment_labels: Vec<u32>,
 }
 
-use crate::pipelines::median_finite as median;
+use marr_geom::median::median_finite as median;
 
 /// Hoover et al.'s correct detections at tolerance `t`: pairs (ground-truth region, machine
 /// region) each covering at least `t` of the other.

@@ -168,7 +168,7 @@ pub struct CurvatureOutput {
     pub summary: CurvatureSummary,
 }
 
-use crate::pipelines::median_finite as median;
+use marr_geom::median::median_finite as median;
 
 /// Per-sample scalar fields of a curvature field, in the order of `indices`.
 fn scalars(field: &CurvatureField, indices: &[usize], planar: f64) -> Vec<ScalarField> {

@@ -123,7 +123,7 @@ pub struct DemoOutput {
     pub html: String,
 }
 
-use crate::pipelines::median_finite as median;
+use marr_geom::median::median_finite as median;
 
 /// Pixels of `label` at least `margin` pixels (Chebyshev) from any pixel of another label.
 fn interior(labels: &[u32], w: usize, h: usize, label: u32, margin: usize) -> Vec<usize> {
