@@ -30,7 +30,8 @@ mod mcd;
 
 use crate::eigen::Eigen3;
 use crate::orient::{
-    orient_by_propagation, orient_toward_viewpoint, PropagationParams, PropagationReport,
+    face_sensor, orient_by_propagation, orient_toward_viewpoint, PropagationParams,
+    PropagationReport,
 };
 use crate::FeatureError;
 use grid::{knn_grid, spread, CellGrid, GridIndex, GridScratch};
@@ -753,9 +754,7 @@ pub fn estimate_normals_range_image(
                 }
             }
             if let Some((mut nv, v, c)) = tangent(s, &estimator, i) {
-                if nv.dot(&img.sensor.toward_sensor(&q)) < 0.0 {
-                    nv = -nv;
-                }
+                face_sensor(&mut nv, &q, &img.sensor);
                 *n_out = nv;
                 *sv_out = v;
                 *c_out = c;

@@ -29,6 +29,7 @@
 //! own types.
 
 use crate::FeatureError;
+use marr_geom::SensorModel;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
@@ -110,6 +111,47 @@ pub fn orient_toward_viewpoint(
                 0
             }
         })
+        .sum()
+}
+
+/// Flips `n` (sensor frame) when it faces away from the sensor seen from the sensor-frame
+/// point `p`, i.e. when `n · sensor.toward_sensor(p) < 0`
+/// ([`SensorModel::toward_sensor`]: toward the origin for a pinhole, `-z` for parallel rays
+/// along `+z`, `+z` for a Cyberware grid); returns whether it flipped. A normal at right
+/// angles to that direction, or NaN, is kept. The one sign rule of range-view normals:
+/// [`crate::normals::estimate_normals_range_image`] applies it per pixel, and callers
+/// with normals estimated on a flattened range image apply it through
+/// [`orient_toward_sensor`].
+///
+/// # Example
+/// ```
+/// use marr_features::orient::face_sensor;
+/// use marr_geom::{PinholeIntrinsics, SensorModel};
+/// use nalgebra::{Point3, Vector3};
+/// let pinhole = SensorModel::Pinhole(PinholeIntrinsics::PRIMESENSE);
+/// let mut n = Vector3::new(0.0, 0.0, 1.0);
+/// assert!(face_sensor(&mut n, &Point3::new(0.0, 0.0, 1.0), &pinhole));
+/// assert_eq!(n.z, -1.0, "a pinhole sits at the origin, behind the point");
+/// ```
+pub fn face_sensor(n: &mut Vector3<f64>, p: &Point3<f64>, sensor: &SensorModel) -> bool {
+    let flip = n.dot(&sensor.toward_sensor(p)) < 0.0;
+    if flip {
+        *n = -*n;
+    }
+    flip
+}
+
+/// [`face_sensor`] for every normal of the points of a range view (sensor frame, points
+/// and normals index for index); returns the number flipped.
+pub fn orient_toward_sensor(
+    points: &[Point3<f64>],
+    normals: &mut [Vector3<f64>],
+    sensor: &SensorModel,
+) -> usize {
+    normals
+        .iter_mut()
+        .zip(points)
+        .map(|(n, p)| usize::from(face_sensor(n, p, sensor)))
         .sum()
 }
 
@@ -318,5 +360,43 @@ impl DisjointSets {
         self.parent[rb as usize] = ra;
         self.size[ra as usize] += self.size[rb as usize];
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each sensor model's direction: a pinhole's origin, an orthographic grid's `-z`, a
+    /// Cyberware grid's `+z`; a normal at right angles is kept.
+    #[test]
+    fn normals_face_each_sensor_model() {
+        let p = Point3::new(0.1, 0.0, 1.0);
+        let cyberware = SensorModel::Scanner {
+            description: "is_cyberware_data 1".into(),
+        };
+        let ortho = SensorModel::Orthographic {
+            x0: 0.0,
+            y0: 0.0,
+            dx: 1e-3,
+            dy: 1e-3,
+        };
+        let pinhole = SensorModel::Pinhole(marr_geom::PinholeIntrinsics::PRIMESENSE);
+        for (sensor, want_z) in [(&pinhole, -1.0), (&ortho, -1.0), (&cyberware, 1.0)] {
+            for start in [1.0, -1.0] {
+                let mut n = Vector3::new(0.0, 0.0, start);
+                assert_eq!(
+                    face_sensor(&mut n, &p, sensor),
+                    start != want_z,
+                    "{sensor:?}"
+                );
+                assert_eq!(n.z, want_z, "{sensor:?} from {start}");
+            }
+        }
+        let mut side = Vector3::new(0.0, 1.0, 0.0);
+        assert!(!face_sensor(&mut side, &p, &ortho), "at right angles: kept");
+        let mut ns = vec![Vector3::z(), -Vector3::z(), Vector3::z()];
+        assert_eq!(orient_toward_sensor(&[p, p, p], &mut ns, &cyberware), 1);
+        assert!(ns.iter().all(|n| n.z == 1.0));
     }
 }

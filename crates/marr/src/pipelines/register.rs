@@ -15,6 +15,7 @@
 //! `.conf` is a Stanford file whose first `bmesh` line is `target_from_source`.
 
 use marr_features::normals::{estimate_normals, NormalParams};
+use marr_features::orient::orient_toward_sensor;
 use marr_features::FeatureError;
 use marr_geom::{PointCloud, RangeImage, TriangleMesh};
 use marr_io::{Geometry, IoError};
@@ -200,18 +201,14 @@ pub struct RegisterOutcome {
 }
 
 /// `c` (the points of `g`) with normals: its own, else estimated; for a range image the
-/// estimated ones face its sensor by [`marr_geom::SensorModel::toward_sensor`] (a Cyberware
+/// estimated ones face its sensor by [`orient_toward_sensor`] (a Cyberware
 /// grid looks along -z from far away: facing its frame's origin put the Stanford scans'
 /// normals inside the bunny, opposite to the faces of their triangulations).
 fn with_normals(g: &Geometry, mut c: PointCloud) -> Result<PointCloud, FeatureError> {
     if c.normals.is_none() {
         let mut normals = estimate_normals(&c, &NormalParams::default())?.normals;
         if let Geometry::Range(r) = g {
-            for (n, p) in normals.iter_mut().zip(&c.points) {
-                if n.dot(&r.sensor.toward_sensor(p)) < 0.0 {
-                    *n = -*n;
-                }
-            }
+            orient_toward_sensor(&c.points, &mut normals, &r.sensor);
         }
         c.normals = Some(normals);
     }
