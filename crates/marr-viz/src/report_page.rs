@@ -13,7 +13,8 @@ pub struct ReportPicture {
     pub caption: String,
 }
 
-/// The page: `title`, the `facts` as a two-column table, the `pictures` (shown 380 px wide,
+/// The page: `title`, the `facts` as a two-column table (a value's line breaks kept) beside
+/// the first view (so the view is in sight when the page opens), the `pictures` (shown 380 px wide,
 /// linked full size), the `views` (`(heading, fragment)` from
 /// [`crate::viewer::viewer_fragment`]) and a list of `files` linked by name.
 pub fn report_page(
@@ -24,22 +25,44 @@ pub fn report_page(
     files: &[String],
 ) -> String {
     let mut body = String::new();
+    let mut table = String::new();
     if !facts.is_empty() {
-        body.push_str("<table class=\"facts\">\n");
+        table.push_str("<table class=\"facts\">\n");
         for (k, v) in facts {
-            body.push_str(&format!(
+            table.push_str(&format!(
                 "<tr><th>{}</th><td>{}</td></tr>\n",
                 escape(k),
                 escape(v)
             ));
         }
-        body.push_str("</table>\n");
+        table.push_str("</table>\n");
     }
-    for (heading, fragment) in views {
+    let view_html = |(heading, fragment): &(String, String)| {
+        let mut h = String::new();
         if !heading.is_empty() {
-            body.push_str(&format!("<h2>{}</h2>\n", escape(heading)));
+            h.push_str(&format!("<h2>{}</h2>\n", escape(heading)));
         }
-        body.push_str(fragment);
+        h.push_str(fragment);
+        h
+    };
+    match views.split_first() {
+        // The facts beside the first view, so the view is in sight when the page opens
+        // however many facts there are.
+        Some((first, rest)) if !table.is_empty() => {
+            body.push_str(&format!(
+                "<div class=\"summary\"><div class=\"summary-facts\">\n{table}</div><div class=\"summary-view\">\n{}</div></div>\n",
+                view_html(first)
+            ));
+            for v in rest {
+                body.push_str(&view_html(v));
+            }
+        }
+        _ => {
+            body.push_str(&table);
+            for v in views {
+                body.push_str(&view_html(v));
+            }
+        }
     }
     if !pictures.is_empty() {
         body.push_str("<h2>Pictures</h2>\n<div class=\"pictures\">\n");
@@ -71,7 +94,7 @@ pub fn report_page(
         crate::viewer::VIEWER_SCRIPTS
     };
     format!(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n{head}<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}table.facts th{{text-align:left;padding-right:1em;font-weight:normal;color:#555}}div.pictures{{display:flex;flex-wrap:wrap;gap:1em}}figure{{margin:0}}figcaption{{font-size:90%;color:#444;max-width:380px}}</style></head><body>\n<h1>{t}</h1>\n{body}{scripts}</body></html>\n",
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n{head}<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}table.facts{{font-size:90%}}table.facts th{{text-align:left;vertical-align:top;padding-right:1em;font-weight:normal;color:#555}}table.facts td{{white-space:pre-wrap}}div.summary{{display:flex;gap:1.5em;align-items:flex-start}}div.summary-facts{{flex:0 1 420px;min-width:220px;overflow-wrap:anywhere}}div.summary-view{{flex:1 1 560px;min-width:280px}}div.summary-view h2{{margin-top:0}}div.pictures{{display:flex;flex-wrap:wrap;gap:1em}}figure{{margin:0}}figcaption{{font-size:90%;color:#444;max-width:380px}}</style></head><body>\n<h1>{t}</h1>\n{body}{scripts}</body></html>\n",
         t = escape(title)
     )
 }

@@ -13,6 +13,7 @@ pub mod info;
 pub mod merge;
 pub mod model;
 pub mod normals;
+pub mod pages;
 pub mod recognize;
 pub mod register;
 pub mod register_demo;
