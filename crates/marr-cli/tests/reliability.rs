@@ -37,7 +37,7 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
-const SEGMENT_FILES: [&str; 7] = [
+const SEGMENT_FILES: [&str; 12] = [
     "labels.png",
     "labels_preview.png",
     "overlay.png",
@@ -45,6 +45,12 @@ const SEGMENT_FILES: [&str; 7] = [
     "brep.json",
     "model.step",
     "report.json",
+    // The report page, its view's data and the viewer's assets.
+    "index.html",
+    "view.js",
+    "three-viewer.js",
+    "marr-viewer.js",
+    "three-LICENSE.txt",
 ];
 
 /// Every file of the set is there, non-empty, and `report.json` parses and lists them.

@@ -25,6 +25,13 @@
 //!   or cannot be closed is written instead with its region's own pixel boundary carried
 //!   along the rays onto the plane ([`add_pixel_boundary_faces`]; its edges are not shared,
 //!   `step_pixel_boundary_faces` counts them);
+//! - `index.html` with `view.js` and the viewer's assets (`three-viewer.js`,
+//!   `marr-viewer.js`, `three-LICENSE.txt`): the report page
+//!   ([`crate::pipelines::pages`]): the facts (image, tau used, surfaces by kind, B-rep and
+//!   STEP counts), `overlay.png` and `labels_preview.png` linked full size, a 3D view with
+//!   the range image's points by segment (legend: label and surface kind), the fitted
+//!   B-rep surfaces over their pixels and the B-rep curves as layers to toggle, and links
+//!   to every file of the directory; it opens offline;
 //! - `report.json`: [`SegmentReport`] (timings per stage, per-surface residuals, counts).
 //!
 //! The set is whole or absent: the files are written into a staging directory beside `DIR`
@@ -306,7 +313,8 @@ fn overlay_legend(labels: &[u32], brep: &Brep) -> Vec<crate::render::LegendEntry
         .collect()
 }
 
-/// The files [`run_segment`] writes into the output directory.
+/// The data files [`run_segment`] writes into the output directory (beside its report
+/// page, [`segment_output_names`]).
 pub const SEGMENT_OUTPUTS: [&str; 7] = [
     "labels.png",
     "labels_preview.png",
@@ -317,16 +325,25 @@ pub const SEGMENT_OUTPUTS: [&str; 7] = [
     "report.json",
 ];
 
-/// Checks the output directory (its parent must exist; no output may exist unless
-/// `overwrite`; none may be a directory) and opens the staging directory the outputs are
-/// written into, to be put in place whole once all are written
+/// Every file either segment path may write into the output directory: the data files
+/// ([`SEGMENT_OUTPUTS`]) and the report page's ([`crate::pipelines::pages::page_file_names`]:
+/// `index.html`, `view.js` and the viewer's assets).
+pub fn segment_output_names() -> Vec<String> {
+    SEGMENT_OUTPUTS
+        .iter()
+        .map(|s| s.to_string())
+        .chain(crate::pipelines::pages::page_file_names())
+        .collect()
+}
+
+/// Opens the staging directory of `job`'s outputs ([`segment_output_names`]) after checking
+/// the output directory (its parent must exist; no output may exist unless `overwrite`;
+/// none may be a directory); the outputs are put in place whole once all are written
 /// ([`marr_io::output::OutputDir`]).
-fn check_outputs(job: &SegmentJob) -> Result<OutputDir, SegmentPipelineError> {
-    Ok(OutputDir::begin(
-        &job.out_dir,
-        &SEGMENT_OUTPUTS,
-        job.overwrite,
-    )?)
+pub(crate) fn check_outputs(job: &SegmentJob) -> Result<OutputDir, SegmentPipelineError> {
+    let names = segment_output_names();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    Ok(OutputDir::begin(&job.out_dir, &names, job.overwrite)?)
 }
 
 /// The segmentation and B-rep parameters of a run: the defaults, or those of a parameter
@@ -600,6 +617,59 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
         write("model.step", text.as_bytes())?;
         outputs.push(p.display().to_string());
     }
+    // index.html, view.js and the viewer's assets (nothing run-dependent on the page, so
+    // two runs on one input write the same page).
+    let page_facts = segment_facts(
+        &job.input,
+        &image,
+        seg.partition.labelled_count(),
+        seg.diagnostics.tau_used_m,
+        &brep,
+        &export,
+        fitted_intrinsics.is_some() || fitted_orthographic.is_some(),
+    );
+    let scene = crate::pipelines::pages::segment_scene(
+        &format!("segments of {name}"),
+        &image,
+        labels,
+        &brep,
+    );
+    let mut scene = scene;
+    scene.link("segments.ply", "segments.ply (the labelled points, full)");
+    let files: Vec<String> = outputs
+        .iter()
+        .filter_map(|o| Path::new(o).file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| n != "overlay.png" && n != "labels_preview.png")
+        .chain(std::iter::once("report.json".to_string()))
+        .collect();
+    let pictures = ["overlay.png", "labels_preview.png"]
+        .iter()
+        .filter(|f| outputs.iter().any(|o| o.ends_with(*f)))
+        .map(|f| crate::render::report_page::ReportPicture {
+            file: f.to_string(),
+            caption: if *f == "overlay.png" {
+                "Segments over the range image shaded by its normals, with the legend".into()
+            } else {
+                "The labels in colour, pixel for pixel (labels.png holds them as 16-bit grey)"
+                    .into()
+            },
+        })
+        .collect();
+    let page = crate::pipelines::pages::ReportPage {
+        title: format!("marr segment {name}"),
+        facts: page_facts,
+        pictures,
+        heading: "Range image points by segment, B-rep surfaces and curves (sensor frame)".into(),
+        scene: &scene,
+        files,
+    };
+    let page_files = crate::pipelines::pages::report_page_files(&page)
+        .map_err(|e| write_err(&out("index.html"), e.to_string()))?;
+    for (f, bytes) in &page_files {
+        write(f, bytes)?;
+        outputs.push(out(f).display().to_string());
+    }
     let p = out("report.json");
     outputs.push(p.display().to_string());
     timings.write_s = t.elapsed().as_secs_f64();
@@ -649,6 +719,72 @@ pub fn run_segment(job: &SegmentJob) -> Result<SegmentReport, SegmentPipelineErr
     write("report.json", &json)?;
     set.commit()?;
     Ok(report)
+}
+
+/// The facts of `marr segment`'s page: input, image, tau, surfaces by kind, the B-rep's
+/// counts and what `model.step` holds.
+fn segment_facts(
+    input: &Path,
+    image: &RangeImage,
+    labelled: usize,
+    tau_used_m: f64,
+    brep: &Brep,
+    export: &ShellExport,
+    sensor_fitted: bool,
+) -> Vec<(String, String)> {
+    let valid = image.valid.iter().filter(|v| **v).count();
+    let mut facts = vec![
+        ("input".to_string(), input.display().to_string()),
+        (
+            "range image".into(),
+            format!(
+                "{} x {} pixels, {valid} valid, {labelled} labelled ({:.1} %)",
+                image.width,
+                image.height,
+                100.0 * labelled as f64 / valid.max(1) as f64
+            ),
+        ),
+        ("tau used".into(), format!("{:.3} mm", tau_used_m * 1e3)),
+        (
+            "surfaces".into(),
+            format!(
+                "{} ({})",
+                brep.surfaces.len(),
+                crate::pipelines::pages::kind_counts(
+                    brep.surfaces.iter().map(|s| s.surface.kind())
+                )
+            ),
+        ),
+        (
+            "B-rep".into(),
+            format!(
+                "{} curves, {} vertices, {} holes",
+                brep.curves.len(),
+                brep.vertices.len(),
+                brep.holes.len()
+            ),
+        ),
+        (
+            "model.step".into(),
+            if export.shell.faces.is_empty() {
+                "not written: no surface could be exported as a bounded STEP face".into()
+            } else {
+                format!(
+                    "{} faces ({} bounded by their pixel boundary); {} surfaces left out",
+                    export.shell.faces.len(),
+                    export.pixel_boundary_faces,
+                    export.skipped
+                )
+            },
+        ),
+    ];
+    if sensor_fitted {
+        facts.push((
+            "sensor".into(),
+            "recovered from the organised points (the file had no sensor model)".into(),
+        ));
+    }
+    facts
 }
 
 #[cfg(test)]
@@ -707,9 +843,31 @@ mod tests {
             "brep.json",
             "model.step",
             "report.json",
+            "index.html",
+            "view.js",
+            "three-viewer.js",
+            "marr-viewer.js",
+            "three-LICENSE.txt",
         ] {
             assert!(job.out_dir.join(f).is_file(), "{f} written");
         }
+        assert_eq!(
+            report.outputs.len(),
+            segment_output_names().len(),
+            "every output, the page's among them, is in report.json: {:?}",
+            report.outputs
+        );
+        // The page's scene: the points by segment, the fitted surfaces and the curves.
+        let page = std::fs::read_to_string(job.out_dir.join("view.js")).unwrap();
+        for layer in [
+            "\"name\":\"range image points\"",
+            "\"name\":\"B-rep surfaces (fitted, over their pixels)\"",
+            "\"name\":\"B-rep curves\"",
+        ] {
+            assert!(page.contains(layer), "{layer} in view.js");
+        }
+        let html = std::fs::read_to_string(job.out_dir.join("index.html")).unwrap();
+        assert!(html.contains("tau used</th><td>"), "the facts state tau");
         // Second run refuses to overwrite.
         assert!(
             run_segment(&job).is_err(),

@@ -12,7 +12,10 @@
 //! - `report.json`: [`CloudSegmentReport`]: the regions (type and parameters of the
 //!   specialised surface, point counts, residuals), the `tau` used and where it came from
 //!   (`tau_source`: `measured` from the cloud's noise, `default` 0.6 mm when nothing could
-//!   be measured, `given` by `--tau`), diagnostics and timings.
+//!   be measured, `given` by `--tau`), diagnostics and timings;
+//! - `index.html` with `view.js` and the viewer's assets: the report page
+//!   ([`crate::pipelines::pages::cloud_segment_scene`]): the facts, a 3D view of the points
+//!   by segment (legend: label and surface kind) and links to the files.
 //!
 //! No label pictures (there is no pixel grid) and no B-rep / STEP: the B-rep's curves and
 //! loops are traced along region boundaries on the pixel grid (`marr_segment::brep`), which
@@ -32,7 +35,8 @@ use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// The files [`run_segment_any`] writes for an unorganised cloud.
+/// The data files [`run_segment_any`] writes for an unorganised cloud (beside its report
+/// page).
 pub const CLOUD_SEGMENT_OUTPUTS: [&str; 2] = ["segments.ply", "report.json"];
 
 /// Why an unorganised cloud has no B-rep (in `report.json`).
@@ -143,11 +147,7 @@ pub fn run_segment_any(job: &SegmentJob) -> Result<SegmentOutcome, SegmentPipeli
     };
     seg_params.validate()?;
     // Outputs are checked before any work (every name either path may write).
-    let set = OutputDir::begin(
-        &job.out_dir,
-        &super::segment::SEGMENT_OUTPUTS,
-        job.overwrite,
-    )?;
+    let set = super::segment::check_outputs(job)?;
     let t = Instant::now();
     let doc = marr_io::read_path(&job.input, &job.read_options)?;
     let Geometry::Cloud(cloud) = doc.geometry else {
@@ -217,9 +217,78 @@ fn segment_cloud_to_dir(
         &set.path("segments.ply"),
         &WriteOptions::default(),
     )?;
-    let outputs: Vec<String> = CLOUD_SEGMENT_OUTPUTS
+    // The report page: the points by segment, with the surface kinds in the legend.
+    let kinds: Vec<(u32, &'static str)> = seg
+        .partition
+        .regions
         .iter()
-        .map(|n| out(n).display().to_string())
+        .zip(&seg.surfaces)
+        .map(|(r, s)| (r.label, s.surface.kind()))
+        .collect();
+    let name = job.input.file_name().map_or_else(
+        || job.input.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let mut scene = crate::pipelines::pages::cloud_segment_scene(
+        &format!("segments of {name}"),
+        cloud,
+        &seg.partition.labels,
+        &kinds,
+    );
+    scene.link("segments.ply", "segments.ply (the labelled points, full)");
+    let labelled = seg.partition.labelled_count();
+    let page = crate::pipelines::pages::ReportPage {
+        title: format!("marr segment {name}"),
+        facts: vec![
+            ("input".to_string(), job.input.display().to_string()),
+            (
+                "cloud".into(),
+                format!(
+                    "unorganised, {} points, {labelled} labelled ({:.1} %)",
+                    cloud.len(),
+                    100.0 * labelled as f64 / cloud.len().max(1) as f64
+                ),
+            ),
+            (
+                "tau used".into(),
+                format!(
+                    "{:.3} mm ({})",
+                    seg.tau.tau_m * 1e3,
+                    serde_json::to_value(seg.tau.source)
+                        .ok()
+                        .and_then(|v| v.as_str().map(String::from))
+                        .unwrap_or_default()
+                ),
+            ),
+            (
+                "surfaces".into(),
+                format!(
+                    "{} ({})",
+                    kinds.len(),
+                    crate::pipelines::pages::kind_counts(kinds.iter().map(|(_, k)| *k))
+                ),
+            ),
+            ("B-rep".into(), CLOUD_BREP_NOTE.into()),
+        ],
+        pictures: Vec::new(),
+        heading: "Points by segment".into(),
+        scene: &scene,
+        files: CLOUD_SEGMENT_OUTPUTS
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+    };
+    let page_files = crate::pipelines::pages::report_page_files(&page)
+        .map_err(|e| write_err("index.html", e.to_string()))?;
+    let mut outputs = Vec::new();
+    for (f, bytes) in &page_files {
+        std::fs::write(set.path(f), bytes).map_err(|e| write_err(f, e.to_string()))?;
+        outputs.push(f.clone());
+    }
+    let outputs: Vec<String> = std::iter::once("segments.ply".to_string())
+        .chain(outputs)
+        .chain(std::iter::once("report.json".to_string()))
+        .map(|n| out(&n).display().to_string())
         .collect();
     timings.write_s = t.elapsed().as_secs_f64();
     let report = CloudSegmentReport {
