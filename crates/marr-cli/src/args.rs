@@ -224,6 +224,13 @@ pub enum Command {
         /// Write the pose here as JSON (4x4) and, beside it, Stanford .conf.
         #[arg(long)]
         pose_out: Option<PathBuf>,
+        /// Also write a report page into this directory (created; replaced whole, an
+        /// existing one only with --force): index.html with the facts (RMSE, inlier
+        /// fraction, stop reason, the 4x4 pose) and a 3D view of the target and of the
+        /// source before and after, in different colours (openable offline), plus
+        /// pose.json and summary.json.
+        #[arg(long)]
+        report: Option<PathBuf>,
         /// Print the JSON summary.
         #[arg(long)]
         json: bool,
@@ -261,6 +268,12 @@ pub enum Command {
         /// Relative poses and the model's shape are the same either way.
         #[arg(long, value_enum, default_value_t = GaugeArg::FitGiven)]
         gauge: GaugeArg,
+        /// Also write a report page into this directory (created; replaced whole, an
+        /// existing one only with --force): index.html with the per-view facts, the views
+        /// picture and a 3D view of each view at its pose coloured by view and the merged
+        /// model as a layer (openable offline), plus poses.json and summary.json.
+        #[arg(long)]
+        report: Option<PathBuf>,
         #[command(flatten)]
         input: InputArgs,
     },
@@ -360,9 +373,12 @@ pub enum Command {
     },
     /// Segment a range image into planes and quadrics and extract a B-rep (seed 003): writes
     /// labels.png (16-bit, 0 = no surface), labels_preview.png (the labels in colour),
-    /// overlay.png, segments.ply, brep.json, model.step and report.json into DIR. An
-    /// unorganised cloud (PLY, PCD, XYZ) is segmented over a k-NN graph: segments.ply
-    /// (every point, coloured, int label) and report.json (regions, tau used).
+    /// overlay.png, segments.ply, brep.json, model.step and report.json into DIR, with
+    /// index.html: a page (openable offline) of the facts, the pictures and a 3D view of the
+    /// points by segment, the fitted surfaces and the B-rep curves. An unorganised cloud
+    /// (PLY, PCD, XYZ) is segmented over a k-NN graph: segments.ply (every point, coloured,
+    /// int label), report.json (regions, tau used) and index.html. The directory is
+    /// replaced whole (with --force) or left as it was.
     Segment {
         /// Range image (organised PCD, Stanford scan PLY, depth PNG with --intrinsics, ...)
         /// or unorganised point cloud.

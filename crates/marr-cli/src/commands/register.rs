@@ -4,11 +4,16 @@ use super::{check_output, read_input, write_options};
 use crate::args::{InputArgs, MethodArg, OutputArgs, ShapeArg};
 use crate::progress::Stage;
 use anyhow::{bail, Context, Result};
+use marr::io::output::{write_file, OutputDir};
 use marr::io::{self, Document, Geometry};
+use marr::pipelines::pages::{
+    matrix_text, merge_scene, registration_scene, NamedPoints, PlacedView,
+};
 use marr::pipelines::register::{
     pose_conf, pose_json, read_init_pose, register_geometries, RegisterRequest,
 };
 use marr::register::icp::{IcpMethod, IcpParams};
+use marr::render::viewer::ViewFrame;
 use std::path::{Path, PathBuf};
 
 /// The flags of `marr register`.
@@ -30,13 +35,126 @@ pub struct RegisterArgs {
     pub normal_angle: Option<f64>,
     /// `--normal-angle-final` (degrees).
     pub normal_angle_final: Option<f64>,
+    /// `--report DIR`: the page directory.
+    pub report: Option<PathBuf>,
+}
+
+/// The data files `register --report DIR` writes beside the page.
+const REGISTER_REPORT_FILES: [&str; 2] = ["pose.json", "summary.json"];
+
+/// The data files `merge --report DIR` writes beside the page.
+const MERGE_REPORT_FILES: [&str; 3] = ["views.png", "poses.json", "summary.json"];
+
+/// Opens the staging directory of a `--report DIR` page (the page's files and `data`),
+/// refusing, before any work, an existing output without `force`.
+fn begin_report(dir: &Path, data: &[&str], force: bool) -> Result<OutputDir> {
+    let page = super::page::page_files();
+    let names: Vec<&str> = data
+        .iter()
+        .copied()
+        .chain(page.iter().map(String::as_str))
+        .collect();
+    Ok(OutputDir::begin(dir, &names, force)?)
+}
+
+/// The file name of `p` (or all of it).
+fn file_name(p: &Path) -> String {
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// How a page's camera starts for `target`: as its sensor saw it when it is a range image or
+/// a cloud with a sensor pose, else from above with z up (as `marr view` chooses).
+fn frame_of(target: &Geometry) -> ViewFrame {
+    let optical = match target {
+        Geometry::Range(_) => true,
+        Geometry::Cloud(c) => c
+            .viewpoint
+            .is_some_and(|v| v != marr::geom::Isometry3::identity()),
+        Geometry::Mesh(_) => false,
+    };
+    if optical {
+        ViewFrame::Optical
+    } else {
+        ViewFrame::ZUp
+    }
+}
+
+/// Writes the `register --report` page into `set` and puts it in place: the facts, the 3D
+/// view of the target and the source before and after, `pose.json` and `summary.json`.
+#[allow(clippy::too_many_arguments)]
+fn write_register_report(
+    set: OutputDir,
+    a: &RegisterArgs,
+    source: &Geometry,
+    target: &Geometry,
+    initial: &marr::geom::Isometry3<f64>,
+    pose: &marr::geom::Isometry3<f64>,
+    facts: Vec<(String, String)>,
+    summary_json: &str,
+) -> Result<PathBuf> {
+    let src = source.to_cloud();
+    let tgt = target.to_cloud();
+    let (sname, tname) = (file_name(&a.source), file_name(&a.target));
+    let mut scene = registration_scene(
+        &format!("{sname} onto {tname}"),
+        NamedPoints {
+            name: &sname,
+            points: &src.points,
+        },
+        NamedPoints {
+            name: &tname,
+            points: &tgt.points,
+        },
+        initial,
+        pose,
+        frame_of(target),
+    );
+    scene.link(&super::view::file_url(&a.source), &sname);
+    scene.link(&super::view::file_url(&a.target), &tname);
+    write_file(&set.path("pose.json"), pose_json(pose).as_bytes(), false)?;
+    write_file(&set.path("summary.json"), summary_json.as_bytes(), false)?;
+    super::page::write_page(
+        &set,
+        &super::page::Page {
+            title: format!("marr register {sname} onto {tname}"),
+            facts,
+            pictures: Vec::new(),
+            heading: "Target and source before and after registration (target frame; colour \
+                      by view, or the source after by error: distance to the nearest target \
+                      point)"
+                .into(),
+            scene: &scene,
+            files: REGISTER_REPORT_FILES
+                .iter()
+                .map(|f| f.to_string())
+                .collect(),
+        },
+    )?;
+    let dir = set.commit()?;
+    Ok(dir.join("index.html"))
+}
+
+/// The facts every register page starts with: the two inputs.
+fn input_facts(a: &RegisterArgs) -> Vec<(String, String)> {
+    vec![
+        ("source".to_string(), a.source.display().to_string()),
+        ("target".to_string(), a.target.display().to_string()),
+    ]
 }
 
 /// `marr register`.
 pub fn run(a: &RegisterArgs) -> Result<()> {
     check_output_paths(a)?;
+    let report = a
+        .report
+        .as_deref()
+        .map(|d| begin_report(d, &REGISTER_REPORT_FILES, a.output_args.force))
+        .transpose()?;
     if a.global {
-        return run_global(a);
+        return run_global(a, report);
     }
     let source = read_input(&a.source, &a.input, a.json)?;
     let target = read_input(&a.target, &a.input, a.json)?;
@@ -88,6 +206,51 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
     }
     write_pose(a, &out.result.target_from_source)?;
     let s = &out.summary;
+    let page = match report {
+        Some(set) => {
+            let mut facts = input_facts(a);
+            facts.extend([
+                ("method".to_string(), s.method.clone()),
+                (
+                    "stop reason".into(),
+                    format!("{} after {} iterations", s.stop_reason, s.iterations),
+                ),
+                ("RMSE".into(), format!("{:.3} mm", s.rmse_m * 1e3)),
+                (
+                    "fitness (inlier fraction)".into(),
+                    format!(
+                        "{:.4} ({:.1} %)",
+                        s.inlier_fraction,
+                        100.0 * s.inlier_fraction
+                    ),
+                ),
+                (
+                    "initial pose".into(),
+                    a.init.as_ref().map_or_else(
+                        || "identity".to_string(),
+                        |p| format!("from {}", p.display()),
+                    ),
+                ),
+                (
+                    "target_from_source".into(),
+                    matrix_text(&s.target_from_source),
+                ),
+                ("seconds".into(), format!("{:.2}", s.seconds)),
+            ]);
+            verdict_facts(&mut facts, s.failure.as_deref(), &s.warnings);
+            Some(write_register_report(
+                set,
+                a,
+                &source.geometry,
+                &target.geometry,
+                &init.unwrap_or_else(marr::geom::Isometry3::identity),
+                &out.result.target_from_source,
+                facts,
+                &serde_json::to_string_pretty(s)?,
+            )?)
+        }
+        None => None,
+    };
     if a.json {
         outln!("{}", serde_json::to_string_pretty(s)?);
     } else {
@@ -107,8 +270,26 @@ pub fn run(a: &RegisterArgs) -> Result<()> {
         );
         outln!("target_from_source =");
         print_matrix(&s.target_from_source)?;
+        if let Some(p) = &page {
+            outln!("wrote {} (open it in a browser)", p.display());
+        }
     }
     report_verdict(s.failure.as_deref(), &s.warnings)
+}
+
+/// Adds the verdict to a page's facts: the failure (the pose must not be used) and the
+/// warnings.
+fn verdict_facts(facts: &mut Vec<(String, String)>, failure: Option<&str>, warnings: &[String]) {
+    facts.push((
+        "verdict".into(),
+        match failure {
+            Some(f) => format!("FAILED: {f}; the pose must not be used"),
+            None => "converged; no failure".into(),
+        },
+    ));
+    if !warnings.is_empty() {
+        facts.push(("warnings".into(), warnings.join("\n")));
+    }
 }
 
 /// The two files `--pose-out P` writes: `(json, conf)`. `P` names the JSON and the `.conf`
@@ -308,7 +489,7 @@ fn icp_method(m: MethodArg) -> IcpMethod {
 
 /// `--global`: FPFH + RANSAC, then ICP refined with `--method`, `--max-distance` and
 /// `--iterations` (each keeps the voxel-derived default when not given).
-fn run_global(a: &RegisterArgs) -> Result<()> {
+fn run_global(a: &RegisterArgs, report: Option<OutputDir>) -> Result<()> {
     use marr::pipelines::merge::{register_global_files, GlobalRegisterParams};
     let params = GlobalRegisterParams {
         voxel_size_m: a.voxel,
@@ -338,6 +519,73 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
     }
     write_pose(a, &out.result.target_from_source)?;
     let s = &out.summary;
+    let page = match report {
+        Some(set) => {
+            // The page shows the files as read (the alignment read them itself).
+            let source = read_input(&a.source, &a.input, true)?;
+            let target = read_input(&a.target, &a.input, true)?;
+            let mut facts = input_facts(a);
+            facts.extend([
+                (
+                    "global alignment".to_string(),
+                    format!(
+                        "{} ({:?} after {} RANSAC hypotheses; {} of {} feature matches \
+                         consistent; fitness {:.3}) on {} / {} points at voxel {:.2} mm",
+                        if s.found { "found" } else { "not found" },
+                        s.ransac_stop_reason,
+                        s.ransac_iterations,
+                        s.correspondence_inliers,
+                        s.correspondences,
+                        s.fitness,
+                        s.downsampled.0,
+                        s.downsampled.1,
+                        s.voxel_size_m * 1e3
+                    ),
+                ),
+                (
+                    "initial pose".into(),
+                    "identity (no guess: --global)".into(),
+                ),
+            ]);
+            if let (Some(r), Some(n), Some(rmse), Some(f)) = (
+                &s.icp_stop_reason,
+                s.icp_iterations,
+                s.icp_rmse_m,
+                s.icp_inlier_fraction,
+            ) {
+                facts.extend([
+                    (
+                        "ICP refinement stop reason".to_string(),
+                        format!("{r} after {n} iterations"),
+                    ),
+                    ("RMSE".into(), format!("{:.3} mm", rmse * 1e3)),
+                    (
+                        "fitness (inlier fraction)".into(),
+                        format!("{f:.4} ({:.1} %)", 100.0 * f),
+                    ),
+                ]);
+            }
+            facts.extend([
+                (
+                    "target_from_source".to_string(),
+                    matrix_text(&s.target_from_source),
+                ),
+                ("seconds".into(), format!("{:.2}", s.seconds)),
+            ]);
+            verdict_facts(&mut facts, s.failure.as_deref(), &s.warnings);
+            Some(write_register_report(
+                set,
+                a,
+                &source.geometry,
+                &target.geometry,
+                &marr::geom::Isometry3::identity(),
+                &out.result.target_from_source,
+                facts,
+                &serde_json::to_string_pretty(s)?,
+            )?)
+        }
+        None => None,
+    };
     if a.json {
         outln!("{}", serde_json::to_string_pretty(s)?);
     } else {
@@ -368,27 +616,48 @@ fn run_global(a: &RegisterArgs) -> Result<()> {
         }
         outln!("in {:.2} s; target_from_source =", s.seconds);
         print_matrix(&s.target_from_source)?;
+        if let Some(p) = &page {
+            outln!("wrote {} (open it in a browser)", p.display());
+        }
     }
     report_verdict(s.failure.as_deref(), &s.warnings)
 }
 
+/// The flags of `marr merge`.
+pub struct MergeArgs<'a> {
+    pub views: &'a [PathBuf],
+    pub poses: Option<&'a Path>,
+    pub out: &'a Path,
+    pub force: bool,
+    pub json: bool,
+    pub gauge: crate::args::GaugeArg,
+    /// `--report DIR`: the page directory.
+    pub report: Option<&'a Path>,
+    pub input: &'a InputArgs,
+}
+
 /// `marr merge`.
-pub fn merge(
-    views: &[PathBuf],
-    poses: Option<&Path>,
-    out: &Path,
-    force: bool,
-    json: bool,
-    gauge: crate::args::GaugeArg,
-    input: &InputArgs,
-) -> Result<()> {
+pub fn merge(a: &MergeArgs<'_>) -> Result<()> {
     use marr::pipelines::merge::{merge_output_paths, merge_views, write_merge, MergeParams};
     use marr::register::multiview::{Gauge, MultiviewParams};
-    // All three outputs are refused before the (seconds-long) merge, not after it.
+    let MergeArgs {
+        views,
+        poses,
+        out,
+        force,
+        json,
+        gauge,
+        report,
+        input,
+    } = *a;
+    // All outputs are refused before the (seconds-long) merge, not after it.
     let files = merge_output_paths(out);
     for p in [&files.model, &files.conf, &files.json, &files.picture] {
         check_output(p, force)?;
     }
+    let report = report
+        .map(|d| begin_report(d, &MERGE_REPORT_FILES, force))
+        .transpose()?;
     let params = MergeParams {
         read_options: super::read_options(input)?,
         multiview: MultiviewParams {
@@ -452,6 +721,16 @@ pub fn merge(
     stage.finish();
     let files = write_merge(&m, out, force)?;
     let s = &m.summary;
+    let page = match report {
+        Some(set) => Some(write_merge_report(
+            set,
+            views,
+            &m,
+            &params.read_options,
+            &files,
+        )?),
+        None => None,
+    };
     if json {
         outln!("{}", serde_json::to_string_pretty(s)?);
         return Ok(());
@@ -550,7 +829,139 @@ pub fn merge(
         files.json.display(),
         files.picture.display()
     );
+    if let Some(p) = &page {
+        outln!("wrote {} (open it in a browser)", p.display());
+    }
     Ok(())
+}
+
+/// Writes the `merge --report` page into `set` and puts it in place: the facts per view, the
+/// views picture, a 3D view of every view at its final pose (read again, as stored) and
+/// the merged model, `poses.json` and `summary.json`.
+fn write_merge_report(
+    set: OutputDir,
+    views: &[PathBuf],
+    m: &marr::pipelines::merge::MergeOutput,
+    read_options: &marr::io::ReadOptions,
+    files: &marr::pipelines::merge::MergeFiles,
+) -> Result<PathBuf> {
+    let s = &m.summary;
+    let clouds: Vec<marr::geom::PointCloud> = views
+        .iter()
+        .map(|p| {
+            io::read_path(p, read_options)
+                .map(|d| d.geometry.to_cloud())
+                .with_context(|| format!("reading {} again for the report", p.display()))
+        })
+        .collect::<Result<_>>()?;
+    let placed: Vec<PlacedView<'_>> = m
+        .files
+        .iter()
+        .zip(&clouds)
+        .zip(&m.world_from_view)
+        .map(|((name, c), pose)| PlacedView {
+            name,
+            points: &c.points,
+            world_from_view: pose,
+        })
+        .collect();
+    let mut scene = merge_scene(&format!("{} views merged", views.len()), &placed, &m.model);
+    for (p, name) in views.iter().zip(&m.files) {
+        scene.link(&super::view::file_url(p), name);
+    }
+    scene.link(
+        &super::view::file_url(&files.model),
+        &format!("{} (the merged model, full)", file_name(&files.model)),
+    );
+    let mut facts = vec![
+        ("views".to_string(), views.len().to_string()),
+        (
+            "merged model".into(),
+            format!("{} points, {}", s.model_points, files.model.display()),
+        ),
+    ];
+    for v in &s.views {
+        facts.push((
+            v.file.clone(),
+            format!(
+                "{} points, start {}, ICP {} ({} iterations, RMSE {}), joint change {:.3} deg / \
+                 {:.3} mm, overlap {:.0} %, agreement {:.3} mm",
+                v.points,
+                v.start,
+                v.icp_stop_reason.as_deref().unwrap_or("none"),
+                v.icp_iterations
+                    .map_or_else(|| "-".into(), |n| n.to_string()),
+                v.icp_rmse_m
+                    .map_or_else(|| "-".into(), |r| format!("{:.3} mm", r * 1e3)),
+                v.joint_change_deg_mm.0,
+                v.joint_change_deg_mm.1,
+                100.0 * v.agreement.overlap_fraction,
+                v.agreement.median_abs_m * 1e3,
+            ),
+        ));
+    }
+    if let (Some(n), Some((before, after)), Some(pairs)) = (
+        s.joint_iterations,
+        s.joint_rmse_m,
+        s.joint_overlapping_pairs,
+    ) {
+        facts.push((
+            "joint refinement".into(),
+            format!(
+                "{pairs} overlapping pairs, {n} iterations, RMS {:.3} -> {:.3} mm{}",
+                before * 1e3,
+                after * 1e3,
+                if s.joint_converged == Some(false) {
+                    " (not converged)"
+                } else {
+                    ""
+                }
+            ),
+        ));
+    }
+    if let Some(why) = &s.joint_skipped {
+        facts.push(("joint refinement".into(), format!("skipped: {why}")));
+    }
+    facts.push(("world frame".into(), s.gauge.clone()));
+    facts.push((
+        "poses".into(),
+        "world_from_view of every view (4 x 4): poses.json".into(),
+    ));
+    facts.push(("seconds".into(), format!("{:.1}", s.seconds)));
+    let png = marr::render::encode_png(&m.picture).context("encoding views.png")?;
+    write_file(&set.path("views.png"), &png, false)?;
+    write_file(
+        &set.path("poses.json"),
+        marr::io::pose::poses_json(&m.files, &m.world_from_view).as_bytes(),
+        false,
+    )?;
+    write_file(
+        &set.path("summary.json"),
+        serde_json::to_string_pretty(s)?.as_bytes(),
+        false,
+    )?;
+    super::page::write_page(
+        &set,
+        &super::page::Page {
+            title: format!("marr merge: {}", m.files.join(", ")),
+            facts,
+            pictures: vec![marr::render::report_page::ReportPicture {
+                file: "views.png".into(),
+                caption: "The views coloured by view and by how far each lies from the others"
+                    .into(),
+            }],
+            heading: "Each view at its final pose, coloured by view, and the merged model \
+                      (world frame)"
+                .into(),
+            scene: &scene,
+            files: ["poses.json", "summary.json"]
+                .iter()
+                .map(|f| f.to_string())
+                .collect(),
+        },
+    )?;
+    let dir = set.commit()?;
+    Ok(dir.join("index.html"))
 }
 
 /// `marr eval-seg`.

@@ -129,7 +129,7 @@ fn open(page: &Path, quiet: bool) {
 }
 
 /// A `file://` URL of `path` (absolute; bytes outside `A-Za-z0-9-._~/` percent-encoded).
-fn file_url(path: &Path) -> String {
+pub(crate) fn file_url(path: &Path) -> String {
     let abs = std::fs::canonicalize(path)
         .or_else(|_| std::path::absolute(path))
         .unwrap_or_else(|_| path.to_path_buf());
