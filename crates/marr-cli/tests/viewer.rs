@@ -617,3 +617,343 @@ fn ecv_page_shows_the_levels_of_a_redwood_frame() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The scene JSON of a page's `view.js` (`window.MARR_SCENES[id] = {...};`).
+fn scene_json(dir: &Path) -> serde_json::Value {
+    let script = std::fs::read_to_string(dir.join("view.js")).expect("view.js");
+    let start = script.find("] = ").expect("a scene assignment") + 4;
+    let end = script.rfind(';').expect("a closing semicolon");
+    serde_json::from_str(&script[start..end]).expect("the scene is JSON")
+}
+
+/// The layer named `name` of a scene.
+fn layer<'a>(scene: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    scene["layers"]
+        .as_array()
+        .expect("layers")
+        .iter()
+        .find(|l| l["name"] == name)
+        .unwrap_or_else(|| {
+            let names: Vec<&serde_json::Value> = scene["layers"]
+                .as_array()
+                .expect("layers")
+                .iter()
+                .map(|l| &l["name"])
+                .collect();
+            panic!("no layer {name} in {names:?}")
+        })
+}
+
+/// The colouring named `name` of a layer.
+fn coloring<'a>(layer: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    layer["colorings"]
+        .as_array()
+        .expect("colorings")
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap_or_else(|| panic!("layer {} has no colouring {name}", layer["name"]))
+}
+
+/// The legend names of a colouring.
+fn legend_names(c: &serde_json::Value) -> Vec<String> {
+    c["legend"]["entries"]
+        .as_array()
+        .map(|e| {
+            e.iter()
+                .map(|x| x[3].as_str().unwrap_or_default().to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The files of a page folder, sorted.
+fn folder_files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("the page folder")
+        .map(|e| {
+            e.expect("a folder entry")
+                .file_name()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Every file of the folder is linked from its page (by name, or as a picture), and the
+/// page loads the viewer's scripts and its data from the folder.
+fn assert_links_every_file(dir: &Path) {
+    let html = std::fs::read_to_string(dir.join("index.html")).expect("index.html");
+    for f in folder_files(dir) {
+        if f == "index.html" {
+            continue;
+        }
+        let linked =
+            html.contains(&format!("href=\"{f}\"")) || html.contains(&format!("src=\"{f}\""));
+        assert!(linked, "{}: {f} is not linked from the page", dir.display());
+    }
+}
+
+#[test]
+fn segment_page_shows_a_redwood_frame_by_segment_with_surfaces_and_curves() {
+    let (Some(depth), Some(cam), Some(milk)) = (
+        data_path("open3d-testdata/RGBD/depth/00000.png"),
+        data_path("open3d-testdata/camera_primesense.json"),
+        data_path("pcl-test/milk.pcd"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("viewer-segment");
+    let out = dir.join("seg");
+    let text = {
+        // Segmenting a 640 x 480 frame would disturb the 1M-point page's timing.
+        let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
+        ok(&[
+            "segment",
+            s(&depth),
+            "--intrinsics",
+            s(&cam),
+            "--depth-preset",
+            "redwood",
+            "--tau",
+            "0.004",
+            "--out",
+            s(&out),
+        ])
+    };
+    assert!(text.contains("index.html"), "the page is named: {text}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for f in ["overlay.png", "labels_preview.png"] {
+        assert!(
+            html.contains(&format!("<a href=\"{f}\"><img src=\"{f}\"")),
+            "{f} links to full size"
+        );
+    }
+    assert!(html.contains("tau used</th><td>4.000 mm"), "tau is stated");
+    let surfaces = report["surfaces"].as_array().unwrap();
+    let planes = surfaces.iter().filter(|s| s["kind"] == "plane").count();
+    assert!(planes > 0, "the floor at least is a plane");
+    assert!(
+        html.contains(&format!("surfaces</th><td>{} (", surfaces.len()))
+            && html.contains(&format!("{planes} plane")),
+        "the surfaces are counted by kind ({planes} planes)"
+    );
+    assert!(
+        html.contains("display budget 250000 points"),
+        "the budget is stated"
+    );
+    assert_links_every_file(&out);
+    // Every file of the set is in report.json's outputs, the page's among them.
+    let outputs = report["outputs"].as_array().unwrap();
+    assert_eq!(outputs.len(), folder_files(&out).len(), "{outputs:?}");
+    let scene = scene_json(&out);
+    assert_eq!(scene["frame"], "optical", "as the sensor saw it");
+    let points = layer(&scene, "range image points");
+    assert_eq!(
+        points["colorings"][0]["name"], "segment",
+        "by segment first"
+    );
+    let legend = legend_names(coloring(points, "segment"));
+    let first = surfaces[0]["label"].as_u64().unwrap();
+    let kind = surfaces[0]["kind"].as_str().unwrap();
+    assert!(
+        legend.contains(&format!("{first} {kind}")),
+        "the legend names label {first} a {kind}: {legend:?}"
+    );
+    assert_eq!(
+        points["total"].as_u64(),
+        report["valid_pixels"].as_u64(),
+        "every valid pixel is a point"
+    );
+    assert!(
+        points["shown"].as_u64().unwrap() <= 250_000,
+        "decimated to the budget"
+    );
+    let brep = layer(&scene, "B-rep surfaces (fitted, over their pixels)");
+    assert_eq!(brep["kind"], "triangles");
+    assert!(brep["shown"].as_u64().unwrap() > 1000, "{}", brep["shown"]);
+    assert_eq!(brep["visible"], false, "toggled on by the user");
+    assert_eq!(layer(&scene, "B-rep curves")["kind"], "lines");
+    // An unorganised cloud gets its page too.
+    let cloud_out = dir.join("milk");
+    ok(&["segment", s(&milk), "--out", s(&cloud_out)]);
+    let cscene = scene_json(&cloud_out);
+    let cpoints = layer(&cscene, "segmented points");
+    assert!(legend_names(coloring(cpoints, "segment"))
+        .iter()
+        .any(|n| n.ends_with(" plane")));
+    assert_links_every_file(&cloud_out);
+    let Some(chrome) = chromium() else { return };
+    for page in [out.join("index.html"), cloud_out.join("index.html")] {
+        let r = render(&chrome, &page);
+        assert_renders(&r, &page, 1);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The uniform `view` colour of a layer.
+fn view_colour(layer: &serde_json::Value) -> serde_json::Value {
+    coloring(layer, "view")["uniform"].clone()
+}
+
+#[test]
+fn register_report_shows_source_before_and_after_and_target() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("viewer-register");
+    let (a, b) = (d.join("bun045.ply"), d.join("bun000.ply"));
+    let out = dir.join("reg");
+    let text = ok(&[
+        "register",
+        s(&a),
+        s(&b),
+        "--init",
+        s(&d.join("bun.conf")),
+        "--report",
+        s(&out),
+    ]);
+    assert!(text.contains("index.html"), "the page is named: {text}");
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for fact in [
+        "stop reason</th><td>converged",
+        "RMSE</th><td>",
+        "fitness (inlier fraction)</th>",
+        "target_from_source</th><td>[",
+        "verdict</th><td>converged",
+    ] {
+        assert!(html.contains(fact), "fact {fact} on the page");
+    }
+    let pose: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("pose.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["stop_reason"], "converged");
+    assert_eq!(
+        pose["target_from_source"], summary["target_from_source"],
+        "pose.json holds the pose found"
+    );
+    let scene = scene_json(&out);
+    let target = layer(&scene, "target bun000.ply");
+    let before = layer(&scene, "source bun045.ply before (initial pose)");
+    let after = layer(&scene, "source bun045.ply after (found pose)");
+    let error = coloring(after, "error");
+    assert_eq!(
+        error["legend"]["unit"], "m",
+        "the source after by error, in metres"
+    );
+    let colours = [view_colour(target), view_colour(before), view_colour(after)];
+    assert!(
+        colours[0] != colours[1] && colours[1] != colours[2] && colours[0] != colours[2],
+        "three colours: {colours:?}"
+    );
+    // bun045's points (40,097) are all shown under the budget, before and after.
+    assert_eq!(before["total"], after["total"]);
+    let links = scene["links"].as_array().unwrap();
+    assert!(
+        links.iter().any(
+            |l| l["text"] == "bun045.ply" && l["href"].as_str().unwrap().starts_with("file://")
+        ),
+        "the inputs are linked: {links:?}"
+    );
+    assert_links_every_file(&out);
+    // An existing report is refused before any work without --force, and kept.
+    let before_html = std::fs::read(out.join("index.html")).unwrap();
+    let r = marr(&["register", s(&a), s(&b), "--report", s(&out)]);
+    assert!(!r.status.success(), "an existing report needs --force");
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("refusing to overwrite"), "{err}");
+    assert_eq!(std::fs::read(out.join("index.html")).unwrap(), before_html);
+    // --global writes its page too, replacing the old one with --force.
+    let v: serde_json::Value = serde_json::from_str(&ok(&[
+        "register",
+        s(&a),
+        s(&b),
+        "--global",
+        "--report",
+        s(&out),
+        "--force",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(v["found"], true, "{v}");
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        html.contains("global alignment</th><td>found"),
+        "the global facts"
+    );
+    assert!(html.contains("initial pose</th><td>identity"));
+    let Some(chrome) = chromium() else { return };
+    let page = out.join("index.html");
+    let r = render(&chrome, &page);
+    assert_renders(&r, &page, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn merge_report_shows_each_view_at_its_pose_and_the_model() {
+    let Some(d) = data_path("stanford-bunny/data") else {
+        return;
+    };
+    let dir = temp_dir("viewer-merge");
+    let views = ["bun000.ply", "bun045.ply", "bun090.ply"];
+    let paths: Vec<PathBuf> = views.iter().map(|v| d.join(v)).collect();
+    let model = dir.join("merged.ply");
+    let out = dir.join("page");
+    let conf = d.join("bun.conf");
+    let mut args: Vec<&str> = vec!["merge"];
+    args.extend(paths.iter().map(|p| s(p)));
+    args.extend(["--poses", s(&conf), "--out", s(&model), "--report", s(&out)]);
+    let text = ok(&args);
+    assert!(text.contains("index.html"), "the page is named: {text}");
+    assert!(
+        model.exists(),
+        "the model is still written where --out says"
+    );
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        html.contains("<a href=\"views.png\"><img src=\"views.png\""),
+        "the views picture links to full size"
+    );
+    for v in views {
+        assert!(html.contains(&format!("<th>{v}</th>")), "facts of {v}");
+    }
+    assert!(
+        html.contains("world_from_view of every view"),
+        "the poses are named"
+    );
+    let poses: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("poses.json")).unwrap()).unwrap();
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(model.with_extension("poses.json")).unwrap())
+            .unwrap();
+    assert_eq!(poses, written, "the page's poses are the merge's");
+    let scene = scene_json(&out);
+    let mut colours: Vec<String> = views
+        .iter()
+        .map(|v| view_colour(layer(&scene, &format!("{v} at its pose"))).to_string())
+        .collect();
+    colours.sort();
+    colours.dedup();
+    assert_eq!(colours.len(), 3, "one colour per view");
+    let model_layer = scene["layers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["name"].as_str().unwrap().starts_with("merged model ("))
+        .expect("the merged model is a layer");
+    assert_eq!(
+        legend_names(coloring(model_layer, "view")),
+        views,
+        "the model by view, the views named"
+    );
+    assert_links_every_file(&out);
+    let Some(chrome) = chromium() else { return };
+    let page = out.join("index.html");
+    let r = render(&chrome, &page);
+    assert_renders(&r, &page, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
