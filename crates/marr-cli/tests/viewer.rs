@@ -823,7 +823,7 @@ fn register_report_shows_source_before_and_after_and_target() {
         "RMSE</th><td>",
         "fitness (inlier fraction)</th>",
         "target_from_source</th><td>[",
-        "verdict</th><td>converged",
+        "verdict</th><td>no failure",
     ] {
         assert!(html.contains(fact), "fact {fact} on the page");
     }
@@ -867,6 +867,25 @@ fn register_report_shows_source_before_and_after_and_target() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("refusing to overwrite"), "{err}");
     assert_eq!(std::fs::read(out.join("index.html")).unwrap(), before_html);
+    // A registration that must not be used still gets its page, which says so.
+    let far = dir.join("far.json");
+    std::fs::write(&far, "[[1,0,0,5],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap();
+    let failed = dir.join("failed");
+    let r = marr(&[
+        "register",
+        s(&a),
+        s(&b),
+        "--init",
+        s(&far),
+        "--report",
+        s(&failed),
+    ]);
+    assert!(!r.status.success(), "a failed registration exits non-zero");
+    let html = std::fs::read_to_string(failed.join("index.html")).unwrap();
+    assert!(
+        html.contains("verdict</th><td>FAILED") && html.contains("must not be used"),
+        "the verdict is on the page"
+    );
     // --global writes its page too, replacing the old one with --force.
     let v: serde_json::Value = serde_json::from_str(&ok(&[
         "register",

@@ -284,7 +284,7 @@ fn verdict_facts(facts: &mut Vec<(String, String)>, failure: Option<&str>, warni
         "verdict".into(),
         match failure {
             Some(f) => format!("FAILED: {f}; the pose must not be used"),
-            None => "converged; no failure".into(),
+            None => "no failure: the pose may be used".into(),
         },
     ));
     if !warnings.is_empty() {
