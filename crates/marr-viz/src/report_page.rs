@@ -94,7 +94,7 @@ pub fn report_page(
         crate::viewer::VIEWER_SCRIPTS
     };
     format!(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n{head}<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}table.facts{{font-size:90%}}table.facts th{{text-align:left;vertical-align:top;padding-right:1em;font-weight:normal;color:#555}}table.facts td{{white-space:pre-wrap}}div.summary{{display:flex;gap:1.5em;align-items:flex-start}}div.summary-facts{{flex:0 1 420px;min-width:220px;overflow-wrap:anywhere}}div.summary-view{{flex:1 1 560px;min-width:280px}}div.summary-view h2{{margin-top:0}}div.pictures{{display:flex;flex-wrap:wrap;gap:1em}}figure{{margin:0}}figcaption{{font-size:90%;color:#444;max-width:380px}}</style></head><body>\n<h1>{t}</h1>\n{body}{scripts}</body></html>\n",
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n{head}<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}table.facts{{font-size:90%}}table.facts th{{text-align:left;vertical-align:top;padding-right:1em;font-weight:normal;color:#555}}table.facts th{{min-width:6em}}table.facts td{{white-space:pre-wrap;overflow-wrap:anywhere}}div.summary{{display:flex;gap:1.5em;align-items:flex-start}}div.summary-facts{{flex:0 1 420px;min-width:220px}}div.summary-view{{flex:1 1 560px;min-width:280px}}div.summary-view h2{{margin-top:0}}div.pictures{{display:flex;flex-wrap:wrap;gap:1em}}figure{{margin:0}}figcaption{{font-size:90%;color:#444;max-width:380px}}</style></head><body>\n<h1>{t}</h1>\n{body}{scripts}</body></html>\n",
         t = escape(title)
     )
 }

@@ -884,15 +884,17 @@ fn write_merge_report(
         facts.push((
             v.file.clone(),
             format!(
-                "{} points, start {}, ICP {} ({} iterations, RMSE {}), joint change {:.3} deg / \
-                 {:.3} mm, overlap {:.0} %, agreement {:.3} mm",
+                "{} points, start {}, {}, joint change {:.3} deg / {:.3} mm, overlap {:.0} %, \
+                 agreement {:.3} mm",
                 v.points,
                 v.start,
-                v.icp_stop_reason.as_deref().unwrap_or("none"),
-                v.icp_iterations
-                    .map_or_else(|| "-".into(), |n| n.to_string()),
-                v.icp_rmse_m
-                    .map_or_else(|| "-".into(), |r| format!("{:.3} mm", r * 1e3)),
+                match (&v.icp_stop_reason, v.icp_iterations, v.icp_rmse_m) {
+                    (Some(r), Some(n), Some(e)) => {
+                        format!("ICP {r} ({n} iterations, RMSE {:.3} mm)", e * 1e3)
+                    }
+                    (Some(r), _, _) => format!("ICP {r}"),
+                    _ => "no ICP".to_string(),
+                },
                 v.joint_change_deg_mm.0,
                 v.joint_change_deg_mm.1,
                 100.0 * v.agreement.overlap_fraction,
