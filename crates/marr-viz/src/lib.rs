@@ -49,11 +49,13 @@ pub mod error;
 pub mod label_png;
 pub mod labels;
 pub mod legend;
+pub mod pages;
 pub mod plot;
 pub mod png;
 pub mod raster;
 pub mod report_page;
 pub mod text;
+pub mod view_files;
 pub mod viewer;
 
 pub use agreement::agreement_picture;

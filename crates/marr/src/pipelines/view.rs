@@ -5,12 +5,11 @@
 //! assets ([`marr_viz::viewer::ASSET_FILES`]); it opens offline, from the folder, in any
 //! browser with WebGL.
 
-use crate::render::viewer::{
-    viewer_fragment, viewer_page, Coloring, Layer, ViewFrame, ViewerData, ViewerScene, ASSET_FILES,
-};
+use crate::render::viewer::{viewer_page, Coloring, Layer, ViewFrame, ViewerScene};
 use crate::render::{label_color, VizError};
 use marr_geom::{Isometry3, Point3, PointCloud};
 use marr_io::Geometry;
+pub use marr_viz::view_files::{view_files, ViewFiles};
 
 /// One input of [`scene_of_geometries`]: what was read and how to name and link it.
 #[derive(Debug, Clone, Copy)]
@@ -111,55 +110,6 @@ fn diagonal(inputs: &[ViewInput<'_>]) -> f64 {
     } else {
         1.0
     }
-}
-
-/// The files of one or more views to put in a page's folder, and the HTML that shows them.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ViewFiles {
-    /// (file name, contents): one data script per view and the viewer's assets.
-    pub files: Vec<(String, Vec<u8>)>,
-    /// Per view: its HTML fragment ([`viewer_fragment`]), in order.
-    pub fragments: Vec<String>,
-    /// Per view: what it shows.
-    pub data: Vec<ViewerData>,
-}
-
-impl ViewFiles {
-    /// The names of every file [`view_files`] writes for views `ids` (the assets and one
-    /// `{id}.js` each), for checking outputs before the work.
-    pub fn names(ids: &[&str]) -> Vec<String> {
-        ASSET_FILES
-            .iter()
-            .map(|(n, _)| n.to_string())
-            .chain(ids.iter().map(|id| format!("{id}.js")))
-            .collect()
-    }
-}
-
-/// The data scripts, assets and fragments of `views` (`(id, scene)`).
-///
-/// # Errors
-/// [`VizError::Viewer`] for an invalid id or an inconsistent layer.
-pub fn view_files(views: &[(&str, &ViewerScene)]) -> Result<ViewFiles, VizError> {
-    let mut out = ViewFiles {
-        files: ASSET_FILES
-            .iter()
-            .map(|(n, c)| (n.to_string(), c.as_bytes().to_vec()))
-            .collect(),
-        fragments: Vec::new(),
-        data: Vec::new(),
-    };
-    for (id, scene) in views {
-        let mut d = scene.to_data_script(id)?;
-        out.fragments
-            .push(viewer_fragment(id, &d, scene.point_budget));
-        out.files.push((
-            format!("{id}.js"),
-            std::mem::take(&mut d.script).into_bytes(),
-        ));
-        out.data.push(d);
-    }
-    Ok(out)
 }
 
 /// A standalone page (`index.html`, put first in the files) of one view of `scene`, for
