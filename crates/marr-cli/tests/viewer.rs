@@ -822,7 +822,7 @@ fn register_report_shows_source_before_and_after_and_target() {
         "stop reason</th><td>converged",
         "RMSE</th><td>",
         "fitness (inlier fraction)</th>",
-        "target_from_source</th><td>[",
+        "target_from_source</th><td class=\"rows\">[",
         "verdict</th><td>no failure",
     ] {
         assert!(html.contains(fact), "fact {fact} on the page");

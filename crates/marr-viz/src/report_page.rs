@@ -29,8 +29,15 @@ pub fn report_page(
     if !facts.is_empty() {
         table.push_str("<table class=\"facts\">\n");
         for (k, v) in facts {
+            // A value of several lines (a 4 x 4 matrix, a table of views) keeps its rows
+            // whole, in a fixed-width font, scrolling sideways rather than wrapping.
+            let class = if v.contains('\n') {
+                " class=\"rows\""
+            } else {
+                ""
+            };
             table.push_str(&format!(
-                "<tr><th>{}</th><td>{}</td></tr>\n",
+                "<tr><th>{}</th><td{class}>{}</td></tr>\n",
                 escape(k),
                 escape(v)
             ));
@@ -94,7 +101,7 @@ pub fn report_page(
         crate::viewer::VIEWER_SCRIPTS
     };
     format!(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n{head}<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}table.facts{{font-size:90%}}table.facts th{{text-align:left;vertical-align:top;padding-right:1em;font-weight:normal;color:#555}}table.facts th{{min-width:6em}}table.facts td{{white-space:pre-wrap;overflow-wrap:anywhere}}div.summary{{display:flex;gap:1.5em;align-items:flex-start}}div.summary-facts{{flex:0 1 420px;min-width:220px}}div.summary-view{{flex:1 1 560px;min-width:280px}}div.summary-view h2{{margin-top:0}}div.pictures{{display:flex;flex-wrap:wrap;gap:1em}}figure{{margin:0}}figcaption{{font-size:90%;color:#444;max-width:380px}}</style></head><body>\n<h1>{t}</h1>\n{body}{scripts}</body></html>\n",
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title>\n{head}<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}table.facts{{font-size:90%}}table.facts th{{text-align:left;vertical-align:top;padding-right:1em;font-weight:normal;color:#555}}table.facts th{{min-width:6em}}table.facts td{{white-space:pre-wrap;overflow-wrap:anywhere}}table.facts td.rows{{white-space:pre;overflow-wrap:normal;font-family:monospace;font-size:90%;overflow-x:auto;display:block;max-width:100%}}div.summary{{display:flex;gap:1.5em;align-items:flex-start}}div.summary-facts{{flex:0 1 420px;min-width:220px}}div.summary-view{{flex:1 1 560px;min-width:280px}}div.summary-view h2{{margin-top:0}}div.pictures{{display:flex;flex-wrap:wrap;gap:1em}}figure{{margin:0}}figcaption{{font-size:90%;color:#444;max-width:380px}}</style></head><body>\n<h1>{t}</h1>\n{body}{scripts}</body></html>\n",
         t = escape(title)
     )
 }
@@ -107,7 +114,10 @@ mod tests {
     fn pages_escape_and_link_pictures_full_size() {
         let html = report_page(
             "a <b> & c",
-            &[("object".into(), "\"x\"".into())],
+            &[
+                ("object".into(), "\"x\"".into()),
+                ("pose".into(), "[1 0]\n[0 1]".into()),
+            ],
             &[ReportPicture {
                 file: "p q.png".into(),
                 caption: "<pic>".into(),
@@ -117,6 +127,10 @@ mod tests {
         );
         assert!(html.contains("<title>a &lt;b&gt; &amp; c</title>"));
         assert!(html.contains("<td>&quot;x&quot;</td>"));
+        assert!(
+            html.contains("<td class=\"rows\">[1 0]\n[0 1]</td>"),
+            "values of several lines keep their rows"
+        );
         assert!(html.contains("<a href=\"p q.png\"><img src=\"p q.png\""));
         assert!(html.contains("alt=\"&lt;pic&gt;\""));
         assert!(
