@@ -187,9 +187,10 @@ pub struct RecognizeParams {
     pub sweep_objects: usize,
     /// Score under which an object's poses are swept (default 0.9). No object is swept
     /// when the best candidate already reaches it: sweeping the runner-up then changed no
-    /// answer and no pose on 140 Open3D-rendered views of the 12 shared meshes and of two
-    /// meshes left out (four cameras) and took a third of the
-    /// verification time (measured 2026-12-24: 0.08-0.65 s of 0.5-1.7 s a query).
+    /// answer on 140 Open3D-rendered views of the 12 shared meshes and of two meshes left
+    /// out (four cameras; ADD-S moved by at most 0.08 % of the diameter, within the noise
+    /// of the scorer's random model samples) and took a third of the verification time
+    /// (measured 2026-12-24: 0.08-0.65 s of 0.5-1.7 s a query).
     pub sweep_below: f64,
     /// Screened coarse poses of each candidate view refined and verified (default 2; 1 measured as good on the built-in parts, 3 no better and half again as slow).
     pub refined_hypotheses: usize,
